@@ -1,0 +1,1 @@
+"""Computation layer: LQR designs, closed-loop covariance and simulation."""

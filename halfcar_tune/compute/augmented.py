@@ -1,0 +1,209 @@
+"""The closed loop's augmented state: plant, road shaping filter, rear-wheel delay and Wk filters.
+
+State ``z = [x (12), r (1), d (order), wk1 (8), wk2 (8)]``: the plant of Eq. (2), the front
+road height ``r = y1`` from the shaping filter ``r' = -a r + xi``, a Pade realisation of the
+wheelbase delay ``y2 = e^{-s tau} y1``, and one ISO 2631-1 Wk filter per passenger
+acceleration. The only input is the white noise ``xi`` of intensity ``W``
+(:attr:`~halfcar_tune.model.road.RoadParams.noise_intensity`), so that the stationary
+covariance ``X`` solves ``Acl X + X Acl' + W E E' = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from halfcar_tune.model.iso2631 import StateSpace, wk_filter
+from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.vehicle import HalfCar
+
+__all__ = ["VARIABLES", "Augmented", "ModalData", "build_augmented", "pade_delay"]
+
+VARIABLES: tuple[str, ...] = (
+    *TABLE3_VARIABLES,
+    "tyre1", "tyre2", "travel1", "travel2", "xp1_acc_wk", "xp2_acc_wk",
+)
+"""Every evaluated response: Table 3's ten, tyre deflections ``xt - y``, suspension travels
+``(x +- b theta) - xt`` and the Wk-weighted passenger accelerations."""
+
+UNITS: dict[str, str] = {
+    "x": "m", "theta": "rad", "xp1": "m", "xp2": "m", "xt1": "m", "xt2": "m",
+    "xp1_acc": "m/s^2", "xp2_acc": "m/s^2", "f1": "N", "f2": "N", "tyre1": "m", "tyre2": "m",
+    "travel1": "m", "travel2": "m", "xp1_acc_wk": "m/s^2", "xp2_acc_wk": "m/s^2",
+}
+"""SI unit of each response."""
+
+
+def pade_delay(tau: float, order: int) -> StateSpace:
+    """State-space ``(order, order)`` Pade approximation of ``e^{-s tau}``.
+
+    Coefficients ``c_k = (2N-k)! N! / ((2N)! k! (N-k)!) tau^k``; numerator
+    ``sum (-1)^k c_k s^k``, denominator ``sum c_k s^k``. The realisation is the controllable
+    canonical form in the scaled variable ``s tau``, which is well conditioned for order <= 6.
+    """
+    if order < 1:
+        raise ValueError("Pade order must be at least 1")
+    N = order
+    c = [
+        math.factorial(2 * N - k) * math.factorial(N)
+        / (math.factorial(2 * N) * math.factorial(k) * math.factorial(N - k))
+        for k in range(N + 1)
+    ]
+    num = [(-1) ** k * ck for k, ck in enumerate(c)]  # in powers of p = s tau, ascending
+    den = c
+    lead = den[N]
+    a = [d / lead for d in den]  # monic
+    b = [v / lead for v in num]
+    D = b[N]
+    # Companion form in p: states are p^(N-1) .. p^0 of the partial state; time scale tau.
+    Ap = np.zeros((N, N))
+    Ap[0, :] = [-a[N - 1 - i] for i in range(N)]
+    Ap[1:, :-1] = np.eye(N - 1)
+    Bp = np.zeros(N)
+    Bp[0] = 1.0
+    Cp = np.array([b[N - 1 - i] - D * a[N - 1 - i] for i in range(N)])
+    return StateSpace(Ap / tau, Bp / tau, Cp, D)
+
+
+@dataclass(frozen=True)
+class ModalData:
+    """Modal decompositions of the two design-independent blocks of the cascade.
+
+    Subscript ``i`` is the input block (road filter and delay), ``w`` the two Wk filters.
+    """
+
+    lam_i: NDArray[np.complex128]
+    e_i: NDArray[np.complex128]
+    """Noise input in input-block modal coordinates."""
+    X_ii: NDArray[np.complex128]
+    """Modal covariance of the input block (independent of the design)."""
+    G_pi: NDArray[np.complex128]
+    """``A[plant, inputs] @ V_i``: road input to the plant from the input modes."""
+    lam_w: NDArray[np.complex128]
+    H_wp: NDArray[np.complex128]
+    """``V_w^-1 @ A[wk, plant]``: plant to Wk-mode coupling."""
+    C_i: NDArray[np.complex128]
+    """``C[:, inputs] @ V_i``."""
+    C_w: NDArray[np.complex128]
+    """``C[:, wk] @ V_w``."""
+
+
+def _modal_data(A: NDArray[np.float64], E: NDArray[np.float64], C: NDArray[np.float64],
+                W: float, ip: slice, ii: slice, iw: slice) -> ModalData:
+    lam_i, Vi = np.linalg.eig(A[ii, ii])
+    lam_w, Vw = np.linalg.eig(A[iw, iw])
+    e_i = np.linalg.solve(Vi, E[ii])
+    X_ii = -W * np.outer(e_i, e_i.conj()) / (lam_i[:, None] + lam_i.conj()[None, :])
+    return ModalData(
+        lam_i=lam_i, e_i=e_i, X_ii=X_ii, G_pi=A[ip, ii] @ Vi, lam_w=lam_w,
+        H_wp=np.linalg.solve(Vw, A[iw, ip]), C_i=C[:, ii] @ Vi, C_w=C[:, iw] @ Vw,
+    )
+
+
+@dataclass(frozen=True)
+class Augmented:
+    """Open-loop augmented system; closing the loop replaces the plant block with ``A - B K``."""
+
+    A: NDArray[np.float64]
+    """Augmented state matrix with the plant open loop."""
+    B: NDArray[np.float64]
+    """Actuator input, (nz, 2)."""
+    E: NDArray[np.float64]
+    """White-noise input, (nz,)."""
+    W: float
+    """Noise intensity [m^2/s]."""
+    C: NDArray[np.float64]
+    """Output rows over z, one per :data:`VARIABLES`; force rows are zero (added as -K)."""
+    force_rows: tuple[int, int]
+    """Indices of ``f1, f2`` in :data:`VARIABLES`."""
+    n_plant: int
+    """Number of plant states (12)."""
+    blocks: dict[str, slice]
+    """Where each part of ``z`` lives."""
+    tau: float
+    """Wheelbase delay [s]."""
+    road: RoadParams
+    """The road driving it (after any calibration)."""
+    modal: ModalData
+    """Design-independent parts of the modal covariance computation."""
+
+    def closed_loop(self, K: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(Acl, C)`` for ``u = -K x``."""
+        n = self.n_plant
+        Acl = self.A.copy()
+        Acl[:, :n] -= self.B @ K
+        C = self.C.copy()
+        C[list(self.force_rows), :n] = -K
+        return Acl, C
+
+
+def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 6) -> Augmented:
+    """Assemble the augmented system for a vehicle on a road.
+
+    Parameters
+    ----------
+    car : HalfCar
+        Plant matrices.
+    road : RoadParams
+        Road spectrum and speed.
+    pade_order : int
+        Order of the Pade approximation of the rear-wheel delay.
+    """
+    tau = road.delay(car.params.wheelbase)
+    pd = pade_delay(tau, pade_order)
+    wk = wk_filter()
+    a = road.pole
+    n, nd, nw = car.A.shape[0], pade_order, wk.A.shape[0]
+    ix = slice(0, n)
+    ir = n
+    idl = slice(n + 1, n + 1 + nd)
+    iw1 = slice(n + 1 + nd, n + 1 + nd + nw)
+    iw2 = slice(n + 1 + nd + nw, n + 1 + nd + 2 * nw)
+    nz = n + 1 + nd + 2 * nw
+    g1, g2, g3, g4 = (car.G[:, j] for j in range(4))
+    A = np.zeros((nz, nz))
+    A[ix, ix] = car.A
+    # y1 = r, y1' = -a r + xi, y2 = Cd d + Dd r, y2' = Cd (Ad d + Bd r) + Dd (-a r + xi)
+    A[ix, ir] = g1 + g2 * pd.D - a * g3 + g4 * (pd.C @ pd.B - a * pd.D)
+    A[ix, idl] = np.outer(g2, pd.C) + np.outer(g4, pd.C @ pd.A)
+    A[ir, ir] = -a
+    A[idl, ir] = pd.B
+    A[idl, idl] = pd.A
+    V = car.passenger_acceleration_rows
+    for blk, v in ((iw1, V[0]), (iw2, V[1])):
+        A[blk, blk] = wk.A
+        A[blk, ix] = np.outer(wk.B, v)
+    B = np.zeros((nz, 2))
+    B[ix] = car.B
+    E = np.zeros(nz)
+    E[ix] = g3 + g4 * pd.D
+    E[ir] = 1.0
+    p = car.params
+    C = np.zeros((len(VARIABLES), nz))
+    row = {name: i for i, name in enumerate(VARIABLES)}
+    for j, name in enumerate(("x", "theta", "xp1", "xp2", "xt1", "xt2")):
+        C[row[name], j] = 1.0
+    C[row["xp1_acc"], ix] = V[0]
+    C[row["xp2_acc"], ix] = V[1]
+    C[row["tyre1"], 4] = 1.0
+    C[row["tyre1"], ir] = -1.0
+    C[row["tyre2"], 5] = 1.0
+    C[row["tyre2"], idl] = -pd.C
+    C[row["tyre2"], ir] = -pd.D
+    C[row["travel1"], [0, 1, 4]] = [1.0, p.b1, -1.0]
+    C[row["travel2"], [0, 1, 5]] = [1.0, -p.b2, -1.0]
+    C[row["xp1_acc_wk"], iw1] = wk.C
+    C[row["xp2_acc_wk"], iw2] = wk.C
+    inputs, wks = slice(ir, idl.stop), slice(iw1.start, iw2.stop)
+    modal = _modal_data(A, E, C, road.noise_intensity, ix, inputs, wks)
+    return Augmented(
+        A=A, B=B, E=E, W=road.noise_intensity, C=C,
+        force_rows=(row["f1"], row["f2"]), n_plant=n,
+        blocks={"plant": ix, "road": slice(ir, ir + 1), "delay": idl, "wk1": iw1, "wk2": iw2,
+                "inputs": inputs, "wk": wks},
+        tau=tau, road=road, modal=modal,
+    )

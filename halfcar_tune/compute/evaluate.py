@@ -1,0 +1,294 @@
+"""Exact x90 of every response from the closed loop's stationary covariance (Eq. 22 and 23).
+
+The road is zero-mean, so ``x90 = lambda90 * sigma`` with ``lambda90 = sqrt(2) erfinv(0.9)
+= 1.6449`` (NOTES.md item 11): the bound that ``|x(t)|`` stays below with 90 % probability.
+``sigma^2`` is a diagonal entry of ``C X C'`` where ``X`` solves the Lyapunov equation of the
+augmented closed loop (:mod:`halfcar_tune.compute.augmented`). A second, independent method
+integrates the exact frequency response (true delay ``e^{-j w tau}``, no Pade) against the
+road PSD; the tests require the two to agree to 1e-3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from statistics import NormalDist
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.augmented import VARIABLES, Augmented, build_augmented
+from halfcar_tune.compute.design import Design, design
+from halfcar_tune.errors import EvaluationError, ParameterError
+from halfcar_tune.model.iso2631 import wk_filter
+from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.scenario import Scenario, Weights, load_scenario
+from halfcar_tune.model.vehicle import HalfCar, build_half_car
+
+__all__ = [
+    "LAMBDA90",
+    "Evaluation",
+    "Plant",
+    "covariance_x90",
+    "evaluate",
+    "evaluate_design",
+    "frequency_domain_x90",
+    "make_design",
+    "prepare",
+]
+
+LAMBDA90: float = NormalDist().inv_cdf(0.95)
+"""``sqrt(2) erfinv(0.9)``: a zero-mean Gaussian stays within ``+-LAMBDA90 sigma`` 90 % of
+the time, Eq. (22)."""
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A scenario made ready for evaluation: the car, the (calibrated) road, the augmentation."""
+
+    scenario: Scenario
+    """The scenario, with ``road.gd_n0`` replaced by its calibrated value if it has one."""
+    car: HalfCar
+    aug: Augmented
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """x90 of every response of one design."""
+
+    design: Design
+    x90: dict[str, float]
+    """90 % bounds keyed by :data:`~halfcar_tune.compute.augmented.VARIABLES`, SI units."""
+    spectral_abscissa: float
+    """Largest real part of the closed-loop plant eigenvalues [1/s]."""
+
+
+def _rowsum(L: NDArray[np.complex128], X: NDArray[np.complex128],
+            R: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """``Re diag(L X R^H)``."""
+    return np.real(np.sum((L @ X) * R.conj(), axis=1))
+
+
+def _modal_variances(
+    aug: Augmented, C: NDArray[np.float64],
+    eig: tuple[NDArray[np.complex128], NDArray[np.complex128]],
+) -> NDArray[np.float64] | None:
+    """Output variances by block elimination of the Lyapunov equation in modal coordinates.
+
+    The closed loop is a cascade, inputs (road and delay) -> plant -> Wk filters, so in the
+    modal coordinates of its three diagonal blocks the state matrix is ``diag(L_i, L_p, L_w)``
+    plus a strictly block-lower coupling ``F``, and ``L X + X L^H + F X + X F^H + Q = 0`` is
+    solved block by block, entry by entry:
+    ``X_ab = -(Q_ab + F_a,a-1 X_a-1,b + X_a,b-1 F_b,b-1^H) / (l_a + conj(l_b))``.
+    Only the 12x12 plant block changes with the design; the rest is decomposed once
+    (:class:`~halfcar_tune.compute.augmented.ModalData`). Returns None when the plant's
+    eigenvectors are too ill-conditioned to trust (the caller falls back to Bartels-Stewart).
+    """
+    lam_p, Vp = eig
+    try:
+        Vp_inv = np.linalg.inv(Vp)
+    except np.linalg.LinAlgError:
+        return None
+    if np.linalg.norm(Vp, 1) * np.linalg.norm(Vp_inv, 1) > 1e8:
+        return None
+    m = aug.modal
+    ip = aug.blocks["plant"]
+    F_pi = Vp_inv @ m.G_pi
+    F_wp = m.H_wp @ Vp
+    e_p = Vp_inv @ aug.E[ip]
+    lam_pc, lam_wc = lam_p.conj(), m.lam_w.conj()
+    X_ip = -(aug.W * np.outer(m.e_i, e_p.conj()) + m.X_ii @ F_pi.conj().T) / (
+        m.lam_i[:, None] + lam_pc[None, :])
+    X_iw = -(X_ip @ F_wp.conj().T) / (m.lam_i[:, None] + lam_wc[None, :])
+    T = F_pi @ X_ip
+    X_pp = -(aug.W * np.outer(e_p, e_p.conj()) + T + T.conj().T) / (
+        lam_p[:, None] + lam_pc[None, :])
+    X_pw = -(F_pi @ X_iw + X_pp @ F_wp.conj().T) / (lam_p[:, None] + lam_wc[None, :])
+    T = F_wp @ X_pw
+    X_ww = -(T + T.conj().T) / (m.lam_w[:, None] + lam_wc[None, :])
+    C_p = C[:, ip] @ Vp
+    return (
+        _rowsum(m.C_i, m.X_ii, m.C_i) + _rowsum(C_p, X_pp, C_p) + _rowsum(m.C_w, X_ww, m.C_w)
+        + 2 * (_rowsum(m.C_i, X_ip, C_p) + _rowsum(m.C_i, X_iw, m.C_w)
+               + _rowsum(C_p, X_pw, m.C_w))
+    )
+
+
+def covariance_x90(
+    aug: Augmented,
+    K: NDArray[np.float64],
+    *,
+    eig: tuple[NDArray[np.complex128], NDArray[np.complex128]] | None = None,
+    method: str = "modal",
+) -> NDArray[np.float64]:
+    """x90 of every variable from the stationary covariance of the closed loop.
+
+    Parameters
+    ----------
+    aug : Augmented
+        The augmented plant.
+    K : ndarray (2, 12)
+        State-feedback gain, ``u = -K x``.
+    eig : (eigenvalues, eigenvectors) of ``A - B K``, optional
+        Reused from the design if given.
+    method : {"modal", "bartels-stewart"}
+        ``modal`` (default, fast): block elimination in modal coordinates, falling back to
+        ``bartels-stewart`` (:func:`scipy.linalg.solve_continuous_lyapunov`) when the plant's
+        eigenvectors are ill-conditioned.
+
+    Raises
+    ------
+    EvaluationError
+        The closed loop is unstable or the covariance is not finite.
+    """
+    Acl, C = aug.closed_loop(K)
+    n = aug.n_plant
+    var = None
+    if method == "modal":
+        if eig is None:
+            eig = np.linalg.eig(Acl[:n, :n])
+        if np.max(eig[0].real) >= 0:
+            raise EvaluationError(
+                f"the closed loop is unstable (spectral abscissa {np.max(eig[0].real):.3g})"
+            )
+        var = _modal_variances(aug, C, eig)
+    elif method != "bartels-stewart":
+        raise ParameterError(f"unknown covariance method {method!r}")
+    if var is None:
+        if np.max(np.linalg.eigvals(Acl).real) >= 0:
+            raise EvaluationError("the closed loop is unstable")
+        try:
+            X = sla.solve_continuous_lyapunov(Acl, -aug.W * np.outer(aug.E, aug.E))
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise EvaluationError(f"covariance equation failed: {exc}") from None
+        var = np.einsum("ij,jk,ik->i", C, X, C)
+    if not np.all(np.isfinite(var)) or np.min(var) < -1e-9 * np.max(np.abs(var)):
+        raise EvaluationError("covariance is not finite and non-negative")
+    return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
+
+
+def frequency_domain_x90(
+    car: HalfCar,
+    road: RoadParams,
+    K: NDArray[np.float64],
+    *,
+    f_min: float = 1e-5,
+    f_max: float = 1e4,
+    points: int = 60_000,
+) -> NDArray[np.float64]:
+    """x90 of every variable by integrating the exact frequency response against the road PSD.
+
+    ``sigma^2 = int_0^inf |H(f)|^2 G(f) df`` with ``G`` the one-sided temporal PSD of the front
+    road height and ``H`` the response per unit front road height, the rear wheel seeing
+    ``e^{-j 2 pi f tau}`` of it. Trapezoidal rule in ``log f`` on ``points`` nodes, plus the
+    ``1/f^2`` tail above ``f_max``.
+    """
+    f = np.geomspace(f_min, f_max, points)
+    w = 2 * math.pi * f
+    tau = road.delay(car.params.wheelbase)
+    delay = np.exp(-1j * w * tau)
+    Acl = car.A - car.B @ K
+    n = Acl.shape[0]
+    wvec = np.stack([np.ones_like(delay), delay, 1j * w, 1j * w * delay], axis=1)  # (F, 4)
+    rhs = wvec @ car.G.T  # (F, n)
+    M = (1j * w)[:, None, None] * np.eye(n) - Acl
+    X = np.linalg.solve(M, rhs[..., None])[..., 0]  # (F, n)
+    acc = X @ car.passenger_acceleration_rows.T  # (F, 2)
+    force = -X @ K.T
+    p = car.params
+    wk = wk_filter().frequency_response(f)
+    cols = {
+        "x": X[:, 0], "theta": X[:, 1], "xp1": X[:, 2], "xp2": X[:, 3],
+        "xt1": X[:, 4], "xt2": X[:, 5], "xp1_acc": acc[:, 0], "xp2_acc": acc[:, 1],
+        "f1": force[:, 0], "f2": force[:, 1], "tyre1": X[:, 4] - 1.0, "tyre2": X[:, 5] - delay,
+        "travel1": X[:, 0] + p.b1 * X[:, 1] - X[:, 4],
+        "travel2": X[:, 0] - p.b2 * X[:, 1] - X[:, 5],
+        "xp1_acc_wk": wk * acc[:, 0], "xp2_acc_wk": wk * acc[:, 1],
+    }
+    G = road.temporal_psd(f)
+    out = np.empty(len(VARIABLES))
+    lnf = np.log(f)
+    for i, name in enumerate(VARIABLES):
+        integrand = np.abs(cols[name]) ** 2 * G * f  # d sigma^2 / d ln f
+        var = np.trapezoid(integrand, lnf) + integrand[-1]  # tail: |H|^2 G ~ f^-2 above f_max
+        out[i] = LAMBDA90 * math.sqrt(var)
+    return out
+
+
+def _calibrated(scenario: Scenario, car: HalfCar) -> Scenario:
+    cal = scenario.calibration
+    if cal is None:
+        return scenario
+    if cal.variable not in VARIABLES:
+        raise ParameterError(
+            f"calibration.variable: unknown variable {cal.variable!r} (known: "
+            f"{', '.join(VARIABLES)})"
+        )
+    aug = build_augmented(car, scenario.road)
+    x90 = covariance_x90(aug, np.zeros((2, 12)))[VARIABLES.index(cal.variable)]
+    road = replace(scenario.road, gd_n0=scenario.road.gd_n0 * (cal.x90 / x90) ** 2)
+    return replace(scenario, road=road)
+
+
+@lru_cache(maxsize=16)
+def _prepare(scenario: Scenario, pade_order: int) -> Plant:
+    car = build_half_car(scenario.vehicle)
+    resolved = _calibrated(scenario, car)
+    return Plant(resolved, car, build_augmented(car, resolved.road, pade_order=pade_order))
+
+
+def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 6) -> Plant:
+    """Load (by name, path or object) and calibrate a scenario, and build its augmented plant.
+
+    Results are cached, so repeated evaluations on one scenario pay this once.
+    """
+    return _prepare(load_scenario(scenario), pade_order)
+
+
+def evaluate_design(plant: Plant, d: Design) -> Evaluation:
+    """x90 of every response of a design on a prepared plant."""
+    x90 = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs))
+    return Evaluation(d, dict(zip(VARIABLES, map(float, x90), strict=True)), d.spectral_abscissa)
+
+
+def make_design(plant: Plant, method: str, weights: Weights | None = None, *,
+                fast: bool = True) -> Design:
+    """The design of ``method`` with ``weights`` (the scenario's if omitted) on ``plant``."""
+    s = plant.scenario
+    return design(
+        plant.car, method=method, weights=weights or s.weights, limits=s.limits,
+        velocity_weights=s.velocity_weights, fast=fast,
+    )
+
+
+def evaluate(
+    weights: dict[str, float] | Weights | None = None,
+    method: str = "adm",
+    scenario: str | Scenario = "paper",
+) -> dict[str, float]:
+    """x90 of every response for one design.
+
+    Parameters
+    ----------
+    weights : dict or Weights, optional
+        Keyed by the Table 5 names (``x, theta, xp1, xp2, xt1, xt2, xp1_acc, xp2_acc, f1,
+        f2``); missing keys take the scenario's weights (Table 5 in the bundled scenarios).
+    method : {"passive", "cm", "adm"}
+        The design.
+    scenario : str or Scenario
+        A name in ``studies/``, a path to a TOML file, or a :class:`Scenario`.
+
+    Returns
+    -------
+    dict
+        ``name -> x90`` in SI units (m, rad, m/s^2, N) for every name in
+        :data:`~halfcar_tune.compute.augmented.VARIABLES`.
+    """
+    plant = prepare(scenario)
+    if weights is None or isinstance(weights, Weights):
+        w = weights or plant.scenario.weights
+    else:
+        w = Weights.from_mapping(dict(weights), base=plant.scenario.weights)
+    return evaluate_design(plant, make_design(plant, method, w)).x90

@@ -1,0 +1,253 @@
+"""Scenarios: one TOML file holding a vehicle, a road, the design limits and the weights.
+
+A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``[road]``,
+``[limits]`` (a ``preset`` and/or per-variable values), ``[weights]`` (Table 5 overrides),
+optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
+(scale ``Gd(n0)`` so that one passive x90 equals a target). Unknown keys are errors.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
+from halfcar_tune.model._params import from_mapping, param, validate
+from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
+
+__all__ = [
+    "LIMIT_PRESETS",
+    "VelocityWeights",
+    "scenario_summary",
+    "STUDIES_DIR",
+    "TABLE3_VARIABLES",
+    "Calibration",
+    "Limits",
+    "Scenario",
+    "Weights",
+    "list_scenarios",
+    "load_scenario",
+]
+
+STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
+"""Folder of the bundled scenario files."""
+
+TABLE3_VARIABLES: tuple[str, ...] = (
+    "x", "theta", "xp1", "xp2", "xt1", "xt2", "xp1_acc", "xp2_acc", "f1", "f2",
+)
+"""The ten variables of Tables 3 to 5, in the paper's order."""
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Design limits of Table 3 on the 90 % bounds, SI units.
+
+    The acceleration limit is printed "0.2% g"; the default reads it as 0.2 m/s^2 (NOTES.md
+    item 8), the ``paper-literal`` preset as 0.002 g = 0.0196 m/s^2.
+    """
+
+    x: float = param(0.01, unit="m", doc="body bounce")
+    theta: float = param(0.05, unit="rad", doc="body pitch")
+    xp1: float = param(0.01, unit="m", doc="driver displacement")
+    xp2: float = param(0.01, unit="m", doc="rear passenger displacement")
+    xt1: float = param(0.05, unit="m", doc="front axle displacement")
+    xt2: float = param(0.05, unit="m", doc="rear axle displacement")
+    xp1_acc: float = param(0.2, unit="m/s^2", doc="driver acceleration")
+    xp2_acc: float = param(0.2, unit="m/s^2", doc="rear passenger acceleration")
+    f1: float = param(500.0, unit="N", doc="front actuator force")
+    f2: float = param(500.0, unit="N", doc="rear actuator force")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def as_dict(self) -> dict[str, float]:
+        """Limits keyed by the Table 3 names."""
+        return asdict(self)
+
+
+LIMIT_PRESETS: dict[str, Limits] = {
+    "paper": Limits(),
+    "paper-literal": Limits(xp1_acc=0.002 * GRAVITY, xp2_acc=0.002 * GRAVITY),
+}
+"""Named limit sets: ``paper`` (accelerations 0.2 m/s^2) and ``paper-literal`` (0.2 % g)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Weights:
+    """Dimensionless design weights of Table 5, turned into Q, R, S by Bryson's rule."""
+
+    x: float = param(1.0, unit="-", kind="nonnegative", doc="body bounce")
+    theta: float = param(1.0, unit="-", kind="nonnegative", doc="body pitch")
+    xp1: float = param(1.0, unit="-", kind="nonnegative", doc="driver displacement")
+    xp2: float = param(6.0, unit="-", kind="nonnegative", doc="rear passenger displacement")
+    xt1: float = param(1.0, unit="-", kind="nonnegative", doc="front axle displacement")
+    xt2: float = param(3.0, unit="-", kind="nonnegative", doc="rear axle displacement")
+    xp1_acc: float = param(1.0, unit="-", kind="nonnegative", doc="driver acceleration")
+    xp2_acc: float = param(2.0, unit="-", kind="nonnegative", doc="rear passenger acceleration")
+    f1: float = param(1.0, unit="-", kind="nonnegative", doc="front actuator force")
+    f2: float = param(8.0, unit="-", kind="nonnegative", doc="rear actuator force")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def as_dict(self) -> dict[str, float]:
+        """Weights keyed by the Table 5 names."""
+        return asdict(self)
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], *, base: Weights | None = None) -> Weights:
+        """Weights from a partial mapping; missing names keep ``base`` (Table 5 by default)."""
+        return from_mapping(cls, values, where="weights", base=base or cls())
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityWeights:
+    """Diagonal Q entries on the rate states [1/(m/s)^2 or 1/(rad/s)^2]; zero by default."""
+
+    x_dot: float = param(0.0, unit="s^2/m^2", kind="nonnegative")
+    theta_dot: float = param(0.0, unit="s^2/rad^2", kind="nonnegative")
+    xp1_dot: float = param(0.0, unit="s^2/m^2", kind="nonnegative")
+    xp2_dot: float = param(0.0, unit="s^2/m^2", kind="nonnegative")
+    xt1_dot: float = param(0.0, unit="s^2/m^2", kind="nonnegative")
+    xt2_dot: float = param(0.0, unit="s^2/m^2", kind="nonnegative")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def as_tuple(self) -> tuple[float, ...]:
+        """Entries in state order."""
+        return tuple(getattr(self, f"{c}_dot") for c in COORDINATES)
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """Scale the road's ``Gd(n0)`` so that the passive x90 of ``variable`` equals ``x90``."""
+
+    variable: str = "x"
+    x90: float = param(7.7418e-3, unit="SI unit of the variable")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if not isinstance(self.variable, str):
+            raise ParameterError(f"variable must be a string, got {self.variable!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete design problem: vehicle, road, limits and baseline weights."""
+
+    name: str
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    road: RoadParams = field(default_factory=RoadParams)
+    limits: Limits = field(default_factory=Limits)
+    weights: Weights = field(default_factory=Weights)
+    velocity_weights: VelocityWeights = field(default_factory=VelocityWeights)
+    calibration: Calibration | None = None
+    limits_preset: str = "paper"
+    description: str = ""
+    source: str = ""
+
+    def with_limits_preset(self, preset: str) -> Scenario:
+        """The same scenario with another named limit set."""
+        if preset not in LIMIT_PRESETS:
+            raise ParameterError(
+                f"unknown limits preset {preset!r} (known: {', '.join(LIMIT_PRESETS)})"
+            )
+        return replace(self, limits=LIMIT_PRESETS[preset], limits_preset=preset)
+
+
+_TOP_KEYS = {
+    "name", "description", "vehicle", "road", "limits", "weights", "velocity_weights",
+    "calibration",
+}
+
+
+def list_scenarios(folder: Path = STUDIES_DIR) -> list[str]:
+    """Names of the scenario files in ``folder``."""
+    return sorted(p.stem for p in folder.glob("*.toml"))
+
+
+def _resolve(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
+        if not p.is_file():
+            raise ScenarioError(f"scenario file not found: {p}")
+        return p
+    candidate = STUDIES_DIR / f"{p}.toml"
+    if not candidate.is_file():
+        known = ", ".join(list_scenarios()) or "none"
+        raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (known: {known})")
+    return candidate
+
+
+def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
+    """Read a scenario by name (a file in ``studies/``) or path.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing or malformed; the message names the file and the culprit.
+    """
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
+    path = _resolve(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    try:
+        return _parse(data, default_name=path.stem, source=str(path))
+    except HalfcarError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    except TypeError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+
+
+def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise ParameterError(f"unknown key {unknown[0]!r} (known: {', '.join(sorted(_TOP_KEYS))})")
+    limits_table = dict(data.get("limits", {}))
+    preset = limits_table.pop("preset", "paper")
+    if preset not in LIMIT_PRESETS:
+        raise ParameterError(
+            f"limits.preset: unknown preset {preset!r} (known: {', '.join(LIMIT_PRESETS)})"
+        )
+    calibration = None
+    if "calibration" in data:
+        calibration = from_mapping(Calibration, data["calibration"], where="calibration")
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        raise ParameterError(f"name must be a string, got {name!r}")
+    return Scenario(
+        name=name,
+        description=str(data.get("description", "")),
+        vehicle=from_mapping(VehicleParams, data.get("vehicle", {}), where="vehicle"),
+        road=from_mapping(RoadParams, data.get("road", {}), where="road"),
+        limits=from_mapping(Limits, limits_table, where="limits", base=LIMIT_PRESETS[preset]),
+        weights=from_mapping(Weights, data.get("weights", {}), where="weights"),
+        velocity_weights=from_mapping(
+            VelocityWeights, data.get("velocity_weights", {}), where="velocity_weights"
+        ),
+        calibration=calibration,
+        limits_preset=preset,
+        source=source,
+    )
+
+
+def scenario_summary(s: Scenario) -> dict[str, Any]:
+    """Plain-data description of a scenario (for JSON output and reports)."""
+    return {
+        "name": s.name,
+        "vehicle": asdict(s.vehicle),
+        "road": asdict(s.road),
+        "limits": s.limits.as_dict(),
+        "limits_preset": s.limits_preset,
+        "weights": s.weights.as_dict(),
+        "calibration": None if s.calibration is None else asdict(s.calibration),
+    }
