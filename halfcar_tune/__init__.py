@@ -1,0 +1,32 @@
+"""halfcar-tune: automated LQR weight search for a half-car active suspension.
+
+The public API: :func:`evaluate` (x90 of every response of one design) and, for the search,
+:func:`tune`. Layers, bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios),
+:mod:`halfcar_tune.compute` (designs, covariance, simulation), :mod:`halfcar_tune.study`
+(orchestration), :mod:`halfcar_tune.output` (reports) and :mod:`halfcar_tune.cli`.
+"""
+
+from __future__ import annotations
+
+from halfcar_tune.compute.evaluate import evaluate
+from halfcar_tune.errors import (
+    DesignError,
+    EvaluationError,
+    HalfcarError,
+    ParameterError,
+    ScenarioError,
+    SolverError,
+    StudyError,
+)
+
+__all__ = [
+    "DesignError",
+    "EvaluationError",
+    "HalfcarError",
+    "ParameterError",
+    "ScenarioError",
+    "SolverError",
+    "StudyError",
+    "evaluate",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Output layer: reports, plots and the command-line interface helpers."""

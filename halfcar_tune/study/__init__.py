@@ -1,0 +1,1 @@
+"""Orchestration layer: the baseline study and the weight search."""
