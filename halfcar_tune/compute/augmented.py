@@ -39,34 +39,48 @@ UNITS: dict[str, str] = {
 
 
 def pade_delay(tau: float, order: int) -> StateSpace:
-    """State-space ``(order, order)`` Pade approximation of ``e^{-s tau}``.
+    """Real modal state-space realisation of the ``(order, order)`` Pade approximant of
+    ``e^{-s tau}``.
 
-    Coefficients ``c_k = (2N-k)! N! / ((2N)! k! (N-k)!) tau^k``; numerator
-    ``sum (-1)^k c_k s^k``, denominator ``sum c_k s^k``. The realisation is the controllable
-    canonical form in the scaled variable ``s tau``, which is well conditioned for order <= 6.
+    With ``p = s tau`` the approximant is ``sum (-1)^k c_k p^k / sum c_k p^k`` with
+    ``c_k = (2N-k)! N! / ((2N)! k! (N-k)!)``. It is realised from its partial fractions,
+    ``D + sum_k r_k / (p - p_k)``, one real first-order or 2x2 block per pole: a companion
+    form has eigenvectors whose condition number grows like 10^(1.3 N) (1e16 at N = 12),
+    the modal form stays well conditioned to high order.
     """
     if order < 1:
         raise ValueError("Pade order must be at least 1")
     N = order
-    c = [
+    c = np.array([
         math.factorial(2 * N - k) * math.factorial(N)
         / (math.factorial(2 * N) * math.factorial(k) * math.factorial(N - k))
         for k in range(N + 1)
-    ]
-    num = [(-1) ** k * ck for k, ck in enumerate(c)]  # in powers of p = s tau, ascending
-    den = c
-    lead = den[N]
-    a = [d / lead for d in den]  # monic
-    b = [v / lead for v in num]
-    D = b[N]
-    # Companion form in p: states are p^(N-1) .. p^0 of the partial state; time scale tau.
-    Ap = np.zeros((N, N))
-    Ap[0, :] = [-a[N - 1 - i] for i in range(N)]
-    Ap[1:, :-1] = np.eye(N - 1)
-    Bp = np.zeros(N)
-    Bp[0] = 1.0
-    Cp = np.array([b[N - 1 - i] - D * a[N - 1 - i] for i in range(N)])
-    return StateSpace(Ap / tau, Bp / tau, Cp, D)
+    ])
+    den = c[::-1]  # descending powers of p
+    num = (c * (-1.0) ** np.arange(N + 1))[::-1]
+    D = num[0] / den[0]
+    rem = (num - D * den)[1:]  # strictly proper remainder, degree N-1
+    poles = np.roots(den)
+    dden = np.polyder(den)
+    res = np.polyval(rem, poles) / np.polyval(dden, poles)
+    A = np.zeros((N, N))
+    B = np.zeros(N)
+    C = np.zeros(N)
+    i = 0
+    for pk, rk in sorted(zip(poles, res, strict=True), key=lambda t: (t[0].imag, t[0].real)):
+        if abs(pk.imag) < 1e-12 * abs(pk):
+            A[i, i], B[i], C[i] = pk.real, 1.0, rk.real
+            i += 1
+        elif pk.imag > 0:
+            # r/(p - s) + conj: states (Re, Im) of a complex mode
+            sr, si = pk.real, pk.imag
+            A[i:i + 2, i:i + 2] = [[sr, -si], [si, sr]]
+            B[i:i + 2] = [1.0, 0.0]
+            C[i:i + 2] = [2 * rk.real, -2 * rk.imag]
+            i += 2
+    if i != N:
+        raise ValueError("Pade poles could not be paired")
+    return StateSpace(A / tau, B / tau, C, float(D))
 
 
 @dataclass(frozen=True)
@@ -131,7 +145,9 @@ class Augmented:
     modal: ModalData
     """Design-independent parts of the modal covariance computation."""
 
-    def closed_loop(self, K: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def closed_loop(
+        self, K: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(Acl, C)`` for ``u = -K x``."""
         n = self.n_plant
         Acl = self.A.copy()
@@ -141,7 +157,7 @@ class Augmented:
         return Acl, C
 
 
-def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 6) -> Augmented:
+def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 10) -> Augmented:
     """Assemble the augmented system for a vehicle on a road.
 
     Parameters

@@ -22,8 +22,8 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.linalg import lapack
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import Limits, VelocityWeights, Weights
@@ -105,7 +105,9 @@ def lqr_problem(
         return LqrProblem(car.A, car.B, Q, R, np.zeros((n, m)))
     Cz = car.passenger_acceleration_rows
     Dz = car.B[[car.index("xp1_dot"), car.index("xp2_dot")], :]  # zero: seats carry no actuator
-    return LqrProblem(car.A, car.B, Q + Cz.T @ S @ Cz, R + Dz.T @ S @ Dz, Cz.T @ S @ Dz)
+    Qn = Q + Cz.T @ S @ Cz
+    Rn = R + Dz.T @ S @ Dz
+    return LqrProblem(car.A, car.B, 0.5 * (Qn + Qn.T), 0.5 * (Rn + Rn.T), Cz.T @ S @ Dz)
 
 
 @lru_cache(maxsize=32)
@@ -217,7 +219,9 @@ def _residual(prob: LqrProblem, P: NDArray[np.float64], Rinv: NDArray[np.float64
 
 def lqr(
     prob: LqrProblem, *, fast: bool = True
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]]:
+) -> tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]
+]:
     """Solve the LQR problem.
 
     Parameters

@@ -159,11 +159,17 @@ def covariance_x90(
     if var is None:
         if np.max(np.linalg.eigvals(Acl).real) >= 0:
             raise EvaluationError("the closed loop is unstable")
+        # balance first: the augmented states span 0.4 Hz to 100 Hz and mixed units, and
+        # unbalanced Bartels-Stewart loses about four digits here
+        _, (t, _) = sla.matrix_balance(Acl, permute=False, separate=True)
+        As = Acl / t[:, None] * t[None, :]
+        Es = aug.E / t
         try:
-            X = sla.solve_continuous_lyapunov(Acl, -aug.W * np.outer(aug.E, aug.E))
+            Xs = sla.solve_continuous_lyapunov(As, -aug.W * np.outer(Es, Es))
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise EvaluationError(f"covariance equation failed: {exc}") from None
-        var = np.einsum("ij,jk,ik->i", C, X, C)
+        Cs = C * t[None, :]
+        var = np.einsum("ij,jk,ik->i", Cs, Xs, Cs)
     if not np.all(np.isfinite(var)) or np.min(var) < -1e-9 * np.max(np.abs(var)):
         raise EvaluationError("covariance is not finite and non-negative")
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
@@ -239,7 +245,7 @@ def _prepare(scenario: Scenario, pade_order: int) -> Plant:
     return Plant(resolved, car, build_augmented(car, resolved.road, pade_order=pade_order))
 
 
-def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 6) -> Plant:
+def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plant:
     """Load (by name, path or object) and calibrate a scenario, and build its augmented plant.
 
     Results are cached, so repeated evaluations on one scenario pay this once.

@@ -41,7 +41,7 @@ class SimulationResult:
     """Initial time [s] left out of the statistics (start-up transient)."""
 
     def _kept(self) -> slice:
-        return slice(int(math.ceil(self.settle / self.road.dt)), None)
+        return slice(math.ceil(self.settle / self.road.dt), None)
 
     def x90(self) -> dict[str, float]:
         """Sample 90 % bound ``LAMBDA90 * std`` of each response after the transient."""

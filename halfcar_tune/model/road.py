@@ -213,7 +213,7 @@ def generate_profile(
     if duration <= 0 or not math.isfinite(duration):
         raise ParameterError(f"duration must be positive and finite, got {duration!r}")
     step, delay_steps = time_step_for_delay(road.delay(wheelbase), dt)
-    n = int(math.ceil(duration / step)) + 1
+    n = math.ceil(duration / step) + 1
     phi = math.exp(-road.pole * step)
     s = road.std * math.sqrt(1.0 - phi * phi)
     from scipy.signal import lfilter

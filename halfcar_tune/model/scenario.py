@@ -20,16 +20,16 @@ from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
 __all__ = [
     "LIMIT_PRESETS",
-    "VelocityWeights",
-    "scenario_summary",
     "STUDIES_DIR",
     "TABLE3_VARIABLES",
     "Calibration",
     "Limits",
     "Scenario",
+    "VelocityWeights",
     "Weights",
     "list_scenarios",
     "load_scenario",
+    "scenario_summary",
 ]
 
 STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"

@@ -8,10 +8,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from halfcar_tune.compute.augmented import UNITS  # noqa: E402
-from halfcar_tune.compute.simulate import SimulationResult  # noqa: E402
+from halfcar_tune.compute.augmented import UNITS
+from halfcar_tune.compute.simulate import SimulationResult
 
 __all__ = ["time_history_figure"]
 

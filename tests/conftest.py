@@ -1,0 +1,19 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from halfcar_tune.compute.evaluate import Plant, prepare
+
+
+@pytest.fixture(scope="session")
+def plant() -> Plant:
+    """The default scenario, calibrated."""
+    return prepare("paper")
+
+
+def random_weights(rng: np.random.Generator) -> dict[str, float]:
+    """Table 5 names, log-uniform in the search box [1e-3, 1e3]."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    return {k: float(10 ** rng.uniform(-3, 3)) for k in TABLE3_VARIABLES}
