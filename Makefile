@@ -22,6 +22,7 @@ run: $(STAMP)
 
 test: $(DEVSTAMP)
 	$(VENV)/bin/ruff check halfcar_tune tests scripts
+	$(VENV)/bin/mypy halfcar_tune
 	$(PY) -m pytest
 
 baseline: $(STAMP)

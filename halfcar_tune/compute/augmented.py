@@ -104,6 +104,8 @@ class ModalData:
     """``C[:, inputs] @ V_i``."""
     C_w: NDArray[np.complex128]
     """``C[:, wk] @ V_w``."""
+    var_ii: NDArray[np.float64]
+    """Output variances due to the input block alone, ``Re diag(C_i X_ii C_i^H)``."""
 
 
 def _modal_data(A: NDArray[np.float64], E: NDArray[np.float64], C: NDArray[np.float64],
@@ -112,9 +114,11 @@ def _modal_data(A: NDArray[np.float64], E: NDArray[np.float64], C: NDArray[np.fl
     lam_w, Vw = np.linalg.eig(A[iw, iw])
     e_i = np.linalg.solve(Vi, E[ii])
     X_ii = -W * np.outer(e_i, e_i.conj()) / (lam_i[:, None] + lam_i.conj()[None, :])
+    C_i = C[:, ii] @ Vi
     return ModalData(
         lam_i=lam_i, e_i=e_i, X_ii=X_ii, G_pi=A[ip, ii] @ Vi, lam_w=lam_w,
-        H_wp=np.linalg.solve(Vw, A[iw, ip]), C_i=C[:, ii] @ Vi, C_w=C[:, iw] @ Vw,
+        H_wp=np.linalg.solve(Vw, A[iw, ip]), C_i=C_i, C_w=C[:, iw] @ Vw,
+        var_ii=np.real(np.sum((C_i @ X_ii) * C_i.conj(), axis=1)),
     )
 
 

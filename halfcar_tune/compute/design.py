@@ -89,8 +89,9 @@ def bryson(
     def ratio(name: str) -> float:
         return float(getattr(weights, name) / getattr(limits, name) ** 2)
 
-    qv = list(velocity_weights.as_tuple()) if velocity_weights else [0.0] * 6
-    Q = np.diag([ratio(c) for c in COORDINATES] + qv)
+    q = [ratio(c) for c in COORDINATES]
+    q += list(velocity_weights.as_tuple()) if velocity_weights else [0.0] * 6
+    Q = np.diag(q)
     R = np.diag([ratio("f1"), ratio("f2")])
     S = np.diag([ratio("xp1_acc"), ratio("xp2_acc")])
     return Q, R, S
@@ -122,34 +123,34 @@ def _stabilisable(A_bytes: bytes, B_bytes: bytes, n: int, m: int) -> bool:
     return True
 
 
-def _r_inverse(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``R^-1`` (cheap for the usual diagonal R)."""
-    d = np.diag(R)
-    if np.count_nonzero(R) == np.count_nonzero(d):
-        return np.diag(1.0 / d)
-    return np.linalg.inv(R)
-
-
 def _check(prob: LqrProblem) -> NDArray[np.float64]:
-    """Check the problem's assumptions; return ``R^-1``."""
+    """Check the problem's assumptions (R > 0, Q - N R^-1 N' >= 0, stabilisable); return R^-1."""
     R, Q, N = prob.R, prob.Q, prob.N
     if not np.isfinite(Q.sum() + R.sum() + N.sum()):
         raise DesignError("weights are not finite")
-    r_eig = np.linalg.eigvalsh(R)
-    if r_eig[0] <= 1e-14 * max(1.0, abs(r_eig[-1])):
+    d = np.diag(R)
+    diagonal = np.count_nonzero(R) == np.count_nonzero(d)
+    r_min = d.min() if diagonal else np.linalg.eigvalsh(R)[0]
+    if r_min <= 1e-14 * max(1.0, float(np.abs(R).max())):
         raise DesignError(
-            f"R must be positive definite (smallest eigenvalue {r_eig[0]:.3g}): "
+            f"R must be positive definite (smallest eigenvalue {r_min:.3g}): "
             "give both force weights f1 and f2 a positive value"
         )
-    Rinv = _r_inverse(R)
+    Rinv = np.diag(1.0 / d) if diagonal else np.linalg.inv(R)
     Qs = Q - N @ Rinv @ N.T if N.any() else Q
-    q_eig = np.linalg.eigvalsh(Qs)
-    if q_eig[0] < -1e-10 * max(1.0, abs(q_eig[-1])):
-        raise DesignError(f"Q - N R^-1 N' must be positive semidefinite (min eig {q_eig[0]:.3g})")
+    # positive semidefinite to a relative tolerance: Cholesky of a slightly shifted matrix
+    shift = 1e-10 * max(1.0, float(np.abs(np.diag(Qs)).max()))
+    try:
+        np.linalg.cholesky(0.5 * (Qs + Qs.T) + shift * np.eye(Qs.shape[0]))
+    except np.linalg.LinAlgError:
+        q_min = np.linalg.eigvalsh(0.5 * (Qs + Qs.T))[0]
+        raise DesignError(
+            f"Q - N R^-1 N' must be positive semidefinite (min eig {q_min:.3g})"
+        ) from None
     n, m = prob.B.shape
     if not _stabilisable(prob.A.tobytes(), prob.B.tobytes(), n, m):
         raise DesignError("the plant is not stabilisable by the actuator forces")
-    return Rinv
+    return np.asarray(Rinv, dtype=float)
 
 
 _SCALES: dict[bytes, NDArray[np.float64]] = {}
@@ -214,7 +215,8 @@ def _residual(prob: LqrProblem, P: NDArray[np.float64], Rinv: NDArray[np.float64
     PBN = P @ B + N
     AP = A.T @ P
     res = AP + AP.T - PBN @ Rinv @ PBN.T + Q
-    return float(np.linalg.norm(res) / max(np.linalg.norm(Q), np.linalg.norm(AP), 1e-300))
+    scale = max(float(np.linalg.norm(Q)), float(np.linalg.norm(AP)), 1e-300)
+    return float(np.linalg.norm(res)) / scale
 
 
 def lqr(

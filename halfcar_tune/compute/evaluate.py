@@ -65,12 +65,6 @@ class Evaluation:
     """Largest real part of the closed-loop plant eigenvalues [1/s]."""
 
 
-def _rowsum(L: NDArray[np.complex128], X: NDArray[np.complex128],
-            R: NDArray[np.complex128]) -> NDArray[np.float64]:
-    """``Re diag(L X R^H)``."""
-    return np.real(np.sum((L @ X) * R.conj(), axis=1))
-
-
 def _modal_variances(
     aug: Augmented, C: NDArray[np.float64],
     eig: tuple[NDArray[np.complex128], NDArray[np.complex128]],
@@ -91,7 +85,9 @@ def _modal_variances(
         Vp_inv = np.linalg.inv(Vp)
     except np.linalg.LinAlgError:
         return None
-    if np.linalg.norm(Vp, 1) * np.linalg.norm(Vp_inv, 1) > 1e8:
+    # the eigenvectors have unit norm, so the largest entry of the inverse bounds the
+    # condition number within a factor of n
+    if np.abs(Vp_inv).max() > 1e7:
         return None
     m = aug.modal
     ip = aug.blocks["plant"]
@@ -109,11 +105,11 @@ def _modal_variances(
     T = F_wp @ X_pw
     X_ww = -(T + T.conj().T) / (m.lam_w[:, None] + lam_wc[None, :])
     C_p = C[:, ip] @ Vp
-    return (
-        _rowsum(m.C_i, m.X_ii, m.C_i) + _rowsum(C_p, X_pp, C_p) + _rowsum(m.C_w, X_ww, m.C_w)
-        + 2 * (_rowsum(m.C_i, X_ip, C_p) + _rowsum(m.C_i, X_iw, m.C_w)
-               + _rowsum(C_p, X_pw, m.C_w))
-    )
+    # Re diag(Ct X Ct^H), grouped by the right-hand factor
+    left_p = C_p @ X_pp + 2 * (m.C_i @ X_ip)
+    left_w = m.C_w @ X_ww + 2 * (m.C_i @ X_iw + C_p @ X_pw)
+    return m.var_ii + np.real(np.sum(left_p * C_p.conj(), axis=1)
+                              + np.sum(left_w * m.C_w.conj(), axis=1))
 
 
 def covariance_x90(
@@ -170,7 +166,7 @@ def covariance_x90(
             raise EvaluationError(f"covariance equation failed: {exc}") from None
         Cs = C * t[None, :]
         var = np.einsum("ij,jk,ik->i", Cs, Xs, Cs)
-    if not np.all(np.isfinite(var)) or np.min(var) < -1e-9 * np.max(np.abs(var)):
+    if not np.isfinite(var.sum()) or var.min() < -1e-9 * np.abs(var).max():
         raise EvaluationError("covariance is not finite and non-negative")
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
 

@@ -64,7 +64,7 @@ class SimulationResult:
             out[name] = float(0.5 * var.std(ddof=1) / math.sqrt(batches) / mean) if mean else 0.0
         return out
 
-    def to_pandas(self):  # type: ignore[no-untyped-def]
+    def to_pandas(self):
         """The time histories as a :class:`pandas.DataFrame` indexed by time."""
         import pandas as pd
 
@@ -85,7 +85,7 @@ def _foh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float
     return Phi, Ga - Gb, Gb
 
 
-def _simulation_system(plant: Plant, K: NDArray[np.float64]):  # type: ignore[no-untyped-def]
+def _simulation_system(plant: Plant, K: NDArray[np.float64]):
     """State, input and output matrices of ``[zeta, wk1, wk2]`` driven by ``y = [y1, y2]``."""
     car = plant.car
     G0, G1 = car.G[:, :2], car.G[:, 2:]

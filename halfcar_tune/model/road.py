@@ -224,5 +224,6 @@ def generate_profile(
     y1 = y[delay_steps:]
     y2 = y[: n]
     return RoadProfile(
-        t=np.arange(n) * step, y1=y1, y2=y2, dt=step, delay_steps=delay_steps, speed=road.speed
+        t=np.arange(n, dtype=float) * step, y1=y1, y2=y2, dt=step, delay_steps=delay_steps,
+        speed=road.speed,
     )

@@ -1,0 +1,97 @@
+"""The command line: output formats, exit statuses and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import halfcar_tune
+from halfcar_tune.cli import main
+from halfcar_tune.compute.augmented import VARIABLES
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_evaluate_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", "--json", "--method", "cm", "--weights", "x=2,f2=4"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"scenario", "method", "weights", "x90", "limits", "gain"}
+    assert out["method"] == "cm" and out["scenario"] == "paper"
+    assert out["weights"]["x"] == 2 and out["weights"]["f2"] == 4 and out["weights"]["xp2"] == 6
+    assert list(out["x90"]) == list(VARIABLES)
+    expected = halfcar_tune.evaluate(weights={"x": 2, "f2": 4}, method="cm")
+    assert out["x90"] == pytest.approx(expected, rel=1e-12)
+    assert len(out["gain"]) == 2 and len(out["gain"][0]) == 12
+
+
+def test_evaluate_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", "--method", "passive"]) == 0
+    out = capsys.readouterr().out
+    assert "xp1_acc" in out and "NO" in out  # passive exceeds the acceleration limit
+    line = next(ln for ln in out.splitlines() if ln.startswith("x "))
+    assert float(line.split()[1]) == pytest.approx(7.7418e-3, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["evaluate", "--scenario", "nope"], "unknown scenario 'nope'"),
+        (["evaluate", "--weights", "f1=0"], "R must be positive definite"),
+        (["evaluate", "--weights", "x=abc"], "x is not a number"),
+        (["evaluate", "--weights", "zz=1"], "unknown key weights.zz"),
+        (["evaluate", "--method", "lqg"], "invalid choice: 'lqg'"),
+        (["evaluate", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+        (["nosuchcommand"], "invalid choice"),
+    ],
+)
+def test_user_errors_are_one_line_with_status_2(args: list[str], match: str) -> None:
+    r = run_cli(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert match in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_negative_mass_in_scenario_file(tmp_path: Path) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text("[vehicle]\nm_t1 = -87.0\n")
+    r = run_cli("evaluate", "--scenario", str(p))
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "vehicle.m_t1 must be positive" in r.stderr
+
+
+def test_baseline_writes_its_files(tmp_path: Path) -> None:
+    out = tmp_path / "base"
+    assert main(["baseline", "--scenario", "paper", "--out", str(out)]) == 0
+    for name in ("baseline.csv", "baseline.md", "fig3_passive_vs_cm.png", "fig4_cm_vs_adm.png",
+                 "fig5_forces.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 1000, name
+    df = pd.read_csv(out / "baseline.csv")
+    assert list(df["variable"]) == list(VARIABLES)
+    for col in ("passive", "cm", "adm", "limit", "paper_passive", "paper_cm", "paper_adm",
+                "cm/passive", "adm/passive", "adm/cm", "paper_cm/passive", "paper_adm/passive",
+                "paper_adm/cm"):
+        assert col in df.columns
+    adm = halfcar_tune.evaluate(method="adm")
+    row = df.set_index("variable")
+    for v in VARIABLES:
+        assert row.loc[v, "adm"] == pytest.approx(adm[v], rel=1e-5)
+    assert row.loc["xp1_acc", "paper_adm/cm"] == pytest.approx(0.301, abs=1e-3)
+    md = (out / "baseline.md").read_text()
+    assert "0.2 % g" in md and "paper-literal" in md and "fig4_cm_vs_adm.png" in md
+
+
+def test_baseline_unwritable_out(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = run_cli("baseline", "--out", str(blocker / "sub"))
+    assert r.returncode == 2 and "--out" in r.stderr and r.stderr.count("\n") == 1

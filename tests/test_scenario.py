@@ -1,0 +1,63 @@
+"""Scenario files: loading, presets, and clear errors for malformed input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from halfcar_tune.errors import ScenarioError
+from halfcar_tune.model.scenario import LIMIT_PRESETS, list_scenarios, load_scenario
+
+
+def test_bundled_scenarios() -> None:
+    assert {"paper", "paper-table2", "paper-literal"} <= set(list_scenarios())
+    s = load_scenario("paper")
+    assert s.calibration is not None and s.calibration.x90 == pytest.approx(7.7418e-3)
+    assert s.limits.xp1_acc == 0.2
+    lit = load_scenario("paper-literal")
+    assert lit.limits.xp1_acc == pytest.approx(0.002 * 9.80665)
+    assert LIMIT_PRESETS["paper-literal"].xp2_acc == pytest.approx(0.0196, rel=1e-3)
+    assert load_scenario("paper-table2").weights.f2 == 8
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[vehicle]\nm = -3.0\n", r"vehicle\.m must be positive"),
+        ("[vehicle]\nmass = 3.0\n", r"unknown key vehicle\.mass"),
+        ("[road]\nspeed = 'fast'\n", r"road\.speed must be a number"),
+        ("[road]\nspeed = nan\n", r"road\.speed must be finite"),
+        ("[limits]\npreset = 'loose'\n", r"unknown preset 'loose'"),
+        ("[weights]\nf1 = -1\n", r"weights\.f1 must be non-negative"),
+        ("[bogus]\n", r"unknown key 'bogus'"),
+        ("[vehicle\nm = 1\n", r"malformed TOML"),
+        ("vehicle = 3\n", r"\[vehicle\] must be a table"),
+    ],
+)
+def test_malformed_scenarios_name_the_culprit(tmp_path: Path, text: str, match: str) -> None:
+    p = write(tmp_path, text)
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(p)
+    assert str(p) in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="scenario file not found"):
+        load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'nope'.*paper"):
+        load_scenario("nope")
+
+
+def test_partial_scenario_takes_defaults(tmp_path: Path) -> None:
+    s = load_scenario(write(tmp_path, "[road]\nspeed = 30.0\n[weights]\nx = 5\n"))
+    assert s.road.speed == 30.0 and s.road.gd_n0 == 256e-6
+    assert s.weights.x == 5 and s.weights.f2 == 8
+    assert s.vehicle.m == 1794.4
