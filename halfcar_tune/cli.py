@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from halfcar_tune.errors import HalfcarError, ParameterError
 
@@ -104,6 +104,79 @@ def _check_writable(out: Path) -> None:
         raise ParameterError(f"--out: {out} is not a writable folder")
 
 
+# ----------------------------------------------------------------------------- run
+def _cmd_run(args: argparse.Namespace) -> int:
+    from halfcar_tune.model.scenario import load_scenario
+    from halfcar_tune.study.search import SearchConfig, default_study_name
+    from halfcar_tune.study.storage import parse_storage
+
+    # validate everything before the study is touched
+    scenario = load_scenario(args.scenario)
+    parse_storage(args.storage)
+    name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
+                                                 args.comfort)
+    SearchConfig(scenario=scenario, method=args.method, mode=args.mode, comfort=args.comfort,
+                 study_name=name, storage=args.storage, seed=args.seed, jobs=args.jobs,
+                 sampler=args.sampler, timeout=args.timeout, trials=args.trials)
+    out = Path(args.out) if args.out else Path("reports") / name
+    _check_writable(out)
+    print(f"study {name} in {args.storage}: {args.trials} complete trials, scenario "
+          f"{scenario.name}, method {args.method}, mode {args.mode}, sampler {args.sampler}, "
+          f"seed {args.seed}, jobs {args.jobs}", flush=True)
+    return _run_and_report(args, scenario, name, out)
+
+
+def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Path) -> int:
+    from tqdm import tqdm
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.output.study_tables import summary_frame, summary_text, write_study_csvs
+    from halfcar_tune.study.search import Progress, interrupted, tune
+
+    bar = tqdm(total=args.trials, unit="trial", dynamic_ncols=True, mininterval=0.2,
+               disable=True if args.quiet else None, file=sys.stdout)
+
+    def progress(p: Progress) -> None:
+        bar.n = p.complete
+        bar.set_postfix_str(f"feasible {p.feasible}, best comfort {p.best_comfort:.4g}"
+                            if p.feasible else "no feasible trial yet", refresh=False)
+        bar.refresh()
+
+    study = tune(args.trials, scenario, method=args.method, mode=args.mode,
+                 comfort=args.comfort, study_name=name, storage=args.storage, seed=args.seed,
+                 jobs=args.jobs, sampler=args.sampler, timeout=args.timeout, progress=progress)
+    bar.close()
+    trials_csv, pareto_csv, trials = write_study_csvs(study, out)
+    plant = prepare(scenario)
+    print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
+    n_complete = int((trials["state"] == "COMPLETE").sum())
+    n_feasible = int(trials["feasible"].sum())
+    n_fail = int((trials["state"] == "FAIL").sum())
+    print(f"{n_complete} complete ({n_feasible} feasible), {n_fail} failed")
+    print(f"wrote {trials_csv}")
+    print(f"wrote {pareto_csv}")
+    if interrupted():
+        print("interrupted: the study is saved; rerun the same command to continue")
+        return 130
+    return 0
+
+
+# ----------------------------------------------------------------------------- export
+def _cmd_export(args: argparse.Namespace) -> int:
+    from halfcar_tune.output.study_tables import write_study_csvs
+    from halfcar_tune.study.search import load_existing_study
+    from halfcar_tune.study.storage import parse_storage
+
+    parse_storage(args.storage)
+    out = Path(args.out) if args.out else Path("reports") / args.study_name
+    study = load_existing_study(args.study_name, args.storage)
+    _check_writable(out)
+    trials_csv, pareto_csv, _ = write_study_csvs(study, out)
+    print(trials_csv)
+    print(pareto_csv)
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def _positive_int(text: str) -> int:
     try:
@@ -133,12 +206,33 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the road for the time histories")
     p.set_defaults(func=_cmd_baseline)
 
-    for register in _EXTRA_COMMANDS:
-        register(sub)
+    from halfcar_tune.study.storage import DEFAULT_STORAGE
+
+    p = sub.add_parser("run", help="search the weights (the main job)")
+    p.add_argument("--trials", type=_positive_int, default=200,
+                   help="complete trials the study ends with (default 200)")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--method", default="adm", choices=["cm", "adm"])
+    p.add_argument("--mode", default="pareto", choices=["pareto", "penalty"])
+    p.add_argument("--comfort", default="raw", choices=["raw", "wk"],
+                   help="passenger acceleration measure: raw or ISO 2631-1 Wk-weighted")
+    p.add_argument("--study-name", help="default <scenario>-<method>-<mode>")
+    p.add_argument("--storage", default=DEFAULT_STORAGE,
+                   help=f"Optuna storage URL (default {DEFAULT_STORAGE})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
+    p.add_argument("--sampler", default="tpe", choices=["tpe", "nsga2", "random"])
+    p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
+    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("export", help="write trials.csv and pareto.csv of a study")
+    p.add_argument("--study-name", required=True)
+    p.add_argument("--storage", default=DEFAULT_STORAGE)
+    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p.set_defaults(func=_cmd_export)
     return parser
-
-
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:

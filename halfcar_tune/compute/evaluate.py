@@ -44,7 +44,7 @@ LAMBDA90: float = NormalDist().inv_cdf(0.95)
 the time, Eq. (22)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Plant:
     """A scenario made ready for evaluation: the car, the (calibrated) road, the augmentation."""
 

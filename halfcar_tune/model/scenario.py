@@ -146,6 +146,8 @@ class Scenario:
     weights: Weights = field(default_factory=Weights)
     velocity_weights: VelocityWeights = field(default_factory=VelocityWeights)
     calibration: Calibration | None = None
+    search_bounds: tuple[tuple[str, float, float], ...] = ()
+    """Per-weight search bounds ``(name, low, high)`` overriding the default [1e-3, 1e3]."""
     limits_preset: str = "paper"
     description: str = ""
     source: str = ""
@@ -161,8 +163,32 @@ class Scenario:
 
 _TOP_KEYS = {
     "name", "description", "vehicle", "road", "limits", "weights", "velocity_weights",
-    "calibration",
+    "calibration", "search",
 }
+
+
+def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
+    if not isinstance(table, dict):
+        raise ParameterError("[search] must be a table")
+    unknown = sorted(set(table) - {"bounds"})
+    if unknown:
+        raise ParameterError(f"unknown key search.{unknown[0]} (known: bounds)")
+    bounds = table.get("bounds", {})
+    if not isinstance(bounds, dict):
+        raise ParameterError("search.bounds must be a table of name = [low, high]")
+    out = []
+    for name, pair in bounds.items():
+        if name not in TABLE3_VARIABLES:
+            raise ParameterError(f"unknown key search.bounds.{name} "
+                                 f"(known: {', '.join(TABLE3_VARIABLES)})")
+        ok = (isinstance(pair, list) and len(pair) == 2
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
+        if not ok or not (0 < pair[0] < pair[1] < float("inf")):
+            raise ParameterError(
+                f"search.bounds.{name} must be [low, high] with 0 < low < high, got {pair!r}"
+            )
+        out.append((name, float(pair[0]), float(pair[1])))
+    return tuple(out)
 
 
 def list_scenarios(folder: Path = STUDIES_DIR) -> list[str]:
@@ -235,6 +261,7 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
             VelocityWeights, data.get("velocity_weights", {}), where="velocity_weights"
         ),
         calibration=calibration,
+        search_bounds=_parse_search(data.get("search", {})),
         limits_preset=preset,
         source=source,
     )

@@ -1,0 +1,97 @@
+"""What one search trial measures: the engine's x90 map turned into objectives and constraints.
+
+* ``comfort``: ``max(xp1_acc, xp2_acc) / acc_limit`` (or the ISO 2631 Wk-weighted pair);
+* ``handling``: the larger over the two wheels of the tyre-deflection x90 divided by that
+  wheel's static tyre deflection under gravity (below 1, the tyre keeps contact with 90 %
+  probability);
+* ``force``: ``max(f1, f2) / force_limit``;
+* constraints, one per Table 3 variable: ``x90 / limit - 1`` (feasible when all <= 0);
+* the ``penalty`` score (single objective):
+  ``comfort + PENALTY_LAMBDA * sum(max(0, x90_i/limit_i - 1)^2)``, plus
+  ``INFEASIBLE_OFFSET`` for any infeasible trial. A quadratic penalty alone cannot rank every
+  feasible trial above every infeasible one (a violation of 1e-6 costs 1e-12 lambda), so the
+  offset does: a feasible comfort is at most 1 (raw) or about 1.06 (Wk, whose gain peaks
+  at 1.054), below the offset of 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.model.vehicle import static_deflection
+
+__all__ = [
+    "INFEASIBLE_OFFSET",
+    "OBJECTIVES",
+    "PENALTY_LAMBDA",
+    "TrialMeasures",
+    "measure",
+    "measures_from_x90",
+]
+
+OBJECTIVES: tuple[str, ...] = ("comfort", "handling", "force")
+PENALTY_LAMBDA = 10.0
+"""Weight of the squared relative limit violations in the penalty score."""
+INFEASIBLE_OFFSET = 2.0
+"""Added to the penalty score of any infeasible trial (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class TrialMeasures:
+    """Objectives, constraints and the full x90 map of one design."""
+
+    x90: dict[str, float]
+    comfort: float
+    handling: float
+    force: float
+    constraints: dict[str, float]
+    """``x90/limit - 1`` per Table 3 variable."""
+    spectral_abscissa: float
+
+    @property
+    def feasible(self) -> bool:
+        return all(v <= 0 for v in self.constraints.values())
+
+    @property
+    def score(self) -> float:
+        """The penalty-mode objective."""
+        viol = sum(max(0.0, c) ** 2 for c in self.constraints.values())
+        return self.comfort + PENALTY_LAMBDA * viol + (0.0 if self.feasible else INFEASIBLE_OFFSET)
+
+    def values(self, mode: str) -> list[float]:
+        return [self.comfort, self.handling, self.force] if mode == "pareto" else [self.score]
+
+
+@lru_cache(maxsize=16)
+def _static_tyre(plant: Plant) -> tuple[float, float]:
+    s = static_deflection(plant.car)
+    return s["tyre1"], s["tyre2"]
+
+
+def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
+                      spectral_abscissa: float = math.nan) -> TrialMeasures:
+    """Objectives and constraints from an x90 map (see the module docstring)."""
+    lim = plant.scenario.limits
+    acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
+    t1, t2 = _static_tyre(plant)
+    limits = lim.as_dict()
+    return TrialMeasures(
+        x90=x90,
+        comfort=max(x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
+        handling=max(x90["tyre1"] / t1, x90["tyre2"] / t2),
+        force=max(x90["f1"] / lim.f1, x90["f2"] / lim.f2),
+        constraints={v: x90[v] / limits[v] - 1.0 for v in TABLE3_VARIABLES},
+        spectral_abscissa=spectral_abscissa,
+    )
+
+
+def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
+            ) -> TrialMeasures:
+    """Design, evaluate and measure one weight set (raises DesignError/EvaluationError)."""
+    ev = evaluate_design(plant, make_design(plant, method, weights))
+    return measures_from_x90(plant, ev.x90, comfort=comfort,
+                             spectral_abscissa=ev.spectral_abscissa)

@@ -1,0 +1,89 @@
+"""A study's trials as tables: every trial, and the feasible Pareto front."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import optuna
+import pandas as pd
+from numpy.typing import NDArray
+from optuna.trial import FrozenTrial, TrialState
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.study.objectives import OBJECTIVES
+
+__all__ = ["pareto_frame", "pareto_mask", "trial_objectives", "trials_frame"]
+
+
+def pareto_mask(points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Rows of ``points`` (all objectives minimised) that no other row dominates.
+
+    Row ``j`` dominates row ``i`` when it is no worse in every objective and better in one.
+    Duplicates do not dominate each other.
+    """
+    p = np.asarray(points, dtype=float)
+    n = p.shape[0]
+    keep = np.ones(n, dtype=bool)
+    for i in range(n):
+        if not keep[i]:
+            continue
+        le = np.all(p <= p[i], axis=1)
+        lt = np.any(p < p[i], axis=1)
+        if np.any(le & lt):
+            keep[i] = False
+    return keep
+
+
+def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
+    """``comfort, handling, force`` (and ``score`` in penalty mode) of a finished trial."""
+    if t.state != TrialState.COMPLETE or t.values is None:
+        return {k: math.nan for k in OBJECTIVES}
+    if mode == "pareto":
+        return dict(zip(OBJECTIVES, t.values, strict=True))
+    out = dict(t.user_attrs.get("objectives", {}))
+    out["score"] = t.values[0]
+    return out
+
+
+def _feasible(t: FrozenTrial) -> bool:
+    c = t.constraints
+    return t.state == TrialState.COMPLETE and bool(c) and all(v <= 0 for v in c.values())
+
+
+def trials_frame(study: optuna.Study) -> pd.DataFrame:
+    """One row per trial: ``number, state, w_<name>, comfort, handling, force, [score],
+    feasible, x90_<name>, fail_reason``."""
+    mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
+    rows: list[dict[str, Any]] = []
+    for t in study.get_trials(deepcopy=False):
+        row: dict[str, Any] = {"number": t.number, "state": t.state.name}
+        for name in TABLE3_VARIABLES:
+            row[f"w_{name}"] = t.params.get(f"w_{name}", math.nan)
+        obj = trial_objectives(t, mode)
+        for k in OBJECTIVES:
+            row[k] = obj.get(k, math.nan)
+        if mode == "penalty":
+            row["score"] = obj.get("score", math.nan)
+        row["feasible"] = _feasible(t)
+        x90 = t.user_attrs.get("x90", {})
+        for v in VARIABLES:
+            row[f"x90_{v}"] = x90.get(v, math.nan)
+        row["fail_reason"] = t.user_attrs.get("fail_reason", "")
+        rows.append(row)
+    columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
+               *(["score"] if mode == "penalty" else []), "feasible",
+               *[f"x90_{v}" for v in VARIABLES], "fail_reason"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def pareto_frame(trials: pd.DataFrame) -> pd.DataFrame:
+    """The feasible, non-dominated rows of :func:`trials_frame` in comfort, handling and
+    force, sorted by comfort."""
+    feas = trials[trials["feasible"]]
+    if feas.empty:
+        return feas.copy()
+    mask = pareto_mask(feas[list(OBJECTIVES)].to_numpy())
+    return feas[mask].sort_values("comfort", kind="stable").reset_index(drop=True)
