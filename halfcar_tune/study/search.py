@@ -184,7 +184,7 @@ def _sweep_stale(study: optuna.Study, grace: float = STALE_RUNNING_GRACE
             study._storage.set_trial_user_attr(t._trial_id, "fail_reason",
                                                "stale RUNNING trial swept at start-up")
             study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-        except Exception:  # finished meanwhile  # noqa: S112
+        except Exception:  # finished meanwhile
             continue
         params.append(dict(t.params))
     return params

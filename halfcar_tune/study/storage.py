@@ -141,7 +141,7 @@ class BudgetLock:
             self._conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": self._key})
             self._conn.commit()
         else:
-            self._fh = open(self._lock_path, "a")  # noqa: SIM115
+            self._fh = open(self._lock_path, "a")
             fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX)
         return self
 
