@@ -221,7 +221,8 @@ def _build_parser() -> argparse.ArgumentParser:
                    help=f"Optuna storage URL (default {DEFAULT_STORAGE})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
-    p.add_argument("--sampler", default="tpe", choices=["tpe", "nsga2", "random"])
+    p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
+                   help="auto: NSGA-II in pareto mode, TPE in penalty mode")
     p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
     p.add_argument("--out", help="output folder (default reports/<study>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
