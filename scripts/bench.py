@@ -66,7 +66,84 @@ def bench_evaluation() -> None:
           f"worst SE {worst * 100:.2f} % in 1000 s) ratio {t_needed / ours:,.0f}x")
 
 
-SECTIONS = {"evaluation": bench_evaluation}
+def _run_cli(args: list[str]) -> float:
+    import subprocess
+    import sys
+
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], check=True,
+                   stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def bench_search() -> None:
+    import tempfile
+    from pathlib import Path
+
+    from halfcar_tune.study.objectives import OBJECTIVES
+    from halfcar_tune.study.results import pareto_frame, trials_frame
+    from halfcar_tune.study.search import load_existing_study
+
+    tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-"))
+    print("2. the weight search (default scenario, one worker, seed 0)")
+    results = {}
+    for mode in ("pareto", "penalty"):
+        url = f"sqlite:///{tmp / mode}.db"
+        wall = _run_cli(["run", "--trials", "200", "--mode", mode, "--storage", url,
+                         "--quiet", "--out", str(tmp / mode)])
+        df = trials_frame(load_existing_study(f"paper-adm-{mode}", url))
+        base = df.iloc[0]
+        feas = df[df.feasible]
+        ratio = feas.comfort.min() / base.comfort
+        results[mode] = (wall, ratio)
+        line = (f"   {mode:8s} 200 trials: wall {wall:5.2f} s (target <= 10 s); best feasible "
+                f"comfort / Table 5 ADM = {ratio:.3f}")
+        if mode == "pareto":
+            front = pareto_frame(df)
+            b = base[list(OBJECTIVES)].to_numpy(dtype=float)
+            pts = front[list(OBJECTIVES)].to_numpy(dtype=float)
+            dominating = int(np.sum(np.all(pts < b, axis=1)))
+            line += f" (target <= 0.2); Pareto front {len(front)}, dominating Table 5: " \
+                    f"{dominating} (target >= 1)"
+        else:
+            line += " (target <= 0.1)"
+        print(line)
+    # reference in the same run: the same 200 trials with no storage round trips
+    import optuna
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.study.objectives import measure
+
+    plant = prepare("paper")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    dists = {f"w_{n}": optuna.distributions.FloatDistribution(1e-3, 1e3, log=True)
+             for n in TABLE3_VARIABLES}
+    t0 = time.perf_counter()
+    st = optuna.create_study(directions=["minimize"] * 3,
+                             sampler=optuna.samplers.NSGAIISampler(seed=0, population_size=50))
+    for _ in range(200):
+        t = st.ask(dists)
+        m = measure(plant, "adm", Weights(**{n: t.params[f"w_{n}"] for n in TABLE3_VARIABLES}))
+        st.tell(t, m.values("pareto"))
+    mem = time.perf_counter() - t0
+    print(f"   reference: 200 NSGA-II trials in memory, no storage: {mem:.2f} s; "
+          f"the stored run takes {results['pareto'][0] / mem:.1f}x that, start-up included")
+    # NSGA-II per-trial cost when the study holds 2000 trials against 200: the median
+    # interval between completions (stored timestamps) around each size, in one run
+    url = f"sqlite:///{tmp / 'nsga2000'}.db"
+    wall = _run_cli(["run", "--trials", "2000", "--sampler", "nsga2", "--storage", url,
+                     "--quiet", "--out", str(tmp / "nsga2000")])
+    done = sorted(t.datetime_complete.timestamp()
+                  for t in load_existing_study("paper-adm-pareto", url).trials)
+    gaps = np.diff(done)
+    at200, at2000 = float(np.median(gaps[150:250])), float(np.median(gaps[1899:1999]))
+    print(f"   nsga2, 2000 trials in {wall:.1f} s: per trial {at200 * 1e3:.1f} ms around trial "
+          f"200, {at2000 * 1e3:.1f} ms around trial 2000: ratio {at2000 / at200:.2f} "
+          "(target <= 2)")
+
+
+SECTIONS = {"evaluation": bench_evaluation, "search": bench_search}
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -287,10 +288,12 @@ def run_worker(config: SearchConfig, worker: int,
     state.complete = sum(t.state == TrialState.COMPLETE for t in shared)
     deadline = None if config.timeout is None else time.monotonic() + config.timeout
     written = 0
+    worker_id = f"{socket.gethostname()}:{os.getpid()}:{worker}"
     while not _STOP and state.complete < config.trials:
         if deadline is not None and time.monotonic() > deadline:
             break
         trial = mirror.ask(dists)
+        trial.set_user_attr("worker", worker_id)
         w = Weights(**{name: trial.params[f"w_{name}"] for name in TABLE3_VARIABLES})
         try:
             m = measure(plant, config.method, w, comfort=config.comfort)

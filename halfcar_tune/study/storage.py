@@ -130,7 +130,7 @@ class BudgetLock:
             self._engine = sqlalchemy.create_engine(spec.url, poolclass=sqlalchemy.pool.NullPool)
         else:
             assert spec.path is not None
-            self._lock_path = spec.path.with_name(spec.path.name + ".lock")
+            self._lock_path = spec.path.with_name(spec.path.name + ".budget-lock")
 
     def __enter__(self) -> BudgetLock:
         if self._spec.kind == "postgresql":

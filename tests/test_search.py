@@ -1,0 +1,314 @@
+"""The weight search: storage, resume, workers, reproducibility, failures, CSVs, bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+from optuna.trial import TrialState
+
+import halfcar_tune
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.errors import DesignError, StudyError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.study import search
+from halfcar_tune.study.objectives import INFEASIBLE_OFFSET, OBJECTIVES
+from halfcar_tune.study.results import pareto_frame, pareto_mask, trials_frame
+from halfcar_tune.study.search import load_existing_study, tune
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sqlite_url(tmp_path: Path, name: str = "s.db") -> str:
+    return f"sqlite:///{tmp_path / name}"
+
+
+def cli(*args: str, cwd: Path | None = None, **kw) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], capture_output=True,
+                          text=True, cwd=cwd or ROOT, timeout=600, **kw)
+
+
+def states(study: optuna.Study) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        out[t.state.name] = out.get(t.state.name, 0) + 1
+    return out
+
+
+# ---------------------------------------------------------------------------- Pareto logic
+def test_pareto_mask_synthetic() -> None:
+    pts = np.array([[1, 5, 1], [2, 2, 2], [3, 1, 3], [2, 2, 2], [3, 3, 3], [1, 5, 2]], float)
+    assert pareto_mask(pts).tolist() == [True, True, True, True, False, False]
+
+
+def test_pareto_mask_random_against_brute_force() -> None:
+    rng = np.random.default_rng(4)
+    pts = rng.random((200, 3))
+    mask = pareto_mask(pts)
+    for i in range(200):
+        dominated = any(np.all(pts[j] <= pts[i]) and np.any(pts[j] < pts[i]) for j in range(200))
+        assert mask[i] == (not dominated)
+
+
+# ---------------------------------------------------------------------------- counts, resume
+def test_top_up_to_exact_count(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path)
+    s = tune(25, storage=url, study_name="t")
+    assert states(s) == {"COMPLETE": 25}
+    s = tune(40, storage=url, study_name="t")
+    assert states(s) == {"COMPLETE": 40}
+    s = tune(40, storage=url, study_name="t")
+    assert states(s) == {"COMPLETE": 40}
+    first = s.trials[0]
+    assert first.user_attrs["warm_start"] == "paper Table 5"
+    x90 = halfcar_tune.evaluate(method="adm")
+    assert first.user_attrs["x90"] == pytest.approx(x90, rel=1e-12)
+    assert {f"w_{k}": v for k, v in first.params.items()} != {}
+    assert [first.params[f"w_{k}"] for k in TABLE3_VARIABLES] == [1, 1, 1, 6, 1, 3, 1, 2, 1, 8]
+    assert set(first.constraints) == set(TABLE3_VARIABLES)
+    assert np.isfinite(first.user_attrs["spectral_abscissa"])
+    assert first.user_attrs["spectral_abscissa"] < 0
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
+    """A run killed at a random moment, then rerun, ends with the exact count, nothing left
+    RUNNING, and the trials completed before the kill unchanged."""
+    db = tmp_path / "k.db"
+    url = f"sqlite:///{db}"
+    args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet",
+            "--out", str(tmp_path / "out")]
+    delay = np.random.default_rng(seed).uniform(2.5, 5.0)
+    proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = load_existing_study("k", url)
+    done = [(t.number, t.params, t.values) for t in before.get_trials()
+            if t.state == TrialState.COMPLETE]
+    assert 0 < len(done) < 400, f"kill at {delay:.2f} s left {len(done)} trials"
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    after = load_existing_study("k", url)
+    assert states(after) == {"COMPLETE": 400}
+    kept = {t.number: (t.params, t.values) for t in after.get_trials()}
+    for number, params, values in done:
+        assert kept[number] == (params, values)
+
+
+def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path)
+    args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
+            "--out", str(tmp_path / "out"), "--sampler", "random"]
+    proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in out and "best comfort" in out
+    assert "Traceback" not in err
+    n = states(load_existing_study("c", url))
+    assert set(n) == {"COMPLETE"} and 0 < n["COMPLETE"] < 2000
+    r = cli(*[a if a != "2000" else str(n["COMPLETE"] + 30) for a in args])
+    assert r.returncode == 0, r.stderr
+    assert states(load_existing_study("c", url)) == {"COMPLETE": n["COMPLETE"] + 30}
+
+
+# ---------------------------------------------------------------------------- workers
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
+    url = sqlite_url(tmp_path) if kind == "sqlite" else f"journal:{tmp_path / 'j.journal'}"
+    r = cli("run", "--trials", "120", "--jobs", "2", "--storage", url, "--study-name", "p",
+            "--quiet", "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "locked" not in r.stderr
+    study = load_existing_study("p", url)
+    assert states(study) == {"COMPLETE": 120}
+    numbers = [t.number for t in study.trials]
+    assert sorted(numbers) == list(range(120))
+    # both worker processes contributed
+    workers = {t.user_attrs["worker"] for t in study.trials}
+    assert len(workers) == 2 and all(w.endswith((":0", ":1")) for w in workers)
+
+
+def _postgres_url() -> str | None:
+    url = os.environ.get("HALFCAR_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
+    try:
+        import sqlalchemy
+
+        eng = sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3})
+        with eng.connect() as c:
+            c.execute(sqlalchemy.text("select 1"))
+        eng.dispose()
+    except Exception:
+        return None
+    return url
+
+
+@pytest.mark.postgres
+def test_postgres_four_workers(tmp_path: Path) -> None:
+    url = _postgres_url()
+    if url is None:
+        pytest.skip("no PostgreSQL server answers on 127.0.0.1:5432 (database test)")
+    name = f"pg-{os.getpid()}-{time.time_ns()}"
+    try:
+        r = cli("run", "--trials", "100", "--jobs", "4", "--storage", url, "--study-name", name,
+                "--quiet", "--out", str(tmp_path / "out"))
+        assert r.returncode == 0, r.stderr
+        study = load_existing_study(name, url)
+        assert states(study) == {"COMPLETE": 100}
+        assert sorted(t.number for t in study.trials) == list(range(100))
+    finally:
+        try:
+            optuna.delete_study(study_name=name, storage=url)
+        except Exception:
+            pass
+
+
+# ---------------------------------------------------------------------------- reproducibility
+def _params(study: optuna.Study, n: int) -> list[tuple[float, ...]]:
+    return [tuple(t.params[f"w_{k}"] for k in TABLE3_VARIABLES) for t in study.trials[:n]]
+
+
+@pytest.mark.parametrize("sampler", ["auto", "tpe"])
+def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
+    """The first 20 sampled parameter sets (after the 21 warm-start trials) repeat in a new
+    process with the same seed, and differ with another."""
+    runs = {}
+    for label, seed in (("a", 5), ("b", 5), ("c", 6)):
+        url = sqlite_url(tmp_path, f"{label}.db")
+        r = cli("run", "--trials", "41", "--seed", str(seed), "--storage", url, "--sampler",
+                sampler, "--study-name", "r", "--quiet", "--out", str(tmp_path / label))
+        assert r.returncode == 0, r.stderr
+        runs[label] = _params(load_existing_study("r", url), 41)
+    assert runs["a"] == runs["b"]
+    assert runs["a"][:21] == runs["c"][:21]  # the warm start
+    assert all(x != y for x, y in zip(runs["a"][21:], runs["c"][21:], strict=True))
+
+
+# ---------------------------------------------------------------------------- failures
+def test_failing_designs_become_fail_trials(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                            ) -> None:
+    real = search.measure
+    calls = {"n": 0}
+
+    def flaky(plant, method, weights, **kw):
+        calls["n"] += 1
+        if calls["n"] % 4 == 0:
+            raise DesignError("injected: the Riccati equation has no stabilising solution")
+        return real(plant, method, weights, **kw)
+
+    monkeypatch.setattr(search, "measure", flaky)
+    s = tune(30, storage=sqlite_url(tmp_path), study_name="f")
+    st = states(s)
+    assert st["COMPLETE"] == 30 and st["FAIL"] >= 7
+    fails = [t for t in s.trials if t.state == TrialState.FAIL]
+    assert all("injected" in t.user_attrs["fail_reason"] for t in fails)
+    df = trials_frame(s)
+    assert (df[df.state == "FAIL"].fail_reason.str.contains("injected")).all()
+
+
+# ---------------------------------------------------------------------------- CSVs
+def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path)
+    tune(60, storage=url, study_name="e")
+    r = cli("export", "--study-name", "e", "--storage", url, "--out", str(tmp_path / "x"))
+    assert r.returncode == 0, r.stderr
+    trials = pd.read_csv(tmp_path / "x" / "trials.csv")
+    expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
+                "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason"]
+    assert list(trials.columns) == expected
+    assert len(trials) == 60
+    pareto = pd.read_csv(tmp_path / "x" / "pareto.csv")
+    assert list(pareto.columns) == expected
+    assert len(pareto) > 0 and pareto.feasible.all()
+    assert pareto.comfort.is_monotonic_increasing
+    feas = trials[trials.feasible][list(OBJECTIVES)].to_numpy()
+    for row in pareto[list(OBJECTIVES)].to_numpy():
+        assert not np.any(np.all(feas <= row, axis=1) & np.any(feas < row, axis=1))
+    # the recorded feasibility agrees with the x90 columns and the limits
+    limits = halfcar_tune.compute.evaluate.prepare("paper").scenario.limits.as_dict()
+    recomputed = np.all([trials[f"x90_{v}"] <= limits[v] for v in TABLE3_VARIABLES], axis=0)
+    assert (recomputed == trials.feasible).all()
+    # comfort from the x90 columns
+    assert np.allclose(trials.comfort, np.maximum(trials.x90_xp1_acc, trials.x90_xp2_acc) / 0.2)
+    assert pareto_frame(trials_frame(load_existing_study("e", url))).shape[0] == len(pareto)
+
+
+def test_penalty_mode_ranks_feasible_first(tmp_path: Path) -> None:
+    s = tune(60, storage=sqlite_url(tmp_path), study_name="pen", mode="penalty")
+    df = trials_frame(s)
+    assert "score" in df.columns
+    feas, infeas = df[df.feasible], df[~df.feasible & (df.state == "COMPLETE")]
+    assert len(feas) > 0
+    if len(infeas):
+        assert feas.score.max() < infeas.score.min()
+        assert (infeas.score >= INFEASIBLE_OFFSET).all()
+    assert np.allclose(feas.score, feas.comfort)
+
+
+# ---------------------------------------------------------------------------- bad input
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--scenario", "nope"], "unknown scenario 'nope'"),
+        (["--trials", "0"], "must be at least 1"),
+        (["--storage", "mysql+nothing:/x"], "unsupported storage URL"),
+        (["--storage", "sqlite:/relative.db"], "sqlite:///"),
+        (["--sampler", "cma"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_leave_the_study_untouched(tmp_path: Path, args: list[str],
+                                                 match: str) -> None:
+    db = tmp_path / "keep.db"
+    url = f"sqlite:///{db}"
+    tune(22, storage=url, study_name="paper-adm-pareto")
+    digest = _digest(db)
+    full = ["run", "--storage", url, "--quiet", "--out", str(tmp_path / "o"), *args]
+    r = cli(*full)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and match in r.stderr, r.stderr
+    assert _digest(db) == digest
+    assert states(load_existing_study("paper-adm-pareto", url)) == {"COMPLETE": 22}
+
+
+def test_unwritable_out_leaves_the_study_untouched(tmp_path: Path) -> None:
+    db = tmp_path / "keep.db"
+    url = f"sqlite:///{db}"
+    tune(22, storage=url, study_name="paper-adm-pareto")
+    digest = _digest(db)
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = cli("run", "--trials", "30", "--storage", url, "--out", str(blocker / "sub"))
+    assert r.returncode == 2 and "--out" in r.stderr and r.stderr.count("\n") == 1
+    assert _digest(db) == digest
+
+
+def test_mismatched_resume_is_refused(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path)
+    tune(22, storage=url, study_name="m")
+    with pytest.raises(StudyError, match="was made with mode='pareto'"):
+        tune(30, storage=url, study_name="m", mode="penalty")
+
+
+def test_export_unknown_study(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path)
+    tune(21, storage=url, study_name="exists")
+    r = cli("export", "--study-name", "nope", "--storage", url)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "no study 'nope'" in r.stderr and "exists" in r.stderr
