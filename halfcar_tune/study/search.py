@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 import optuna
-from optuna.distributions import FloatDistribution
+from optuna.distributions import BaseDistribution, FloatDistribution
+from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.evaluate import prepare
@@ -98,12 +99,12 @@ class SearchConfig:
             raise ParameterError(f"--timeout must be positive, got {self.timeout!r}")
 
     @property
-    def directions(self) -> list[str]:
-        return ["minimize"] * (3 if self.mode == "pareto" else 1)
+    def directions(self) -> list[StudyDirection]:
+        return [StudyDirection.MINIMIZE] * (3 if self.mode == "pareto" else 1)
 
     @property
-    def distributions(self) -> dict[str, FloatDistribution]:
-        out = {}
+    def distributions(self) -> dict[str, BaseDistribution]:
+        out: dict[str, BaseDistribution] = {}
         for name in TABLE3_VARIABLES:
             lo, hi = self.bounds.get(name, DEFAULT_BOUNDS)
             out[f"w_{name}"] = FloatDistribution(lo, hi, log=True)
@@ -145,7 +146,7 @@ def _make_sampler(kind: str, seed: int, mode: str) -> optuna.samplers.BaseSample
     return optuna.samplers.RandomSampler(seed=seed)
 
 
-def warm_start(weights: Weights, dists: dict[str, FloatDistribution]
+def warm_start(weights: Weights, dists: dict[str, BaseDistribution]
                ) -> list[tuple[dict[str, float], str]]:
     """The first trials of every study: the scenario's (Table 5) weights, then its 20
     one-at-a-time neighbours (each weight times 3 and divided by 3), clipped to the bounds.
@@ -158,6 +159,7 @@ def warm_start(weights: Weights, dists: dict[str, FloatDistribution]
 
     def clip(name: str, v: float) -> float:
         d = dists[f"w_{name}"]
+        assert isinstance(d, FloatDistribution)
         return float(min(max(v, d.low), d.high))
 
     first = {f"w_{n}": clip(n, base[n]) for n in TABLE3_VARIABLES}

@@ -1,0 +1,412 @@
+"""Semidefinite programmes (cvxpy + Clarabel): the H2 = LQR cross-check and the comfort bound.
+
+Only the ``crosscheck`` and ``bound`` commands import this module.
+
+**Cross-check.** For ``x' = A x + B u + Bw w`` with performance output ``z = Cz x + Dz u``
+(``[Cz Dz]' [Cz Dz] = [[Q, N], [N', R]]``, so ADM's acceleration weighting is folded in), the
+state-feedback H2 problem is the SDP
+
+.. math:: \\min \\operatorname{tr} W \\;\\text{s.t.}\\;
+          A X + X A' + B Y + Y' B' + B_w B_w' \\preceq 0,\\;
+          \\begin{bmatrix} W & C_z X + D_z Y \\\\ (C_z X + D_z Y)' & X \\end{bmatrix} \\succeq 0
+
+with ``u = Y X^-1 x``. With full state feedback and ``Bw`` of full rank its optimum is the LQR
+gain (whatever ``Bw``) and ``tr W = tr(Bw' P Bw)`` with ``P`` the Riccati solution.
+
+**Bound.** On the augmented state ``z = [x, road, delay]`` (the plant, the road shaping filter
+and the Pade states of the rear-wheel delay, as the evaluation uses them), the covariance of
+``z' = (Aa + Ba K) z + Ea xi`` under any stabilising ``K`` is the least ``X`` with
+``Aa X + X Aa' + Ba Y + Y' Ba' + W Ea Ea' <= 0``, ``Y = K X``, and the variance of an output
+``c z + d u`` is at most ``g`` iff ``[[g, c X + d Y], [., X]] >= 0``. Minimising the larger
+passenger-acceleration variance subject to every other Table 3 limit and both force limits is
+therefore an exact convex programme over all linear static feedback of the augmented state. It
+may feed back the road and delay states, which the paper's controller cannot see, so its
+optimum bounds from below the comfort of every design the search can produce.
+
+States are scaled by their passive standard deviation and forces by their limit before the
+solve (unscaled, the solvers stop at ``optimal_inaccurate``); a result is used only when the
+solver reports ``optimal``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, replace
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.design import Design, LqrProblem
+from halfcar_tune.compute.evaluate import LAMBDA90, Plant, covariance_x90
+from halfcar_tune.errors import SolverError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
+
+__all__ = ["BoundResult", "CrossCheck", "comfort_bound", "h2_crosscheck"]
+
+SOLVER_OPTIONS = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-8, "tol_feas": 1e-9,
+                  "tol_ktratio": 1e-7, "max_iter": 400}
+RETRY_OPTIONS = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "max_iter": 400}
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """Agreement of the H2 SDP with the Riccati design."""
+
+    status: str
+    gain_rel_diff: float
+    """``||K_sdp - K_lqr||_F / ||K_lqr||_F`` (original units)."""
+    cost_rel_diff: float
+    """``|tr W - tr(Bw' P Bw)| / tr(Bw' P Bw)``."""
+    K_sdp: NDArray[np.float64]
+
+
+def _solve(problem: cp.Problem) -> str:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate"
+            problem.solve(solver=cp.CLARABEL, **SOLVER_OPTIONS)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"the SDP solver failed: {' '.join(str(exc).split())}") from None
+    return str(problem.status)
+
+
+def _psd_factor(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``F`` with ``F' F = M`` for a positive semidefinite ``M`` (rank-revealing)."""
+    lam, V = np.linalg.eigh(0.5 * (M + M.T))
+    keep = lam > 1e-14 * max(lam.max(), 1e-300)
+    return np.sqrt(lam[keep])[:, None] * V[:, keep].T
+
+
+def h2_crosscheck(plant: Plant, design: Design) -> CrossCheck:
+    """Solve the H2 state-feedback SDP for a design's weights and compare with its Riccati K.
+
+    The states are scaled by their passive standard deviation and the forces by their limits;
+    ``Bw`` is the identity in the scaled coordinates.
+    """
+    prob: LqrProblem | None = design.problem
+    if prob is None:
+        raise SolverError("the passive design has no weights to cross-check")
+    n, m = prob.B.shape
+    t = _state_scales(plant)[:n]  # plant states come first in the augmented state
+    f = np.array([plant.scenario.limits.f1, plant.scenario.limits.f2])
+    # x = T xs, u = F us
+    As = prob.A * (1 / t)[:, None] * t[None, :]
+    Bs = prob.B * (1 / t)[:, None] * f[None, :]
+    Qs = prob.Q * t[:, None] * t[None, :]
+    Ns = prob.N * t[:, None] * f[None, :]
+    Rs = prob.R * f[:, None] * f[None, :]
+    F = _psd_factor(np.block([[Qs, Ns], [Ns.T, Rs]]))
+    Cz, Dz = F[:, :n], F[:, n:]
+    p = F.shape[0]
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((m, n))
+    Wv = cp.Variable((p, p), symmetric=True)
+    lyap = As @ X + X @ As.T + Bs @ Y + Y.T @ Bs.T + np.eye(n)
+    CX = Cz @ X + Dz @ Y
+    cons = [lyap << 0, cp.bmat([[Wv, CX], [CX.T, X]]) >> 0]
+    problem = cp.Problem(cp.Minimize(cp.trace(Wv)), cons)
+    status = _solve(problem)
+    if status != cp.OPTIMAL:
+        return CrossCheck(status, math.nan, math.nan, np.full((m, n), np.nan))
+    Ks = Y.value @ np.linalg.inv(X.value)  # u_s = Ks x_s, i.e. u = F Ks T^-1 x
+    K_sdp = -(f[:, None] * Ks / t[None, :])  # our convention u = -K x
+    assert design.P is not None
+    Ps = design.P * t[:, None] * t[None, :]
+    cost_lqr = float(np.trace(Ps))
+    return CrossCheck(
+        status=status,
+        gain_rel_diff=float(np.linalg.norm(K_sdp - design.K) / np.linalg.norm(design.K)),
+        cost_rel_diff=abs(float(problem.value) - cost_lqr) / cost_lqr,
+        K_sdp=K_sdp,
+    )
+
+
+@dataclass(frozen=True)
+class BoundModel:
+    """The augmented plant the bound is computed on: plant states, then a balanced
+    truncation of the road-and-delay block (its covariance is rank-deficient to 1e-11: the
+    Pade states are nearly deterministic functions of the road, which no SDP solver can
+    handle), with the outputs of Table 3."""
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    E: NDArray[np.float64]
+    W: float
+    C: NDArray[np.float64]
+    """Rows of the Table 3 variables over the states (force rows zero)."""
+    D: NDArray[np.float64]
+    """Rows of the Table 3 variables over the forces."""
+    n_inputs: int
+    """States kept of the road-and-delay block."""
+
+
+def _sqrtm_psd(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    lam, V = np.linalg.eigh(0.5 * (M + M.T))
+    return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
+
+
+def _lyap(A: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Solve ``A X + X A' + Q = 0`` after diagonal balancing of A."""
+    _, (tb, _) = sla.matrix_balance(A, permute=False, separate=True)
+    Xs = sla.solve_continuous_lyapunov(A / tb[:, None] * tb[None, :], -Q / tb[:, None] / tb[None, :])
+    return Xs * tb[:, None] * tb[None, :]
+
+
+def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
+    """Plant plus a square-root balanced truncation of the road-and-delay block.
+
+    The block is reduced as a system from the road noise to everything it drives (the plant
+    through ``A[plant, inputs]`` and the tyre-deflection outputs), keeping the Hankel singular
+    values above ``hsv_tol`` of the largest; the tests check that x90 on the reduced model
+    equals the full model's to 1e-6.
+    """
+    aug = plant.aug
+    b = aug.blocks
+    ip, ii = b["plant"], b["inputs"]
+    rows = [VARIABLES.index(v) for v in TABLE3_VARIABLES]
+    Ai = aug.A[ii, ii]
+    Ei = aug.E[ii]
+    Gi = aug.A[ip, ii]
+    Ci_out = aug.C[:, ii][rows]
+    Ci = np.vstack([Gi, Ci_out, aug.C[:, ii]])
+    Wc = _lyap(Ai, aug.W * np.outer(Ei, Ei))
+    Wo = _lyap(Ai.T, Ci.T @ Ci)
+    Lc, Lo = _sqrtm_psd(Wc), _sqrtm_psd(Wo)
+    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
+    r = int(np.sum(hsv > hsv_tol * hsv[0]))
+    S = 1.0 / np.sqrt(hsv[:r])
+    T = Lc @ Vt[:r].T * S[None, :]
+    Tinv = (S[:, None] * U[:, :r].T) @ Lo.T
+    n = aug.n_plant
+    A = np.zeros((n + r, n + r))
+    A[:n, :n] = aug.A[ip, ip]
+    A[:n, n:] = Gi @ T
+    A[n:, n:] = Tinv @ Ai @ T
+    B = np.vstack([aug.B[ip], np.zeros((r, 2))])
+    E = np.concatenate([aug.E[ip], Tinv @ Ei])
+    C = np.hstack([aug.C[:, ip][rows], Ci_out @ T])
+    D = np.zeros((len(rows), 2))
+    r1, r2 = aug.force_rows
+    C[rows.index(r1)] = 0.0
+    C[rows.index(r2)] = 0.0
+    D[rows.index(r1), 0] = 1.0
+    D[rows.index(r2), 1] = 1.0
+    return BoundModel(A=A, B=B, E=E, W=aug.W, C=C, D=D, n_inputs=r)
+
+
+def bound_model_x90(model: BoundModel, K: NDArray[np.float64]) -> NDArray[np.float64]:
+    """x90 of the Table 3 variables under ``u = K z`` on the bound model (Lyapunov)."""
+    Acl = model.A + model.B @ K
+    if np.max(np.linalg.eigvals(Acl).real) >= 0:
+        raise SolverError("the gain does not stabilise the bound model")
+    X = _lyap(Acl, model.W * np.outer(model.E, model.E))
+    Cf = model.C + model.D @ K
+    return LAMBDA90 * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Cf, X, Cf), 0.0))
+
+
+def _state_scales(plant: Plant) -> NDArray[np.float64]:
+    """Passive standard deviation of each plant state (the scaling of the cross-check)."""
+    aug = plant.aug
+    X = _lyap(aug.A, aug.W * np.outer(aug.E, aug.E))
+    sd = np.sqrt(np.maximum(np.diag(X), 0.0))
+    return np.where(sd > 0, sd, 1.0)
+
+
+@dataclass(frozen=True)
+class BoundResult:
+    """The LMI bound on comfort."""
+
+    scenario: str
+    status: str
+    feasible: bool
+    comfort: float
+    """Bound on ``max(xp1_acc, xp2_acc) x90 / acc_limit`` (NaN if infeasible)."""
+    x90: dict[str, float]
+    """Recomputed (Lyapunov) x90 of the bound design's gain, checked against the limits."""
+    achieved_comfort: float
+    """Comfort of that gain, recomputed: the optimum lies in [comfort, achieved_comfort]."""
+    relax: dict[str, float]
+    """If infeasible: each single limit that, relaxed to the value given, makes it feasible."""
+    gain: NDArray[np.float64] | None
+    """Gain over the bound model's state (plant states, then reduced road states)."""
+
+
+def _bound_problem(model: BoundModel, limits: Limits, *, drop: str | None = None,
+                   tighten: float = 0.0, objective: str = "comfort", margin: float = 0.0,
+                   scale: bool = True
+                   ) -> tuple[cp.Problem, cp.Variable, cp.Variable, NDArray[np.float64]]:
+    n = model.A.shape[0]
+    if scale:  # each state by its passive standard deviation
+        X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
+        t = np.sqrt(np.maximum(np.diag(X0), 1e-300))
+    else:
+        t = np.ones(n)
+    f = np.array([limits.f1, limits.f2])
+    As = model.A * (1 / t)[:, None] * t[None, :]
+    Bs = model.B * (1 / t)[:, None] * f[None, :]
+    Es = model.E / t
+    lim = limits.as_dict()
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((2, n))
+    g = cp.Variable()  # the objective; for "feasibility", the slack s of every cap 1 + s
+    # Scaled states have unit passive variance, and each output is divided by its cap
+    # (limit / lambda90), so every constraint reads "variance <= 1". Outputs without a force
+    # term have the variance c X c', linear in X; the forces need a Schur block
+    # [[1, d Y], [Y' d', X]] >= 0.
+    cons = [As @ X + X @ As.T + Bs @ Y + Y.T @ Bs.T + model.W * np.outer(Es, Es) << 0,
+            X >> margin * np.eye(n)]
+    for i, v in enumerate(TABLE3_VARIABLES):
+        cap = lim[v] / LAMBDA90
+        c, d = model.C[i] * t / cap, model.D[i] * f / cap
+        if np.any(d):
+            row = (c @ X + d @ Y)[None, :]
+            var_le = lambda bound, row=row: cp.bmat([[bound, row], [row.T, X]]) >> 0  # noqa: E731
+        else:
+            var_le = lambda bound, c=c: c @ X @ c <= bound  # noqa: E731
+        if (v in ("xp1_acc", "xp2_acc") and objective in ("comfort", "feasibility")) or (
+                v == drop and objective != v):
+            if objective == "comfort" and v != drop:
+                cons.append(var_le(cp.reshape(g, (1, 1), order="C") if np.any(d) else g))
+            continue
+        if v == drop and objective == v:
+            cons.append(var_le(cp.reshape(g, (1, 1), order="C") if np.any(d) else g))
+        elif objective == "feasibility":
+            cons.append(var_le(cp.reshape(1.0 + g, (1, 1), order="C") if np.any(d) else 1.0 + g))
+        else:
+            cons.append(var_le(np.array([[1.0 - tighten]]) if np.any(d) else 1.0 - tighten))
+    problem = cp.Problem(cp.Minimize(g), cons)
+    return problem, X, Y, np.r_[t, f]
+
+
+def _gain(X: cp.Variable, Y: cp.Variable, scales: NDArray[np.float64], n: int
+          ) -> NDArray[np.float64]:
+    t, f = scales[:n], scales[n:]
+    Ks = Y.value @ np.linalg.inv(X.value)
+    return f[:, None] * Ks / t[None, :]  # u = K z in original units
+
+
+BOUND_TOLERANCE = 1e-4
+"""Relative accuracy of the reported bound. The solver stops at a relative gap of 1e-8 (1e-6
+on a retry) on the variance; on the default scenario the bound's own gain, recomputed, came
+out 9e-6 below the bound, so 1e-4 leaves a factor of ten. No feasible design's comfort is
+below ``bound * (1 - BOUND_TOLERANCE)``."""
+
+def _solve_optimal(problem: cp.Problem) -> str:
+    """Solve; on ``optimal_inaccurate`` retry with the looser gap tolerance (1e-6 relative)
+    that these programmes reach."""
+    status = _solve(problem)
+    if status == cp.OPTIMAL_INACCURATE:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL, **RETRY_OPTIONS)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"the SDP solver failed: {' '.join(str(exc).split())}") from None
+        status = str(problem.status)
+    return status
+
+
+FEASIBILITY_TOLERANCE = 1e-6
+"""Relative excess of the variance caps below which the limits count as met."""
+
+
+def _infeasible(plant: Plant, model: BoundModel, limits: Limits, slack: float) -> BoundResult:
+    """Which single limit, relaxed, makes the limits achievable, and to what value."""
+    lim = limits.as_dict()
+    relax: dict[str, float] = {}
+    for v in TABLE3_VARIABLES:
+        if v in ("xp1_acc", "xp2_acc"):
+            continue
+        p1, *_ = _bound_problem(model, limits, drop=v, objective="feasibility")
+        if _solve_optimal(p1) != cp.OPTIMAL or float(p1.value) > FEASIBILITY_TOLERANCE:
+            continue
+        p2, *_ = _bound_problem(model, limits, drop=v, objective=v)
+        try:
+            ok = _solve_optimal(p2) == cp.OPTIMAL
+        except SolverError:
+            ok = False
+        # the least x90 of v with every other limit met (NaN if that solve did not converge)
+        relax[v] = lim[v] * math.sqrt(max(float(p2.value), 0.0)) if ok else math.nan
+    status = f"infeasible (every cap would need x{math.sqrt(1 + slack):.3g})"
+    return BoundResult(plant.scenario.name, status, False, math.nan, {}, math.nan, relax, None)
+
+
+PRECONDITION_MARGIN = 1e-8
+"""``X >= PRECONDITION_MARGIN I`` in the first, preconditioning solve (see comfort_bound)."""
+
+
+def _whitened(model: BoundModel, K: NDArray[np.float64]) -> tuple[BoundModel, NDArray[np.float64]]:
+    """The model in coordinates where the closed-loop covariance under ``u = K z`` is I."""
+    Xk = _lyap(model.A + model.B @ K, model.W * np.outer(model.E, model.E))
+    lam, V = np.linalg.eigh(0.5 * (Xk + Xk.T))
+    L = V * np.sqrt(np.maximum(lam, lam[-1] * 1e-14))[None, :]
+    Li = np.linalg.inv(L)
+    return replace(model, A=Li @ model.A @ L, B=Li @ model.B, E=Li @ model.E, C=model.C @ L), L
+
+
+def comfort_bound(plant: Plant) -> BoundResult:
+    """The least comfort any linear static feedback of the augmented state can reach.
+
+    The optimum is degenerate: the best feedback makes the seat deflections almost
+    deterministic, so the optimal covariance is singular to 1e-16 and a direct solve stops at
+    ``optimal_inaccurate`` (with any margin ``X >= eps I`` large enough to help, 1e-6, the
+    value rises by 7 %). So the programme is solved twice: first with
+    ``X >= PRECONDITION_MARGIN I`` in passive-scaled coordinates, only to obtain a
+    near-optimal gain; then, without any margin, in the coordinates that whiten that gain's
+    closed-loop covariance, where it is well conditioned. Only the second solve's result is
+    used, and only if its status is ``optimal``; its gain is applied to the model and its x90
+    recomputed with the Lyapunov equation and checked against the limits.
+
+    Returns ``feasible=False`` when no linear state feedback meets the limits, with, for each
+    single limit whose removal makes the programme feasible, the least value it would need.
+
+    Raises
+    ------
+    SolverError
+        The solver fails, or ends with a status other than optimal or infeasible.
+    """
+    limits = plant.scenario.limits
+    lim = limits.as_dict()
+    caps = np.array([lim[v] for v in TABLE3_VARIABLES])
+    model = bound_model(plant)
+    n = model.A.shape[0]
+    # phase 1: the least common relaxation s of the caps (always feasible); s > 0: infeasible
+    phase1, *_ = _bound_problem(model, limits, objective="feasibility")
+    if _solve_optimal(phase1) != cp.OPTIMAL:
+        raise SolverError(f"the feasibility SDP ended with status {phase1.status!r}")
+    if float(phase1.value) > FEASIBILITY_TOLERANCE:
+        return _infeasible(plant, model, limits, float(phase1.value))
+    pre, X0, Y0, sc0 = _bound_problem(model, limits, margin=PRECONDITION_MARGIN)
+    status0 = _solve_optimal(pre)
+    if X0.value is None or Y0.value is None:
+        raise SolverError(f"the preconditioning SDP ended with status {status0!r}")
+    wmodel, L = _whitened(model, _gain(X0, Y0, sc0, n))
+    for tighten in (0.0, 1e-6, 1e-4):
+        problem, X, Y, sc = _bound_problem(wmodel, limits, scale=False, tighten=tighten)
+        status = _solve_optimal(problem)
+        if status != cp.OPTIMAL:
+            raise SolverError(f"the bound SDP ended with status {status!r}, not optimal")
+        if tighten == 0.0:
+            # g bounds (x90 / limit)^2 of both accelerations (equal limits): comfort = sqrt(g)
+            comfort = math.sqrt(max(float(problem.value), 0.0))
+        Kw = _gain(X, Y, sc, n)
+        ratios = bound_model_x90(wmodel, Kw) / caps
+        others = np.delete(ratios, [TABLE3_VARIABLES.index("xp1_acc"),
+                                    TABLE3_VARIABLES.index("xp2_acc")])
+        if others.max() <= 1.0 + 1e-9:
+            break
+    else:
+        raise SolverError("the bound's gain does not meet the limits when recomputed")
+    x90 = dict(zip(TABLE3_VARIABLES, map(float, ratios * caps), strict=True))
+    achieved = max(x90["xp1_acc"] / limits.xp1_acc, x90["xp2_acc"] / limits.xp2_acc)
+    K = Kw @ np.linalg.inv(L)  # back to the bound model's coordinates
+    return BoundResult(plant.scenario.name, status, True, comfort, x90, achieved, {}, K)
+
+
+def covariance_check(plant: Plant, design: Design) -> NDArray[np.float64]:
+    """x90 of a design, for comparisons in the tests (thin alias of the evaluation)."""
+    return covariance_x90(plant.aug, design.K)
