@@ -142,6 +142,9 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
                             if p.feasible else "no feasible trial yet", refresh=False)
         bar.refresh()
 
+    from halfcar_tune.study.yardstick import cached_bound, start_bound
+
+    bound_proc = start_bound(scenario) if args.comfort == "raw" else None
     study = tune(args.trials, scenario, method=args.method, mode=args.mode,
                  comfort=args.comfort, study_name=name, storage=args.storage, seed=args.seed,
                  jobs=args.jobs, sampler=args.sampler, timeout=args.timeout, progress=progress)
@@ -149,6 +152,19 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     trials_csv, pareto_csv, trials = write_study_csvs(study, out)
     plant = prepare(scenario)
     print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
+    if bound_proc is not None:
+        try:
+            bound_proc.wait(timeout=300)
+        except Exception:
+            bound_proc.kill()
+    bound = cached_bound(plant) if args.comfort == "raw" else None
+    feas = trials[trials["feasible"]]
+    if bound and bound["feasible"] and not feas.empty:
+        best = float(feas["comfort"].min())
+        print(f"best feasible comfort {best:.4g} is {best / bound['comfort']:.3f} x the LMI "
+              f"bound {bound['comfort']:.4g} (any linear feedback, road states included)")
+    elif bound and not bound["feasible"]:
+        print("LMI bound: no linear state feedback meets every limit of this scenario")
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
@@ -174,6 +190,75 @@ def _cmd_export(args: argparse.Namespace) -> int:
     trials_csv, pareto_csv, _ = write_study_csvs(study, out)
     print(trials_csv)
     print(pareto_csv)
+    return 0
+
+
+# ----------------------------------------------------------------------------- yardstick
+def _cmd_crosscheck(args: argparse.Namespace) -> int:
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.study.yardstick import crosscheck_designs
+
+    if args.study_name and args.weights:
+        raise ParameterError("give either --weights or --study-name, not both")
+    if args.study_name:
+        from halfcar_tune.study.results import pareto_frame, trials_frame
+        from halfcar_tune.study.search import load_existing_study
+
+        study = load_existing_study(args.study_name, args.storage)
+        scenario = study.user_attrs.get("scenario_source") or study.user_attrs.get("scenario")
+        method = study.user_attrs.get("method", args.method)
+        plant = prepare(scenario or args.scenario)
+        front = pareto_frame(trials_frame(study))
+        designs = {f"trial {int(r['number'])}": Weights(**{n: float(r[f"w_{n}"])
+                                                           for n in TABLE3_VARIABLES})
+                   for _, r in front.iterrows()}
+    else:
+        plant = prepare(args.scenario)
+        method = args.method
+        w = Weights.from_mapping(parse_weights(args.weights or ""), base=plant.scenario.weights)
+        designs = {"given weights" if args.weights else f"Table 5 {method.upper()}": w}
+    rows = crosscheck_designs(plant, method, designs)
+    if args.json:
+        print(json.dumps({"designs": rows}, indent=2))
+    else:
+        print(f"H2 SDP (cvxpy, Clarabel) against the Riccati design, method {method}")
+        print(f"{'design':<20}{'status':<20}{'gain rel diff':>15}{'cost rel diff':>15}")
+        for r in rows:
+            print(f"{r['name']:<20}{r['status']:<20}{r['gain_rel_diff']:15.3e}"
+                  f"{r['cost_rel_diff']:15.3e}")
+    bad = [r for r in rows if r["status"] != "optimal"]
+    if bad:
+        sys.stderr.write(f"{PROG}: error: the SDP of {bad[0]['name']} ended with status "
+                         f"{bad[0]['status']!r}\n")
+        return 2
+    return 0
+
+
+def _cmd_bound(args: argparse.Namespace) -> int:
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.study.yardstick import bound_json
+
+    plant = prepare(args.scenario)
+    out = bound_json(plant, use_cache=not args.no_cache)
+    if args.json:
+        print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
+                                              "x90", "achieved_comfort", "tolerance",
+                                              "relax")}, indent=2))
+        return 0
+    if not out["feasible"]:
+        print(f"infeasible: no linear state feedback meets these limits ({out['status']})")
+        for k, v in out["relax"].items():
+            value = "value not computed" if v is None else f"to {v:.4g}"
+            print(f"  relaxing the {k} limit alone makes it feasible ({value})")
+        return 0
+    print(f"scenario {out['scenario']}: the best comfort any linear state feedback of the "
+          f"augmented state can reach is {out['comfort']:.5g} (x90 / acceleration limit; "
+          f"status {out['status']}, relative tolerance {out['tolerance']:g})")
+    print(f"its gain, recomputed with the Lyapunov equation, reaches {out['achieved_comfort']:.5g}"
+          " and meets every limit:")
+    for k, v in out["x90"].items():
+        print(f"  {k:<8} x90 {v:.4g}")
     return 0
 
 
@@ -227,6 +312,21 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default reports/<study>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("crosscheck", help="H2 SDP against the Riccati design (cvxpy)")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--method", default="adm", choices=["cm", "adm"])
+    p.add_argument("--weights", help="Table 5 weights, e.g. x=1,f2=8 (others: Table 5)")
+    p.add_argument("--study-name", help="check the Pareto designs of this study")
+    p.add_argument("--storage", default=DEFAULT_STORAGE)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_crosscheck)
+
+    p = sub.add_parser("bound", help="LMI bound on the best comfort of any linear feedback")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--no-cache", action="store_true", help="recompute even if cached")
+    p.set_defaults(func=_cmd_bound)
 
     p = sub.add_parser("export", help="write trials.csv and pareto.csv of a study")
     p.add_argument("--study-name", required=True)

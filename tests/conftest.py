@@ -1,9 +1,16 @@
 from __future__ import annotations
 
+import os
+import tempfile
+
 import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import Plant, prepare
+
+# the bound cache goes to a temporary file, and runs do not start bound computations
+os.environ.setdefault("HALFCAR_BOUND_CACHE", os.path.join(tempfile.mkdtemp(), "bound.json"))
+os.environ.setdefault("HALFCAR_NO_BOUND", "1")
 
 
 @pytest.fixture(scope="session")

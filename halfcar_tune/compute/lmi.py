@@ -74,6 +74,12 @@ def _solve(problem: cp.Problem) -> str:
     return str(problem.status)
 
 
+def _values(v: cp.Variable) -> NDArray[np.float64]:
+    if v.value is None:
+        raise SolverError("the SDP returned no solution")
+    return np.asarray(v.value, dtype=float)
+
+
 def _psd_factor(M: NDArray[np.float64]) -> NDArray[np.float64]:
     """``F`` with ``F' F = M`` for a positive semidefinite ``M`` (rank-revealing)."""
     lam, V = np.linalg.eigh(0.5 * (M + M.T))
@@ -112,7 +118,7 @@ def h2_crosscheck(plant: Plant, design: Design) -> CrossCheck:
     status = _solve(problem)
     if status != cp.OPTIMAL:
         return CrossCheck(status, math.nan, math.nan, np.full((m, n), np.nan))
-    Ks = Y.value @ np.linalg.inv(X.value)  # u_s = Ks x_s, i.e. u = F Ks T^-1 x
+    Ks = _values(Y) @ np.linalg.inv(_values(X))  # u_s = Ks x_s, i.e. u = F Ks T^-1 x
     K_sdp = -(f[:, None] * Ks / t[None, :])  # our convention u = -K x
     assert design.P is not None
     Ps = design.P * t[:, None] * t[None, :]
@@ -142,6 +148,15 @@ class BoundModel:
     """Rows of the Table 3 variables over the forces."""
     n_inputs: int
     """States kept of the road-and-delay block."""
+    to_inputs: NDArray[np.float64]
+    """``T``: the augmented road-and-delay states are ``T`` times the bound model's."""
+    from_inputs: NDArray[np.float64]
+    """The inverse map, from the augmented road-and-delay states to the bound model's."""
+
+    def augmented_gain(self, K: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A gain over the bound model's state as a gain over ``[plant, road, delay]``."""
+        n = K.shape[1] - self.n_inputs
+        return np.hstack([K[:, :n], K[:, n:] @ self.from_inputs])
 
 
 def _sqrtm_psd(M: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -152,17 +167,19 @@ def _sqrtm_psd(M: NDArray[np.float64]) -> NDArray[np.float64]:
 def _lyap(A: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Solve ``A X + X A' + Q = 0`` after diagonal balancing of A."""
     _, (tb, _) = sla.matrix_balance(A, permute=False, separate=True)
-    Xs = sla.solve_continuous_lyapunov(A / tb[:, None] * tb[None, :], -Q / tb[:, None] / tb[None, :])
+    As = A / tb[:, None] * tb[None, :]
+    Xs = sla.solve_continuous_lyapunov(As, -Q / tb[:, None] / tb[None, :])
     return Xs * tb[:, None] * tb[None, :]
 
 
 def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
-    """Plant plus a square-root balanced truncation of the road-and-delay block.
+    """Plant plus the road-and-delay block in square-root balanced coordinates.
 
-    The block is reduced as a system from the road noise to everything it drives (the plant
-    through ``A[plant, inputs]`` and the tyre-deflection outputs), keeping the Hankel singular
-    values above ``hsv_tol`` of the largest; the tests check that x90 on the reduced model
-    equals the full model's to 1e-6.
+    The block, as a system from the road noise to everything it drives (the plant through
+    ``A[plant, inputs]`` and the tyre-deflection outputs), is balanced; its Hankel singular
+    values fall only from 1.7 to 0.006 (the delay is all-pass), so by default nothing is
+    truncated (``hsv_tol = 0``), but its state covariance improves from a condition number
+    of 1e11 to 300. The tests check that x90 on this model equals the evaluation's to 1e-6.
     """
     aug = plant.aug
     b = aug.blocks
@@ -195,7 +212,8 @@ def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
     C[rows.index(r2)] = 0.0
     D[rows.index(r1), 0] = 1.0
     D[rows.index(r2), 1] = 1.0
-    return BoundModel(A=A, B=B, E=E, W=aug.W, C=C, D=D, n_inputs=r)
+    return BoundModel(A=A, B=B, E=E, W=aug.W, C=C, D=D, n_inputs=r, to_inputs=T,
+                      from_inputs=Tinv)
 
 
 def bound_model_x90(model: BoundModel, K: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -285,7 +303,7 @@ def _bound_problem(model: BoundModel, limits: Limits, *, drop: str | None = None
 def _gain(X: cp.Variable, Y: cp.Variable, scales: NDArray[np.float64], n: int
           ) -> NDArray[np.float64]:
     t, f = scales[:n], scales[n:]
-    Ks = Y.value @ np.linalg.inv(X.value)
+    Ks = _values(Y) @ np.linalg.inv(_values(X))
     return f[:, None] * Ks / t[None, :]  # u = K z in original units
 
 
