@@ -171,6 +171,11 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     print(f"{n_complete} complete ({n_feasible} feasible), {n_fail} failed")
     print(f"wrote {trials_csv}")
     print(f"wrote {pareto_csv}")
+    if not args.no_report and not interrupted():
+        from halfcar_tune.output.report import build_report
+
+        files = build_report(study, out, seed=args.seed)
+        print(f"wrote {files[1]}")
     if interrupted():
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
@@ -190,6 +195,39 @@ def _cmd_export(args: argparse.Namespace) -> int:
     trials_csv, pareto_csv, _ = write_study_csvs(study, out)
     print(trials_csv)
     print(pareto_csv)
+    return 0
+
+
+# ----------------------------------------------------------------------------- report
+def _cmd_report(args: argparse.Namespace) -> int:
+    from halfcar_tune.study.search import load_existing_study
+    from halfcar_tune.study.storage import parse_storage
+
+    parse_storage(args.storage)
+    study = load_existing_study(args.study_name, args.storage)
+    out = Path(args.out) if args.out else Path("reports") / args.study_name
+    _check_writable(out)
+    from halfcar_tune.output.report import build_report
+
+    for p in build_report(study, out, seed=args.seed):
+        print(p)
+    return 0
+
+
+def _cmd_dashboard(args: argparse.Namespace) -> int:
+    from halfcar_tune.study.storage import parse_storage
+
+    spec = parse_storage(args.storage)
+    try:
+        import optuna_dashboard
+    except ImportError:
+        raise ParameterError(
+            "optuna-dashboard is not installed: pip install optuna-dashboard "
+            "(or pip install 'halfcar-tune[dashboard]')"
+        ) from None
+    print(f"optuna-dashboard on http://127.0.0.1:{args.port}/ for {args.storage} (Ctrl-C stops)",
+          flush=True)
+    optuna_dashboard.run_server(spec.open(), host="127.0.0.1", port=args.port)
     return 0
 
 
@@ -311,7 +349,20 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
     p.add_argument("--out", help="output folder (default reports/<study>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-report", action="store_true", help="do not write the report")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("report", help="write the report of a study (Markdown, HTML, plots)")
+    p.add_argument("--study-name", required=True)
+    p.add_argument("--storage", default=DEFAULT_STORAGE)
+    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the road for time histories")
+    p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("dashboard", help="live view of running studies (optuna-dashboard)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE)
+    p.add_argument("--port", type=_positive_int, default=8080)
+    p.set_defaults(func=_cmd_dashboard)
 
     p = sub.add_parser("crosscheck", help="H2 SDP against the Riccati design (cvxpy)")
     p.add_argument("--scenario", default="paper")

@@ -85,7 +85,7 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
     RUNNING, and the trials completed before the kill unchanged."""
     db = tmp_path / "k.db"
     url = f"sqlite:///{db}"
-    args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet",
+    args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet", "--no-report",
             "--out", str(tmp_path / "out")]
     delay = np.random.default_rng(seed).uniform(2.5, 5.0)
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
@@ -108,7 +108,7 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
 
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
-    args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
+    args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet", "--no-report",
             "--out", str(tmp_path / "out"), "--sampler", "random"]
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -130,7 +130,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
 def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
     url = sqlite_url(tmp_path) if kind == "sqlite" else f"journal:{tmp_path / 'j.journal'}"
     r = cli("run", "--trials", "120", "--jobs", "2", "--storage", url, "--study-name", "p",
-            "--quiet", "--out", str(tmp_path / "out"))
+            "--quiet", "--no-report", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr
     assert "locked" not in r.stderr
     study = load_existing_study("p", url)
@@ -164,7 +164,7 @@ def test_postgres_four_workers(tmp_path: Path) -> None:
     name = f"pg-{os.getpid()}-{time.time_ns()}"
     try:
         r = cli("run", "--trials", "100", "--jobs", "4", "--storage", url, "--study-name", name,
-                "--quiet", "--out", str(tmp_path / "out"))
+                "--quiet", "--no-report", "--out", str(tmp_path / "out"))
         assert r.returncode == 0, r.stderr
         study = load_existing_study(name, url)
         assert states(study) == {"COMPLETE": 100}
@@ -189,7 +189,7 @@ def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
     for label, seed in (("a", 5), ("b", 5), ("c", 6)):
         url = sqlite_url(tmp_path, f"{label}.db")
         r = cli("run", "--trials", "41", "--seed", str(seed), "--storage", url, "--sampler",
-                sampler, "--study-name", "r", "--quiet", "--out", str(tmp_path / label))
+                sampler, "--study-name", "r", "--quiet", "--no-report", "--out", str(tmp_path / label))
         assert r.returncode == 0, r.stderr
         runs[label] = _params(load_existing_study("r", url), 41)
     assert runs["a"] == runs["b"]
@@ -279,7 +279,7 @@ def test_bad_arguments_leave_the_study_untouched(tmp_path: Path, args: list[str]
     url = f"sqlite:///{db}"
     tune(22, storage=url, study_name="paper-adm-pareto")
     digest = _digest(db)
-    full = ["run", "--storage", url, "--quiet", "--out", str(tmp_path / "o"), *args]
+    full = ["run", "--storage", url, "--quiet", "--no-report", "--out", str(tmp_path / "o"), *args]
     r = cli(*full)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and match in r.stderr, r.stderr

@@ -35,6 +35,7 @@ __all__ = [
     "evaluate",
     "evaluate_design",
     "frequency_domain_x90",
+    "frequency_response",
     "make_design",
     "prepare",
 ]
@@ -171,24 +172,15 @@ def covariance_x90(
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
 
 
-def frequency_domain_x90(
-    car: HalfCar,
-    road: RoadParams,
-    K: NDArray[np.float64],
-    *,
-    f_min: float = 1e-5,
-    f_max: float = 1e4,
-    points: int = 60_000,
-) -> NDArray[np.float64]:
-    """x90 of every variable by integrating the exact frequency response against the road PSD.
+def frequency_response(
+    car: HalfCar, road: RoadParams, K: NDArray[np.float64], f: NDArray[np.float64]
+) -> dict[str, NDArray[np.complex128]]:
+    """Response of every variable per unit front-wheel road height, at frequencies ``f`` [Hz].
 
-    ``sigma^2 = int_0^inf |H(f)|^2 G(f) df`` with ``G`` the one-sided temporal PSD of the front
-    road height and ``H`` the response per unit front road height, the rear wheel seeing
-    ``e^{-j 2 pi f tau}`` of it. Trapezoidal rule in ``log f`` on ``points`` nodes, plus the
-    ``1/f^2`` tail above ``f_max``.
+    The rear wheel sees ``e^{-j 2 pi f tau}`` of the front road (exact delay) and the road
+    rates enter as ``j w y``; units are those of each variable per metre of road.
     """
-    f = np.geomspace(f_min, f_max, points)
-    w = 2 * math.pi * f
+    w = 2 * math.pi * np.asarray(f, dtype=float)
     tau = road.delay(car.params.wheelbase)
     delay = np.exp(-1j * w * tau)
     Acl = car.A - car.B @ K
@@ -201,7 +193,7 @@ def frequency_domain_x90(
     force = -X @ K.T
     p = car.params
     wk = wk_filter().frequency_response(f)
-    cols = {
+    return {
         "x": X[:, 0], "theta": X[:, 1], "xp1": X[:, 2], "xp2": X[:, 3],
         "xt1": X[:, 4], "xt2": X[:, 5], "xp1_acc": acc[:, 0], "xp2_acc": acc[:, 1],
         "f1": force[:, 0], "f2": force[:, 1], "tyre1": X[:, 4] - 1.0, "tyre2": X[:, 5] - delay,
@@ -209,6 +201,25 @@ def frequency_domain_x90(
         "travel2": X[:, 0] - p.b2 * X[:, 1] - X[:, 5],
         "xp1_acc_wk": wk * acc[:, 0], "xp2_acc_wk": wk * acc[:, 1],
     }
+
+
+def frequency_domain_x90(
+    car: HalfCar,
+    road: RoadParams,
+    K: NDArray[np.float64],
+    *,
+    f_min: float = 1e-5,
+    f_max: float = 1e4,
+    points: int = 60_000,
+) -> NDArray[np.float64]:
+    """x90 of every variable by integrating the exact frequency response against the road PSD.
+
+    ``sigma^2 = int_0^inf |H(f)|^2 G(f) df`` with ``G`` the one-sided temporal PSD of the front
+    road height and ``H`` from :func:`frequency_response`. Trapezoidal rule in ``log f`` on
+    ``points`` nodes, plus the ``1/f^2`` tail above ``f_max``.
+    """
+    f = np.geomspace(f_min, f_max, points)
+    cols = frequency_response(car, road, K, f)
     G = road.temporal_psd(f)
     out = np.empty(len(VARIABLES))
     lnf = np.log(f)

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.design import Design, LqrProblem
-from halfcar_tune.compute.evaluate import LAMBDA90, Plant, covariance_x90
+from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
 
@@ -423,8 +423,3 @@ def comfort_bound(plant: Plant) -> BoundResult:
     achieved = max(x90["xp1_acc"] / limits.xp1_acc, x90["xp2_acc"] / limits.xp2_acc)
     K = Kw @ np.linalg.inv(L)  # back to the bound model's coordinates
     return BoundResult(plant.scenario.name, status, True, comfort, x90, achieved, {}, K)
-
-
-def covariance_check(plant: Plant, design: Design) -> NDArray[np.float64]:
-    """x90 of a design, for comparisons in the tests (thin alias of the evaluation)."""
-    return covariance_x90(plant.aug, design.K)
