@@ -143,7 +143,40 @@ def bench_search() -> None:
           "(target <= 2)")
 
 
-SECTIONS = {"evaluation": bench_evaluation, "search": bench_search}
+def bench_report() -> None:
+    import tempfile
+    from pathlib import Path
+
+    tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-report-"))
+    print("3. the study report (halfcar-tune report, start-up included)")
+    for n in (200, 2000):
+        url = f"sqlite:///{tmp / f's{n}'}.db"
+        _run_cli(["run", "--trials", str(n), "--storage", url, "--quiet", "--no-report",
+                  "--out", str(tmp / f"csv{n}")])
+        wall = _run_cli(["report", "--study-name", "paper-adm-pareto", "--storage", url,
+                         "--out", str(tmp / f"report{n}")])
+        print(f"   report of a {n:4d}-trial study: {wall:5.2f} s (target <= 15 s)")
+
+
+def bench_bound() -> None:
+    print("4. the LMI yardstick (default scenario)")
+    t0 = time.perf_counter()
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.compute.lmi import comfort_bound, h2_crosscheck
+
+    plant = prepare("paper")
+    for m in ("cm", "adm"):
+        r = h2_crosscheck(plant, make_design(plant, m))
+        print(f"   H2 SDP vs Riccati, Table 5 {m.upper()}: {r.status}, gain rel diff "
+              f"{r.gain_rel_diff:.2e} (target 1e-3), cost rel diff {r.cost_rel_diff:.2e} "
+              "(target 1e-5)")
+    b = comfort_bound(plant)
+    print(f"   comfort bound {b.comfort:.5g} ({b.status}); its own gain recomputed reaches "
+          f"{b.achieved_comfort:.5g}; {time.perf_counter() - t0:.1f} s including imports")
+
+
+SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
+            "bound": bench_bound}
 
 
 def main() -> None:

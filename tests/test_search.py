@@ -85,8 +85,8 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
     RUNNING, and the trials completed before the kill unchanged."""
     db = tmp_path / "k.db"
     url = f"sqlite:///{db}"
-    args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet", "--no-report",
-            "--out", str(tmp_path / "out")]
+    args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet",
+            "--no-report", "--out", str(tmp_path / "out")]
     delay = np.random.default_rng(seed).uniform(2.5, 5.0)
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -108,8 +108,8 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
 
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
-    args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet", "--no-report",
-            "--out", str(tmp_path / "out"), "--sampler", "random"]
+    args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
+            "--no-report", "--out", str(tmp_path / "out"), "--sampler", "random"]
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)
@@ -189,7 +189,8 @@ def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
     for label, seed in (("a", 5), ("b", 5), ("c", 6)):
         url = sqlite_url(tmp_path, f"{label}.db")
         r = cli("run", "--trials", "41", "--seed", str(seed), "--storage", url, "--sampler",
-                sampler, "--study-name", "r", "--quiet", "--no-report", "--out", str(tmp_path / label))
+                sampler, "--study-name", "r", "--quiet", "--no-report", "--out",
+                str(tmp_path / label))
         assert r.returncode == 0, r.stderr
         runs[label] = _params(load_existing_study("r", url), 41)
     assert runs["a"] == runs["b"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -78,7 +79,7 @@ def time_history_figure(
     return path
 
 
-def _save(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -93,8 +94,8 @@ OBJECTIVE_LABELS = {
 }
 
 
-def pareto_figure(trials, front, marks: dict[str, tuple[float, float, float]], path: Path,
-                  *, title: str) -> Path:  # type: ignore[no-untyped-def]
+def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path,
+                  *, title: str) -> Path:
     """The three pairwise projections of the objectives: infeasible trials grey, feasible
     trials blue, the Pareto front orange, and the marked designs (Table 5) as stars."""
     pairs = (("comfort", "handling"), ("comfort", "force"), ("handling", "force"))
@@ -126,7 +127,7 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, float, float]], p
 
 
 def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
-                   ) -> Path:  # type: ignore[no-untyped-def]
+                   ) -> Path:
     """Each objective against the trial number, with the best feasible value so far."""
     fig, axes = plt.subplots(len(objectives), 1, figsize=(10, 2.6 * len(objectives)),
                              sharex=True, squeeze=False)
@@ -173,7 +174,7 @@ def importance_figure(importances: dict[str, dict[str, float]], path: Path, *, t
 
 
 def road_psd_figure(n, measured, target, classes, path: Path, *, title: str
-                    ) -> Path:  # type: ignore[no-untyped-def]
+                    ) -> Path:
     """Welch PSD of the generated road against the scenario's spectrum and the ISO 8608
     class boundaries (n0-form)."""
     import numpy as np
@@ -199,8 +200,8 @@ def road_psd_figure(n, measured, target, classes, path: Path, *, title: str
     return _save(fig, path)
 
 
-def frequency_response_figure(f, responses: dict[str, dict[str, object]], path: Path, *,
-                              title: str) -> Path:  # type: ignore[no-untyped-def]
+def frequency_response_figure(f, responses: dict[str, dict[str, Any]], path: Path, *,
+                              title: str) -> Path:
     """|passenger acceleration| per unit front-wheel road height, per design."""
     import numpy as np
 

@@ -6,6 +6,7 @@ import base64
 import html
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,6 +100,13 @@ def _md_table(rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
+def _objective(i: int) -> Callable[[optuna.trial.FrozenTrial], float]:
+    def target(t: optuna.trial.FrozenTrial) -> float:
+        return float(t.values[i])
+
+    return target
+
+
 def _importances(study: optuna.Study, objectives: list[str]) -> dict[str, dict[str, float]]:
     from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
 
@@ -114,7 +122,7 @@ def _importances(study: optuna.Study, objectives: list[str]) -> dict[str, dict[s
                 warnings.simplefilter("ignore", UserWarning)  # "low target values": intended
                 out[k] = get_param_importances(
                     study, evaluator=PedAnovaImportanceEvaluator(),
-                    target=lambda t, i=i: t.values[i], normalize=True)
+                    target=_objective(i), normalize=True)
         except (RuntimeError, ValueError):
             continue
     return out
@@ -131,8 +139,9 @@ def _scenario_lines(plant: Plant) -> list[str]:
         f"{v.m_p2:g} kg, axles {v.m_t1:g} and {v.m_t2:g} kg; wheelbase {v.wheelbase:.3f} m "
         f"(b1 {v.b1:g} m, b2 {v.b2:g} m); seats at d1 {v.d1:g} m and d2 {v.d2:g} m.",
         f"- Road: Gd(n0) = {road.gd_n0:.4g} m^3 at n0 = {road.n0:g} cycle/m (ISO 8608 class "
-        f"{road.roughness_class(ISO8608_CLASSES)}; class {road.roughness_class(PAPER_TABLE1_CLASSES)}"
-        f" of the paper's Table 1), lower cut-off n00 = {road.n00:g} cycle/m, speed "
+        f"{road.roughness_class(ISO8608_CLASSES)}; class "
+        f"{road.roughness_class(PAPER_TABLE1_CLASSES)} of the paper's Table 1), lower "
+        f"cut-off n00 = {road.n00:g} cycle/m, speed "
         f"{road.speed:g} m/s; profile standard deviation {road.std * 1e3:.3g} mm.",
         "- Limits (Table 3, preset `" + s.limits_preset + "`): "
         + ", ".join(f"{k} {val:g} {UNITS[k]}" for k, val in lim.items()) + ".",
