@@ -87,10 +87,11 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
     url = f"sqlite:///{db}"
     args = ["run", "--trials", "400", "--storage", url, "--study-name", "k", "--quiet",
             "--no-report", "--out", str(tmp_path / "out")]
-    delay = np.random.default_rng(seed).uniform(2.5, 5.0)
+    delay = np.random.default_rng(seed).uniform(0.0, 2.0)
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(delay)
+    _wait_for_trials(db, proc)
+    time.sleep(delay)  # a random moment once trials are being written
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = load_existing_study("k", url)
@@ -106,13 +107,32 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
         assert kept[number] == (params, values)
 
 
+def _wait_for_trials(db: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until the run has written its first trials (start-up time varies with load)."""
+    import sqlite3
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, "the run ended early"
+        if db.exists():
+            try:
+                with sqlite3.connect(db, timeout=5) as c:
+                    if c.execute("select count(*) from trials").fetchone()[0] >= 3:
+                        return
+            except sqlite3.Error:
+                pass
+        time.sleep(0.05)
+    raise AssertionError("the run wrote no trial in time")
+
+
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
     args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
             "--no-report", "--out", str(tmp_path / "out"), "--sampler", "random"]
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
+    _wait_for_trials(tmp_path / "s.db", proc)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -1,0 +1,36 @@
+"""The README's numbers come from the code."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+import halfcar_tune
+from halfcar_tune.cli import main
+from halfcar_tune.study.baseline import PAPER_TABLE4
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+
+
+def test_baseline_table_matches_the_code() -> None:
+    block = README.split("<!-- baseline:paper -->")[1].split("<!-- /baseline:paper -->")[0]
+    rows = [r for r in block.strip().splitlines()[2:]]
+    ours = {m: halfcar_tune.evaluate(method=m) for m in ("passive", "cm", "adm")}
+    assert len(rows) == 10
+    for r in rows:
+        cells = [c.strip() for c in r.strip("|").split("|")]
+        v = cells[0]
+        for m, cell in zip(("passive", "cm", "adm"), cells[1:4], strict=True):
+            assert cell == f"{ours[m][v]:.4g}", (v, m)
+        for m, cell in zip(("passive", "cm", "adm"), cells[5:8], strict=True):
+            assert cell == f"{PAPER_TABLE4[m][v]:.4g}", (v, m)
+
+
+def test_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) -> None:
+    block = README.split("$ .venv/bin/halfcar-tune evaluate\n")[1].split("```")[0]
+    assert main(["evaluate"]) == 0
+    out = capsys.readouterr().out
+    norm = [re.sub(r"\s+", " ", ln).strip() for ln in out.strip().splitlines()]
+    assert norm == [re.sub(r"\s+", " ", ln).strip() for ln in block.strip().splitlines()]
