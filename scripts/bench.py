@@ -67,12 +67,15 @@ def bench_evaluation() -> None:
 
 
 def _run_cli(args: list[str]) -> float:
+    """Wall time of one CLI command. ``HALFCAR_NO_BOUND``: the run does not start the
+    once-per-scenario LMI bound in a second process (section 4 measures that)."""
+    import os
     import subprocess
     import sys
 
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], check=True,
-                   stdout=subprocess.DEVNULL)
+                   stdout=subprocess.DEVNULL, env={**os.environ, "HALFCAR_NO_BOUND": "1"})
     return time.perf_counter() - t0
 
 
@@ -90,13 +93,14 @@ def bench_search() -> None:
     for mode in ("pareto", "penalty"):
         url = f"sqlite:///{tmp / mode}.db"
         wall = _run_cli(["run", "--trials", "200", "--mode", mode, "--storage", url,
-                         "--quiet", "--out", str(tmp / mode)])
+                         "--quiet", "--no-report", "--out", str(tmp / mode)])
         df = trials_frame(load_existing_study(f"paper-adm-{mode}", url))
         base = df.iloc[0]
         feas = df[df.feasible]
         ratio = feas.comfort.min() / base.comfort
         results[mode] = (wall, ratio)
-        line = (f"   {mode:8s} 200 trials: wall {wall:5.2f} s (target <= 10 s); best feasible "
+        line = (f"   {mode:8s} 200 trials: wall {wall:5.2f} s (target <= 10 s, --no-report); "
+                f"best feasible "
                 f"comfort / Table 5 ADM = {ratio:.3f}")
         if mode == "pareto":
             front = pareto_frame(df)
@@ -133,7 +137,7 @@ def bench_search() -> None:
     # interval between completions (stored timestamps) around each size, in one run
     url = f"sqlite:///{tmp / 'nsga2000'}.db"
     wall = _run_cli(["run", "--trials", "2000", "--sampler", "nsga2", "--storage", url,
-                     "--quiet", "--out", str(tmp / "nsga2000")])
+                     "--quiet", "--no-report", "--out", str(tmp / "nsga2000")])
     done = sorted(t.datetime_complete.timestamp()
                   for t in load_existing_study("paper-adm-pareto", url).trials)
     gaps = np.diff(done)

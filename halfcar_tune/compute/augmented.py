@@ -149,16 +149,19 @@ class Augmented:
     modal: ModalData
     """Design-independent parts of the modal covariance computation."""
 
+    def output_matrix(self, K: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Output rows over z for ``u = -K x`` (the force rows become ``-K``)."""
+        C = self.C.copy()
+        C[list(self.force_rows), : self.n_plant] = -K
+        return C
+
     def closed_loop(
         self, K: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(Acl, C)`` for ``u = -K x``."""
-        n = self.n_plant
         Acl = self.A.copy()
-        Acl[:, :n] -= self.B @ K
-        C = self.C.copy()
-        C[list(self.force_rows), :n] = -K
-        return Acl, C
+        Acl[:, : self.n_plant] -= self.B @ K
+        return Acl, self.output_matrix(K)
 
 
 def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 10) -> Augmented:

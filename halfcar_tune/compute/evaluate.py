@@ -140,20 +140,20 @@ def covariance_x90(
     EvaluationError
         The closed loop is unstable or the covariance is not finite.
     """
-    Acl, C = aug.closed_loop(K)
     n = aug.n_plant
     var = None
     if method == "modal":
         if eig is None:
-            eig = np.linalg.eig(Acl[:n, :n])
+            eig = np.linalg.eig(aug.A[:n, :n] - aug.B[:n] @ K)
         if np.max(eig[0].real) >= 0:
             raise EvaluationError(
                 f"the closed loop is unstable (spectral abscissa {np.max(eig[0].real):.3g})"
             )
-        var = _modal_variances(aug, C, eig)
+        var = _modal_variances(aug, aug.output_matrix(K), eig)
     elif method != "bartels-stewart":
         raise ParameterError(f"unknown covariance method {method!r}")
     if var is None:
+        Acl, C = aug.closed_loop(K)
         if np.max(np.linalg.eigvals(Acl).real) >= 0:
             raise EvaluationError("the closed loop is unstable")
         # balance first: the augmented states span 0.4 Hz to 100 Hz and mixed units, and
