@@ -333,3 +333,28 @@ def test_export_unknown_study(tmp_path: Path) -> None:
     r = cli("export", "--study-name", "nope", "--storage", url)
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "no study 'nope'" in r.stderr and "exists" in r.stderr
+
+
+def test_stale_running_trials_are_swept_and_requeued(tmp_path: Path) -> None:
+    """A RUNNING trial left by another tool (older than the grace period) is marked failed at
+    start-up and its parameters run again."""
+    import datetime
+
+    from optuna.distributions import FloatDistribution
+
+    url = sqlite_url(tmp_path)
+    s = tune(21, storage=url, study_name="z")
+    params = {f"w_{k}": 0.5 for k in TABLE3_VARIABLES}
+    old = datetime.datetime.now() - datetime.timedelta(seconds=search.STALE_RUNNING_GRACE + 60)
+    stale = optuna.trial.create_trial(
+        state=TrialState.RUNNING, params=params,
+        distributions={k: FloatDistribution(1e-3, 1e3, log=True) for k in params})
+    stale.datetime_start = old
+    s._storage.create_new_trial(s._study_id, template_trial=stale)
+    s = tune(23, storage=url, study_name="z")
+    st = states(s)
+    assert st == {"COMPLETE": 23, "FAIL": 1}
+    failed = next(t for t in s.trials if t.state == TrialState.FAIL)
+    assert "stale RUNNING" in failed.user_attrs["fail_reason"]
+    rerun = [t for t in s.trials if t.params == params and t.state == TrialState.COMPLETE]
+    assert len(rerun) == 1 and rerun[0].user_attrs["requeued"] == "swept RUNNING trial"
