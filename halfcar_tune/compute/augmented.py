@@ -21,7 +21,7 @@ from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.model.vehicle import HalfCar
 
-__all__ = ["VARIABLES", "Augmented", "ModalData", "build_augmented", "pade_delay"]
+__all__ = ["VARIABLES", "Augmented", "ModalData", "build_augmented", "pade_delay", "plant_outputs"]
 
 VARIABLES: tuple[str, ...] = (
     *TABLE3_VARIABLES,
@@ -81,6 +81,34 @@ def pade_delay(tau: float, order: int) -> StateSpace:
     if i != N:
         raise ValueError("Pade poles could not be paired")
     return StateSpace(A / tau, B / tau, C, float(D))
+
+
+def plant_outputs(car: HalfCar) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Every response of :data:`VARIABLES` as ``Cx x + Dy [y1, y2]``, the one definition
+    that the covariance, the frequency response and the simulation share.
+
+    The force rows are zero (they are ``-K x`` and depend on the design) and so are the
+    Wk-weighted rows (they come from the Wk filter's own states).
+
+    Returns
+    -------
+    Cx : ndarray (16, 12)
+        Rows over the plant state.
+    Dy : ndarray (16, 2)
+        Rows over the road heights at the two wheels.
+    """
+    p = car.params
+    row = {name: i for i, name in enumerate(VARIABLES)}
+    Cx = np.zeros((len(VARIABLES), car.A.shape[0]))
+    Dy = np.zeros((len(VARIABLES), 2))
+    for j, name in enumerate(("x", "theta", "xp1", "xp2", "xt1", "xt2")):
+        Cx[row[name], j] = 1.0
+    Cx[row["xp1_acc"]], Cx[row["xp2_acc"]] = car.passenger_acceleration_rows
+    Cx[row["tyre1"], 4], Dy[row["tyre1"], 0] = 1.0, -1.0  # tyre deflection xt - y
+    Cx[row["tyre2"], 5], Dy[row["tyre2"], 1] = 1.0, -1.0
+    Cx[row["travel1"], [0, 1, 4]] = [1.0, p.b1, -1.0]  # (x + b1 theta) - xt1
+    Cx[row["travel2"], [0, 1, 5]] = [1.0, -p.b2, -1.0]
+    return Cx, Dy
 
 
 @dataclass(frozen=True)
@@ -205,20 +233,12 @@ def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 10) -> 
     E = np.zeros(nz)
     E[ix] = g3 + g4 * pd.D
     E[ir] = 1.0
-    p = car.params
+    Cx, Dy = plant_outputs(car)
     C = np.zeros((len(VARIABLES), nz))
     row = {name: i for i, name in enumerate(VARIABLES)}
-    for j, name in enumerate(("x", "theta", "xp1", "xp2", "xt1", "xt2")):
-        C[row[name], j] = 1.0
-    C[row["xp1_acc"], ix] = V[0]
-    C[row["xp2_acc"], ix] = V[1]
-    C[row["tyre1"], 4] = 1.0
-    C[row["tyre1"], ir] = -1.0
-    C[row["tyre2"], 5] = 1.0
-    C[row["tyre2"], idl] = -pd.C
-    C[row["tyre2"], ir] = -pd.D
-    C[row["travel1"], [0, 1, 4]] = [1.0, p.b1, -1.0]
-    C[row["travel2"], [0, 1, 5]] = [1.0, -p.b2, -1.0]
+    C[:, ix] = Cx
+    C[:, ir] += Dy[:, 0] + pd.D * Dy[:, 1]  # y1 = r, y2 = Cd d + Dd r
+    C[:, idl] += np.outer(Dy[:, 1], pd.C)
     C[row["xp1_acc_wk"], iw1] = wk.C
     C[row["xp2_acc_wk"], iw2] = wk.C
     inputs, wks = slice(ir, idl.stop), slice(iw1.start, iw2.stop)

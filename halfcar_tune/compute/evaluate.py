@@ -19,7 +19,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.augmented import VARIABLES, Augmented, build_augmented
+from halfcar_tune.compute.augmented import VARIABLES, Augmented, build_augmented, plant_outputs
 from halfcar_tune.compute.design import Design, design
 from halfcar_tune.errors import EvaluationError, ParameterError
 from halfcar_tune.model.iso2631 import wk_filter
@@ -189,18 +189,14 @@ def frequency_response(
     rhs = wvec @ car.G.T  # (F, n)
     M = (1j * w)[:, None, None] * np.eye(n) - Acl
     X = np.linalg.solve(M, rhs[..., None])[..., 0]  # (F, n)
-    acc = X @ car.passenger_acceleration_rows.T  # (F, 2)
-    force = -X @ K.T
-    p = car.params
+    Cx, Dy = plant_outputs(car)
+    H = X @ Cx.T + np.stack([np.ones_like(delay), delay], axis=1) @ Dy.T  # (F, 16)
+    r1, r2 = (VARIABLES.index(v) for v in ("f1", "f2"))
+    H[:, [r1, r2]] = -X @ K.T
     wk = wk_filter().frequency_response(f)
-    return {
-        "x": X[:, 0], "theta": X[:, 1], "xp1": X[:, 2], "xp2": X[:, 3],
-        "xt1": X[:, 4], "xt2": X[:, 5], "xp1_acc": acc[:, 0], "xp2_acc": acc[:, 1],
-        "f1": force[:, 0], "f2": force[:, 1], "tyre1": X[:, 4] - 1.0, "tyre2": X[:, 5] - delay,
-        "travel1": X[:, 0] + p.b1 * X[:, 1] - X[:, 4],
-        "travel2": X[:, 0] - p.b2 * X[:, 1] - X[:, 5],
-        "xp1_acc_wk": wk * acc[:, 0], "xp2_acc_wk": wk * acc[:, 1],
-    }
+    for acc, weighted in (("xp1_acc", "xp1_acc_wk"), ("xp2_acc", "xp2_acc_wk")):
+        H[:, VARIABLES.index(weighted)] = wk * H[:, VARIABLES.index(acc)]
+    return {name: H[:, i] for i, name in enumerate(VARIABLES)}
 
 
 def frequency_domain_x90(

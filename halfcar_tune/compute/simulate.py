@@ -17,7 +17,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.augmented import VARIABLES, plant_outputs
 from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.errors import EvaluationError
@@ -103,23 +103,11 @@ def _simulation_system(plant: Plant, K: NDArray[np.float64]):
         A[blk, :n] = np.outer(wk.B, V[i])
         B[blk] = np.outer(wk.B, V[i] @ G1)
     # outputs: rows over the state x = zeta + G1 y, plus direct road terms
-    p = car.params
-    Cx = np.zeros((len(VARIABLES), n))
-    Dy = np.zeros((len(VARIABLES), 2))
-    Cw = np.zeros((len(VARIABLES), N - n))
+    Cx, Dy = plant_outputs(car)
     row = {name: i for i, name in enumerate(VARIABLES)}
-    for j, name in enumerate(("x", "theta", "xp1", "xp2", "xt1", "xt2")):
-        Cx[row[name], j] = 1.0
-    Cx[row["xp1_acc"]] = V[0]
-    Cx[row["xp2_acc"]] = V[1]
     Cx[row["f1"]] = -K[0]
     Cx[row["f2"]] = -K[1]
-    Cx[row["tyre1"], 4] = 1.0
-    Dy[row["tyre1"], 0] = -1.0
-    Cx[row["tyre2"], 5] = 1.0
-    Dy[row["tyre2"], 1] = -1.0
-    Cx[row["travel1"], [0, 1, 4]] = [1.0, p.b1, -1.0]
-    Cx[row["travel2"], [0, 1, 5]] = [1.0, -p.b2, -1.0]
+    Cw = np.zeros((len(VARIABLES), N - n))
     Cw[row["xp1_acc_wk"], :nw] = wk.C
     Cw[row["xp2_acc_wk"], nw:] = wk.C
     C = np.hstack([Cx, Cw])
