@@ -116,6 +116,9 @@ def test_html_is_self_contained(report: Path) -> None:
     page = (report / "report.html").read_text()
     assert page.count("data:image/png;base64,") == len(PNGS)
     assert "http://" not in page and "https://" not in page
+    # the x90 table is a real table: a header and one row per variable and objective
+    table = page.split("<table>")[1].split("</table>")[0]
+    assert table.count("<tr>") == 1 + len(VARIABLES) + len(OBJECTIVES)
 
 
 def test_unknown_study_is_an_error(tmp_path: Path) -> None:

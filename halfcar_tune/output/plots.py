@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -119,6 +120,8 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path
         ax.set_ylabel(OBJECTIVE_LABELS[b])
         ax.set_xscale("log")
         ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=8, loc="best")
     fig.suptitle(title)
@@ -138,7 +141,7 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
                    rasterized=True)
         ax.scatter(done["number"][feas], done[k][feas], s=8, c="tab:blue", label="feasible",
                    rasterized=True)
-        best = done[k].where(done["feasible"]).cummin()
+        best = done[k].where(done["feasible"].astype(bool)).cummin().ffill()
         ax.step(done["number"], best, where="post", c="tab:red", lw=1.5,
                 label="best feasible so far")
         ax.set_yscale("log")

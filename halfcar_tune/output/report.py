@@ -181,21 +181,22 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     if imp:
         files.append(plots.importance_figure(imp, out / "importance.png",
                                              title=f"{name}: weight importances"))
-    pick = next((d for d in chosen if d.label == "knee point"), None)
+    # the design shown in time and frequency: the search's best comfort
+    pick = next((d for d in chosen if d.label == "best comfort"), None)
     rng_seed = int(np.random.default_rng(seed).integers(2**63))
     sims = {}
     designs_for_sim = [("passive", make_design(plant, "passive")),
                        ("Table 5 ADM", make_design(plant, "adm"))]
     if pick is not None:
-        designs_for_sim.append((f"knee point #{pick.trial}", make_design(plant, method,
-                                                                          pick.weights)))
+        designs_for_sim.append((f"best comfort #{pick.trial}", make_design(plant, method,
+                                                                            pick.weights)))
     for label, d in designs_for_sim:
         sims[label] = simulate(plant, d, duration=duration, rng=np.random.default_rng(rng_seed))
     body = ["x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "f1", "f2"]
     files.append(plots.time_history_figure(
         sims, body, out / "time_histories.png",
         title="Time histories on one seeded road: passive (dotted), Table 5 ADM (solid), "
-              "knee point (dashed)"))
+              "best comfort (dashed)"))
     from scipy.signal import welch
 
     from halfcar_tune.model.road import generate_profile
@@ -286,6 +287,7 @@ def _inline(text: str) -> str:
 
 def _html(lines: list[str], folder: Path, title: str) -> str:
     """A self-contained page from the Markdown lines (images inlined as data URIs)."""
+    lines = [part for ln in lines for part in ln.split("\n")]
     body: list[str] = []
     i = 0
     while i < len(lines):
