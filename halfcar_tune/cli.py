@@ -241,12 +241,11 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
         raise ParameterError("give either --weights or --study-name, not both")
     if args.study_name:
         from halfcar_tune.study.results import pareto_frame, trials_frame
-        from halfcar_tune.study.search import load_existing_study
+        from halfcar_tune.study.search import load_existing_study, study_scenario
 
         study = load_existing_study(args.study_name, args.storage)
-        scenario = study.user_attrs.get("scenario_source") or study.user_attrs.get("scenario")
         method = study.user_attrs.get("method", args.method)
-        plant = prepare(scenario or args.scenario)
+        plant = prepare(study_scenario(study))
         front = pareto_frame(trials_frame(study))
         designs = {f"trial {int(r['number'])}": Weights(**{n: float(r[f"w_{n}"])
                                                            for n in TABLE3_VARIABLES})

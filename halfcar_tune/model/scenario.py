@@ -29,7 +29,6 @@ __all__ = [
     "Weights",
     "list_scenarios",
     "load_scenario",
-    "scenario_summary",
 ]
 
 STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
@@ -265,16 +264,3 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         limits_preset=preset,
         source=source,
     )
-
-
-def scenario_summary(s: Scenario) -> dict[str, Any]:
-    """Plain-data description of a scenario (for JSON output and reports)."""
-    return {
-        "name": s.name,
-        "vehicle": asdict(s.vehicle),
-        "road": asdict(s.road),
-        "limits": s.limits.as_dict(),
-        "limits_preset": s.limits_preset,
-        "weights": s.weights.as_dict(),
-        "calibration": None if s.calibration is None else asdict(s.calibration),
-    }

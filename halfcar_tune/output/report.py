@@ -21,6 +21,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.output.study_tables import write_study_csvs
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.results import pareto_frame
+from halfcar_tune.study.search import study_scenario
 from halfcar_tune.study.yardstick import cached_bound
 
 __all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point"]
@@ -157,7 +158,7 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
 
     out.mkdir(parents=True, exist_ok=True)
     attrs = study.user_attrs
-    scenario = attrs.get("scenario_source") or attrs.get("scenario") or "paper"
+    scenario = study_scenario(study)
     method = attrs.get("method", "adm")
     mode = attrs.get("mode", "pareto")
     comfort = attrs.get("comfort", "raw")

@@ -29,6 +29,7 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,7 @@ __all__ = [
     "SearchConfig",
     "default_study_name",
     "load_existing_study",
+    "study_scenario",
     "tune",
 ]
 
@@ -204,6 +206,14 @@ def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpe
         raise StudyError(f"study {config.study_name!r} has {len(study.directions)} objectives, "
                          f"mode {config.mode!r} needs {len(config.directions)}")
     return study, spec
+
+
+def study_scenario(study: optuna.Study) -> str:
+    """The scenario a study was made with: its file if it still exists here, else its name."""
+    source = study.user_attrs.get("scenario_source")
+    if source and Path(source).is_file():
+        return str(source)
+    return str(study.user_attrs.get("scenario", "paper"))
 
 
 def load_existing_study(study_name: str, storage: str) -> optuna.Study:
