@@ -48,8 +48,11 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
 __all__ = ["BoundResult", "CrossCheck", "comfort_bound", "h2_crosscheck"]
 
 SOLVER_OPTIONS = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-8, "tol_feas": 1e-9,
-                  "tol_ktratio": 1e-7, "max_iter": 400}
-RETRY_OPTIONS = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "max_iter": 400}
+                  "tol_ktratio": 1e-7, "max_iter": 400, "max_threads": 1}
+"""Clarabel settings. One thread: with two, its factorisations differ from run to run in the
+last digits, and so did the status of these degenerate programmes."""
+RETRY_OPTIONS = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "max_iter": 400,
+                 "max_threads": 1}
 
 
 @dataclass(frozen=True)
@@ -310,7 +313,7 @@ def _gain(X: cp.Variable, Y: cp.Variable, scales: NDArray[np.float64], n: int
 BOUND_TOLERANCE = 1e-4
 """Relative accuracy of the reported bound. The solver stops at a relative gap of 1e-8 (1e-6
 on a retry) on the variance; on the default scenario the bound's own gain, recomputed, came
-out 9e-6 below the bound, so 1e-4 leaves a factor of ten. No feasible design's comfort is
+out 8e-6 below the bound, so 1e-4 leaves a factor of ten. No feasible design's comfort is
 below ``bound * (1 - BOUND_TOLERANCE)``."""
 
 def _solve_optimal(problem: cp.Problem) -> str:
