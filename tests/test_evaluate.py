@@ -118,8 +118,8 @@ def test_evaluate_api() -> None:
         halfcar_tune.evaluate(scenario="nope")
 
 
-def test_passive_is_symmetric_in_its_inputs(plant) -> None:
-    """Passive forces are zero; active designs penalising accelerations lower them."""
+def test_passive_has_no_force_and_adm_lowers_accelerations(plant) -> None:
+    """Passive forces are zero; the design penalising accelerations lowers them."""
     passive = evaluate_design(plant, make_design(plant, "passive")).x90
     adm = evaluate_design(plant, make_design(plant, "adm")).x90
     assert passive["f1"] == 0 and passive["f2"] == 0

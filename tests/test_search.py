@@ -72,7 +72,6 @@ def test_top_up_to_exact_count(tmp_path: Path) -> None:
     assert first.user_attrs["warm_start"] == "paper Table 5"
     x90 = halfcar_tune.evaluate(method="adm")
     assert first.user_attrs["x90"] == pytest.approx(x90, rel=1e-12)
-    assert {f"w_{k}": v for k, v in first.params.items()} != {}
     assert [first.params[f"w_{k}"] for k in TABLE3_VARIABLES] == [1, 1, 1, 6, 1, 3, 1, 2, 1, 8]
     assert set(first.constraints) == set(TABLE3_VARIABLES)
     assert np.isfinite(first.user_attrs["spectral_abscissa"])
@@ -272,10 +271,9 @@ def test_penalty_mode_ranks_feasible_first(tmp_path: Path) -> None:
     df = trials_frame(s)
     assert "score" in df.columns
     feas, infeas = df[df.feasible], df[~df.feasible & (df.state == "COMPLETE")]
-    assert len(feas) > 0
-    if len(infeas):
-        assert feas.score.max() < infeas.score.min()
-        assert (infeas.score >= INFEASIBLE_OFFSET).all()
+    assert len(feas) > 0 and len(infeas) > 0  # both kinds, so the ordering is tested
+    assert feas.score.max() < infeas.score.min()
+    assert (infeas.score >= INFEASIBLE_OFFSET).all()
     assert np.allclose(feas.score, feas.comfort)
 
 

@@ -62,8 +62,11 @@ class Evaluation:
     design: Design
     x90: dict[str, float]
     """90 % bounds keyed by :data:`~halfcar_tune.compute.augmented.VARIABLES`, SI units."""
-    spectral_abscissa: float
-    """Largest real part of the closed-loop plant eigenvalues [1/s]."""
+
+    @property
+    def spectral_abscissa(self) -> float:
+        """Largest real part of the closed-loop plant eigenvalues [1/s]."""
+        return self.design.spectral_abscissa
 
 
 def _modal_variances(
@@ -259,7 +262,7 @@ def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plan
 def evaluate_design(plant: Plant, d: Design) -> Evaluation:
     """x90 of every response of a design on a prepared plant."""
     x90 = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs))
-    return Evaluation(d, dict(zip(VARIABLES, map(float, x90), strict=True)), d.spectral_abscissa)
+    return Evaluation(d, dict(zip(VARIABLES, map(float, x90), strict=True)))
 
 
 def make_design(plant: Plant, method: str, weights: Weights | None = None, *,

@@ -11,7 +11,7 @@ from halfcar_tune.compute.augmented import UNITS
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study.baseline import BaselineResult
 
-__all__ = ["fmt", "markdown_table", "write_baseline"]
+__all__ = ["fmt", "markdown_table", "pipe_table", "write_baseline"]
 
 
 def fmt(v: float, digits: int = 4) -> str:
@@ -23,13 +23,18 @@ def fmt(v: float, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
+def pipe_table(rows: list[list[str]]) -> str:
+    """A Markdown pipe table; the first row is the header."""
+    lines = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
+    lines += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    return "\n".join(lines)
+
+
 def markdown_table(df: pd.DataFrame, columns: list[str], digits: int = 4) -> str:
     """A pipe table of ``columns`` of ``df``."""
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for _, row in df.iterrows():
-        cells = [row[c] if isinstance(row[c], str) else fmt(row[c], digits) for c in columns]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows = [[row[c] if isinstance(row[c], str) else fmt(row[c], digits) for c in columns]
+            for _, row in df.iterrows()]
+    return pipe_table([columns, *rows])
 
 
 def _meets(result: BaselineResult) -> list[str]:

@@ -18,6 +18,7 @@ from halfcar_tune.compute.augmented import UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
 from halfcar_tune.model.road import ISO8608_CLASSES, PAPER_TABLE1_CLASSES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.output.baseline_report import pipe_table
 from halfcar_tune.output.study_tables import write_study_csvs
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.results import pareto_frame
@@ -93,12 +94,6 @@ def _x90_table(designs: list[ChosenDesign], limits: dict[str, float]) -> list[li
     for k in OBJECTIVES:
         rows.append([k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]])
     return rows
-
-
-def _md_table(rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
-    lines += ["| " + " | ".join(r) + " |" for r in rows[1:]]
-    return "\n".join(lines)
 
 
 def _objective(i: int) -> Callable[[optuna.trial.FrozenTrial], float]:
@@ -238,7 +233,7 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
         "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
         "deflection, force = force x90 / limit (all minimised).",
         "",
-        _md_table(_x90_table(refs + chosen, limits)),
+        pipe_table(_x90_table(refs + chosen, limits)),
         "",
         "## The LMI yardstick",
         "",

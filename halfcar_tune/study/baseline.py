@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.design import METHODS
 from halfcar_tune.compute.evaluate import Evaluation, Plant, evaluate_design, make_design, prepare
 from halfcar_tune.compute.simulate import SimulationResult, simulate
 from halfcar_tune.model.scenario import LIMIT_PRESETS, TABLE3_VARIABLES, Scenario
@@ -28,7 +29,6 @@ PAPER_TABLE4: dict[str, dict[str, float]] = {
 }
 """The paper's Table 4: 90 % bounds of the passive, CM and ADM designs [SI units]."""
 
-METHODS = ("passive", "cm", "adm")
 
 
 @dataclass(frozen=True)

@@ -273,10 +273,11 @@ def _sync(mirror: optuna.Study, trials: list[FrozenTrial], state: _WorkerState) 
 
 
 def run_worker(config: SearchConfig, worker: int,
-               on_trial: Callable[[FrozenTrial, int], None] | None = None) -> int:
+               on_trial: Callable[[FrozenTrial, int], None] | None = None,
+               opened: tuple[optuna.Study, StorageSpec] | None = None) -> int:
     """Run trials until the study holds ``config.trials`` complete ones; return how many
-    trials this worker wrote."""
-    study, spec = open_or_create_study(config)
+    trials this worker wrote. ``opened``: the study, if this process has it open already."""
+    study, spec = opened or open_or_create_study(config)
     lock = BudgetLock(spec, config.study_name)
     plant = prepare(config.scenario)
     dists = config.distributions
@@ -403,7 +404,8 @@ def tune(
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
         trials=trials, bounds=bounds,
     )
-    study, _ = open_or_create_study(config)
+    opened = open_or_create_study(config)
+    study = opened[0]
     global _STOP
     _STOP = False
     previous = signal.signal(signal.SIGINT, _request_stop)
@@ -418,7 +420,7 @@ def tune(
                 if progress is not None:
                     progress(stats)
 
-            run_worker(config, 0, cb)
+            run_worker(config, 0, cb, opened)
         else:
             ctx = mp.get_context("fork")
             procs = [ctx.Process(target=_worker_main, args=(config, k), daemon=False)
