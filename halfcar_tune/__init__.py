@@ -1,12 +1,15 @@
 """halfcar-tune: automated LQR weight search for a half-car active suspension.
 
 The public API: :func:`evaluate` (x90 of every response of one design) and, for the search,
-:func:`tune`. Layers, bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios),
-:mod:`halfcar_tune.compute` (designs, covariance, simulation), :mod:`halfcar_tune.study`
-(orchestration), :mod:`halfcar_tune.output` (reports) and :mod:`halfcar_tune.cli`.
+:func:`tune` (imported on first use, so that ``import halfcar_tune`` stays light). Layers,
+bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
+(designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
+:mod:`halfcar_tune.output` (reports) and :mod:`halfcar_tune.cli`.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.compute.evaluate import evaluate
 from halfcar_tune.errors import (
@@ -27,6 +30,19 @@ __all__ = [
     "ScenarioError",
     "SolverError",
     "StudyError",
+    "TuneResult",
     "evaluate",
+    "tune",
 ]
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:
+    from halfcar_tune.study.search import TuneResult, tune
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("tune", "TuneResult"):
+        from halfcar_tune.study import search
+
+        return getattr(search, name)
+    raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -84,7 +85,10 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     from halfcar_tune.study.baseline import run_baseline
 
     scenario = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else Path("reports") / "baseline" / scenario.name
+    from halfcar_tune.output.folders import REPORTS_DIR, safe_folder_name
+
+    out = Path(args.out) if args.out else REPORTS_DIR / "baseline" / safe_folder_name(
+        scenario.name)
     _check_writable(out)
     result = run_baseline(scenario, seed=args.seed)
     for p in write_baseline(result, out):
@@ -93,21 +97,27 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 
 
 def _check_writable(out: Path) -> None:
-    """Raise ParameterError unless ``out`` is (or can be made) a writable folder."""
+    """Raise ParameterError unless ``out`` is (or can be made) a writable folder.
+
+    Nothing is created: the folder is made by the first file written into it, so a command
+    that fails before writing leaves no empty folder behind.
+    """
     import os
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"--out: cannot create {out}: {exc.strerror}") from None
-    if not out.is_dir() or not os.access(out, os.W_OK):
-        raise ParameterError(f"--out: {out} is not a writable folder")
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and (not probe.is_dir() or not os.access(probe, os.W_OK)):
+        where = out if probe == out else f"{out} (its parent {probe})"
+        raise ParameterError(f"--out: {where} is not a writable folder")
 
 
 # ----------------------------------------------------------------------------- run
 def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.search import SearchConfig, default_study_name
+    from halfcar_tune.output.folders import report_folder
+    from halfcar_tune.study.config import SearchConfig, default_study_name
+    from halfcar_tune.study.opening import open_or_create_study
     from halfcar_tune.study.storage import parse_storage
 
     # validate everything before the study is touched
@@ -115,11 +125,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     parse_storage(args.storage)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
                                                  args.comfort)
-    SearchConfig(scenario=scenario, method=args.method, mode=args.mode, comfort=args.comfort,
-                 study_name=name, storage=args.storage, seed=args.seed, jobs=args.jobs,
-                 sampler=args.sampler, timeout=args.timeout, trials=args.trials)
-    out = Path(args.out) if args.out else Path("reports") / name
+    config = SearchConfig(scenario=scenario, method=args.method, mode=args.mode,
+                          comfort=args.comfort, study_name=name, storage=args.storage,
+                          seed=args.seed, jobs=args.jobs, sampler=args.sampler,
+                          timeout=args.timeout, trials=args.trials)
+    out = report_folder(name, args.out)
     _check_writable(out)
+    open_or_create_study(config)  # the storage answers and the study matches, or an error
     print(f"study {name} in {args.storage}: {args.trials} complete trials, scenario "
           f"{scenario.name}, method {args.method}, mode {args.mode}, sampler {args.sampler}, "
           f"seed {args.seed}, jobs {args.jobs}", flush=True)
@@ -131,7 +143,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
 
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.output.study_tables import summary_frame, summary_text, write_study_csvs
-    from halfcar_tune.study.search import Progress, interrupted, tune
+    from halfcar_tune.study.search import Progress, tune
 
     bar = tqdm(total=args.trials, unit="trial", dynamic_ncols=True, mininterval=0.2,
                disable=True if args.quiet else None, file=sys.stdout)
@@ -145,17 +157,25 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     from halfcar_tune.study.yardstick import cached_bound, start_bound
 
     bound_proc = start_bound(scenario) if args.comfort == "raw" else None
-    study = tune(args.trials, scenario, method=args.method, mode=args.mode,
-                 comfort=args.comfort, study_name=name, storage=args.storage, seed=args.seed,
-                 jobs=args.jobs, sampler=args.sampler, timeout=args.timeout, progress=progress)
-    bar.close()
+    try:
+        result = tune(args.trials, scenario, method=args.method, mode=args.mode,
+                      comfort=args.comfort, study_name=name, storage=args.storage,
+                      seed=args.seed, jobs=args.jobs, sampler=args.sampler,
+                      timeout=args.timeout, progress=progress)
+    except HalfcarError:
+        if bound_proc is not None:
+            bound_proc.kill()
+        raise
+    finally:
+        bar.close()
+    study = result.study
     trials_csv, pareto_csv, trials = write_study_csvs(study, out)
     plant = prepare(scenario)
     print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
     if bound_proc is not None:
         try:
             bound_proc.wait(timeout=300)
-        except Exception:
+        except subprocess.TimeoutExpired:
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
@@ -171,12 +191,12 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     print(f"{n_complete} complete ({n_feasible} feasible), {n_fail} failed")
     print(f"wrote {trials_csv}")
     print(f"wrote {pareto_csv}")
-    if not args.no_report and not interrupted():
+    if not args.no_report and not result.interrupted:
         from halfcar_tune.output.report import build_report
 
         files = build_report(study, out, seed=args.seed)
         print(f"wrote {files[1]}")
-    if interrupted():
+    if result.interrupted:
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
@@ -184,12 +204,13 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
 
 # ----------------------------------------------------------------------------- export
 def _cmd_export(args: argparse.Namespace) -> int:
+    from halfcar_tune.output.folders import report_folder
     from halfcar_tune.output.study_tables import write_study_csvs
-    from halfcar_tune.study.search import load_existing_study
+    from halfcar_tune.study.opening import load_existing_study
     from halfcar_tune.study.storage import parse_storage
 
     parse_storage(args.storage)
-    out = Path(args.out) if args.out else Path("reports") / args.study_name
+    out = report_folder(args.study_name, args.out)
     study = load_existing_study(args.study_name, args.storage)
     _check_writable(out)
     trials_csv, pareto_csv, _ = write_study_csvs(study, out)
@@ -200,12 +221,13 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- report
 def _cmd_report(args: argparse.Namespace) -> int:
-    from halfcar_tune.study.search import load_existing_study
+    from halfcar_tune.output.folders import report_folder
+    from halfcar_tune.study.opening import load_existing_study
     from halfcar_tune.study.storage import parse_storage
 
     parse_storage(args.storage)
     study = load_existing_study(args.study_name, args.storage)
-    out = Path(args.out) if args.out else Path("reports") / args.study_name
+    out = report_folder(args.study_name, args.out)
     _check_writable(out)
     from halfcar_tune.output.report import build_report
 
@@ -240,8 +262,8 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
     if args.study_name and args.weights:
         raise ParameterError("give either --weights or --study-name, not both")
     if args.study_name:
+        from halfcar_tune.study.opening import load_existing_study, study_scenario
         from halfcar_tune.study.results import pareto_frame, trials_frame
-        from halfcar_tune.study.search import load_existing_study, study_scenario
 
         study = load_existing_study(args.study_name, args.storage)
         method = study.user_attrs.get("method", args.method)
@@ -300,6 +322,16 @@ def _cmd_bound(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- parser
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {v}")
+    return v
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -325,7 +357,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("baseline", help="the paper's passive, CM and ADM designs, with report")
     p.add_argument("--scenario", default="paper")
     p.add_argument("--out", help="output folder (default reports/baseline/<scenario>)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the road for the time histories")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the road for the time histories (default 0)")
     p.set_defaults(func=_cmd_baseline)
 
     from halfcar_tune.study.storage import DEFAULT_STORAGE
@@ -341,7 +374,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--study-name", help="default <scenario>-<method>-<mode>")
     p.add_argument("--storage", default=DEFAULT_STORAGE,
                    help=f"Optuna storage URL (default {DEFAULT_STORAGE})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the samplers, a whole number >= 0 (default 0)")
     p.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
     p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
                    help="auto: NSGA-II in pareto mode, TPE in penalty mode")
@@ -355,7 +389,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--study-name", required=True)
     p.add_argument("--storage", default=DEFAULT_STORAGE)
     p.add_argument("--out", help="output folder (default reports/<study>)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the road for time histories")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the road for the time histories (default 0)")
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("dashboard", help="live view of running studies (optuna-dashboard)")

@@ -84,8 +84,8 @@ def bench_search() -> None:
     from pathlib import Path
 
     from halfcar_tune.study.objectives import OBJECTIVES
+    from halfcar_tune.study.opening import load_existing_study
     from halfcar_tune.study.results import pareto_frame, trials_frame
-    from halfcar_tune.study.search import load_existing_study
 
     tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-"))
     print("2. the weight search (default scenario, one worker, seed 0)")

@@ -91,7 +91,7 @@ def test_bound_gain_meets_limits_on_the_augmented_system(bound) -> None:
 
 @pytest.mark.parametrize("mode", ["pareto", "penalty"])
 def test_bound_is_below_every_feasible_search_design(bound, tmp_path: Path, mode: str) -> None:
-    study = tune(80, storage=f"sqlite:///{tmp_path / 's.db'}", study_name="b", mode=mode)
+    study = tune(80, storage=f"sqlite:///{tmp_path / 's.db'}", study_name="b", mode=mode).study
     df = trials_frame(study)
     feas = df[df.feasible]
     assert len(feas) > 10

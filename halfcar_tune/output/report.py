@@ -21,8 +21,8 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.output.baseline_report import pipe_table
 from halfcar_tune.output.study_tables import write_study_csvs
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
+from halfcar_tune.study.opening import study_scenario
 from halfcar_tune.study.results import pareto_frame
-from halfcar_tune.study.search import study_scenario
 from halfcar_tune.study.yardstick import cached_bound
 
 __all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point"]

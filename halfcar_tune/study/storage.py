@@ -25,7 +25,7 @@ from typing import Any
 
 from halfcar_tune.errors import ParameterError, StudyError
 
-__all__ = ["DEFAULT_STORAGE", "BudgetLock", "StorageSpec", "parse_storage"]
+__all__ = ["DEFAULT_STORAGE", "BudgetLock", "StorageSpec", "first_line", "parse_storage"]
 
 DEFAULT_STORAGE = "sqlite:///studies/halfcar.db"
 
@@ -69,16 +69,17 @@ class StorageSpec:
                 return RDBStorage(self.url, engine_kwargs={"creator": connect})
             return RDBStorage(self.url, engine_kwargs={"pool_pre_ping": True})
         except (optuna.exceptions.StorageInternalError, OSError, sqlite3.Error) as exc:
-            raise StudyError(f"--storage: cannot open {self.url}: {_first_line(exc)}") from None
+            raise StudyError(f"--storage: cannot open {self.url}: {first_line(exc)}") from None
         except Exception as exc:  # sqlalchemy errors: a server that does not answer, etc.
             if type(exc).__module__.startswith("sqlalchemy"):
                 raise StudyError(
-                    f"--storage: cannot open {self.url}: {_first_line(exc)}"
+                    f"--storage: cannot open {self.url}: {first_line(exc)}"
                 ) from None
             raise
 
 
-def _first_line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type name if it has none)."""
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
 
@@ -127,7 +128,8 @@ class BudgetLock:
         if spec.kind == "postgresql":
             import sqlalchemy
 
-            self._engine = sqlalchemy.create_engine(spec.url, poolclass=sqlalchemy.pool.NullPool)
+            self._engine = sqlalchemy.create_engine(spec.url, poolclass=sqlalchemy.pool.NullPool,
+                                                   connect_args={"connect_timeout": 10})
         else:
             assert spec.path is not None
             self._lock_path = spec.path.with_name(spec.path.name + ".budget-lock")
@@ -136,12 +138,23 @@ class BudgetLock:
         if self._spec.kind == "postgresql":
             import sqlalchemy
 
-            if self._conn is None:
-                self._conn = self._engine.connect()
-            self._conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": self._key})
-            self._conn.commit()
+            try:
+                if self._conn is None:
+                    self._conn = self._engine.connect()
+                self._conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"),
+                                   {"k": self._key})
+                self._conn.commit()
+            except sqlalchemy.exc.SQLAlchemyError as exc:
+                self.close()
+                raise StudyError(f"--storage: cannot open {self._spec.url}: "
+                                 f"{first_line(exc)}") from None
         else:
-            self._fh = open(self._lock_path, "a")
+            try:
+                self._lock_path.parent.mkdir(parents=True, exist_ok=True)
+                self._fh = open(self._lock_path, "a")
+            except OSError as exc:
+                raise StudyError(f"--storage: cannot lock {self._lock_path}: "
+                                 f"{exc.strerror}") from None
             fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX)
         return self
 
@@ -160,5 +173,10 @@ class BudgetLock:
     def close(self) -> None:
         """Release the server connection, if any."""
         if self._conn is not None:
-            self._conn.close()
+            import sqlalchemy
+
+            try:
+                self._conn.close()
+            except sqlalchemy.exc.SQLAlchemyError:
+                pass
             self._conn = None

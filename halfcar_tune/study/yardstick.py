@@ -82,14 +82,25 @@ def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> d
     return out
 
 
+_BOUND_MAIN = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
+               "from halfcar_tune.cli import main; raise SystemExit(main())")
+"""The bound process's programme: the package this process runs, from where it was imported."""
+
+
 def start_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
-    """Start computing a missing bound in another process (None if cached or unavailable)."""
+    """Start computing a missing bound in another process (None if cached or unavailable).
+
+    The process runs in isolated mode (``python -I``: no current folder, user site or
+    ``PYTHON*`` variables on its path) and imports halfcar-tune from the folder this process
+    imported it from, so a ``halfcar_tune/`` folder in the working directory is never run.
+    """
     plant = prepare(scenario)
     if os.environ.get("HALFCAR_NO_BOUND") or cached_bound(plant) is not None:
         return None
-    target = scenario.source or scenario.name
+    target = str(Path(scenario.source).resolve()) if scenario.source else scenario.name
+    package_root = str(Path(__file__).resolve().parents[2])
     try:
-        return subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", "bound",
+        return subprocess.Popen([sys.executable, "-I", "-c", _BOUND_MAIN, package_root, "bound",
                                  "--scenario", target, "--json"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:

@@ -20,28 +20,16 @@ import halfcar_tune
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.errors import DesignError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study import search
+from halfcar_tune.study import objectives, worker
 from halfcar_tune.study.objectives import INFEASIBLE_OFFSET, OBJECTIVES
+from halfcar_tune.study.opening import load_existing_study
 from halfcar_tune.study.results import pareto_frame, pareto_mask, trials_frame
-from halfcar_tune.study.search import load_existing_study, tune
-
-ROOT = Path(__file__).resolve().parents[1]
+from halfcar_tune.study.search import tune
+from tests.helpers import ROOT, cli, postgres_url, states, wait_for_trials
 
 
 def sqlite_url(tmp_path: Path, name: str = "s.db") -> str:
     return f"sqlite:///{tmp_path / name}"
-
-
-def cli(*args: str, cwd: Path | None = None, **kw) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], capture_output=True,
-                          text=True, cwd=cwd or ROOT, timeout=600, **kw)
-
-
-def states(study: optuna.Study) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for t in study.get_trials(deepcopy=False):
-        out[t.state.name] = out.get(t.state.name, 0) + 1
-    return out
 
 
 # ---------------------------------------------------------------------------- Pareto logic
@@ -62,11 +50,11 @@ def test_pareto_mask_random_against_brute_force() -> None:
 # ---------------------------------------------------------------------------- counts, resume
 def test_top_up_to_exact_count(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
-    s = tune(25, storage=url, study_name="t")
+    s = tune(25, storage=url, study_name="t").study
     assert states(s) == {"COMPLETE": 25}
-    s = tune(40, storage=url, study_name="t")
+    s = tune(40, storage=url, study_name="t").study
     assert states(s) == {"COMPLETE": 40}
-    s = tune(40, storage=url, study_name="t")
+    s = tune(40, storage=url, study_name="t").study
     assert states(s) == {"COMPLETE": 40}
     first = s.trials[0]
     assert first.user_attrs["warm_start"] == "paper Table 5"
@@ -89,7 +77,7 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
     delay = np.random.default_rng(seed).uniform(0.0, 2.0)
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for_trials(db, proc)
+    wait_for_trials(db, proc)
     time.sleep(delay)  # a random moment once trials are being written
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -106,31 +94,13 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
         assert kept[number] == (params, values)
 
 
-def _wait_for_trials(db: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    """Wait until the run has written its first trials (start-up time varies with load)."""
-    import sqlite3
-
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        assert proc.poll() is None, "the run ended early"
-        if db.exists():
-            try:
-                with sqlite3.connect(db, timeout=5) as c:
-                    if c.execute("select count(*) from trials").fetchone()[0] >= 3:
-                        return
-            except sqlite3.Error:
-                pass
-        time.sleep(0.05)
-    raise AssertionError("the run wrote no trial in time")
-
-
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
     args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
             "--no-report", "--out", str(tmp_path / "out"), "--sampler", "random"]
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for_trials(tmp_path / "s.db", proc)
+    wait_for_trials(tmp_path / "s.db", proc)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
@@ -161,23 +131,9 @@ def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
     assert len(workers) == 2 and all(w.endswith((":0", ":1")) for w in workers)
 
 
-def _postgres_url() -> str | None:
-    url = os.environ.get("HALFCAR_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
-    try:
-        import sqlalchemy
-
-        eng = sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3})
-        with eng.connect() as c:
-            c.execute(sqlalchemy.text("select 1"))
-        eng.dispose()
-    except Exception:
-        return None
-    return url
-
-
 @pytest.mark.postgres
 def test_postgres_four_workers(tmp_path: Path) -> None:
-    url = _postgres_url()
+    url = postgres_url()
     if url is None:
         pytest.skip("no PostgreSQL server answers on 127.0.0.1:5432 (database test)")
     name = f"pg-{os.getpid()}-{time.time_ns()}"
@@ -220,7 +176,7 @@ def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
 # ---------------------------------------------------------------------------- failures
 def test_failing_designs_become_fail_trials(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
                                             ) -> None:
-    real = search.measure
+    real = objectives.measure
     calls = {"n": 0}
 
     def flaky(plant, method, weights, **kw):
@@ -229,8 +185,8 @@ def test_failing_designs_become_fail_trials(tmp_path: Path, monkeypatch: pytest.
             raise DesignError("injected: the Riccati equation has no stabilising solution")
         return real(plant, method, weights, **kw)
 
-    monkeypatch.setattr(search, "measure", flaky)
-    s = tune(30, storage=sqlite_url(tmp_path), study_name="f")
+    monkeypatch.setattr(objectives, "measure", flaky)
+    s = tune(30, storage=sqlite_url(tmp_path), study_name="f").study
     st = states(s)
     assert st["COMPLETE"] == 30 and st["FAIL"] >= 7
     fails = [t for t in s.trials if t.state == TrialState.FAIL]
@@ -267,7 +223,7 @@ def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
 
 
 def test_penalty_mode_ranks_feasible_first(tmp_path: Path) -> None:
-    s = tune(60, storage=sqlite_url(tmp_path), study_name="pen", mode="penalty")
+    s = tune(60, storage=sqlite_url(tmp_path), study_name="pen", mode="penalty").study
     df = trials_frame(s)
     assert "score" in df.columns
     feas, infeas = df[df.feasible], df[~df.feasible & (df.state == "COMPLETE")]
@@ -341,15 +297,15 @@ def test_stale_running_trials_are_swept_and_requeued(tmp_path: Path) -> None:
     from optuna.distributions import FloatDistribution
 
     url = sqlite_url(tmp_path)
-    s = tune(21, storage=url, study_name="z")
+    s = tune(21, storage=url, study_name="z").study
     params = {f"w_{k}": 0.5 for k in TABLE3_VARIABLES}
-    old = datetime.datetime.now() - datetime.timedelta(seconds=search.STALE_RUNNING_GRACE + 60)
+    old = datetime.datetime.now() - datetime.timedelta(seconds=worker.STALE_RUNNING_GRACE + 60)
     stale = optuna.trial.create_trial(
         state=TrialState.RUNNING, params=params,
         distributions={k: FloatDistribution(1e-3, 1e3, log=True) for k in params})
     stale.datetime_start = old
     s._storage.create_new_trial(s._study_id, template_trial=stale)
-    s = tune(23, storage=url, study_name="z")
+    s = tune(23, storage=url, study_name="z").study
     st = states(s)
     assert st == {"COMPLETE": 23, "FAIL": 1}
     failed = next(t for t in s.trials if t.state == TrialState.FAIL)

@@ -1,0 +1,164 @@
+"""What a search is: its configuration, its samplers, its warm start and its seeds."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.distributions import BaseDistribution, FloatDistribution
+from optuna.study import StudyDirection
+
+from halfcar_tune.errors import ParameterError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
+from halfcar_tune.study.storage import DEFAULT_STORAGE
+
+__all__ = [
+    "COMFORTS",
+    "DEFAULT_BOUNDS",
+    "MODES",
+    "SAMPLERS",
+    "SearchConfig",
+    "default_study_name",
+    "make_sampler",
+    "resolve_sampler",
+    "warm_start",
+    "worker_seed",
+]
+
+MODES = ("pareto", "penalty")
+SAMPLERS = ("auto", "tpe", "nsga2", "random")
+COMFORTS = ("raw", "wk")
+METHODS = ("cm", "adm")
+DEFAULT_BOUNDS = (1e-3, 1e3)
+"""Default search box of every weight (log-uniform)."""
+
+
+def default_study_name(scenario: str, method: str, mode: str, comfort: str = "raw") -> str:
+    """``<scenario>-<method>-<mode>``, with ``-wk`` for the Wk comfort measure."""
+    return f"{scenario}-{method}-{mode}" + ("-wk" if comfort == "wk" else "")
+
+
+def _whole(name: str, value: Any, least: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise ParameterError(f"--{name} must be a whole number >= {least}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Everything a worker needs (picklable, for worker processes)."""
+
+    scenario: Scenario
+    method: str = "adm"
+    mode: str = "pareto"
+    comfort: str = "raw"
+    study_name: str = ""
+    storage: str = DEFAULT_STORAGE
+    seed: int = 0
+    jobs: int = 1
+    sampler: str = "auto"
+    timeout: float | None = None
+    """Seconds after which no new trial is started."""
+    trials: int = 200
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, value, options in (("method", self.method, METHODS),
+                                     ("mode", self.mode, MODES),
+                                     ("comfort", self.comfort, COMFORTS),
+                                     ("sampler", self.sampler, SAMPLERS)):
+            if value not in options:
+                raise ParameterError(f"--{name}: unknown value {value!r} "
+                                     f"(known: {', '.join(options)})")
+        _whole("trials", self.trials, 1)
+        _whole("jobs", self.jobs, 1)
+        _whole("seed", self.seed, 0)
+        if self.timeout is not None and not (self.timeout > 0):
+            raise ParameterError(f"--timeout must be positive, got {self.timeout!r}")
+        if not isinstance(self.study_name, str) or not self.study_name.strip():
+            raise ParameterError("--study-name must not be empty")
+
+    @property
+    def directions(self) -> list[StudyDirection]:
+        return [StudyDirection.MINIMIZE] * (3 if self.mode == "pareto" else 1)
+
+    @property
+    def metric_names(self) -> list[str]:
+        """Names of the objectives, as the dashboard shows them."""
+        return ["comfort", "handling", "force"] if self.mode == "pareto" else ["score"]
+
+    @property
+    def distributions(self) -> dict[str, BaseDistribution]:
+        out: dict[str, BaseDistribution] = {}
+        for name in TABLE3_VARIABLES:
+            lo, hi = self.bounds.get(name, DEFAULT_BOUNDS)
+            out[f"w_{name}"] = FloatDistribution(lo, hi, log=True)
+        return out
+
+    def study_attrs(self) -> dict[str, Any]:
+        """What a study remembers of the search that made it (checked on resume)."""
+        return {"scenario": self.scenario.name, "scenario_source": self.scenario.source,
+                "method": self.method, "mode": self.mode, "comfort": self.comfort}
+
+
+def resolve_sampler(kind: str, mode: str) -> str:
+    """``auto`` is NSGA-II for the three-objective Pareto search and TPE for the penalty score.
+
+    Measured on the default scenario, 200 trials with the warm start: NSGA-II (population
+    50, SBX crossover) reached a best feasible comfort of 0.10 to 0.17 of Table 5's over eight
+    seeds, multivariate TPE 0.37 to 0.57 (it crowds around the warm start); in penalty mode
+    multivariate TPE with 64 candidates per draw reached 0.08 to 0.10 (24 candidates: up to
+    0.14) and NSGA-II 0.11 to 0.21.
+    """
+    if kind != "auto":
+        return kind
+    return "nsga2" if mode == "pareto" else "tpe"
+
+
+def make_sampler(kind: str, seed: int, mode: str) -> optuna.samplers.BaseSampler:
+    """The sampler ``kind`` (after :func:`resolve_sampler`), seeded."""
+    kind = resolve_sampler(kind, mode)
+    if kind == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_ei_candidates=64)
+    if kind == "nsga2":
+        from optuna.samplers.nsgaii import SBXCrossover
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.NSGAIISampler(seed=seed, population_size=50,
+                                                 crossover=SBXCrossover())
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
+def warm_start(weights: Weights, dists: dict[str, BaseDistribution]
+               ) -> list[tuple[dict[str, float], str]]:
+    """The first trials of every study: the scenario's (Table 5) weights, then its 20
+    one-at-a-time neighbours (each weight times 3 and divided by 3), clipped to the bounds.
+
+    The neighbours measure the sensitivity of every objective to every weight around the
+    engineer's design, which is where a design dominating it is to be found; a global
+    sampler alone rarely lands there in 200 trials. Each is labelled; a study holds each
+    label once.
+    """
+    base = weights.as_dict()
+
+    def clip(name: str, v: float) -> float:
+        d = dists[f"w_{name}"]
+        assert isinstance(d, FloatDistribution)
+        return float(min(max(v, d.low), d.high))
+
+    first = {f"w_{n}": clip(n, base[n]) for n in TABLE3_VARIABLES}
+    out = [(first, "paper Table 5")]
+    for n in TABLE3_VARIABLES:
+        for factor, label in ((3.0, "x3"), (1 / 3, "/3")):
+            p = dict(first)
+            p[f"w_{n}"] = clip(n, base[n] * factor)
+            out.append((p, f"Table 5 with w_{n} {label}"))
+    return out
+
+
+def worker_seed(seed: int, slot: int) -> int:
+    """The sampler seed of the worker holding ``slot`` (slots are numbered per study)."""
+    return int(np.random.SeedSequence([seed, slot]).generate_state(1)[0])

@@ -1,0 +1,70 @@
+"""The identity of a study's model: every resolved number a trial's result depends on.
+
+A study stores the identity of its scenario *after calibration* (every vehicle, road, limit,
+weight and search-bound value, and the delay realisation's order), so that a resume on
+another model (the same scenario name with another speed, say) is refused instead of adding
+trials computed on a different car to the study.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict
+from typing import Any
+
+from optuna.distributions import BaseDistribution, FloatDistribution
+
+from halfcar_tune.compute.evaluate import Plant
+
+__all__ = ["RELATIVE_TOLERANCE", "digest", "first_difference", "model_identity"]
+
+RELATIVE_TOLERANCE = 1e-9
+"""Values closer than this (relative) are the same: a calibration recomputed on another
+machine may differ in the last bits."""
+
+
+def _number(v: Any) -> Any:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return v
+    return float(f"{float(v):.12g}")
+
+
+def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
+                   ) -> dict[str, Any]:
+    """Flat ``{"road.speed": 20.0, ...}`` of the calibrated scenario and the search box."""
+    s = plant.scenario
+    out: dict[str, Any] = {}
+    for group, obj in (("vehicle", s.vehicle), ("road", s.road), ("limits", s.limits),
+                       ("weights", s.weights), ("velocity_weights", s.velocity_weights)):
+        for k, v in asdict(obj).items():
+            out[f"{group}.{k}"] = _number(v)
+    for name, d in distributions.items():
+        assert isinstance(d, FloatDistribution)
+        out[f"bounds.{name}"] = [_number(d.low), _number(d.high)]
+    delay = plant.aug.blocks["delay"]
+    out["model.delay_states"] = delay.stop - delay.start
+    return out
+
+
+def digest(identity: dict[str, Any]) -> str:
+    """A short hex digest of an identity."""
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float | int) and isinstance(b, float | int):
+        return math.isclose(a, b, rel_tol=RELATIVE_TOLERANCE, abs_tol=0.0)
+    return bool(a == b)
+
+
+def first_difference(stored: dict[str, Any], current: dict[str, Any]
+                     ) -> tuple[str, Any, Any] | None:
+    """The first field (in ``current``'s order) whose values differ, with both values."""
+    for key in [*current, *(k for k in stored if k not in current)]:
+        if not _same(stored.get(key), current.get(key)):
+            return key, stored.get(key), current.get(key)
+    return None

@@ -1,0 +1,160 @@
+"""Opening a study: created atomically, checked against the model it was made with.
+
+Creation happens under the study's :class:`~halfcar_tune.study.storage.BudgetLock`: the
+storage's tables, the study and every attribute are written by one creator while the others
+wait, and the attribute ``created_by`` is written last. So copies of one command started
+together on several machines all open the same complete study, and a creator killed half-way
+leaves a study (without ``created_by`` and without trials) that the next command completes.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import optuna
+import sqlalchemy.exc
+
+from halfcar_tune import __version__
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.study.config import SearchConfig
+from halfcar_tune.study.fingerprint import digest, first_difference, model_identity
+from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, parse_storage
+
+__all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
+
+CREATED_BY = f"halfcar-tune {__version__}"
+"""The last attribute written at creation: its presence means the study is complete."""
+
+_CHECKED = ("scenario", "method", "mode", "comfort")
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, float) and math.isfinite(v):
+        return f"{v:.10g}"
+    return repr(v)
+
+
+def _check(study: optuna.Study, config: SearchConfig, identity: dict[str, Any]) -> None:
+    attrs = study.user_attrs
+    want = config.study_attrs()
+    name = config.study_name
+    for k in _CHECKED:
+        if attrs.get(k) != want[k]:
+            raise StudyError(
+                f"study {name!r} was made with {k}={attrs.get(k)!r}, not {want[k]!r}: choose "
+                "another --study-name or the study's own options")
+    if len(study.directions) != len(config.directions):
+        raise StudyError(f"study {name!r} has {len(study.directions)} objectives, "
+                         f"mode {config.mode!r} needs {len(config.directions)}")
+    stored = attrs.get("model")
+    if isinstance(stored, dict):
+        diff = first_difference(stored, identity)
+        if diff is not None:
+            key, old, new = diff
+            raise StudyError(
+                f"study {name!r} was made on another model: {key}={_show(old)} there, "
+                f"{_show(new)} in this scenario; choose another --study-name or the study's "
+                "own scenario")
+
+
+def _write_attrs(study: optuna.Study, config: SearchConfig, identity: dict[str, Any]) -> None:
+    for k, v in config.study_attrs().items():
+        study.set_user_attr(k, v)
+    study.set_user_attr("model", identity)
+    study.set_user_attr("model_digest", digest(identity))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.set_metric_names(config.metric_names)
+    study.set_user_attr("created_by", CREATED_BY)
+
+
+def _created_files(spec: StorageSpec) -> list[Path]:
+    if spec.path is None or spec.path.exists():
+        return []
+    p = spec.path
+    return [p, p.with_name(p.name + "-wal"), p.with_name(p.name + "-shm"),
+            p.with_name(p.name + "-journal"), p.with_name(p.name + ".budget-lock"),
+            p.with_name(p.name + ".lock")]
+
+
+def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, Any]
+                        ) -> optuna.Study:
+    study = optuna.create_study(storage=storage, study_name=config.study_name,
+                                directions=config.directions, load_if_exists=True)
+    if study.user_attrs.get("created_by") or study.get_trials(deepcopy=False):
+        _check(study, config, identity)
+        if "model" not in study.user_attrs:  # made by an older version: adopt it
+            study.set_user_attr("model", identity)
+    else:  # new, or its creator was killed half-way (it holds no trial yet)
+        if len(study.directions) != len(config.directions):
+            raise StudyError(
+                f"study {config.study_name!r} has {len(study.directions)} objectives, "
+                f"mode {config.mode!r} needs {len(config.directions)}")
+        _write_attrs(study, config, identity)
+    return study
+
+
+def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpec]:
+    """Open the study (creating it if new), checking it matches ``config``.
+
+    Raises
+    ------
+    StudyError
+        The storage cannot be opened, or the study was made with other options or on
+        another model. A storage file this call created is removed again.
+    """
+    spec = parse_storage(config.storage)
+    plant = prepare(config.scenario)
+    identity = model_identity(plant, config.distributions)
+    new_files = _created_files(spec)
+    new_folder = (spec.path.parent if spec.path is not None and not spec.path.parent.exists()
+                  else None)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    lock = BudgetLock(spec, config.study_name)
+    try:
+        with lock:
+            storage = spec.open()
+            try:
+                study = _create_or_complete(storage, config, identity)
+            except (optuna.exceptions.StorageInternalError, sqlalchemy.exc.SQLAlchemyError,
+                    OSError) as exc:
+                raise StudyError(f"cannot open study {config.study_name!r}: "
+                                 f"{first_line(exc)}") from None
+    except HalfcarError:
+        for p in new_files:
+            p.unlink(missing_ok=True)
+        if new_folder is not None:
+            try:
+                new_folder.rmdir()
+            except OSError:
+                pass
+        raise
+    finally:
+        lock.close()
+    return study, spec
+
+
+def study_scenario(study: optuna.Study) -> str:
+    """The scenario a study was made with: its file if it still exists here, else its name."""
+    source = study.user_attrs.get("scenario_source")
+    if isinstance(source, str) and source and Path(source).is_file():
+        return source
+    return str(study.user_attrs.get("scenario", "paper"))
+
+
+def load_existing_study(study_name: str, storage: str) -> optuna.Study:
+    """Load a study that must exist; raise :class:`StudyError` otherwise."""
+    spec = parse_storage(storage)
+    if spec.path is not None and not spec.path.exists():
+        raise StudyError(f"no study {study_name!r}: storage file {spec.path} does not exist")
+    st = spec.open()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    names = [s.study_name for s in optuna.get_all_study_summaries(storage=st)]
+    if study_name not in names:
+        known = ", ".join(names) if names else "none"
+        raise StudyError(f"no study {study_name!r} in {storage} (studies there: {known})")
+    return optuna.load_study(study_name=study_name, storage=st)

@@ -1,0 +1,288 @@
+"""One search worker: its in-memory mirror of the study, its budget lock and its loop.
+
+How a worker runs (one per ``--jobs``, in its own process when there are several):
+
+1. It samples from a private in-memory mirror of the study (fast: no database round trip per
+   parameter), seeded from ``(seed, slot)``, where the slot is a number the study hands out
+   once per worker start, so that no two workers (of one command or of two) draw alike.
+2. It designs and evaluates the weights (about 0.5 ms), sets the ten constraints with
+   ``trial.set_constraint`` and tells the mirror.
+3. Under the study's :class:`~halfcar_tune.study.storage.BudgetLock` it counts the complete
+   trials in the shared storage, copies any new ones (other workers') into its mirror, and
+   writes its finished trial, params, values, constraints and attributes, in one transaction.
+   A complete trial that would exceed ``--trials`` is not written, and the worker stops; a
+   warm-start trial another worker has written already is not written twice.
+
+So the shared study only ever holds finished trials, each written atomically: a ``kill -9``
+at any moment leaves the complete trials intact and nothing RUNNING behind, and rerunning the
+same command tops the study up to exactly ``--trials`` complete trials. Should a study contain
+RUNNING trials from other tools, a start-up sweep marks those older than
+:data:`STALE_RUNNING_GRACE` failed and queues their parameters again.
+
+A worker gives up when no design can be computed: after :data:`FAIL_STREAK` failed trials in
+a row, or when the study holds more than :data:`FAIL_RATIO` times ``--trials`` failed ones.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import optuna
+import sqlalchemy.exc
+from optuna.trial import FrozenTrial, TrialState
+
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study import objectives
+from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, worker_seed
+from halfcar_tune.study.opening import open_or_create_study
+from halfcar_tune.study.optuna_adapter import fail_running_trial, trial_id, write_finished_trial
+from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line
+
+__all__ = [
+    "FAIL_RATIO",
+    "FAIL_STREAK",
+    "STALE_RUNNING_GRACE",
+    "StopFlag",
+    "Worker",
+    "WorkerOutcome",
+    "commonest_fail_reason",
+]
+
+STALE_RUNNING_GRACE = 300.0
+"""Seconds after which a RUNNING trial written by another tool is swept at start-up."""
+FAIL_STREAK = 50
+"""A worker stops after this many failed trials in a row."""
+FAIL_RATIO = 10
+"""A worker stops when the study holds more than this many failed trials per ``--trials``."""
+
+
+@dataclass
+class StopFlag:
+    """Set by a signal handler (or by the parent's death); read by the worker loop."""
+
+    parent_pid: int | None = None
+    """If given, the worker also stops once its parent process is gone."""
+    requested: bool = False
+
+    def set(self, *_: Any) -> None:
+        self.requested = True
+
+    def __bool__(self) -> bool:
+        if not self.requested and self.parent_pid is not None and os.getppid() != self.parent_pid:
+            self.requested = True
+        return self.requested
+
+
+@dataclass(frozen=True)
+class WorkerOutcome:
+    """How a worker ended."""
+
+    written: int
+    """Trials this worker wrote."""
+    reason: str
+    """``done`` (the study is full), ``stopped`` (signal or dead parent), ``timeout`` or
+    ``failures`` (no design could be computed; see :func:`commonest_fail_reason`)."""
+
+
+def commonest_fail_reason(trials: list[FrozenTrial]) -> tuple[str, int, int]:
+    """The commonest ``fail_reason`` of the FAIL trials, its count and the FAIL count."""
+    reasons = Counter(str(t.user_attrs.get("fail_reason", "unknown"))
+                      for t in trials if t.state == TrialState.FAIL)
+    if not reasons:
+        return "unknown", 0, 0
+    reason, n = reasons.most_common(1)[0]
+    return reason, n, sum(reasons.values())
+
+
+def _params_key(params: dict[str, Any]) -> tuple[float, ...]:
+    return tuple(float(params[f"w_{n}"]) for n in TABLE3_VARIABLES if f"w_{n}" in params)
+
+
+def sweep_stale(study: optuna.Study, grace: float = STALE_RUNNING_GRACE
+                ) -> list[dict[str, Any]]:
+    """Fail RUNNING trials started more than ``grace`` seconds ago; return their params,
+    to be queued again in the caller's mirror."""
+    now = time.time()
+    params = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        start = t.datetime_start.timestamp() if t.datetime_start else 0.0
+        if now - start >= grace and fail_running_trial(
+                study, t, "stale RUNNING trial swept at start-up"):
+            params.append(dict(t.params))
+    return params
+
+
+@dataclass
+class _Shared:
+    """What a worker knows of the shared study."""
+
+    mirrored: set[int] = field(default_factory=set)
+    complete: int = 0
+    failed: int = 0
+    warm_labels: set[str] = field(default_factory=set)
+
+
+class Worker:
+    """One worker on one study (see the module docstring).
+
+    Parameters
+    ----------
+    config : SearchConfig
+        The search.
+    index : int
+        The worker's number within its command (0 runs the start-up sweep and the warm start).
+    stop : StopFlag
+        Checked before every trial.
+    opened : tuple, optional
+        The study and its storage, if this process has them open already.
+    """
+
+    def __init__(self, config: SearchConfig, index: int, stop: StopFlag,
+                 opened: tuple[optuna.Study, StorageSpec] | None = None) -> None:
+        self.config = config
+        self.index = index
+        self.stop = stop
+        self.study, self.spec = opened or open_or_create_study(config)
+        self.lock = BudgetLock(self.spec, config.study_name)
+        self.plant = prepare(config.scenario)
+        self.dists = config.distributions
+        self.shared = _Shared()
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}"
+        self.mirror: optuna.Study | None = None
+
+    # ------------------------------------------------------------------ shared study
+    def _sync(self, trials: list[FrozenTrial]) -> None:
+        """Copy finished shared trials this mirror has not seen into it; recount."""
+        assert self.mirror is not None
+        sh = self.shared
+        complete = failed = 0
+        for t in trials:
+            complete += t.state == TrialState.COMPLETE
+            failed += t.state == TrialState.FAIL
+            tid = trial_id(t)
+            if tid in sh.mirrored or not t.state.is_finished():
+                continue
+            sh.mirrored.add(tid)
+            label = t.user_attrs.get("warm_start")
+            if label is not None:
+                sh.warm_labels.add(str(label))
+            self.mirror.add_trial(t)
+        sh.complete, sh.failed = complete, failed
+
+    def _start(self) -> None:
+        """Under the lock: sweep, claim a slot, mirror the study, queue the warm start."""
+        requeue: list[dict[str, Any]] = []
+        with self.lock:
+            if self.index == 0:
+                requeue = sweep_stale(self.study)
+            slot = int(self.study.user_attrs.get("worker_slots", 0))
+            self.study.set_user_attr("worker_slots", slot + 1)
+            trials = self.study.get_trials(deepcopy=False)
+        self.mirror = optuna.create_study(
+            directions=self.config.directions,
+            sampler=make_sampler(self.config.sampler, worker_seed(self.config.seed, slot),
+                                 self.config.mode))
+        self._sync(trials)
+        for params in requeue:
+            self.mirror.enqueue_trial(params, user_attrs={"requeued": "swept RUNNING trial"})
+        if self.index == 0:
+            for params, label in warm_start(self.plant.scenario.weights, self.dists):
+                if label not in self.shared.warm_labels:
+                    self.mirror.enqueue_trial(params, user_attrs={"warm_start": label})
+
+    # ------------------------------------------------------------------ one trial
+    def _evaluate(self) -> FrozenTrial:
+        assert self.mirror is not None
+        config = self.config
+        trial = self.mirror.ask(self.dists)
+        trial.set_user_attr("worker", self.worker_id)
+        w = Weights(**{name: trial.params[f"w_{name}"] for name in TABLE3_VARIABLES})
+        try:
+            m = objectives.measure(self.plant, config.method, w, comfort=config.comfort)
+            values = m.values(config.mode)
+            if not all(math.isfinite(v) for v in values):
+                raise HalfcarError("objective is not finite")
+        except HalfcarError as exc:
+            trial.set_user_attr("fail_reason", " ".join(str(exc).split()))
+            return self.mirror.tell(trial, state=TrialState.FAIL)
+        for name, c in m.constraints.items():
+            trial.set_constraint(name, c)
+        trial.set_user_attr("x90", m.x90)
+        trial.set_user_attr("spectral_abscissa", m.spectral_abscissa)
+        if config.mode == "penalty":
+            trial.set_user_attr("objectives", {"comfort": m.comfort, "handling": m.handling,
+                                               "force": m.force})
+        return self.mirror.tell(trial, values)
+
+    def _store(self, frozen: FrozenTrial) -> str:
+        """Write ``frozen``: ``written``, ``skipped`` (a warm-start trial another worker
+        wrote first) or ``full`` (the study holds ``--trials`` complete trials)."""
+        sh = self.shared
+        with self.lock:
+            self._sync(self.study.get_trials(deepcopy=False))
+            if frozen.state == TrialState.COMPLETE and sh.complete >= self.config.trials:
+                return "full"
+            label = frozen.user_attrs.get("warm_start")
+            if label is not None and label in sh.warm_labels:
+                return "skipped"
+            sh.mirrored.add(write_finished_trial(self.study, frozen))
+            if label is not None:
+                sh.warm_labels.add(str(label))
+            if frozen.state == TrialState.COMPLETE:
+                sh.complete += 1
+            else:
+                sh.failed += 1
+        return "written"
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, on_trial: Callable[[FrozenTrial, int], None] | None = None
+            ) -> WorkerOutcome:
+        """Run trials until the study holds ``config.trials`` complete ones (or a stop).
+
+        Raises
+        ------
+        StudyError
+            The storage failed (a full disk, a lost server): the trial being written is lost,
+            every trial written before is intact.
+        """
+        try:
+            return self._run(on_trial)
+        except (sqlalchemy.exc.SQLAlchemyError, optuna.exceptions.StorageInternalError,
+                OSError) as exc:
+            raise StudyError(f"cannot write to {self.config.storage}: {first_line(exc)}"
+                             ) from None
+        finally:
+            self.lock.close()
+
+    def _run(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> WorkerOutcome:
+        config = self.config
+        self._start()
+        deadline = None if config.timeout is None else time.monotonic() + config.timeout
+        written = streak = 0
+        while self.shared.complete < config.trials:
+            if self.stop:
+                return WorkerOutcome(written, "stopped")
+            if deadline is not None and time.monotonic() > deadline:
+                return WorkerOutcome(written, "timeout")
+            frozen = self._evaluate()
+            stored = self._store(frozen)
+            if stored == "full":
+                break
+            if stored == "skipped":
+                continue
+            written += 1
+            streak = streak + 1 if frozen.state == TrialState.FAIL else 0
+            if on_trial is not None:
+                on_trial(frozen, self.shared.complete)
+            if streak >= FAIL_STREAK or self.shared.failed > FAIL_RATIO * config.trials:
+                return WorkerOutcome(written, "failures")
+        return WorkerOutcome(written, "done")

@@ -1,0 +1,64 @@
+"""Shared helpers of the tests: the CLI in a subprocess, trial counts, servers."""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import optuna
+import sqlalchemy
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: float = 600,
+        **kw: Any) -> subprocess.CompletedProcess[str]:
+    """``halfcar-tune ARGS`` in a new process (the checkout's package, whatever ``cwd``)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args],
+                          capture_output=True, text=True, cwd=cwd or ROOT, timeout=timeout,
+                          env=kw.pop("env", env), **kw)
+
+
+def states(study: optuna.Study) -> dict[str, int]:
+    """Trial counts by state name."""
+    out: dict[str, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        out[t.state.name] = out.get(t.state.name, 0) + 1
+    return out
+
+
+def wait_for_trials(db: Path, proc: subprocess.Popen[Any], timeout: float = 120.0,
+                    count: int = 3) -> None:
+    """Wait until a run has written ``count`` trials to the SQLite file ``db``."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, "the run ended early"
+        if db.exists():
+            try:
+                with sqlite3.connect(db, timeout=5) as c:
+                    if c.execute("select count(*) from trials").fetchone()[0] >= count:
+                        return
+            except sqlite3.Error:
+                pass
+        time.sleep(0.05)
+    raise AssertionError("the run wrote no trial in time")
+
+
+def postgres_url() -> str | None:
+    """The test server's URL, or None if it does not answer."""
+    url = os.environ.get("HALFCAR_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
+    try:
+        eng = sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3})
+        with eng.connect() as c:
+            c.execute(sqlalchemy.text("select 1"))
+        eng.dispose()
+    except (ImportError, sqlalchemy.exc.SQLAlchemyError):  # psycopg missing, no server
+        return None
+    return url
