@@ -34,3 +34,11 @@ def test_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) ->
     out = capsys.readouterr().out
     norm = [re.sub(r"\s+", " ", ln).strip() for ln in out.strip().splitlines()]
     assert norm == [re.sub(r"\s+", " ", ln).strip() for ln in block.strip().splitlines()]
+
+
+def test_every_name_the_readme_uses_is_importable() -> None:
+    names = set(re.findall(r"halfcar_tune\.([A-Za-z_]\w*)\(", README))
+    assert {"tune", "evaluate"} <= names
+    for name in names:
+        assert name in halfcar_tune.__all__, name
+        assert callable(getattr(halfcar_tune, name)), name

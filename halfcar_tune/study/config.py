@@ -159,6 +159,7 @@ def warm_start(weights: Weights, dists: dict[str, BaseDistribution]
     return out
 
 
-def worker_seed(seed: int, slot: int) -> int:
-    """The sampler seed of the worker holding ``slot`` (slots are numbered per study)."""
-    return int(np.random.SeedSequence([seed, slot]).generate_state(1)[0])
+def worker_seed(seed: int, slot: int, stored: int) -> int:
+    """The sampler seed of the worker holding ``slot`` (numbered per study, one per worker
+    start) that found ``stored`` trials in the study when it started."""
+    return int(np.random.SeedSequence([seed, slot, stored]).generate_state(1)[0])

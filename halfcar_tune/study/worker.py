@@ -3,8 +3,9 @@
 How a worker runs (one per ``--jobs``, in its own process when there are several):
 
 1. It samples from a private in-memory mirror of the study (fast: no database round trip per
-   parameter), seeded from ``(seed, slot)``, where the slot is a number the study hands out
-   once per worker start, so that no two workers (of one command or of two) draw alike.
+   parameter), seeded from ``(seed, slot, trials stored at its start)``, where the slot is a
+   number the study hands out once per worker start, so that no two workers (of one command
+   or of two) draw alike.
 2. It designs and evaluates the weights (about 0.5 ms), sets the ten constraints with
    ``trial.set_constraint`` and tells the mirror.
 3. Under the study's :class:`~halfcar_tune.study.storage.BudgetLock` it counts the complete
@@ -189,7 +190,8 @@ class Worker:
             trials = self.study.get_trials(deepcopy=False)
         self.mirror = optuna.create_study(
             directions=self.config.directions,
-            sampler=make_sampler(self.config.sampler, worker_seed(self.config.seed, slot),
+            sampler=make_sampler(self.config.sampler,
+                                 worker_seed(self.config.seed, slot, len(trials)),
                                  self.config.mode))
         self._sync(trials)
         for params in requeue:
