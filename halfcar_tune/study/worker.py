@@ -104,8 +104,13 @@ def commonest_fail_reason(trials: list[FrozenTrial]) -> tuple[str, int, int]:
     return reason, n, sum(reasons.values())
 
 
-def _params_key(params: dict[str, Any]) -> tuple[float, ...]:
-    return tuple(float(params[f"w_{n}"]) for n in TABLE3_VARIABLES if f"w_{n}" in params)
+def _root(exc: BaseException) -> BaseException:
+    """The innermost cause (Optuna wraps the driver's "database or disk is full")."""
+    seen = {id(exc)}
+    while (inner := exc.__cause__ or exc.__context__) is not None and id(inner) not in seen:
+        seen.add(id(inner))
+        exc = inner
+    return exc
 
 
 def sweep_stale(study: optuna.Study, grace: float = STALE_RUNNING_GRACE
@@ -260,7 +265,7 @@ class Worker:
             return self._run(on_trial)
         except (sqlalchemy.exc.SQLAlchemyError, optuna.exceptions.StorageInternalError,
                 OSError) as exc:
-            raise StudyError(f"cannot write to {self.config.storage}: {first_line(exc)}"
+            raise StudyError(f"cannot write to {self.config.storage}: {first_line(_root(exc))}"
                              ) from None
         finally:
             self.lock.close()

@@ -264,3 +264,37 @@ def test_sigint_to_the_parent_alone_stops_the_workers(tmp_path: Path) -> None:
     with sqlite3.connect(db) as c:
         n = c.execute("select count(*) from trials where state = 'COMPLETE'").fetchone()[0]
     assert 0 < n < 3000
+
+
+# ------------------------------------------------------------------ 10. a full disk
+def _file_size_limit(limit: int) -> None:
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_full_disk_while_writing_the_study(tmp_path: Path, kind: str) -> None:
+    """Writes past the limit fail with EFBIG, as on a full disk: one line, exit 2, and every
+    trial written before is intact; the rerun tops up."""
+    path = tmp_path / ("f.db" if kind == "sqlite" else "f.journal")
+    url = f"sqlite:///{path}" if kind == "sqlite" else f"journal:{path}"
+    tune(25, storage=url, study_name="f")
+    before = _complete(load_existing_study("f", url))
+    files = [p for p in (path, path.with_name(path.name + "-wal")) if p.exists()]
+    limit = max(p.stat().st_size for p in files) + 1_500_000  # tens or hundreds of trials
+    r = cli("run", "--trials", "3000", "--storage", url, "--study-name", "f", "--quiet",
+            "--no-report", "--out", str(tmp_path / "o"), timeout=300,
+            preexec_fn=lambda: _file_size_limit(limit))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "cannot write" in r.stderr and ("full" in r.stderr or "too large" in r.stderr)
+    mid = _complete(load_existing_study("f", url))
+    assert len(before) < len(mid) < 3000
+    assert all(mid[n] == v for n, v in before.items())
+    r = cli("run", "--trials", str(len(mid) + 5), "--storage", url, "--study-name", "f",
+            "--quiet", "--no-report", "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    after = _complete(load_existing_study("f", url))
+    assert len(after) == len(mid) + 5 and all(after[n] == v for n, v in mid.items())
