@@ -72,7 +72,7 @@ def time_history_figure(
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     axes.flat[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(title)
+    fig.suptitle(title, parse_math=False)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -124,7 +124,7 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path
             axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=8, loc="best")
-    fig.suptitle(title)
+    fig.suptitle(title, parse_math=False)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -149,7 +149,7 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("trial number")
     axes[0, 0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(title)
+    fig.suptitle(title, parse_math=False)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -171,7 +171,7 @@ def importance_figure(importances: dict[str, dict[str, float]], path: Path, *, t
     ax.set_ylabel("importance (PED-ANOVA) [-]")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
-    fig.suptitle(title)
+    fig.suptitle(title, parse_math=False)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -198,7 +198,8 @@ def road_psd_figure(n, measured, target, classes, path: Path, *, title: str
     ax.set_ylabel("displacement PSD Gd(n) [m^3]")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    ax.set_title(title + " (grey: ISO 8608 class boundaries A to H)", fontsize=10)
+    ax.set_title(title + " (grey: ISO 8608 class boundaries A to H)", fontsize=10,
+                 parse_math=False)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -217,6 +218,6 @@ def frequency_response_figure(f, responses: dict[str, dict[str, Any]], path: Pat
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("|acceleration / road height| [(m/s^2)/m]")
     axes[0].legend(fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(title, parse_math=False)
     fig.tight_layout()
     return _save(fig, path)

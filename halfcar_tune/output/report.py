@@ -1,9 +1,11 @@
-"""The study report: ``report.md``, a self-contained ``report.html``, PNG plots and the CSVs."""
+"""The study report: ``report.md``, a self-contained ``report.html``, PNG plots and the CSVs.
+
+The document is built once as typed blocks (:mod:`halfcar_tune.output.document`) and rendered
+to Markdown and to HTML from them.
+"""
 
 from __future__ import annotations
 
-import base64
-import html
 import math
 import re
 from collections.abc import Callable
@@ -18,14 +20,26 @@ from halfcar_tune.compute.augmented import UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
 from halfcar_tune.model.road import ISO8608_CLASSES, PAPER_TABLE1_CLASSES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.output.baseline_report import pipe_table
+from halfcar_tune.output.document import (
+    Block,
+    BulletList,
+    Code,
+    Heading,
+    Image,
+    Paragraph,
+    Span,
+    Table,
+    Text,
+    render_html,
+    render_markdown,
+)
 from halfcar_tune.output.study_tables import write_study_csvs
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.results import pareto_frame
 from halfcar_tune.study.search import study_scenario
 from halfcar_tune.study.yardstick import cached_bound
 
-__all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point"]
+__all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point", "report_numbers"]
 
 
 @dataclass(frozen=True)
@@ -124,29 +138,51 @@ def _importances(study: optuna.Study, objectives: list[str]) -> dict[str, dict[s
     return out
 
 
-def _scenario_lines(plant: Plant) -> list[str]:
+def _scenario_items(plant: Plant) -> tuple[tuple[Span, ...], ...]:
     s = plant.scenario
     v = s.vehicle
     road = s.road
     lim = s.limits.as_dict()
-    return [
-        f"- Scenario `{s.name}`: {s.description}",
-        f"- Vehicle: body {v.m:g} kg, pitch inertia {v.I_p:g} kg m^2, seats {v.m_p1:g} and "
-        f"{v.m_p2:g} kg, axles {v.m_t1:g} and {v.m_t2:g} kg; wheelbase {v.wheelbase:.3f} m "
-        f"(b1 {v.b1:g} m, b2 {v.b2:g} m); seats at d1 {v.d1:g} m and d2 {v.d2:g} m.",
-        f"- Road: Gd(n0) = {road.gd_n0:.4g} m^3 at n0 = {road.n0:g} cycle/m (ISO 8608 class "
-        f"{road.roughness_class(ISO8608_CLASSES)}; class "
-        f"{road.roughness_class(PAPER_TABLE1_CLASSES)} of the paper's Table 1), lower "
-        f"cut-off n00 = {road.n00:g} cycle/m, speed "
-        f"{road.speed:g} m/s; profile standard deviation {road.std * 1e3:.3g} mm.",
-        "- Limits (Table 3, preset `" + s.limits_preset + "`): "
-        + ", ".join(f"{k} {val:g} {UNITS[k]}" for k, val in lim.items()) + ".",
-    ]
+    return (
+        (Text("Scenario "), Code(s.name), Text(": " + s.description)),
+        (Text(f"Vehicle: body {v.m:g} kg, pitch inertia {v.I_p:g} kg m^2, seats {v.m_p1:g} and "
+              f"{v.m_p2:g} kg, axles {v.m_t1:g} and {v.m_t2:g} kg; wheelbase "
+              f"{v.wheelbase:.3f} m (b1 {v.b1:g} m, b2 {v.b2:g} m); seats at d1 {v.d1:g} m "
+              f"and d2 {v.d2:g} m."),),
+        (Text(f"Road: Gd(n0) = {road.gd_n0:.4g} m^3 at n0 = {road.n0:g} cycle/m (ISO 8608 "
+              f"class {road.roughness_class(ISO8608_CLASSES)}; class "
+              f"{road.roughness_class(PAPER_TABLE1_CLASSES)} of the paper's Table 1), lower "
+              f"cut-off n00 = {road.n00:g} cycle/m, speed {road.speed:g} m/s; profile "
+              f"standard deviation {road.std * 1e3:.3g} mm."),),
+        (Text("Limits (Table 3, preset "), Code(s.limits_preset),
+         Text("): " + ", ".join(f"{k} {val:g} {UNITS[k]}" for k, val in lim.items()) + ".")),
+    )
 
 
 def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
                  duration: float = 60.0) -> list[Path]:
-    """Write the report of a study into ``out``; return the files written."""
+    """Write the report of a study into ``out``; return the files written.
+
+    User-supplied text (the study name, the
+    scenario's name and description, the study's attributes) is shown as text in both
+    ``report.md`` and ``report.html``; the page inlines only the PNGs written here.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A study made by :func:`~halfcar_tune.study.search.tune`.
+    out : Path
+        Output folder (created if missing).
+    seed : int
+        Seed of the road of the time histories and the road PSD.
+    duration : float
+        Simulated time of the time histories [s].
+
+    Returns
+    -------
+    list of Path
+        ``report.md``, ``report.html``, the CSVs and the PNGs.
+    """
     from halfcar_tune.compute.evaluate import frequency_response
     from halfcar_tune.compute.simulate import simulate
     from halfcar_tune.output import plots
@@ -216,118 +252,51 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     feas = trials[trials["feasible"]]
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     counts = trials["state"].value_counts().to_dict()
-    lines = [
-        f"# Study `{name}`",
-        "",
-        f"Method {method.upper()}, mode {mode}, comfort measure {comfort}; "
-        f"{counts.get('COMPLETE', 0)} complete trials ({len(feas)} feasible), "
-        f"{counts.get('FAIL', 0)} failed; Pareto front {len(front)} designs.",
-        "",
-        "## Scenario",
-        "",
-        *_scenario_lines(plant),
-        "",
-        "## 90 % bounds of the paper's designs and four Pareto designs",
-        "",
-        "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
-        "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
-        "deflection, force = force x90 / limit (all minimised).",
-        "",
-        pipe_table(_x90_table(refs + chosen, limits)),
-        "",
-        "## The LMI yardstick",
-        "",
-    ]
     if bound and bound["feasible"]:
-        lines.append(
+        yardstick = (
             f"No linear state feedback, even one that also sees the road, reaches a comfort "
             f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). The best "
             f"feasible comfort found here, {best:.4g}, is {best / bound['comfort']:.3f} times "
             "the bound.")
+        yard_spans: tuple[Span, ...] = (Text(yardstick),)
     elif bound:
-        lines.append("The LMI programme is infeasible: no linear state feedback meets every "
-                     "limit of this scenario.")
+        yard_spans = (Text("The LMI programme is infeasible: no linear state feedback meets "
+                           "every limit of this scenario."),)
     else:
-        lines.append("The bound has not been computed for this scenario: run "
-                     "`halfcar-tune bound` (it is then cached and shown here).")
-    lines += [
-        "",
-        "## Plots",
-        "",
-        "![Pareto front](pareto.png)",
-        "",
-        "![Optimisation history](history.png)",
-        "",
-        *(["![Weight importances](importance.png)", ""] if imp else []),
-        "![Time histories](time_histories.png)",
-        "",
-        "![Road PSD](road_psd.png)",
-        "",
-        "![Frequency response](frequency_response.png)",
-        "",
-        "Files: `trials.csv` (every trial), `pareto.csv` (the feasible Pareto front).",
-        "",
+        yard_spans = (Text("The bound has not been computed for this scenario: run "),
+                      Code("halfcar-tune bound"),
+                      Text(" (it is then cached and shown here)."))
+    alts = {"pareto.png": "Pareto front", "history.png": "Optimisation history",
+            "importance.png": "Weight importances", "time_histories.png": "Time histories",
+            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
+    figures = [p for p in files if p.suffix == ".png"]
+    blocks: list[Block] = [
+        Heading(1, (Text("Study "), Code(name))),
+        Paragraph((Text(
+            f"Method {method.upper()}, mode {mode}, comfort measure {comfort}; "
+            f"{counts.get('COMPLETE', 0)} complete trials ({len(feas)} feasible), "
+            f"{counts.get('FAIL', 0)} failed; Pareto front {len(front)} designs."),)),
+        Heading(2, (Text("Scenario"),)),
+        BulletList(_scenario_items(plant)),
+        Heading(2, (Text("90 % bounds of the paper's designs and four Pareto designs"),)),
+        Paragraph((Text(
+            "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
+            "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
+            "deflection, force = force x90 / limit (all minimised)."),)),
+        Table(tuple(tuple(r) for r in _x90_table(refs + chosen, limits))),
+        Heading(2, (Text("The LMI yardstick"),)),
+        Paragraph(yard_spans),
+        Heading(2, (Text("Plots"),)),
+        *(Image(p, alts[p.name]) for p in figures),
+        Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),
+                   Code("pareto.csv"), Text(" (the feasible Pareto front)."))),
     ]
     md = out / "report.md"
-    md.write_text("\n".join(lines), encoding="utf-8")
+    md.write_text(render_markdown(blocks), encoding="utf-8")
     page = out / "report.html"
-    page.write_text(_html(lines, out, name), encoding="utf-8")
+    page.write_text(render_html(blocks, title=name, written=frozenset(figures)),
+                    encoding="utf-8")
     return [md, page, *files]
-
-
-def _inline(text: str) -> str:
-    t = html.escape(text)
-    t = re.sub(r"`([^`]+)`", r"<code>\1</code>", t)
-    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", t)
-
-
-def _html(lines: list[str], folder: Path, title: str) -> str:
-    """A self-contained page from the Markdown lines (images inlined as data URIs)."""
-    lines = [part for ln in lines for part in ln.split("\n")]
-    body: list[str] = []
-    i = 0
-    while i < len(lines):
-        ln = lines[i]
-        if ln.startswith("# "):
-            body.append(f"<h1>{_inline(ln[2:])}</h1>")
-        elif ln.startswith("## "):
-            body.append(f"<h2>{_inline(ln[3:])}</h2>")
-        elif ln.startswith("!["):
-            m = re.match(r"!\[([^\]]*)\]\(([^)]+)\)", ln)
-            if m:
-                data = base64.b64encode((folder / m.group(2)).read_bytes()).decode()
-                body.append(f'<figure><img alt="{html.escape(m.group(1))}" '
-                            f'src="data:image/png;base64,{data}"></figure>')
-        elif ln.startswith("| "):
-            block = []
-            while i < len(lines) and lines[i].startswith("|"):
-                block.append(lines[i])
-                i += 1
-            cells = [[c.strip() for c in r.strip("|").split("|")] for r in block
-                     if not r.startswith("|---")]
-            rows = [f"<tr>{''.join(f'<th>{_inline(c)}</th>' for c in cells[0])}</tr>"]
-            for r in cells[1:]:
-                tds = "".join(
-                    f'<td class="{"fail" if c.endswith("FAIL") else ""}">{_inline(c)}</td>'
-                    for c in r)
-                rows.append(f"<tr>{tds}</tr>")
-            body.append(f"<table>{''.join(rows)}</table>")
-            continue
-        elif ln.startswith("- "):
-            items = []
-            while i < len(lines) and lines[i].startswith("- "):
-                items.append(f"<li>{_inline(lines[i][2:])}</li>")
-                i += 1
-            body.append(f"<ul>{''.join(items)}</ul>")
-            continue
-        elif ln.strip():
-            body.append(f"<p>{_inline(ln)}</p>")
-        i += 1
-    style = ("body{font-family:sans-serif;max-width:1400px;margin:2em auto;padding:0 1em}"
-             "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
-             "padding:3px 6px;text-align:right}td.fail{background:#fdd}img{max-width:100%}")
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
-            f"</title><style>{style}</style></head><body>{''.join(body)}</body></html>")
 
 
 def report_numbers(md: str) -> list[str]:
