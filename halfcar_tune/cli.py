@@ -206,9 +206,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
     parse_storage(args.storage)
     study = load_existing_study(args.study_name, args.storage)
     out = Path(args.out) if args.out else Path("reports") / args.study_name
-    _check_writable(out)
-    from halfcar_tune.output.report import build_report
+    from halfcar_tune.output.report import build_report, require_complete_trial
 
+    require_complete_trial(study)  # before the folder is made
+    _check_writable(out)
     for p in build_report(study, out, seed=args.seed):
         print(p)
     return 0

@@ -1,17 +1,22 @@
 """The report under hostile input: user text is never markup, only the report's own images are
-inlined."""
+inlined, a study without a complete trial is a one-line error."""
 
 from __future__ import annotations
 
 import base64
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import optuna
 import pandas as pd
 import pytest
+from optuna.trial import TrialState
 from PIL import Image as PILImage
 
+from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import STUDIES_DIR, load_scenario
 from halfcar_tune.output.document import (
     BulletList,
@@ -25,7 +30,7 @@ from halfcar_tune.output.document import (
     render_markdown,
 )
 from halfcar_tune.output.report import build_report
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.search import SearchConfig, load_existing_study, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 EVIL = "![x](/etc/passwd)"
@@ -33,6 +38,15 @@ PASSWD = Path("/etc/passwd").read_bytes()
 PNGS = {"pareto.png", "history.png", "importance.png", "time_histories.png", "road_psd.png",
         "frequency_response.png"}
 REPORT_FILES = {"report.md", "report.html", "trials.csv", "pareto.csv", *PNGS}
+
+
+def cli(*args: str, **kw) -> subprocess.CompletedProcess[str]:
+    """The command line in a subprocess running this checkout's package."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)}
+    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
+                          **kw)
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +176,28 @@ def test_html_escapes_and_inlines_only_written_pngs(tmp_path: Path) -> None:
         render_html([Image(fake, "x")], title="t", written={fake})
     with pytest.raises(ValueError, match="not a plain PNG file name"):
         Image(Path("/etc/passwd"), "x")
+
+
+# -------------------------------------------------------------------- no complete trial
+def _study_without_complete_trial(url: str, name: str) -> None:
+    attrs = SearchConfig(scenario=load_scenario("paper"), study_name=name).study_attrs()
+    study = optuna.create_study(storage=url, study_name=name, directions=["minimize"] * 3)
+    for k, v in attrs.items():
+        study.set_user_attr(k, v)
+    study.add_trial(optuna.trial.create_trial(state=TrialState.FAIL))
+
+
+def test_study_without_complete_trial_is_one_line(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    _study_without_complete_trial(url, "empty")
+    out = tmp_path / "o"
+    r = cli("report", "--study-name", "empty", "--storage", url, "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == ("halfcar-tune: error: study 'empty' has no complete trial: nothing "
+                        "to report\n")
+    assert r.stdout == ""
+    assert not out.exists()
+    # the API says the same, before it creates anything
+    with pytest.raises(StudyError, match="study 'empty' has no complete trial"):
+        build_report(load_existing_study("empty", url), tmp_path / "api")
+    assert not (tmp_path / "api").exists()

@@ -18,6 +18,7 @@ import pandas as pd
 
 from halfcar_tune.compute.augmented import UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
+from halfcar_tune.errors import StudyError
 from halfcar_tune.model.road import ISO8608_CLASSES, PAPER_TABLE1_CLASSES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.output.document import (
@@ -39,7 +40,8 @@ from halfcar_tune.study.results import pareto_frame
 from halfcar_tune.study.search import study_scenario
 from halfcar_tune.study.yardstick import cached_bound
 
-__all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point", "report_numbers"]
+__all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point", "report_numbers",
+           "require_complete_trial"]
 
 
 @dataclass(frozen=True)
@@ -159,6 +161,12 @@ def _scenario_items(plant: Plant) -> tuple[tuple[Span, ...], ...]:
     )
 
 
+def require_complete_trial(study: optuna.Study) -> None:
+    """Raise :class:`StudyError` unless ``study`` holds a complete trial to report on."""
+    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        raise StudyError(f"study {study.study_name!r} has no complete trial: nothing to report")
+
+
 def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
                  duration: float = 60.0) -> list[Path]:
     """Write the report of a study into ``out``; return the files written.
@@ -172,7 +180,8 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     study : optuna.Study
         A study made by :func:`~halfcar_tune.study.search.tune`.
     out : Path
-        Output folder (created if missing).
+        Output folder (created if missing, but only once the study is known to hold a
+        complete trial).
     seed : int
         Seed of the road of the time histories and the road PSD.
     duration : float
@@ -182,11 +191,17 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     -------
     list of Path
         ``report.md``, ``report.html``, the CSVs and the PNGs.
+
+    Raises
+    ------
+    StudyError
+        The study has no complete trial (nothing is written).
     """
     from halfcar_tune.compute.evaluate import frequency_response
     from halfcar_tune.compute.simulate import simulate
     from halfcar_tune.output import plots
 
+    require_complete_trial(study)
     out.mkdir(parents=True, exist_ok=True)
     attrs = study.user_attrs
     scenario = study_scenario(study)
