@@ -11,6 +11,7 @@ __all__ = [
     "DesignError",
     "EvaluationError",
     "HalfcarError",
+    "OutputError",
     "ParameterError",
     "ScenarioError",
     "SolverError",
@@ -48,3 +49,8 @@ class SolverError(HalfcarError):
 
 class StudyError(HalfcarError):
     """A study cannot be created, opened, or continued as asked."""
+
+
+class OutputError(HalfcarError):
+    """An output file (report, plot, table) cannot be written; the message names the file and
+    the reason (a full disk, a missing permission)."""

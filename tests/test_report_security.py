@@ -1,11 +1,13 @@
 """The report under hostile input: user text is never markup, only the report's own images are
-inlined, a study without a complete trial is a one-line error."""
+inlined, a study without a complete trial and a full disk are one-line errors."""
 
 from __future__ import annotations
 
 import base64
 import os
 import re
+import resource
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +18,7 @@ import pytest
 from optuna.trial import TrialState
 from PIL import Image as PILImage
 
-from halfcar_tune.errors import StudyError
+from halfcar_tune.errors import OutputError, StudyError
 from halfcar_tune.model.scenario import STUDIES_DIR, load_scenario
 from halfcar_tune.output.document import (
     BulletList,
@@ -29,6 +31,7 @@ from halfcar_tune.output.document import (
     render_html,
     render_markdown,
 )
+from halfcar_tune.output.files import write_atomic
 from halfcar_tune.output.report import build_report
 from halfcar_tune.study.search import SearchConfig, load_existing_study, tune
 
@@ -37,7 +40,6 @@ EVIL = "![x](/etc/passwd)"
 PASSWD = Path("/etc/passwd").read_bytes()
 PNGS = {"pareto.png", "history.png", "importance.png", "time_histories.png", "road_psd.png",
         "frequency_response.png"}
-REPORT_FILES = {"report.md", "report.html", "trials.csv", "pareto.csv", *PNGS}
 
 
 def cli(*args: str, **kw) -> subprocess.CompletedProcess[str]:
@@ -201,3 +203,70 @@ def test_study_without_complete_trial_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(StudyError, match="study 'empty' has no complete trial"):
         build_report(load_existing_study("empty", url), tmp_path / "api")
     assert not (tmp_path / "api").exists()
+
+
+# -------------------------------------------------------------------------- a full disk
+WRITTEN = ["trials.csv", "pareto.csv", "pareto.png", "history.png", "importance.png",
+           "time_histories.png", "road_psd.png", "frequency_response.png", "report.md",
+           "report.html"]
+"""The files of a report in the order it writes them."""
+
+
+def _limit_file_size(limit: int) -> None:
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes beyond the limit fail with EFBIG
+
+
+@pytest.mark.parametrize(("limit", "failed"), [
+    # the CSVs (under 10 kB) and SQLite's shared-memory file (32 KiB, made when the CLI
+    # opens the study) fit, the first PNG (about 50 kB) does not
+    (40_000, "pareto.png"),
+    # every PNG fits (the largest, the time histories, about 0.5 MB), the page (1.1 MB,
+    # the PNGs inlined) does not
+    (700_000, "report.html"),
+])
+def test_full_disk_is_one_line_and_leaves_no_partial_file(
+        store: tuple[Path, str], tmp_path: Path, limit: int, failed: str) -> None:
+    _, url = store
+    tune(21, storage=url, study_name="full")  # made once, then already complete
+    out = tmp_path / "o"
+    r = cli("report", "--study-name", "full", "--storage", url, "--out", str(out),
+            preexec_fn=lambda: _limit_file_size(limit))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr == f"halfcar-tune: error: cannot write {out / failed}: File too large\n"
+    # the files written before it are whole; no truncated file, no temporary file
+    before = WRITTEN[:WRITTEN.index(failed)]
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)
+    assert len(pd.read_csv(out / "trials.csv")) == 21
+    for name in before:
+        if name.endswith(".png"):
+            with PILImage.open(out / name) as img:
+                img.load()  # a truncated PNG raises here
+    if "report.md" in before:
+        assert (out / "report.md").read_text().endswith("(the feasible Pareto front).\n")
+    # the study is intact
+    assert len(load_existing_study("full", url).trials) == 21
+
+
+def test_write_atomic_leaves_the_old_file_or_the_new_one(tmp_path: Path) -> None:
+    path = tmp_path / "sub" / "a.txt"
+    assert write_atomic(path, lambda tmp: tmp.write_text("old")) == path
+    assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+    def broken(tmp: Path) -> None:
+        tmp.write_text("half")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match=r"^cannot write .*a\.txt: No space left on device$"):
+        write_atomic(path, broken)
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(path, lambda tmp: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert path.read_text() == "old"
+    assert [p.name for p in path.parent.iterdir()] == ["a.txt"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

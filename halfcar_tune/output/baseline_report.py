@@ -9,6 +9,7 @@ import pandas as pd
 
 from halfcar_tune.compute.augmented import UNITS
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.baseline import BaselineResult
 
 __all__ = ["fmt", "markdown_table", "pipe_table", "write_baseline"]
@@ -54,8 +55,8 @@ def write_baseline(result: BaselineResult, out: Path) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     s = result.plant.scenario
-    csv = out / "baseline.csv"
-    result.table.to_csv(csv, index=False, float_format="%.6g")
+    csv = write_atomic(out / "baseline.csv",
+                       lambda tmp: result.table.to_csv(tmp, index=False, float_format="%.6g"))
     table = result.table.copy()
     table["unit"] = [UNITS[v] for v in table["variable"]]
     md = out / "baseline.md"
@@ -114,7 +115,7 @@ def write_baseline(result: BaselineResult, out: Path) -> list[Path]:
         "![actuator forces](fig5_forces.png)",
         "",
     ]
-    md.write_text("\n".join(text), encoding="utf-8")
+    write_atomic(md, lambda tmp: tmp.write_text("\n".join(text), encoding="utf-8"))
     sims = result.simulations
     body = ["x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2"]
     figs = [

@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt
 
 from halfcar_tune.compute.augmented import UNITS
 from halfcar_tune.compute.simulate import SimulationResult
+from halfcar_tune.output.files import write_atomic
 
 __all__ = [
     "frequency_response_figure",
@@ -74,17 +75,16 @@ def time_history_figure(
     axes.flat[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title, parse_math=False)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    """Write ``fig`` as a PNG to ``path`` whole or not at all (see
+    :func:`~halfcar_tune.output.files.write_atomic`), and close it."""
+    try:
+        return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
 
 
 OBJECTIVE_LABELS = {

@@ -34,6 +34,7 @@ from halfcar_tune.output.document import (
     render_html,
     render_markdown,
 )
+from halfcar_tune.output.files import write_atomic
 from halfcar_tune.output.study_tables import write_study_csvs
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.results import pareto_frame
@@ -171,7 +172,7 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
                  duration: float = 60.0) -> list[Path]:
     """Write the report of a study into ``out``; return the files written.
 
-    User-supplied text (the study name, the
+    Every file is written whole or not at all. User-supplied text (the study name, the
     scenario's name and description, the study's attributes) is shown as text in both
     ``report.md`` and ``report.html``; the page inlines only the PNGs written here.
 
@@ -196,13 +197,14 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     ------
     StudyError
         The study has no complete trial (nothing is written).
+    OutputError
+        A file cannot be written (the message names it and the reason).
     """
     from halfcar_tune.compute.evaluate import frequency_response
     from halfcar_tune.compute.simulate import simulate
     from halfcar_tune.output import plots
 
     require_complete_trial(study)
-    out.mkdir(parents=True, exist_ok=True)
     attrs = study.user_attrs
     scenario = study_scenario(study)
     method = attrs.get("method", "adm")
@@ -306,11 +308,11 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
         Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),
                    Code("pareto.csv"), Text(" (the feasible Pareto front)."))),
     ]
-    md = out / "report.md"
-    md.write_text(render_markdown(blocks), encoding="utf-8")
-    page = out / "report.html"
-    page.write_text(render_html(blocks, title=name, written=frozenset(figures)),
-                    encoding="utf-8")
+    md = write_atomic(out / "report.md", lambda tmp: tmp.write_text(
+        render_markdown(blocks), encoding="utf-8"))
+    page_text = render_html(blocks, title=name, written=frozenset(figures))
+    page = write_atomic(out / "report.html", lambda tmp: tmp.write_text(
+        page_text, encoding="utf-8"))
     return [md, page, *files]
 
 

@@ -10,6 +10,7 @@ import pandas as pd
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.objectives import OBJECTIVES, measure
 from halfcar_tune.study.results import pareto_frame, trials_frame
 
@@ -17,13 +18,23 @@ __all__ = ["summary_frame", "summary_text", "write_study_csvs"]
 
 
 def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.DataFrame]:
-    """Write ``trials.csv`` and ``pareto.csv`` into ``out``; return the paths and the trials."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``trials.csv`` and ``pareto.csv`` into ``out``, each whole or not at all; return
+    the paths and the trials.
+
+    Raises
+    ------
+    OutputError
+        A file cannot be written (the message names it).
+    """
     trials = trials_frame(study)
-    paths = out / "trials.csv", out / "pareto.csv"
-    trials.to_csv(paths[0], index=False, float_format="%.8g")
-    pareto_frame(trials).to_csv(paths[1], index=False, float_format="%.8g")
+    front = pareto_frame(trials)
+    paths = [_write_csv(frame, out / name)
+             for frame, name in ((trials, "trials.csv"), (front, "pareto.csv"))]
     return paths[0], paths[1], trials
+
+
+def _write_csv(frame: pd.DataFrame, path: Path) -> Path:
+    return write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.8g"))
 
 
 def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
