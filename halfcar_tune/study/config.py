@@ -100,6 +100,8 @@ class SearchConfig:
     def study_attrs(self) -> dict[str, Any]:
         """What a study remembers of the search that made it (checked on resume)."""
         return {"scenario": self.scenario.name, "scenario_source": self.scenario.source,
+                "scenario_description": self.scenario.description,
+                "limits_preset": self.scenario.limits_preset,
                 "method": self.method, "mode": self.mode, "comfort": self.comfort}
 
 

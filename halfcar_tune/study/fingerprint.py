@@ -17,8 +17,18 @@ from typing import Any
 from optuna.distributions import BaseDistribution, FloatDistribution
 
 from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
+from halfcar_tune.model.vehicle import VehicleParams
 
-__all__ = ["RELATIVE_TOLERANCE", "digest", "first_difference", "model_identity"]
+__all__ = [
+    "RELATIVE_TOLERANCE",
+    "digest",
+    "first_difference",
+    "model_identity",
+    "scenario_from_identity",
+]
 
 RELATIVE_TOLERANCE = 1e-9
 """Values closer than this (relative) are the same: a calibration recomputed on another
@@ -28,7 +38,7 @@ machine may differ in the last bits."""
 def _number(v: Any) -> Any:
     if isinstance(v, bool) or not isinstance(v, int | float):
         return v
-    return float(f"{float(v):.12g}")
+    return float(v)  # JSON keeps a float exactly
 
 
 def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
@@ -68,3 +78,33 @@ def first_difference(stored: dict[str, Any], current: dict[str, Any]
         if not _same(stored.get(key), current.get(key)):
             return key, stored.get(key), current.get(key)
     return None
+
+
+_GROUPS: dict[str, Any] = {"vehicle": VehicleParams, "road": RoadParams, "limits": Limits,
+                           "weights": Weights, "velocity_weights": VelocityWeights}
+
+
+def scenario_from_identity(identity: dict[str, Any], *, name: str, description: str = "",
+                           limits_preset: str = "paper") -> Scenario:
+    """The (already calibrated) scenario an identity describes, for reports of a study.
+
+    Raises
+    ------
+    StudyError
+        The identity is not one this version can rebuild (a field is missing, unknown or
+        invalid); the message names it.
+    """
+    values: dict[str, dict[str, Any]] = {g: {} for g in _GROUPS}
+    bounds = []
+    for key, v in identity.items():
+        group, _, field_name = key.partition(".")
+        if group in values:
+            values[group][field_name] = v
+        elif group == "bounds" and isinstance(v, list) and len(v) == 2:
+            bounds.append((field_name.removeprefix("w_"), float(v[0]), float(v[1])))
+    try:
+        parts = {g: cls(**values[g]) for g, cls in _GROUPS.items()}
+        return Scenario(name=name, description=description, calibration=None,
+                        search_bounds=tuple(bounds), limits_preset=limits_preset, **parts)
+    except (TypeError, HalfcarError) as exc:
+        raise StudyError(f"the study's stored model cannot be rebuilt: {exc}") from None

@@ -20,8 +20,14 @@ import sqlalchemy.exc
 from halfcar_tune import __version__
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.model.scenario import Scenario, list_scenarios, load_scenario
 from halfcar_tune.study.config import SearchConfig
-from halfcar_tune.study.fingerprint import digest, first_difference, model_identity
+from halfcar_tune.study.fingerprint import (
+    digest,
+    first_difference,
+    model_identity,
+    scenario_from_identity,
+)
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, parse_storage
 
 __all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
@@ -138,12 +144,30 @@ def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpe
     return study, spec
 
 
-def study_scenario(study: optuna.Study) -> str:
-    """The scenario a study was made with: its file if it still exists here, else its name."""
-    source = study.user_attrs.get("scenario_source")
-    if isinstance(source, str) and source and Path(source).is_file():
-        return source
-    return str(study.user_attrs.get("scenario", "paper"))
+def study_scenario(study: optuna.Study) -> Scenario:
+    """The scenario a study was made on, rebuilt from the model the study stores.
+
+    Nothing stored in the study is followed as a path (a shared database is data, not
+    instructions). A study made before studies stored their model is read as the bundled
+    scenario of its name, if there is one.
+
+    Raises
+    ------
+    StudyError
+        The stored model is invalid, or an old study names no bundled scenario.
+    """
+    attrs = study.user_attrs
+    name = str(attrs.get("scenario", ""))
+    model = attrs.get("model")
+    if isinstance(model, dict):
+        return scenario_from_identity(model, name=name,
+                                      description=str(attrs.get("scenario_description", "")),
+                                      limits_preset=str(attrs.get("limits_preset", "paper")))
+    if name in list_scenarios():
+        return load_scenario(name)
+    raise StudyError(f"study {study.study_name!r} was made by an older halfcar-tune on "
+                     f"scenario {name!r}, which is not bundled: rerun `halfcar-tune run` on it "
+                     "with its scenario file to record its model")
 
 
 def load_existing_study(study_name: str, storage: str) -> optuna.Study:
