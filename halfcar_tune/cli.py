@@ -36,10 +36,13 @@ def parse_weights(text: str) -> dict[str, float]:
         name, sep, value = item.partition("=")
         if not sep:
             raise ParameterError(f"--weights: expected name=value, got {item!r}")
+        name = name.strip()
+        if name in out:
+            raise ParameterError(f"--weights: {name} given twice")
         try:
-            out[name.strip()] = float(value)
+            out[name] = float(value)
         except ValueError:
-            raise ParameterError(f"--weights: {name.strip()} is not a number: {value!r}") from None
+            raise ParameterError(f"--weights: {name} is not a number: {value!r}") from None
     return out
 
 
@@ -225,10 +228,38 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
             "optuna-dashboard is not installed: pip install optuna-dashboard "
             "(or pip install 'halfcar-tune[dashboard]')"
         ) from None
+    _check_port_free(args.port)
+    storage = spec.open()
     print(f"optuna-dashboard on http://127.0.0.1:{args.port}/ for {args.storage} (Ctrl-C stops)",
           flush=True)
-    optuna_dashboard.run_server(spec.open(), host="127.0.0.1", port=args.port)
+    try:
+        optuna_dashboard.run_server(storage, host="127.0.0.1", port=args.port)
+    except OSError as exc:  # taken between the check and the server's own bind
+        raise ParameterError(f"--port {args.port}: cannot listen on 127.0.0.1:{args.port}: "
+                             f"{exc.strerror or exc}") from None
     return 0
+
+
+def _check_port_free(port: int) -> None:
+    """Raise ParameterError unless a server can listen on 127.0.0.1:``port``.
+
+    The probe socket sets ``SO_REUSEADDR`` as the dashboard's server does, so connections
+    of an earlier server still in TIME_WAIT do not count as "in use"; it is closed before
+    the server starts.
+    """
+    import errno
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(("127.0.0.1", port))
+            probe.listen(1)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise ParameterError(f"--port {port}: 127.0.0.1:{port} is in use") from None
+            raise ParameterError(f"--port {port}: cannot listen on 127.0.0.1:{port}: "
+                                 f"{exc.strerror or exc}") from None
 
 
 # ----------------------------------------------------------------------------- yardstick
@@ -310,6 +341,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number from 1 to 65535, got {v}")
+    return v
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Automated LQR design search for a half-car "
                      "active suspension with passenger seats.")
@@ -360,7 +401,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("dashboard", help="live view of running studies (optuna-dashboard)")
     p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--port", type=_positive_int, default=8080)
+    p.add_argument("--port", type=_port, default=8080,
+                   help="TCP port on 127.0.0.1, 1 to 65535 (default 8080)")
     p.set_defaults(func=_cmd_dashboard)
 
     p = sub.add_parser("crosscheck", help="H2 SDP against the Riccati design (cvxpy)")

@@ -38,7 +38,7 @@ def write(tmp_path: Path, text: str) -> Path:
         ("[weights]\nf1 = -1\n", r"weights\.f1 must be non-negative"),
         ("[bogus]\n", r"unknown key 'bogus'"),
         ("[vehicle\nm = 1\n", r"malformed TOML"),
-        ("vehicle = 3\n", r"\[vehicle\] must be a table"),
+        ("vehicle = 3\n", r"vehicle must be a table \(got 3\)"),
     ],
 )
 def test_malformed_scenarios_name_the_culprit(tmp_path: Path, text: str, match: str) -> None:

@@ -19,9 +19,15 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.augmented import VARIABLES, Augmented, build_augmented, plant_outputs
+from halfcar_tune.compute.augmented import (
+    UNITS,
+    VARIABLES,
+    Augmented,
+    build_augmented,
+    plant_outputs,
+)
 from halfcar_tune.compute.design import Design, design
-from halfcar_tune.errors import EvaluationError, ParameterError
+from halfcar_tune.errors import EvaluationError, ParameterError, ScenarioError
 from halfcar_tune.model.iso2631 import wk_filter
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import Scenario, Weights, load_scenario
@@ -230,17 +236,42 @@ def frequency_domain_x90(
 
 
 def _calibrated(scenario: Scenario, car: HalfCar) -> Scenario:
+    """The scenario with ``Gd(n0)`` scaled so that the passive x90 of the calibration
+    variable equals its target (x90 is proportional to ``sqrt(Gd(n0))``).
+
+    Raises
+    ------
+    ScenarioError
+        The passive x90 of the variable is zero or not finite, or the scaled ``Gd(n0)`` is
+        not a finite positive roughness [m^3]; the message names the scenario file (if any),
+        ``calibration`` and the variable.
+    """
     cal = scenario.calibration
     if cal is None:
         return scenario
-    if cal.variable not in VARIABLES:
-        raise ParameterError(
-            f"calibration.variable: unknown variable {cal.variable!r} (known: "
-            f"{', '.join(VARIABLES)})"
-        )
+    where = f"{scenario.source}: calibration" if scenario.source else "calibration"
+    unit = UNITS[cal.variable]
     aug = build_augmented(car, scenario.road)
-    x90 = covariance_x90(aug, np.zeros((2, 12)))[VARIABLES.index(cal.variable)]
-    road = replace(scenario.road, gd_n0=scenario.road.gd_n0 * (cal.x90 / x90) ** 2)
+    try:
+        passive = float(covariance_x90(aug, np.zeros((2, 12)))[VARIABLES.index(cal.variable)])
+    except EvaluationError as exc:
+        raise ScenarioError(f"{where}: the passive x90 of {cal.variable} cannot be computed: "
+                            f"{exc}") from None
+    if not (0.0 < passive < math.inf):
+        raise ScenarioError(f"{where}: the passive x90 of {cal.variable} is {passive:g}, so no "
+                            f"road roughness can give {cal.x90:g} {unit}")
+    ratio = cal.x90 / passive
+    gd_n0 = scenario.road.gd_n0 * ratio * ratio if ratio < 1e150 else math.inf
+    if not (0.0 < gd_n0 < math.inf):
+        raise ScenarioError(
+            f"{where}: the passive x90 of {cal.variable} is {passive:.4g} {unit}; reaching "
+            f"{cal.x90:g} {unit} needs Gd(n0) = {scenario.road.gd_n0:g} x {ratio:.4g}^2 m^3, "
+            "not a finite positive roughness"
+        )
+    try:
+        road = replace(scenario.road, gd_n0=gd_n0)
+    except ParameterError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
     return replace(scenario, road=road)
 
 

@@ -84,7 +84,7 @@ def from_mapping(cls: type[T], table: Mapping[str, Any], *, where: str, base: T 
         Values for the keys ``table`` does not set (the class defaults if omitted).
     """
     if not isinstance(table, Mapping):
-        raise ParameterError(f"[{where}] must be a table, got {type(table).__name__}")
+        raise ParameterError(f"{where} must be a table (got {table!r})")
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(table) - names)
     if unknown:

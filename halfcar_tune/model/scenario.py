@@ -121,9 +121,19 @@ class VelocityWeights:
         return tuple(getattr(self, f"{c}_dot") for c in COORDINATES)
 
 
+PASSIVE_ZERO_RESPONSES: tuple[str, ...] = ("f1", "f2")
+"""Responses that are exactly zero for the passive car (the actuator forces), so that no road
+roughness can make their passive x90 equal a target."""
+
+
 @dataclass(frozen=True, slots=True)
 class Calibration:
-    """Scale the road's ``Gd(n0)`` so that the passive x90 of ``variable`` equals ``x90``."""
+    """Scale the road's ``Gd(n0)`` so that the passive x90 of ``variable`` equals ``x90``.
+
+    ``variable`` is one of :data:`~halfcar_tune.compute.augmented.VARIABLES` whose passive
+    response is not identically zero (not ``f1`` or ``f2``); ``x90`` is in its SI unit
+    (m, rad, m/s^2), positive and finite.
+    """
 
     variable: str = "x"
     x90: float = param(7.7418e-3, unit="SI unit of the variable")
@@ -132,6 +142,18 @@ class Calibration:
         validate(self)
         if not isinstance(self.variable, str):
             raise ParameterError(f"variable must be a string, got {self.variable!r}")
+        # imported here: the response names live with the augmented plant, which imports
+        # this module
+        from halfcar_tune.compute.augmented import UNITS, VARIABLES
+
+        if self.variable not in VARIABLES:
+            raise ParameterError(f"variable: unknown variable {self.variable!r} (known: "
+                                 f"{', '.join(VARIABLES)})")
+        if self.variable in PASSIVE_ZERO_RESPONSES:
+            raise ParameterError(
+                f"variable: the passive x90 of {self.variable} is 0, so no road roughness can "
+                f"give {self.x90:g} {UNITS[self.variable]}"
+            )
 
 
 @dataclass(frozen=True)
@@ -160,15 +182,15 @@ class Scenario:
         return replace(self, limits=LIMIT_PRESETS[preset], limits_preset=preset)
 
 
-_TOP_KEYS = {
-    "name", "description", "vehicle", "road", "limits", "weights", "velocity_weights",
-    "calibration", "search",
-}
+_TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
+               "search")
+"""Top-level keys of a scenario file that must be tables."""
+_TOP_KEYS = {"name", "description", *_TABLE_KEYS}
 
 
 def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
     if not isinstance(table, dict):
-        raise ParameterError("[search] must be a table")
+        raise ParameterError(f"search must be a table (got {table!r})")
     unknown = sorted(set(table) - {"bounds"})
     if unknown:
         raise ParameterError(f"unknown key search.{unknown[0]} (known: bounds)")
@@ -237,6 +259,9 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ParameterError(f"unknown key {unknown[0]!r} (known: {', '.join(sorted(_TOP_KEYS))})")
+    for key in _TABLE_KEYS:  # before any of them is read, so every one gets the same message
+        if key in data and not isinstance(data[key], dict):
+            raise ParameterError(f"{key} must be a table (got {data[key]!r})")
     limits_table = dict(data.get("limits", {}))
     preset = limits_table.pop("preset", "paper")
     if preset not in LIMIT_PRESETS:
