@@ -6,7 +6,24 @@
   timeout makes a writer wait for the lock instead of failing).
 * ``postgresql://...``: an Optuna RDB storage, for workers on several machines.
 * ``journal:///path.journal`` (or a path ending ``.journal``): Optuna's append-only journal
-  file, with its own file lock.
+  file, with its own file lock. A writer that dies mid-append (or a full disk) leaves a partial
+  last record; Optuna's reader skips it, but the next append would be glued onto it and make
+  the journal unreadable. So before each append, under Optuna's journal lock (the one every
+  :class:`~optuna.storages.journal.JournalFileBackend` takes to append, hence never while
+  another writer is mid-append), a partial last record is cut off, with a note on stderr. A
+  file that is not a journal, or has a corrupt record before its last line, is refused with
+  the byte offset of the first bad record: that is not repaired.
+
+In-memory SQLite (``sqlite:///:memory:``, ``sqlite://``, ``mode=memory``) is refused: it would
+hold a study for one process only, so ``--jobs`` workers and later commands would not see it.
+
+``StorageSpec.open(writable=False)``, for commands that only read, creates and modifies no
+file and needs only read access: SQLite with ``PRAGMA query_only`` if the file and its folder
+are writable (so the last connection still removes ``-wal`` and ``-shm``), else through
+``file:PATH?mode=ro``, or ``immutable=1`` when the folder is not writable and there is no
+``-wal`` or ``-shm`` (a WAL-mode file cannot be opened ``mode=ro`` without creating its
+``-shm``); a journal is checked but neither locked nor repaired; PostgreSQL is opened as for
+writing (the server's grants decide).
 
 :class:`BudgetLock` serialises the few milliseconds in which a worker counts the study's
 complete trials and writes its own, so that N workers never overshoot ``--trials``: an
@@ -16,12 +33,14 @@ complete trials and writes its own, so that N workers never overshoot ``--trials
 from __future__ import annotations
 
 import fcntl
+import os
 import sqlite3
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
+from urllib.parse import quote
 
 from halfcar_tune.errors import ParameterError, StudyError
 
@@ -40,24 +59,53 @@ class StorageSpec:
     path: Path | None
     """The file, for ``sqlite`` and ``journal``."""
 
-    def open(self) -> Any:
-        """The Optuna storage object (created on first use; the folder is made if missing)."""
+    def open(self, writable: bool = True) -> Any:
+        """The Optuna storage object.
+
+        Parameters
+        ----------
+        writable : bool
+            True (default), for commands that write trials: the folder and file are created
+            if missing, SQLite connections use WAL journalling, a journal's partial last
+            record is cut off before each append. False, for commands that only read
+            (``export``, ``report``): the file must exist and nothing is created, locked or
+            modified; read access to the file is enough.
+
+        Raises
+        ------
+        StudyError
+            The storage cannot be opened (missing file when reading, no permission, a server
+            that does not answer, a journal that is not a journal); one line.
+        """
         import optuna
         from optuna.storages import JournalStorage, RDBStorage
 
         if self.path is not None:
-            try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise StudyError(f"--storage: cannot create {self.path.parent}: "
-                                 f"{exc.strerror}") from None
+            if not writable:
+                if not self.path.is_file():
+                    raise StudyError(f"--storage: {self.path} does not exist")
+            else:
+                try:
+                    self.path.parent.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise StudyError(f"--storage: cannot create {self.path.parent}: "
+                                     f"{exc.strerror}") from None
         try:
             if self.kind == "journal":
-                from optuna.storages.journal import JournalFileBackend
+                from halfcar_tune.study._journal import (
+                    CheckedJournalBackend,
+                    ReadOnlyJournalBackend,
+                )
 
                 assert self.path is not None
-                return JournalStorage(JournalFileBackend(str(self.path)))
+                backend = (CheckedJournalBackend(self.path) if writable
+                           else ReadOnlyJournalBackend(self.path))
+                return JournalStorage(backend)
             if self.kind == "sqlite":
+                assert self.path is not None
+                if not writable:
+                    return RDBStorage(self.url, engine_kwargs={"creator": _sqlite_reader(
+                        self.path)}, skip_table_creation=True)
                 path = str(self.path)
 
                 def connect() -> sqlite3.Connection:
@@ -78,9 +126,59 @@ class StorageSpec:
             raise
 
 
+def _sqlite_reader(path: Path) -> Any:
+    """A connection factory that opens ``path`` read-only (see the module docstring).
+
+    * file and folder writable: an ordinary connection with ``PRAGMA query_only``, so that
+      the last one to close still checkpoints and removes ``-wal`` and ``-shm`` as usual;
+    * otherwise ``mode=ro``, which reads a WAL-mode file through its existing ``-wal`` and
+      ``-shm`` (a writer may be live);
+    * folder not writable and neither ``-wal`` nor ``-shm``: ``immutable=1`` (every commit is
+      in the file, and no writer can start without creating a ``-wal`` there); ``mode=ro``
+      would need to create the ``-shm``;
+    * folder not writable, a ``-wal`` but no ``-shm``: refused, since ``immutable`` would
+      silently miss the commits in the ``-wal``.
+    """
+    folder = path.resolve().parent
+    wal, shm = (path.with_name(path.name + s) for s in ("-wal", "-shm"))
+    uri = f"file:{quote(str(path.resolve()))}"
+    if os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK):
+        def connect() -> sqlite3.Connection:
+            conn = sqlite3.connect(str(path), timeout=60.0, check_same_thread=False)
+            conn.execute("PRAGMA query_only=ON")
+            return conn
+
+        return connect
+    if not os.access(folder, os.W_OK | os.X_OK):
+        if not wal.exists() and not shm.exists():
+            uri += "?mode=ro&immutable=1"
+        elif wal.exists() and not shm.exists():
+            raise StudyError(
+                f"--storage: cannot read {path}: it has a write-ahead log {wal.name} but no "
+                f"{shm.name}, which SQLite must create in {folder} (not writable); open it once "
+                "with write access to that folder, or copy the database with its -wal"
+            )
+        else:
+            uri += "?mode=ro"
+    else:
+        uri += "?mode=ro"
+
+    def connect_ro() -> sqlite3.Connection:
+        return sqlite3.connect(uri, uri=True, timeout=60.0, check_same_thread=False)
+
+    return connect_ro
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
+
+
+def _in_memory(rest: str) -> bool:
+    """Whether the part of a ``sqlite:///`` URL after the slashes names an in-memory database
+    (``:memory:``, ``file::memory:?cache=shared``, ``file:NAME?mode=memory``)."""
+    name, _, query = rest.partition("?")
+    return ":memory:" in name or "mode=memory" in query
 
 
 def parse_storage(url: str) -> StorageSpec:
@@ -88,6 +186,13 @@ def parse_storage(url: str) -> StorageSpec:
     if not isinstance(url, str) or not url.strip():
         raise ParameterError("--storage: empty storage URL")
     url = url.strip()
+    if url == "sqlite://" or (url.startswith("sqlite:///") and _in_memory(url[10:])):
+        raise ParameterError(
+            f"--storage: {url!r} is an in-memory database, which cannot hold a study beyond one "
+            "process (worker processes and later commands would not see it): give a file, "
+            "sqlite:///FILE.db or journal:FILE.journal; for a study in memory use optuna "
+            "directly (optuna.create_study() without a storage)"
+        )
     if url.startswith("sqlite:///"):
         rest = url[len("sqlite:///"):]
         if not rest or rest.endswith("/"):
