@@ -12,12 +12,13 @@ from halfcar_tune.compute.evaluate import (
     LAMBDA90,
     covariance_x90,
     evaluate_design,
+    exact_delay_x90,
     frequency_domain_x90,
     make_design,
     prepare,
 )
-from halfcar_tune.errors import ParameterError, ScenarioError
-from halfcar_tune.model.scenario import Weights
+from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
 
 from .conftest import random_weights
 
@@ -61,6 +62,85 @@ def test_pade_order_4_is_not_enough_for_1e3(plant) -> None:
         return float(np.abs(covariance_x90(aug, d.K) / fd - 1).max())
 
     assert err(10) < 1e-4 < 1e-3 < err(4)
+
+
+EXTREME = {**dict.fromkeys(TABLE3_VARIABLES, 1e3), "f1": 1e-3, "f2": 1e-3}
+"""Cheap forces, everything else dear: a wide-band actuator."""
+WORST_CORNER = {**dict.fromkeys(TABLE3_VARIABLES, 1e3), "xp2": 1e-3, "xt1": 1e-3,
+                "xp2_acc": 1e-3, "f2": 1e-3}
+"""The corner of [1e-3, 1e3]^10 where the Pade-10 covariance is furthest from the exact delay
+(f2 of the ADM design), found over all 1024 corners."""
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs(a - b) / b
+
+
+@pytest.mark.parametrize("method", ["passive", "cm", "adm", "extreme"])
+def test_exact_delay_reference_agrees_with_the_frequency_domain_integral(plant,
+                                                                         method: str) -> None:
+    """Two independent treatments of the true delay (matrix exponential, quadrature)."""
+    d = (make_design(plant, "adm", Weights(**EXTREME)) if method == "extreme"
+         else make_design(plant, method))
+    ex = exact_delay_x90(plant.car, plant.scenario.road, d.K)
+    fd = frequency_domain_x90(plant.car, plant.scenario.road, d.K)
+    nonzero = fd > 0
+    assert_allclose(ex[nonzero], fd[nonzero], rtol=5e-5)  # measured: at most 9e-6
+    assert np.all(ex[~nonzero] == 0)
+
+
+def test_pade10_covariance_against_the_exact_delay_over_the_search_box(plant) -> None:
+    """The README's figure. Every response but the forces within 1e-3 of the exact delay
+    (measured over all 1024 corners and 1000 random points: 3.3e-4); the forces within
+    1.1e-2, worst at a corner with w_f2 = 1e-3 (1.05e-2) and 4.2e-3 at EXTREME."""
+    rng = np.random.default_rng(2024)
+    corners = [dict(zip(TABLE3_VARIABLES, 10.0 ** (6 * rng.integers(0, 2, 10) - 3),
+                        strict=True)) for _ in range(40)]
+    points = [random_weights(rng) for _ in range(40)]
+    forces = [VARIABLES.index("f1"), VARIABLES.index("f2")]
+    others = [i for i in range(len(VARIABLES)) if i not in forces]
+    worst_force = worst_other = 0.0
+    evaluated = 0
+    for w in [*corners, *points, EXTREME, WORST_CORNER]:
+        try:
+            d = make_design(plant, "adm", Weights(**w))
+            cov = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs))
+        except HalfcarError:  # no design for these weights: not a trial of any study
+            continue
+        r = _rel(cov, exact_delay_x90(plant.car, plant.scenario.road, d.K))
+        worst_force = max(worst_force, float(r[forces].max()))
+        worst_other = max(worst_other, float(r[others].max()))
+        evaluated += 1
+    assert evaluated >= 78
+    assert worst_other < 1e-3
+    assert worst_force < 1.1e-2
+
+    def f2_error(w: dict[str, float]) -> float:
+        d = make_design(plant, "adm", Weights(**w))
+        cov = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs))
+        return float(_rel(cov, exact_delay_x90(plant.car, plant.scenario.road, d.K))[forces[1]])
+
+    assert f2_error(WORST_CORNER) == pytest.approx(1.05e-2, rel=0.03)
+    assert f2_error(EXTREME) == pytest.approx(4.15e-3, rel=0.03)
+
+
+@pytest.mark.parametrize("method", ["passive", "adm"])
+def test_stiff_tyre_covariance_against_the_exact_delay(method: str) -> None:
+    """Tyres of 1e12 N/m: the covariance stays within 1e-3 of the exact delay (measured
+    4.1e-4 passive, 1.5e-4 ADM); the frequency-domain integral does not (its grid stops at
+    1e4 Hz, below the wheel hop at 13 to 17 kHz), hence the exact-delay reference."""
+    from dataclasses import replace
+
+    s = load_scenario("paper")
+    p = prepare(replace(s, vehicle=replace(s.vehicle, k_t1=1e12, k_t2=1e12)))
+    d = make_design(p, method)
+    ex = exact_delay_x90(p.car, p.scenario.road, d.K)
+    nonzero = ex > 0
+    cov = covariance_x90(p.aug, d.K, eig=(d.eigvals, d.eigvecs))
+    assert _rel(cov[nonzero], ex[nonzero]).max() < 1e-3
+    fd = frequency_domain_x90(p.car, p.scenario.road, d.K)
+    i = VARIABLES.index("tyre1")
+    assert abs(fd[i] - ex[i]) / ex[i] > 0.5
 
 
 def test_modal_covariance_equals_bartels_stewart(plant) -> None:
