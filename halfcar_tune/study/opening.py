@@ -120,6 +120,8 @@ def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpe
     new_folder = (spec.path.parent if spec.path is not None and not spec.path.parent.exists()
                   else None)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if spec.kind == "journal" and spec.path is not None and spec.path.exists():
+        spec.open(writable=False)  # a garbage file is refused before a lock file is made
     lock = BudgetLock(spec, config.study_name)
     try:
         with lock:
@@ -175,7 +177,7 @@ def load_existing_study(study_name: str, storage: str) -> optuna.Study:
     spec = parse_storage(storage)
     if spec.path is not None and not spec.path.exists():
         raise StudyError(f"no study {study_name!r}: storage file {spec.path} does not exist")
-    st = spec.open()
+    st = spec.open(writable=False)  # reading needs no write access and changes nothing
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     names = [s.study_name for s in optuna.get_all_study_summaries(storage=st)]
     if study_name not in names:
