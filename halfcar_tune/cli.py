@@ -131,7 +131,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = SearchConfig(scenario=scenario, method=args.method, mode=args.mode,
                           comfort=args.comfort, study_name=name, storage=args.storage,
                           seed=args.seed, jobs=args.jobs, sampler=args.sampler,
-                          timeout=args.timeout, trials=args.trials)
+                          timeout=args.timeout, trials=args.trials, refine=args.refine)
     out = report_folder(name, args.out)
     _check_writable(out)
     open_or_create_study(config)  # the storage answers and the study matches, or an error
@@ -164,7 +164,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         result = tune(args.trials, scenario, method=args.method, mode=args.mode,
                       comfort=args.comfort, study_name=name, storage=args.storage,
                       seed=args.seed, jobs=args.jobs, sampler=args.sampler,
-                      timeout=args.timeout, progress=progress)
+                      timeout=args.timeout, refine=args.refine, progress=progress)
     except HalfcarError:
         if bound_proc is not None:
             bound_proc.kill()
@@ -191,7 +191,13 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
-    print(f"{n_complete} complete ({n_feasible} feasible), {n_fail} failed")
+    q = result.quality
+    if q is not None and q.hypervolume is not None:
+        print(f"hypervolume of the feasible front {q.hypervolume:.4f} (reference point: every "
+              "objective at its limit, (1, 1, 1))")
+    effort = (f"; {q.refined} refined, {q.evaluations} design evaluations in all"
+              if q is not None else "")
+    print(f"{n_complete} complete ({n_feasible} feasible{effort}), {n_fail} failed")
     print(f"wrote {trials_csv}")
     print(f"wrote {pareto_csv}")
     if not args.no_report and not result.interrupted:
@@ -422,6 +428,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
                    help="auto: NSGA-II in pareto mode, TPE in penalty mode")
     p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
+                   help="spend the last eighth of the trials (at most 40) on local SLSQP "
+                        "refinement of the front (default: on)")
     p.add_argument("--out", help="output folder (default reports/<study>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true", help="do not write the report")

@@ -63,6 +63,8 @@ class SearchConfig:
     """Seconds after which no new trial is started."""
     trials: int = 200
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    refine: bool = True
+    """Spend the last trials on local refinement (:mod:`halfcar_tune.study.refine`)."""
 
     def __post_init__(self) -> None:
         for name, value, options in (("method", self.method, METHODS),

@@ -17,7 +17,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
@@ -51,6 +51,9 @@ class TrialMeasures:
     constraints: dict[str, float]
     """``x90/limit - 1`` per Table 3 variable."""
     spectral_abscissa: float
+    parts: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Each objective's two terms (front and rear, or driver and passenger), whose larger is
+    the objective: the smooth pieces a local solver constrains one by one."""
 
     @property
     def feasible(self) -> bool:
@@ -79,13 +82,17 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
     limits = lim.as_dict()
+    parts = {"comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
+             "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
+             "force": (x90["f1"] / lim.f1, x90["f2"] / lim.f2)}
     return TrialMeasures(
         x90=x90,
-        comfort=max(x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
-        handling=max(x90["tyre1"] / t1, x90["tyre2"] / t2),
-        force=max(x90["f1"] / lim.f1, x90["f2"] / lim.f2),
+        comfort=max(parts["comfort"]),
+        handling=max(parts["handling"]),
+        force=max(parts["force"]),
         constraints={v: x90[v] / limits[v] - 1.0 for v in TABLE3_VARIABLES},
         spectral_abscissa=spectral_abscissa,
+        parts=parts,
     )
 
 

@@ -34,11 +34,12 @@ from optuna.trial import FrozenTrial, TrialState
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, load_scenario
 from halfcar_tune.study.config import SearchConfig, default_study_name
+from halfcar_tune.study.front import hypervolume
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.storage import DEFAULT_STORAGE
 from halfcar_tune.study.worker import FAIL_STREAK, StopFlag, Worker, commonest_fail_reason
 
-__all__ = ["Progress", "TuneResult", "tune"]
+__all__ = ["FrontQuality", "Progress", "TuneResult", "tune"]
 
 _EXIT_FAILURES = 3
 """Exit status of a worker process that gave up because no design could be computed."""
@@ -83,6 +84,36 @@ class TuneResult:
     """Stopped by SIGINT or SIGTERM before the study was full: rerun to continue."""
     timed_out: bool = False
     """Stopped by ``timeout``."""
+    quality: FrontQuality | None = None
+    """Hypervolume and effort of the study's search."""
+
+
+@dataclass(frozen=True)
+class FrontQuality:
+    """How good, and how costly, a study's search was."""
+
+    hypervolume: float | None
+    """Of the feasible front, reference point (1, 1, 1) (None in penalty mode)."""
+    refined: int
+    """Complete trials that are local refinements."""
+    evaluations: int
+    """Design evaluations spent: one per trial plus every refinement's inner evaluations."""
+
+    @classmethod
+    def of(cls, study: optuna.Study) -> FrontQuality:
+        trials = study.get_trials(deepcopy=False)
+        done = [t for t in trials if t.state.is_finished()]
+        inner = sum(int(t.user_attrs.get("evaluations", 0)) for t in done)
+        inner += sum(int(v.get("evaluations", 0)) for k, v in study.user_attrs.items()
+                     if k.startswith("refine:") and isinstance(v, dict))
+        refined = sum(t.state == TrialState.COMPLETE and "refine_key" in t.user_attrs
+                      for t in done)
+        hv = None
+        if len(study.directions) == 3:
+            feas = [t.values for t in done if t.state == TrialState.COMPLETE and t.constraints
+                    and all(v <= 0 for v in t.constraints.values())]
+            hv = hypervolume(feas)
+        return cls(hv, refined, len(done) + inner)
 
 
 def _failure_error(study: optuna.Study, trials: int) -> StudyError:
@@ -188,6 +219,7 @@ def tune(
     jobs: int = 1,
     sampler: str = "auto",
     timeout: float | None = None,
+    refine: bool = True,
     progress: Callable[[Progress], None] | None = None,
 ) -> TuneResult:
     """Search the Q, R, S weights on a stored study; the CLI's ``run`` with its defaults.
@@ -216,6 +248,9 @@ def tune(
         ``auto``: NSGA-II in pareto mode, multivariate TPE in penalty mode.
     timeout : float, optional
         Stop starting new trials after this many seconds [s].
+    refine : bool
+        Spend the last eighth of the trials (at most 40) on local refinement of the front
+        (:mod:`halfcar_tune.study.refine`).
     progress : callable, optional
         Called with a :class:`Progress` after each trial (one job) or every 0.2 s (several).
 
@@ -237,7 +272,7 @@ def tune(
         scenario=s, method=method, mode=mode, comfort=comfort,
         study_name=study_name or default_study_name(s.name, method, mode, comfort),
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
-        trials=trials, bounds=bounds,
+        trials=trials, bounds=bounds, refine=refine,
     )
     opened = open_or_create_study(config)
     study = opened[0]
@@ -262,5 +297,8 @@ def tune(
     final = Progress.of(study)
     if progress is not None:
         progress(final)
+    quality = FrontQuality.of(study)
+    if quality.hypervolume is not None:
+        study.set_user_attr("hypervolume", quality.hypervolume)
     return TuneResult(study, interrupted=bool(stop) and final.complete < trials,
-                      timed_out=timed_out)
+                      timed_out=timed_out, quality=quality)

@@ -46,6 +46,7 @@ from halfcar_tune.study import objectives
 from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, worker_seed
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.optuna_adapter import fail_running_trial, trial_id, write_finished_trial
+from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line
 
 __all__ = [
@@ -64,6 +65,9 @@ FAIL_STREAK = 50
 """A worker stops after this many failed trials in a row."""
 FAIL_RATIO = 10
 """A worker stops when the study holds more than this many failed trials per ``--trials``."""
+CLAIM_TTL = 120.0
+"""Seconds after which another host's claim of a refinement task lapses (a claim of this
+host lapses as soon as its process is gone)."""
 
 
 @dataclass
@@ -207,9 +211,13 @@ class Worker:
                     self.mirror.enqueue_trial(params, user_attrs={"warm_start": label})
 
     # ------------------------------------------------------------------ one trial
-    def _evaluate(self) -> FrozenTrial:
+    def _evaluate(self, fixed: tuple[dict[str, float], dict[str, Any]] | None = None
+                  ) -> FrozenTrial:
+        """Ask the mirror (or take ``fixed`` params and attributes), design, measure, tell."""
         assert self.mirror is not None
         config = self.config
+        if fixed is not None:
+            self.mirror.enqueue_trial(fixed[0], user_attrs=fixed[1])
         trial = self.mirror.ask(self.dists)
         trial.set_user_attr("worker", self.worker_id)
         w = Weights(**{name: trial.params[f"w_{name}"] for name in TABLE3_VARIABLES})
@@ -250,6 +258,55 @@ class Worker:
                 sh.failed += 1
         return "written"
 
+    # ------------------------------------------------------------------ refinement
+    def _claim_live(self, claim: Any, now: float) -> bool:
+        if not isinstance(claim, dict):
+            return False
+        if "result" in claim:
+            return True  # done, without a better design
+        host, _, rest = str(claim.get("worker", "")).partition(":")
+        pid = rest.partition(":")[0]
+        if host == socket.gethostname() and pid.isdigit():
+            try:
+                os.kill(int(pid), 0)
+            except ProcessLookupError:
+                return False
+            except PermissionError:
+                pass
+        return now - float(claim.get("time", 0.0)) < CLAIM_TTL
+
+    def _claim(self) -> RefineTask | None:
+        """Under the lock: the first refinement task nobody has done or is doing, claimed."""
+        assert self.mirror is not None
+        if self.mirror.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+            return None  # warm-start trials first
+        with self.lock:
+            trials = self.study.get_trials(deepcopy=False)
+            self._sync(trials)
+            done = {t.user_attrs.get("refine_key") for t in trials}
+            attrs = self.study.user_attrs
+            now = time.time()
+            for task in plan_tasks(trials, self.config.mode):
+                if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
+                    continue
+                self.study.set_user_attr(f"refine:{task.key}",
+                                         {"worker": self.worker_id, "time": now})
+                return task
+        return None
+
+    def _refine(self, task: RefineTask) -> tuple[dict[str, float], dict[str, Any]] | None:
+        """Solve ``task``: the improved params and their attributes, or None (recorded)."""
+        params, evaluations = run_task(self.plant, self.config.method, self.config.comfort,
+                                       task, self.dists)
+        if params is None:
+            with self.lock:
+                self.study.set_user_attr(f"refine:{task.key}", {
+                    "worker": self.worker_id, "time": time.time(),
+                    "result": "no improvement", "evaluations": evaluations})
+            return None
+        return params, {"refine_key": task.key, "refine_kind": task.kind,
+                        "refined_from": task.start, "evaluations": evaluations}
+
     # ------------------------------------------------------------------ the loop
     def run(self, on_trial: Callable[[FrozenTrial, int], None] | None = None
             ) -> WorkerOutcome:
@@ -275,12 +332,15 @@ class Worker:
         self._start()
         deadline = None if config.timeout is None else time.monotonic() + config.timeout
         written = streak = 0
+        refining = refine_budget(config.trials) if config.refine else 0
         while self.shared.complete < config.trials:
             if self.stop:
                 return WorkerOutcome(written, "stopped")
             if deadline is not None and time.monotonic() > deadline:
                 return WorkerOutcome(written, "timeout")
-            frozen = self._evaluate()
+            task = (self._claim() if refining and self.shared.complete >= config.trials - refining
+                    else None)
+            frozen = self._evaluate(self._refine(task) if task is not None else None)
             stored = self._store(frozen)
             if stored == "full":
                 break

@@ -1,0 +1,278 @@
+"""Local refinement of the front: epsilon-constraint SLSQP solves over the log-weights.
+
+A global sampler explores but does not converge: on the default scenario NSGA-II's best
+comfort after 200 trials is about twice the LMI bound, while a local gradient method from one
+good design gets within a few per cent of it in a second. So the last trials of a study are
+refinements. Each task starts from a feasible design of the study and solves, over the ten
+``log10`` weights,
+
+    minimise  t
+    subject to  both terms of the task's objective <= t            (an epigraph: smooth)
+                both terms of every other objective <= its cap     (epsilon constraints)
+                x90_i / limit_i <= 1 for every Table 3 variable
+
+with SLSQP and forward-difference gradients (11 evaluations per gradient). The tasks, in
+order: the best-comfort design minimises comfort under the limits alone (the figure quoted
+against the LMI bound); the best-handling and best-force designs minimise their own
+objective with the other two capped at their values (a design at a limit adds no
+hypervolume); then a spread of front designs (farthest point first, in objectives
+normalised over the front) each minimise comfort with handling and force capped at their own
+values, so the refined design dominates its start; then the same spread minimising handling,
+then force. A design that is itself the result of a solve of one kind is not solved again
+for that kind. In penalty mode the feasible
+designs, best first, minimise comfort under the limits (a multi-start).
+
+The design a task returns is the best feasible point it evaluated (gradient points included);
+it is kept only if it improves on the start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from optuna.distributions import BaseDistribution, FloatDistribution
+from optuna.trial import FrozenTrial, TrialState
+from scipy.optimize import minimize
+
+from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.errors import HalfcarError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study import objectives
+from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
+from halfcar_tune.study.results import pareto_mask
+
+__all__ = [
+    "FD_STEP",
+    "MAX_ITERATIONS",
+    "LocalResult",
+    "RefineTask",
+    "local_solve",
+    "plan_tasks",
+    "refine_budget",
+    "run_task",
+]
+
+FD_STEP = 1e-4
+"""Forward-difference step in ``log10`` weight (a relative step of 2.3e-4)."""
+MAX_ITERATIONS = 25
+"""SLSQP iterations per task (each costs one gradient: 11 evaluations)."""
+MARGIN = 1e-7
+"""The solver keeps every capped term and limit ratio this far inside (so that its answer is
+feasible in the study's exact sense, not at the boundary to rounding)."""
+REFINE_SHARE = 8
+"""One trial in this many (at most :data:`REFINE_MAX`) is a refinement."""
+REFINE_MAX = 40
+
+
+def refine_budget(trials: int) -> int:
+    """How many of a study's ``trials`` are refinements: ``trials // 8``, at most 40."""
+    return min(REFINE_MAX, trials // REFINE_SHARE)
+
+
+@dataclass(frozen=True)
+class RefineTask:
+    """One local solve."""
+
+    key: str
+    """Unique in the study: ``<kind>@<start trial number>``."""
+    kind: str
+    """The objective minimised: ``comfort``, ``handling`` or ``force``."""
+    start: int
+    """Number of the trial it starts from."""
+    params: dict[str, float]
+    """The start's weights (``w_<name>``)."""
+    caps: dict[str, float] = field(default_factory=dict)
+    """Upper bounds on other objectives (absent: the Table 3 limits alone)."""
+
+
+@dataclass(frozen=True)
+class LocalResult:
+    """The outcome of one local solve."""
+
+    x: NDArray[np.float64] | None
+    """Best feasible point (``log10`` weights), or None if none improved on the start."""
+    start_value: float
+    value: float
+    evaluations: int
+
+
+def _objective_vectors(trials: Sequence[FrozenTrial], mode: str
+                       ) -> tuple[list[FrozenTrial], NDArray[np.float64]]:
+    feas = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
+            and all(v <= 0 for v in t.constraints.values())]
+    if mode == "pareto":
+        pts = [list(t.values) for t in feas]
+    else:
+        pts = [[float(t.user_attrs.get("objectives", {}).get(k, math.inf)) for k in OBJECTIVES]
+               for t in feas]
+    return feas, np.asarray(pts, dtype=float).reshape(-1, len(OBJECTIVES))
+
+
+def _spread(points: NDArray[np.float64], first: list[int]) -> list[int]:
+    """Indices of ``points`` in farthest-point order, starting from ``first``."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    norm = (points - lo) / np.where(hi > lo, hi - lo, 1.0)
+    chosen = list(dict.fromkeys(first))
+    dist = np.full(len(points), np.inf)
+    for i in chosen:
+        dist = np.minimum(dist, np.linalg.norm(norm - norm[i], axis=1))
+    while len(chosen) < len(points):
+        i = int(np.argmax(dist))
+        if dist[i] <= 0:
+            break
+        chosen.append(i)
+        dist = np.minimum(dist, np.linalg.norm(norm - norm[i], axis=1))
+    return chosen
+
+
+def plan_tasks(trials: Sequence[FrozenTrial], mode: str) -> list[RefineTask]:
+    """The refinement tasks of a study, in priority order (see the module docstring)."""
+    feas, pts = _objective_vectors(trials, mode)
+    if not feas:
+        return []
+    tasks: list[RefineTask] = []
+
+    def add(i: int, kind: str, caps: dict[str, float]) -> None:
+        t = feas[i]
+        if t.user_attrs.get("refine_kind") == kind:
+            return  # a local optimum of this kind already: another solve would only creep
+        tasks.append(RefineTask(key=f"{kind}@{t.number}", kind=kind, start=t.number,
+                                params=dict(t.params), caps=caps))
+
+    if mode != "pareto":
+        for i in np.argsort(pts[:, 0], kind="stable"):
+            add(int(i), "comfort", {})
+        return tasks
+    front = np.flatnonzero(pareto_mask(pts))
+    fp = pts[front]
+    best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
+    for k, kind in enumerate(OBJECTIVES):
+        i = int(front[best[k]])
+        caps = {o: float(pts[i, j]) for j, o in enumerate(OBJECTIVES) if o != kind}
+        add(i, kind, {} if kind == "comfort" else caps)
+    order = [j for j in _spread(fp, best) if j not in best]
+    for kind in OBJECTIVES:
+        for j in order:
+            i = int(front[j])
+            add(i, kind, {o: float(pts[i, k]) for k, o in enumerate(OBJECTIVES) if o != kind})
+    return tasks
+
+
+@dataclass
+class _Best:
+    x: NDArray[np.float64] | None = None
+    value: float = math.inf
+
+
+def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
+                x0: NDArray[np.float64], bounds: Sequence[tuple[float, float]], kind: str,
+                caps: dict[str, float], *, max_iterations: int = MAX_ITERATIONS,
+                step: float = FD_STEP) -> LocalResult:
+    """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits.
+
+    Parameters
+    ----------
+    measure : callable
+        ``log10`` weights -> :class:`TrialMeasures`, or None where no design exists.
+    x0 : array
+        Start (``log10`` weights, feasible).
+    bounds : sequence of (float, float)
+        Box of each ``log10`` weight.
+    kind : str
+        The objective minimised.
+    caps : dict
+        Upper bounds of other objectives.
+    """
+    cache: dict[bytes, TrialMeasures | None] = {}
+    others = [k for k in OBJECTIVES if k in caps]
+    n_con = 2 + 2 * len(others) + len(TABLE3_VARIABLES)
+    best = _Best()
+
+    def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
+        key = np.asarray(x, dtype=float).tobytes()
+        if key not in cache:
+            cache[key] = measure(x)
+        return cache[key]
+
+    def terms(x: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """[objective terms, capped terms - cap, limit ratios - 1]: feasible when the last
+        two groups are <= 0."""
+        m = meas(x)
+        if m is None:
+            return None
+        capped = [v - caps[o] for o in others for v in m.parts[o]]
+        out = np.array([*m.parts[kind], *capped, *m.constraints.values()])
+        if np.all(out[2:] <= 0) and max(m.parts[kind]) < best.value:
+            best.x, best.value = np.array(x, dtype=float), max(m.parts[kind])
+        return out
+
+    def con(z: NDArray[np.float64]) -> NDArray[np.float64]:
+        v = terms(z[:-1])
+        if v is None:
+            return np.full(n_con, -1e3)
+        return np.concatenate([z[-1] - v[:2], -MARGIN - v[2:]])
+
+    def con_jac(z: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = z[:-1]
+        v0 = terms(x)
+        jac = np.zeros((n_con, x.size + 1))
+        jac[:2, -1] = 1.0
+        if v0 is None:
+            return jac
+        for i in range(x.size):
+            xi = x.copy()
+            xi[i] += step if xi[i] + step <= bounds[i][1] else -step
+            vi = terms(xi)
+            if vi is not None:
+                d = (vi - v0) / (xi[i] - x[i])
+                jac[:2, i] = -d[:2]
+                jac[2:, i] = -d[2:]
+        return jac
+
+    v0 = terms(np.asarray(x0, dtype=float))
+    if v0 is None:
+        return LocalResult(None, math.nan, math.nan, len(cache))
+    start = float(max(v0[:2]))
+    best.x, best.value = None, start
+    z0 = np.append(np.asarray(x0, dtype=float), start)
+    e_t = np.zeros(z0.size)
+    e_t[-1] = 1.0
+    minimize(lambda z: z[-1], z0, jac=lambda z: e_t, method="SLSQP",
+             bounds=[*bounds, (0.0, None)],
+             constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
+             options={"maxiter": max_iterations, "ftol": 1e-9})
+    return LocalResult(best.x, start, best.value, len(cache))
+
+
+def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
+             distributions: dict[str, BaseDistribution]) -> tuple[dict[str, float] | None, int]:
+    """Solve ``task``; return the improved weights (``w_<name>``, None if none) and the
+    evaluations spent."""
+    names = [f"w_{n}" for n in TABLE3_VARIABLES]
+    bounds = []
+    for name in names:
+        d = distributions[name]
+        assert isinstance(d, FloatDistribution)
+        bounds.append((math.log10(d.low), math.log10(d.high)))
+
+    def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
+        w = Weights(**{n: float(10.0 ** v) for n, v in zip(TABLE3_VARIABLES, x, strict=True)})
+        try:
+            return objectives.measure(plant, method, w, comfort=comfort)
+        except HalfcarError:
+            return None
+
+    x0 = np.array([math.log10(task.params[n]) for n in names])
+    r = local_solve(measure, x0, bounds, task.kind, task.caps)
+    if r.x is None:
+        return None, r.evaluations
+    params = {}
+    for name, v in zip(names, r.x, strict=True):
+        d = distributions[name]
+        assert isinstance(d, FloatDistribution)
+        params[name] = float(min(max(10.0 ** v, d.low), d.high))
+    return params, r.evaluations

@@ -1,0 +1,163 @@
+"""Local refinement: the solver on a closed-form problem, refined trials in real studies,
+exact counts after a kill -9 during refinement."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from optuna.trial import TrialState
+
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
+from halfcar_tune.study.opening import load_existing_study
+from halfcar_tune.study.refine import local_solve, plan_tasks, refine_budget
+from halfcar_tune.study.search import tune
+from tests.helpers import ROOT, cli, states, wait_for_trials
+
+
+def _toy(x: np.ndarray) -> TrialMeasures:
+    """comfort terms (x0 - 1)^2 + 0.1 and (x1 + 1)^2 + 0.1; force terms x0^2/4 and x1^2/4;
+    handling constant; one Table 3 limit x2 <= 0.5 (as x2 - 0.5 <= 0)."""
+    c = ((x[0] - 1) ** 2 + 0.1, (x[1] + 1) ** 2 + 0.1)
+    f = (x[0] ** 2 / 4, x[1] ** 2 / 4)
+    cons = {v: -1.0 for v in TABLE3_VARIABLES}
+    cons["x"] = x[2] - 0.5
+    return TrialMeasures(x90={}, comfort=max(c), handling=0.5, force=max(f), constraints=cons,
+                         spectral_abscissa=-1.0,
+                         parts={"comfort": c, "handling": (0.5, 0.5), "force": f})
+
+
+def test_local_solve_reaches_the_closed_form_optimum() -> None:
+    """Unconstrained, min max(c1, c2) is 0.1 at (1, -1); with force <= 0.0625 (|x| <= 0.5)
+    it is (0.5^2) + 0.1 = 0.35 at (0.5, -0.5)."""
+    bounds = [(-3.0, 3.0)] * 10
+    x0 = np.zeros(10)
+    free = local_solve(_toy, x0, bounds, "comfort", {}, max_iterations=50, step=1e-7)
+    assert free.x is not None and free.value == pytest.approx(0.1, abs=1e-5)
+    assert free.x[:2] == pytest.approx([1.0, -1.0], abs=1e-2)
+    assert free.start_value == pytest.approx(1.1)
+    capped = local_solve(_toy, x0, bounds, "comfort", {"force": 0.0625}, max_iterations=50,
+                         step=1e-7)
+    assert capped.x is not None and capped.value == pytest.approx(0.35, abs=1e-4)
+    assert max(capped.x[0] ** 2, capped.x[1] ** 2) / 4 <= 0.0625 + 1e-12
+
+
+def test_local_solve_keeps_the_limits() -> None:
+    """Starting at the limit x2 = 0.5 the solver never returns a point beyond it."""
+    x0 = np.zeros(10)
+    x0[2] = 0.5
+    r = local_solve(_toy, x0, [(-3.0, 3.0)] * 10, "comfort", {}, max_iterations=30)
+    assert r.x is not None and r.x[2] <= 0.5
+
+
+def test_refine_budget() -> None:
+    assert [refine_budget(n) for n in (7, 8, 200, 320, 10_000)] == [0, 1, 25, 40, 40]
+
+
+@pytest.fixture(scope="module")
+def refined_study(tmp_path_factory: pytest.TempPathFactory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('ref') / 's.db'}"
+    return tune(120, storage=url, study_name="r").study
+
+
+def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None:
+    study = refined_study
+    assert states(study) == {"COMPLETE": 120}
+    by_number = {t.number: t for t in study.trials}
+    refined = [t for t in study.trials if "refine_key" in t.user_attrs]
+    assert len(refined) >= refine_budget(120) - 3  # a task may find nothing better
+    for t in refined:
+        start = by_number[t.user_attrs["refined_from"]]
+        kind = t.user_attrs["refine_kind"]
+        assert all(v <= 0 for v in t.constraints.values()), t.number
+        k = OBJECTIVES.index(kind)
+        assert t.values[k] < start.values[k], (t.number, kind)
+        if t.user_attrs["refine_key"] != f"comfort@{start.number}" or k != 0:
+            continue
+        assert t.user_attrs["evaluations"] > 11
+    # the best comfort is a refinement, and well below the global phase's
+    glob = [t.values[0] for t in study.trials if "refine_key" not in t.user_attrs
+            and all(v <= 0 for v in t.constraints.values())]
+    best = min(t.values[0] for t in refined)
+    assert best < 0.75 * min(glob)
+
+
+def test_capped_refinements_dominate_their_start(refined_study) -> None:
+    study = refined_study
+    by_number = {t.number: t for t in study.trials}
+    capped = [t for t in study.trials if "refine_key" in t.user_attrs
+              and t.user_attrs["refine_kind"] != "comfort"]
+    spread = [t for t in study.trials if "refine_key" in t.user_attrs
+              and t.user_attrs["refine_kind"] == "comfort"][1:]  # the first: no caps
+    assert capped and spread
+    for t in capped + spread:
+        start = by_number[t.user_attrs["refined_from"]]
+        assert all(a <= b * (1 + 1e-9) for a, b in zip(t.values, start.values, strict=True)), (
+            t.number, t.values, start.values)
+
+
+def test_tasks_are_planned_from_the_front(refined_study) -> None:
+    glob = [t for t in refined_study.trials if "refine_key" not in t.user_attrs]
+    tasks = plan_tasks(glob, "pareto")
+    assert len({t.key for t in tasks}) == len(tasks)
+    assert all(t.caps for t in tasks[3:])
+    kinds = [t.kind for t in tasks[3:]]
+    assert kinds == sorted(kinds, key=OBJECTIVES.index)  # comfort, then handling, then force
+    # the study ran the first tasks of this plan
+    keys = [t.user_attrs["refine_key"] for t in refined_study.trials
+            if "refine_key" in t.user_attrs]
+    assert keys[:3] == [t.key for t in tasks[:3]]
+    assert tasks[0].kind == "comfort" and not tasks[0].caps
+    assert {t.kind for t in tasks[:3]} == set(OBJECTIVES)
+
+
+def test_no_refine_and_penalty_mode(tmp_path: Path) -> None:
+    s = tune(40, storage=f"sqlite:///{tmp_path / 'a.db'}", study_name="n", refine=False).study
+    assert not any("refine_key" in t.user_attrs for t in s.trials)
+    p = tune(48, storage=f"sqlite:///{tmp_path / 'b.db'}", study_name="p", mode="penalty").study
+    assert states(p) == {"COMPLETE": 48}
+    refined = [t for t in p.trials if "refine_key" in t.user_attrs]
+    assert refined
+    glob = min(t.user_attrs["objectives"]["comfort"] for t in p.trials
+               if "refine_key" not in t.user_attrs and all(v <= 0 for v in t.constraints.values()))
+    assert min(t.values[0] for t in refined) < glob
+    assert all(t.values[0] < 1 for t in refined)  # feasible: no penalty offset
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.3, 1.2])
+def test_kill_9_during_refinement_resumes_exactly(tmp_path: Path, delay: float) -> None:
+    """A run killed while it refines, rerun: exactly N complete trials, every earlier trial
+    unchanged, and the refinement finished (at most one task's claim was lost)."""
+    import time
+
+    db = tmp_path / "k.db"
+    url = f"sqlite:///{db}"
+    n = 160
+    args = ["run", "--trials", str(n), "--storage", url, "--study-name", "k", "--quiet",
+            "--no-report", "--out", str(tmp_path / "o")]
+    proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for_trials(db, proc, count=n - refine_budget(n) + 1)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {t.number: (t.params, t.values) for t in load_existing_study("k", url).trials
+              if t.state == TrialState.COMPLETE}
+    assert len(before) < n
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    after = load_existing_study("k", url)
+    assert states(after) == {"COMPLETE": n}
+    assert all({t.number: (t.params, t.values) for t in after.trials}[k] == v
+               for k, v in before.items())
+    refined = [t for t in after.trials if "refine_key" in t.user_attrs]
+    assert len(refined) >= refine_budget(n) - 3
+    assert len({t.user_attrs["refine_key"] for t in refined}) == len(refined)
+    assert not math.isnan(refined[0].values[0])
