@@ -182,12 +182,15 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
-    if bound and bound["feasible"] and not feas.empty:
-        best = float(feas["comfort"].min())
-        print(f"best feasible comfort {best:.4g} is {best / bound['comfort']:.3f} x the LMI "
-              f"bound {bound['comfort']:.4g} (any linear feedback, road states included)")
-    elif bound and not bound["feasible"]:
+    if bound and not bound["feasible"]:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
+    elif not feas.empty:
+        from halfcar_tune.output.ladder import ladder_lines
+
+        best = float(feas["comfort"].min())
+        direct = _direct_after_run(plant, feas, args)
+        for line in ladder_lines(best, bound["comfort"] if bound else None, direct):
+            print(line)
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
@@ -209,6 +212,23 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
+
+
+def _direct_after_run(plant: Any, feasible: Any, args: argparse.Namespace) -> Any:
+    """The cached direct-gain certificate, computed from the three best feasible designs
+    when there is none yet (once per scenario; ``HALFCAR_NO_BOUND`` skips it)."""
+    import os
+
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.study.yardstick import cached_direct, direct_certificate
+
+    hit = cached_direct(plant, args.method, args.comfort)
+    if hit is not None or os.environ.get("HALFCAR_NO_BOUND"):
+        return hit
+    best = feasible.nsmallest(3, "comfort")
+    starts = [Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
+              for _, r in best.iterrows()]
+    return direct_certificate(plant, starts, method=args.method, comfort=args.comfort)
 
 
 # ----------------------------------------------------------------------------- export
@@ -329,6 +349,45 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{PROG}: error: the SDP of {bad[0]['name']} ended with status "
                          f"{bad[0]['status']!r}\n")
         return 2
+    return 0
+
+
+def _cmd_direct(args: argparse.Namespace) -> int:
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.study.yardstick import direct_certificate
+
+    if args.from_study:
+        from halfcar_tune.study.opening import load_existing_study, study_scenario
+        from halfcar_tune.study.results import trials_frame
+
+        study = load_existing_study(args.from_study, args.storage)
+        plant = prepare(study_scenario(study))
+        method = str(study.user_attrs.get("method", args.method))
+        df = trials_frame(study)
+        best = df[df["feasible"]].nsmallest(3, "comfort")
+        starts = [Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
+                  for _, r in best.iterrows()]
+    else:
+        plant = prepare(args.scenario)
+        method = args.method
+        starts = []
+    starts.insert(0, plant.scenario.weights)
+    r = direct_certificate(plant, starts, method=method)
+    if args.json:
+        print(json.dumps(r.to_dict(), indent=2))
+        return 0
+    if r.status != "feasible":
+        print(f"no stable gain meeting every limit was found from {r.starts} starts "
+              f"({r.evaluations} evaluations)")
+        return 0
+    print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found reaches comfort "
+          f"{r.comfort:.5g} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
+          f"starts, {r.evaluations} evaluations)")
+    from halfcar_tune.compute.augmented import UNITS
+
+    for k in TABLE3_VARIABLES:
+        print(f"  {k:<8} x90 {r.x90[k]:.4g} {UNITS[k]}")
     return 0
 
 
@@ -464,6 +523,15 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-cache", action="store_true", help="recompute even if cached")
     p.set_defaults(func=_cmd_bound)
+
+    p = sub.add_parser("direct", help="the 2 x 12 gain optimised directly (plant states only)")
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
+    p.add_argument("--method", default="adm", choices=["cm", "adm"],
+                   help="the design whose Table 5 gain is the first start (default adm)")
+    p.add_argument("--from-study", help="also start from this study's three best designs")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, help="storage of --from-study")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_direct)
 
     p = sub.add_parser("export", help="write trials.csv and pareto.csv of a study")
     p.add_argument("--study-name", required=True)

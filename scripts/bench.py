@@ -179,8 +179,89 @@ def bench_bound() -> None:
           f"{b.achieved_comfort:.5g}; {time.perf_counter() - t0:.1f} s including imports")
 
 
+def _reference_front(evaluations: int) -> np.ndarray:
+    """Feasible objective vectors of in-memory NSGA-II runs (populations 50 and 200, seeds 0
+    and 1, ``evaluations`` in all, no storage, no warm start, no refinement), pooled."""
+    import warnings
+
+    import optuna
+    from optuna.samplers.nsgaii import SBXCrossover
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.errors import HalfcarError
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.study.objectives import measure
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    plant = prepare("paper")
+    pooled = []
+    for pop in (50, 200):
+        for seed in (0, 1):
+            def objective(trial: optuna.Trial) -> tuple[float, float, float]:
+                w = Weights(**{k: trial.suggest_float(f"w_{k}", 1e-3, 1e3, log=True)
+                               for k in TABLE3_VARIABLES})
+                try:
+                    m = measure(plant, "adm", w)
+                except HalfcarError:
+                    raise optuna.TrialPruned() from None
+                trial.set_user_attr("c", list(m.constraints.values()))
+                return m.comfort, m.handling, m.force
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                sampler = optuna.samplers.NSGAIISampler(
+                    seed=seed, population_size=pop, crossover=SBXCrossover(),
+                    constraints_func=lambda t: t.user_attrs.get("c", [1.0]))
+            study = optuna.create_study(directions=["minimize"] * 3, sampler=sampler)
+            study.optimize(objective, n_trials=evaluations // 4)
+            pooled += [t.values for t in study.trials if t.state.name == "COMPLETE"
+                       and all(c <= 0 for c in t.user_attrs["c"])]
+    return np.asarray(pooled)
+
+
+def bench_quality() -> None:
+    """Search quality against references computed in this run: the hypervolume of the main
+    job's feasible front over that of 20,000 in-memory NSGA-II evaluations, and its best
+    comfort over the LMI bound, for seeds 0 to 4."""
+    import tempfile
+    from pathlib import Path
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.study.front import hypervolume
+    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.yardstick import bound_json
+
+    print("5. search quality (default scenario, 200 trials, seeds 0 to 4)")
+    t0 = time.perf_counter()
+    ref = _reference_front(20_000)
+    hv_ref = hypervolume(ref)
+    print(f"   reference: 20,000 in-memory NSGA-II evaluations, hypervolume {hv_ref:.4f}, "
+          f"best comfort {ref[:, 0].min():.4f} ({time.perf_counter() - t0:.0f} s)")
+    bound = bound_json(prepare("paper"))["comfort"]
+    tmp = Path(tempfile.mkdtemp(prefix="halfcar-quality-"))
+    print(f"   {'seed':>4} {'mode':8} {'wall s':>7} {'HV / ref':>9} {'comfort / bound':>16}")
+    for seed in range(5):
+        for mode in ("pareto", "penalty"):
+            url = f"sqlite:///{tmp / f'{mode}-{seed}'}.db"
+            wall = _run_cli(["run", "--trials", "200", "--mode", mode, "--seed", str(seed),
+                             "--storage", url, "--quiet", "--no-report", "--out",
+                             str(tmp / f"{mode}-{seed}")])
+            study = load_existing_study(f"paper-adm-{mode}", url)
+            feas = [t for t in study.trials if t.state.name == "COMPLETE"
+                    and all(v <= 0 for v in t.constraints.values())]
+            if mode == "pareto":
+                comfort = min(t.values[0] for t in feas)
+                hv = f"{hypervolume([t.values for t in feas]) / hv_ref:9.3f}"
+            else:
+                comfort = min(t.user_attrs["objectives"]["comfort"] for t in feas)
+                hv = f"{'':>9}"
+            print(f"   {seed:4d} {mode:8} {wall:7.2f} {hv} {comfort / bound:16.3f}")
+    print("   targets: HV / ref >= 1.00 (pareto), comfort / bound <= 1.07 (pareto) and "
+          "<= 1.065 (penalty), wall <= 10 s")
+
+
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
-            "bound": bench_bound}
+            "bound": bench_bound, "quality": bench_quality}
 
 
 def main() -> None:

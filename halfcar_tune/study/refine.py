@@ -186,10 +186,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         The objective minimised.
     caps : dict
         Upper bounds of other objectives.
+
+    Every entry of the measures' ``constraints`` is kept <= 0 (the Table 3 limits, and
+    whatever else the caller adds, such as a stability margin).
     """
     cache: dict[bytes, TrialMeasures | None] = {}
     others = [k for k in OBJECTIVES if k in caps]
-    n_con = 2 + 2 * len(others) + len(TABLE3_VARIABLES)
     best = _Best()
 
     def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
@@ -236,6 +238,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     v0 = terms(np.asarray(x0, dtype=float))
     if v0 is None:
         return LocalResult(None, math.nan, math.nan, len(cache))
+    n_con = v0.size
     start = float(max(v0[:2]))
     best.x, best.value = None, start
     z0 = np.append(np.asarray(x0, dtype=float), start)

@@ -21,8 +21,17 @@ from typing import Any
 
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
 from halfcar_tune.model.scenario import STUDIES_DIR, Scenario, Weights
+from halfcar_tune.study.direct import DirectGain
 
-__all__ = ["bound_json", "cached_bound", "crosscheck_designs", "fingerprint", "start_bound"]
+__all__ = [
+    "bound_json",
+    "cached_bound",
+    "cached_direct",
+    "crosscheck_designs",
+    "direct_certificate",
+    "fingerprint",
+    "start_bound",
+]
 
 CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", STUDIES_DIR / "bound-cache.json"))
 """The bound cache (``HALFCAR_BOUND_CACHE`` moves it; the tests use a temporary file)."""
@@ -70,16 +79,48 @@ def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> d
         "tolerance": BOUND_TOLERANCE,
         "relax": {k: (None if math.isnan(v) else v) for k, v in r.relax.items()},
     }
+    _write_cache(fingerprint(plant), out, path)
+    return out
+
+
+def _write_cache(key: str, value: dict[str, Any], path: Path) -> None:
     try:  # write atomically; a concurrent writer at worst recomputes
         cache = _read_cache(path)
-        cache[fingerprint(plant)] = out
+        cache[key] = value
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps(cache, indent=1))
         tmp.replace(path)
     except OSError:
         pass
-    return out
+
+
+def _direct_key(plant: Plant, method: str, comfort: str) -> str:
+    return f"{fingerprint(plant)}:direct:{method}:{comfort}"
+
+
+def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path: Path = CACHE
+                  ) -> DirectGain | None:
+    """The cached direct-gain optimum of this scenario, or None."""
+    hit = _read_cache(path).get(_direct_key(plant, method, comfort))
+    try:
+        return DirectGain.from_dict(hit) if isinstance(hit, dict) else None
+    except (KeyError, TypeError):
+        return None
+
+
+def direct_certificate(plant: Plant, starts: list[Weights], *, method: str = "adm",
+                       comfort: str = "raw", path: Path = CACHE) -> DirectGain:
+    """Optimise the gain from ``starts``; the cache keeps the best result found so far."""
+    from halfcar_tune.study.direct import direct_gain
+
+    r = direct_gain(plant, starts, method=method, comfort=comfort)
+    old = cached_direct(plant, method, comfort, path)
+    if old is not None and old.status == "feasible" and not (
+            r.status == "feasible" and r.comfort < old.comfort):
+        return old
+    _write_cache(_direct_key(plant, method, comfort), r.to_dict(), path)
+    return r
 
 
 _BOUND_MAIN = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "

@@ -1,0 +1,125 @@
+"""The direct-gain certificate: the 2 x 12 gain itself optimised, as ``systune`` tunes a
+fixed-structure controller.
+
+The LMI bound may use the road states, which the paper's controller cannot see, so it is not
+tight for the paper's information structure. Here the feedback is ``u = -K x`` on the twelve
+plant states only (the information every weight design has), and the 24 entries of ``K`` are
+searched directly: minimise comfort subject to every Table 3 limit and a stability margin
+(every closed-loop eigenvalue of the plant with real part <= -:data:`STABILITY_MARGIN`,
+checked explicitly: a Lyapunov solve of an unstable loop is meaningless), by SLSQP with
+forward-difference gradients, from several starts (the best weight designs). So
+
+    LMI bound <= direct-gain optimum <= best weight design,
+
+the first gap being what road information would add and the second what the weight
+parametrisation costs (the optimum found is local, so the middle rung is an upper estimate
+of the best fixed gain, and a lower one of nothing).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import Plant, covariance_x90, make_design
+from halfcar_tune.errors import HalfcarError
+from halfcar_tune.model.scenario import Weights
+from halfcar_tune.study.objectives import TrialMeasures, measures_from_x90
+from halfcar_tune.study.refine import local_solve
+
+__all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "measure_gain"]
+
+STABILITY_MARGIN = 0.1
+"""Required decay rate of every closed-loop plant mode [1/s]."""
+MAX_ITERATIONS = 60
+"""SLSQP iterations per start (each: one gradient of 25 evaluations)."""
+
+
+@dataclass(frozen=True)
+class DirectGain:
+    """The best gain found and how."""
+
+    scenario: str
+    status: str
+    """``feasible`` (a gain meeting every limit and the margin was found) or ``infeasible``."""
+    comfort: float
+    x90: dict[str, float]
+    gain: list[list[float]]
+    """``K`` [N per state unit], rows f1, f2; columns the plant states."""
+    spectral_abscissa: float
+    """Largest real part of the closed-loop plant eigenvalues [1/s]."""
+    evaluations: int
+    starts: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DirectGain:
+        return cls(**{k: data[k] for k in cls.__dataclass_fields__})
+
+
+def measure_gain(plant: Plant, K: NDArray[np.float64], comfort: str = "raw"
+                 ) -> TrialMeasures | None:
+    """Objectives and constraints of ``u = -K x``, plus ``stability``: the spectral abscissa
+    over the margin, plus one (<= 0 when the margin holds). None if the loop is unstable."""
+    car = plant.car
+    sa = float(np.max(np.linalg.eigvals(car.A - car.B @ K).real))
+    if not sa < 0:
+        return None
+    try:
+        x90 = covariance_x90(plant.aug, K)
+    except HalfcarError:
+        return None
+    m = measures_from_x90(plant, dict(zip(VARIABLES, map(float, x90), strict=True)),
+                          comfort=comfort, spectral_abscissa=sa)
+    return replace(m, constraints={**m.constraints, "stability": sa / STABILITY_MARGIN + 1.0})
+
+
+def direct_gain(plant: Plant, start_weights: Sequence[Weights], *, method: str = "adm",
+                comfort: str = "raw") -> DirectGain:
+    """Optimise ``K`` from the designs of ``start_weights``; keep the best feasible gain."""
+    best: tuple[float, NDArray[np.float64]] | None = None
+    evaluations = 0
+    for w in start_weights:
+        try:
+            K0 = make_design(plant, method, w).K
+        except HalfcarError:
+            continue
+        scale = np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
+
+        def gain(x: NDArray[np.float64], K0: NDArray[np.float64] = K0,
+                 scale: NDArray[np.float64] = scale) -> NDArray[np.float64]:
+            return K0 + x.reshape(K0.shape) * scale
+
+        def meas(x: NDArray[np.float64], gain: Any = gain) -> TrialMeasures | None:
+            return measure_gain(plant, gain(x), comfort)
+
+        x0 = np.zeros(K0.size)
+        m0 = meas(x0)
+        if m0 is None:
+            continue
+        if m0.feasible and (best is None or m0.comfort < best[0]):
+            best = (m0.comfort, K0)
+        if not m0.feasible:
+            evaluations += 1
+            continue  # SLSQP needs a feasible start for its best-feasible record
+        r = local_solve(meas, x0, [(-5.0, 5.0)] * K0.size, "comfort", {},
+                        max_iterations=MAX_ITERATIONS)
+        evaluations += r.evaluations
+        if r.x is not None and (best is None or r.value < best[0]):
+            best = (r.value, gain(r.x))
+    if best is None:
+        return DirectGain(plant.scenario.name, "infeasible", math.nan, {}, [], math.nan,
+                          evaluations, len(start_weights))
+    m = measure_gain(plant, best[1], comfort)
+    assert m is not None
+    return DirectGain(plant.scenario.name, "feasible", m.comfort, m.x90, best[1].tolist(),
+                      m.spectral_abscissa, evaluations, len(start_weights))
