@@ -464,19 +464,49 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SIGPIPE_STATUS = 141
+"""Exit status when the reader of standard output has gone (``halfcar-tune evaluate | head
+-1``): 128 + SIGPIPE, what a shell reports for a tool the signal ends."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status."""
-    parser = _build_parser()
-    args = parser.parse_args(argv)
+    """Run the command line; return the exit status.
+
+    A closed standard output (the reader of a pipe exited) ends the command quietly with
+    status :data:`SIGPIPE_STATUS`: standard output is pointed at ``os.devnull`` so that the
+    interpreter's last flush does not fail again (the idiom of the Python documentation,
+    "Note on SIGPIPE" in :mod:`signal`).
+    """
     try:
-        return int(args.func(args))
-    except HalfcarError as exc:
-        msg = " ".join(str(exc).split())
-        sys.stderr.write(f"{PROG}: error: {msg}\n")
-        return 2
-    except KeyboardInterrupt:
-        sys.stderr.write(f"{PROG}: interrupted\n")
-        return 130
+        parser = _build_parser()
+        args = parser.parse_args(argv)
+        try:
+            status = int(args.func(args))
+        except HalfcarError as exc:
+            msg = " ".join(str(exc).split())
+            sys.stderr.write(f"{PROG}: error: {msg}\n")
+            status = 2
+        except KeyboardInterrupt:
+            sys.stderr.write(f"{PROG}: interrupted\n")
+            status = 130
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the handler below
+        return status
+    except BrokenPipeError:
+        _detach_stdout()
+        return SIGPIPE_STATUS
+
+
+def _detach_stdout() -> None:
+    """Point file descriptor 1 at ``os.devnull`` (the pipe's reader has gone)."""
+    import os
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # replaced by a non-file (tests' capture)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

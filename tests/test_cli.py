@@ -95,3 +95,16 @@ def test_baseline_unwritable_out(tmp_path: Path) -> None:
     blocker.write_text("x")
     r = run_cli("baseline", "--out", str(blocker / "sub"))
     assert r.returncode == 2 and "--out" in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("args", [["evaluate"], ["evaluate", "--json"], ["--help"]])
+def test_closed_stdout_pipe_ends_quietly(args: list[str]) -> None:
+    """``halfcar-tune evaluate | head -1``: a reader that stops early is no error. The pipe is
+    closed before the command writes anything, so the write always meets a closed pipe."""
+    proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) in (0, 141), err
+    assert err == ""
