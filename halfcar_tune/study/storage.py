@@ -207,6 +207,7 @@ def parse_storage(url: str) -> StorageSpec:
             url = "postgresql://" + url[len("postgres://"):]
         if "/" not in url.split("://", 1)[1]:
             raise ParameterError(f"--storage: {url!r} names no database")
+        _require_driver(url)
         return StorageSpec(url, "postgresql", None)
     if url.startswith("journal:"):
         rest = url[len("journal:"):]
@@ -220,6 +221,21 @@ def parse_storage(url: str) -> StorageSpec:
         f"--storage: unsupported storage URL {url!r} (use sqlite:///FILE.db, "
         "postgresql://HOST/DB or journal:FILE.journal)"
     )
+
+
+def _require_driver(url: str) -> None:
+    """Raise :class:`ParameterError` unless the PostgreSQL driver of ``url`` imports.
+
+    ``postgresql://`` is read by SQLAlchemy with psycopg (version 3), the optional extra
+    ``postgres``; ``postgresql+psycopg2://`` with psycopg2, which halfcar-tune does not ship.
+    """
+    module = "psycopg2" if url.startswith("postgresql+psycopg2://") else "psycopg"
+    try:
+        __import__(module)
+    except ImportError:
+        hint = ("pip install psycopg2-binary" if module == "psycopg2"
+                else "pip install 'halfcar-tune[postgres]'")
+        raise ParameterError(f"PostgreSQL storage needs the driver: {hint}") from None
 
 
 class BudgetLock:

@@ -454,3 +454,28 @@ def test_export_and_report_of_a_read_only_sqlite(
         assert sorted(p.name for p in locked_folder.iterdir()) == ["s.db"]
     finally:
         shutil.rmtree(out)
+
+
+# ----------------------------------------------------------------------------- the driver
+@pytest.mark.parametrize("url", ["postgresql://127.0.0.1/test", "postgres://h/db"])
+def test_postgresql_without_its_driver_names_the_extra(
+        url: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """psycopg is the optional extra ``postgres``: without it a PostgreSQL URL is one line
+    naming the extra (a ``None`` entry in ``sys.modules`` makes ``import psycopg`` fail)."""
+    monkeypatch.setitem(sys.modules, "psycopg", None)
+    with pytest.raises(ParameterError) as info:
+        parse_storage(url)
+    assert str(info.value) == ("PostgreSQL storage needs the driver: "
+                               "pip install 'halfcar-tune[postgres]'")
+    assert parse_storage("sqlite:///studies/x.db").kind == "sqlite"  # other storages need none
+
+
+def test_postgresql_without_its_driver_on_the_command_line(tmp_path: Path) -> None:
+    code = ("import sys; sys.modules['psycopg'] = None; from halfcar_tune.cli import main; "
+            "raise SystemExit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, "export", "--study-name", "s",
+                        "--storage", "postgresql://postgres@127.0.0.1:5432/test", "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
+                       timeout=600)
+    assert one_line_error(r) == ("halfcar-tune: error: PostgreSQL storage needs the driver: "
+                                 "pip install 'halfcar-tune[postgres]'")
