@@ -13,9 +13,12 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from halfcar_tune.errors import HalfcarError, ParameterError
+
+if TYPE_CHECKING:
+    from halfcar_tune.model.scenario import Scenario
 
 __all__ = ["main", "parse_weights"]
 
@@ -47,13 +50,25 @@ def parse_weights(text: str) -> dict[str, float]:
     return out
 
 
+def _scenario(arg: str) -> Scenario:
+    """The scenario of ``--scenario``; a note on stderr if a bundled name hides the user's
+    ``studies/NAME.toml``."""
+    from halfcar_tune.model.scenario import load_scenario, shadowed_user_file
+
+    hidden = shadowed_user_file(arg)
+    if hidden is not None:
+        sys.stderr.write(f"{PROG}: note: {arg!r} is the bundled scenario; {hidden} is not read "
+                         f"(give --scenario {hidden} for it)\n")
+    return load_scenario(arg)
+
+
 # ----------------------------------------------------------------------------- evaluate
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.augmented import UNITS, VARIABLES
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.model.scenario import Weights
 
-    plant = prepare(args.scenario)
+    plant = prepare(_scenario(args.scenario))
     s = plant.scenario
     weights = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
@@ -83,11 +98,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- baseline
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.output.baseline_report import write_baseline
     from halfcar_tune.study.baseline import run_baseline
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario)
     from halfcar_tune.output.folders import REPORTS_DIR, safe_folder_name
 
     out = Path(args.out) if args.out else REPORTS_DIR / "baseline" / safe_folder_name(
@@ -117,14 +131,13 @@ def _check_writable(out: Path) -> None:
 
 # ----------------------------------------------------------------------------- run
 def _cmd_run(args: argparse.Namespace) -> int:
-    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.output.folders import report_folder
     from halfcar_tune.study.config import SearchConfig, default_study_name
     from halfcar_tune.study.opening import open_or_create_study
     from halfcar_tune.study.storage import parse_storage
 
     # validate everything before the study is touched
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario)
     parse_storage(args.storage)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
                                                  args.comfort)
@@ -305,7 +318,7 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
                                                            for n in TABLE3_VARIABLES})
                    for _, r in front.iterrows()}
     else:
-        plant = prepare(args.scenario)
+        plant = prepare(_scenario(args.scenario))
         method = args.method
         w = Weights.from_mapping(parse_weights(args.weights or ""), base=plant.scenario.weights)
         designs = {"given weights" if args.weights else f"Table 5 {method.upper()}": w}
@@ -330,7 +343,7 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.study.yardstick import bound_json
 
-    plant = prepare(args.scenario)
+    plant = prepare(_scenario(args.scenario))
     out = bound_json(plant, use_cache=not args.no_cache)
     if args.json:
         print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
@@ -390,7 +403,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("evaluate", help="x90 of every response of one design")
-    p.add_argument("--scenario", default="paper", help="name in studies/ or path (default paper)")
+    p.add_argument("--scenario", default="paper",
+                   help="bundled name, studies/NAME.toml or path (default paper)")
     p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"])
     p.add_argument("--weights", help="Table 5 weights, e.g. x=1,theta=1,f2=8 (others: Table 5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -13,6 +13,7 @@ import pytest
 import halfcar_tune
 from halfcar_tune.cli import main
 from halfcar_tune.compute.augmented import VARIABLES
+from tests.helpers import cli
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
@@ -108,3 +109,20 @@ def test_closed_stdout_pipe_ends_quietly(args: list[str]) -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=300) in (0, 141), err
     assert err == ""
+
+
+def test_bundled_name_hiding_a_user_file_says_so(tmp_path: Path) -> None:
+    """From another folder: bundled scenarios still load; a user's studies/paper.toml is not
+    read for the name ``paper`` (one note on stderr), but is by its path."""
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "paper.toml").write_text("[road]\nspeed = 35.0\n")
+    (tmp_path / "studies" / "mine.toml").write_text("[road]\nspeed = 30.0\n")
+    r = cli("evaluate", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "V 20 m/s" in r.stdout.splitlines()[0]
+    assert r.stderr == ("halfcar-tune: note: 'paper' is the bundled scenario; studies/paper.toml "
+                        "is not read (give --scenario studies/paper.toml for it)\n")
+    r = cli("evaluate", "--scenario", "studies/paper.toml", cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == "" and "V 35 m/s" in r.stdout
+    r = cli("evaluate", "--scenario", "mine", cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == "" and "scenario mine," in r.stdout

@@ -6,8 +6,15 @@ from pathlib import Path
 
 import pytest
 
+import halfcar_tune
 from halfcar_tune.errors import ScenarioError
-from halfcar_tune.model.scenario import LIMIT_PRESETS, list_scenarios, load_scenario
+from halfcar_tune.model.scenario import (
+    LIMIT_PRESETS,
+    list_scenarios,
+    load_scenario,
+    scenario_descriptions,
+    shadowed_user_file,
+)
 
 
 def test_bundled_scenarios() -> None:
@@ -19,6 +26,39 @@ def test_bundled_scenarios() -> None:
     assert lit.limits.xp1_acc == pytest.approx(0.002 * 9.80665)
     assert LIMIT_PRESETS["paper-literal"].xp2_acc == pytest.approx(0.0196, rel=1e-3)
     assert load_scenario("paper-table2").weights.f2 == 8
+
+
+def test_bundled_scenarios_are_package_data(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Read through importlib.resources from inside the package, whatever the folder."""
+    monkeypatch.chdir(tmp_path)
+    package = Path(halfcar_tune.__file__).parent
+    assert list_scenarios() == sorted(p.stem for p in (package / "scenarios").glob("*.toml"))
+    assert Path(load_scenario("paper").source) == package / "scenarios" / "paper.toml"
+    descriptions = scenario_descriptions()
+    assert list(descriptions) == list_scenarios()
+    assert all(d and "\n" not in d for d in descriptions.values())
+
+
+def test_user_scenarios_in_the_working_directory(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """A name is a bundled scenario first, then studies/NAME.toml of the working directory;
+    the user's file with a bundled name is read by its path only, and is reported hidden."""
+    monkeypatch.chdir(tmp_path)
+    assert shadowed_user_file("paper") is None
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "mine.toml").write_text("[road]\nspeed = 30.0\n")
+    (tmp_path / "studies" / "paper.toml").write_text("[road]\nspeed = 35.0\n")
+    mine = load_scenario("mine")
+    assert mine.name == "mine" and mine.road.speed == 30.0
+    assert load_scenario("paper").road.speed == 20.0
+    assert load_scenario("studies/paper.toml").road.speed == 35.0
+    assert shadowed_user_file("paper") == Path("studies/paper.toml")
+    assert shadowed_user_file("mine") is None
+    assert list_scenarios() == ["paper", "paper-literal", "paper-table2"]
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'nope' \(bundled: paper, "
+                       r"paper-literal, paper-table2; in studies/: mine, paper; or a path"):
+        load_scenario("nope")
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -418,7 +418,8 @@ def evaluate(
     method : {"passive", "cm", "adm"}
         The design.
     scenario : str or Scenario
-        A name in ``studies/``, a path to a TOML file, or a :class:`Scenario`.
+        A bundled scenario's name (else ``studies/NAME.toml`` of the working directory), a
+        path to a TOML file, or a :class:`Scenario`.
 
     Returns
     -------

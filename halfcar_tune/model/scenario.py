@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
+from importlib.resources import files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -20,19 +22,23 @@ from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
 __all__ = [
     "LIMIT_PRESETS",
-    "STUDIES_DIR",
     "TABLE3_VARIABLES",
+    "USER_SCENARIOS_DIR",
     "Calibration",
     "Limits",
     "Scenario",
     "VelocityWeights",
     "Weights",
+    "bundled_scenario",
     "list_scenarios",
     "load_scenario",
+    "scenario_descriptions",
+    "shadowed_user_file",
 ]
 
-STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
-"""Folder of the bundled scenario files."""
+USER_SCENARIOS_DIR = Path("studies")
+"""The user's folder, relative to the working directory: scenario files of their own (read by
+name when no bundled scenario has that name) and the default study database."""
 
 TABLE3_VARIABLES: tuple[str, ...] = (
     "x", "theta", "xp1", "xp2", "xt1", "xt2", "xp1_acc", "xp2_acc", "f1", "f2",
@@ -212,26 +218,83 @@ def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
     return tuple(out)
 
 
-def list_scenarios(folder: Path = STUDIES_DIR) -> list[str]:
-    """Names of the scenario files in ``folder``."""
-    return sorted(p.stem for p in folder.glob("*.toml"))
+def _bundled_folder() -> Traversable:
+    """The bundled scenario files: package data ``halfcar_tune/scenarios/*.toml``."""
+    return files("halfcar_tune") / "scenarios"
 
 
-def _resolve(name_or_path: str | Path) -> Path:
+def bundled_scenario(name: str) -> Traversable | None:
+    """The bundled scenario file ``name``, or None if there is none of that name."""
+    if not name or "/" in name or "\\" in name or name.startswith("."):
+        return None
+    f = _bundled_folder() / f"{name}.toml"
+    return f if f.is_file() else None
+
+
+def list_scenarios() -> list[str]:
+    """Names of the bundled scenarios (the package's own, whatever the working directory)."""
+    return sorted(f.name[:-5] for f in _bundled_folder().iterdir() if f.name.endswith(".toml"))
+
+
+def _user_scenarios() -> list[str]:
+    """Names of the scenario files in the working directory's ``studies/``."""
+    try:
+        return sorted(p.stem for p in USER_SCENARIOS_DIR.glob("*.toml") if p.is_file())
+    except OSError:
+        return []
+
+
+def scenario_descriptions() -> dict[str, str]:
+    """The one-line ``description`` of every bundled scenario, by name."""
+    out = {}
+    for name in list_scenarios():
+        f = bundled_scenario(name)
+        assert f is not None
+        data = tomllib.loads(f.read_text(encoding="utf-8"))
+        out[name] = " ".join(str(data.get("description", "")).split())
+    return out
+
+
+def shadowed_user_file(name: str | Path) -> Path | None:
+    """The user's ``studies/NAME.toml`` that the bundled scenario ``name`` hides, if any.
+
+    A bundled name always means the bundled scenario, so that ``paper`` is the same design
+    problem in every folder (and the README's numbers hold); the user's file of that name is
+    read only by its path.
+    """
+    name = str(name)
+    user = USER_SCENARIOS_DIR / f"{name}.toml"
+    if bundled_scenario(name) is not None and user.is_file():
+        return user
+    return None
+
+
+def _resolve(name_or_path: str | Path) -> Path | Traversable:
+    """The file of a scenario: a path as given; a name among the bundled scenarios first,
+    then as ``studies/NAME.toml`` in the working directory."""
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
         if not p.is_file():
             raise ScenarioError(f"scenario file not found: {p}")
         return p
-    candidate = STUDIES_DIR / f"{p}.toml"
-    if not candidate.is_file():
-        known = ", ".join(list_scenarios()) or "none"
-        raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (known: {known})")
-    return candidate
+    bundled = bundled_scenario(str(name_or_path))
+    if bundled is not None:
+        return bundled
+    candidate = USER_SCENARIOS_DIR / f"{p}.toml"
+    if candidate.is_file():
+        return candidate
+    known = ", ".join(list_scenarios()) or "none"
+    users = ", ".join(_user_scenarios())
+    yours = f"; in {USER_SCENARIOS_DIR}/: {users}" if users else ""
+    raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (bundled: {known}{yours}; or "
+                        f"a path to a .toml file)")
 
 
 def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
-    """Read a scenario by name (a file in ``studies/``) or path.
+    """Read a scenario by name or path.
+
+    A name is a bundled scenario (:func:`list_scenarios`) or else a file ``studies/NAME.toml``
+    in the working directory; anything with a ``.toml`` suffix or a folder part is a path.
 
     Raises
     ------
@@ -248,7 +311,7 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read: {exc}") from None
     try:
-        return _parse(data, default_name=path.stem, source=str(path))
+        return _parse(data, default_name=Path(path.name).stem, source=str(path))
     except HalfcarError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     except TypeError as exc:

@@ -20,12 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
-from halfcar_tune.model.scenario import STUDIES_DIR, Scenario, Weights
+from halfcar_tune.model.scenario import Scenario, Weights
 
 __all__ = ["bound_json", "cached_bound", "crosscheck_designs", "fingerprint", "start_bound"]
 
-CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", STUDIES_DIR / "bound-cache.json"))
-"""The bound cache (``HALFCAR_BOUND_CACHE`` moves it; the tests use a temporary file)."""
+CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", "studies/bound-cache.json"))
+"""The bound cache, relative to the working directory (``HALFCAR_BOUND_CACHE`` moves it; the
+tests use a temporary file)."""
 
 
 def fingerprint(plant: Plant) -> str:

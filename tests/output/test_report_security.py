@@ -19,7 +19,7 @@ from optuna.trial import TrialState
 from PIL import Image as PILImage
 
 from halfcar_tune.errors import OutputError, StudyError
-from halfcar_tune.model.scenario import STUDIES_DIR, load_scenario
+from halfcar_tune.model.scenario import bundled_scenario, load_scenario
 from halfcar_tune.output.document import (
     BulletList,
     Code,
@@ -97,7 +97,7 @@ def test_study_name_is_text_not_markup(store: tuple[Path, str]) -> None:
 
 def test_scenario_description_is_text_not_markup(store: tuple[Path, str]) -> None:
     root, url = store
-    toml = (STUDIES_DIR / "paper.toml").read_text(encoding="utf-8")
+    toml = bundled_scenario("paper").read_text(encoding="utf-8")
     toml = re.sub(r'(?m)^description = .*$',
                   'description = """evil\n\n![x](/etc/passwd) | *a* `b` _c_ # d"""', toml)
     toml = toml.replace('name = "paper"', 'name = "hostile"')
