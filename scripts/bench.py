@@ -4,8 +4,10 @@ Every speed is reported beside a reference measured in the same run, as a ratio,
 machines are noisy. Sections:
 
 1. One design evaluation (Riccati + covariance of every response): median time, its ratio to
-   python-control (``control.lqr`` + ``control.lyap``) on the same problem, and to a
-   time-domain simulation long enough to estimate every x90 within 3 % (two standard errors).
+   python-control (``control.lqr`` + ``control.lyap``) on the same problem, the public
+   ``halfcar_tune.evaluate()`` (scenario by name) as a ratio to the same design on a prepared
+   plant, and a time-domain simulation long enough to estimate every x90 within 3 % (two
+   standard errors).
 """
 
 from __future__ import annotations
@@ -30,14 +32,38 @@ def median_time(fn: Callable[[], object], *, repeat: int = 15, number: int = 100
     return statistics.median(times)
 
 
+def paired_medians(fn_a: Callable[[], object], fn_b: Callable[[], object], *,
+                   calls: int = 500) -> tuple[float, float]:
+    """Median single-call times [s] of two functions called in alternation, each first in
+    every other pair, so that both see the same machine and the same cache state."""
+    fn_a()
+    fn_b()
+    times_a, times_b = [], []
+    for i in range(calls):
+        first, second = (fn_a, fn_b) if i % 2 else (fn_b, fn_a)
+        t0 = time.perf_counter()
+        first()
+        t1 = time.perf_counter()
+        second()
+        t2 = time.perf_counter()
+        ta, tb = (t1 - t0, t2 - t1) if i % 2 else (t2 - t1, t1 - t0)
+        times_a.append(ta)
+        times_b.append(tb)
+    return statistics.median(times_a), statistics.median(times_b)
+
+
 def bench_evaluation() -> None:
     import control
 
+    import halfcar_tune
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.compute.simulate import simulate
 
     plant = prepare("paper")
     ours = median_time(lambda: evaluate_design(plant, make_design(plant, "adm")))
+    # the public call names its scenario and re-checks the file (a stat) on every call
+    prepared, public = paired_medians(lambda: evaluate_design(plant, make_design(plant, "adm")),
+                                      lambda: halfcar_tune.evaluate(scenario="paper"))
     prob = make_design(plant, "adm").problem
     assert prob is not None
     aug = plant.aug
@@ -62,6 +88,9 @@ def bench_evaluation() -> None:
     print(f"   median                      {ours * 1e3:8.3f} ms   (target <= 0.5 ms)")
     print(f"   python-control lqr+lyap     {ref * 1e3:8.3f} ms   ratio {ref / ours:5.2f}x "
           "(target >= 2x)")
+    print(f"   halfcar_tune.evaluate()     {public * 1e3:8.3f} ms   ratio "
+          f"{public / prepared:5.3f}x the prepared plant's {prepared * 1e3:.3f} ms, 500 calls "
+          "each (target <= 1.1x)")
     print(f"   simulation for x90 +-3 %    {t_needed:8.3f} s    ({needed:.0f} s of road; "
           f"worst SE {worst * 100:.2f} % in 1000 s) ratio {t_needed / ours:,.0f}x")
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -196,6 +199,25 @@ def test_evaluate_api() -> None:
         halfcar_tune.evaluate(weights={"xx": 1.0})
     with pytest.raises(ScenarioError, match="unknown scenario"):
         halfcar_tune.evaluate(scenario="nope")
+
+
+def test_changed_scenario_file_is_reloaded(tmp_path: Path) -> None:
+    """The loaded scenario is cached by the file's resolved path, modification time and size:
+    a rewrite is seen whether it changes the size or only the time."""
+    p = tmp_path / "s.toml"
+    p.write_text("[road]\nspeed = 20.0\n")
+    first = halfcar_tune.evaluate(scenario=str(p))
+    assert halfcar_tune.evaluate(scenario=str(p)) == first
+    p.write_text("[road]\nspeed = 35.25\n")  # another size, perhaps the same time
+    second = halfcar_tune.evaluate(scenario=str(p))
+    assert second["x"] != pytest.approx(first["x"], rel=1e-3)
+    assert load_scenario(p).road.speed == 35.25
+    stat = p.stat()
+    p.write_text("[road]\nspeed = 30.00\n")  # the same size, a later time
+    os.utime(p, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    third = halfcar_tune.evaluate(scenario=p)
+    assert third["x"] != pytest.approx(second["x"], rel=1e-3)
+    assert load_scenario(p).road.speed == 30.0
 
 
 def test_passive_has_no_force_and_adm_lowers_accelerations(plant) -> None:

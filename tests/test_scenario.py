@@ -61,6 +61,21 @@ def test_user_scenarios_in_the_working_directory(tmp_path: Path,
         load_scenario("nope")
 
 
+def test_loaded_scenario_is_cached_until_the_file_changes(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file read once is not read again while its resolved path, modification time and size
+    stay the same, whichever way it is named."""
+    monkeypatch.chdir(tmp_path)
+    p = write(tmp_path, "[road]\nspeed = 30.0\n")
+    a = load_scenario(p)
+    assert load_scenario(p) is a
+    assert load_scenario("s.toml") is not a  # another spelling: its own source string
+    assert load_scenario("s.toml") is load_scenario("s.toml")
+    assert load_scenario("paper") is load_scenario("paper")
+    p.write_text("[road]\nspeed = 31.25\n")
+    assert load_scenario(p) is not a and load_scenario(p).road.speed == 31.25
+
+
 def write(tmp_path: Path, text: str) -> Path:
     p = tmp_path / "s.toml"
     p.write_text(text)

@@ -8,8 +8,10 @@ optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
+from functools import cache, lru_cache
 from importlib.resources import files
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -218,22 +220,23 @@ def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
     return tuple(out)
 
 
-def _bundled_folder() -> Traversable:
-    """The bundled scenario files: package data ``halfcar_tune/scenarios/*.toml``."""
-    return files("halfcar_tune") / "scenarios"
+@cache
+def _bundled_files() -> dict[str, Traversable]:
+    """The bundled scenario files by name: package data ``halfcar_tune/scenarios/*.toml``
+    (listed once per process: the package's files do not come and go)."""
+    folder = files("halfcar_tune") / "scenarios"
+    found = {f.name[:-5]: f for f in folder.iterdir() if f.name.endswith(".toml")}
+    return dict(sorted(found.items()))
 
 
 def bundled_scenario(name: str) -> Traversable | None:
     """The bundled scenario file ``name``, or None if there is none of that name."""
-    if not name or "/" in name or "\\" in name or name.startswith("."):
-        return None
-    f = _bundled_folder() / f"{name}.toml"
-    return f if f.is_file() else None
+    return _bundled_files().get(name)
 
 
 def list_scenarios() -> list[str]:
     """Names of the bundled scenarios (the package's own, whatever the working directory)."""
-    return sorted(f.name[:-5] for f in _bundled_folder().iterdir() if f.name.endswith(".toml"))
+    return list(_bundled_files())
 
 
 def _user_scenarios() -> list[str]:
@@ -270,16 +273,17 @@ def shadowed_user_file(name: str | Path) -> Path | None:
 
 
 def _resolve(name_or_path: str | Path) -> Path | Traversable:
-    """The file of a scenario: a path as given; a name among the bundled scenarios first,
-    then as ``studies/NAME.toml`` in the working directory."""
-    p = Path(name_or_path)
+    """The file of a scenario: a bundled scenario's name; a path as given; another name as
+    ``studies/NAME.toml`` in the working directory."""
+    name = os.fspath(name_or_path)  # no pathlib before the bundled names: evaluate() runs this
+    bundled = _bundled_files().get(name)
+    if bundled is not None:
+        return bundled
+    p = Path(name)
     if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
         if not p.is_file():
             raise ScenarioError(f"scenario file not found: {p}")
         return p
-    bundled = bundled_scenario(str(name_or_path))
-    if bundled is not None:
-        return bundled
     candidate = USER_SCENARIOS_DIR / f"{p}.toml"
     if candidate.is_file():
         return candidate
@@ -295,6 +299,10 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
 
     A name is a bundled scenario (:func:`list_scenarios`) or else a file ``studies/NAME.toml``
     in the working directory; anything with a ``.toml`` suffix or a folder part is a path.
+    A file once read is kept (the same :class:`Scenario` object is returned) while the
+    resolved file (device and inode), its modification time [ns] and size stay the same: a
+    rewritten file is read again, unless the rewrite keeps its size within the file system's
+    timestamp resolution (a few ms).
 
     Raises
     ------
@@ -304,6 +312,28 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = _resolve(name_or_path)
+    if not isinstance(path, Path):  # a bundled file inside an archive: it cannot change
+        return _read_scenario(path)
+    try:
+        st = os.stat(path)  # follows symbolic links: the file itself
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return _load_file(str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=64)
+def _load_file(spelling: str, dev: int, ino: int, mtime_ns: int, size: int) -> Scenario:
+    """The scenario of one version of one file.
+
+    The arguments are the cache key: the file's identity (device and inode: the resolved
+    file, whatever the spelling or symbolic links), its modification time [ns] and size [B],
+    and ``spelling``, the path as given, which becomes the scenario's ``source``. One
+    ``stat`` a call instead of resolving every folder of the path.
+    """
+    return _read_scenario(Path(spelling))
+
+
+def _read_scenario(path: Path | Traversable) -> Scenario:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
