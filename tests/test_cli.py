@@ -89,6 +89,9 @@ def test_baseline_writes_its_files(tmp_path: Path) -> None:
     assert row.loc["xp1_acc", "paper_adm/cm"] == pytest.approx(0.301, abs=1e-3)
     md = (out / "baseline.md").read_text()
     assert "0.2 % g" in md and "paper-literal" in md and "fig4_cm_vs_adm.png" in md
+    # the errata it cites are a document of the repository
+    assert "docs/paper-notes.md §1" in md and "NOTES.md" not in md
+    assert (Path(__file__).resolve().parents[1] / "docs" / "paper-notes.md").is_file()
 
 
 def test_baseline_unwritable_out(tmp_path: Path) -> None:

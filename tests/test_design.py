@@ -28,7 +28,8 @@ def test_bryson_rule() -> None:
 
 
 def test_adm_reduces_to_eq19() -> None:
-    """Qn = Q + v1' S1 v1 + v2' S2 v2 with v1, v2 from NOTES.md item 3 (not the printed v2)."""
+    """Qn = Q + v1' S1 v1 + v2' S2 v2 with v1, v2 from docs/paper-notes.md §3 (not the
+    printed v2)."""
     p = CAR.params
     Q, R, S = bryson(Weights(), LIMITS)
     v1 = np.array([p.k_p1, p.k_p1 * p.d1, -p.k_p1, 0, 0, 0,

@@ -24,7 +24,7 @@ from halfcar_tune.model.road import (
 def test_class_tables_are_kept_apart() -> None:
     assert ISO8608_CLASSES["D"].mean == pytest.approx(1024e-6)
     assert PAPER_TABLE1_CLASSES["D"].mean == pytest.approx(256e-6)
-    for k in "ABCDEFGH":  # NOTES.md item 5: the paper's values are the standard's / 4
+    for k in "ABCDEFGH":  # docs/paper-notes.md §5: the paper's are the standard's / 4
         assert PAPER_TABLE1_CLASSES[k].mean == pytest.approx(ISO8608_CLASSES[k].mean / 4)
         c = ISO8608_CLASSES[k]
         assert c.upper == pytest.approx(4 * c.lower) or c.lower == 0

@@ -80,7 +80,7 @@ def test_rows_other_than_pitch_equal_the_printed_equation(row: int) -> None:
 def test_pitch_row_differs_only_by_the_noted_sign_errors() -> None:
     Kd, Cd, Bd, Kyd, Cyd = printed_eq1(P)
     mK, mC, mB, mKy, mCy = ours()
-    flipped = [2, 3, 4, 5]  # xp1, xp2, xt1, xt2 (NOTES.md item 1)
+    flipped = [2, 3, 4, 5]  # xp1, xp2, xt1, xt2 (docs/paper-notes.md §1)
     same = [0, 1]
     assert_allclose(mK[1, same], Kd[1, same], rtol=1e-12)
     assert_allclose(mC[1, same], Cd[1, same], rtol=1e-12)

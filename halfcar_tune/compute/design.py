@@ -1,17 +1,19 @@
 """LQR designs of the paper: CM (Eq. 6 to 8) and ADM (Eq. 11 to 19), via Bryson's rule.
 
-Weights become matrices by Bryson's rule (NOTES.md item 10): ``Q_ii = w_i / limit_i^2`` on the
-six displacement states, ``R = diag(w_f / f_limit^2)`` and ``S = diag(w_acc / acc_limit^2)``.
-ADM is implemented in the general output-weighted form of MATLAB's ``lqry``: for a weighted
-output ``z = Cz x + Dz u`` the cost ``z' S z`` adds ``Cz' S Cz`` to Q, ``Cz' S Dz`` as the
-cross term N and ``Dz' S Dz`` to R. For the passenger accelerations ``Dz = 0`` and the result
-is Eq. (19), ``Qn = Q + v1' S1 v1 + v2' S2 v2``.
+Weights become matrices by Bryson's rule (docs/paper-notes.md §10): ``Q_ii = w_i / limit_i^2``
+on the six displacement states, ``R = diag(w_f / f_limit^2)`` and
+``S = diag(w_acc / acc_limit^2)``. ADM is implemented in the general output-weighted form of
+MATLAB's ``lqry``: for a weighted output ``z = Cz x + Dz u`` the cost ``z' S z`` adds
+``Cz' S Cz`` to Q, ``Cz' S Dz`` as the cross term N and ``Dz' S Dz`` to R. For the passenger
+accelerations ``Dz = 0`` and the result is Eq. (19), ``Qn = Q + v1' S1 v1 + v2' S2 v2``, with
+``v1``, ``v2`` the model's acceleration rows, not the printed Eq. (16) (§3).
 
-The Riccati equation (NOTES.md item 2: ``A'P + PA - (PB + N) R^-1 (B'P + N') + Q = 0``) is
-solved by the ordered real Schur form of the Hamiltonian on diagonally scaled states, which is
-several times faster than :func:`scipy.linalg.solve_continuous_are` and agrees with it to
-better than 1e-9 relative on the test designs; the solution is accepted only when its residual
-is small and the closed loop is stable, and otherwise the scipy solver is used.
+The Riccati equation (docs/paper-notes.md §2:
+``A'P + PA - (PB + N) R^-1 (B'P + N') + Q = 0``) is solved by the ordered real Schur form of
+the Hamiltonian on diagonally scaled states, which is several times faster than
+:func:`scipy.linalg.solve_continuous_are` and agrees with it to better than 1e-9 relative on
+the test designs; the solution is accepted only when its residual is small and the closed loop
+is stable, and otherwise the scipy solver is used.
 """
 
 from __future__ import annotations

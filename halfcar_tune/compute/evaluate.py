@@ -1,7 +1,7 @@
 """Exact x90 of every response from the closed loop's stationary covariance (Eq. 22 and 23).
 
 The road is zero-mean, so ``x90 = lambda90 * sigma`` with ``lambda90 = sqrt(2) erfinv(0.9)
-= 1.6449`` (NOTES.md item 11): the bound that ``|x(t)|`` stays below with 90 % probability.
+= 1.6449`` (docs/paper-notes.md §11): the bound that ``|x(t)|`` stays below with 90 % probability.
 ``sigma^2`` is a diagonal entry of ``C X C'`` where ``X`` solves the Lyapunov equation of the
 augmented closed loop (:mod:`halfcar_tune.compute.augmented`). A second, independent method
 integrates the exact frequency response (true delay ``e^{-j w tau}``, no Pade) against the

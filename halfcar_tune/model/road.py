@@ -4,11 +4,12 @@ The standard's displacement PSD is ``Gd(n) = Gd(n0) (n / n0)^-2`` with ``n0 = 0.
 (ISO 8608:2016, Eq. (4) with ``w = 2``). For the analytic evaluation the ``n^-2`` law is given a
 lower cut-off ``n00``, ``Gd(n) = Gd(n0) n0^2 / (n^2 + n00^2)``, which at speed V is the output of
 the first-order shaping filter ``y' = -2 pi n00 V y + xi`` driven by white noise ``xi``
-(NOTES.md item 6). The rear wheel sees the front wheel's profile delayed by ``(b1 + b2) / V``.
+(docs/paper-notes.md §6). The rear wheel sees the front wheel's profile delayed by
+``(b1 + b2) / V`` (§7).
 
-Two roughness tables are kept apart (NOTES.md item 5): :data:`ISO8608_CLASSES`, the standard's
-``Gd(n0)`` at ``n0 = 0.1`` cycle/m, and :data:`PAPER_TABLE1_CLASSES`, the paper's Table 1, whose
-values are the standard's divided by four.
+Two roughness tables are kept apart (docs/paper-notes.md §5): :data:`ISO8608_CLASSES`, the
+standard's ``Gd(n0)`` at ``n0 = 0.1`` cycle/m, and :data:`PAPER_TABLE1_CLASSES`, the paper's
+Table 1, whose values are the standard's divided by four.
 """
 
 from __future__ import annotations

@@ -52,8 +52,8 @@ TABLE3_VARIABLES: tuple[str, ...] = (
 class Limits:
     """Design limits of Table 3 on the 90 % bounds, SI units.
 
-    The acceleration limit is printed "0.2% g"; the default reads it as 0.2 m/s^2 (NOTES.md
-    item 8), the ``paper-literal`` preset as 0.002 g = 0.0196 m/s^2.
+    The acceleration limit is printed "0.2% g"; the default reads it as 0.2 m/s^2
+    (docs/paper-notes.md §8), the ``paper-literal`` preset as 0.002 g = 0.0196 m/s^2.
     """
 
     x: float = param(0.01, unit="m", doc="body bounce")

@@ -6,11 +6,12 @@ vertical displacement [m]); all are absolute displacements from static equilibri
 upwards, pitch positive nose-up. The front suspension and the driver's seat act on the body
 at ``x + b1*theta`` and ``x + d1*theta``, the rear ones at ``x - b2*theta`` and ``x - d2*theta``.
 
-M, C and K are assembled from the spring-damper elements (a Lagrange derivation, NOTES.md
-item 1) rather than retyped from Eq. (1): each element with stiffness ``k``, damping ``c`` and
-deflection ``delta = a.q - r.y`` contributes ``k a a^T`` to K and ``k a r^T`` to the road
-stiffness matrix. K and C are therefore symmetric by construction; the printed pitch row of
-Eq. (1) is not (it has the wrong sign on its ``xp1, xp2, xt1, xt2`` terms).
+M, C and K are assembled from the spring-damper elements (a Lagrange derivation,
+docs/paper-notes.md §1) rather than retyped from Eq. (1): each element with stiffness ``k``,
+damping ``c`` and deflection ``delta = a.q - r.y`` contributes ``k a a^T`` to K and
+``k a r^T`` to the road stiffness matrix. K and C are therefore symmetric by construction;
+the printed pitch row of Eq. (1) is not (it has the wrong sign on its ``xp1, xp2, xt1, xt2``
+terms).
 """
 
 from __future__ import annotations

@@ -96,12 +96,12 @@ def write_baseline(result: BaselineResult, out: Path) -> list[Path]:
         "",
         "- The model is derived from the geometry (Lagrange), so K and C are symmetric; the "
         "printed pitch row of Eq. (1) has the opposite sign on its seat and axle terms "
-        "(NOTES.md item 1). Eq. (16) is taken from the model, not the print (item 3).",
+        "(docs/paper-notes.md §1). Eq. (16) is taken from the model, not the print (§3).",
         "- The paper's road is not fully specified (speed, band, generation). Scenario "
         "`paper` scales Gd(n0) so that the passive body bounce matches Table 4; the other "
         "passive bounds then differ from Table 4 because the paper's road and its model "
         "equations (with the pitch-row sign errors) are not ours.",
-        "- `xt1, xt2` are absolute axle displacements, as in Table 4 (item 9); the tyre "
+        "- `xt1, xt2` are absolute axle displacements, as in Table 4 (§9); the tyre "
         "deflections `tyre1, tyre2` are reported separately.",
         "- x90 is exact (stationary covariance, Eq. 22-23 with zero mean), not estimated "
         "from one finite simulation as in the paper.",
