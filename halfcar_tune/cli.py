@@ -25,8 +25,28 @@ __all__ = ["main", "parse_weights"]
 PROG = "halfcar-tune"
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help text wrapped at spaces only, so that names such as ``paper-table2`` stay whole."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        import textwrap
+
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent,
+                             subsequent_indent=indent, break_on_hyphens=False)
+
+
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
+    """An ArgumentParser whose errors are one line and exit status 2, and whose help wraps
+    at spaces only."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         sys.stderr.write(f"{self.prog}: error: {message}\n")
@@ -366,6 +386,19 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from halfcar_tune.model.scenario import USER_SCENARIOS_DIR, scenario_descriptions
+
+    descriptions = scenario_descriptions()
+    width = max(map(len, descriptions), default=0)
+    for name, text in descriptions.items():
+        print(f"{name:<{width}}  {text}")
+    yours = sorted(p.stem for p in USER_SCENARIOS_DIR.glob("*.toml") if p.is_file())
+    if yours:
+        print(f"in {USER_SCENARIOS_DIR}/ (read by name unless bundled): {', '.join(yours)}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def _seed(text: str) -> int:
     try:
@@ -398,83 +431,129 @@ def _port(text: str) -> int:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Automated LQR design search for a half-car "
-                     "active suspension with passenger seats.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    p = sub.add_parser("evaluate", help="x90 of every response of one design")
-    p.add_argument("--scenario", default="paper",
-                   help="bundled name, studies/NAME.toml or path (default paper)")
-    p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"])
-    p.add_argument("--weights", help="Table 5 weights, e.g. x=1,theta=1,f2=8 (others: Table 5)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_cmd_evaluate)
-
-    p = sub.add_parser("baseline", help="the paper's passive, CM and ADM designs, with report")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--out", help="output folder (default reports/baseline/<scenario>)")
-    p.add_argument("--seed", type=_seed, default=0,
-                   help="seed of the road for the time histories (default 0)")
-    p.set_defaults(func=_cmd_baseline)
-
+    from halfcar_tune import __version__
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, list_scenarios
     from halfcar_tune.study.storage import DEFAULT_STORAGE
 
-    p = sub.add_parser("run", help="search the weights (the main job)")
-    p.add_argument("--trials", type=_positive_int, default=200,
-                   help="complete trials the study ends with (default 200)")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--method", default="adm", choices=["cm", "adm"])
-    p.add_argument("--mode", default="pareto", choices=["pareto", "penalty"])
+    table5 = ",".join(f"{n}={v:g}" for n, v in Weights().as_dict().items())
+    weight_names = ", ".join(TABLE3_VARIABLES)
+    scenario_help = (f"a bundled scenario ({', '.join(list_scenarios())}; see `{PROG} "
+                     "scenarios`), else studies/NAME.toml of the working directory, or a path "
+                     "to a .toml file (default paper)")
+    weights_help = (f"weights as name=value,...; names {weight_names}; names not given keep "
+                    f"the scenario's (Table 5: {table5})")
+    storage_help = (f"Optuna storage URL: sqlite:///FILE.db, journal:FILE.journal or "
+                    f"postgresql://HOST/DB (default {DEFAULT_STORAGE})")
+    study_help = "name of a study in the storage"
+    out_help = "output folder (default reports/<study name>)"
+
+    parser = _Parser(prog=PROG, description="Automated LQR design search for a half-car "
+                     "active suspension with passenger seats.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                                metavar="COMMAND", help="one of the commands below")
+
+    def command(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text + ".")
+
+    p = command("evaluate", "x90 of every response of one design, against the Table 3 limits")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"],
+                   help="passive (no actuator; ignores --weights), cm (states and forces "
+                   "weighted) or adm (passenger accelerations weighted too) (default adm)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (scenario, method, weights, units, x90, limits, "
+                   "ratios, gain) instead of the table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = command("baseline", "the paper's passive, CM and ADM designs beside Table 4, with plots")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--out", metavar="DIR",
+                   help="output folder (default reports/baseline/<scenario>)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+                   help="seed of the road for the time histories, a whole number >= 0 "
+                   "(default 0)")
+    p.set_defaults(func=_cmd_baseline)
+
+    p = command("run", f"search the ten weights ({weight_names}) of one method (the main job)")
+    p.add_argument("--trials", type=_positive_int, default=200, metavar="N",
+                   help="complete trials the study ends with; a rerun tops it up (default 200)")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--method", default="adm", choices=["cm", "adm"],
+                   help="cm (states and forces weighted) or adm (passenger accelerations "
+                   "weighted too) (default adm)")
+    p.add_argument("--mode", default="pareto", choices=["pareto", "penalty"],
+                   help="pareto: three objectives, comfort, handling and force, subject to the "
+                   "limits; penalty: comfort plus a penalty on every exceeded limit "
+                   "(default pareto)")
     p.add_argument("--comfort", default="raw", choices=["raw", "wk"],
-                   help="passenger acceleration measure: raw or ISO 2631-1 Wk-weighted")
-    p.add_argument("--study-name", help="default <scenario>-<method>-<mode>")
-    p.add_argument("--storage", default=DEFAULT_STORAGE,
-                   help=f"Optuna storage URL (default {DEFAULT_STORAGE})")
-    p.add_argument("--seed", type=_seed, default=0,
+                   help="passenger acceleration measure: raw or ISO 2631-1 Wk-weighted "
+                   "(default raw)")
+    p.add_argument("--study-name", metavar="NAME",
+                   help="study name (default <scenario>-<method>-<mode>, -wk appended with "
+                   "--comfort wk)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
                    help="seed of the samplers, a whole number >= 0 (default 0)")
-    p.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
+                   help="worker processes (default 1)")
     p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
-                   help="auto: NSGA-II in pareto mode, TPE in penalty mode")
-    p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
-    p.add_argument("--out", help="output folder (default reports/<study>)")
+                   help="auto: NSGA-II in pareto mode, TPE in penalty mode (default auto)")
+    p.add_argument("--timeout", type=float, metavar="S",
+                   help="stop starting trials after S seconds")
+    p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    p.add_argument("--no-report", action="store_true",
+                   help="write the CSV files but not the report")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("report", help="write the report of a study (Markdown, HTML, plots)")
-    p.add_argument("--study-name", required=True)
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--out", help="output folder (default reports/<study>)")
-    p.add_argument("--seed", type=_seed, default=0,
-                   help="seed of the road for the time histories (default 0)")
+    p = command("report", "write the report of a study (Markdown, HTML, CSV, plots)")
+    p.add_argument("--study-name", required=True, metavar="NAME", help=study_help)
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+                   help="seed of the road for the time histories, a whole number >= 0 "
+                   "(default 0)")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("dashboard", help="live view of running studies (optuna-dashboard)")
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--port", type=_port, default=8080,
+    p = command("dashboard", "live view of running studies (optuna-dashboard)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--port", type=_port, default=8080, metavar="PORT",
                    help="TCP port on 127.0.0.1, 1 to 65535 (default 8080)")
     p.set_defaults(func=_cmd_dashboard)
 
-    p = sub.add_parser("crosscheck", help="H2 SDP against the Riccati design (cvxpy)")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--method", default="adm", choices=["cm", "adm"])
-    p.add_argument("--weights", help="Table 5 weights, e.g. x=1,f2=8 (others: Table 5)")
-    p.add_argument("--study-name", help="check the Pareto designs of this study")
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--json", action="store_true")
+    p = command("crosscheck", "the H2 SDP (cvxpy) against the Riccati design, for given weights "
+                "or a study's Pareto designs")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                   help=scenario_help + "; with --study-name, the study's own")
+    p.add_argument("--method", default="adm", choices=["cm", "adm"],
+                   help="cm or adm (default adm; with --study-name, the study's own)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
+    p.add_argument("--study-name", metavar="NAME",
+                   help="check the Pareto designs of this study instead")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the table")
     p.set_defaults(func=_cmd_crosscheck)
 
-    p = sub.add_parser("bound", help="LMI bound on the best comfort of any linear feedback")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--no-cache", action="store_true", help="recompute even if cached")
+    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the text")
+    p.add_argument("--no-cache", action="store_true",
+                   help="recompute even if studies/bound-cache.json holds it")
     p.set_defaults(func=_cmd_bound)
 
-    p = sub.add_parser("export", help="write trials.csv and pareto.csv of a study")
-    p.add_argument("--study-name", required=True)
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p = command("export", "write trials.csv and pareto.csv of a study")
+    p.add_argument("--study-name", required=True, metavar="NAME", help=study_help)
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
     p.set_defaults(func=_cmd_export)
+
+    p = command("scenarios", "list the bundled scenarios with their descriptions")
+    p.set_defaults(func=_cmd_scenarios)
     return parser
 
 

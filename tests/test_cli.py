@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import importlib.metadata
 import json
 import subprocess
 import sys
@@ -11,8 +13,9 @@ import pandas as pd
 import pytest
 
 import halfcar_tune
-from halfcar_tune.cli import main
+from halfcar_tune.cli import _build_parser, main
 from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, list_scenarios, scenario_descriptions
 from tests.helpers import cli
 
 
@@ -129,3 +132,52 @@ def test_bundled_name_hiding_a_user_file_says_so(tmp_path: Path) -> None:
     assert r.returncode == 0 and r.stderr == "" and "V 35 m/s" in r.stdout
     r = cli("evaluate", "--scenario", "mine", cwd=tmp_path)
     assert r.returncode == 0 and r.stderr == "" and "scenario mine," in r.stdout
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(sub.choices)
+
+
+def test_every_option_of_every_command_has_help() -> None:
+    parser = _build_parser()
+    commands = _subparsers(parser)
+    assert {"evaluate", "baseline", "run", "report", "dashboard", "crosscheck", "bound",
+            "export", "scenarios"} <= set(commands)
+    missing = [f"{name} {'/'.join(a.option_strings) or a.dest}"
+               for name, p in [("halfcar-tune", parser), *commands.items()]
+               for a in p._actions
+               if not isinstance(a, argparse._SubParsersAction)
+               and (not a.help or a.help == argparse.SUPPRESS or not a.help.strip())]
+    assert missing == []
+    for name, p in commands.items():
+        assert p.description, name
+
+
+@pytest.mark.parametrize("command", ["evaluate", "baseline", "run", "crosscheck", "bound"])
+def test_help_names_the_bundled_scenarios_and_the_weights(
+        command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for name in list_scenarios():
+        assert name in text, name
+    if command in ("evaluate", "crosscheck", "run"):
+        assert ", ".join(TABLE3_VARIABLES) in text
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out == f"halfcar-tune {halfcar_tune.__version__}\n"
+    assert halfcar_tune.__version__ == importlib.metadata.version("halfcar-tune")
+
+
+def test_scenarios_lists_the_bundled_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    descriptions = scenario_descriptions()
+    for name, text in descriptions.items():
+        assert any(ln.split()[0] == name and ln.endswith(text) for ln in lines), name

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+import halfcar_tune
 from tests.helpers import ROOT
 
 pytestmark = pytest.mark.slow
@@ -92,6 +93,9 @@ def test_wheel_in_a_fresh_venv_from_an_empty_folder(tmp_path: Path) -> None:
                            cwd=work, env=env, capture_output=True, text=True, check=True)
     assert Path(where.stdout.strip()).is_relative_to(venv), where.stdout
 
+    assert run("--version").stdout == f"halfcar-tune {halfcar_tune.__version__}\n"
+    assert [ln.split()[0] for ln in run("scenarios").stdout.splitlines()] == [
+        "paper", "paper-literal", "paper-table2"]
     out = run("evaluate").stdout
     assert "scenario paper, method adm" in out and "xp1_acc" in out
     run("run", "--trials", "25", "--quiet", "--no-report")
