@@ -13,14 +13,15 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from halfcar_tune.errors import HalfcarError, ParameterError
 
 if TYPE_CHECKING:
+    from halfcar_tune.compute.evaluate import Plant
     from halfcar_tune.model.scenario import Scenario
 
-__all__ = ["main", "parse_weights"]
+__all__ = ["calibration_notice", "main", "parse_weights"]
 
 PROG = "halfcar-tune"
 
@@ -70,16 +71,38 @@ def parse_weights(text: str) -> dict[str, float]:
     return out
 
 
-def _scenario(arg: str) -> Scenario:
+def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
     """The scenario of ``--scenario``; a note on stderr if a bundled name hides the user's
-    ``studies/NAME.toml``."""
+    ``studies/NAME.toml``, and with ``notices`` the :func:`calibration_notice` written there
+    (the first line of ``evaluate`` and ``run``)."""
     from halfcar_tune.model.scenario import load_scenario, shadowed_user_file
 
     hidden = shadowed_user_file(arg)
     if hidden is not None:
         sys.stderr.write(f"{PROG}: note: {arg!r} is the bundled scenario; {hidden} is not read "
                          f"(give --scenario {hidden} for it)\n")
-    return load_scenario(arg)
+    scenario = load_scenario(arg)
+    if notices is not None:
+        from halfcar_tune.compute.evaluate import prepare
+
+        line = calibration_notice(prepare(scenario))
+        if line:
+            print(line, file=notices, flush=True)
+    return scenario
+
+
+def calibration_notice(plant: Plant) -> str | None:
+    """One line saying what the scenario's ``[calibration]`` rescaled (the road's ``Gd(n0)``
+    before and after, and the passive x90 it aims at), or None if it has no calibration."""
+    from halfcar_tune.compute.augmented import UNITS
+
+    r = plant.rescaling
+    if r is None:
+        return None
+    unit = UNITS[r.variable]
+    return (f"calibration: road Gd(n0) rescaled from {r.gd_n0_before:.4g} to "
+            f"{r.gd_n0_after:.4g} m^3 so that the passive x90 of {r.variable} is {r.target:g} "
+            f"{unit} (it was {r.passive_x90:.4g} {unit})")
 
 
 # ----------------------------------------------------------------------------- evaluate
@@ -88,9 +111,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.model.scenario import Weights
 
-    plant = prepare(_scenario(args.scenario))
+    plant = prepare(_scenario(args.scenario, notices=sys.stderr if args.json else sys.stdout))
     s = plant.scenario
     weights = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
+    if args.method == "passive" and args.weights:
+        sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
+                         "--weights\n")
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
     if args.json:
@@ -157,7 +183,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.study.storage import parse_storage
 
     # validate everything before the study is touched
-    scenario = _scenario(args.scenario)
+    scenario = _scenario(args.scenario, notices=sys.stdout)
     parse_storage(args.storage)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
                                                  args.comfort)

@@ -114,7 +114,7 @@ def test_closed_stdout_pipe_ends_quietly(args: list[str]) -> None:
     proc.stdout.close()
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=300) in (0, 141), err
-    assert err == ""
+    assert err in ("", CALIBRATION_LINE + "\n")  # with --json the notice goes to stderr
 
 
 def test_bundled_name_hiding_a_user_file_says_so(tmp_path: Path) -> None:
@@ -125,7 +125,7 @@ def test_bundled_name_hiding_a_user_file_says_so(tmp_path: Path) -> None:
     (tmp_path / "studies" / "mine.toml").write_text("[road]\nspeed = 30.0\n")
     r = cli("evaluate", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "V 20 m/s" in r.stdout.splitlines()[0]
+    assert "V 20 m/s" in r.stdout.splitlines()[1]  # after the calibration line
     assert r.stderr == ("halfcar-tune: note: 'paper' is the bundled scenario; studies/paper.toml "
                         "is not read (give --scenario studies/paper.toml for it)\n")
     r = cli("evaluate", "--scenario", "studies/paper.toml", cwd=tmp_path)
@@ -181,3 +181,40 @@ def test_scenarios_lists_the_bundled_ones(capsys: pytest.CaptureFixture[str]) ->
     descriptions = scenario_descriptions()
     for name, text in descriptions.items():
         assert any(ln.split()[0] == name and ln.endswith(text) for ln in lines), name
+
+
+CALIBRATION_LINE = ("calibration: road Gd(n0) rescaled from 0.000256 to 1.659e-05 m^3 so that "
+                    "the passive x90 of x is 0.0077418 m (it was 0.03041 m)")
+
+
+def test_passive_with_weights_warns(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", "--method", "passive", "--weights", "x=5"]) == 0
+    err = capsys.readouterr().err
+    assert err == ("halfcar-tune: warning: --method passive has no controller and ignores "
+                   "--weights\n")
+    assert main(["evaluate", "--method", "passive"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_calibration_is_the_first_line(capsys: pytest.CaptureFixture[str]) -> None:
+    """A scenario whose [calibration] rescales the road says so, old and new Gd(n0) and the
+    target; one without says nothing; with --json the line goes to stderr."""
+    assert main(["evaluate"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == CALIBRATION_LINE
+    assert out[1].startswith("scenario paper, method adm")
+    assert main(["evaluate", "--scenario", "paper-table2"]) == 0
+    assert capsys.readouterr().out.splitlines()[0].startswith("scenario paper-table2,")
+    assert main(["evaluate", "--json"]) == 0
+    captured = capsys.readouterr()
+    json.loads(captured.out)
+    assert captured.err == CALIBRATION_LINE + "\n"
+
+
+def test_calibration_is_the_first_line_of_run(tmp_path: Path) -> None:
+    r = cli("run", "--trials", "21", "--quiet", "--no-report", "--storage",
+            f"sqlite:///{tmp_path / 's.db'}", "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0] == CALIBRATION_LINE
+    assert lines[1].startswith("study paper-adm-pareto in sqlite:///")

@@ -47,6 +47,7 @@ __all__ = [
     "LAMBDA90",
     "Evaluation",
     "Plant",
+    "Rescaling",
     "covariance_x90",
     "evaluate",
     "evaluate_design",
@@ -62,6 +63,22 @@ LAMBDA90: float = NormalDist().inv_cdf(0.95)
 the time, Eq. (22)."""
 
 
+@dataclass(frozen=True)
+class Rescaling:
+    """What a scenario's ``[calibration]`` did to its road roughness."""
+
+    variable: str
+    """The response calibrated (one of :data:`~halfcar_tune.compute.augmented.VARIABLES`)."""
+    target: float
+    """Its passive x90 after the rescaling, the calibration's ``x90`` [SI unit of it]."""
+    passive_x90: float
+    """Its passive x90 on the road as written in the scenario [SI unit of it]."""
+    gd_n0_before: float
+    """``Gd(n0)`` as written in the scenario [m^3]."""
+    gd_n0_after: float
+    """``Gd(n0)`` used, ``gd_n0_before (target / passive_x90)^2`` [m^3]."""
+
+
 @dataclass(frozen=True, eq=False)
 class Plant:
     """A scenario made ready for evaluation: the car, the (calibrated) road, the augmentation."""
@@ -70,6 +87,8 @@ class Plant:
     """The scenario, with ``road.gd_n0`` replaced by its calibrated value if it has one."""
     car: HalfCar
     aug: Augmented
+    rescaling: Rescaling | None = None
+    """What the scenario's ``[calibration]`` changed, None without one."""
 
 
 @dataclass(frozen=True)
@@ -332,9 +351,10 @@ def exact_delay_x90(car: HalfCar, road: RoadParams, K: NDArray[np.float64]) -> N
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
 
 
-def _calibrated(scenario: Scenario, car: HalfCar) -> Scenario:
+def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling | None]:
     """The scenario with ``Gd(n0)`` scaled so that the passive x90 of the calibration
-    variable equals its target (x90 is proportional to ``sqrt(Gd(n0))``).
+    variable equals its target (x90 is proportional to ``sqrt(Gd(n0))``), and the record of
+    that rescaling (None without a calibration).
 
     Raises
     ------
@@ -345,7 +365,7 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> Scenario:
     """
     cal = scenario.calibration
     if cal is None:
-        return scenario
+        return scenario, None
     where = f"{scenario.source}: calibration" if scenario.source else "calibration"
     unit = UNITS[cal.variable]
     aug = build_augmented(car, scenario.road)
@@ -369,14 +389,16 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> Scenario:
         road = replace(scenario.road, gd_n0=gd_n0)
     except ParameterError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    return replace(scenario, road=road)
+    return replace(scenario, road=road), Rescaling(cal.variable, cal.x90, passive,
+                                                   scenario.road.gd_n0, gd_n0)
 
 
 @lru_cache(maxsize=16)
 def _prepare(scenario: Scenario, pade_order: int) -> Plant:
     car = build_half_car(scenario.vehicle)
-    resolved = _calibrated(scenario, car)
-    return Plant(resolved, car, build_augmented(car, resolved.road, pade_order=pade_order))
+    resolved, rescaling = _calibrated(scenario, car)
+    return Plant(resolved, car, build_augmented(car, resolved.road, pade_order=pade_order),
+                 rescaling)
 
 
 def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plant:
