@@ -110,6 +110,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.augmented import UNITS, VARIABLES
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.model.vehicle import INPUTS, STATES
 
     plant = prepare(_scenario(args.scenario, notices=sys.stderr if args.json else sys.stdout))
     s = plant.scenario
@@ -124,9 +125,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             "scenario": s.name,
             "method": args.method,
             "weights": weights.as_dict(),
+            "units": dict(UNITS),
             "x90": ev.x90,
             "limits": limits,
-            "gain": ev.design.K.tolist(),
+            "ratios": {v: ev.x90[v] / lim for v, lim in limits.items()},
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
         }, indent=2))
         return 0
     print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
@@ -140,6 +145,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"{v:<12}{ev.x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
     print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
     return 0
+
+
+def _gain_unit(state: str) -> str:
+    """The unit of a gain entry on ``state``: force per unit of that state."""
+    per = "rad" if state.startswith("theta") else "m"
+    return f"N s/{per}" if state.endswith("_dot") else f"N/{per}"
 
 
 # ----------------------------------------------------------------------------- baseline

@@ -9,13 +9,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
 import halfcar_tune
 from halfcar_tune.cli import _build_parser, main
-from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, list_scenarios, scenario_descriptions
+from halfcar_tune.compute.augmented import UNITS, VARIABLES
+from halfcar_tune.compute.evaluate import make_design, prepare
+from halfcar_tune.model.scenario import (
+    TABLE3_VARIABLES,
+    Weights,
+    list_scenarios,
+    scenario_descriptions,
+)
+from halfcar_tune.model.vehicle import STATES
 from tests.helpers import cli
 
 
@@ -27,13 +35,23 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
 def test_evaluate_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate", "--json", "--method", "cm", "--weights", "x=2,f2=4"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"scenario", "method", "weights", "x90", "limits", "gain"}
+    assert list(out) == ["scenario", "method", "weights", "units", "x90", "limits", "ratios",
+                         "gain"]
     assert out["method"] == "cm" and out["scenario"] == "paper"
     assert out["weights"]["x"] == 2 and out["weights"]["f2"] == 4 and out["weights"]["xp2"] == 6
     assert list(out["x90"]) == list(VARIABLES)
     expected = halfcar_tune.evaluate(weights={"x": 2, "f2": 4}, method="cm")
     assert out["x90"] == pytest.approx(expected, rel=1e-12)
-    assert len(out["gain"]) == 2 and len(out["gain"][0]) == 12
+    assert out["units"] == UNITS and list(out["units"]) == list(VARIABLES)
+    assert list(out["ratios"]) == list(out["limits"]) == list(TABLE3_VARIABLES)
+    for v, r in out["ratios"].items():
+        assert r == pytest.approx(out["x90"][v] / out["limits"][v], rel=1e-12)
+    gain = out["gain"]
+    assert gain["rows"] == ["f1", "f2"] and gain["columns"] == list(STATES)
+    assert gain["units"][:2] == ["N/m", "N/rad"] and gain["units"][6:8] == ["N s/m", "N s/rad"]
+    plant = prepare("paper")
+    K = make_design(plant, "cm", Weights.from_mapping({"x": 2, "f2": 4})).K
+    assert np.array(gain["values"]) == pytest.approx(K, rel=1e-12)
 
 
 def test_evaluate_table(capsys: pytest.CaptureFixture[str]) -> None:
