@@ -13,17 +13,41 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from halfcar_tune.errors import HalfcarError, ParameterError
 
-__all__ = ["main", "parse_weights"]
+if TYPE_CHECKING:
+    from halfcar_tune.compute.evaluate import Plant
+    from halfcar_tune.model.scenario import Scenario
+
+__all__ = ["calibration_notice", "main", "parse_weights"]
 
 PROG = "halfcar-tune"
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help text wrapped at spaces only, so that names such as ``paper-table2`` stay whole."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        import textwrap
+
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent,
+                             subsequent_indent=indent, break_on_hyphens=False)
+
+
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
+    """An ArgumentParser whose errors are one line and exit status 2, and whose help wraps
+    at spaces only."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         sys.stderr.write(f"{self.prog}: error: {message}\n")
@@ -47,15 +71,53 @@ def parse_weights(text: str) -> dict[str, float]:
     return out
 
 
+def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
+    """The scenario of ``--scenario``; a note on stderr if a bundled name hides the user's
+    ``studies/NAME.toml``, and with ``notices`` the :func:`calibration_notice` written there
+    (the first line of ``evaluate`` and ``run``)."""
+    from halfcar_tune.model.scenario import load_scenario, shadowed_user_file
+
+    hidden = shadowed_user_file(arg)
+    if hidden is not None:
+        sys.stderr.write(f"{PROG}: note: {arg!r} is the bundled scenario; {hidden} is not read "
+                         f"(give --scenario {hidden} for it)\n")
+    scenario = load_scenario(arg)
+    if notices is not None:
+        from halfcar_tune.compute.evaluate import prepare
+
+        line = calibration_notice(prepare(scenario))
+        if line:
+            print(line, file=notices, flush=True)
+    return scenario
+
+
+def calibration_notice(plant: Plant) -> str | None:
+    """One line saying what the scenario's ``[calibration]`` rescaled (the road's ``Gd(n0)``
+    before and after, and the passive x90 it aims at), or None if it has no calibration."""
+    from halfcar_tune.compute.augmented import UNITS
+
+    r = plant.rescaling
+    if r is None:
+        return None
+    unit = UNITS[r.variable]
+    return (f"calibration: road Gd(n0) rescaled from {r.gd_n0_before:.4g} to "
+            f"{r.gd_n0_after:.4g} m^3 so that the passive x90 of {r.variable} is {r.target:g} "
+            f"{unit} (it was {r.passive_x90:.4g} {unit})")
+
+
 # ----------------------------------------------------------------------------- evaluate
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.augmented import UNITS, VARIABLES
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.model.vehicle import INPUTS, STATES
 
-    plant = prepare(args.scenario)
+    plant = prepare(_scenario(args.scenario, notices=sys.stderr if args.json else sys.stdout))
     s = plant.scenario
     weights = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
+    if args.method == "passive" and args.weights:
+        sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
+                         "--weights\n")
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
     if args.json:
@@ -63,9 +125,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             "scenario": s.name,
             "method": args.method,
             "weights": weights.as_dict(),
+            "units": dict(UNITS),
             "x90": ev.x90,
             "limits": limits,
-            "gain": ev.design.K.tolist(),
+            "ratios": {v: ev.x90[v] / lim for v, lim in limits.items()},
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
         }, indent=2))
         return 0
     print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
@@ -81,13 +147,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _gain_unit(state: str) -> str:
+    """The unit of a gain entry on ``state``: force per unit of that state."""
+    per = "rad" if state.startswith("theta") else "m"
+    return f"N s/{per}" if state.endswith("_dot") else f"N/{per}"
+
+
 # ----------------------------------------------------------------------------- baseline
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.output.baseline_report import write_baseline
     from halfcar_tune.study.baseline import run_baseline
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario)
     from halfcar_tune.output.folders import REPORTS_DIR, safe_folder_name
 
     out = Path(args.out) if args.out else REPORTS_DIR / "baseline" / safe_folder_name(
@@ -117,14 +188,13 @@ def _check_writable(out: Path) -> None:
 
 # ----------------------------------------------------------------------------- run
 def _cmd_run(args: argparse.Namespace) -> int:
-    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.output.folders import report_folder
     from halfcar_tune.study.config import SearchConfig, default_study_name
     from halfcar_tune.study.opening import open_or_create_study
     from halfcar_tune.study.storage import parse_storage
 
     # validate everything before the study is touched
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario, notices=sys.stdout)
     parse_storage(args.storage)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
                                                  args.comfort)
@@ -331,7 +401,7 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
                                                            for n in TABLE3_VARIABLES})
                    for _, r in front.iterrows()}
     else:
-        plant = prepare(args.scenario)
+        plant = prepare(_scenario(args.scenario))
         method = args.method
         w = Weights.from_mapping(parse_weights(args.weights or ""), base=plant.scenario.weights)
         designs = {"given weights" if args.weights else f"Table 5 {method.upper()}": w}
@@ -395,7 +465,7 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.study.yardstick import bound_json
 
-    plant = prepare(args.scenario)
+    plant = prepare(_scenario(args.scenario))
     out = bound_json(plant, use_cache=not args.no_cache)
     if args.json:
         print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
@@ -415,6 +485,19 @@ def _cmd_bound(args: argparse.Namespace) -> int:
           " and meets every limit:")
     for k, v in out["x90"].items():
         print(f"  {k:<8} x90 {v:.4g}")
+    return 0
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from halfcar_tune.model.scenario import USER_SCENARIOS_DIR, scenario_descriptions
+
+    descriptions = scenario_descriptions()
+    width = max(map(len, descriptions), default=0)
+    for name, text in descriptions.items():
+        print(f"{name:<{width}}  {text}")
+    yours = sorted(p.stem for p in USER_SCENARIOS_DIR.glob("*.toml") if p.is_file())
+    if yours:
+        print(f"in {USER_SCENARIOS_DIR}/ (read by name unless bundled): {', '.join(yours)}")
     return 0
 
 
@@ -450,110 +533,188 @@ def _port(text: str) -> int:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Automated LQR design search for a half-car "
-                     "active suspension with passenger seats.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    p = sub.add_parser("evaluate", help="x90 of every response of one design")
-    p.add_argument("--scenario", default="paper", help="name in studies/ or path (default paper)")
-    p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"])
-    p.add_argument("--weights", help="Table 5 weights, e.g. x=1,theta=1,f2=8 (others: Table 5)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_cmd_evaluate)
-
-    p = sub.add_parser("baseline", help="the paper's passive, CM and ADM designs, with report")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--out", help="output folder (default reports/baseline/<scenario>)")
-    p.add_argument("--seed", type=_seed, default=0,
-                   help="seed of the road for the time histories (default 0)")
-    p.set_defaults(func=_cmd_baseline)
-
+    from halfcar_tune import __version__
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, list_scenarios
     from halfcar_tune.study.storage import DEFAULT_STORAGE
 
-    p = sub.add_parser("run", help="search the weights (the main job)")
-    p.add_argument("--trials", type=_positive_int, default=200,
-                   help="complete trials the study ends with (default 200)")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--method", default="adm", choices=["cm", "adm"])
-    p.add_argument("--mode", default="pareto", choices=["pareto", "penalty"])
+    table5 = ",".join(f"{n}={v:g}" for n, v in Weights().as_dict().items())
+    weight_names = ", ".join(TABLE3_VARIABLES)
+    scenario_help = (f"a bundled scenario ({', '.join(list_scenarios())}; see `{PROG} "
+                     "scenarios`), else studies/NAME.toml of the working directory, or a path "
+                     "to a .toml file (default paper)")
+    weights_help = (f"weights as name=value,...; names {weight_names}; names not given keep "
+                    f"the scenario's (Table 5: {table5})")
+    storage_help = (f"Optuna storage URL: sqlite:///FILE.db, journal:FILE.journal or "
+                    f"postgresql://HOST/DB (default {DEFAULT_STORAGE})")
+    study_help = "name of a study in the storage"
+    out_help = "output folder (default reports/<study name>)"
+
+    parser = _Parser(prog=PROG, description="Automated LQR design search for a half-car "
+                     "active suspension with passenger seats.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                                metavar="COMMAND", help="one of the commands below")
+
+    def command(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text + ".")
+
+    p = command("evaluate", "x90 of every response of one design, against the Table 3 limits")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"],
+                   help="passive (no actuator; ignores --weights), cm (states and forces "
+                   "weighted) or adm (passenger accelerations weighted too) (default adm)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (scenario, method, weights, units, x90, limits, "
+                   "ratios, gain) instead of the table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = command("baseline", "the paper's passive, CM and ADM designs beside Table 4, with plots")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--out", metavar="DIR",
+                   help="output folder (default reports/baseline/<scenario>)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+                   help="seed of the road for the time histories, a whole number >= 0 "
+                   "(default 0)")
+    p.set_defaults(func=_cmd_baseline)
+
+    p = command("run", f"search the ten weights ({weight_names}) of one method (the main job)")
+    p.add_argument("--trials", type=_positive_int, default=200, metavar="N",
+                   help="complete trials the study ends with; a rerun tops it up (default 200)")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--method", default="adm", choices=["cm", "adm"],
+                   help="cm (states and forces weighted) or adm (passenger accelerations "
+                   "weighted too) (default adm)")
+    p.add_argument("--mode", default="pareto", choices=["pareto", "penalty"],
+                   help="pareto: three objectives, comfort, handling and force, subject to the "
+                   "limits; penalty: comfort plus a penalty on every exceeded limit "
+                   "(default pareto)")
     p.add_argument("--comfort", default="raw", choices=["raw", "wk"],
-                   help="passenger acceleration measure: raw or ISO 2631-1 Wk-weighted")
-    p.add_argument("--study-name", help="default <scenario>-<method>-<mode>")
-    p.add_argument("--storage", default=DEFAULT_STORAGE,
-                   help=f"Optuna storage URL (default {DEFAULT_STORAGE})")
-    p.add_argument("--seed", type=_seed, default=0,
+                   help="passenger acceleration measure: raw or ISO 2631-1 Wk-weighted "
+                   "(default raw)")
+    p.add_argument("--study-name", metavar="NAME",
+                   help="study name (default <scenario>-<method>-<mode>, -wk appended with "
+                   "--comfort wk)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
                    help="seed of the samplers, a whole number >= 0 (default 0)")
-    p.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
+                   help="worker processes (default 1)")
     p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
-                   help="auto: NSGA-II in pareto mode, TPE in penalty mode")
-    p.add_argument("--timeout", type=float, help="stop starting trials after S seconds")
+                   help="auto: NSGA-II in pareto mode, TPE in penalty mode (default auto)")
+    p.add_argument("--timeout", type=float, metavar="S",
+                   help="stop starting trials after S seconds")
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
                    help="spend the last eighth of the trials (at most 40) on local SLSQP "
                         "refinement of the front (default: on)")
-    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    p.add_argument("--no-report", action="store_true",
+                   help="write the CSV files but not the report")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("report", help="write the report of a study (Markdown, HTML, plots)")
-    p.add_argument("--study-name", required=True)
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--out", help="output folder (default reports/<study>)")
-    p.add_argument("--seed", type=_seed, default=0,
-                   help="seed of the road for the time histories (default 0)")
+    p = command("report", "write the report of a study (Markdown, HTML, CSV, plots)")
+    p.add_argument("--study-name", required=True, metavar="NAME", help=study_help)
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+                   help="seed of the road for the time histories, a whole number >= 0 "
+                   "(default 0)")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("dashboard", help="live view of running studies (optuna-dashboard)")
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--port", type=_port, default=8080,
+    p = command("dashboard", "live view of running studies (optuna-dashboard)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--port", type=_port, default=8080, metavar="PORT",
                    help="TCP port on 127.0.0.1, 1 to 65535 (default 8080)")
     p.set_defaults(func=_cmd_dashboard)
 
-    p = sub.add_parser("crosscheck", help="H2 SDP against the Riccati design (cvxpy)")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--method", default="adm", choices=["cm", "adm"])
-    p.add_argument("--weights", help="Table 5 weights, e.g. x=1,f2=8 (others: Table 5)")
-    p.add_argument("--study-name", help="check the Pareto designs of this study")
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--json", action="store_true")
+    p = command("crosscheck", "the H2 SDP (cvxpy) against the Riccati design, for given weights "
+                "or a study's Pareto designs")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                   help=scenario_help + "; with --study-name, the study's own")
+    p.add_argument("--method", default="adm", choices=["cm", "adm"],
+                   help="cm or adm (default adm; with --study-name, the study's own)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
+    p.add_argument("--study-name", metavar="NAME",
+                   help="check the Pareto designs of this study instead")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the table")
     p.set_defaults(func=_cmd_crosscheck)
 
-    p = sub.add_parser("bound", help="LMI bound on the best comfort of any linear feedback")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--no-cache", action="store_true", help="recompute even if cached")
+    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the text")
+    p.add_argument("--no-cache", action="store_true",
+                   help="recompute even if studies/bound-cache.json holds it")
     p.set_defaults(func=_cmd_bound)
 
-    p = sub.add_parser("direct", help="the 2 x 12 gain optimised directly (plant states only)")
-    p.add_argument("--scenario", default="paper", help="scenario name or TOML path")
+    p = command("direct", "the 2 x 12 gain optimised directly (plant states only)")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
     p.add_argument("--method", default="adm", choices=["cm", "adm"],
                    help="the design whose Table 5 gain is the first start (default adm)")
-    p.add_argument("--from-study", help="also start from this study's three best designs")
-    p.add_argument("--storage", default=DEFAULT_STORAGE, help="storage of --from-study")
+    p.add_argument("--from-study", metavar="NAME",
+                   help="also start from this study's three best feasible designs")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_direct)
 
-    p = sub.add_parser("export", help="write trials.csv and pareto.csv of a study")
-    p.add_argument("--study-name", required=True)
-    p.add_argument("--storage", default=DEFAULT_STORAGE)
-    p.add_argument("--out", help="output folder (default reports/<study>)")
+    p = command("export", "write trials.csv and pareto.csv of a study")
+    p.add_argument("--study-name", required=True, metavar="NAME", help=study_help)
+    p.add_argument("--storage", default=DEFAULT_STORAGE, metavar="URL", help=storage_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
     p.set_defaults(func=_cmd_export)
+
+    p = command("scenarios", "list the bundled scenarios with their descriptions")
+    p.set_defaults(func=_cmd_scenarios)
     return parser
 
 
+SIGPIPE_STATUS = 141
+"""Exit status when the reader of standard output has gone (``halfcar-tune evaluate | head
+-1``): 128 + SIGPIPE, what a shell reports for a tool the signal ends."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status."""
-    parser = _build_parser()
-    args = parser.parse_args(argv)
+    """Run the command line; return the exit status.
+
+    A closed standard output (the reader of a pipe exited) ends the command quietly with
+    status :data:`SIGPIPE_STATUS`: standard output is pointed at ``os.devnull`` so that the
+    interpreter's last flush does not fail again (the idiom of the Python documentation,
+    "Note on SIGPIPE" in :mod:`signal`).
+    """
     try:
-        return int(args.func(args))
-    except HalfcarError as exc:
-        msg = " ".join(str(exc).split())
-        sys.stderr.write(f"{PROG}: error: {msg}\n")
-        return 2
-    except KeyboardInterrupt:
-        sys.stderr.write(f"{PROG}: interrupted\n")
-        return 130
+        parser = _build_parser()
+        args = parser.parse_args(argv)
+        try:
+            status = int(args.func(args))
+        except HalfcarError as exc:
+            msg = " ".join(str(exc).split())
+            sys.stderr.write(f"{PROG}: error: {msg}\n")
+            status = 2
+        except KeyboardInterrupt:
+            sys.stderr.write(f"{PROG}: interrupted\n")
+            status = 130
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the handler below
+        return status
+    except BrokenPipeError:
+        _detach_stdout()
+        return SIGPIPE_STATUS
+
+
+def _detach_stdout() -> None:
+    """Point file descriptor 1 at ``os.devnull`` (the pipe's reader has gone)."""
+    import os
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # replaced by a non-file (tests' capture)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

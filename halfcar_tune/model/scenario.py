@@ -8,8 +8,12 @@ optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
+from functools import cache, lru_cache
+from importlib.resources import files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -20,19 +24,23 @@ from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
 __all__ = [
     "LIMIT_PRESETS",
-    "STUDIES_DIR",
     "TABLE3_VARIABLES",
+    "USER_SCENARIOS_DIR",
     "Calibration",
     "Limits",
     "Scenario",
     "VelocityWeights",
     "Weights",
+    "bundled_scenario",
     "list_scenarios",
     "load_scenario",
+    "scenario_descriptions",
+    "shadowed_user_file",
 ]
 
-STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
-"""Folder of the bundled scenario files."""
+USER_SCENARIOS_DIR = Path("studies")
+"""The user's folder, relative to the working directory: scenario files of their own (read by
+name when no bundled scenario has that name) and the default study database."""
 
 TABLE3_VARIABLES: tuple[str, ...] = (
     "x", "theta", "xp1", "xp2", "xt1", "xt2", "xp1_acc", "xp2_acc", "f1", "f2",
@@ -44,8 +52,8 @@ TABLE3_VARIABLES: tuple[str, ...] = (
 class Limits:
     """Design limits of Table 3 on the 90 % bounds, SI units.
 
-    The acceleration limit is printed "0.2% g"; the default reads it as 0.2 m/s^2 (NOTES.md
-    item 8), the ``paper-literal`` preset as 0.002 g = 0.0196 m/s^2.
+    The acceleration limit is printed "0.2% g"; the default reads it as 0.2 m/s^2
+    (docs/paper-notes.md §8), the ``paper-literal`` preset as 0.002 g = 0.0196 m/s^2.
     """
 
     x: float = param(0.01, unit="m", doc="body bounce")
@@ -212,26 +220,89 @@ def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
     return tuple(out)
 
 
-def list_scenarios(folder: Path = STUDIES_DIR) -> list[str]:
-    """Names of the scenario files in ``folder``."""
-    return sorted(p.stem for p in folder.glob("*.toml"))
+@cache
+def _bundled_files() -> dict[str, Traversable]:
+    """The bundled scenario files by name: package data ``halfcar_tune/scenarios/*.toml``
+    (listed once per process: the package's files do not come and go)."""
+    folder = files("halfcar_tune") / "scenarios"
+    found = {f.name[:-5]: f for f in folder.iterdir() if f.name.endswith(".toml")}
+    return dict(sorted(found.items()))
 
 
-def _resolve(name_or_path: str | Path) -> Path:
-    p = Path(name_or_path)
+def bundled_scenario(name: str) -> Traversable | None:
+    """The bundled scenario file ``name``, or None if there is none of that name."""
+    return _bundled_files().get(name)
+
+
+def list_scenarios() -> list[str]:
+    """Names of the bundled scenarios (the package's own, whatever the working directory)."""
+    return list(_bundled_files())
+
+
+def _user_scenarios() -> list[str]:
+    """Names of the scenario files in the working directory's ``studies/``."""
+    try:
+        return sorted(p.stem for p in USER_SCENARIOS_DIR.glob("*.toml") if p.is_file())
+    except OSError:
+        return []
+
+
+def scenario_descriptions() -> dict[str, str]:
+    """The one-line ``description`` of every bundled scenario, by name."""
+    out = {}
+    for name in list_scenarios():
+        f = bundled_scenario(name)
+        assert f is not None
+        data = tomllib.loads(f.read_text(encoding="utf-8"))
+        out[name] = " ".join(str(data.get("description", "")).split())
+    return out
+
+
+def shadowed_user_file(name: str | Path) -> Path | None:
+    """The user's ``studies/NAME.toml`` that the bundled scenario ``name`` hides, if any.
+
+    A bundled name always means the bundled scenario, so that ``paper`` is the same design
+    problem in every folder (and the README's numbers hold); the user's file of that name is
+    read only by its path.
+    """
+    name = str(name)
+    user = USER_SCENARIOS_DIR / f"{name}.toml"
+    if bundled_scenario(name) is not None and user.is_file():
+        return user
+    return None
+
+
+def _resolve(name_or_path: str | Path) -> Path | Traversable:
+    """The file of a scenario: a bundled scenario's name; a path as given; another name as
+    ``studies/NAME.toml`` in the working directory."""
+    name = os.fspath(name_or_path)  # no pathlib before the bundled names: evaluate() runs this
+    bundled = _bundled_files().get(name)
+    if bundled is not None:
+        return bundled
+    p = Path(name)
     if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
         if not p.is_file():
             raise ScenarioError(f"scenario file not found: {p}")
         return p
-    candidate = STUDIES_DIR / f"{p}.toml"
-    if not candidate.is_file():
-        known = ", ".join(list_scenarios()) or "none"
-        raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (known: {known})")
-    return candidate
+    candidate = USER_SCENARIOS_DIR / f"{p}.toml"
+    if candidate.is_file():
+        return candidate
+    known = ", ".join(list_scenarios()) or "none"
+    users = ", ".join(_user_scenarios())
+    yours = f"; in {USER_SCENARIOS_DIR}/: {users}" if users else ""
+    raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (bundled: {known}{yours}; or "
+                        f"a path to a .toml file)")
 
 
 def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
-    """Read a scenario by name (a file in ``studies/``) or path.
+    """Read a scenario by name or path.
+
+    A name is a bundled scenario (:func:`list_scenarios`) or else a file ``studies/NAME.toml``
+    in the working directory; anything with a ``.toml`` suffix or a folder part is a path.
+    A file once read is kept (the same :class:`Scenario` object is returned) while the
+    resolved file (device and inode), its modification time [ns] and size stay the same: a
+    rewritten file is read again, unless the rewrite keeps its size within the file system's
+    timestamp resolution (a few ms).
 
     Raises
     ------
@@ -241,6 +312,28 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = _resolve(name_or_path)
+    if not isinstance(path, Path):  # a bundled file inside an archive: it cannot change
+        return _read_scenario(path)
+    try:
+        st = os.stat(path)  # follows symbolic links: the file itself
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return _load_file(str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=64)
+def _load_file(spelling: str, dev: int, ino: int, mtime_ns: int, size: int) -> Scenario:
+    """The scenario of one version of one file.
+
+    The arguments are the cache key: the file's identity (device and inode: the resolved
+    file, whatever the spelling or symbolic links), its modification time [ns] and size [B],
+    and ``spelling``, the path as given, which becomes the scenario's ``source``. One
+    ``stat`` a call instead of resolving every folder of the path.
+    """
+    return _read_scenario(Path(spelling))
+
+
+def _read_scenario(path: Path | Traversable) -> Scenario:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
@@ -248,7 +341,7 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read: {exc}") from None
     try:
-        return _parse(data, default_name=path.stem, source=str(path))
+        return _parse(data, default_name=Path(path.name).stem, source=str(path))
     except HalfcarError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     except TypeError as exc:

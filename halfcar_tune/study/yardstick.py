@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
-from halfcar_tune.model.scenario import STUDIES_DIR, Scenario, Weights
+from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.study.direct import DirectGain
 
 __all__ = [
@@ -33,8 +33,9 @@ __all__ = [
     "start_bound",
 ]
 
-CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", STUDIES_DIR / "bound-cache.json"))
-"""The bound cache (``HALFCAR_BOUND_CACHE`` moves it; the tests use a temporary file)."""
+CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", "studies/bound-cache.json"))
+"""The bound cache, relative to the working directory (``HALFCAR_BOUND_CACHE`` moves it; the
+tests use a temporary file)."""
 
 
 def fingerprint(plant: Plant) -> str:
