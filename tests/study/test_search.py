@@ -164,8 +164,8 @@ def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
     for label, seed in (("a", 5), ("b", 5), ("c", 6)):
         url = sqlite_url(tmp_path, f"{label}.db")
         r = cli("run", "--trials", "41", "--seed", str(seed), "--storage", url, "--sampler",
-                sampler, "--study-name", "r", "--quiet", "--no-report", "--out",
-                str(tmp_path / label))
+                sampler, "--study-name", "r", "--quiet", "--no-report", "--no-refine",
+                "--out", str(tmp_path / label))
         assert r.returncode == 0, r.stderr
         runs[label] = _params(load_existing_study("r", url), 41)
     assert runs["a"] == runs["b"]

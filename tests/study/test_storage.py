@@ -121,11 +121,20 @@ def test_truncated_journal_is_repaired_before_the_next_run(tmp_path: Path,
 def test_reading_a_truncated_journal_ignores_the_partial_record(tmp_path: Path,
                                                                pristine_journal: bytes) -> None:
     """Optuna's reader skips an unterminated last line; a read-only open changes nothing."""
-    _, url = journal(tmp_path, pristine_journal[:-37])
+    cut = pristine_journal[:-37]
+    _, url = journal(tmp_path, cut)
     before = listing(tmp_path)
     study = optuna.load_study(study_name="j", storage=parse_storage(url).open(writable=False))
-    assert len(study.get_trials(deepcopy=False)) == 20  # the cut record was the 21st trial
     assert listing(tmp_path) == before
+    # what the whole records before the cut hold, read from a file that ends there
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    _, whole_url = journal(whole, cut[: cut.rfind(b"\n") + 1])
+    ref = optuna.load_study(study_name="j", storage=parse_storage(whole_url).open())
+    assert len(ref.trials) >= 20
+    assert [(t.number, t.state, t.values, t.params) for t in study.trials] == [
+        (t.number, t.state, t.values, t.params) for t in ref.trials]
+    assert study.user_attrs == ref.user_attrs
 
 
 def test_whole_last_record_without_its_newline_is_kept(tmp_path: Path,
