@@ -288,40 +288,36 @@ def _check_port_free(port: int) -> None:
 # ----------------------------------------------------------------------------- yardstick
 def _cmd_crosscheck(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-    from halfcar_tune.study.yardstick import crosscheck_designs
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.study.yardstick import crosscheck_designs, crosscheck_study
 
     if args.study_name and args.weights:
         raise ParameterError("give either --weights or --study-name, not both")
     if args.study_name:
-        from halfcar_tune.study.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.results import pareto_frame, trials_frame
+        from halfcar_tune.study.opening import load_existing_study
 
-        study = load_existing_study(args.study_name, args.storage)
-        method = study.user_attrs.get("method", args.method)
-        plant = prepare(study_scenario(study))
-        front = pareto_frame(trials_frame(study))
-        designs = {f"trial {int(r['number'])}": Weights(**{n: float(r[f"w_{n}"])
-                                                           for n in TABLE3_VARIABLES})
-                   for _, r in front.iterrows()}
+        method, rows = crosscheck_study(load_existing_study(args.study_name, args.storage))
     else:
         plant = prepare(args.scenario)
         method = args.method
         w = Weights.from_mapping(parse_weights(args.weights or ""), base=plant.scenario.weights)
-        designs = {"given weights" if args.weights else f"Table 5 {method.upper()}": w}
-    rows = crosscheck_designs(plant, method, designs)
+        rows = crosscheck_designs(plant, method, {
+            "given weights" if args.weights else f"Table 5 {method.upper()}": w})
     if args.json:
-        print(json.dumps({"designs": rows}, indent=2))
+        print(json.dumps({"method": method, "designs": [r.as_json() for r in rows]}, indent=2))
     else:
         print(f"H2 SDP (cvxpy, Clarabel) against the Riccati design, method {method}")
-        print(f"{'design':<20}{'status':<20}{'gain rel diff':>15}{'cost rel diff':>15}")
+        print(f"{'design':<16}{'status':<16}{'gain rel diff':>15}{'cost rel diff':>15}  result")
         for r in rows:
-            print(f"{r['name']:<20}{r['status']:<20}{r['gain_rel_diff']:15.3e}"
-                  f"{r['cost_rel_diff']:15.3e}")
-    bad = [r for r in rows if r["status"] != "optimal"]
+            diffs = (f"{r.gain_rel_diff:15.3e}{r.cost_rel_diff:15.3e}" if r.status == "optimal"
+                     else f"{'-':>15}{'-':>15}")
+            print(f"{r.name:<16}{r.status:<16}{diffs}  "
+                  + ("pass" if r.passed else f"FAIL: {r.reason}"))
+    bad = [r for r in rows if not r.passed]
     if bad:
-        sys.stderr.write(f"{PROG}: error: the SDP of {bad[0]['name']} ended with status "
-                         f"{bad[0]['status']!r}\n")
+        names = ", ".join(r.name for r in bad)
+        sys.stderr.write(f"{PROG}: error: {len(bad)} of {len(rows)} designs failed the "
+                         f"cross-check ({names})\n")
         return 2
     return 0
 

@@ -128,10 +128,11 @@ def test_paper_table2_is_infeasible_and_names_a_limit() -> None:
 def test_cli_json_shapes(capsys: pytest.CaptureFixture[str], bound) -> None:
     assert main(["crosscheck", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["designs"]
+    assert list(out) == ["method", "designs"]
     d = out["designs"][0]
-    assert set(d) == {"name", "status", "gain_rel_diff", "cost_rel_diff"}
-    assert d["status"] == "optimal" and d["gain_rel_diff"] < 1e-3
+    assert set(d) == {"name", "trial", "status", "gain_rel_diff", "cost_rel_diff", "reason",
+                      "passed"}
+    assert d["status"] == "optimal" and d["gain_rel_diff"] < 1e-3 and d["passed"]
 
 
 def test_crosscheck_of_a_study(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
