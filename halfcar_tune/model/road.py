@@ -102,6 +102,30 @@ class RoadParams:
         n = np.asarray(n, dtype=float)
         return self.gd_n0 * self.n0**2 / (n**2 + self.n00**2)
 
+    def sampled_psd(self, n: ArrayLike, spacing: float) -> NDArray[np.float64]:
+        """One-sided PSD [m^3] of the profile sampled every ``spacing`` metres, at ``n``
+        [cycle/m] up to the Nyquist frequency ``1 / (2 spacing)``.
+
+        The samples (the AR(1) sequence of :func:`generate_profile`, ``spacing = V dt``) are
+        exact in distribution, so their spectrum is the continuous one folded about the
+        Nyquist frequency, ``sum_k Gd(|n + k / spacing|)``, in closed form
+
+        .. math:: G_s(n) = \\frac{2 \\sigma^2 (1 - \\phi^2) \\Delta}
+                  {|1 - \\phi e^{-j 2 \\pi n \\Delta}|^2},
+                  \\quad \\phi = e^{-2 \\pi n_{00} \\Delta}.
+
+        Where ``n >> n00`` the ratio to ``Gd(n)`` depends only on ``n`` over the Nyquist
+        frequency: ``sum_k (n / (n + k / spacing))^2``, 1.03 at a fifth of it, 1.14 at 0.4
+        and ``pi^2 / 4 = 2.47`` at it. (With ``spacing = 0.2`` m, the report's road before it
+        sampled at the simulations' step, 0.4 of the Nyquist frequency is 1 cycle/m.)
+        """
+        n = np.asarray(n, dtype=float)
+        if not spacing > 0:
+            raise ParameterError(f"spacing must be positive, got {spacing!r}")
+        phi = math.exp(-2 * math.pi * self.n00 * spacing)
+        z = np.exp(-2j * math.pi * n * spacing)
+        return 2 * self.variance * (1 - phi**2) * spacing / np.abs(1 - phi * z) ** 2
+
     def temporal_psd(self, f: ArrayLike) -> NDArray[np.float64]:
         """One-sided PSD of the road height seen by a wheel [m^2/Hz] at frequency ``f`` [Hz]."""
         f = np.asarray(f, dtype=float)
