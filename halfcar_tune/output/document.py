@@ -38,8 +38,10 @@ __all__ = [
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 STYLE = ("body{font-family:sans-serif;max-width:1400px;margin:2em auto;padding:0 1em}"
          "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
-         "padding:3px 6px;text-align:right}td.fail{background:#fdd}img{max-width:100%}")
-"""The page's style sheet (a cell ending in FAIL has the class ``fail``)."""
+         "padding:3px 6px;text-align:right}td.fail{background:#fdd}img{max-width:100%}"
+         ".text{text-align:left}code{overflow-wrap:anywhere}")
+"""The page's style sheet (a cell ending in FAIL has the class ``fail``, one of a text column
+the class ``text``)."""
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class Code:
     """Literal text shown as code (a name, a file, a command).
 
     In Markdown it is a code span only when it holds nothing but letters, digits, spaces and
-    ``.,:;/+=@%^()-``; otherwise it is escaped text, as :class:`Text`.
+    ``_.,:;/+=@%^()-``; otherwise it is escaped text, as :class:`Text`.
     """
 
     text: str
@@ -94,6 +96,8 @@ class Table:
     """A table of literal cells; the first row is the header."""
 
     rows: tuple[tuple[str, ...], ...]
+    left: tuple[int, ...] = ()
+    """Columns of text, left-aligned in HTML (the others, numbers, are right-aligned)."""
 
     def __post_init__(self) -> None:
         if not self.rows or len({len(r) for r in self.rows}) != 1:
@@ -135,7 +139,7 @@ def plain(text: str) -> str:
 _ALWAYS = frozenset("\\`*[]<>!|~&$")
 """Characters escaped wherever they are: emphasis, code, links and images, raw HTML, table
 cells, strike-through, entities, maths."""
-_CODE_SAFE = re.compile(r"[A-Za-z0-9 .,:;/+=@%^()-]*")
+_CODE_SAFE = re.compile(r"[A-Za-z0-9 _.,:;/+=@%^()-]*")
 """Text shown as a code span as it is; anything else becomes escaped text."""
 
 
@@ -224,11 +228,15 @@ def _html_block(block: Block, written: Collection[Path]) -> str:
     if isinstance(block, BulletList):
         return "<ul>" + "".join(f"<li>{_html_spans(i)}</li>" for i in block.items) + "</ul>"
     if isinstance(block, Table):
-        head = "".join(f"<th>{_esc(c)}</th>" for c in block.rows[0])
-        body = "".join(
-            "<tr>" + "".join(f'<td class="fail">{_esc(c)}</td>' if plain(c).endswith("FAIL")
-                             else f"<td>{_esc(c)}</td>" for c in r) + "</tr>"
-            for r in block.rows[1:])
+        head = "".join(f'<th class="text">{_esc(c)}</th>' if i in block.left
+                       else f"<th>{_esc(c)}</th>" for i, c in enumerate(block.rows[0]))
+        def cell(i: int, c: str) -> str:
+            cls = " ".join(k for k, on in (("fail", plain(c).endswith("FAIL")),
+                                           ("text", i in block.left)) if on)
+            return f'<td class="{cls}">{_esc(c)}</td>' if cls else f"<td>{_esc(c)}</td>"
+
+        body = "".join("<tr>" + "".join(cell(i, c) for i, c in enumerate(r)) + "</tr>"
+                       for r in block.rows[1:])
         return f"<table><tr>{head}</tr>{body}</table>"
     return _html_image(block, written)
 

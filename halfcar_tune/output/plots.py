@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 import matplotlib.ticker
@@ -15,6 +16,10 @@ import matplotlib.pyplot as plt
 from halfcar_tune.compute.augmented import UNITS
 from halfcar_tune.compute.simulate import SimulationResult
 from halfcar_tune.output.files import write_atomic
+
+if TYPE_CHECKING:
+    from halfcar_tune.model.road import RoughnessClass
+    from halfcar_tune.study.report_data import RoadSpectrum
 
 __all__ = [
     "frequency_response_figure",
@@ -30,11 +35,12 @@ LABELS = {
     "xp2_acc": "rear passenger acceleration", "tyre1": "front tyre deflection",
     "tyre2": "rear tyre deflection", "f1": "front actuator force", "f2": "rear actuator force",
     "xt1": "front axle", "xt2": "rear axle", "xp1": "driver", "xp2": "rear passenger",
+    "travel1": "front suspension travel", "travel2": "rear suspension travel",
 }
 
 
 def time_history_figure(
-    runs: dict[str, SimulationResult],
+    runs: Mapping[str, SimulationResult],
     variables: Sequence[str],
     path: Path,
     *,
@@ -72,9 +78,11 @@ def time_history_figure(
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    axes.flat[0].legend(fontsize=8, loc="upper right")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.suptitle(title, parse_math=False)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / fig.get_figheight()))
+    fig.legend(handles, labels, loc="upper center", ncols=len(labels), fontsize=9,
+               bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()), frameon=False)
     return _save(fig, path)
 
 
@@ -95,12 +103,44 @@ OBJECTIVE_LABELS = {
 }
 
 
+LIMIT_LINES = {"comfort": 1.0, "force": 1.0}
+"""Where an objective meets its Table 3 limit (the acceleration and the force limit)."""
+
+
+def _log_ticks(axis: Any) -> None:
+    """Label the minor ticks of a log axis too (most projections span less than a decade,
+    where the major ticks alone leave it bare)."""
+    axis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(_MinorLogLabels())
+    axis.set_tick_params(which="minor", labelsize=7)
+
+
+class _MinorLogLabels(matplotlib.ticker.Formatter):
+    """Minor tick labels of a log axis as plain numbers (``0.03``): every one on an axis of
+    up to 0.6 decade, those at 2, 3 and 5 times a power of ten up to 1.5 decades, at 3 times
+    a power of ten up to 4 decades, none on a wider axis."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        lo, hi = sorted(self.axis.get_view_interval()) if self.axis else (x, x)
+        if not (x > 0 and lo > 0):
+            return ""
+        decades = math.log10(hi / lo)
+        mantissa = round(x / 10 ** math.floor(math.log10(x) + 1e-9))
+        shown = (range(2, 10) if decades <= 0.6 else (2, 3, 5) if decades <= 1.5
+                 else (3,) if decades <= 4 else ())
+        if mantissa not in shown:
+            return ""
+        return f"{x:g}"
+
+
 def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path,
                   *, title: str) -> Path:
     """The three pairwise projections of the objectives: infeasible trials grey, feasible
-    trials blue, the Pareto front orange, and the marked designs (Table 5) as stars."""
+    trials blue, the Pareto front orange, the marked designs (Table 5) as stars, and the
+    limit lines comfort = 1 and force = 1; one legend for the figure."""
     pairs = (("comfort", "handling"), ("comfort", "force"), ("handling", "force"))
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    names = ("comfort", "handling", "force")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.0))
     done = trials[trials["state"] == "COMPLETE"]
     feas = done[done["feasible"]]
     infeas = done[~done["feasible"]]
@@ -112,20 +152,27 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path
             f = front.sort_values(a)
             ax.scatter(f[a], f[b], s=18, c="tab:orange", label="Pareto front")
         for (label, vals), marker in zip(marks.items(), ("*", "P", "X"), strict=False):
-            va, vb = vals[("comfort", "handling", "force").index(a)], vals[
-                ("comfort", "handling", "force").index(b)]
-            ax.scatter([va], [vb], s=160, marker=marker, c="tab:red", edgecolors="k",
-                       label=label, zorder=5)
-        ax.set_xlabel(OBJECTIVE_LABELS[a])
-        ax.set_ylabel(OBJECTIVE_LABELS[b])
+            ax.scatter([vals[names.index(a)]], [vals[names.index(b)]], s=160, marker=marker,
+                       c="tab:red", edgecolors="k", label=label, zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        if a in LIMIT_LINES:
+            ax.axvline(LIMIT_LINES[a], c="k", ls="--", lw=0.9, label="limit (= 1)")
+        if b in LIMIT_LINES:
+            ax.axhline(LIMIT_LINES[b], c="k", ls="--", lw=0.9, label="limit (= 1)")
+        ax.set_xlabel(OBJECTIVE_LABELS[a])
+        ax.set_ylabel(OBJECTIVE_LABELS[b])
         for axis in (ax.xaxis, ax.yaxis):
-            axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            _log_ticks(axis)
         ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=8, loc="best")
+    unique: dict[str, Any] = {}
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            unique.setdefault(label, h)
     fig.suptitle(title, parse_math=False)
-    fig.tight_layout()
+    fig.legend(list(unique.values()), list(unique), loc="lower center", ncols=len(unique),
+               fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path)
 
 
@@ -145,6 +192,7 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
         ax.step(done["number"], best, where="post", c="tab:red", lw=1.5,
                 label="best feasible so far")
         ax.set_yscale("log")
+        _log_ticks(ax.yaxis)
         ax.set_ylabel(OBJECTIVE_LABELS[k], fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("trial number")
@@ -154,8 +202,8 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
     return _save(fig, path)
 
 
-def importance_figure(importances: dict[str, dict[str, float]], path: Path, *, title: str
-                      ) -> Path:
+def importance_figure(importances: Mapping[str, Mapping[str, float]], path: Path, *,
+                      title: str) -> Path:
     """Grouped bars: the importance of each weight for each objective."""
     import numpy as np
 
@@ -176,43 +224,69 @@ def importance_figure(importances: dict[str, dict[str, float]], path: Path, *, t
     return _save(fig, path)
 
 
-def road_psd_figure(n, measured, target, classes, path: Path, *, title: str
-                    ) -> Path:
-    """Welch PSD of the generated road against the scenario's spectrum and the ISO 8608
-    class boundaries (n0-form)."""
+def road_psd_figure(spectrum: RoadSpectrum, classes: Mapping[str, RoughnessClass],
+                    path: Path, *, title: str) -> Path:
+    """Welch PSD of the generated road against the scenario's spectrum, the exact spectrum
+    of the sampled profile up to the Nyquist frequency, and the ISO 8608 classes as shaded
+    bands between their boundaries (n0-form, ``Gd(n0) (n / 0.1)^-2``).
+
+    Each class's letter is written inside its band, at its geometric middle, at the
+    left-most of a few spatial frequencies where it is inside the axes and at least a factor
+    3 away from the road's spectrum (so that no curve runs through a letter).
+    """
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(8, 5))
-    keep = n > 0
-    ax.loglog(n[keep], measured[keep], lw=0.8, label="generated road (Welch)")
-    ax.loglog(n[keep], target[keep], "k--", lw=1.2, label="scenario spectrum")
-    band = np.geomspace(0.011, 2.83, 50)
-    for name, c in classes.items():
-        if c.upper:
-            ax.loglog(band, c.upper * (band / 0.1) ** -2, c="0.6", lw=0.6)
-            ax.text(band[0], c.mean * (band[0] / 0.1) ** -2, name, fontsize=8, color="0.4",
-                    va="center", ha="right")
-    ax.set_xlim(0.005, 5)
-    ax.set_ylim(max(1e-10, float(np.min(target[keep])) / 100), None)
+    fig, ax = plt.subplots(figsize=(9, 5.6))
+    keep = (spectrum.n > 0) & (spectrum.n <= spectrum.nyquist)
+    n = spectrum.n[keep]
+    lo_n, hi_n = 0.005, spectrum.nyquist * 1.25
+    floor = float(np.min(spectrum.measured[keep])) / 3
+    top = float(np.max(spectrum.target[keep])) * 30
+    band = np.geomspace(lo_n, hi_n, 60)
+    for i, c in enumerate(classes.values()):
+        lower = np.maximum(c.lower * (band / 0.1) ** -2, floor / 10)
+        upper = c.upper * (band / 0.1) ** -2
+        ax.fill_between(band, lower, upper, color="0.86" if i % 2 else "0.94", lw=0,
+                        zorder=0)
+        ax.loglog(band, upper, c="0.6", lw=0.6, zorder=1)
+        for x in (0.008, 0.03, 0.3, 3.0):
+            mid = c.mean * (x / 0.1) ** -2  # the geometric middle of the band
+            road = float(np.interp(x, n, spectrum.target[keep]))
+            if lo_n < x < hi_n and floor * 2 < mid < top / 2 and not 1 / 3 < mid / road < 3:
+                ax.text(x, mid, c.name, fontsize=10, color="0.3", ha="center", va="center",
+                        zorder=2)
+                break
+    ax.loglog(n, spectrum.measured[keep], lw=0.8, c="tab:blue",
+              label=f"generated road (Welch, {spectrum.length / 1e3:.0f} km)", zorder=3)
+    ax.loglog(n, spectrum.target[keep], "k--", lw=1.2, label="scenario spectrum Gd(n)",
+              zorder=4)
+    ax.loglog(n, spectrum.sampled[keep], c="tab:red", ls=":", lw=1.6, zorder=4,
+              label=f"exact spectrum of its samples (every {spectrum.spacing:.3g} m)")
+    ax.axvline(spectrum.nyquist, c="tab:red", lw=0.8, alpha=0.7)
+    ax.text(spectrum.nyquist, top / 3, "Nyquist ", color="tab:red", fontsize=8,
+            rotation=90, va="top", ha="right")
+    ax.set_xlim(lo_n, hi_n)
+    ax.set_ylim(floor, top)
     ax.set_xlabel("spatial frequency n [cycle/m]")
     ax.set_ylabel("displacement PSD Gd(n) [m^3]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    ax.set_title(title + " (grey: ISO 8608 class boundaries A to H)", fontsize=10,
-                 parse_math=False)
+    ax.legend(fontsize=8, loc="lower left", framealpha=0.95)
+    ax.set_title(title + " (shaded bands: ISO 8608 classes, each letter between its "
+                 "boundaries)", fontsize=10, parse_math=False)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def frequency_response_figure(f, responses: dict[str, dict[str, Any]], path: Path, *,
-                              title: str) -> Path:
-    """|passenger acceleration| per unit front-wheel road height, per design."""
+def frequency_response_figure(f, responses: Mapping[str, Mapping[str, Any]], path: Path, *,
+                              title: str, styles: Sequence[str] = (":", "-", "--")) -> Path:
+    """|passenger acceleration| per unit front-wheel road height, per design (the line
+    styles of :func:`time_history_figure`)."""
     import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), sharey=True)
     for ax, var in zip(axes, ("xp1_acc", "xp2_acc"), strict=True):
-        for label, H in responses.items():
-            ax.loglog(f, np.abs(H[var]), lw=1.2, label=label)
+        for (label, H), style in zip(responses.items(), styles, strict=False):
+            ax.loglog(f, np.abs(H[var]), style, lw=1.2, label=label)
         ax.set_xlabel("frequency [Hz]")
         ax.set_title(LABELS[var])
         ax.grid(alpha=0.3, which="both")

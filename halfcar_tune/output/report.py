@@ -1,26 +1,27 @@
 """The study report: ``report.md``, a self-contained ``report.html``, PNG plots and the CSVs.
 
-The document is built once as typed blocks (:mod:`halfcar_tune.output.document`) and rendered
-to Markdown and to HTML from them.
+:func:`build_report` is the recipe: :func:`~halfcar_tune.study.report_data.collect_report_data`
+computes everything the report shows (in the study layer), then :func:`write_report` renders
+it: the CSVs (:func:`write_tables`), the plots (:func:`draw_figures`) and the document, built
+once as typed blocks (:func:`report_blocks`, :mod:`halfcar_tune.output.document`) and rendered
+to Markdown and to HTML from them. Each renderer works on a
+:class:`~halfcar_tune.study.report_data.ReportData` alone.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import optuna
-import pandas as pd
 
 from halfcar_tune.compute.augmented import UNITS, VARIABLES
-from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
-from halfcar_tune.errors import StudyError
 from halfcar_tune.model.road import ISO8608_CLASSES, PAPER_TABLE1_CLASSES
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.vehicle import STATES
 from halfcar_tune.output.document import (
     Block,
     BulletList,
@@ -35,137 +36,33 @@ from halfcar_tune.output.document import (
     render_markdown,
 )
 from halfcar_tune.output.files import write_atomic
-from halfcar_tune.output.study_tables import write_study_csvs
-from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
-from halfcar_tune.study.opening import study_scenario
-from halfcar_tune.study.results import pareto_frame
-from halfcar_tune.study.yardstick import cached_bound
+from halfcar_tune.output.study_tables import (
+    OBJECTIVE_DESCRIPTIONS,
+    design_options,
+    gain_unit,
+    variable_legend,
+    write_gains_csv,
+    write_trial_csvs,
+)
+from halfcar_tune.study.objectives import OBJECTIVES
+from halfcar_tune.study.report_data import (
+    ReportData,
+    ReportDesign,
+    collect_report_data,
+    require_complete_trial,
+)
 
-__all__ = ["ChosenDesign", "build_report", "choose_designs", "knee_point", "report_numbers",
-           "require_complete_trial"]
+__all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
+           "report_blocks", "report_numbers", "require_complete_trial", "write_report",
+           "write_tables"]
 
-
-@dataclass(frozen=True)
-class ChosenDesign:
-    """A design shown in the report."""
-
-    label: str
-    trial: int | None
-    weights: Weights
-    x90: dict[str, float]
-    objectives: dict[str, float]
-
-
-def knee_point(front: pd.DataFrame) -> int:
-    """Index (into ``front``) of the Pareto design nearest the ideal point, each objective
-    normalised to [0, 1] over the front."""
-    pts = front[list(OBJECTIVES)].to_numpy(dtype=float)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    return int(np.argmin(np.linalg.norm((pts - lo) / span, axis=1)))
-
-
-def _from_row(label: str, row: pd.Series) -> ChosenDesign:
-    return ChosenDesign(
-        label=label, trial=int(row["number"]),
-        weights=Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES}),
-        x90={v: float(row[f"x90_{v}"]) for v in VARIABLES},
-        objectives={k: float(row[k]) for k in OBJECTIVES},
-    )
-
-
-def choose_designs(front: pd.DataFrame) -> list[ChosenDesign]:
-    """Best comfort, best handling, best force and the knee point of the Pareto front."""
-    if front.empty:
-        return []
-    out = [_from_row(f"best {k}", front.loc[front[k].idxmin()]) for k in OBJECTIVES]
-    out.append(_from_row("knee point", front.iloc[knee_point(front)]))
-    return out
-
-
-def _reference(plant: Plant, method: str, comfort: str) -> list[ChosenDesign]:
-    out = []
-    for label, m in (("passive", "passive"), ("Table 5 CM", "cm"), ("Table 5 ADM", "adm")):
-        ev = evaluate_design(plant, make_design(plant, m))
-        meas = measures_from_x90(plant, ev.x90, comfort=comfort)
-        out.append(ChosenDesign(label, None, plant.scenario.weights, ev.x90,
-                                {k: getattr(meas, k) for k in OBJECTIVES}))
-    return out
-
-
-def _cell(x: float, limit: float | None) -> str:
-    if limit is None:
-        return f"{x:.4g}"
-    ok = x <= limit
-    return f"{x:.4g} ({x / limit:.2f}) {'pass' if ok else 'FAIL'}"
-
-
-def _x90_table(designs: list[ChosenDesign], limits: dict[str, float]) -> list[list[str]]:
-    head = ["variable", "unit", "limit", *[d.label + (f" (#{d.trial})" if d.trial is not None
-                                           else "") for d in designs]]
-    rows = [head]
-    for v in VARIABLES:
-        lim = limits.get(v)
-        rows.append([v, UNITS[v], f"{lim:g}" if lim else "",
-                     *[_cell(d.x90[v], lim) for d in designs]])
-    for k in OBJECTIVES:
-        rows.append([k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]])
-    return rows
-
-
-def _objective(i: int) -> Callable[[optuna.trial.FrozenTrial], float]:
-    def target(t: optuna.trial.FrozenTrial) -> float:
-        return float(t.values[i])
-
-    return target
-
-
-def _importances(study: optuna.Study, objectives: list[str]) -> dict[str, dict[str, float]]:
-    from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
-
-    out: dict[str, dict[str, float]] = {}
-    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-    if len(complete) < 10:
-        return out
-    import warnings
-
-    for i, k in enumerate(objectives):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "low target values": intended
-                out[k] = get_param_importances(
-                    study, evaluator=PedAnovaImportanceEvaluator(),
-                    target=_objective(i), normalize=True)
-        except (RuntimeError, ValueError):
-            continue
-    return out
-
-
-def _scenario_items(plant: Plant) -> tuple[tuple[Span, ...], ...]:
-    s = plant.scenario
-    v = s.vehicle
-    road = s.road
-    lim = s.limits.as_dict()
-    return (
-        (Text("Scenario "), Code(s.name), Text(": " + s.description)),
-        (Text(f"Vehicle: body {v.m:g} kg, pitch inertia {v.I_p:g} kg m^2, seats {v.m_p1:g} and "
-              f"{v.m_p2:g} kg, axles {v.m_t1:g} and {v.m_t2:g} kg; wheelbase "
-              f"{v.wheelbase:.3f} m (b1 {v.b1:g} m, b2 {v.b2:g} m); seats at d1 {v.d1:g} m "
-              f"and d2 {v.d2:g} m."),),
-        (Text(f"Road: Gd(n0) = {road.gd_n0:.4g} m^3 at n0 = {road.n0:g} cycle/m (ISO 8608 "
-              f"class {road.roughness_class(ISO8608_CLASSES)}; class "
-              f"{road.roughness_class(PAPER_TABLE1_CLASSES)} of the paper's Table 1), lower "
-              f"cut-off n00 = {road.n00:g} cycle/m, speed {road.speed:g} m/s; profile "
-              f"standard deviation {road.std * 1e3:.3g} mm."),),
-        (Text("Limits (Table 3, preset "), Code(s.limits_preset),
-         Text("): " + ", ".join(f"{k} {val:g} {UNITS[k]}" for k, val in lim.items()) + ".")),
-    )
-
-
-def require_complete_trial(study: optuna.Study) -> None:
-    """Raise :class:`StudyError` unless ``study`` holds a complete trial to report on."""
-    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        raise StudyError(f"study {study.study_name!r} has no complete trial: nothing to report")
+FIGURES = {"pareto.png": "Pareto front", "history.png": "Optimisation history",
+           "importance.png": "Weight importances", "time_histories.png": "Time histories",
+           "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
+"""The report's plots, by file name, with their alternative text."""
+TIME_HISTORY_VARIABLES = ("x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "travel1",
+                          "travel2", "f1", "f2")
+"""The responses of the time-history plot, one panel each."""
 
 
 def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
@@ -191,7 +88,7 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     Returns
     -------
     list of Path
-        ``report.md``, ``report.html``, the CSVs and the PNGs.
+        ``report.md``, ``report.html``, the CSVs with their units companions, and the PNGs.
 
     Raises
     ------
@@ -200,123 +97,213 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     OutputError
         A file cannot be written (the message names it and the reason).
     """
-    from halfcar_tune.compute.evaluate import frequency_response
-    from halfcar_tune.compute.simulate import simulate
+    return write_report(collect_report_data(study, seed=seed, duration=duration), out)
+
+
+def write_report(data: ReportData, out: Path) -> list[Path]:
+    """Render ``data`` into ``out``: the CSVs, the plots, ``report.md`` and ``report.html``
+    (in that order); return ``[report.md, report.html, *CSVs, *PNGs]``."""
+    tables = write_tables(data, out)
+    figures = draw_figures(data, out)
+    blocks = report_blocks(data, figures)
+    md = write_atomic(out / "report.md", lambda tmp: tmp.write_text(
+        render_markdown(blocks), encoding="utf-8"))
+    page_text = render_html(blocks, title=data.study_name, written=frozenset(figures))
+    page = write_atomic(out / "report.html", lambda tmp: tmp.write_text(
+        page_text, encoding="utf-8"))
+    return [md, page, *tables, *figures]
+
+
+def write_tables(data: ReportData, out: Path) -> list[Path]:
+    """``trials.csv``, ``pareto.csv`` and ``gains.csv``, each with its ``.units.csv``."""
+    return [*write_trial_csvs(data.trials, data.front, out),
+            *write_gains_csv(data.designs, out)]
+
+
+def draw_figures(data: ReportData, out: Path) -> list[Path]:
+    """Every plot of the report (those of :data:`FIGURES` that have data)."""
     from halfcar_tune.output import plots
 
-    require_complete_trial(study)
-    attrs = study.user_attrs
-    scenario = study_scenario(study)
-    method = attrs.get("method", "adm")
-    mode = attrs.get("mode", "pareto")
-    comfort = attrs.get("comfort", "raw")
-    plant = prepare(scenario)
-    trials_csv, pareto_csv, trials = write_study_csvs(study, out)
-    front = pareto_frame(trials)
-    chosen = choose_designs(front)
-    refs = _reference(plant, method, comfort)
-    limits = plant.scenario.limits.as_dict()
-    name = study.study_name
-    files = [trials_csv, pareto_csv]
-
-    # plots
-    marks = {d.label: tuple(d.objectives[k] for k in OBJECTIVES) for d in refs[1:]}
-    files.append(plots.pareto_figure(trials, front, marks, out / "pareto.png",
-                                     title=f"{name}: Pareto front (log axes)"))
-    hist_objs = [*OBJECTIVES, *(["score"] if mode == "penalty" else [])]
-    files.append(plots.history_figure(trials, hist_objs, out / "history.png",
+    name = data.study_name
+    marks = {d.label: tuple(d.objectives[k] for k in OBJECTIVES) for d in data.references[1:]}
+    files = [plots.pareto_figure(data.trials, data.front, marks, out / "pareto.png",
+                                 title=f"{name}: Pareto front (log axes)")]
+    hist_objs = [*OBJECTIVES, *(["score"] if data.mode == "penalty" else [])]
+    files.append(plots.history_figure(data.trials, hist_objs, out / "history.png",
                                       title=f"{name}: optimisation history"))
-    imp = _importances(study, list(OBJECTIVES) if mode == "pareto" else ["score"])
-    if imp:
-        files.append(plots.importance_figure(imp, out / "importance.png",
+    if data.importances:
+        files.append(plots.importance_figure(data.importances, out / "importance.png",
                                              title=f"{name}: weight importances"))
-    # the design shown in time and frequency: the search's best comfort
-    pick = next((d for d in chosen if d.label == "best comfort"), None)
-    rng_seed = int(np.random.default_rng(seed).integers(2**63))
-    sims = {}
-    designs_for_sim = [("passive", make_design(plant, "passive")),
-                       ("Table 5 ADM", make_design(plant, "adm"))]
-    if pick is not None:
-        designs_for_sim.append((f"best comfort #{pick.trial}", make_design(plant, method,
-                                                                            pick.weights)))
-    for label, d in designs_for_sim:
-        sims[label] = simulate(plant, d, duration=duration, rng=np.random.default_rng(rng_seed))
-    body = ["x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "f1", "f2"]
     files.append(plots.time_history_figure(
-        sims, body, out / "time_histories.png",
+        data.time_histories, TIME_HISTORY_VARIABLES, out / "time_histories.png",
         title="Time histories on one seeded road: passive (dotted), Table 5 ADM (solid), "
               "best comfort (dashed)"))
-    from scipy.signal import welch
-
-    from halfcar_tune.model.road import generate_profile
-
-    road = generate_profile(plant.scenario.road, wheelbase=plant.car.params.wheelbase,
-                            duration=1000.0, dt=0.01, rng=np.random.default_rng(rng_seed))
-    dx = road.speed * road.dt
-    n, pxx = welch(road.y1, fs=1 / dx, nperseg=2**12)
-    files.append(plots.road_psd_figure(n, pxx, plant.scenario.road.spatial_psd(n),
-                                       ISO8608_CLASSES, out / "road_psd.png",
-                                       title=f"Generated road, {road.y1.size * dx / 1e3:.0f} km"))
-    f = np.geomspace(0.1, 50, 600)
-    responses = {label: frequency_response(plant.car, plant.scenario.road, d.K, f)
-                 for label, d in designs_for_sim if label != "Table 5 ADM"}
+    files.append(plots.road_psd_figure(data.road_spectrum, ISO8608_CLASSES,
+                                       out / "road_psd.png", title="Generated road"))
     files.append(plots.frequency_response_figure(
-        f, responses, out / "frequency_response.png",
-        title="Passenger acceleration per unit front-wheel road height"))
+        data.responses.f, data.responses.responses, out / "frequency_response.png",
+        title="Passenger acceleration per unit front-wheel road height: passive (dotted), "
+              "Table 5 ADM (solid), best comfort (dashed)"))
+    return files
 
-    # the document
-    bound = cached_bound(plant) if comfort == "raw" else None
-    feas = trials[trials["feasible"]]
-    best = float(feas["comfort"].min()) if not feas.empty else math.nan
-    counts = trials["state"].value_counts().to_dict()
+
+# ----------------------------------------------------------------------------- the document
+def _cell(x: float, limit: float | None) -> str:
+    if limit is None:
+        return f"{x:.4g}"
+    ok = x <= limit
+    return f"{x:.4g} ({x / limit:.2f}) {'pass' if ok else 'FAIL'}"
+
+
+def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Table:
+    """Every response of every design: x90 (ratio to its limit) pass/FAIL, then the
+    objectives."""
+    rows = [("variable", "unit", "limit", *[d.name for d in designs])]
+    for v in VARIABLES:
+        lim = limits.get(v)
+        rows.append((v, UNITS[v], f"{lim:g}" if lim else "",
+                     *[_cell(d.x90[v], lim) for d in designs]))
+    for k in OBJECTIVES:
+        rows.append((k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]))
+    return Table(tuple(rows))
+
+
+def weights_table(designs: Sequence[ReportDesign]) -> Table:
+    """The ten Table 5 weights of every design that has them (4 significant digits)."""
+    shown = [d for d in designs if d.weights is not None]
+    rows = [("weight", *[d.name for d in shown])]
+    for n in TABLE3_VARIABLES:
+        rows.append((n, *[f"{getattr(d.weights, n):.4g}" for d in shown]))
+    return Table(tuple(rows))
+
+
+def gains_table(designs: Sequence[ReportDesign]) -> Table:
+    """``K`` of ``u = -K x`` of every design with weights, a row per force."""
+    rows = [("design", "actuator", *[f"{s} [{gain_unit(s)}]" for s in STATES])]
+    for d in designs:
+        if d.weights is None:
+            continue
+        for i, force in enumerate(("f1", "f2")):
+            rows.append((d.name, force, *[f"{k:.4g}" for k in d.gain[i]]))
+    return Table(tuple(rows), left=(0, 1))
+
+
+def _scenario_items(data: ReportData) -> tuple[tuple[Span, ...], ...]:
+    s = data.scenario
+    v = s.vehicle
+    road = s.road
+    lim = s.limits.as_dict()
+    st = data.static_tyre_deflection
+    return (
+        (Text("Scenario "), Code(s.name), Text(": " + s.description)),
+        (Text(f"Vehicle: body {v.m:g} kg, pitch inertia {v.I_p:g} kg m^2, seats {v.m_p1:g} and "
+              f"{v.m_p2:g} kg, axles {v.m_t1:g} and {v.m_t2:g} kg; wheelbase "
+              f"{v.wheelbase:.3f} m (b1 {v.b1:g} m, b2 {v.b2:g} m); seats at d1 {v.d1:g} m "
+              f"and d2 {v.d2:g} m."),),
+        (Text(f"Static tyre deflections under gravity: {st['tyre1']:.4f} m (front) and "
+              f"{st['tyre2']:.4f} m (rear); handling divides each tyre's deflection x90 by "
+              "these."),),
+        (Text(f"Road: Gd(n0) = {road.gd_n0:.4g} m^3 at n0 = {road.n0:g} cycle/m (ISO 8608 "
+              f"class {road.roughness_class(ISO8608_CLASSES)}; class "
+              f"{road.roughness_class(PAPER_TABLE1_CLASSES)} of the paper's Table 1), lower "
+              f"cut-off n00 = {road.n00:g} cycle/m, speed {road.speed:g} m/s; profile "
+              f"standard deviation {road.std * 1e3:.3g} mm."),),
+        (Text("Limits (Table 3, preset "), Code(s.limits_preset),
+         Text("): " + ", ".join(f"{k} {val:g} {UNITS[k]}" for k, val in lim.items()) + ".")),
+    )
+
+
+def _yardstick(data: ReportData) -> tuple[Span, ...]:
+    """The bound paragraph: the one place that reads the bound's fields."""
+    bound = data.bound
+    best = data.best_feasible_comfort
     if bound and bound["feasible"]:
-        yardstick = (
+        ratio = (f"The best feasible comfort found here, {best:.4g}, is "
+                 f"{best / bound['comfort']:.3f} times the bound." if math.isfinite(best)
+                 else "No trial of this study is feasible.")
+        return (Text(
             f"No linear state feedback, even one that also sees the road, reaches a comfort "
-            f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). The best "
-            f"feasible comfort found here, {best:.4g}, is {best / bound['comfort']:.3f} times "
-            "the bound.")
-        yard_spans: tuple[Span, ...] = (Text(yardstick),)
-    elif bound:
-        yard_spans = (Text("The LMI programme is infeasible: no linear state feedback meets "
-                           "every limit of this scenario."),)
-    else:
-        yard_spans = (Text("The bound has not been computed for this scenario: run "),
-                      Code("halfcar-tune bound"),
-                      Text(" (it is then cached and shown here)."))
-    alts = {"pareto.png": "Pareto front", "history.png": "Optimisation history",
-            "importance.png": "Weight importances", "time_histories.png": "Time histories",
-            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
-    figures = [p for p in files if p.suffix == ".png"]
-    blocks: list[Block] = [
-        Heading(1, (Text("Study "), Code(name))),
+            f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). " + ratio),)
+    if bound:
+        return (Text("The LMI programme is infeasible: no linear state feedback meets "
+                     "every limit of this scenario."),)
+    return (Text("The bound has not been computed for this scenario: run "),
+            Code("halfcar-tune bound"), Text(" (it is then cached and shown here)."))
+
+
+def _road_note(data: ReportData) -> Paragraph:
+    """What the road PSD shows, with the size of the aliasing at the top ISO band."""
+    sp = data.road_spectrum
+    n_top = 2.83  # the upper end of the ISO 8608 bands [cycle/m]
+    i = int(np.argmin(np.abs(sp.n - n_top)))
+    excess = sp.sampled[i] / sp.target[i] - 1
+    return Paragraph((Text(
+        f"Road PSD: the profile is sampled every {sp.spacing:.3g} m (speed times the "
+        f"simulations' time step); the samples are exact in distribution, so their spectrum "
+        f"is the scenario's folded about the Nyquist frequency {sp.nyquist:.3g} cycle/m "
+        f"(red dotted), which the Welch estimate follows. The folding lifts it above Gd(n) "
+        f"by {100 * excess:.1f} % at {n_top} cycle/m and by a factor pi^2/4 = 2.47 at the "
+        f"Nyquist frequency. The shaded bands are the ISO 8608 classes (n0-form), each "
+        f"letter between its class's lower and upper boundary; this road's Gd(n0) = "
+        f"{data.scenario.road.gd_n0:.4g} m^3 lies in class "
+        f"{data.scenario.road.roughness_class(ISO8608_CLASSES)}."),))
+
+
+def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
+    """The document: its blocks in order, the images those of ``figures``."""
+    c = data.counts
+    designs = data.designs
+    with_weights = [d for d in designs if d.weights is not None]
+    images: list[Block] = []
+    for p in figures:
+        images.append(Image(p, FIGURES[p.name]))
+        if p.name == "road_psd.png":
+            images.append(_road_note(data))
+    return [
+        Heading(1, (Text("Study "), Code(data.study_name))),
         Paragraph((Text(
-            f"Method {method.upper()}, mode {mode}, comfort measure {comfort}; "
-            f"{counts.get('COMPLETE', 0)} complete trials ({len(feas)} feasible), "
-            f"{counts.get('FAIL', 0)} failed; Pareto front {len(front)} designs."),)),
+            f"Method {data.method.upper()}, mode {data.mode}, comfort measure {data.comfort}; "
+            f"{c.complete} complete trials ({c.feasible} feasible), "
+            f"{c.failed} failed; Pareto front {c.pareto} designs."),)),
         Heading(2, (Text("Scenario"),)),
-        BulletList(_scenario_items(plant)),
+        BulletList(_scenario_items(data)),
         Heading(2, (Text("90 % bounds of the paper's designs and four Pareto designs"),)),
         Paragraph((Text(
             "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
             "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
-            "deflection, force = force x90 / limit (all minimised)."),)),
-        Table(tuple(tuple(r) for r in _x90_table(refs + chosen, limits))),
+            "deflection, force = force x90 / limit (all minimised). The variables are "
+            "explained below the gains."),)),
+        x90_table(designs, data.scenario.limits.as_dict()),
+        Heading(2, (Text("Weights of the designs"),)),
+        Paragraph((Text("The ten Table 5 weights (dimensionless; Bryson's rule divides each "
+                        "by the square of its limit). Passive has none."),)),
+        weights_table(designs),
+        Paragraph((Text("Each design again, in full precision, as the options of "),
+                   Code("halfcar-tune evaluate"), Text(" (or "), Code("crosscheck"),
+                   Text(") that rebuild it on this scenario:"))),
+        BulletList(tuple((Text(f"{d.name}: "), Code(design_options(d.method, d.weights)))
+                         for d in with_weights)),
+        Heading(2, (Text("Gains"),)),
+        Paragraph((Text("The state feedback u = -K x of each design: a row per actuator "
+                        "force (f1 front, f2 rear), a column per state. Full precision in "),
+                   Code("gains.csv"), Text(" (units in "), Code("gains.units.csv"),
+                   Text(")."))),
+        gains_table(designs),
+        Heading(2, (Text("Variables"),)),
+        Table((("variable", "unit", "meaning"), *variable_legend(),
+               *[(k, "-", v) for k, v in OBJECTIVE_DESCRIPTIONS.items()
+                 if k in OBJECTIVES or data.mode == "penalty"]), left=(0, 1, 2)),
         Heading(2, (Text("The LMI yardstick"),)),
-        Paragraph(yard_spans),
+        Paragraph(_yardstick(data)),
         Heading(2, (Text("Plots"),)),
-        *(Image(p, alts[p.name]) for p in figures),
+        *images,
         Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),
-                   Code("pareto.csv"), Text(" (the feasible Pareto front)."))),
+                   Code("pareto.csv"), Text(" (the feasible Pareto front), "),
+                   Code("gains.csv"), Text(" (the gains above); each with its units in "),
+                   Code("NAME.units.csv"), Text(" (column, unit, description)."))),
     ]
-    md = write_atomic(out / "report.md", lambda tmp: tmp.write_text(
-        render_markdown(blocks), encoding="utf-8"))
-    page_text = render_html(blocks, title=name, written=frozenset(figures))
-    page = write_atomic(out / "report.html", lambda tmp: tmp.write_text(
-        page_text, encoding="utf-8"))
-    return [md, page, *files]
 
 
 def report_numbers(md: str) -> list[str]:
     """Every numeric token in a report (for the tests)."""
     return re.findall(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", md)
-

@@ -1,25 +1,135 @@
-"""Study outputs: ``trials.csv``, ``pareto.csv`` and the end-of-run summary table."""
+"""Study outputs: ``trials.csv``, ``pareto.csv``, ``gains.csv``, their units companions, and
+the end-of-run summary table.
+
+Every CSV ``NAME.csv`` has a companion ``NAME.units.csv`` with one row per column of it:
+``column, unit, description`` (``-`` for a dimensionless number or a label).
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import optuna
 import pandas as pd
 
+from halfcar_tune.compute.augmented import DESCRIPTIONS, UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import Plant
-from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.objectives import OBJECTIVES, measure
 from halfcar_tune.study.results import pareto_frame, trials_frame
 
-__all__ = ["summary_frame", "summary_text", "write_study_csvs"]
+if TYPE_CHECKING:
+    from halfcar_tune.study.report_data import ReportDesign
+
+__all__ = [
+    "column_units",
+    "design_options",
+    "gain_unit",
+    "gains_frame",
+    "summary_frame",
+    "summary_text",
+    "variable_legend",
+    "weights_argument",
+    "write_csv_with_units",
+    "write_gains_csv",
+    "write_study_csvs",
+    "write_trial_csvs",
+]
+
+SHORT_LEGEND = (
+    "x body bounce, theta body pitch, xp1/xp2 driver/rear passenger seat displacement, "
+    "xt1/xt2 front/rear axle absolute displacement (not tyre deflection), xp1_acc/xp2_acc "
+    "seat accelerations, f1/f2 actuator forces; tyre1/tyre2 are the tyre deflections, "
+    "travel1/travel2 the suspension travels")
+"""The variables in one line (the run summary's footnote)."""
+
+OBJECTIVE_DESCRIPTIONS = {
+    "comfort": "passenger-acceleration x90 / acceleration limit, the larger seat "
+               "(raw, or ISO 2631-1 Wk-weighted: the study's comfort measure)",
+    "handling": "tyre-deflection x90 / static tyre deflection, the larger wheel (below 1 "
+                "the tyre keeps contact with 90 % probability)",
+    "force": "actuator-force x90 / force limit, the larger actuator",
+    "score": "penalty score: comfort + 10 sum(max(0, x90/limit - 1)^2), + 2 if infeasible",
+}
+"""What each objective is (all dimensionless and minimised)."""
+
+
+# ----------------------------------------------------------------------------- legend
+def variable_legend() -> list[tuple[str, str, str]]:
+    """``(name, unit, description)`` of every response of
+    :data:`~halfcar_tune.compute.augmented.VARIABLES`."""
+    return [(v, UNITS[v], DESCRIPTIONS[v]) for v in VARIABLES]
+
+
+def gain_unit(state: str) -> str:
+    """Unit of a gain from ``state`` to a force (``u = -K x``)."""
+    base = state.removesuffix("_dot")
+    per = "rad" if base == "theta" else "m"
+    return f"N s/{per}" if state.endswith("_dot") else f"N/{per}"
+
+
+def column_units(columns: Iterable[str]) -> pd.DataFrame:
+    """The units companion of a table with these columns: ``column, unit, description``.
+
+    Raises
+    ------
+    KeyError
+        A column this module does not know (a bug: every written column has a unit).
+    """
+    known: dict[str, tuple[str, str]] = {
+        "number": ("-", "trial number"),
+        "trial": ("-", "trial number in the study (empty for the paper's designs)"),
+        "state": ("-", "Optuna trial state (COMPLETE, FAIL, ...)"),
+        "feasible": ("-", "every Table 3 x90 within its limit (True/False)"),
+        "fail_reason": ("-", "why the design could not be computed (FAIL trials)"),
+        "design": ("-", "the design's label in the report"),
+        "method": ("-", "design method: cm or adm"),
+        "actuator": ("-", "the force of this row of K: f1 (front) or f2 (rear)"),
+        **{k: ("-", v) for k, v in OBJECTIVE_DESCRIPTIONS.items()},
+        **{f"w_{n}": ("-", f"weight of {n} (Bryson's rule: divided by the square of its "
+                           "Table 3 limit)") for n in TABLE3_VARIABLES},
+        **{f"x90_{v}": (UNITS[v], f"90 % bound of {DESCRIPTIONS[v]}") for v in VARIABLES},
+        **{s: (gain_unit(s), f"gain from {s} to the force of the row (u = -K x)")
+           for s in STATES},
+    }
+    rows = [(c, *known[c]) for c in columns]
+    return pd.DataFrame(rows, columns=["column", "unit", "description"])
+
+
+def write_csv_with_units(frame: pd.DataFrame, path: Path) -> tuple[Path, Path]:
+    """Write ``frame`` to ``path`` and its units companion beside it (``NAME.units.csv``),
+    each whole or not at all; return both paths."""
+    units = path.with_name(f"{path.stem}.units.csv")
+    return (_write_csv(frame, path, float_format="%.8g"),
+            _write_csv(column_units(frame.columns), units))
+
+
+def _write_csv(frame: pd.DataFrame, path: Path, float_format: str | None = None) -> Path:
+    return write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False,
+                                                       float_format=float_format))
+
+
+def write_trial_csvs(trials: pd.DataFrame, front: pd.DataFrame, out: Path) -> list[Path]:
+    """Write ``trials.csv`` and ``pareto.csv`` with their units companions into ``out``;
+    return the four paths (trials, its units, pareto, its units).
+
+    Raises
+    ------
+    OutputError
+        A file cannot be written (the message names it).
+    """
+    return [*write_csv_with_units(trials, out / "trials.csv"),
+            *write_csv_with_units(front, out / "pareto.csv")]
 
 
 def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.DataFrame]:
-    """Write ``trials.csv`` and ``pareto.csv`` into ``out``, each whole or not at all; return
-    the paths and the trials.
+    """Write ``trials.csv`` and ``pareto.csv`` (and their units companions) into ``out``,
+    each whole or not at all; return the paths of the two tables and the trials.
 
     Raises
     ------
@@ -27,24 +137,67 @@ def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.Dat
         A file cannot be written (the message names it).
     """
     trials = trials_frame(study)
-    front = pareto_frame(trials)
-    paths = [_write_csv(frame, out / name)
-             for frame, name in ((trials, "trials.csv"), (front, "pareto.csv"))]
-    return paths[0], paths[1], trials
+    paths = write_trial_csvs(trials, pareto_frame(trials), out)
+    return paths[0], paths[2], trials
 
 
-def _write_csv(frame: pd.DataFrame, path: Path) -> Path:
-    return write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.8g"))
+# ----------------------------------------------------------------------------- weights and gains
+def weights_argument(weights: Weights) -> str:
+    """The value of ``--weights`` that gives exactly ``weights``: ``x=...,theta=...,...``,
+    each weight in the shortest form that reads back as the same float."""
+    return ",".join(f"{k}={v!r}" for k, v in weights.as_dict().items())
 
 
+def design_options(method: str, weights: Weights | None) -> str:
+    """``--method M --weights ...``: the options of ``halfcar-tune evaluate`` (or
+    ``crosscheck``) that rebuild a design; ``--method passive`` for the passive design."""
+    if weights is None:
+        return f"--method {method}"
+    return f"--method {method} --weights {weights_argument(weights)}"
+
+
+def gains_frame(designs: Sequence[ReportDesign]) -> pd.DataFrame:
+    """The gains ``K`` (``u = -K x``) of the designs with weights: columns ``design, trial,
+    method, actuator`` and one per state of :data:`~halfcar_tune.model.vehicle.STATES`, two
+    rows per design (``actuator`` ``f1``, then ``f2``)."""
+    rows = []
+    for d in designs:
+        if d.weights is None:
+            continue
+        for i, force in enumerate(("f1", "f2")):
+            rows.append({"design": d.label, "trial": d.trial, "method": d.method,
+                         "actuator": force,
+                         **{s: float(d.gain[i, j]) for j, s in enumerate(STATES)}})
+    frame = pd.DataFrame(rows, columns=["design", "trial", "method", "actuator", *STATES])
+    return frame.astype({"trial": "Int64"})
+
+
+def write_gains_csv(designs: Sequence[ReportDesign], out: Path) -> tuple[Path, Path]:
+    """Write ``gains.csv`` (full precision) and ``gains.units.csv`` into ``out``."""
+    frame = gains_frame(designs)
+    path = out / "gains.csv"
+    units = out / "gains.units.csv"
+    return (write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.17g")),
+            _write_csv(column_units(frame.columns), units))
+
+
+# ----------------------------------------------------------------------------- run summary
 def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
                   ) -> pd.DataFrame:
-    """The paper's Table 5 design beside the best feasible trial of each objective."""
+    """The paper's Table 5 design beside the best feasible trial of each objective.
+
+    Columns: ``design, trial``, the objectives, ``x90 / limit`` per Table 3 variable, and
+    ``w_<name>`` the ten weights. ``attrs["static_tyre_deflection"]`` holds the static tyre
+    deflections ``tyre1, tyre2`` [m] that ``handling`` divides by, and ``attrs["method"]``
+    the method.
+    """
     limits = plant.scenario.limits.as_dict()
-    base = measure(plant, method, plant.scenario.weights, comfort=comfort)
+    w0 = plant.scenario.weights
+    base = measure(plant, method, w0, comfort=comfort)
     rows = [{"design": f"Table 5 {method.upper()}", "trial": "",
              **{k: getattr(base, k) for k in OBJECTIVES},
-             **{v: base.x90[v] / limits[v] for v in TABLE3_VARIABLES}}]
+             **{v: base.x90[v] / limits[v] for v in TABLE3_VARIABLES},
+             **{f"w_{n}": getattr(w0, n) for n in TABLE3_VARIABLES}}]
     feas = trials[trials["feasible"]]
     for k in OBJECTIVES:
         if feas.empty:
@@ -52,12 +205,20 @@ def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
         best = feas.loc[feas[k].idxmin()]
         rows.append({"design": f"best {k}", "trial": int(best["number"]),
                      **{o: best[o] for o in OBJECTIVES},
-                     **{v: best[f"x90_{v}"] / limits[v] for v in TABLE3_VARIABLES}})
-    return pd.DataFrame(rows)
+                     **{v: best[f"x90_{v}"] / limits[v] for v in TABLE3_VARIABLES},
+                     **{f"w_{n}": float(best[f"w_{n}"]) for n in TABLE3_VARIABLES}})
+    frame = pd.DataFrame(rows)
+    static = static_deflection(plant.car)
+    frame.attrs["static_tyre_deflection"] = {"tyre1": static["tyre1"],
+                                             "tyre2": static["tyre2"]}
+    frame.attrs["method"] = method
+    return frame
 
 
 def summary_text(df: pd.DataFrame) -> str:
-    """The summary as an aligned text table (objectives, then x90/limit per variable)."""
+    """The summary as an aligned text table (objectives, then x90/limit per variable), a
+    legend of the variables with the static tyre deflections, and each design's options
+    for ``halfcar-tune evaluate``."""
     cols = ["design", "trial", *OBJECTIVES, *TABLE3_VARIABLES]
     head = f"{'design':<16}{'trial':>6}" + "".join(f"{c:>9}" for c in cols[2:])
     lines = [head, "-" * len(head)]
@@ -67,6 +228,15 @@ def summary_text(df: pd.DataFrame) -> str:
             for c in cols[2:]
         )
         lines.append(f"{r['design']:<16}{r['trial']!s:>6}{cells}")
+    static = df.attrs["static_tyre_deflection"]
     lines.append("(objectives: comfort = acc x90 / limit, handling = tyre x90 / static "
-                 "deflection, force = x90 / limit; then each Table 3 x90 / limit)")
+                 f"deflection ({static['tyre1']:.4f} m front, {static['tyre2']:.4f} m rear), "
+                 "force = x90 / limit; then each Table 3 x90 / limit)")
+    lines.append(f"({SHORT_LEGEND})")
+    lines.append("weights (options of halfcar-tune evaluate or crosscheck):")
+    method = df.attrs["method"]
+    for _, r in df.iterrows():
+        w = Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
+        name = r["design"] + (f" #{r['trial']}" if r["trial"] != "" else "")
+        lines.append(f"  {name:<20}{design_options(method, w)}")
     return "\n".join(lines)

@@ -35,8 +35,11 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+CSVS = ["trials.csv", "pareto.csv", "gains.csv"]
+
+
 def test_report_holds_every_file(report: Path) -> None:
-    for name in ["report.md", "report.html", "trials.csv", "pareto.csv", *PNGS]:
+    for name in ["report.md", "report.html", *CSVS, *PNGS]:
         assert (report / name).is_file(), name
         assert (report / name).stat().st_size > 1000, name
 
@@ -54,7 +57,9 @@ def test_png_is_a_sensible_nonblank_image(report: Path, name: str) -> None:
 def test_every_number_in_the_report_comes_from_the_csv(report: Path) -> None:
     md = (report / "report.md").read_text()
     trials = pd.read_csv(report / "trials.csv").set_index("number")
-    rows = [ln for ln in md.splitlines() if ln.startswith("| ")]
+    x90_table = md.split("\n\n| variable |")[1].split("\n\n")[0]
+    rows = ["| variable |" + ln if i == 0 else ln
+            for i, ln in enumerate(x90_table.splitlines()) if i != 1]
     header = [c.strip() for c in rows[0].strip("|").split("|")]
     cols = {i: int(m.group(1)) for i, c in enumerate(header) if (m := re.search(r"#(\d+)", c))}
     assert len(cols) == 4  # best comfort, handling, force and the knee point
@@ -100,13 +105,14 @@ def test_html_renders_in_headless_chromium(report: Path, tmp_path: Path) -> None
     cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
-           "--window-size=1400,2400", f"--screenshot={shot}",
+           "--window-size=1400,6000", f"--screenshot={shot}",
            (report / "report.html").as_uri()]
     subprocess.run(cmd, capture_output=True, timeout=120)
     assert shot.is_file(), "Chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3]
     assert img.std() > 0.05
-    # the Pareto plot is on the page: its orange front points (tab:orange) are visible
+    # the Pareto plot is on the page (below the tables): its orange front points
+    # (tab:orange) are visible
     orange = (np.abs(img[..., 0] - 1.0) < 0.08) & (np.abs(img[..., 1] - 0.498) < 0.08) & (
         img[..., 2] < 0.15)
     assert orange.sum() > 50
@@ -171,3 +177,118 @@ def test_run_ends_with_the_report(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert f"wrote {out / 'report.html'}" in r.stdout
     assert (out / "report.html").is_file() and (out / "pareto.png").is_file()
+
+
+# ------------------------------------------------------------------ weights, gains, units
+def _md_section(md: str, heading: str) -> str:
+    return md.split(f"\n## {heading}\n")[1].split("\n## ")[0]
+
+
+def test_gains_csv_reproduces_each_designs_x90(report: Path) -> None:
+    """K read back from gains.csv, evaluated on the scenario, gives the x90 the report and
+    trials.csv show for that design."""
+    from halfcar_tune.compute.evaluate import covariance_x90, prepare
+    from halfcar_tune.model.vehicle import STATES
+
+    plant = prepare("paper")
+    gains = pd.read_csv(report / "gains.csv")
+    trials = pd.read_csv(report / "trials.csv").set_index("number")
+    assert list(gains.columns) == ["design", "trial", "method", "actuator", *STATES]
+    assert gains["design"].tolist()[:4] == ["Table 5 CM"] * 2 + ["Table 5 ADM"] * 2
+    assert len(gains) == 2 * 6  # CM, ADM and four Pareto designs; passive has no gain
+    from halfcar_tune import evaluate
+
+    for (design, trial), rows in gains.groupby(["design", "trial"], dropna=False, sort=False):
+        assert rows["actuator"].tolist() == ["f1", "f2"]
+        K = rows[list(STATES)].to_numpy(dtype=float)
+        x90 = dict(zip(VARIABLES, covariance_x90(plant.aug, K), strict=True))
+        if pd.isna(trial):
+            expected = evaluate(method=rows["method"].iloc[0])
+        else:
+            expected = {v: trials.loc[int(trial), f"x90_{v}"] for v in VARIABLES}
+        for v in VARIABLES:
+            assert x90[v] == pytest.approx(expected[v], rel=1e-7), (design, v)
+
+
+def test_weights_options_round_trip(report: Path) -> None:
+    """Each design's --weights string reads back as exactly its weights, and rebuilds its
+    x90 through evaluate."""
+    from halfcar_tune import evaluate
+    from halfcar_tune.cli import parse_weights
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.study.opening import load_existing_study
+
+    study = load_existing_study("small", f"sqlite:///{report.parent / 's.db'}")
+    md = (report / "report.md").read_text()
+    items = [ln for ln in _md_section(md, "Weights of the designs").splitlines()
+             if ln.startswith("- ")]
+    assert len(items) == 6
+    for ln in items:
+        label, options = ln[2:].split(": `")
+        options = options.rstrip("`")
+        method = options.split()[1]
+        w = Weights.from_mapping(parse_weights(options.split("--weights ")[1]))
+        if m := re.search(r"#(\d+)", label):
+            params = study.trials[int(m.group(1))].params
+            assert w.as_dict() == {k[2:]: v for k, v in params.items()}  # exact
+        else:
+            assert w == Weights()  # the paper's Table 5
+        assert evaluate(w, method=method)["xp1_acc"] > 0
+    table = _md_section(md, "Weights of the designs").split("\n\n")[1].splitlines()
+    assert table[0].startswith("| weight | Table 5 CM | Table 5 ADM | best comfort")
+    assert len(table) == 2 + 10
+
+
+def test_every_csv_has_a_units_companion(report: Path) -> None:
+    for name in CSVS:
+        table = pd.read_csv(report / name)
+        units = pd.read_csv(report / name.replace(".csv", ".units.csv"),
+                            keep_default_na=False)
+        assert list(units.columns) == ["column", "unit", "description"]
+        assert units["column"].tolist() == list(table.columns)
+        assert (units["unit"] != "").all() and (units["description"] != "").all()
+    units = pd.read_csv(report / "trials.units.csv").set_index("column")
+    assert units.loc["x90_xp1_acc", "unit"] == "m/s^2"
+    assert units.loc["x90_f1", "unit"] == "N" and units.loc["w_f1", "unit"] == "-"
+    assert "not the tyre deflection" in units.loc["x90_xt1", "description"]
+    gains = pd.read_csv(report / "gains.units.csv").set_index("column")
+    assert gains.loc["theta", "unit"] == "N/rad" and gains.loc["xt1_dot", "unit"] == "N s/m"
+
+
+def test_report_explains_variables_and_static_deflections(report: Path) -> None:
+    md = (report / "report.md").read_text()
+    assert ("Static tyre deflections under gravity: 0.1147 m (front) and 0.0959 m (rear)"
+            in md)
+    legend = _md_section(md, "Variables")
+    for v in VARIABLES:
+        assert f"\n| {v} | " in legend
+    assert "| xt1 | m | front axle: absolute vertical displacement" in legend
+    assert "(not the tyre deflection)" in legend
+    assert "| tyre1 | m | front tyre deflection" in legend
+    assert "| travel1 | m | front suspension travel" in legend
+
+
+def test_the_document_renders_from_report_data_alone(report: Path) -> None:
+    """The blocks come from a ReportData and nothing else: no file is read or written."""
+    from halfcar_tune.output.document import render_markdown
+    from halfcar_tune.output.report import report_blocks
+    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.report_data import collect_report_data
+
+    data = collect_report_data(
+        load_existing_study("small", f"sqlite:///{report.parent / 's.db'}"), duration=5.0)
+    md = render_markdown(report_blocks(data, []))
+    assert "![" not in md and "## Weights of the designs" in md
+    on_disk = (report / "report.md").read_text()
+    # the same tables as the written report (its time histories were longer: no number of
+    # the tables depends on them)
+    for section in ("90 % bounds of the paper's designs and four Pareto designs",
+                    "Weights of the designs", "Gains", "Variables"):
+        assert _md_section(md, section) == _md_section(on_disk, section)
+
+
+def test_text_columns_are_left_aligned_in_html(report: Path) -> None:
+    page = (report / "report.html").read_text()
+    assert ('<tr><td class="text">xt1</td><td class="text">m</td><td class="text">front axle: '
+            'absolute vertical displacement') in page
+    assert ".text{text-align:left}" in page

@@ -208,7 +208,8 @@ def test_study_without_complete_trial_is_one_line(tmp_path: Path) -> None:
 
 
 # -------------------------------------------------------------------------- a full disk
-WRITTEN = ["trials.csv", "pareto.csv", "pareto.png", "history.png", "importance.png",
+WRITTEN = ["trials.csv", "trials.units.csv", "pareto.csv", "pareto.units.csv", "gains.csv",
+           "gains.units.csv", "pareto.png", "history.png", "importance.png",
            "time_histories.png", "road_psd.png", "frequency_response.png", "report.md",
            "report.html"]
 """The files of a report in the order it writes them."""
@@ -223,9 +224,9 @@ def _limit_file_size(limit: int) -> None:
     # the CSVs (under 10 kB) and SQLite's shared-memory file (32 KiB, made when the CLI
     # opens the study) fit, the first PNG (about 50 kB) does not
     (40_000, "pareto.png"),
-    # every PNG fits (the largest, the time histories, about 0.5 MB), the page (1.1 MB,
+    # every PNG fits (the largest, the time histories, about 0.7 MB), the page (1.5 MB,
     # the PNGs inlined) does not
-    (700_000, "report.html"),
+    (1_000_000, "report.html"),
 ])
 def test_full_disk_is_one_line_and_leaves_no_partial_file(
         store: tuple[Path, str], tmp_path: Path, limit: int, failed: str) -> None:
@@ -246,7 +247,7 @@ def test_full_disk_is_one_line_and_leaves_no_partial_file(
             with PILImage.open(out / name) as img:
                 img.load()  # a truncated PNG raises here
     if "report.md" in before:
-        assert (out / "report.md").read_text().endswith("(the feasible Pareto front).\n")
+        assert (out / "report.md").read_text().endswith("(column, unit, description).\n")
     # the study is intact
     assert len(load_existing_study("full", url).trials) == 21
 

@@ -1,0 +1,368 @@
+"""Everything a study's report shows, collected once as typed, frozen data.
+
+:func:`collect_report_data` reads like a recipe, in the manner of pvlib's
+``ModelChain.run_model``: load the study's trials, choose the designs, evaluate the paper's
+designs, compute the weight importances, simulate, estimate the road's spectrum, compute the
+frequency responses and read the bound. Each step is a named function over typed inputs; the
+result, :class:`ReportData`, is all :mod:`halfcar_tune.output.report` renders (Markdown, HTML,
+plots, CSVs), so each renderer can be tested on data built by hand.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import optuna
+import pandas as pd
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
+from halfcar_tune.errors import StudyError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
+from halfcar_tune.model.vehicle import static_deflection
+from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
+from halfcar_tune.study.opening import study_scenario
+from halfcar_tune.study.results import pareto_frame, trials_frame
+from halfcar_tune.study.yardstick import cached_bound
+
+if TYPE_CHECKING:
+    from halfcar_tune.compute.simulate import SimulationResult
+
+__all__ = [
+    "FrequencyResponses",
+    "ReportData",
+    "ReportDesign",
+    "RoadSpectrum",
+    "TrialCounts",
+    "choose_designs",
+    "collect_report_data",
+    "knee_point",
+    "require_complete_trial",
+]
+
+SIMULATION_DT = 2e-3
+"""Largest time step of the time histories and of the road whose spectrum is shown [s]
+(the default of :func:`~halfcar_tune.compute.simulate.simulate`)."""
+ROAD_PSD_DURATION = 1000.0
+"""Length of the road record whose Welch spectrum is shown [s] (20 km at 20 m/s)."""
+ROAD_PSD_SEGMENT = 2**14
+"""Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
+RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
+"""Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
+
+
+@dataclass(frozen=True)
+class ReportDesign:
+    """One design of the report's table: its weights, gain and results."""
+
+    label: str
+    """``passive``, ``Table 5 CM``, ``Table 5 ADM``, ``best comfort``, ``best handling``,
+    ``best force`` or ``knee point``."""
+    trial: int | None
+    """Trial number in the study (None for the paper's designs)."""
+    method: str
+    """``passive``, ``cm`` or ``adm``."""
+    weights: Weights | None
+    """The ten Table 5 weights [-] (None for passive, which has none)."""
+    gain: NDArray[np.float64]
+    """``K`` of ``u = -K x``, 2 x 12: rows ``f1, f2``, columns
+    :data:`~halfcar_tune.model.vehicle.STATES` [N/m, N/rad, N s/m, N s/rad]; zero for
+    passive."""
+    x90: Mapping[str, float]
+    """90 % bound of every response of :data:`~halfcar_tune.compute.augmented.VARIABLES`
+    [SI units]."""
+    objectives: Mapping[str, float]
+    """``comfort, handling, force`` [-]."""
+
+    @property
+    def name(self) -> str:
+        """The label, with the trial number when there is one (``best comfort #145``)."""
+        return self.label if self.trial is None else f"{self.label} #{self.trial}"
+
+
+@dataclass(frozen=True)
+class TrialCounts:
+    """How many trials of each kind the study holds."""
+
+    complete: int
+    feasible: int
+    """Complete trials meeting every Table 3 limit."""
+    failed: int
+    pareto: int
+    """Designs on the feasible Pareto front."""
+
+
+@dataclass(frozen=True)
+class RoadSpectrum:
+    """The generated road's spectrum against the scenario's."""
+
+    n: NDArray[np.float64]
+    """Spatial frequency [cycle/m], from 0 to the Nyquist frequency."""
+    measured: NDArray[np.float64]
+    """Welch estimate of the front-wheel profile's one-sided PSD [m^3]."""
+    target: NDArray[np.float64]
+    """The scenario's continuous spectrum ``Gd(n)`` [m^3]."""
+    sampled: NDArray[np.float64]
+    """Exact spectrum of the sampled profile (``Gd`` folded about the Nyquist frequency,
+    :meth:`~halfcar_tune.model.road.RoadParams.sampled_psd`) [m^3]."""
+    spacing: float
+    """Distance between samples, ``V dt`` [m]."""
+    length: float
+    """Length of the record [m]."""
+
+    @property
+    def nyquist(self) -> float:
+        """``1 / (2 spacing)`` [cycle/m]."""
+        return 0.5 / self.spacing
+
+
+@dataclass(frozen=True)
+class FrequencyResponses:
+    """Responses per unit front-wheel road height, per design."""
+
+    f: NDArray[np.float64]
+    """Frequency [Hz]."""
+    responses: Mapping[str, Mapping[str, NDArray[np.complex128]]]
+    """Design name -> variable -> complex response [variable's unit per m]."""
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """What a study's report shows (see :func:`collect_report_data`)."""
+
+    study_name: str
+    method: str
+    """The study's design method (``cm`` or ``adm``)."""
+    mode: str
+    """``pareto`` or ``penalty``."""
+    comfort: str
+    """The comfort measure, as stored in the study (``raw`` or ``wk``)."""
+    scenario: Scenario
+    """The study's scenario, calibrated (its road is the one evaluated)."""
+    static_tyre_deflection: Mapping[str, float]
+    """``tyre1, tyre2``: the static tyre compressions that ``handling`` divides by [m]."""
+    trials: pd.DataFrame
+    """Every trial (:func:`~halfcar_tune.study.results.trials_frame`)."""
+    front: pd.DataFrame
+    """The feasible Pareto front, sorted by comfort."""
+    counts: TrialCounts
+    references: tuple[ReportDesign, ...]
+    """Passive and the paper's Table 5 CM and ADM designs."""
+    chosen: tuple[ReportDesign, ...]
+    """Best comfort, best handling, best force and the knee point of the front (empty if
+    no trial is feasible)."""
+    importances: Mapping[str, Mapping[str, float]]
+    """Objective -> weight -> PED-ANOVA importance [-] (empty with fewer than 10 trials)."""
+    time_histories: Mapping[str, SimulationResult]
+    """Design name -> simulation, all on one seeded road."""
+    road_spectrum: RoadSpectrum
+    responses: FrequencyResponses
+    bound: dict[str, Any] | None
+    """The cached LMI bound as :func:`~halfcar_tune.study.yardstick.cached_bound` returns
+    it (None when not computed, or for the Wk comfort measure)."""
+    seed: int
+    """Seed of the road of the time histories and the spectrum."""
+
+    @property
+    def designs(self) -> tuple[ReportDesign, ...]:
+        """The designs of the report's table: references, then the chosen ones."""
+        return self.references + self.chosen
+
+    @property
+    def best_feasible_comfort(self) -> float:
+        """Least comfort of a feasible trial (NaN if none is feasible)."""
+        feas = self.trials[self.trials["feasible"]]
+        return float(feas["comfort"].min()) if not feas.empty else float("nan")
+
+
+# ----------------------------------------------------------------------------- the steps
+def require_complete_trial(study: optuna.Study) -> None:
+    """Raise :class:`StudyError` unless ``study`` holds a complete trial to report on."""
+    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        raise StudyError(f"study {study.study_name!r} has no complete trial: nothing to report")
+
+
+def knee_point(front: pd.DataFrame) -> int:
+    """Index (into ``front``) of the Pareto design nearest the ideal point, each objective
+    normalised to [0, 1] over the front."""
+    pts = front[list(OBJECTIVES)].to_numpy(dtype=float)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return int(np.argmin(np.linalg.norm((pts - lo) / span, axis=1)))
+
+
+def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
+    weights = Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
+    return ReportDesign(
+        label=label, trial=int(row["number"]), method=method, weights=weights,
+        gain=make_design(plant, method, weights).K,
+        x90={v: float(row[f"x90_{v}"]) for v in VARIABLES},
+        objectives={k: float(row[k]) for k in OBJECTIVES},
+    )
+
+
+def choose_designs(plant: Plant, method: str, front: pd.DataFrame) -> tuple[ReportDesign, ...]:
+    """Best comfort, best handling, best force and the knee point of the Pareto front, each
+    with its stored x90 and objectives and its gain recomputed from its weights."""
+    if front.empty:
+        return ()
+    rows = [(f"best {k}", front.loc[front[k].idxmin()]) for k in OBJECTIVES]
+    rows.append(("knee point", front.iloc[knee_point(front)]))
+    return tuple(_from_row(plant, method, label, row) for label, row in rows)
+
+
+def reference_designs(plant: Plant, comfort: str) -> tuple[ReportDesign, ...]:
+    """Passive and the paper's Table 5 CM and ADM designs on the scenario."""
+    out = []
+    for label, m in (("passive", "passive"), ("Table 5 CM", "cm"), ("Table 5 ADM", "adm")):
+        ev = evaluate_design(plant, make_design(plant, m))
+        meas = measures_from_x90(plant, ev.x90, comfort=comfort)
+        out.append(ReportDesign(
+            label=label, trial=None, method=m,
+            weights=None if m == "passive" else plant.scenario.weights, gain=ev.design.K,
+            x90=ev.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES}))
+    return tuple(out)
+
+
+def trial_counts(trials: pd.DataFrame, front: pd.DataFrame) -> TrialCounts:
+    """Complete, feasible, failed and Pareto counts of a trials frame."""
+    states = trials["state"]
+    return TrialCounts(complete=int((states == "COMPLETE").sum()),
+                       feasible=int(trials["feasible"].sum()),
+                       failed=int((states == "FAIL").sum()), pareto=len(front))
+
+
+def _objective(i: int) -> Callable[[optuna.trial.FrozenTrial], float]:
+    def target(t: optuna.trial.FrozenTrial) -> float:
+        return float(t.values[i])
+
+    return target
+
+
+def importances(study: optuna.Study, objectives: list[str]) -> dict[str, dict[str, float]]:
+    """PED-ANOVA importance of each weight for each objective (or the penalty score); empty
+    below 10 complete trials, an objective left out where the evaluator cannot rank."""
+    from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
+
+    out: dict[str, dict[str, float]] = {}
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    if len(complete) < 10:
+        return out
+    for i, k in enumerate(objectives):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "low target values": intended
+                out[k] = get_param_importances(
+                    study, evaluator=PedAnovaImportanceEvaluator(),
+                    target=_objective(i), normalize=True)
+        except (RuntimeError, ValueError):
+            continue
+    return out
+
+
+def _shown(references: tuple[ReportDesign, ...], chosen: tuple[ReportDesign, ...]
+           ) -> list[ReportDesign]:
+    """The designs of the time histories and frequency responses: passive, Table 5 ADM and
+    the search's best comfort."""
+    refs = [d for d in references if d.label in ("passive", "Table 5 ADM")]
+    return refs + [d for d in chosen if d.label == "best comfort"]
+
+
+def time_histories(plant: Plant, designs: list[ReportDesign], *, seed: int, duration: float
+                   ) -> dict[str, SimulationResult]:
+    """Each design simulated for ``duration`` [s] (after the transient) on one road drawn
+    from ``seed``."""
+    from halfcar_tune.compute.design import Design
+    from halfcar_tune.compute.simulate import simulate
+
+    road_seed = _road_seed(seed)
+    out = {}
+    for d in designs:
+        design: Design = (make_design(plant, "passive") if d.weights is None
+                          else make_design(plant, d.method, d.weights))
+        out[d.name] = simulate(plant, design, duration=duration, dt=SIMULATION_DT,
+                               rng=np.random.default_rng(road_seed))
+    return out
+
+
+def _road_seed(seed: int) -> int:
+    return int(np.random.default_rng(seed).integers(2**63))
+
+
+def road_spectrum(plant: Plant, *, seed: int) -> RoadSpectrum:
+    """Welch PSD of a generated front-wheel profile at the simulations' step, beside the
+    scenario's spectrum and the exact spectrum of the sampled profile."""
+    from scipy.signal import welch
+
+    from halfcar_tune.model.road import generate_profile
+
+    road = plant.scenario.road
+    profile = generate_profile(road, wheelbase=plant.car.params.wheelbase,
+                               duration=ROAD_PSD_DURATION, dt=SIMULATION_DT,
+                               rng=np.random.default_rng(_road_seed(seed)))
+    dx = profile.speed * profile.dt
+    n, pxx = welch(profile.y1, fs=1 / dx, nperseg=ROAD_PSD_SEGMENT)
+    return RoadSpectrum(n=n, measured=pxx, target=road.spatial_psd(n),
+                        sampled=road.sampled_psd(n, dx), spacing=dx,
+                        length=profile.y1.size * dx)
+
+
+def frequency_responses(plant: Plant, designs: list[ReportDesign]) -> FrequencyResponses:
+    """Every response per unit front-wheel road height on :data:`RESPONSE_FREQUENCIES`."""
+    from halfcar_tune.compute.evaluate import frequency_response
+
+    lo, hi, num = RESPONSE_FREQUENCIES
+    f = np.geomspace(lo, hi, int(num))
+    return FrequencyResponses(f=f, responses={
+        d.name: frequency_response(plant.car, plant.scenario.road, d.gain, f) for d in designs})
+
+
+# ----------------------------------------------------------------------------- the recipe
+def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float = 60.0
+                        ) -> ReportData:
+    """Collect everything the report of ``study`` shows.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A study made by :func:`~halfcar_tune.study.search.tune`.
+    seed : int
+        Seed of the road of the time histories and the road spectrum.
+    duration : float
+        Simulated time of the time histories after the transient [s].
+
+    Raises
+    ------
+    StudyError
+        The study holds no complete trial, or its stored model is invalid.
+    """
+    require_complete_trial(study)
+    attrs = study.user_attrs
+    method = str(attrs.get("method", "adm"))
+    mode = str(attrs.get("mode", "pareto"))
+    comfort = str(attrs.get("comfort", "raw"))
+    plant = prepare(study_scenario(study))
+    trials = trials_frame(study)
+    front = pareto_frame(trials)
+    references = reference_designs(plant, comfort)
+    chosen = choose_designs(plant, method, front)
+    shown = _shown(references, chosen)
+    static = static_deflection(plant.car)
+    return ReportData(
+        study_name=study.study_name, method=method, mode=mode, comfort=comfort,
+        scenario=plant.scenario,
+        static_tyre_deflection={"tyre1": static["tyre1"], "tyre2": static["tyre2"]},
+        trials=trials, front=front, counts=trial_counts(trials, front),
+        references=references, chosen=chosen,
+        importances=importances(study, list(OBJECTIVES) if mode == "pareto" else ["score"]),
+        time_histories=time_histories(plant, shown, seed=seed, duration=duration),
+        road_spectrum=road_spectrum(plant, seed=seed),
+        responses=frequency_responses(plant, shown),
+        bound=cached_bound(plant) if comfort == "raw" else None,
+        seed=seed,
+    )

@@ -1,0 +1,82 @@
+"""The run summary, the --weights strings, the gain table and the units companions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from halfcar_tune.cli import parse_weights
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.output.study_tables import (
+    column_units,
+    design_options,
+    summary_frame,
+    summary_text,
+    weights_argument,
+    write_study_csvs,
+)
+from halfcar_tune.study.results import trials_frame
+from halfcar_tune.study.search import tune
+
+from ..conftest import random_weights
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory: pytest.TempPathFactory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('tables') / 's.db'}"
+    return tune(40, storage=url, study_name="tables").study
+
+
+def test_weights_argument_round_trips_exactly() -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        w = Weights(**random_weights(rng))
+        text = weights_argument(w)
+        assert text.split(",")[0].startswith("x=") and text.count("=") == 10
+        assert Weights.from_mapping(parse_weights(text)) == w  # every bit
+    tiny = Weights(**{n: 1e-300 * (i + 1) for i, n in enumerate(TABLE3_VARIABLES)})
+    assert Weights.from_mapping(parse_weights(weights_argument(tiny))) == tiny
+    assert design_options("passive", None) == "--method passive"
+    assert design_options("cm", Weights()).startswith("--method cm --weights x=1.0,theta=1.0,")
+
+
+def test_units_of_every_written_column(study, tmp_path: Path) -> None:
+    trials_csv, pareto_csv, _ = write_study_csvs(study, tmp_path)
+    for path in (trials_csv, pareto_csv):
+        table = pd.read_csv(path)
+        units = pd.read_csv(path.with_name(path.stem + ".units.csv"), keep_default_na=False)
+        assert units["column"].tolist() == list(table.columns)
+        assert (units["unit"] != "").all()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "pareto.csv", "pareto.units.csv", "trials.csv", "trials.units.csv"]
+    with pytest.raises(KeyError):
+        column_units(["no such column"])
+
+
+def test_penalty_score_has_a_unit() -> None:
+    assert column_units(["score"])["unit"].tolist() == ["-"]
+
+
+def test_summary_shows_weights_legend_and_static_deflections(study, plant) -> None:
+    trials = trials_frame(study)
+    df = summary_frame(trials, plant, "adm", "raw")
+    text = summary_text(df)
+    lines = text.splitlines()
+    assert "handling = tyre x90 / static deflection (0.1147 m front, 0.0959 m rear)" in text
+    assert "xt1/xt2 front/rear axle absolute displacement (not tyre deflection)" in text
+    assert "xp1/xp2 driver/rear passenger seat displacement" in text
+    start = lines.index("weights (options of halfcar-tune evaluate or crosscheck):")
+    options = lines[start + 1:]
+    assert len(options) == len(df) == 4
+    assert options[0].split()[:3] == ["Table", "5", "ADM"]
+    assert Weights.from_mapping(parse_weights(options[0].split("--weights ")[1])) == Weights()
+    by_number = trials.set_index("number")
+    for ln, (_, row) in zip(options[1:], df.iloc[1:].iterrows(), strict=True):
+        assert ln.split()[:3] == [*row["design"].split(), f"#{row['trial']}"]
+        w = Weights.from_mapping(parse_weights(ln.split("--weights ")[1]))
+        assert w.as_dict() == {n: by_number.loc[row["trial"], f"w_{n}"]
+                               for n in TABLE3_VARIABLES}
+        assert ln.split()[3:5] == ["--method", "adm"]
