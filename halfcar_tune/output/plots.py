@@ -202,6 +202,24 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
     return _save(fig, path)
 
 
+def hypervolume_figure(numbers: Any, hypervolume: Any, refined: Any, path: Path, *,
+                       title: str) -> Path:
+    """Hypervolume of the feasible front against the trial number; refined trials marked."""
+    fig, ax = plt.subplots(figsize=(10, 3.2))
+    ax.step(numbers, hypervolume, where="post", c="tab:blue", lw=1.5,
+            label="hypervolume after each trial")
+    if refined is not None and refined.any():
+        ax.scatter(numbers[refined], hypervolume[refined], s=14, c="tab:orange", zorder=3,
+                   label="local refinement")
+    ax.set_xlabel("trial number")
+    ax.set_ylabel("hypervolume, reference (1, 1, 1)", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title, parse_math=False)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def importance_figure(importances: Mapping[str, Mapping[str, float]], path: Path, *,
                       title: str) -> Path:
     """Grouped bars: the importance of each weight for each objective."""

@@ -57,6 +57,7 @@ __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
            "write_tables"]
 
 FIGURES = {"pareto.png": "Pareto front", "history.png": "Optimisation history",
+           "hypervolume.png": "Hypervolume history",
            "importance.png": "Weight importances", "time_histories.png": "Time histories",
            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
 """The report's plots, by file name, with their alternative text."""
@@ -131,6 +132,13 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
     hist_objs = [*OBJECTIVES, *(["score"] if data.mode == "penalty" else [])]
     files.append(plots.history_figure(data.trials, hist_objs, out / "history.png",
                                       title=f"{name}: optimisation history"))
+    if data.hypervolume is not None and len(data.hypervolume):
+        done = data.trials[data.trials["state"] == "COMPLETE"].sort_values("number")
+        refined = done["refined_from"].notna() if "refined_from" in done else None
+        files.append(plots.hypervolume_figure(
+            done["number"].to_numpy(), data.hypervolume,
+            None if refined is None else refined.to_numpy(dtype=bool), out / "hypervolume.png",
+            title=f"{name}: hypervolume of the feasible front"))
     if data.importances:
         files.append(plots.importance_figure(data.importances, out / "importance.png",
                                              title=f"{name}: weight importances"))
@@ -221,9 +229,21 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
         ratio = (f"The best feasible comfort found here, {best:.4g}, is "
                  f"{best / bound['comfort']:.3f} times the bound." if math.isfinite(best)
                  else "No trial of this study is feasible.")
+        direct = data.direct
+        ladder = ""
+        if direct is not None and direct.status == "feasible" and math.isfinite(best):
+            ladder = (
+                f" The ladder: LMI bound {bound['comfort']:.5g} <= direct-gain optimum "
+                f"{direct.comfort:.5g} ({direct.comfort / bound['comfort']:.3f} x the bound: "
+                "the 2 x 12 gain on the plant states optimised directly, as systune tunes a "
+                f"fixed-structure controller, stability margin {-direct.spectral_abscissa:.3g}"
+                f" 1/s) <= best weight design {best:.5g} ({best / bound['comfort']:.3f} x). "
+                "The first gap is what seeing the road would add; the second what the "
+                "weight parametrisation (and the search) cost.")
         return (Text(
             f"No linear state feedback, even one that also sees the road, reaches a comfort "
-            f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). " + ratio),)
+            f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). " + ratio
+            + ladder),)
     if bound:
         return (Text("The LMI programme is infeasible: no linear state feedback meets "
                      "every limit of this scenario."),)
@@ -263,8 +283,12 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         Heading(1, (Text("Study "), Code(data.study_name))),
         Paragraph((Text(
             f"Method {data.method.upper()}, mode {data.mode}, comfort measure {data.comfort}; "
-            f"{c.complete} complete trials ({c.feasible} feasible), "
-            f"{c.failed} failed; Pareto front {c.pareto} designs."),)),
+            f"{c.complete} complete trials ({c.feasible} feasible; {c.refined} of them local "
+            f"refinements), {c.failed} failed; {c.evaluations} design evaluations in all; "
+            f"Pareto front {c.pareto} designs" + (
+                f", hypervolume {data.hypervolume[-1]:.4f} (reference point (1, 1, 1): "
+                "every objective at its limit)." if data.hypervolume is not None
+                and len(data.hypervolume) else ".")),)),
         Heading(2, (Text("Scenario"),)),
         BulletList(_scenario_items(data)),
         Heading(2, (Text("90 % bounds of the paper's designs and four Pareto designs"),)),

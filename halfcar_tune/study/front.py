@@ -8,11 +8,14 @@ that does not dominate the reference point adds nothing.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+import optuna
 from numpy.typing import NDArray
+from optuna.trial import TrialState
 
-__all__ = ["REFERENCE_POINT", "hypervolume", "hypervolume_history"]
+__all__ = ["REFERENCE_POINT", "FrontQuality", "hypervolume", "hypervolume_history"]
 
 REFERENCE_POINT = (1.0, 1.0, 1.0)
 
@@ -42,3 +45,31 @@ def hypervolume_history(points: NDArray[np.float64], feasible: NDArray[np.bool_]
             current = hypervolume(np.array(kept), reference)
         out[k] = current
     return out
+
+
+@dataclass(frozen=True)
+class FrontQuality:
+    """How good, and how costly, a study's search was."""
+
+    hypervolume: float | None
+    """Of the feasible front, reference point (1, 1, 1) (None in penalty mode)."""
+    refined: int
+    """Complete trials that are local refinements."""
+    evaluations: int
+    """Design evaluations spent: one per trial plus every refinement's inner evaluations."""
+
+    @classmethod
+    def of(cls, study: optuna.Study) -> FrontQuality:
+        trials = study.get_trials(deepcopy=False)
+        done = [t for t in trials if t.state.is_finished()]
+        inner = sum(int(t.user_attrs.get("evaluations", 0)) for t in done)
+        inner += sum(int(v.get("evaluations", 0)) for k, v in study.user_attrs.items()
+                     if k.startswith("refine:") and isinstance(v, dict))
+        refined = sum(t.state == TrialState.COMPLETE and "refine_key" in t.user_attrs
+                      for t in done)
+        hv = None
+        if len(study.directions) == 3:
+            feas = [t.values for t in done if t.state == TrialState.COMPLETE and t.constraints
+                    and all(v <= 0 for v in t.constraints.values())]
+            hv = hypervolume(feas)
+        return cls(hv, refined, len(done) + inner)

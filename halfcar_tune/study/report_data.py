@@ -25,10 +25,12 @@ from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, p
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
+from halfcar_tune.study.direct import DirectGain
+from halfcar_tune.study.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.opening import study_scenario
 from halfcar_tune.study.results import pareto_frame, trials_frame
-from halfcar_tune.study.yardstick import cached_bound
+from halfcar_tune.study.yardstick import cached_bound, cached_direct
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.simulate import SimulationResult
@@ -95,6 +97,10 @@ class TrialCounts:
     failed: int
     pareto: int
     """Designs on the feasible Pareto front."""
+    refined: int = 0
+    """Complete trials that are local refinements."""
+    evaluations: int = 0
+    """Design evaluations spent, refinements' inner ones included."""
 
 
 @dataclass(frozen=True)
@@ -165,6 +171,11 @@ class ReportData:
     bound: dict[str, Any] | None
     """The cached LMI bound as :func:`~halfcar_tune.study.yardstick.cached_bound` returns
     it (None when not computed, or for the Wk comfort measure)."""
+    direct: DirectGain | None
+    """The cached direct-gain optimum of this scenario and method (None if not computed)."""
+    hypervolume: NDArray[np.float64] | None
+    """Hypervolume of the feasible front after each complete trial, in trial-number order
+    (reference point (1, 1, 1); None in penalty mode)."""
     seed: int
     """Seed of the road of the time histories and the spectrum."""
 
@@ -229,12 +240,16 @@ def reference_designs(plant: Plant, comfort: str) -> tuple[ReportDesign, ...]:
     return tuple(out)
 
 
-def trial_counts(trials: pd.DataFrame, front: pd.DataFrame) -> TrialCounts:
-    """Complete, feasible, failed and Pareto counts of a trials frame."""
+def trial_counts(trials: pd.DataFrame, front: pd.DataFrame,
+                 quality: FrontQuality | None = None) -> TrialCounts:
+    """Complete, feasible, failed and Pareto counts of a trials frame (and the refinement
+    counts of ``quality``)."""
     states = trials["state"]
     return TrialCounts(complete=int((states == "COMPLETE").sum()),
                        feasible=int(trials["feasible"].sum()),
-                       failed=int((states == "FAIL").sum()), pareto=len(front))
+                       failed=int((states == "FAIL").sum()), pareto=len(front),
+                       refined=quality.refined if quality else 0,
+                       evaluations=quality.evaluations if quality else 0)
 
 
 def _objective(i: int) -> Callable[[optuna.trial.FrozenTrial], float]:
@@ -357,12 +372,21 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         study_name=study.study_name, method=method, mode=mode, comfort=comfort,
         scenario=plant.scenario,
         static_tyre_deflection={"tyre1": static["tyre1"], "tyre2": static["tyre2"]},
-        trials=trials, front=front, counts=trial_counts(trials, front),
+        trials=trials, front=front,
+        counts=trial_counts(trials, front, FrontQuality.of(study)),
         references=references, chosen=chosen,
         importances=importances(study, list(OBJECTIVES) if mode == "pareto" else ["score"]),
         time_histories=time_histories(plant, shown, seed=seed, duration=duration),
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
         bound=cached_bound(plant) if comfort == "raw" else None,
+        direct=cached_direct(plant, method, comfort),
+        hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
     )
+
+
+def _hypervolume_history(trials: pd.DataFrame) -> NDArray[np.float64]:
+    done = trials[trials["state"] == "COMPLETE"].sort_values("number")
+    return hypervolume_history(done[list(OBJECTIVES)].to_numpy(dtype=float),
+                               done["feasible"].to_numpy(dtype=bool))

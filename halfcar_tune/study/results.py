@@ -48,6 +48,10 @@ def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
     return out
 
 
+REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
+"""Columns of :func:`trials_frame` on local refinement."""
+
+
 def _feasible(t: FrozenTrial) -> bool:
     c = t.constraints
     return t.state == TrialState.COMPLETE and bool(c) and all(v <= 0 for v in c.values())
@@ -55,7 +59,9 @@ def _feasible(t: FrozenTrial) -> bool:
 
 def trials_frame(study: optuna.Study) -> pd.DataFrame:
     """One row per trial: ``number, state, w_<name>, comfort, handling, force, [score],
-    feasible, x90_<name>, fail_reason``."""
+    feasible, x90_<name>, fail_reason, refined_from, refine_kind, evaluations`` (the last
+    three: the trial a refinement started from and the objective it minimised, empty for a
+    sampled trial, and the design evaluations the trial cost)."""
     mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
     rows: list[dict[str, Any]] = []
     for t in study.get_trials(deepcopy=False):
@@ -72,10 +78,14 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         for v in VARIABLES:
             row[f"x90_{v}"] = x90.get(v, math.nan)
         row["fail_reason"] = t.user_attrs.get("fail_reason", "")
+        start = t.user_attrs.get("refined_from")
+        row["refined_from"] = int(start) if isinstance(start, int | float) else pd.NA
+        row["refine_kind"] = str(t.user_attrs.get("refine_kind", ""))
+        row["evaluations"] = int(t.user_attrs.get("evaluations", 1))
         rows.append(row)
     columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
-               *[f"x90_{v}" for v in VARIABLES], "fail_reason"]
+               *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS]
     return pd.DataFrame(rows, columns=columns)
 
 

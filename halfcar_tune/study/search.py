@@ -34,12 +34,12 @@ from optuna.trial import FrozenTrial, TrialState
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, load_scenario
 from halfcar_tune.study.config import SearchConfig, default_study_name
-from halfcar_tune.study.front import hypervolume
+from halfcar_tune.study.front import FrontQuality
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.storage import DEFAULT_STORAGE
 from halfcar_tune.study.worker import FAIL_STREAK, StopFlag, Worker, commonest_fail_reason
 
-__all__ = ["FrontQuality", "Progress", "TuneResult", "tune"]
+__all__ = ["Progress", "TuneResult", "tune"]
 
 _EXIT_FAILURES = 3
 """Exit status of a worker process that gave up because no design could be computed."""
@@ -86,34 +86,6 @@ class TuneResult:
     """Stopped by ``timeout``."""
     quality: FrontQuality | None = None
     """Hypervolume and effort of the study's search."""
-
-
-@dataclass(frozen=True)
-class FrontQuality:
-    """How good, and how costly, a study's search was."""
-
-    hypervolume: float | None
-    """Of the feasible front, reference point (1, 1, 1) (None in penalty mode)."""
-    refined: int
-    """Complete trials that are local refinements."""
-    evaluations: int
-    """Design evaluations spent: one per trial plus every refinement's inner evaluations."""
-
-    @classmethod
-    def of(cls, study: optuna.Study) -> FrontQuality:
-        trials = study.get_trials(deepcopy=False)
-        done = [t for t in trials if t.state.is_finished()]
-        inner = sum(int(t.user_attrs.get("evaluations", 0)) for t in done)
-        inner += sum(int(v.get("evaluations", 0)) for k, v in study.user_attrs.items()
-                     if k.startswith("refine:") and isinstance(v, dict))
-        refined = sum(t.state == TrialState.COMPLETE and "refine_key" in t.user_attrs
-                      for t in done)
-        hv = None
-        if len(study.directions) == 3:
-            feas = [t.values for t in done if t.state == TrialState.COMPLETE and t.constraints
-                    and all(v <= 0 for v in t.constraints.values())]
-            hv = hypervolume(feas)
-        return cls(hv, refined, len(done) + inner)
 
 
 def _failure_error(study: optuna.Study, trials: int) -> StudyError:

@@ -203,7 +203,8 @@ def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     trials = pd.read_csv(tmp_path / "x" / "trials.csv")
     expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
-                "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason"]
+                "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason", "refined_from",
+                "refine_kind", "evaluations"]
     assert list(trials.columns) == expected
     assert len(trials) == 60
     pareto = pd.read_csv(tmp_path / "x" / "pareto.csv")
