@@ -21,7 +21,8 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.study.objectives import OBJECTIVES
 from halfcar_tune.study.search import tune
 
-PNGS = ["pareto.png", "history.png", "importance.png", "time_histories.png", "road_psd.png",
+PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
+        "road_psd.png",
         "frequency_response.png"]
 
 
@@ -79,7 +80,7 @@ def test_every_number_in_the_report_comes_from_the_csv(report: Path) -> None:
             checked += 1
     assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES))
     n_feasible = int(trials.feasible.sum())
-    assert f"20 complete trials ({n_feasible} feasible)" in md
+    assert f"20 complete trials ({n_feasible} feasible;" in md
 
 
 def _chromium() -> str | None:

@@ -40,7 +40,8 @@ from halfcar_tune.study.search import tune
 ROOT = Path(__file__).resolve().parents[2]
 EVIL = "![x](/etc/passwd)"
 PASSWD = Path("/etc/passwd").read_bytes()
-PNGS = {"pareto.png", "history.png", "importance.png", "time_histories.png", "road_psd.png",
+PNGS = {"pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
+        "road_psd.png",
         "frequency_response.png"}
 
 
@@ -209,7 +210,7 @@ def test_study_without_complete_trial_is_one_line(tmp_path: Path) -> None:
 
 # -------------------------------------------------------------------------- a full disk
 WRITTEN = ["trials.csv", "trials.units.csv", "pareto.csv", "pareto.units.csv", "gains.csv",
-           "gains.units.csv", "pareto.png", "history.png", "importance.png",
+           "gains.units.csv", "pareto.png", "history.png", "hypervolume.png", "importance.png",
            "time_histories.png", "road_psd.png", "frequency_response.png", "report.md",
            "report.html"]
 """The files of a report in the order it writes them."""

@@ -103,9 +103,10 @@ def test_study_json_rows(small_study: str, monkeypatch: pytest.MonkeyPatch,
 @pytest.mark.slow
 def test_the_main_jobs_study_crosschecks_whole(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
-    """The default study of ``run --trials 200``, whose trial 185 the SDP once failed on."""
+    """The default study of ``run --trials 200`` as it was before local refinement (the same
+    seeds give the same trials), whose trial 185 the SDP once failed on."""
     url = f"sqlite:///{tmp_path / 's.db'}"
-    tune(200, storage=url, study_name="paper-adm-pareto")
+    tune(200, storage=url, study_name="paper-adm-pareto", refine=False)
     assert main(["crosscheck", "--study-name", "paper-adm-pareto", "--storage", url,
                  "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["designs"]
