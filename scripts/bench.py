@@ -233,18 +233,18 @@ def _reference_front(evaluations: int) -> np.ndarray:
                     m = measure(plant, "adm", w)
                 except HalfcarError:
                     raise optuna.TrialPruned() from None
-                trial.set_user_attr("c", list(m.constraints.values()))
+                for name, c in m.constraints.items():
+                    trial.set_constraint(name, c)
                 return m.comfort, m.handling, m.force
 
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                sampler = optuna.samplers.NSGAIISampler(
-                    seed=seed, population_size=pop, crossover=SBXCrossover(),
-                    constraints_func=lambda t: t.user_attrs.get("c", [1.0]))
+                sampler = optuna.samplers.NSGAIISampler(seed=seed, population_size=pop,
+                                                        crossover=SBXCrossover())
             study = optuna.create_study(directions=["minimize"] * 3, sampler=sampler)
             study.optimize(objective, n_trials=evaluations // 4)
             pooled += [t.values for t in study.trials if t.state.name == "COMPLETE"
-                       and all(c <= 0 for c in t.user_attrs["c"])]
+                       and all(c <= 0 for c in t.constraints.values())]
     return np.asarray(pooled)
 
 

@@ -56,6 +56,7 @@ def test_top_up_to_exact_count(tmp_path: Path) -> None:
     assert states(s) == {"COMPLETE": 40}
     s = tune(40, storage=url, study_name="t").study
     assert states(s) == {"COMPLETE": 40}
+    assert s.metric_names == ["comfort", "handling", "force"]  # what the dashboard shows
     first = s.trials[0]
     assert first.user_attrs["warm_start"] == "paper Table 5"
     x90 = halfcar_tune.evaluate(method="adm")
@@ -230,6 +231,7 @@ def test_penalty_mode_ranks_feasible_first(tmp_path: Path) -> None:
     feas, infeas = df[df.feasible], df[~df.feasible & (df.state == "COMPLETE")]
     assert len(feas) > 0 and len(infeas) > 0  # both kinds, so the ordering is tested
     assert feas.score.max() < infeas.score.min()
+    assert s.metric_names == ["score"]
     assert (infeas.score >= INFEASIBLE_OFFSET).all()
     assert np.allclose(feas.score, feas.comfort)
 
