@@ -58,8 +58,11 @@ __all__ = [
 
 FD_STEP = 1e-4
 """Forward-difference step in ``log10`` weight (a relative step of 2.3e-4)."""
-MAX_ITERATIONS = 25
-"""SLSQP iterations per task (each costs one gradient: 11 evaluations)."""
+MAX_ITERATIONS = 30
+"""SLSQP iterations of a task under the limits alone, such as the best-comfort design's
+(each costs one gradient: 11 evaluations)."""
+CAPPED_ITERATIONS = 18
+"""SLSQP iterations of a capped task (it starts on the front and needs only to move along)."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
 feasible in the study's exact sense, not at the boundary to rounding)."""
@@ -270,7 +273,8 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
             return None
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
-    r = local_solve(measure, x0, bounds, task.kind, task.caps)
+    r = local_solve(measure, x0, bounds, task.kind, task.caps,
+                    max_iterations=CAPPED_ITERATIONS if task.caps else MAX_ITERATIONS)
     if r.x is None:
         return None, r.evaluations
     params = {}
