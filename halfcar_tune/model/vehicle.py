@@ -21,6 +21,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from halfcar_tune.errors import ParameterError
 from halfcar_tune.model._params import param, validate
 
 __all__ = [
@@ -175,11 +176,16 @@ def build_half_car(params: VehicleParams | None = None) -> HalfCar:
     # The actuators act along the suspension elements: +f on the body, -f on the axle.
     Bq = np.array([[1, 1], [p.b1, -p.b2], [0, 0], [0, 0], [-1, 0], [0, -1]], dtype=float)
     M = np.diag([p.m, p.I_p, p.m_p1, p.m_p2, p.m_t1, p.m_t2])
-    Minv = np.diag(1.0 / np.diag(M))
     Z = np.zeros((n, n))
-    A = np.block([[Z, np.eye(n)], [-Minv @ K, -Minv @ C]])
-    B = np.vstack([np.zeros((n, 2)), Minv @ Bq])
-    G = np.block([[np.zeros((n, 4))], [Minv @ Ky, Minv @ Cy]])
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        Minv = np.diag(1.0 / np.diag(M))
+        A = np.block([[Z, np.eye(n)], [-Minv @ K, -Minv @ C]])
+        B = np.vstack([np.zeros((n, 2)), Minv @ Bq])
+        G = np.block([[np.zeros((n, 4))], [Minv @ Ky, Minv @ Cy]])
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(G))):
+        raise ParameterError(
+            "vehicle: the equations of motion overflow (stiffness or damping over mass is "
+            "not a finite number); check the masses, inertias, stiffnesses and dampings")
     return HalfCar(params=p, M=M, C=C, K=K, Bq=Bq, Ky=Ky, Cy=Cy, A=A, B=B, G=G)
 
 

@@ -20,7 +20,10 @@ import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+import numpy as np
+
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
+from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
@@ -98,7 +101,12 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
 
 def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
             ) -> TrialMeasures:
-    """Design, evaluate and measure one weight set (raises DesignError/EvaluationError)."""
-    ev = evaluate_design(plant, make_design(plant, method, weights))
+    """Design, evaluate and measure one weight set (raises DesignError/EvaluationError;
+    a linear-algebra failure on extreme numbers, such as a mass of 1e-308 kg, is an
+    EvaluationError too)."""
+    try:
+        ev = evaluate_design(plant, make_design(plant, method, weights))
+    except np.linalg.LinAlgError as exc:
+        raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measures_from_x90(plant, ev.x90, comfort=comfort,
                              spectral_abscissa=ev.spectral_abscissa)

@@ -28,7 +28,13 @@ from halfcar_tune.study.fingerprint import (
     model_identity,
     scenario_from_identity,
 )
-from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, parse_storage
+from halfcar_tune.study.storage import (
+    BudgetLock,
+    StorageSpec,
+    first_line,
+    parse_storage,
+    root_cause,
+)
 
 __all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
 
@@ -79,12 +85,15 @@ def _write_attrs(study: optuna.Study, config: SearchConfig, identity: dict[str, 
 
 
 def _created_files(spec: StorageSpec) -> list[Path]:
+    """The files opening ``spec`` creates, if its file does not exist yet (called under the
+    budget lock, so that no other creator can be between the check and the creation). The
+    lock file itself is never among them: removing a lock file another process holds would
+    let a third one lock a new file beside it."""
     if spec.path is None or spec.path.exists():
         return []
     p = spec.path
     return [p, p.with_name(p.name + "-wal"), p.with_name(p.name + "-shm"),
-            p.with_name(p.name + "-journal"), p.with_name(p.name + ".budget-lock"),
-            p.with_name(p.name + ".lock")]
+            p.with_name(p.name + "-journal"), p.with_name(p.name + ".lock")]
 
 
 def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, Any]
@@ -104,6 +113,11 @@ def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, 
     return study
 
 
+def _remove(files: list[Path]) -> None:
+    for p in files:
+        p.unlink(missing_ok=True)
+
+
 def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpec]:
     """Open the study (creating it if new), checking it matches ``config``.
 
@@ -116,31 +130,24 @@ def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpe
     spec = parse_storage(config.storage)
     plant = prepare(config.scenario)
     identity = model_identity(plant, config.distributions)
-    new_files = _created_files(spec)
-    new_folder = (spec.path.parent if spec.path is not None and not spec.path.parent.exists()
-                  else None)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     if spec.kind == "journal" and spec.path is not None and spec.path.exists():
         spec.open(writable=False)  # a garbage file is refused before a lock file is made
     lock = BudgetLock(spec, config.study_name)
     try:
         with lock:
-            storage = spec.open()
+            new_files = _created_files(spec)
             try:
+                storage = spec.open()
                 study = _create_or_complete(storage, config, identity)
             except (optuna.exceptions.StorageInternalError, sqlalchemy.exc.SQLAlchemyError,
                     OSError) as exc:
+                _remove(new_files)
                 raise StudyError(f"cannot open study {config.study_name!r}: "
-                                 f"{first_line(exc)}") from None
-    except HalfcarError:
-        for p in new_files:
-            p.unlink(missing_ok=True)
-        if new_folder is not None:
-            try:
-                new_folder.rmdir()
-            except OSError:
-                pass
-        raise
+                                 f"{first_line(root_cause(exc))}") from None
+            except HalfcarError:
+                _remove(new_files)  # still under the lock: nobody has opened them
+                raise
     finally:
         lock.close()
     return study, spec

@@ -44,7 +44,8 @@ from urllib.parse import quote
 
 from halfcar_tune.errors import ParameterError, StudyError
 
-__all__ = ["DEFAULT_STORAGE", "BudgetLock", "StorageSpec", "first_line", "parse_storage"]
+__all__ = ["DEFAULT_STORAGE", "BudgetLock", "StorageSpec", "first_line", "parse_storage",
+           "root_cause"]
 
 DEFAULT_STORAGE = "sqlite:///studies/halfcar.db"
 
@@ -100,7 +101,15 @@ class StorageSpec:
                 assert self.path is not None
                 backend = (CheckedJournalBackend(self.path) if writable
                            else ReadOnlyJournalBackend(self.path))
-                return JournalStorage(backend)
+                try:
+                    return JournalStorage(backend)
+                except (AssertionError, KeyError, ValueError, TypeError, IndexError) as exc:
+                    # well-formed JSON that Optuna cannot replay (an unknown op code, a
+                    # missing field, a bad date): refuse, never append after it
+                    raise StudyError(
+                        f"--storage: journal {self.path}: a record Optuna cannot replay "
+                        f"({type(exc).__name__}: {first_line(exc)}); restore the file or "
+                        "choose another") from None
             if self.kind == "sqlite":
                 assert self.path is not None
                 if not writable:
@@ -167,6 +176,16 @@ def _sqlite_reader(path: Path) -> Any:
         return sqlite3.connect(uri, uri=True, timeout=60.0, check_same_thread=False)
 
     return connect_ro
+
+
+def root_cause(exc: BaseException) -> BaseException:
+    """The innermost cause of ``exc`` (Optuna wraps the driver's "database or disk is
+    full" in a generic commit error)."""
+    seen = {id(exc)}
+    while (inner := exc.__cause__ or exc.__context__) is not None and id(inner) not in seen:
+        seen.add(id(inner))
+        exc = inner
+    return exc
 
 
 def first_line(exc: BaseException) -> str:

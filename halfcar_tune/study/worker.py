@@ -47,7 +47,7 @@ from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, wo
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.optuna_adapter import fail_running_trial, trial_id, write_finished_trial
 from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
-from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line
+from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
     "FAIL_RATIO",
@@ -106,15 +106,6 @@ def commonest_fail_reason(trials: list[FrozenTrial]) -> tuple[str, int, int]:
         return "unknown", 0, 0
     reason, n = reasons.most_common(1)[0]
     return reason, n, sum(reasons.values())
-
-
-def _root(exc: BaseException) -> BaseException:
-    """The innermost cause (Optuna wraps the driver's "database or disk is full")."""
-    seen = {id(exc)}
-    while (inner := exc.__cause__ or exc.__context__) is not None and id(inner) not in seen:
-        seen.add(id(inner))
-        exc = inner
-    return exc
 
 
 def sweep_stale(study: optuna.Study, grace: float = STALE_RUNNING_GRACE
@@ -322,7 +313,7 @@ class Worker:
             return self._run(on_trial)
         except (sqlalchemy.exc.SQLAlchemyError, optuna.exceptions.StorageInternalError,
                 OSError) as exc:
-            raise StudyError(f"cannot write to {self.config.storage}: {first_line(_root(exc))}"
+            raise StudyError(f"cannot write to {self.config.storage}: {first_line(root_cause(exc))}"
                              ) from None
         finally:
             self.lock.close()

@@ -24,6 +24,14 @@ def test_other_names_map_to_one_folder_inside(name: str) -> None:
     assert (Path("reports") / folder).resolve().parent == Path("reports").resolve()
 
 
+def test_long_names_fit_a_file_system() -> None:
+    long = "B" * 300
+    folder = safe_folder_name(long)
+    assert len(folder) <= 100 and folder.startswith("B" * 80)
+    assert safe_folder_name("B" * 301) != folder
+    assert safe_folder_name("B" * 100) == "B" * 100
+
+
 def test_different_names_never_share_a_folder() -> None:
     names = ["a/b", "a_b", "a b", "a\\b", "../a_b"]
     assert len({safe_folder_name(n) for n in names}) == len(names)

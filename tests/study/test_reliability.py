@@ -106,15 +106,15 @@ def test_study_killed_during_creation_resumes(tmp_path: Path) -> None:
     assert s.user_attrs["method"] == "adm" and s.user_attrs["mode"] == "pareto"
 
 
-def _create(args: tuple[str, str, float]) -> str:
+def _create(args: tuple[str, ...]) -> str:
+    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.study.config import SearchConfig
     from halfcar_tune.study.opening import open_or_create_study
 
-    url, name, start = args
-    from halfcar_tune.model.scenario import load_scenario
-
-    config = SearchConfig(scenario=load_scenario("paper"), study_name=name, storage=url)
-    while time.time() < start:
+    url, name, start, *options = args
+    kw = dict(o.split("=") for o in options)
+    config = SearchConfig(scenario=load_scenario("paper"), study_name=name, storage=url, **kw)
+    while time.time() < float(start):
         pass
     try:
         study, _ = open_or_create_study(config)
@@ -148,6 +148,27 @@ def test_concurrent_creators_all_succeed(tmp_path: Path, kind: str) -> None:
                     optuna.delete_study(study_name=name, storage=url)
                 except KeyError:
                     pass
+
+
+def test_racing_creators_with_different_options_never_delete_the_winner(tmp_path: Path
+                                                                         ) -> None:
+    """Four different commands create one study on a new file at once: one wins, the others
+    are refused on one line, and nobody deletes the file the winner made."""
+    import multiprocessing as mp
+
+    options = [(), ("mode=penalty",), ("method=cm",), ("comfort=wk",)]
+    with mp.get_context("spawn").Pool(4) as pool:
+        pool.map(abs, range(4))
+        for k in range(4):
+            url = f"sqlite:///{tmp_path / f'm{k}.db'}"
+            start = str(time.time() + 0.3)
+            got = pool.map(_create, [(url, "m", start, *o) for o in options])
+            winners = [g for g in got if not g.startswith("error")]
+            assert len(winners) == 1, got
+            assert all("was made with" in g for g in got if g.startswith("error")), got
+            study = load_existing_study("m", url)
+            assert study.user_attrs["created_by"] and len(study.trials) == 0
+            assert (tmp_path / f"m{k}.db.budget-lock").exists()
 
 
 # ------------------------------------------------------------------ 5. one model per study
@@ -298,3 +319,42 @@ def test_full_disk_while_writing_the_study(tmp_path: Path, kind: str) -> None:
     assert r.returncode == 0, r.stderr
     after = _complete(load_existing_study("f", url))
     assert len(after) == len(mid) + 5 and all(after[n] == v for n, v in mid.items())
+
+
+# ------------------------------------------------------------------ found by the fresh-clone tester
+def test_a_journal_record_optuna_cannot_replay_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "j.journal"
+    url = f"journal:{path}"
+    tune(21, storage=url, study_name="j")
+    lines = path.read_bytes().splitlines(keepends=True)
+    for bad in (b'{"op_code": 99, "foo": 1}\n', b'{"op_code": 4}\n'):
+        path.write_bytes(b"".join([*lines[:10], bad, *lines[10:]]))
+        before = path.read_bytes()
+        for cmd in (["run", "--trials", "30"], ["export"]):
+            r = cli(*cmd, "--storage", url, "--study-name", "j", "--quiet" if cmd[0] == "run"
+                    else "--out", *([] if cmd[0] != "run" else ["--no-report"]),
+                    *([str(tmp_path / "o")] if cmd[0] == "export" else []))
+            assert r.returncode == 2, r.stderr
+            assert r.stderr.count("\n") == 1 and "cannot replay" in r.stderr, r.stderr
+            assert path.read_bytes() == before
+
+
+def test_a_tiny_mass_is_one_line_and_leaves_no_study(tmp_path: Path) -> None:
+    scenario = tmp_path / "light.toml"
+    scenario.write_text('name = "light"\n[vehicle]\nm = 1e-308\n')
+    r = cli("run", "--trials", "5", "--scenario", str(scenario), "--storage",
+            f"sqlite:///{tmp_path / 'l.db'}", "--quiet", "--no-report", "--out",
+            str(tmp_path / "o"), timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "overflow" in r.stderr and "Warning" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["light.toml"]
+
+
+def test_a_300_character_study_name(tmp_path: Path) -> None:
+    name = "B" * 300
+    r = cli("run", "--trials", "21", "--storage", f"sqlite:///{tmp_path / 's.db'}",
+            "--study-name", name, "--quiet", "--no-report", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (folder,) = (tmp_path / "reports").iterdir()
+    assert len(folder.name) <= 100 and (folder / "trials.csv").is_file()
