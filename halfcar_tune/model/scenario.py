@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cache, lru_cache
 from importlib.resources import files
 from importlib.resources.abc import Traversable
@@ -71,8 +71,9 @@ class Limits:
         validate(self)
 
     def as_dict(self) -> dict[str, float]:
-        """Limits keyed by the Table 3 names."""
-        return asdict(self)
+        """Limits keyed by the Table 3 names (a shallow copy: ``asdict``'s deep copy costs a
+        sixth of a design evaluation)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 LIMIT_PRESETS: dict[str, Limits] = {
@@ -102,7 +103,7 @@ class Weights:
 
     def as_dict(self) -> dict[str, float]:
         """Weights keyed by the Table 5 names."""
-        return asdict(self)
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any], *, base: Weights | None = None) -> Weights:

@@ -59,10 +59,11 @@ __all__ = [
 FD_STEP = 1e-4
 """Forward-difference step in ``log10`` weight (a relative step of 2.3e-4)."""
 MAX_ITERATIONS = 30
-"""SLSQP iterations of a task under the limits alone, such as the best-comfort design's
-(each costs one gradient: 11 evaluations)."""
-CAPPED_ITERATIONS = 18
-"""SLSQP iterations of a capped task (it starts on the front and needs only to move along)."""
+"""SLSQP iterations of the first task, the best-comfort design under the limits alone (each
+costs one gradient: 11 evaluations)."""
+CAPPED_ITERATIONS = 12
+"""SLSQP iterations of every other task (a capped one starts on the front and only moves
+along it; in penalty mode the further starts of the multi-start)."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
 feasible in the study's exact sense, not at the boundary to rounding)."""
@@ -90,6 +91,8 @@ class RefineTask:
     """The start's weights (``w_<name>``)."""
     caps: dict[str, float] = field(default_factory=dict)
     """Upper bounds on other objectives (absent: the Table 3 limits alone)."""
+    iterations: int = CAPPED_ITERATIONS
+    """SLSQP iterations allowed."""
 
 
 @dataclass(frozen=True)
@@ -143,8 +146,10 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str) -> list[RefineTask]:
         t = feas[i]
         if t.user_attrs.get("refine_kind") == kind:
             return  # a local optimum of this kind already: another solve would only creep
+        first = kind == "comfort" and not caps and not tasks  # the figure against the bound
         tasks.append(RefineTask(key=f"{kind}@{t.number}", kind=kind, start=t.number,
-                                params=dict(t.params), caps=caps))
+                                params=dict(t.params), caps=caps,
+                                iterations=MAX_ITERATIONS if first else CAPPED_ITERATIONS))
 
     if mode != "pareto":
         for i in np.argsort(pts[:, 0], kind="stable"):
@@ -273,8 +278,7 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
             return None
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
-    r = local_solve(measure, x0, bounds, task.kind, task.caps,
-                    max_iterations=CAPPED_ITERATIONS if task.caps else MAX_ITERATIONS)
+    r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations)
     if r.x is None:
         return None, r.evaluations
     params = {}
