@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,6 +67,8 @@ along it; in penalty mode the further starts of the multi-start)."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
 feasible in the study's exact sense, not at the boundary to rounding)."""
+PENALTY_FULL_STARTS = 3
+"""In penalty mode, the best feasible designs solved with :data:`MAX_ITERATIONS`."""
 REFINE_SHARE = 8
 """One trial in this many (at most :data:`REFINE_MAX`) is a refinement."""
 REFINE_MAX = 40
@@ -154,7 +156,9 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str) -> list[RefineTask]:
     if mode != "pareto":
         for i in np.argsort(pts[:, 0], kind="stable"):
             add(int(i), "comfort", {})
-        return tasks
+        # the multi-start: its best three starts get the full iterations
+        return [replace(t, iterations=MAX_ITERATIONS) if k < PENALTY_FULL_STARTS else t
+                for k, t in enumerate(tasks)]
     front = np.flatnonzero(pareto_mask(pts))
     fp = pts[front]
     best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
