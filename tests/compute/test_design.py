@@ -11,8 +11,7 @@ from halfcar_tune.compute.design import LqrProblem, bryson, design, lqr, lqr_pro
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import Limits, Weights
 from halfcar_tune.model.vehicle import VehicleParams, build_half_car
-
-from .conftest import random_weights
+from tests.conftest import random_weights
 
 CAR = build_half_car()
 LIMITS = Limits()

@@ -22,8 +22,7 @@ from halfcar_tune.compute.evaluate import (
 )
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
-
-from .conftest import random_weights
+from tests.conftest import random_weights
 
 
 def test_lambda90() -> None:

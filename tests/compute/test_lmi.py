@@ -19,8 +19,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
 from halfcar_tune.study.results import trials_frame
 from halfcar_tune.study.search import tune
 from halfcar_tune.study.yardstick import bound_json
-
-from .conftest import random_weights
+from tests.conftest import random_weights
 
 
 def _designs():

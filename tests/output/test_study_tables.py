@@ -20,8 +20,7 @@ from halfcar_tune.output.study_tables import (
 )
 from halfcar_tune.study.results import trials_frame
 from halfcar_tune.study.search import tune
-
-from ..conftest import random_weights
+from tests.conftest import random_weights
 
 
 @pytest.fixture(scope="module")
