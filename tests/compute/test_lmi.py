@@ -55,6 +55,7 @@ def test_bound_model_is_the_evaluation_model(plant) -> None:
     np.testing.assert_allclose(lmi.bound_model_x90(m, K), full, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_bound_gain_meets_limits_on_the_augmented_system(bound) -> None:
     """The bound design's gain, mapped back to [plant, road, delay] and applied to the
     evaluation's augmented system, meets every limit: Lyapunov, not the SDP's X."""
@@ -106,6 +107,7 @@ def test_bound_is_cached(bound) -> None:
     assert again == out
 
 
+@pytest.mark.slow
 def test_impossible_limits_are_infeasible() -> None:
     """With road preview a 0.1 mm body bounce is reachable (the bound design's x90 is 0.17
     mm at the 10 mm limit), so the impossible set also caps the forces at 1 N."""
@@ -116,6 +118,7 @@ def test_impossible_limits_are_infeasible() -> None:
     assert np.isnan(r.comfort) and r.gain is None
 
 
+@pytest.mark.slow
 def test_paper_table2_is_infeasible_and_names_a_limit() -> None:
     r = lmi.comfort_bound(prepare("paper-table2"))
     assert not r.feasible
@@ -155,6 +158,7 @@ def test_solver_failure_is_a_clear_error(monkeypatch: pytest.MonkeyPatch,
     assert err.count("\n") == 1 and "injected" in err
 
 
+@pytest.mark.slow
 def test_run_prints_the_ratio_to_a_cached_bound(bound, tmp_path: Path) -> None:
     import os
     import subprocess

@@ -170,6 +170,7 @@ def test_dashboard_serves_on_loopback(tmp_path: Path) -> None:
         proc.wait(timeout=30)
 
 
+@pytest.mark.slow
 def test_run_ends_with_the_report(tmp_path: Path) -> None:
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "halfcar_tune.cli", "run", "--trials", "25",

@@ -229,6 +229,7 @@ def _limit_file_size(limit: int) -> None:
     # the PNGs inlined) does not
     (1_000_000, "report.html"),
 ])
+@pytest.mark.slow
 def test_full_disk_is_one_line_and_leaves_no_partial_file(
         store: tuple[Path, str], tmp_path: Path, limit: int, failed: str) -> None:
     _, url = store

@@ -123,6 +123,7 @@ def _create(args: tuple[str, ...]) -> str:
     return str(study.user_attrs.get("method"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
 def test_concurrent_creators_all_succeed(tmp_path: Path, kind: str) -> None:
     import multiprocessing as mp
@@ -150,6 +151,7 @@ def test_concurrent_creators_all_succeed(tmp_path: Path, kind: str) -> None:
                     pass
 
 
+@pytest.mark.slow
 def test_racing_creators_with_different_options_never_delete_the_winner(tmp_path: Path
                                                                          ) -> None:
     """Four different commands create one study on a new file at once: one wins, the others
@@ -295,6 +297,7 @@ def _file_size_limit(limit: int) -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sqlite", "journal"])
 def test_full_disk_while_writing_the_study(tmp_path: Path, kind: str) -> None:
     """Writes past the limit fail with EFBIG, as on a full disk: one line, exit 2, and every

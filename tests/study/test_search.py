@@ -67,6 +67,7 @@ def test_top_up_to_exact_count(tmp_path: Path) -> None:
     assert first.user_attrs["spectral_abscissa"] < 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12])
 def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
     """A run killed at a random moment, then rerun, ends with the exact count, nothing left
@@ -95,6 +96,7 @@ def test_resume_after_kill_9(tmp_path: Path, seed: int) -> None:
         assert kept[number] == (params, values)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
     args = ["run", "--trials", "2000", "--storage", url, "--study-name", "c", "--quiet",
@@ -116,6 +118,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- workers
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sqlite", "journal"])
 def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
     url = sqlite_url(tmp_path) if kind == "sqlite" else f"journal:{tmp_path / 'j.journal'}"
@@ -132,6 +135,7 @@ def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
     assert len(workers) == 2 and all(w.endswith((":0", ":1")) for w in workers)
 
 
+@pytest.mark.slow
 @pytest.mark.postgres
 def test_postgres_four_workers(tmp_path: Path) -> None:
     url = postgres_url()
@@ -157,6 +161,7 @@ def _params(study: optuna.Study, n: int) -> list[tuple[float, ...]]:
     return [tuple(t.params[f"w_{k}"] for k in TABLE3_VARIABLES) for t in study.trials[:n]]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sampler", ["auto", "tpe"])
 def test_same_seed_same_parameters(tmp_path: Path, sampler: str) -> None:
     """The first 20 sampled parameter sets (after the 21 warm-start trials) repeat in a new
@@ -197,6 +202,7 @@ def test_failing_designs_become_fail_trials(tmp_path: Path, monkeypatch: pytest.
 
 
 # ---------------------------------------------------------------------------- CSVs
+@pytest.mark.slow
 def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path)
     tune(60, storage=url, study_name="e")

@@ -440,6 +440,7 @@ def test_read_only_open_needs_the_file(tmp_path: Path) -> None:
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_export_and_report_of_a_read_only_sqlite(
         unprivileged: Callable[..., subprocess.CompletedProcess[str]], sqlite_study: Path,
         locked_folder: Path) -> None:
