@@ -258,7 +258,9 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         from halfcar_tune.output.ladder import ladder_lines
 
         best = float(feas["comfort"].min())
-        direct = _direct_after_run(plant, feas, args)
+        from halfcar_tune.study.yardstick import direct_after_run
+
+        direct = direct_after_run(plant, trials, method=args.method, comfort=args.comfort)
         for line in ladder_lines(best, bound["comfort"] if bound else None, direct):
             print(line)
     n_complete = int((trials["state"] == "COMPLETE").sum())
@@ -282,23 +284,6 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
-
-
-def _direct_after_run(plant: Any, feasible: Any, args: argparse.Namespace) -> Any:
-    """The cached direct-gain certificate, computed from the three best feasible designs
-    when there is none yet (once per scenario; ``HALFCAR_NO_BOUND`` skips it)."""
-    import os
-
-    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-    from halfcar_tune.study.yardstick import cached_direct, direct_certificate
-
-    hit = cached_direct(plant, args.method, args.comfort)
-    if hit is not None or os.environ.get("HALFCAR_NO_BOUND"):
-        return hit
-    best = feasible.nsmallest(3, "comfort")
-    starts = [Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
-              for _, r in best.iterrows()]
-    return direct_certificate(plant, starts, method=args.method, comfort=args.comfort)
 
 
 # ----------------------------------------------------------------------------- export
@@ -420,20 +405,17 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
 
 def _cmd_direct(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
     from halfcar_tune.study.yardstick import direct_certificate
 
     if args.from_study:
         from halfcar_tune.study.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.results import trials_frame
+        from halfcar_tune.study.results import best_feasible_weights, trials_frame
 
         study = load_existing_study(args.from_study, args.storage)
         plant = prepare(study_scenario(study))
         method = str(study.user_attrs.get("method", args.method))
-        df = trials_frame(study)
-        best = df[df["feasible"]].nsmallest(3, "comfort")
-        starts = [Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
-                  for _, r in best.iterrows()]
+        starts = best_feasible_weights(trials_frame(study), 3)
     else:
         plant = prepare(args.scenario)
         method = args.method

@@ -21,7 +21,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.objectives import OBJECTIVES, measure
-from halfcar_tune.study.results import pareto_frame, trials_frame
+from halfcar_tune.study.results import pareto_frame, row_weights, trials_frame
 
 if TYPE_CHECKING:
     from halfcar_tune.study.report_data import ReportDesign
@@ -239,7 +239,7 @@ def summary_text(df: pd.DataFrame) -> str:
     lines.append("weights (options of halfcar-tune evaluate or crosscheck):")
     method = df.attrs["method"]
     for _, r in df.iterrows():
-        w = Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
+        w = row_weights(r)
         name = r["design"] + (f" #{r['trial']}" if r["trial"] != "" else "")
         lines.append(f"  {name:<20}{design_options(method, w)}")
     return "\n".join(lines)

@@ -23,13 +23,13 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
 from halfcar_tune.errors import StudyError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
+from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.direct import DirectGain
 from halfcar_tune.study.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
 from halfcar_tune.study.opening import study_scenario
-from halfcar_tune.study.results import pareto_frame, trials_frame
+from halfcar_tune.study.results import pareto_frame, row_weights, trials_frame
 from halfcar_tune.study.yardstick import cached_bound, cached_direct
 
 if TYPE_CHECKING:
@@ -208,7 +208,7 @@ def knee_point(front: pd.DataFrame) -> int:
 
 
 def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
-    weights = Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
+    weights = row_weights(row)
     return ReportDesign(
         label=label, trial=int(row["number"]), method=method, weights=weights,
         gain=make_design(plant, method, weights).K,

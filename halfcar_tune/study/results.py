@@ -12,10 +12,17 @@ from numpy.typing import NDArray
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.objectives import OBJECTIVES
 
-__all__ = ["pareto_frame", "pareto_mask", "trial_objectives", "trials_frame"]
+__all__ = [
+    "best_feasible_weights",
+    "pareto_frame",
+    "pareto_mask",
+    "row_weights",
+    "trial_objectives",
+    "trials_frame",
+]
 
 
 def pareto_mask(points: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -87,6 +94,17 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
                *(["score"] if mode == "penalty" else []), "feasible",
                *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS]
     return pd.DataFrame(rows, columns=columns)
+
+
+def row_weights(row: pd.Series) -> Weights:
+    """The ten weights of a row of :func:`trials_frame` (columns ``w_<name>``)."""
+    return Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
+
+
+def best_feasible_weights(trials: pd.DataFrame, n: int) -> list[Weights]:
+    """The weights of the ``n`` feasible rows of least comfort, best first."""
+    best = trials[trials["feasible"]].nsmallest(n, "comfort")
+    return [row_weights(r) for _, r in best.iterrows()]
 
 
 def pareto_frame(trials: pd.DataFrame) -> pd.DataFrame:

@@ -37,7 +37,13 @@ from halfcar_tune.study.config import SearchConfig, default_study_name
 from halfcar_tune.study.front import FrontQuality
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.storage import DEFAULT_STORAGE
-from halfcar_tune.study.worker import FAIL_STREAK, StopFlag, Worker, commonest_fail_reason
+from halfcar_tune.study.worker import (
+    FAIL_RATIO,
+    FAIL_STREAK,
+    StopFlag,
+    Worker,
+    commonest_fail_reason,
+)
 
 __all__ = ["Progress", "TuneResult", "tune"]
 
@@ -92,8 +98,8 @@ def _failure_error(study: optuna.Study, trials: int) -> StudyError:
     reason, n, total = commonest_fail_reason(study.get_trials(deepcopy=False))
     return StudyError(
         f"no design could be computed: {total} trials failed (a worker stops after "
-        f"{FAIL_STREAK} in a row or {trials * 10} in all); commonest reason ({n} of {total}): "
-        f"{reason}")
+        f"{FAIL_STREAK} in a row or {trials * FAIL_RATIO} in all); commonest reason "
+        f"({n} of {total}): {reason}")
 
 
 def _die_with_parent(parent_pid: int) -> None:

@@ -22,11 +22,13 @@ from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
 from halfcar_tune.errors import DesignError, SolverError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
+from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.study.direct import DirectGain
+from halfcar_tune.study.results import best_feasible_weights, row_weights
 
 if TYPE_CHECKING:
     import optuna
+    import pandas as pd
 
 __all__ = [
     "COST_TOLERANCE",
@@ -38,6 +40,7 @@ __all__ = [
     "crosscheck_design",
     "crosscheck_designs",
     "crosscheck_study",
+    "direct_after_run",
     "direct_certificate",
     "fingerprint",
     "start_bound",
@@ -118,6 +121,18 @@ def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path:
         return DirectGain.from_dict(hit) if isinstance(hit, dict) else None
     except (KeyError, TypeError):
         return None
+
+
+def direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
+                     comfort: str = "raw", path: Path = CACHE) -> DirectGain | None:
+    """The cached direct-gain certificate, computed from the run's three best feasible
+    designs when there is none yet (once per scenario; ``HALFCAR_NO_BOUND`` skips it, as it
+    skips the bound)."""
+    hit = cached_direct(plant, method, comfort, path)
+    if hit is not None or os.environ.get("HALFCAR_NO_BOUND"):
+        return hit
+    return direct_certificate(plant, best_feasible_weights(trials, 3), method=method,
+                              comfort=comfort, path=path)
 
 
 def direct_certificate(plant: Plant, starts: list[Weights], *, method: str = "adm",
@@ -244,6 +259,6 @@ def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
     rows = []
     for _, r in front.iterrows():
         number = int(r["number"])
-        w = Weights(**{n: float(r[f"w_{n}"]) for n in TABLE3_VARIABLES})
+        w = row_weights(r)
         rows.append(crosscheck_design(plant, method, w, name=f"trial {number}", trial=number))
     return method, rows

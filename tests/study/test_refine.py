@@ -161,3 +161,20 @@ def test_kill_9_during_refinement_resumes_exactly(tmp_path: Path, delay: float) 
     assert len(refined) >= refine_budget(n) - 3
     assert len({t.user_attrs["refine_key"] for t in refined}) == len(refined)
     assert not math.isnan(refined[0].values[0])
+
+
+def test_penalty_multistart_gives_its_best_starts_full_iterations(refined_study) -> None:
+    """Planning a penalty study's tasks: the three best feasible designs first, each with the
+    full iterations, the rest with the capped count (the study's own trials stand in)."""
+    from halfcar_tune.study.refine import CAPPED_ITERATIONS, MAX_ITERATIONS
+
+    trials = [t for t in refined_study.trials if "refine_key" not in t.user_attrs]
+    for t in trials:  # read them as penalty trials: objectives in the attributes
+        t.user_attrs["objectives"] = dict(zip(OBJECTIVES, t.values, strict=True))
+    tasks = plan_tasks(trials, "penalty")
+    assert [t.iterations for t in tasks[:4]] == [MAX_ITERATIONS] * 3 + [CAPPED_ITERATIONS]
+    comforts = [t.user_attrs["objectives"]["comfort"] for t in trials
+                if all(v <= 0 for v in t.constraints.values())]
+    assert tasks[0].start == min((t for t in trials if all(
+        v <= 0 for v in t.constraints.values())), key=lambda t: t.values[0]).number
+    assert len(tasks) == len(comforts)

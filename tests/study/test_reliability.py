@@ -361,3 +361,22 @@ def test_a_300_character_study_name(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     (folder,) = (tmp_path / "reports").iterdir()
     assert len(folder.name) <= 100 and (folder / "trials.csv").is_file()
+
+
+def test_a_linear_algebra_failure_is_an_evaluation_error(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """The tester's m = 1e-308 raised LinAlgError out of the design; any such failure is an
+    EvaluationError, stored as a FAIL trial."""
+    import numpy as np
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.errors import EvaluationError
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.study import objectives
+
+    def broken(*args: object, **kw: object) -> None:
+        raise np.linalg.LinAlgError("Array must not contain infs or NaNs")
+
+    monkeypatch.setattr(objectives, "evaluate_design", broken)
+    with pytest.raises(EvaluationError, match="linear algebra failed: Array must not"):
+        objectives.measure(prepare("paper"), "adm", Weights())
