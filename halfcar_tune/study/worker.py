@@ -8,17 +8,23 @@ How a worker runs (one per ``--jobs``, in its own process when there are several
    or of two) draw alike.
 2. It designs and evaluates the weights (about 0.5 ms), sets the ten constraints with
    ``trial.set_constraint`` and tells the mirror.
-3. Under the study's :class:`~halfcar_tune.study.storage.BudgetLock` it counts the complete
-   trials in the shared storage, copies any new ones (other workers') into its mirror, and
-   writes its finished trial, params, values, constraints and attributes, in one transaction.
-   A complete trial that would exceed ``--trials`` is not written, and the worker stops; a
-   warm-start trial another worker has written already is not written twice.
+3. It keeps its finished trials in a batch and writes the batch when it is
+   :data:`BATCH_SECONDS` old or holds :data:`BATCH_TRIALS` trials (and at once for a refined
+   trial, at the end of its budget, and before it stops): under the study's
+   :class:`~halfcar_tune.study.storage.BudgetLock` it reads the trials other workers wrote
+   since its last look (:class:`~halfcar_tune.study.optuna_adapter.TrialCursor`, only newer
+   trials), copies them into its mirror, counts the complete ones, and writes its batch in
+   one transaction (one journal append). Complete trials beyond ``--trials`` are dropped, and
+   the worker stops; a warm-start trial another worker has written already is not written
+   twice.
 
-So the shared study only ever holds finished trials, each written atomically: a ``kill -9``
-at any moment leaves the complete trials intact and nothing RUNNING behind, and rerunning the
-same command tops the study up to exactly ``--trials`` complete trials. Should a study contain
-RUNNING trials from other tools, a start-up sweep marks those older than
-:data:`STALE_RUNNING_GRACE` failed and queues their parameters again.
+So the shared study only ever holds finished trials, each batch written atomically: a
+``kill -9`` at any moment loses at most the unwritten batch (at most :data:`BATCH_TRIALS`
+trials, or :data:`BATCH_SECONDS` of search plus the trial in hand), leaves the complete trials
+intact and nothing RUNNING behind, and rerunning the same command tops the study up to exactly
+``--trials`` complete trials. Should a study contain RUNNING trials from other tools, a
+start-up sweep marks those older than :data:`STALE_RUNNING_GRACE` failed and queues their
+parameters again.
 
 A worker gives up when no design can be computed: after :data:`FAIL_STREAK` failed trials in
 a row, or when the study holds more than :data:`FAIL_RATIO` times ``--trials`` failed ones.
@@ -45,11 +51,18 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
 from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, worker_seed
 from halfcar_tune.study.opening import open_or_create_study
-from halfcar_tune.study.optuna_adapter import fail_running_trial, trial_id, write_finished_trial
+from halfcar_tune.study.optuna_adapter import (
+    TrialCursor,
+    fail_running_trial,
+    trial_id,
+    write_finished_trials,
+)
 from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
+    "BATCH_SECONDS",
+    "BATCH_TRIALS",
     "FAIL_RATIO",
     "FAIL_STREAK",
     "STALE_RUNNING_GRACE",
@@ -65,6 +78,10 @@ FAIL_STREAK = 50
 """A worker stops after this many failed trials in a row."""
 FAIL_RATIO = 10
 """A worker stops when the study holds more than this many failed trials per ``--trials``."""
+BATCH_SECONDS = 0.05
+"""A worker writes its finished trials at least this often [s]."""
+BATCH_TRIALS = 64
+"""... and at most this many at a time."""
 CLAIM_TTL = 120.0
 """Seconds after which another host's claim of a refinement task lapses (a claim of this
 host lapses as soon as its process is gone)."""
@@ -159,25 +176,27 @@ class Worker:
         self.shared = _Shared()
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}"
         self.mirror: optuna.Study | None = None
+        self.cursor = TrialCursor(self.study)
+        self.pending: list[FrozenTrial] = []
+        """Finished trials not yet written."""
+        self.written = 0
 
     # ------------------------------------------------------------------ shared study
-    def _sync(self, trials: list[FrozenTrial]) -> None:
-        """Copy finished shared trials this mirror has not seen into it; recount."""
+    def _sync(self) -> None:
+        """Copy the shared trials finished since the last look into the mirror; count them."""
         assert self.mirror is not None
         sh = self.shared
-        complete = failed = 0
-        for t in trials:
-            complete += t.state == TrialState.COMPLETE
-            failed += t.state == TrialState.FAIL
+        for t in self.cursor.new_finished():
             tid = trial_id(t)
-            if tid in sh.mirrored or not t.state.is_finished():
-                continue
+            if tid in sh.mirrored:
+                continue  # this worker's own, counted when written
             sh.mirrored.add(tid)
+            sh.complete += t.state == TrialState.COMPLETE
+            sh.failed += t.state == TrialState.FAIL
             label = t.user_attrs.get("warm_start")
             if label is not None:
                 sh.warm_labels.add(str(label))
             self.mirror.add_trial(t)
-        sh.complete, sh.failed = complete, failed
 
     def _start(self) -> None:
         """Under the lock: sweep, claim a slot, mirror the study, queue the warm start."""
@@ -187,13 +206,13 @@ class Worker:
                 requeue = sweep_stale(self.study)
             slot = int(self.study.user_attrs.get("worker_slots", 0))
             self.study.set_user_attr("worker_slots", slot + 1)
-            trials = self.study.get_trials(deepcopy=False)
-        self.mirror = optuna.create_study(
-            directions=self.config.directions,
-            sampler=make_sampler(self.config.sampler,
-                                 worker_seed(self.config.seed, slot, len(trials)),
-                                 self.config.mode))
-        self._sync(trials)
+            stored = len(self.study.get_trials(deepcopy=False))
+            self.mirror = optuna.create_study(
+                directions=self.config.directions,
+                sampler=make_sampler(self.config.sampler,
+                                     worker_seed(self.config.seed, slot, stored),
+                                     self.config.mode))
+            self._sync()
         for params in requeue:
             self.mirror.enqueue_trial(params, user_attrs={"requeued": "swept RUNNING trial"})
         if self.index == 0:
@@ -229,25 +248,40 @@ class Worker:
                                                "force": m.force})
         return self.mirror.tell(trial, values)
 
-    def _store(self, frozen: FrozenTrial) -> str:
-        """Write ``frozen``: ``written``, ``skipped`` (a warm-start trial another worker
-        wrote first) or ``full`` (the study holds ``--trials`` complete trials)."""
+    def _pending(self, state: TrialState = TrialState.COMPLETE) -> int:
+        """How many unwritten trials are in ``state``."""
+        return sum(t.state == state for t in self.pending)
+
+    def _flush(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> bool:
+        """Write the batch (see the module docstring); False once the study is full."""
         sh = self.shared
+        batch, self.pending = self.pending, []
         with self.lock:
-            self._sync(self.study.get_trials(deepcopy=False))
-            if frozen.state == TrialState.COMPLETE and sh.complete >= self.config.trials:
-                return "full"
-            label = frozen.user_attrs.get("warm_start")
-            if label is not None and label in sh.warm_labels:
-                return "skipped"
-            sh.mirrored.add(write_finished_trial(self.study, frozen))
-            if label is not None:
-                sh.warm_labels.add(str(label))
+            self._sync()
+            room = self.config.trials - sh.complete
+            keep = []
+            for frozen in batch:
+                label = frozen.user_attrs.get("warm_start")
+                if label is not None and label in sh.warm_labels:
+                    continue  # another worker wrote it first
+                if frozen.state == TrialState.COMPLETE:
+                    if room <= 0:
+                        continue
+                    room -= 1
+                if label is not None:
+                    sh.warm_labels.add(str(label))
+                keep.append(frozen)
+            ids = write_finished_trials(self.study, keep, self.cursor)
+        sh.mirrored.update(ids)
+        for frozen in keep:
             if frozen.state == TrialState.COMPLETE:
                 sh.complete += 1
             else:
                 sh.failed += 1
-        return "written"
+            self.written += 1
+            if on_trial is not None:
+                on_trial(frozen, sh.complete)
+        return sh.complete < self.config.trials
 
     # ------------------------------------------------------------------ refinement
     def _claim_live(self, claim: Any, now: float) -> bool:
@@ -272,8 +306,8 @@ class Worker:
         if self.mirror.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
             return None  # warm-start trials first
         with self.lock:
+            self._sync()
             trials = self.study.get_trials(deepcopy=False)
-            self._sync(trials)
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
@@ -306,7 +340,7 @@ class Worker:
         Raises
         ------
         StudyError
-            The storage failed (a full disk, a lost server): the trial being written is lost,
+            The storage failed (a full disk, a lost server): the batch being written is lost,
             every trial written before is intact.
         """
         try:
@@ -322,25 +356,39 @@ class Worker:
         config = self.config
         self._start()
         deadline = None if config.timeout is None else time.monotonic() + config.timeout
-        written = streak = 0
+        sh = self.shared
+        streak = 0
         refining = refine_budget(config.trials) if config.refine else 0
-        while self.shared.complete < config.trials:
+        since = time.monotonic()
+        while True:
+            reason = None
             if self.stop:
-                return WorkerOutcome(written, "stopped")
-            if deadline is not None and time.monotonic() > deadline:
-                return WorkerOutcome(written, "timeout")
-            task = (self._claim() if refining and self.shared.complete >= config.trials - refining
-                    else None)
+                reason = "stopped"
+            elif deadline is not None and time.monotonic() > deadline:
+                reason = "timeout"
+            elif (streak >= FAIL_STREAK
+                  or sh.failed + self._pending(TrialState.FAIL) > FAIL_RATIO * config.trials):
+                reason = "failures"
+            if reason is not None:
+                self._flush(on_trial)
+                return WorkerOutcome(self.written, reason)
+            if (self.pending and (sh.complete + self._pending() >= config.trials
+                                  or len(self.pending) >= BATCH_TRIALS
+                                  or time.monotonic() - since >= BATCH_SECONDS)):
+                if not self._flush(on_trial):
+                    break
+            if not self.pending:
+                if sh.complete >= config.trials:
+                    break
+                since = time.monotonic()
+            task = None
+            if refining and sh.complete + self._pending() >= config.trials - refining:
+                if self.pending and not self._flush(on_trial):
+                    break
+                task = self._claim()
             frozen = self._evaluate(self._refine(task) if task is not None else None)
-            stored = self._store(frozen)
-            if stored == "full":
-                break
-            if stored == "skipped":
-                continue
-            written += 1
+            self.pending.append(frozen)
             streak = streak + 1 if frozen.state == TrialState.FAIL else 0
-            if on_trial is not None:
-                on_trial(frozen, self.shared.complete)
-            if streak >= FAIL_STREAK or self.shared.failed > FAIL_RATIO * config.trials:
-                return WorkerOutcome(written, "failures")
-        return WorkerOutcome(written, "done")
+            if task is not None and not self._flush(on_trial):
+                break
+        return WorkerOutcome(self.written, "done")

@@ -1,0 +1,55 @@
+"""The worker's batched writes: a batched study holds the same trials as one written trial
+by trial, the budget stays exact with several workers, and batches are bounded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import optuna
+import pytest
+
+from halfcar_tune.study import worker
+from halfcar_tune.study.search import tune
+from tests.helpers import states
+
+
+def _signature(study: optuna.Study) -> list[tuple]:
+    return [(t.number, t.state.name, t.params, t.values, t.constraints,
+             {k: v for k, v in t.user_attrs.items() if k != "worker"})
+            for t in study.trials]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 3])
+def test_a_batched_study_holds_the_trials_of_an_unbatched_one(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, seed: int) -> None:
+    """Same seed, one worker: batches of one trial (Optuna's write pattern) and batches of up
+    to 64 (the 50 ms clock disabled) store identical trials, refinement included."""
+    studies = {}
+    for tag, size, seconds in (("one", 1, 0.0), ("many", 64, 1e9)):
+        monkeypatch.setattr(worker, "BATCH_TRIALS", size)
+        monkeypatch.setattr(worker, "BATCH_SECONDS", seconds)
+        studies[tag] = tune(72, storage=f"sqlite:///{tmp_path / tag}.db", study_name="b",
+                            seed=seed).study
+    one, many = (_signature(studies[k]) for k in ("one", "many"))
+    assert states(studies["many"]) == {"COMPLETE": 72}
+    assert any("refine_key" in s[5] for s in many)
+    assert many == one
+
+
+def test_batches_are_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every write holds at most BATCH_TRIALS trials, and the study ends exact."""
+    sizes: list[int] = []
+    real = worker.write_finished_trials
+
+    def spy(study, frozens, cursor=None):  # type: ignore[no-untyped-def]
+        sizes.append(len(frozens))
+        return real(study, frozens, cursor)
+
+    monkeypatch.setattr(worker, "write_finished_trials", spy)
+    monkeypatch.setattr(worker, "BATCH_TRIALS", 16)
+    monkeypatch.setattr(worker, "BATCH_SECONDS", 1e9)
+    study = tune(50, storage=f"sqlite:///{tmp_path / 'a.db'}", study_name="a",
+                 refine=False).study
+    assert states(study) == {"COMPLETE": 50}
+    assert sizes == [16, 16, 16, 2]
