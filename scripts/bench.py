@@ -319,16 +319,22 @@ def _search_seconds(storage: str, trials: int, tmp: object) -> float:
     return time.perf_counter() - t0
 
 
-def _completion_rate(study: object, skip: float = 0.1) -> float:
-    """Stored trials per second of a study: the middle of its completion times (the first
-    and last ``skip`` fraction left out: start-up, spawning, the end)."""
+def _completion_rate(study: object) -> float:
+    """Stored trials per second of a study while all its workers ran: trials completed from
+    the moment the last worker completed its first trial to the moment the first worker
+    completed its last, over that time (start-up, spawning and the end left out)."""
     import optuna
 
     assert isinstance(study, optuna.Study)
-    done = np.sort([t.datetime_complete.timestamp() for t in study.trials
-                    if t.datetime_complete is not None])
-    a, b = int(len(done) * skip), int(len(done) * (1 - skip))
-    return (b - a) / (done[b - 1] - done[a])
+    times: dict[str, list[float]] = {}
+    for t in study.trials:
+        if t.datetime_complete is not None and "warm_start" not in t.user_attrs:
+            times.setdefault(str(t.user_attrs.get("worker")), []).append(
+                t.datetime_complete.timestamp())
+    start = max(min(v) for v in times.values())
+    end = min(max(v) for v in times.values())
+    inside = sum(start < x <= end for v in times.values() for x in v)
+    return inside / (end - start)
 
 
 def bench_storage() -> None:
@@ -368,7 +374,7 @@ def bench_storage() -> None:
     kinds = {"sqlite": lambda tag: f"sqlite:///{tmp / tag}.db",
              "journal": lambda tag: f"journal:{tmp / tag}.journal",
              "postgresql": lambda tag: pg}
-    print("   stored trials per second (600 trials, --no-refine, the middle 80 %), "
+    print("   stored trials per second (2000 trials, --no-refine, while every worker runs), "
           "by workers (--jobs):")
     print(f"   {'storage':11s}" + "".join(f"{k:>9d}" for k in (1, 2, 4, 8)) + "   2/1   4/1")
     for kind, make in kinds.items():
@@ -377,7 +383,7 @@ def bench_storage() -> None:
             tag = f"{kind}{jobs}"
             url, name = make(tag), f"bench-{tag}-{os.getpid()}"
             try:
-                _run_cli(["run", "--trials", "600", "--jobs", str(jobs), "--no-refine",
+                _run_cli(["run", "--trials", "2000", "--jobs", str(jobs), "--no-refine",
                           "--storage", url, "--study-name", name, "--quiet", "--no-report",
                           "--out", str(tmp / tag)])
             except Exception as exc:  # a server that does not answer: say so, go on

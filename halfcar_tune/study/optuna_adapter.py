@@ -205,6 +205,82 @@ def _journal_write(storage: JournalStorage, study_id: int, frozens: Sequence[Fro
     return ids, before
 
 
+def _local(value: Any) -> Any:
+    """A naive-UTC datetime of Optuna's RDB tables as the naive local time Optuna returns."""
+    return None if value is None else value.replace(tzinfo=UTC).astimezone().replace(tzinfo=None)
+
+
+def _rdb_read(rdb: RDBStorage, study_id: int, after: int, also: set[int]) -> list[FrozenTrial]:
+    """The study's trials with an id above ``after`` or in ``also``, read with one plain
+    query per table (no ORM objects): what ``RDBStorage._get_trials`` returns, several
+    times faster."""
+    import sqlalchemy
+    from optuna.distributions import json_to_distribution
+    from optuna.storages._rdb import models
+    from optuna.storages._rdb.storage import _create_scoped_session
+
+    trials = models.TrialModel.__table__
+    which = trials.c.trial_id > after
+    if also:
+        which = sqlalchemy.or_(which, trials.c.trial_id.in_(sorted(also)))
+    which = sqlalchemy.and_(trials.c.study_id == study_id, which)
+
+    def children(table: Any, *columns: str, order: str) -> Any:
+        """The rows of a child table that belong to ``heads``: each query sees its own
+        snapshot, so rows of a trial committed after the heads were read are left out (the
+        next read returns that trial whole)."""
+        cols = [table.c.trial_id, *(table.c[c] for c in columns)]
+        rows = session.execute(sqlalchemy.select(*cols).join(
+            trials, trials.c.trial_id == table.c.trial_id).where(which).order_by(
+            table.c[order])).all()
+        return [r for r in rows if r[0] in fields]
+
+    with _create_scoped_session(rdb.scoped_session) as session:
+        heads = session.execute(sqlalchemy.select(
+            trials.c.trial_id, trials.c.number, trials.c.state, trials.c.datetime_start,
+            trials.c.datetime_complete).where(which).order_by(trials.c.trial_id)).all()
+        if not heads:
+            return []
+        fields: dict[int, dict[str, Any]] = {
+            h.trial_id: {"params": {}, "distributions": {}, "values": {}, "user_attrs": {},
+                         "system_attrs": {}, "intermediate_values": {}} for h in heads}
+        dists: dict[str, Any] = {}
+        for tid, name, value, dist_json in children(
+                models.TrialParamModel.__table__, "param_name", "param_value",
+                "distribution_json", order="param_id"):
+            dist = dists.get(dist_json)
+            if dist is None:
+                dist = dists[dist_json] = json_to_distribution(dist_json)
+            fields[tid]["params"][name] = dist.to_external_repr(value)
+            fields[tid]["distributions"][name] = dist
+        for tid, objective, value, kind in children(
+                models.TrialValueModel.__table__, "objective", "value", "value_type",
+                order="trial_value_id"):
+            fields[tid]["values"][objective] = models.TrialValueModel.stored_repr_to_value(
+                value, kind)
+        for table, key in ((models.TrialUserAttributeModel.__table__, "user_attrs"),
+                           (models.TrialSystemAttributeModel.__table__, "system_attrs")):
+            for tid, k, value_json in children(table, "key", "value_json",
+                                               order=table.primary_key.columns[0].name):
+                fields[tid][key][k] = json.loads(value_json)
+        inter = models.TrialIntermediateValueModel
+        for tid, step, value, kind in children(
+                inter.__table__, "step", "intermediate_value", "intermediate_value_type",
+                order="trial_intermediate_value_id"):
+            fields[tid]["intermediate_values"][step] = (
+                inter.stored_repr_to_intermediate_value(value, kind))
+    out = []
+    for h in heads:
+        f = fields[h.trial_id]
+        values = f.pop("values")
+        out.append(FrozenTrial(
+            number=h.number, state=h.state, value=None,
+            values=[values[k] for k in sorted(values)] if values else None,
+            datetime_start=_local(h.datetime_start),
+            datetime_complete=_local(h.datetime_complete), trial_id=h.trial_id, **f))
+    return out
+
+
 @dataclass
 class TrialCursor:
     """Reads a study's trials incrementally: each :meth:`new_finished` call returns the
@@ -229,7 +305,9 @@ class TrialCursor:
     def new_finished(self) -> list[FrozenTrial]:
         """The finished trials this cursor has not returned yet, in id order."""
         rdb = _rdb(self.study)
-        if rdb is not None:
+        if rdb is not None and batched_writes(self.study):
+            fresh = _rdb_read(rdb, self.study._study_id, self.last_id, self.unfinished)
+        elif rdb is not None:
             fresh = rdb._get_trials(self.study._study_id, None, set(self.unfinished),
                                     self.last_id)
         else:

@@ -256,6 +256,7 @@ class Worker:
         """Write the batch (see the module docstring); False once the study is full."""
         sh = self.shared
         batch, self.pending = self.pending, []
+        self._sync()  # most of the reading outside the lock; what comes meanwhile, inside
         with self.lock:
             self._sync()
             room = self.config.trials - sh.complete

@@ -220,3 +220,29 @@ def test_the_cursor_reads_only_what_is_new(tmp_path: Path, kind: str) -> None:
     assert [(t.number, t.state) for t in got] == [(4, TrialState.COMPLETE),
                                                   (6, TrialState.FAIL)]
     assert cursor.new_finished() == []
+
+
+def test_the_cursor_reads_what_optuna_reads(tmp_path: Path) -> None:
+    """The cursor's plain-query reader returns, field for field, the FrozenTrials Optuna's
+    RDB storage builds (on SQLite and, if it answers, PostgreSQL)."""
+    trials = _varied_trials(3)
+    for kind, make in _storages(tmp_path):
+        if kind == "journal":
+            continue
+        storage, name = make("read"), f"read-{tmp_path.name}"
+        study = optuna.create_study(storage=storage, study_name=name, directions=["minimize"] * 3)
+        for t in trials:  # Optuna's own writes, one by one
+            study._storage.create_new_trial(study._study_id, template_trial=t)
+        running = study.ask()
+        got = TrialCursor(study).new_finished()
+        want = [t for t in optuna.load_study(study_name=name, storage=storage).trials
+                if t.state.is_finished()]
+        assert len(got) == len(want) == len(trials)
+        for a, b in zip(got, want, strict=True):
+            for attr in ("number", "state", "values", "params", "distributions", "user_attrs",
+                         "system_attrs", "intermediate_values", "datetime_start",
+                         "datetime_complete", "_trial_id"):
+                assert getattr(a, attr) == getattr(b, attr), (kind, attr)
+        study.tell(running, [1.0, 2.0, 3.0])
+        if kind == "postgresql":
+            optuna.delete_study(study_name=name, storage=storage)
