@@ -3,7 +3,8 @@
 A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``[road]``,
 ``[limits]`` (a ``preset`` and/or per-variable values), ``[weights]`` (Table 5 overrides),
 optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
-(scale ``Gd(n0)`` so that one passive x90 equals a target). Unknown keys are errors.
+(scale ``Gd(n0)`` so that one passive x90 equals a target) and ``[[conditions]]`` (operating
+conditions of a robust search, :mod:`halfcar_tune.model.conditions`). Unknown keys are errors.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model._params import from_mapping, param, validate
+from halfcar_tune.model.conditions import ConditionSet, parse_conditions
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
@@ -181,6 +183,9 @@ class Scenario:
     limits_preset: str = "paper"
     description: str = ""
     source: str = ""
+    conditions: ConditionSet | None = None
+    """Operating conditions of a robust scenario (the nominal first), None for a nominal
+    scenario (:mod:`halfcar_tune.model.conditions`)."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -194,7 +199,7 @@ class Scenario:
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
                "search")
 """Top-level keys of a scenario file that must be tables."""
-_TOP_KEYS = {"name", "description", *_TABLE_KEYS}
+_TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
 
 def _parse_search(table: Any) -> tuple[tuple[str, float, float], ...]:
@@ -368,11 +373,21 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
     name = data.get("name", default_name)
     if not isinstance(name, str):
         raise ParameterError(f"name must be a string, got {name!r}")
+    vehicle = from_mapping(VehicleParams, data.get("vehicle", {}), where="vehicle")
+    road = from_mapping(RoadParams, data.get("road", {}), where="road")
+    nominal_name = data.get("nominal_name", "nominal")
+    if "nominal_name" in data and "conditions" not in data:
+        raise ParameterError("nominal_name is given but there are no [[conditions]]")
+    if not isinstance(nominal_name, str):
+        raise ParameterError(f"nominal_name must be a string, got {nominal_name!r}")
+    conditions = parse_conditions(data.get("conditions"), nominal_name=nominal_name,
+                                  vehicle=vehicle, road=road)
     return Scenario(
         name=name,
         description=str(data.get("description", "")),
-        vehicle=from_mapping(VehicleParams, data.get("vehicle", {}), where="vehicle"),
-        road=from_mapping(RoadParams, data.get("road", {}), where="road"),
+        vehicle=vehicle,
+        road=road,
+        conditions=conditions,
         limits=from_mapping(Limits, limits_table, where="limits", base=LIMIT_PRESETS[preset]),
         weights=from_mapping(Weights, data.get("weights", {}), where="weights"),
         velocity_weights=from_mapping(
