@@ -12,17 +12,33 @@
   feasible trial above every infeasible one (a violation of 1e-6 costs 1e-12 lambda), so the
   offset does: a feasible comfort is at most 1 (raw) or about 1.06 (Wk, whose gain peaks
   at 1.054), below the offset of 2.
+
+On a scenario with operating conditions (``[[conditions]]``) the design is made on the
+nominal plant and measured on every condition (:mod:`halfcar_tune.compute.robust`): each
+objective is its worst case over the conditions (each condition's handling divides by that
+condition's own static tyre deflections), the constraints are every Table 3 limit on every
+condition, named ``<condition>:<variable>``, and ``x90`` is the worst case of each response
+over the conditions (so the limits hold on every condition exactly when every worst-case
+x90 is within its limit, the limits being the same on all).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
+from halfcar_tune.compute.robust import (
+    RobustEvaluation,
+    RobustPlant,
+    evaluate_robust_design,
+    prepare_robust,
+)
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import static_deflection
@@ -34,6 +50,7 @@ __all__ = [
     "TrialMeasures",
     "measure",
     "measures_from_x90",
+    "robust_measures",
 ]
 
 OBJECTIVES: tuple[str, ...] = ("comfort", "handling", "force")
@@ -54,9 +71,15 @@ class TrialMeasures:
     constraints: dict[str, float]
     """``x90/limit - 1`` per Table 3 variable."""
     spectral_abscissa: float
-    parts: dict[str, tuple[float, float]] = field(default_factory=dict)
-    """Each objective's two terms (front and rear, or driver and passenger), whose larger is
-    the objective: the smooth pieces a local solver constrains one by one."""
+    parts: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    """Each objective's terms (front and rear, or driver and passenger; on every condition
+    of a robust scenario), whose largest is the objective: the smooth pieces a local solver
+    constrains one by one."""
+    conditions: Mapping[str, TrialMeasures] = field(default_factory=dict)
+    """Per condition of a robust scenario, its own measures (empty for a nominal one)."""
+    worst_condition: Mapping[str, str] = field(default_factory=dict)
+    """Per objective (``comfort, handling, force``) and per response, the condition where it
+    is worst (empty for a nominal scenario)."""
 
     @property
     def feasible(self) -> bool:
@@ -70,6 +93,17 @@ class TrialMeasures:
 
     def values(self, mode: str) -> list[float]:
         return [self.comfort, self.handling, self.force] if mode == "pareto" else [self.score]
+
+    def condition_attrs(self) -> dict[str, Any]:
+        """What a trial stores beyond ``x90`` on a robust scenario: ``x90_conditions``
+        (condition -> the x90 of every Table 3 variable and of ``tyre1, tyre2`` [SI units])
+        and ``worst_condition`` (objective -> condition); empty for a nominal scenario."""
+        if not self.conditions:
+            return {}
+        keep = (*TABLE3_VARIABLES, "tyre1", "tyre2")
+        return {"x90_conditions": {c: {v: m.x90[v] for v in keep}
+                                   for c, m in self.conditions.items()},
+                "worst_condition": {k: self.worst_condition[k] for k in OBJECTIVES}}
 
 
 @lru_cache(maxsize=16)
@@ -85,9 +119,10 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
     limits = lim.as_dict()
-    parts = {"comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
-             "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
-             "force": (x90["f1"] / lim.f1, x90["f2"] / lim.f2)}
+    parts: dict[str, tuple[float, ...]] = {
+        "comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
+        "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
+        "force": (x90["f1"] / lim.f1, x90["f2"] / lim.f2)}
     return TrialMeasures(
         x90=x90,
         comfort=max(parts["comfort"]),
@@ -99,13 +134,46 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
     )
 
 
+def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "raw"
+                    ) -> TrialMeasures:
+    """Worst-case objectives and every condition's constraints of a robust evaluation (see
+    the module docstring)."""
+    per = {name: measures_from_x90(p, dict(x90), comfort=comfort, spectral_abscissa=sa)
+           for name, p, x90, sa in zip(rp.names, rp.plants, ev.x90, ev.spectral_abscissae,
+                                       strict=True)}
+    worst: dict[str, str] = {}
+    values: dict[str, float] = {}
+    for k in OBJECTIVES:
+        scores = [float(getattr(m, k)) for m in per.values()]
+        name = rp.names[int(np.argmax(scores))]  # the first of equal ones
+        worst[k], values[k] = name, getattr(per[name], k)
+    worst.update(ev.worst_condition)
+    return TrialMeasures(
+        x90=ev.worst_x90,
+        comfort=values["comfort"],
+        handling=values["handling"],
+        force=values["force"],
+        constraints={f"{c}:{v}": value for c, m in per.items()
+                     for v, value in m.constraints.items()},
+        spectral_abscissa=ev.spectral_abscissa,
+        parts={k: tuple(t for m in per.values() for t in m.parts[k]) for k in OBJECTIVES},
+        conditions=per,
+        worst_condition=worst,
+    )
+
+
 def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
             ) -> TrialMeasures:
     """Design, evaluate and measure one weight set (raises DesignError/EvaluationError;
     a linear-algebra failure on extreme numbers, such as a mass of 1e-308 kg, is an
-    EvaluationError too)."""
+    EvaluationError too). On a scenario with operating conditions the design is made on
+    ``plant`` (the nominal) and measured on every condition (:func:`robust_measures`)."""
     try:
-        ev = evaluate_design(plant, make_design(plant, method, weights))
+        d = make_design(plant, method, weights)
+        if plant.scenario.conditions is not None:
+            rp = prepare_robust(plant)
+            return robust_measures(rp, evaluate_robust_design(rp, d), comfort=comfort)
+        ev = evaluate_design(plant, d)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measures_from_x90(plant, ev.x90, comfort=comfort,

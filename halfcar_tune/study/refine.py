@@ -7,13 +7,15 @@ refinements. Each task starts from a feasible design of the study and solves, ov
 ``log10`` weights,
 
     minimise  t
-    subject to  both terms of the task's objective <= t            (an epigraph: smooth)
-                both terms of every other objective <= its cap     (epsilon constraints)
+    subject to  every term of the task's objective <= t            (an epigraph: smooth)
+                every term of every other objective <= its cap     (epsilon constraints)
                 x90_i / limit_i <= 1 for every Table 3 variable
 
-with SLSQP and forward-difference gradients (11 evaluations per gradient). The tasks, in
-order: the best-comfort design minimises comfort under the limits alone (the figure quoted
-against the LMI bound); the best-handling and best-force designs minimise their own
+with SLSQP and forward-difference gradients (11 evaluations per gradient). An objective has
+two terms (front and rear wheel, driver and rear passenger), and two per condition on a
+scenario with operating conditions, where every condition's limits are constraints too.
+The tasks, in order: the best-comfort design minimises comfort under the limits alone (the
+figure quoted against the LMI bound); the best-handling and best-force designs minimise their own
 objective with the other two capped at their values (a design at a limit adds no
 hypervolume); then a spread of front designs (farthest point first, in objectives
 normalised over the front) each minimise comfort with handling and force capped at their own
@@ -219,8 +221,9 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         if m is None:
             return None
         capped = [v - caps[o] for o in others for v in m.parts[o]]
+        k = len(m.parts[kind])
         out = np.array([*m.parts[kind], *capped, *m.constraints.values()])
-        if np.all(out[2:] <= 0) and max(m.parts[kind]) < best.value:
+        if np.all(out[k:] <= 0) and max(m.parts[kind]) < best.value:
             best.x, best.value = np.array(x, dtype=float), max(m.parts[kind])
         return out
 
@@ -228,13 +231,13 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         v = terms(z[:-1])
         if v is None:
             return np.full(n_con, -1e3)
-        return np.concatenate([z[-1] - v[:2], -MARGIN - v[2:]])
+        return np.concatenate([z[-1] - v[:n_obj], -MARGIN - v[n_obj:]])
 
     def con_jac(z: NDArray[np.float64]) -> NDArray[np.float64]:
         x = z[:-1]
         v0 = terms(x)
         jac = np.zeros((n_con, x.size + 1))
-        jac[:2, -1] = 1.0
+        jac[:n_obj, -1] = 1.0
         if v0 is None:
             return jac
         for i in range(x.size):
@@ -243,15 +246,18 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
             vi = terms(xi)
             if vi is not None:
                 d = (vi - v0) / (xi[i] - x[i])
-                jac[:2, i] = -d[:2]
-                jac[2:, i] = -d[2:]
+                jac[:n_obj, i] = -d[:n_obj]
+                jac[n_obj:, i] = -d[n_obj:]
         return jac
 
     v0 = terms(np.asarray(x0, dtype=float))
     if v0 is None:
         return LocalResult(None, math.nan, math.nan, len(cache))
     n_con = v0.size
-    start = float(max(v0[:2]))
+    m0 = meas(np.asarray(x0, dtype=float))
+    assert m0 is not None
+    n_obj = len(m0.parts[kind])  # two terms, or two per condition of a robust scenario
+    start = float(max(v0[:n_obj]))
     best.x, best.value = None, start
     z0 = np.append(np.asarray(x0, dtype=float), start)
     e_t = np.zeros(z0.size)
