@@ -85,9 +85,17 @@ def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
     if notices is not None:
         from halfcar_tune.compute.evaluate import prepare
 
-        line = calibration_notice(prepare(scenario))
+        plant = prepare(scenario)
+        line = calibration_notice(plant)
         if line:
             print(line, file=notices, flush=True)
+        conds = scenario.conditions
+        if conds is not None and len(conds) > 1:
+            own = sum(1 for c in conds.conditions[1:] if any(k == "gd_n0" for k, _ in c.road))
+            print(f"conditions: {len(conds)} (nominal {conds.names[0]} first); the "
+                  f"{len(conds) - 1 - own} others without a road.gd_n0 of their own inherit "
+                  f"the nominal's Gd(n0) {plant.scenario.road.gd_n0:.4g} m^3 (times their "
+                  "gd_n0_scale)", file=notices, flush=True)
     return scenario
 
 
@@ -118,6 +126,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.method == "passive" and args.weights:
         sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
                          "--weights\n")
+    if s.conditions is not None:
+        return _evaluate_conditions(args, plant, weights)
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
     if args.json:
@@ -144,6 +154,86 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         lim_s = f"{lim:10.4g}" if lim else " " * 10
         print(f"{v:<12}{ev.x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
     print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+    return 0
+
+
+def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
+    """``evaluate`` on a scenario with operating conditions: the nominal design on every
+    condition, one row per condition, the worst condition of each variable marked."""
+    from halfcar_tune.compute.augmented import UNITS
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+    from halfcar_tune.model.vehicle import INPUTS, STATES
+    from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
+
+    s = plant.scenario
+    assert s.conditions is not None
+    rp = prepare_robust(plant)
+    ev = evaluate_robust_design(rp, make_design(plant, args.method, weights))
+    m = robust_measures(rp, ev)
+    limits = s.limits.as_dict()
+    if args.json:
+        conditions = {}
+        for cond, p in zip(s.conditions, rp.plants, strict=True):
+            cm = m.conditions[cond.name]
+            conditions[cond.name] = {
+                "overrides": {**{f"vehicle.{k}": v for k, v in cond.vehicle},
+                              **{f"road.{k}": v for k, v in cond.road},
+                              **({"gd_n0_scale": cond.gd_n0_scale}
+                                 if cond.gd_n0_scale != 1.0 else {})},
+                "road": {"speed": p.scenario.road.speed, "gd_n0": p.scenario.road.gd_n0},
+                "x90": dict(cm.x90),
+                "ratios": {v: cm.x90[v] / lim for v, lim in limits.items()},
+                "objectives": {k: getattr(cm, k) for k in OBJECTIVES},
+                "feasible": cm.feasible,
+                "spectral_abscissa": cm.spectral_abscissa,
+            }
+        print(json.dumps({
+            "scenario": s.name,
+            "method": args.method,
+            "weights": weights.as_dict(),
+            "nominal": rp.names[0],
+            "units": dict(UNITS),
+            "limits": limits,
+            "conditions": conditions,
+            "worst": {v: {"condition": m.worst_condition[v], "x90": m.x90[v],
+                          **({"ratio": m.x90[v] / limits[v]} if v in limits else {})}
+                      for v in m.x90},
+            "objectives": {k: {"value": getattr(m, k), "condition": m.worst_condition[k]}
+                           for k in OBJECTIVES},
+            "feasible": m.feasible,
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
+        }, indent=2))
+        return 0
+    width = max(12, *(len(n) + 1 for n in rp.names))
+    print(f"scenario {s.name}, method {args.method}, designed on the nominal condition "
+          f"{rp.names[0]}, evaluated on {len(rp)} conditions")
+    print("x90 / limit of each Table 3 variable (above 1: the limit is exceeded); * marks the "
+          "worst condition of each column")
+    cols = [*TABLE3_VARIABLES, "handling"]
+    print(f"{'condition':<{width}}{'V m/s':>6}{'m_p1':>6}" + "".join(f"{c:>9}" for c in cols)
+          + "  ok")
+    for name, p in zip(rp.names, rp.plants, strict=True):
+        cm = m.conditions[name]
+        cells = []
+        for v in cols:
+            value = cm.handling if v == "handling" else cm.x90[v] / limits[v]
+            star = "*" if m.worst_condition[v] == name else " "
+            cells.append(f"{value:8.3f}{star}")
+        print(f"{name:<{width}}{p.scenario.road.speed:6g}{p.car.params.m_p1:6g}"
+              + "".join(cells) + f"  {'yes' if cm.feasible else 'NO'}")
+    worst = [m.handling if v == "handling" else m.x90[v] / limits[v] for v in cols]
+    print(f"{'worst':<{width}}{'':12}" + "".join(f"{w:8.3f} " for w in worst)
+          + f"  {'yes' if m.feasible else 'NO'}")
+    print(f"worst case: comfort {m.comfort:.4g} ({m.worst_condition['comfort']}), handling "
+          f"{m.handling:.4g} ({m.worst_condition['handling']}), force {m.force:.4g} "
+          f"({m.worst_condition['force']}); spectral abscissa at most "
+          f"{m.spectral_abscissa:.4g} 1/s")
+    print("(handling = tyre-deflection x90 / the condition's static tyre deflection; "
+          "--json gives every x90 in SI units)")
     return 0
 
 
