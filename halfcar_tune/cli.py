@@ -335,6 +335,11 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     trials_csv, pareto_csv, trials = write_study_csvs(study, out)
     plant = prepare(scenario)
     print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
+    if scenario.conditions is not None:
+        print(f"(on {scenario.name} every objective and x90 / limit above is the worst case over "
+              f"its {len(scenario.conditions)} conditions, each design made on the nominal "
+              f"{scenario.conditions.names[0]}; handling divides by each condition's own "
+              "static tyre deflections; trials.csv has every condition's x90)")
     if bound_proc is not None:
         try:
             bound_proc.wait(timeout=300)
@@ -342,7 +347,9 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
-    if bound and not bound["feasible"]:
+    if scenario.conditions is not None:
+        pass  # the nominal bound and direct gain say nothing of the worst case
+    elif bound and not bound["feasible"]:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
     elif not feas.empty:
         from halfcar_tune.output.ladder import ladder_lines

@@ -100,8 +100,19 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
         **{s: (gain_unit(s), f"gain from {s} to the force of the row (u = -K x)")
            for s in STATES},
     }
-    rows = [(c, *known[c]) for c in columns]
+    rows = [(c, *(known[c] if c in known else _condition_unit(c))) for c in columns]
     return pd.DataFrame(rows, columns=["column", "unit", "description"])
+
+
+def _condition_unit(column: str) -> tuple[str, str]:
+    """Unit and description of a column of a study with operating conditions
+    (:func:`~halfcar_tune.study.results.condition_columns`); KeyError for anything else."""
+    if column.startswith("worst_") and column[6:] in OBJECTIVES:
+        return "-", f"the operating condition where {column[6:]} is worst"
+    cond, sep, rest = column.partition(":x90_")
+    if sep and rest in UNITS:
+        return UNITS[rest], f"90 % bound of {DESCRIPTIONS[rest]} on condition {cond}"
+    raise KeyError(column)
 
 
 def write_csv_with_units(frame: pd.DataFrame, path: Path) -> tuple[Path, Path]:

@@ -18,12 +18,14 @@ from optuna.distributions import BaseDistribution, FloatDistribution
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.model.conditions import Condition, ConditionSet
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
 from halfcar_tune.model.vehicle import VehicleParams
 
 __all__ = [
     "RELATIVE_TOLERANCE",
+    "conditions_identity",
     "digest",
     "first_difference",
     "model_identity",
@@ -55,6 +57,27 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
         out[f"bounds.{name}"] = [_number(d.low), _number(d.high)]
     delay = plant.aug.blocks["delay"]
     out["model.delay_states"] = delay.stop - delay.start
+    if s.conditions is not None:
+        out.update(conditions_identity(plant))
+    return out
+
+
+def conditions_identity(plant: Plant) -> dict[str, Any]:
+    """The operating conditions of a robust scenario as resolved values: ``conditions`` (the
+    names, the nominal first) and ``condition.<name>.vehicle.<field>`` and
+    ``condition.<name>.road.<field>`` of every condition after the nominal (its calibrated
+    ``gd_n0`` inherited or overridden). Empty for a nominal scenario, whose identity is
+    therefore what it was before conditions existed."""
+    from halfcar_tune.compute.robust import prepare_robust
+
+    if plant.scenario.conditions is None:
+        return {}
+    rp = prepare_robust(plant)
+    out: dict[str, Any] = {"conditions": list(rp.names)}
+    for name, p in zip(rp.names[1:], rp.plants[1:], strict=True):
+        for group, obj in (("vehicle", p.scenario.vehicle), ("road", p.scenario.road)):
+            for k, v in asdict(obj).items():
+                out[f"condition.{name}.{group}.{k}"] = _number(v)
     return out
 
 
@@ -96,15 +119,29 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
     """
     values: dict[str, dict[str, Any]] = {g: {} for g in _GROUPS}
     bounds = []
+    overrides: dict[str, dict[str, list[tuple[str, float]]]] = {}
     for key, v in identity.items():
         group, _, field_name = key.partition(".")
         if group in values:
             values[group][field_name] = v
         elif group == "bounds" and isinstance(v, list) and len(v) == 2:
             bounds.append((field_name.removeprefix("w_"), float(v[0]), float(v[1])))
+        elif group == "condition":
+            cond, _, rest = field_name.partition(".")
+            part, _, f = rest.partition(".")
+            overrides.setdefault(cond, {"vehicle": [], "road": []}).setdefault(
+                part, []).append((f, v))
     try:
         parts = {g: cls(**values[g]) for g, cls in _GROUPS.items()}
+        conditions = None
+        names = identity.get("conditions")
+        if isinstance(names, list) and names:
+            conditions = ConditionSet((Condition(str(names[0])), *(
+                Condition(str(n), vehicle=tuple(overrides.get(n, {}).get("vehicle", [])),
+                          road=tuple(overrides.get(n, {}).get("road", [])))
+                for n in names[1:])))
         return Scenario(name=name, description=description, calibration=None,
-                        search_bounds=tuple(bounds), limits_preset=limits_preset, **parts)
+                        search_bounds=tuple(bounds), limits_preset=limits_preset,
+                        conditions=conditions, **parts)
     except (TypeError, HalfcarError) as exc:
         raise StudyError(f"the study's stored model cannot be rebuilt: {exc}") from None

@@ -17,9 +17,11 @@ from halfcar_tune.study.objectives import OBJECTIVES
 
 __all__ = [
     "best_feasible_weights",
+    "condition_columns",
     "pareto_frame",
     "pareto_mask",
     "row_weights",
+    "study_conditions",
     "trial_objectives",
     "trials_frame",
 ]
@@ -68,8 +70,11 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
     """One row per trial: ``number, state, w_<name>, comfort, handling, force, [score],
     feasible, x90_<name>, fail_reason, refined_from, refine_kind, evaluations`` (the last
     three: the trial a refinement started from and the objective it minimised, empty for a
-    sampled trial, and the design evaluations the trial cost)."""
+    sampled trial, and the design evaluations the trial cost). On a study with operating
+    conditions the objectives and ``x90_<name>`` are the worst case over the conditions, and
+    :func:`condition_columns` follow."""
     mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
+    conditions = study_conditions(study)
     rows: list[dict[str, Any]] = []
     for t in study.get_trials(deepcopy=False):
         row: dict[str, Any] = {"number": t.number, "state": t.state.name}
@@ -89,11 +94,44 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         row["refined_from"] = int(start) if isinstance(start, int | float) else pd.NA
         row["refine_kind"] = str(t.user_attrs.get("refine_kind", ""))
         row["evaluations"] = int(t.user_attrs.get("evaluations", 1))
+        if conditions:
+            _condition_cells(row, t, conditions)
         rows.append(row)
     columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
-               *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS]
+               *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS,
+               *condition_columns(conditions)]
     return pd.DataFrame(rows, columns=columns)
+
+
+def study_conditions(study: optuna.Study) -> tuple[str, ...]:
+    """The operating conditions a study was made on (the nominal first), from its stored
+    model; empty for a nominal study."""
+    model = study.user_attrs.get("model")
+    names = model.get("conditions") if isinstance(model, dict) else None
+    return tuple(str(n) for n in names) if isinstance(names, list) else ()
+
+
+def condition_columns(conditions: tuple[str, ...]) -> list[str]:
+    """The columns :func:`trials_frame` adds for a study with operating conditions:
+    ``worst_comfort, worst_handling, worst_force`` (the condition where each objective is
+    worst), then ``<condition>:x90_<variable>`` for every condition and Table 3 variable."""
+    if not conditions:
+        return []
+    return [*(f"worst_{k}" for k in OBJECTIVES),
+            *(f"{c}:x90_{v}" for c in conditions for v in TABLE3_VARIABLES)]
+
+
+def _condition_cells(row: dict[str, Any], t: FrozenTrial, conditions: tuple[str, ...]
+                     ) -> None:
+    worst = t.user_attrs.get("worst_condition", {})
+    per = t.user_attrs.get("x90_conditions", {})
+    for k in OBJECTIVES:
+        row[f"worst_{k}"] = str(worst.get(k, ""))
+    for c in conditions:
+        x90 = per.get(c, {})
+        for v in TABLE3_VARIABLES:
+            row[f"{c}:x90_{v}"] = x90.get(v, math.nan)
 
 
 def row_weights(row: pd.Series) -> Weights:

@@ -223,6 +223,8 @@ class Worker:
         for name, c in m.constraints.items():
             trial.set_constraint(name, c)
         trial.set_user_attr("x90", m.x90)
+        for key, value in m.condition_attrs().items():  # robust scenarios only
+            trial.set_user_attr(key, value)
         trial.set_user_attr("spectral_abscissa", m.spectral_abscissa)
         if config.mode == "penalty":
             trial.set_user_attr("objectives", {"comfort": m.comfort, "handling": m.handling,

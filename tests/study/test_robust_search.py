@@ -1,0 +1,116 @@
+"""The search on a scenario with operating conditions: worst-case objectives, every
+condition's constraints, the stored model and the CSV columns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.robust import evaluate_robust, prepare_robust
+from halfcar_tune.errors import StudyError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
+from halfcar_tune.study.config import DEFAULT_BOUNDS, SearchConfig
+from halfcar_tune.study.fingerprint import model_identity
+from halfcar_tune.study.objectives import OBJECTIVES, measure
+from halfcar_tune.study.opening import study_scenario
+from halfcar_tune.study.results import condition_columns, trials_frame
+from halfcar_tune.study.search import tune
+
+PAPER = Path(load_scenario("paper").source).read_text()
+TWO = """
+[[conditions]]
+name = "fast-loaded"
+road = { speed = 30.0 }
+vehicle = { m_p1 = 175.0, m_p2 = 175.0 }
+"""
+
+
+def _file(tmp_path: Path, name: str, conditions: str) -> Path:
+    p = tmp_path / f"{name}.toml"
+    p.write_text(PAPER.replace('name = "paper"', f'name = "{name}"') + conditions)
+    return p
+
+
+def test_a_study_on_a_nominal_copy_equals_the_nominal_study(tmp_path: Path) -> None:
+    """The second condition is the nominal again: every trial's weights, objectives and
+    (renamed) constraints equal the nominal study's, exactly."""
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    copy = _file(tmp_path, "copy", "[[conditions]]\nname = 'again'\n")
+    nominal = tune(30, _file(tmp_path, "nom", ""), storage=url, study_name="n",
+                   refine=False).study
+    robust = tune(30, copy, storage=url, study_name="r", refine=False).study
+    assert len(nominal.trials) == len(robust.trials) == 30
+    for a, b in zip(nominal.trials, robust.trials, strict=True):
+        assert a.params == b.params
+        assert a.values == b.values
+        assert b.constraints == {f"{c}:{k}": v for c in ("nominal", "again")
+                                 for k, v in a.constraints.items()}
+        assert a.user_attrs["x90"] == b.user_attrs["x90"]
+        per = b.user_attrs["x90_conditions"]
+        assert per["again"] == {v: a.user_attrs["x90"][v]
+                                for v in (*TABLE3_VARIABLES, "tyre1", "tyre2")}
+
+
+@pytest.mark.parametrize("mode", ["pareto", "penalty"])
+def test_robust_study_objectives_constraints_and_columns(tmp_path: Path, mode: str) -> None:
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    path = _file(tmp_path, "two", TWO)
+    study = tune(24, path, storage=url, study_name="r", mode=mode).study  # 3 refinements
+    first = study.trials[0]
+    assert first.user_attrs["warm_start"] == "paper Table 5"
+    m = measure(prepare(path), "adm", Weights())
+    assert set(first.constraints) == {f"{c}:{v}" for c in ("nominal", "fast-loaded")
+                                      for v in TABLE3_VARIABLES}
+    assert first.constraints == pytest.approx(m.constraints, rel=1e-12)
+    objectives = (first.values if mode == "pareto"
+                  else [first.user_attrs["objectives"][k] for k in OBJECTIVES])
+    assert objectives == pytest.approx([m.comfort, m.handling, m.force], rel=1e-12)
+    ev = evaluate_robust(None, "adm", path)
+    assert first.user_attrs["x90"] == pytest.approx(ev.worst_x90, rel=1e-12)
+    trials = trials_frame(study)
+    assert list(trials.columns[-len(condition_columns(ev.names)):]) == condition_columns(
+        ev.names)
+    row = trials.iloc[0]
+    assert row["fast-loaded:x90_f1"] == pytest.approx(ev.by_condition["fast-loaded"]["f1"],
+                                                      rel=1e-12)
+    assert row["worst_comfort"] == m.worst_condition["comfort"]
+    # the refined trials keep every condition's limits
+    refined = trials[trials["refined_from"].notna()]
+    assert len(refined) >= 1 and refined["feasible"].all()
+    for _, r in refined.iterrows():
+        for c in ev.names:
+            for v in TABLE3_VARIABLES:
+                assert r[f"{c}:x90_{v}"] <= getattr(load_scenario(path).limits, v)
+
+
+def test_the_stored_model_holds_the_conditions(tmp_path: Path) -> None:
+    """The identity of a robust study names every condition's resolved values, a resume on
+    changed conditions is refused naming the field, the rebuilt scenario evaluates alike,
+    and a nominal scenario's identity has no condition key (old studies open as before)."""
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    path = _file(tmp_path, "two", TWO)
+    study = tune(22, path, storage=url, study_name="r", refine=False).study
+    model = study.user_attrs["model"]
+    assert model["conditions"] == ["nominal", "fast-loaded"]
+    assert model["condition.fast-loaded.road.speed"] == 30.0
+    assert model["condition.fast-loaded.road.gd_n0"] == prepare(path).scenario.road.gd_n0
+    assert model["condition.fast-loaded.vehicle.m_p1"] == 175.0
+    path.write_text(path.read_text().replace("speed = 30.0", "speed = 35.0"))
+    with pytest.raises(StudyError, match=r"another model: condition\.fast-loaded\.road\.speed"
+                       r"=30 there, 35 in this scenario"):
+        tune(22, path, storage=url, study_name="r", refine=False)
+    rebuilt = prepare_robust(study_scenario(study))
+    assert rebuilt.names == ("nominal", "fast-loaded")
+    a = evaluate_robust(None, "adm", rebuilt.nominal.scenario)
+    path.write_text(path.read_text().replace("speed = 35.0", "speed = 30.0"))
+    b = evaluate_robust(None, "adm", path)
+    for x, y in zip(a.x90, b.x90, strict=True):
+        assert x == pytest.approx(y, rel=1e-12)
+    dists = SearchConfig(scenario=load_scenario("paper"), study_name="p").distributions
+    nominal = model_identity(prepare("paper"), dists)
+    assert not any(k.startswith("condition") for k in nominal)
+    assert nominal["bounds.w_x"] == list(DEFAULT_BOUNDS)
+    assert set(VARIABLES) >= set(TABLE3_VARIABLES)
