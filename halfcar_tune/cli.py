@@ -317,9 +317,10 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
                             if p.feasible else "no feasible trial yet", refresh=False)
         bar.refresh()
 
-    from halfcar_tune.study.yardstick import cached_bound, start_bound
+    from halfcar_tune.study.yardstick import cached_bound, start_bound, start_robust_bound
 
-    bound_proc = start_bound(scenario) if args.comfort == "raw" else None
+    start = start_robust_bound if scenario.conditions is not None else start_bound
+    bound_proc = start(scenario) if args.comfort == "raw" else None
     try:
         result = tune(args.trials, scenario, method=args.method, mode=args.mode,
                       comfort=args.comfort, study_name=name, storage=args.storage,
@@ -347,8 +348,10 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
-    if scenario.conditions is not None:
-        pass  # the nominal bound and direct gain say nothing of the worst case
+    if scenario.conditions is not None:  # the nominal bound and direct gain do not apply
+        if args.comfort == "raw":
+            for line in _robust_yardstick_lines(plant, feas):
+                print(line)
     elif bound and not bound["feasible"]:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
     elif not feas.empty:
@@ -381,6 +384,32 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
+
+
+def _robust_yardstick_lines(plant: Plant, feasible: Any) -> list[str]:
+    """The robust run's yardstick: the best worst-case comfort against the largest cached
+    per-condition LMI bound, or the conditions on which no linear feedback is feasible."""
+    from halfcar_tune.study.yardstick import cached_robust_bound
+
+    rb = cached_robust_bound(plant)
+    n = len(rb.bounds)
+    if rb.infeasible:
+        return [f"LMI bound: on condition {b.condition} no linear state feedback meets every "
+                f"limit (relaxing one of {', '.join(b.relax) or 'no single limit'} alone would "
+                "change that), so no design is feasible on every condition"
+                for b in rb.infeasible]
+    top = rb.largest
+    if top is None:
+        return [f"robust yardstick: no per-condition LMI bound computed yet (run halfcar-tune "
+                f"bound --scenario {plant.scenario.name})"]
+    if feasible.empty:
+        return [f"robust yardstick: largest per-condition LMI bound {top.comfort:.5g} "
+                f"({top.condition}; {rb.computed} of {n} conditions computed); no design "
+                "found feasible on every condition"]
+    best = float(feasible["comfort"].min())
+    return [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
+            f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of {n} "
+            "conditions computed; a lower bound on the worst case of any linear feedback)"]
 
 
 # ----------------------------------------------------------------------------- export
@@ -541,6 +570,8 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.study.yardstick import bound_json
 
     plant = prepare(_scenario(args.scenario))
+    if plant.scenario.conditions is not None:
+        return _bound_conditions(args, plant)
     out = bound_json(plant, use_cache=not args.no_cache)
     if args.json:
         print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
@@ -560,6 +591,45 @@ def _cmd_bound(args: argparse.Namespace) -> int:
           " and meets every limit:")
     for k, v in out["x90"].items():
         print(f"  {k:<8} x90 {v:.4g}")
+    return 0
+
+
+def _bound_conditions(args: argparse.Namespace, plant: Plant) -> int:
+    """``bound`` on a scenario with operating conditions: every condition's bound, and the
+    largest, a lower bound on the worst-case comfort over the set."""
+    from halfcar_tune.compute.lmi import BOUND_TOLERANCE
+    from halfcar_tune.study.yardstick import robust_bound
+
+    rb = robust_bound(plant, use_cache=not args.no_cache)
+    top = rb.largest
+    if args.json:
+        print(json.dumps({
+            "scenario": plant.scenario.name,
+            "tolerance": BOUND_TOLERANCE,
+            "conditions": {b.condition: {"status": b.status, "feasible": b.feasible,
+                                         "comfort": None if b.comfort != b.comfort
+                                         else b.comfort, "relax": dict(b.relax)}
+                           for b in rb.bounds},
+            "largest": None if top is None else {"condition": top.condition,
+                                                 "comfort": top.comfort},
+            "infeasible": [b.condition for b in rb.infeasible],
+        }, indent=2))
+        return 0
+    print(f"scenario {plant.scenario.name}: the least comfort any linear state feedback of "
+          "the augmented state reaches on each condition (LMI bound, x90 / acceleration limit, "
+          "every other Table 3 limit met)")
+    for b in rb.bounds:
+        value = f"{b.comfort:.5g}" if b.feasible else "infeasible"
+        mark = "  <- largest" if top is not None and b.condition == top.condition else ""
+        print(f"  {b.condition:<20}{value:>12}  ({b.status}){mark}")
+    for b in rb.infeasible:
+        relax = ", ".join(f"{k} (to {v:.4g})" if v is not None else k
+                          for k, v in b.relax.items()) or "none alone"
+        print(f"on {b.condition} no linear state feedback meets every limit; relaxing one of "
+              f"these alone would change that: {relax}")
+    if top is not None and not rb.infeasible:
+        print(f"the worst-case comfort of any design over the {len(rb.bounds)} conditions is at "
+              f"least {top.comfort:.5g} (the bound of {top.condition})")
     return 0
 
 

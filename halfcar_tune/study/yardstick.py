@@ -33,17 +33,22 @@ if TYPE_CHECKING:
 __all__ = [
     "COST_TOLERANCE",
     "GAIN_TOLERANCE",
+    "ConditionBound",
     "CrosscheckRow",
+    "RobustBound",
     "bound_json",
     "cached_bound",
     "cached_direct",
+    "cached_robust_bound",
     "crosscheck_design",
     "crosscheck_designs",
     "crosscheck_study",
     "direct_after_run",
     "direct_certificate",
     "fingerprint",
+    "robust_bound",
     "start_bound",
+    "start_robust_bound",
 ]
 
 CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", "studies/bound-cache.json"))
@@ -262,3 +267,102 @@ def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
         w = row_weights(r)
         rows.append(crosscheck_design(plant, method, w, name=f"trial {number}", trial=number))
     return method, rows
+
+
+# ----------------------------------------------------------------------------- robust yardstick
+@dataclass(frozen=True)
+class ConditionBound:
+    """The LMI comfort bound of one operating condition (its own plant, the same limits)."""
+
+    condition: str
+    status: str
+    """The solver's status, ``infeasible`` when no linear state feedback meets the limits on
+    this condition, or ``not computed``."""
+    feasible: bool | None
+    """None when not computed."""
+    comfort: float
+    """The bound [-] (acceleration x90 / limit); NaN unless computed and feasible."""
+    relax: Mapping[str, float | None]
+    """On an infeasible condition: each single Table 3 limit whose removal makes it
+    feasible, with the least value it would need [SI unit] (None: not computed)."""
+
+
+@dataclass(frozen=True)
+class RobustBound:
+    """Per-condition LMI bounds of a robust scenario: the largest is a lower bound on the
+    worst-case comfort of every design, since any gain meeting every limit on every
+    condition has, on each condition ``c``, a comfort at least that condition's bound."""
+
+    bounds: tuple[ConditionBound, ...]
+    """One per condition, the nominal first."""
+
+    @property
+    def computed(self) -> int:
+        """How many conditions have their bound computed."""
+        return sum(b.feasible is not None for b in self.bounds)
+
+    @property
+    def infeasible(self) -> tuple[ConditionBound, ...]:
+        """The conditions on which no linear state feedback meets every limit (then no
+        design is feasible on the whole set)."""
+        return tuple(b for b in self.bounds if b.feasible is False)
+
+    @property
+    def largest(self) -> ConditionBound | None:
+        """The largest feasible bound computed (None if none is)."""
+        done = [b for b in self.bounds if b.feasible]
+        return max(done, key=lambda b: b.comfort) if done else None
+
+
+def _condition_bound(name: str, data: Mapping[str, Any] | None) -> ConditionBound:
+    if data is None:
+        return ConditionBound(name, "not computed", None, math.nan, {})
+    comfort = data.get("comfort")
+    return ConditionBound(name, str(data.get("status", "")), bool(data.get("feasible")),
+                          math.nan if comfort is None else float(comfort),
+                          dict(data.get("relax") or {}))
+
+
+def _robust_plants(plant: Plant) -> tuple[tuple[str, ...], tuple[Plant, ...]]:
+    from halfcar_tune.compute.robust import prepare_robust
+
+    rp = prepare_robust(plant)
+    return rp.names, rp.plants
+
+
+def cached_robust_bound(plant: Plant, path: Path = CACHE) -> RobustBound:
+    """The per-condition bounds of a robust scenario that the cache holds (the others
+    ``not computed``)."""
+    cache = _read_cache(path)
+    names, plants = _robust_plants(plant)
+    return RobustBound(tuple(_condition_bound(n, cache.get(fingerprint(p)))
+                             for n, p in zip(names, plants, strict=True)))
+
+
+def robust_bound(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> RobustBound:
+    """Every condition's bound (computed where the cache lacks it, and cached one by one, so
+    an interrupted computation keeps what it finished)."""
+    names, plants = _robust_plants(plant)
+    return RobustBound(tuple(_condition_bound(n, bound_json(p, use_cache=use_cache, path=path))
+                             for n, p in zip(names, plants, strict=True)))
+
+
+def start_robust_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
+    """Start computing the missing per-condition bounds of a robust scenario in another
+    process (``halfcar-tune bound`` on it); None if all are cached or unavailable."""
+    plant = prepare(scenario)
+    if os.environ.get("HALFCAR_NO_BOUND") or cached_robust_bound(plant).computed == len(
+            _robust_plants(plant)[0]):
+        return None
+    return _start_bound_process(scenario)
+
+
+def _start_bound_process(scenario: Scenario) -> subprocess.Popen[bytes] | None:
+    target = str(Path(scenario.source).resolve()) if scenario.source else scenario.name
+    package_root = str(Path(__file__).resolve().parents[2])
+    try:
+        return subprocess.Popen([sys.executable, "-I", "-c", _BOUND_MAIN, package_root, "bound",
+                                 "--scenario", target, "--json"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None

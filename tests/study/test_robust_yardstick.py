@@ -1,0 +1,87 @@
+"""The robust yardstick: per-condition LMI bounds, cached one by one; the largest bounds the
+worst-case comfort of every design from below."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from halfcar_tune.cli import _robust_yardstick_lines
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.robust import prepare_robust
+from halfcar_tune.model.scenario import Weights, load_scenario
+from halfcar_tune.study.objectives import measure
+from halfcar_tune.study.yardstick import cached_robust_bound, fingerprint, robust_bound
+
+PAPER = Path(load_scenario("paper").source).read_text()
+
+
+def _entry(comfort: float | None, feasible: bool = True) -> dict[str, object]:
+    return {"status": "optimal" if feasible else "infeasible", "feasible": feasible,
+            "comfort": comfort, "relax": {} if feasible else {"xp1_acc": 0.3}}
+
+
+@pytest.fixture
+def cache() -> Iterator[Path]:
+    """The session's bound cache (a temporary file, see conftest), restored afterwards."""
+    import halfcar_tune.study.yardstick as ys
+
+    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
+    yield ys.CACHE
+    if saved is None:
+        ys.CACHE.unlink(missing_ok=True)
+    else:
+        ys.CACHE.write_text(saved)
+
+
+def test_cached_bounds_largest_and_missing(cache: Path) -> None:
+    """Bounds are read per condition from the cache (by each condition plant's own
+    fingerprint); the largest computed one is the yardstick, with its count."""
+    plant = prepare("paper-robust")
+    rp = prepare_robust(plant)
+    assert len({fingerprint(p) for p in rp.plants}) == 12
+    assert fingerprint(rp.nominal) == fingerprint(prepare("paper"))  # shares paper's bound
+    values = {"v20-base-1x": 0.0328, "v30-base-2x": 0.061, "v10-load-1x": 0.012}
+    cache.write_text(json.dumps({fingerprint(rp.plant(n)): _entry(v) for n, v in values.items()}))
+    rb = cached_robust_bound(plant, cache)
+    assert rb.computed == 3 and rb.infeasible == ()
+    assert rb.largest is not None
+    assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
+    assert [b.status for b in rb.bounds].count("not computed") == 9
+    trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
+    line, = _robust_yardstick_lines(plant, trials)
+    assert line.startswith("best worst-case comfort 0.07625 is 1.250 x the largest "
+                           "per-condition LMI bound 0.061 (v30-base-2x; 3 of 12 conditions")
+    cache.write_text(json.dumps({fingerprint(rp.plant("v30-load-2x")): _entry(None, False)}))
+    line, = _robust_yardstick_lines(plant, trials)
+    assert line.startswith("LMI bound: on condition v30-load-2x no linear state feedback meets "
+                           "every limit (relaxing one of xp1_acc alone")
+
+
+@pytest.mark.slow
+def test_per_condition_bounds_are_lower_bounds_of_the_worst_case(tmp_path: Path) -> None:
+    """Two conditions, the nominal and 30 m/s on twice the roughness: each bound is computed
+    on its own plant (the rough fast one is larger) and lies below that condition's comfort
+    of designs feasible on both; the largest bounds their worst case."""
+    p = tmp_path / "two.toml"
+    p.write_text(PAPER + "\n[[conditions]]\nname = 'fast-rough'\nroad = { speed = 30.0 }\n"
+                 "gd_n0_scale = 2.0\n")
+    plant = prepare(p)
+    cache = tmp_path / "b.json"
+    rb = robust_bound(plant, path=cache)
+    assert rb.computed == 2 and rb.largest is not None
+    nominal, fast = rb.bounds
+    assert nominal.comfort == pytest.approx(0.032786, rel=1e-3)  # the README's paper bound
+    assert fast.comfort > nominal.comfort and rb.largest.condition == "fast-rough"
+    assert cached_robust_bound(plant, cache) == rb
+    for w in (Weights(), Weights(x=4.74, xp1=45.7, xp2=17.3, xp1_acc=13.4, xp2_acc=3.77,
+                                 f1=1.53, f2=0.0204)):
+        m = measure(plant, "adm", w)
+        assert m.feasible
+        assert m.conditions["fast-rough"].comfort >= fast.comfort
+        assert m.conditions["nominal"].comfort >= nominal.comfort
+        assert m.comfort >= rb.largest.comfort
