@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from halfcar_tune.study.report_data import RoadSpectrum
 
 __all__ = [
+    "conditions_figure",
     "frequency_response_figure",
     "history_figure",
     "importance_figure",
@@ -312,4 +313,42 @@ def frequency_response_figure(f, responses: Mapping[str, Mapping[str, Any]], pat
     axes[0].legend(fontsize=8)
     fig.suptitle(title, parse_math=False)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def conditions_figure(designs: Mapping[str, Any], conditions: Sequence[str],
+                      variables: Sequence[str], path: Path, *, title: str) -> Path:
+    """Heat maps of x90 / limit, one panel per design: a row per operating condition, a
+    column per Table 3 variable, the colour centred on 1 (the limit; red above it), each
+    cell labelled with its value.
+
+    Parameters
+    ----------
+    designs : mapping
+        Design label -> array (conditions x variables) of x90 / limit [-].
+    """
+    import numpy as np
+    from matplotlib.colors import TwoSlopeNorm
+
+    n = len(designs)
+    top = max(1.5, *(float(np.max(r)) for r in designs.values()))
+    norm = TwoSlopeNorm(vmin=0.0, vcenter=1.0, vmax=top)
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 0.32 * len(conditions) + 2.2),
+                             squeeze=False, sharey=True)
+    image = None
+    for ax, (label, ratios) in zip(axes[0], designs.items(), strict=True):
+        r = np.asarray(ratios, dtype=float)
+        image = ax.imshow(r, cmap="RdYlGn_r", norm=norm, aspect="auto")
+        for (i, j), v in np.ndenumerate(r):
+            ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=6.5,
+                    fontweight="bold" if v > 1 else "normal")
+        ax.set_xticks(range(len(variables)), list(variables), rotation=45, fontsize=7,
+                      ha="right")
+        ax.set_yticks(range(len(conditions)), list(conditions), fontsize=7)
+        failing = int(np.sum(np.any(r > 1, axis=1)))
+        ax.set_title(f"{label}: {failing} of {len(conditions)} conditions exceed a limit",
+                     fontsize=8, parse_math=False)
+    if image is not None:
+        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="x90 / limit [-]")
+    fig.suptitle(title, parse_math=False)
     return _save(fig, path)

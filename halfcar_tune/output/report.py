@@ -51,12 +51,14 @@ from halfcar_tune.study.report_data import (
     collect_report_data,
     require_complete_trial,
 )
+from halfcar_tune.study.robust_view import RobustDesignView, RobustView
 
 __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
-           "report_blocks", "report_numbers", "require_complete_trial", "write_report",
-           "write_tables"]
+           "report_blocks", "report_numbers", "require_complete_trial",
+           "robust_design_table", "robust_summary_table", "write_report", "write_tables"]
 
-FIGURES = {"pareto.png": "Pareto front", "history.png": "Optimisation history",
+FIGURES = {"conditions.png": "x90 / limit on every operating condition",
+           "pareto.png": "Pareto front", "history.png": "Optimisation history",
            "hypervolume.png": "Hypervolume history",
            "importance.png": "Weight importances", "time_histories.png": "Time histories",
            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
@@ -127,7 +129,14 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
 
     name = data.study_name
     marks = {d.label: tuple(d.objectives[k] for k in OBJECTIVES) for d in data.references[1:]}
-    files = [plots.pareto_figure(data.trials, data.front, marks, out / "pareto.png",
+    files = []
+    if data.robust is not None:
+        files.append(plots.conditions_figure(
+            {d.label: d.ratios for d in data.robust.designs}, data.robust.conditions,
+            TABLE3_VARIABLES, out / "conditions.png",
+            title=f"{name}: x90 / limit of each design (made on the nominal plant) on every "
+                  "operating condition"))
+    files += [plots.pareto_figure(data.trials, data.front, marks, out / "pareto.png",
                                  title=f"{name}: Pareto front (log axes)")]
     hist_objs = [*OBJECTIVES, *(["score"] if data.mode == "penalty" else [])]
     files.append(plots.history_figure(data.trials, hist_objs, out / "history.png",
@@ -269,6 +278,85 @@ def _road_note(data: ReportData) -> Paragraph:
         f"{data.scenario.road.roughness_class(ISO8608_CLASSES)}."),))
 
 
+def robust_summary_table(view: RobustView) -> Table:
+    """Each design of the robust view: its comfort at the nominal condition, its worst case
+    (and where), the conditions exceeding a limit and its largest x90 / limit."""
+    rows = [("design", "source", "comfort at nominal", "worst-case comfort",
+             "worst-case handling", "worst-case force", "conditions exceeding a limit",
+             "largest x90 / limit")]
+    for d in view.designs:
+        bad, total = d.failing
+        top, i, j = d.largest_ratio
+        rows.append((d.label, d.source, f"{d.nominal['comfort']:.4g}",
+                     f"{d.worst['comfort']:.4g} ({d.worst_condition['comfort']})",
+                     f"{d.worst['handling']:.4g} ({d.worst_condition['handling']})",
+                     f"{d.worst['force']:.4g} ({d.worst_condition['force']})",
+                     f"{bad} of {total}",
+                     f"{top:.3g} ({TABLE3_VARIABLES[j]} on {view.conditions[i]})"
+                     + (" FAIL" if top > 1 else "")))
+    return Table(tuple(rows), left=(0, 1))
+
+
+def robust_design_table(view: RobustView, design: RobustDesignView) -> Table:
+    """x90 / limit of one design: a row per condition, a column per Table 3 variable (a cell
+    above 1 ends in FAIL)."""
+    rows = [("condition", *TABLE3_VARIABLES)]
+    for name, r in zip(view.conditions, design.ratios, strict=True):
+        rows.append((name, *[f"{v:.3f}" + (" FAIL" if v > 1 else "") for v in r]))
+    return Table(tuple(rows), left=(0,))
+
+
+def _robust_yardstick(data: ReportData, view: RobustView) -> tuple[Span, ...]:
+    rb = view.bound
+    n = len(rb.bounds)
+    if rb.infeasible:
+        names = ", ".join(b.condition for b in rb.infeasible)
+        return (Text(f"On {names} no linear state feedback meets every limit (LMI "
+                     "programme infeasible), so no design is feasible on every condition."),)
+    top = rb.largest
+    if top is None:
+        return (Text("No per-condition LMI bound has been computed: run "),
+                Code(f"halfcar-tune bound --scenario {data.scenario.name}"),
+                Text(" (each condition's bound is then cached and shown here)."))
+    best = data.best_feasible_comfort
+    ratio = (f" The best worst-case comfort found here, {best:.5g}, is "
+             f"{best / top.comfort:.3f} times it." if math.isfinite(best)
+             else " No trial of this study is feasible on every condition.")
+    values = "; ".join(f"{b.condition} {b.comfort:.4g}" for b in rb.bounds if b.feasible)
+    return (Text(
+        f"Each condition's LMI bound is the least comfort any linear feedback of that "
+        f"condition's augmented state (road included) reaches under every other limit, so "
+        f"the largest, {top.comfort:.5g} on {top.condition} ({rb.computed} of {n} conditions "
+        f"computed), is a lower bound on the worst-case comfort of every design." + ratio
+        + f" Per condition: {values}."),)
+
+
+def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
+                   ) -> list[Block]:
+    nominal = view.conditions[0]
+    out: list[Block] = [
+        Heading(2, (Text("Across the operating conditions"),)),
+        Paragraph((Text(
+            f"Every design is made once, on the nominal condition {nominal}, and evaluated on "
+            f"each of the {len(view.conditions)} conditions' own plant (masses, speed, "
+            "rear-wheel delay, road). The tables above give the worst case over the "
+            "conditions; here each design is shown condition by condition. The nominal best "
+            "is the design tuned for the nominal condition alone: the first column below "
+            "shows what robustness costs there, the last how far the nominal design falls "
+            "outside its limits elsewhere."),)),
+        robust_summary_table(view),
+    ]
+    out += [Image(p, FIGURES[p.name]) for p in figures if p.name == "conditions.png"]
+    for d in view.designs:
+        out.append(Heading(3, (Text(f"{d.label}: x90 / limit on every condition"),)))
+        out.append(Paragraph((Text(f"{d.source}; "), Code(design_options(data.method,
+                                                                          d.weights)))))
+        out.append(robust_design_table(view, d))
+    out.append(Heading(3, (Text("The robust yardstick"),)))
+    out.append(Paragraph(_robust_yardstick(data, view)))
+    return out
+
+
 def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
     """The document: its blocks in order, the images those of ``figures``."""
     c = data.counts
@@ -276,6 +364,8 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
     with_weights = [d for d in designs if d.weights is not None]
     images: list[Block] = []
     for p in figures:
+        if p.name == "conditions.png":
+            continue  # shown with the conditions' tables
         images.append(Image(p, FIGURES[p.name]))
         if p.name == "road_psd.png":
             images.append(_road_note(data))
@@ -293,6 +383,9 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         BulletList(_scenario_items(data)),
         Heading(2, (Text("90 % bounds of the paper's designs and four Pareto designs"),)),
         Paragraph((Text(
+            ("" if data.robust is None else
+             f"On this scenario every value is the worst case over its "
+             f"{len(data.robust.conditions)} operating conditions (see below). ") +
             "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
             "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
             "deflection, force = force x90 / limit (all minimised). The variables are "
@@ -317,8 +410,8 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         Table((("variable", "unit", "meaning"), *variable_legend(),
                *[(k, "-", v) for k, v in OBJECTIVE_DESCRIPTIONS.items()
                  if k in OBJECTIVES or data.mode == "penalty"]), left=(0, 1, 2)),
-        Heading(2, (Text("The LMI yardstick"),)),
-        Paragraph(_yardstick(data)),
+        *(_robust_blocks(data, data.robust, figures) if data.robust is not None else [
+            Heading(2, (Text("The LMI yardstick"),)), Paragraph(_yardstick(data))]),
         Heading(2, (Text("Plots"),)),
         *images,
         Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),

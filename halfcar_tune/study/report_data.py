@@ -27,13 +27,14 @@ from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.direct import DirectGain
 from halfcar_tune.study.front import FrontQuality, hypervolume_history
-from halfcar_tune.study.objectives import OBJECTIVES, measures_from_x90
+from halfcar_tune.study.objectives import OBJECTIVES, measure, measures_from_x90
 from halfcar_tune.study.opening import study_scenario
 from halfcar_tune.study.results import pareto_frame, row_weights, trials_frame
 from halfcar_tune.study.yardstick import cached_bound, cached_direct
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.simulate import SimulationResult
+    from halfcar_tune.study.robust_view import RobustView
 
 __all__ = [
     "FrequencyResponses",
@@ -178,6 +179,11 @@ class ReportData:
     (reference point (1, 1, 1); None in penalty mode)."""
     seed: int
     """Seed of the road of the time histories and the spectrum."""
+    robust: RobustView | None = None
+    """On a scenario with operating conditions: the chosen designs on every condition and
+    the per-condition bounds (None for a nominal scenario). The x90 and objectives of
+    :attr:`references` and :attr:`chosen` are then the worst case over the conditions, and
+    :attr:`bound` and :attr:`direct` (nominal yardsticks) are None."""
 
     @property
     def designs(self) -> tuple[ReportDesign, ...]:
@@ -231,12 +237,17 @@ def reference_designs(plant: Plant, comfort: str) -> tuple[ReportDesign, ...]:
     """Passive and the paper's Table 5 CM and ADM designs on the scenario."""
     out = []
     for label, m in (("passive", "passive"), ("Table 5 CM", "cm"), ("Table 5 ADM", "adm")):
-        ev = evaluate_design(plant, make_design(plant, m))
-        meas = measures_from_x90(plant, ev.x90, comfort=comfort)
+        if plant.scenario.conditions is not None:  # the worst case over the conditions
+            meas = measure(plant, m, plant.scenario.weights, comfort=comfort)
+            gain = make_design(plant, m).K
+        else:
+            ev = evaluate_design(plant, make_design(plant, m))
+            meas = measures_from_x90(plant, ev.x90, comfort=comfort)
+            gain = ev.design.K
         out.append(ReportDesign(
             label=label, trial=None, method=m,
-            weights=None if m == "passive" else plant.scenario.weights, gain=ev.design.K,
-            x90=ev.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES}))
+            weights=None if m == "passive" else plant.scenario.weights, gain=gain,
+            x90=meas.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES}))
     return tuple(out)
 
 
@@ -368,6 +379,11 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     chosen = choose_designs(plant, method, front)
     shown = _shown(references, chosen)
     static = static_deflection(plant.car)
+    robust = None
+    if plant.scenario.conditions is not None:
+        from halfcar_tune.study.robust_view import collect_robust_view
+
+        robust = collect_robust_view(study, plant, method, comfort, trials)
     return ReportData(
         study_name=study.study_name, method=method, mode=mode, comfort=comfort,
         scenario=plant.scenario,
@@ -379,10 +395,11 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         time_histories=time_histories(plant, shown, seed=seed, duration=duration),
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
-        bound=cached_bound(plant) if comfort == "raw" else None,
-        direct=cached_direct(plant, method, comfort),
+        bound=cached_bound(plant) if comfort == "raw" and robust is None else None,
+        direct=cached_direct(plant, method, comfort) if robust is None else None,
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
+        robust=robust,
     )
 
 
