@@ -8,6 +8,9 @@ machines are noisy. Sections:
    ``halfcar_tune.evaluate()`` (scenario by name) as a ratio to the same design on a prepared
    plant, and a time-domain simulation long enough to estimate every x90 within 3 % (two
    standard errors).
+5. Robust tuning (``paper-robust``, 12 conditions): one trial's measures against the nominal
+   one's (as a ratio and per condition), a stored sampled trial against a nominal one, and
+   200-trial runs with and without refinement, robust against nominal.
 """
 
 from __future__ import annotations
@@ -289,8 +292,64 @@ def bench_quality() -> None:
           "<= 1.065 (penalty), wall <= 10 s")
 
 
+def _completion_gaps(study_name: str, url: str, *, sampled: bool = True) -> np.ndarray:
+    """Intervals between the stored completion times of a study's trials [s] (sampled
+    trials only: refinements are many evaluations each)."""
+    from halfcar_tune.study.opening import load_existing_study
+
+    done = sorted(t.datetime_complete.timestamp()
+                  for t in load_existing_study(study_name, url).trials
+                  if t.datetime_complete is not None
+                  and not (sampled and "refine_key" in t.user_attrs))
+    return np.diff(done)
+
+
+def bench_robust() -> None:
+    """Robust tuning (issue 8) against the nominal search, in the same run."""
+    import tempfile
+    from pathlib import Path
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.compute.robust import prepare_robust
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.study.objectives import measure
+
+    print("5. robust tuning over operating conditions (paper-robust, 12 conditions)")
+    nominal = prepare("paper")
+    robust = prepare("paper-robust")
+    k = len(prepare_robust(robust))
+    w = Weights(x=3.0, f1=0.3)
+    t_nom, t_rob = paired_medians(lambda: measure(nominal, "adm", w),
+                                  lambda: measure(robust, "adm", w))
+    print(f"   one trial's design and measures: nominal {t_nom * 1e3:.3f} ms, robust "
+          f"{t_rob * 1e3:.3f} ms: ratio {t_rob / t_nom:.2f} = {t_rob / t_nom / k:.2f} k "
+          f"(k = {k}; target <= 1 k)")
+    tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-robust-"))
+    walls: dict[tuple[str, bool], float] = {}
+    gaps: dict[str, float] = {}
+    for scenario in ("paper", "paper-robust"):
+        for refine in (False, True):
+            url = f"sqlite:///{tmp / scenario}-{refine}.db"
+            walls[scenario, refine] = _run_cli(
+                ["run", "--scenario", scenario, "--trials", "200", "--storage", url,
+                 "--quiet", "--no-report", "--out", str(tmp / f"{scenario}-{refine}"),
+                 "--refine" if refine else "--no-refine"])
+            if not refine:
+                gaps[scenario] = float(np.median(
+                    _completion_gaps(f"{scenario}-adm-pareto", url)[21:]))
+    print(f"   a stored sampled trial (median interval between completions, SQLite, after the "
+          f"warm start): nominal {gaps['paper'] * 1e3:.2f} ms, robust "
+          f"{gaps['paper-robust'] * 1e3:.2f} ms: ratio "
+          f"{gaps['paper-robust'] / gaps['paper']:.2f} (target <= 2)")
+    for refine in (False, True):
+        a, b = walls["paper", refine], walls["paper-robust", refine]
+        print(f"   run --trials 200 {'--refine   ' if refine else '--no-refine'} (no bound "
+              f"process, --no-report): nominal {a:5.1f} s, robust {b:5.1f} s: ratio "
+              f"{b / a:.2f} (target <= 3)")
+
+
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
-            "bound": bench_bound, "quality": bench_quality}
+            "bound": bench_bound, "quality": bench_quality, "robust": bench_robust}
 
 
 def main() -> None:
