@@ -1,6 +1,8 @@
 """halfcar-tune: automated LQR weight search for a half-car active suspension.
 
-The public API: :func:`evaluate` (x90 of every response of one design) and, for the search,
+The public API: :func:`evaluate` (x90 of every response of one design), :func:`evaluate_robust`
+(one design on every operating condition of a scenario with ``[[conditions]]``) and, for the
+search,
 :func:`tune` (imported on first use, so that ``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
@@ -12,6 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.compute.evaluate import evaluate
+from halfcar_tune.compute.robust import evaluate_robust
 from halfcar_tune.errors import (
     DesignError,
     EvaluationError,
@@ -32,6 +35,7 @@ __all__ = [
     "StudyError",
     "TuneResult",
     "evaluate",
+    "evaluate_robust",
     "tune",
 ]
 __version__ = "0.1.0"

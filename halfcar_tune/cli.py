@@ -710,7 +710,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (scenario, method, weights, units, x90, limits, "
-                   "ratios, gain) instead of the table")
+                   "ratios, gain; on a scenario with [[conditions]]: conditions, each with its "
+                   "overrides, road, x90, ratios and objectives, and worst) instead of the "
+                   "table")
     p.set_defaults(func=_cmd_evaluate)
 
     p = command("baseline", "the paper's passive, CM and ADM designs beside Table 4, with plots")
@@ -786,7 +788,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="print one JSON object instead of the table")
     p.set_defaults(func=_cmd_crosscheck)
 
-    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach")
+    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach "
+                "(on a scenario with [[conditions]]: on each condition, the largest bounding "
+                "the worst case)")
     p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object instead of the text")
