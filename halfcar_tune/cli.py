@@ -350,7 +350,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     feas = trials[trials["feasible"]]
     if scenario.conditions is not None:  # the nominal bound and direct gain do not apply
         if args.comfort == "raw":
-            for line in _robust_yardstick_lines(plant, feas):
+            for line in _robust_yardstick_lines(plant, feas, trials):
                 print(line)
     elif bound and not bound["feasible"]:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
@@ -386,7 +386,27 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     return 0
 
 
-def _robust_yardstick_lines(plant: Plant, feasible: Any) -> list[str]:
+def _nearest_miss(plant: Plant, trials: Any) -> str:
+    """Where the design nearest to feasible (the least largest x90 / limit over every
+    condition and variable) fails, from the per-condition columns of the trials."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    conds = plant.scenario.conditions
+    done = trials[trials["state"] == "COMPLETE"]
+    if conds is None or done.empty:
+        return ""
+    lim = plant.scenario.limits.as_dict()
+    cols = [(c, v) for c in conds.names for v in TABLE3_VARIABLES]
+    ratios = done[[f"{c}:x90_{v}" for c, v in cols]].to_numpy(dtype=float) / [
+        lim[v] for _, v in cols]
+    worst = ratios.max(axis=1)
+    i = int(worst.argmin())
+    c, v = cols[int(ratios[i].argmax())]
+    return (f"; the nearest design, trial {int(done.iloc[i]['number'])}, exceeds "
+            f"{c}:{v} by {100 * (worst[i] - 1):.3g} %")
+
+
+def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> list[str]:
     """The robust run's yardstick: the best worst-case comfort against the largest cached
     per-condition LMI bound, or the conditions on which no linear feedback is feasible."""
     from halfcar_tune.study.yardstick import cached_robust_bound
@@ -403,9 +423,11 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any) -> list[str]:
         return [f"robust yardstick: no per-condition LMI bound computed yet (run halfcar-tune "
                 f"bound --scenario {plant.scenario.name})"]
     if feasible.empty:
+        miss = _nearest_miss(plant, trials) if trials is not None else ""
         return [f"robust yardstick: largest per-condition LMI bound {top.comfort:.5g} "
-                f"({top.condition}; {rb.computed} of {n} conditions computed); no design "
-                "found feasible on every condition"]
+                f"({top.condition}; {rb.computed} of {n} conditions computed): every condition "
+                "alone admits a feasible linear feedback, but no design found is feasible on "
+                f"every condition{miss}"]
     best = float(feasible["comfort"].min())
     return [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
             f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of {n} "

@@ -85,3 +85,25 @@ def test_per_condition_bounds_are_lower_bounds_of_the_worst_case(tmp_path: Path)
         assert m.conditions["fast-rough"].comfort >= fast.comfort
         assert m.conditions["nominal"].comfort >= nominal.comfort
         assert m.comfort >= rb.largest.comfort
+
+
+def test_no_feasible_design_names_the_nearest_miss(cache: Path) -> None:
+    """Every condition's bound feasible, no trial feasible on all: the line names the trial
+    nearest to feasible and the condition and limit it exceeds."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    plant = prepare("paper-robust")
+    rp = prepare_robust(plant)
+    cache.write_text(json.dumps({fingerprint(p): _entry(0.05) for p in rp.plants}))
+    lim = plant.scenario.limits.as_dict()
+    rows = []
+    for number, (cond, var, ratio) in enumerate((("v30-base-2x", "f1", 1.5),
+                                                 ("v10-load-2x", "xp1", 1.04))):
+        row = {f"{c}:x90_{v}": 0.5 * lim[v] for c in rp.names for v in TABLE3_VARIABLES}
+        row[f"{cond}:x90_{var}"] = ratio * lim[var]
+        rows.append({"number": number, "state": "COMPLETE", "comfort": 0.3,
+                     "feasible": False, **row})
+    trials = pd.DataFrame(rows)
+    line, = _robust_yardstick_lines(plant, trials[trials["feasible"]], trials)
+    assert line.endswith("no design found is feasible on every condition; the nearest "
+                         "design, trial 1, exceeds v10-load-2x:xp1 by 4 %")
