@@ -429,9 +429,21 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> 
                 "alone admits a feasible linear feedback, but no design found is feasible on "
                 f"every condition{miss}"]
     best = float(feasible["comfort"].min())
-    return [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
-            f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of {n} "
-            "conditions computed; a lower bound on the worst case of any linear feedback)"]
+    lines = [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
+             f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of "
+             f"{n} conditions computed; a lower bound on the worst case of any linear feedback)"]
+    from halfcar_tune.study.yardstick import cached_direct_robust
+
+    direct = cached_direct_robust(plant)
+    if direct is not None and direct.status == "feasible":
+        lines.append(f"the ladder: largest per-condition LMI bound {top.comfort:.5g} (1) <= "
+                     f"direct-gain optimum on every condition {direct.comfort:.5g} "
+                     f"({direct.comfort / top.comfort:.3f} x) <= best weight design {best:.5g} "
+                     f"({best / top.comfort:.3f} x)")
+    else:
+        lines.append(f"(for the middle rung: halfcar-tune direct --from-study <this study>, "
+                     f"about 20 s a start on {n} conditions)")
+    return lines
 
 
 # ----------------------------------------------------------------------------- export
@@ -569,7 +581,13 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         method = args.method
         starts = []
     starts.insert(0, plant.scenario.weights)
-    r = direct_certificate(plant, starts, method=method)
+    conds = plant.scenario.conditions
+    if conds is not None:
+        from halfcar_tune.study.yardstick import direct_certificate_robust
+
+        r = direct_certificate_robust(plant, starts, method=method)
+    else:
+        r = direct_certificate(plant, starts, method=method)
     if args.json:
         print(json.dumps(r.to_dict(), indent=2))
         return 0
@@ -577,8 +595,9 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         print(f"no stable gain meeting every limit was found from {r.starts} starts "
               f"({r.evaluations} evaluations)")
         return 0
+    where = "" if conds is None else f" on all {len(conds)} conditions (worst case)"
     print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found reaches comfort "
-          f"{r.comfort:.5g} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
+          f"{r.comfort:.5g}{where} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
           f"starts, {r.evaluations} evaluations)")
     from halfcar_tune.compute.augmented import UNITS
 

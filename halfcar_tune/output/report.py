@@ -323,6 +323,12 @@ def _robust_yardstick(data: ReportData, view: RobustView) -> tuple[Span, ...]:
              f"{best / top.comfort:.3f} times it." if math.isfinite(best)
              else " No trial of this study is feasible on every condition.")
     values = "; ".join(f"{b.condition} {b.comfort:.4g}" for b in rb.bounds if b.feasible)
+    direct = view.direct
+    if direct is not None and direct.status == "feasible" and math.isfinite(best):
+        ratio += (f" The ladder: largest bound {top.comfort:.5g} <= direct-gain optimum "
+                  f"{direct.comfort:.5g} ({direct.comfort / top.comfort:.3f} x: one 2 x 12 gain "
+                  "on the plant states optimised on every condition at once) <= best weight "
+                  f"design {best:.5g} ({best / top.comfort:.3f} x).")
     return (Text(
         f"Each condition's LMI bound is the least comfort any linear feedback of that "
         f"condition's augmented state (road included) reaches under every other limit, so "

@@ -14,12 +14,16 @@ forward-difference gradients, from several starts (the best weight designs). So
 the first gap being what road information would add and the second what the weight
 parametrisation costs (the optimum found is local, so the middle rung is an upper estimate
 of the best fixed gain, and a lower one of nothing).
+
+On a scenario with operating conditions (:func:`direct_gain_robust`) the one gain is measured
+on every condition: worst-case comfort, every condition's limits and the margin on every
+condition; the largest per-condition LMI bound is then the lowest rung.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -28,12 +32,14 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import Plant, covariance_x90, make_design
+from halfcar_tune.compute.robust import RobustPlant, evaluate_gain_robust, prepare_robust
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.objectives import TrialMeasures, measures_from_x90
+from halfcar_tune.study.objectives import TrialMeasures, measures_from_x90, robust_measures
 from halfcar_tune.study.refine import local_solve
 
-__all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "measure_gain"]
+__all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "direct_gain_robust",
+           "measure_gain", "measure_gain_robust"]
 
 STABILITY_MARGIN = 0.1
 """Required decay rate of every closed-loop plant mode [1/s]."""
@@ -83,9 +89,38 @@ def measure_gain(plant: Plant, K: NDArray[np.float64], comfort: str = "raw"
     return replace(m, constraints={**m.constraints, "stability": sa / STABILITY_MARGIN + 1.0})
 
 
+def measure_gain_robust(rp: RobustPlant, K: NDArray[np.float64], comfort: str = "raw"
+                        ) -> TrialMeasures | None:
+    """Worst-case objectives and every condition's constraints of ``u = -K x``, plus
+    ``stability``: the largest spectral abscissa over the conditions over the margin, plus
+    one. None if the loop is unstable on a condition."""
+    try:
+        ev = evaluate_gain_robust(rp, K)
+    except HalfcarError:
+        return None
+    m = robust_measures(rp, ev, comfort=comfort)
+    return replace(m, constraints={**m.constraints,
+                                   "stability": ev.spectral_abscissa / STABILITY_MARGIN + 1.0})
+
+
+def direct_gain_robust(plant: Plant, start_weights: Sequence[Weights], *, method: str = "adm",
+                       comfort: str = "raw") -> DirectGain:
+    """:func:`direct_gain` on every operating condition at once: one ``K`` minimising the
+    worst-case comfort under every condition's limits and the stability margin on every
+    condition (``plant`` is the nominal plant of a scenario with conditions)."""
+    rp = prepare_robust(plant)
+    return _direct(plant, start_weights, method,
+                   lambda K: measure_gain_robust(rp, K, comfort))
+
+
 def direct_gain(plant: Plant, start_weights: Sequence[Weights], *, method: str = "adm",
                 comfort: str = "raw") -> DirectGain:
     """Optimise ``K`` from the designs of ``start_weights``; keep the best feasible gain."""
+    return _direct(plant, start_weights, method, lambda K: measure_gain(plant, K, comfort))
+
+
+def _direct(plant: Plant, start_weights: Sequence[Weights], method: str,
+            measure_k: Callable[[NDArray[np.float64]], TrialMeasures | None]) -> DirectGain:
     best: tuple[float, NDArray[np.float64]] | None = None
     evaluations = 0
     for w in start_weights:
@@ -100,7 +135,7 @@ def direct_gain(plant: Plant, start_weights: Sequence[Weights], *, method: str =
             return K0 + x.reshape(K0.shape) * scale
 
         def meas(x: NDArray[np.float64], gain: Any = gain) -> TrialMeasures | None:
-            return measure_gain(plant, gain(x), comfort)
+            return measure_k(gain(x))
 
         x0 = np.zeros(K0.size)
         m0 = meas(x0)
@@ -119,7 +154,7 @@ def direct_gain(plant: Plant, start_weights: Sequence[Weights], *, method: str =
     if best is None:
         return DirectGain(plant.scenario.name, "infeasible", math.nan, {}, [], math.nan,
                           evaluations, len(start_weights))
-    m = measure_gain(plant, best[1], comfort)
+    m = measure_k(best[1])
     assert m is not None
     return DirectGain(plant.scenario.name, "feasible", m.comfort, m.x90, best[1].tolist(),
                       m.spectral_abscissa, evaluations, len(start_weights))

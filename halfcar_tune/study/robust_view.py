@@ -34,11 +34,12 @@ from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
 from halfcar_tune.study.config import DEFAULT_BOUNDS
+from halfcar_tune.study.direct import DirectGain
 from halfcar_tune.study.fingerprint import first_difference, model_identity
 from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
 from halfcar_tune.study.refine import MAX_ITERATIONS, local_solve
 from halfcar_tune.study.results import row_weights, trials_frame
-from halfcar_tune.study.yardstick import RobustBound, cached_robust_bound
+from halfcar_tune.study.yardstick import RobustBound, cached_direct_robust, cached_robust_bound
 
 __all__ = ["RobustDesignView", "RobustView", "collect_robust_view", "nominal_best"]
 
@@ -86,6 +87,8 @@ class RobustView:
     designs: tuple[RobustDesignView, ...]
     bound: RobustBound
     """The per-condition LMI bounds in the cache (some may be ``not computed``)."""
+    direct: DirectGain | None = None
+    """The cached direct-gain optimum over every condition (None if not computed)."""
 
 
 def _view(rp_plant: Plant, method: str, comfort: str, label: str, source: str,
@@ -176,4 +179,5 @@ def collect_robust_view(study: optuna.Study, plant: Plant, method: str, comfort:
         row = feas.loc[feas["comfort"].idxmin()]
         designs.append(_view(plant, method, comfort, "robust best",
                              f"this study, trial {int(row['number'])}", row_weights(row)))
-    return RobustView(rp.names, tuple(designs), cached_robust_bound(plant))
+    return RobustView(rp.names, tuple(designs), cached_robust_bound(plant),
+                      cached_direct_robust(plant, method, comfort))

@@ -39,12 +39,14 @@ __all__ = [
     "bound_json",
     "cached_bound",
     "cached_direct",
+    "cached_direct_robust",
     "cached_robust_bound",
     "crosscheck_design",
     "crosscheck_designs",
     "crosscheck_study",
     "direct_after_run",
     "direct_certificate",
+    "direct_certificate_robust",
     "fingerprint",
     "robust_bound",
     "start_bound",
@@ -366,3 +368,33 @@ def _start_bound_process(scenario: Scenario) -> subprocess.Popen[bytes] | None:
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None
+
+
+def _robust_direct_key(plant: Plant, method: str, comfort: str) -> str:
+    _, plants = _robust_plants(plant)
+    joint = hashlib.sha256(":".join(fingerprint(p) for p in plants).encode()).hexdigest()[:16]
+    return f"{joint}:direct-robust:{method}:{comfort}"
+
+
+def cached_direct_robust(plant: Plant, method: str = "adm", comfort: str = "raw",
+                         path: Path = CACHE) -> DirectGain | None:
+    """The cached direct-gain optimum over every condition of a robust scenario, or None."""
+    hit = _read_cache(path).get(_robust_direct_key(plant, method, comfort))
+    try:
+        return DirectGain.from_dict(hit) if isinstance(hit, dict) else None
+    except (KeyError, TypeError):
+        return None
+
+
+def direct_certificate_robust(plant: Plant, starts: list[Weights], *, method: str = "adm",
+                              comfort: str = "raw", path: Path = CACHE) -> DirectGain:
+    """Optimise one gain on every condition from ``starts``; the cache keeps the best."""
+    from halfcar_tune.study.direct import direct_gain_robust
+
+    r = direct_gain_robust(plant, starts, method=method, comfort=comfort)
+    old = cached_direct_robust(plant, method, comfort, path)
+    if old is not None and old.status == "feasible" and not (
+            r.status == "feasible" and r.comfort < old.comfort):
+        return old
+    _write_cache(_robust_direct_key(plant, method, comfort), r.to_dict(), path)
+    return r

@@ -7,6 +7,7 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -53,7 +54,8 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
     assert [b.status for b in rb.bounds].count("not computed") == 9
     trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
-    line, = _robust_yardstick_lines(plant, trials)
+    line, hint = _robust_yardstick_lines(plant, trials)
+    assert hint.startswith("(for the middle rung: halfcar-tune direct --from-study")
     assert line.startswith("best worst-case comfort 0.07625 is 1.250 x the largest "
                            "per-condition LMI bound 0.061 (v30-base-2x; 3 of 12 conditions")
     cache.write_text(json.dumps({fingerprint(rp.plant("v30-load-2x")): _entry(None, False)}))
@@ -107,3 +109,33 @@ def test_no_feasible_design_names_the_nearest_miss(cache: Path) -> None:
     line, = _robust_yardstick_lines(plant, trials[trials["feasible"]], trials)
     assert line.endswith("no design found is feasible on every condition; the nearest "
                          "design, trial 1, exceeds v10-load-2x:xp1 by 4 %")
+
+
+@pytest.mark.slow
+def test_direct_gain_on_every_condition(tmp_path: Path) -> None:
+    """One 2 x 12 gain optimised on two conditions at once: feasible on both with the
+    stability margin on both, no worse than its start, and measured like any robust gain."""
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.compute.robust import evaluate_gain_robust
+    from halfcar_tune.study.direct import (
+        STABILITY_MARGIN,
+        direct_gain_robust,
+        measure_gain_robust,
+    )
+    from halfcar_tune.study.objectives import robust_measures
+
+    p = tmp_path / "two.toml"
+    p.write_text(PAPER + "\n[[conditions]]\nname = 'fast-loaded'\nroad = { speed = 30.0 }\n"
+                 "vehicle = { m_p1 = 175.0, m_p2 = 175.0 }\n")
+    plant = prepare(p)
+    rp = prepare_robust(plant)
+    K = make_design(plant, "adm", Weights()).K
+    m = measure_gain_robust(rp, K)
+    ref = robust_measures(rp, evaluate_gain_robust(rp, K))
+    assert m is not None and m.comfort == ref.comfort
+    assert set(m.constraints) == {*ref.constraints, "stability"}
+    r = direct_gain_robust(plant, [Weights()])
+    assert r.status == "feasible" and r.comfort < ref.comfort
+    best = measure_gain_robust(rp, np.array(r.gain))
+    assert best is not None and best.feasible and best.comfort == pytest.approx(r.comfort)
+    assert best.spectral_abscissa <= -STABILITY_MARGIN
