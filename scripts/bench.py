@@ -8,7 +8,7 @@ machines are noisy. Sections:
    ``halfcar_tune.evaluate()`` (scenario by name) as a ratio to the same design on a prepared
    plant, and a time-domain simulation long enough to estimate every x90 within 3 % (two
    standard errors).
-5. Robust tuning (``paper-robust``, 12 conditions): one trial's measures against the nominal
+6. Robust tuning (``paper-robust``, 12 conditions): one trial's measures against the nominal
    one's (as a ratio and per condition), a stored sampled trial against a nominal one, and
    200-trial runs with and without refinement, robust against nominal.
 """
@@ -314,7 +314,7 @@ def bench_robust() -> None:
     from halfcar_tune.model.scenario import Weights
     from halfcar_tune.study.objectives import measure
 
-    print("5. robust tuning over operating conditions (paper-robust, 12 conditions)")
+    print("6. robust tuning over operating conditions (paper-robust, 12 conditions)")
     nominal = prepare("paper")
     robust = prepare("paper-robust")
     k = len(prepare_robust(robust))

@@ -42,3 +42,12 @@ def test_every_name_the_readme_uses_is_importable() -> None:
     for name in names:
         assert name in halfcar_tune.__all__, name
         assert callable(getattr(halfcar_tune, name)), name
+
+
+def test_robust_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) -> None:
+    head = "$ .venv/bin/halfcar-tune evaluate --scenario paper-robust --weights "
+    weights, block = README.split(head)[1].split("```")[0].split("\n", 1)
+    assert main(["evaluate", "--scenario", "paper-robust", "--weights", weights]) == 0
+    out = capsys.readouterr().out
+    norm = [re.sub(r"\s+", " ", ln).strip() for ln in out.strip().splitlines()]
+    assert norm == [re.sub(r"\s+", " ", ln).strip() for ln in block.strip().splitlines()]
