@@ -349,7 +349,8 @@ def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
             "conditions; here each design is shown condition by condition. The nominal best "
             "is the design tuned for the nominal condition alone: the first column below "
             "shows what robustness costs there, the last how far the nominal design falls "
-            "outside its limits elsewhere."),)),
+            "outside its limits elsewhere. The time histories, road spectrum and frequency "
+            "responses further down are of the nominal condition."),)),
         robust_summary_table(view),
     ]
     out += [Image(p, FIGURES[p.name]) for p in figures if p.name == "conditions.png"]
