@@ -92,10 +92,10 @@ def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
         conds = scenario.conditions
         if conds is not None and len(conds) > 1:
             own = sum(1 for c in conds.conditions[1:] if any(k == "gd_n0" for k, _ in c.road))
-            print(f"conditions: {len(conds)} (nominal {conds.names[0]} first); the "
-                  f"{len(conds) - 1 - own} others without a road.gd_n0 of their own inherit "
-                  f"the nominal's Gd(n0) {plant.scenario.road.gd_n0:.4g} m^3 (times their "
-                  "gd_n0_scale)", file=notices, flush=True)
+            print(f"conditions: {len(conds)} ({conds.names[0]} is the nominal); "
+                  f"{len(conds) - 1 - own} of the {len(conds) - 1} others set no road.gd_n0 "
+                  f"and inherit the nominal's Gd(n0) {plant.scenario.road.gd_n0:.4g} m^3 "
+                  "(times their gd_n0_scale)", file=notices, flush=True)
     return scenario
 
 

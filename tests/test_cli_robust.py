@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -18,7 +19,8 @@ def test_evaluate_prints_one_row_per_condition_with_the_worst_marked(
     assert main(["evaluate", "--scenario", "paper-robust", "--weights", WEIGHTS]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("calibration: road Gd(n0) rescaled")
-    assert lines[1].startswith("conditions: 12 (nominal v20-base-1x first); the 11 others")
+    assert lines[1].startswith("conditions: 12 (v20-base-1x is the nominal); 11 of the 11 "
+                               "others set no road.gd_n0")
     header = lines.index(next(ln for ln in lines if ln.startswith("condition ")))
     rows = lines[header + 1: header + 13]
     ev = evaluate_robust({"x": 30, "f1": 0.01, "xp1_acc": 100}, "adm", "paper-robust")
@@ -56,3 +58,54 @@ def test_evaluate_json_nests_by_condition(capsys: pytest.CaptureFixture[str]) ->
     assert data["objectives"]["comfort"] == {"value": pytest.approx(0.759, abs=5e-4),
                                              "condition": "v30-base-2x"}
     assert data["feasible"] is True
+
+
+def test_run_on_conditions_prints_the_worst_case_note_and_the_yardstick(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from halfcar_tune.model.scenario import load_scenario as load
+
+    p = tmp_path / "two.toml"
+    p.write_text(Path(load("paper").source).read_text().replace('name = "paper"', 'name = "two"')
+                 + "\n[[conditions]]\nname = 'fast'\nroad = { speed = 30.0 }\n")
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    assert main(["run", "--scenario", str(p), "--trials", "22", "--no-refine", "--no-report",
+                 "--quiet", "--storage", url, "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "conditions: 2 (nominal is the nominal); 1 of the 1 others set no road.gd_n0" in out
+    assert "(on two every objective and x90 / limit above is the worst case over its 2 " \
+           "conditions" in out
+    assert "robust yardstick: no per-condition LMI bound computed yet" in out
+    assert "the ladder: LMI bound" not in out  # the nominal ladder does not apply
+    header = (tmp_path / "out" / "trials.csv").read_text().splitlines()[0].split(",")
+    assert header[-23:] == ["worst_comfort", "worst_handling", "worst_force",
+                            *(f"{c}:x90_{v}" for c in ("nominal", "fast")
+                              for v in TABLE3_VARIABLES)]
+
+
+def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every condition's bound read from the cache (filled by hand: no SDP is solved)."""
+    import halfcar_tune.study.yardstick as ys
+    from halfcar_tune.compute.robust import prepare_robust
+
+    rp = prepare_robust("paper-robust")
+    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
+    try:
+        ys.CACHE.parent.mkdir(parents=True, exist_ok=True)
+        ys.CACHE.write_text(json.dumps({ys.fingerprint(p): {
+            "status": "optimal", "feasible": True, "comfort": 0.01 * (i + 1), "relax": {}}
+            for i, p in enumerate(rp.plants)}))
+        assert main(["bound", "--scenario", "paper-robust"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert lines[-1] == ("the worst-case comfort of any design over the 12 conditions is "
+                             "at least 0.12 (the bound of v30-load-2x)")
+        assert lines[-2].split()[:2] == ["v30-load-2x", "0.12"] and "<- largest" in lines[-2]
+        assert main(["bound", "--scenario", "paper-robust", "--json"]) == 0
+        data = json.loads(capsys.readouterr().out)
+        assert data["largest"] == {"condition": "v30-load-2x", "comfort": 0.12}
+        assert data["conditions"]["v20-base-1x"]["comfort"] == 0.01
+        assert data["infeasible"] == []
+    finally:
+        if saved is None:
+            ys.CACHE.unlink(missing_ok=True)
+        else:
+            ys.CACHE.write_text(saved)
