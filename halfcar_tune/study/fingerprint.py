@@ -126,10 +126,9 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
             values[group][field_name] = v
         elif group == "bounds" and isinstance(v, list) and len(v) == 2:
             bounds.append((field_name.removeprefix("w_"), float(v[0]), float(v[1])))
-        elif group == "condition":
-            cond, _, rest = field_name.partition(".")
-            part, _, f = rest.partition(".")
-            overrides.setdefault(cond, {"vehicle": [], "road": []}).setdefault(
+        elif group == "condition":  # condition.<name>.<vehicle|road>.<field>; a name may
+            head, part, f = field_name.rsplit(".", 2)  # hold dots, the rest cannot
+            overrides.setdefault(head, {"vehicle": [], "road": []}).setdefault(
                 part, []).append((f, v))
     try:
         parts = {g: cls(**values[g]) for g, cls in _GROUPS.items()}

@@ -22,7 +22,7 @@ from halfcar_tune.study.search import tune
 PAPER = Path(load_scenario("paper").source).read_text()
 TWO = """
 [[conditions]]
-name = "fast-loaded"
+name = "fast-loaded.v1"
 road = { speed = 30.0 }
 vehicle = { m_p1 = 175.0, m_p2 = 175.0 }
 """
@@ -62,7 +62,7 @@ def test_robust_study_objectives_constraints_and_columns(tmp_path: Path, mode: s
     first = study.trials[0]
     assert first.user_attrs["warm_start"] == "paper Table 5"
     m = measure(prepare(path), "adm", Weights())
-    assert set(first.constraints) == {f"{c}:{v}" for c in ("nominal", "fast-loaded")
+    assert set(first.constraints) == {f"{c}:{v}" for c in ("nominal", "fast-loaded.v1")
                                       for v in TABLE3_VARIABLES}
     assert first.constraints == pytest.approx(m.constraints, rel=1e-12)
     objectives = (first.values if mode == "pareto"
@@ -74,7 +74,7 @@ def test_robust_study_objectives_constraints_and_columns(tmp_path: Path, mode: s
     assert list(trials.columns[-len(condition_columns(ev.names)):]) == condition_columns(
         ev.names)
     row = trials.iloc[0]
-    assert row["fast-loaded:x90_f1"] == pytest.approx(ev.by_condition["fast-loaded"]["f1"],
+    assert row["fast-loaded.v1:x90_f1"] == pytest.approx(ev.by_condition["fast-loaded.v1"]["f1"],
                                                       rel=1e-12)
     assert row["worst_comfort"] == m.worst_condition["comfort"]
     # the refined trials keep every condition's limits
@@ -94,16 +94,16 @@ def test_the_stored_model_holds_the_conditions(tmp_path: Path) -> None:
     path = _file(tmp_path, "two", TWO)
     study = tune(22, path, storage=url, study_name="r", refine=False).study
     model = study.user_attrs["model"]
-    assert model["conditions"] == ["nominal", "fast-loaded"]
-    assert model["condition.fast-loaded.road.speed"] == 30.0
-    assert model["condition.fast-loaded.road.gd_n0"] == prepare(path).scenario.road.gd_n0
-    assert model["condition.fast-loaded.vehicle.m_p1"] == 175.0
+    assert model["conditions"] == ["nominal", "fast-loaded.v1"]
+    assert model["condition.fast-loaded.v1.road.speed"] == 30.0
+    assert model["condition.fast-loaded.v1.road.gd_n0"] == prepare(path).scenario.road.gd_n0
+    assert model["condition.fast-loaded.v1.vehicle.m_p1"] == 175.0
     path.write_text(path.read_text().replace("speed = 30.0", "speed = 35.0"))
-    with pytest.raises(StudyError, match=r"another model: condition\.fast-loaded\.road\.speed"
+    with pytest.raises(StudyError, match=r"another model: condition\.fast-loaded\.v1\.road\.speed"
                        r"=30 there, 35 in this scenario"):
         tune(22, path, storage=url, study_name="r", refine=False)
     rebuilt = prepare_robust(study_scenario(study))
-    assert rebuilt.names == ("nominal", "fast-loaded")
+    assert rebuilt.names == ("nominal", "fast-loaded.v1")
     a = evaluate_robust(None, "adm", rebuilt.nominal.scenario)
     path.write_text(path.read_text().replace("speed = 35.0", "speed = 30.0"))
     b = evaluate_robust(None, "adm", path)
