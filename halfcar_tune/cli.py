@@ -85,9 +85,17 @@ def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
     if notices is not None:
         from halfcar_tune.compute.evaluate import prepare
 
-        line = calibration_notice(prepare(scenario))
+        plant = prepare(scenario)
+        line = calibration_notice(plant)
         if line:
             print(line, file=notices, flush=True)
+        conds = scenario.conditions
+        if conds is not None and len(conds) > 1:
+            own = sum(1 for c in conds.conditions[1:] if any(k == "gd_n0" for k, _ in c.road))
+            print(f"conditions: {len(conds)} ({conds.names[0]} is the nominal); "
+                  f"{len(conds) - 1 - own} of the {len(conds) - 1} others set no road.gd_n0 "
+                  f"and inherit the nominal's Gd(n0) {plant.scenario.road.gd_n0:.4g} m^3 "
+                  "(times their gd_n0_scale)", file=notices, flush=True)
     return scenario
 
 
@@ -118,6 +126,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.method == "passive" and args.weights:
         sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
                          "--weights\n")
+    if s.conditions is not None:
+        return _evaluate_conditions(args, plant, weights)
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
     if args.json:
@@ -144,6 +154,86 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         lim_s = f"{lim:10.4g}" if lim else " " * 10
         print(f"{v:<12}{ev.x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
     print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+    return 0
+
+
+def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
+    """``evaluate`` on a scenario with operating conditions: the nominal design on every
+    condition, one row per condition, the worst condition of each variable marked."""
+    from halfcar_tune.compute.augmented import UNITS
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+    from halfcar_tune.model.vehicle import INPUTS, STATES
+    from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
+
+    s = plant.scenario
+    assert s.conditions is not None
+    rp = prepare_robust(plant)
+    ev = evaluate_robust_design(rp, make_design(plant, args.method, weights))
+    m = robust_measures(rp, ev)
+    limits = s.limits.as_dict()
+    if args.json:
+        conditions = {}
+        for cond, p in zip(s.conditions, rp.plants, strict=True):
+            cm = m.conditions[cond.name]
+            conditions[cond.name] = {
+                "overrides": {**{f"vehicle.{k}": v for k, v in cond.vehicle},
+                              **{f"road.{k}": v for k, v in cond.road},
+                              **({"gd_n0_scale": cond.gd_n0_scale}
+                                 if cond.gd_n0_scale != 1.0 else {})},
+                "road": {"speed": p.scenario.road.speed, "gd_n0": p.scenario.road.gd_n0},
+                "x90": dict(cm.x90),
+                "ratios": {v: cm.x90[v] / lim for v, lim in limits.items()},
+                "objectives": {k: getattr(cm, k) for k in OBJECTIVES},
+                "feasible": cm.feasible,
+                "spectral_abscissa": cm.spectral_abscissa,
+            }
+        print(json.dumps({
+            "scenario": s.name,
+            "method": args.method,
+            "weights": weights.as_dict(),
+            "nominal": rp.names[0],
+            "units": dict(UNITS),
+            "limits": limits,
+            "conditions": conditions,
+            "worst": {v: {"condition": m.worst_condition[v], "x90": m.x90[v],
+                          **({"ratio": m.x90[v] / limits[v]} if v in limits else {})}
+                      for v in m.x90},
+            "objectives": {k: {"value": getattr(m, k), "condition": m.worst_condition[k]}
+                           for k in OBJECTIVES},
+            "feasible": m.feasible,
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
+        }, indent=2))
+        return 0
+    width = max(12, *(len(n) + 1 for n in rp.names))
+    print(f"scenario {s.name}, method {args.method}, designed on the nominal condition "
+          f"{rp.names[0]}, evaluated on {len(rp)} conditions")
+    print("x90 / limit of each Table 3 variable (above 1: the limit is exceeded); * marks the "
+          "worst condition of each column")
+    cols = [*TABLE3_VARIABLES, "handling"]
+    print(f"{'condition':<{width}}{'V m/s':>6}{'m_p1':>6}" + "".join(f"{c:>9}" for c in cols)
+          + "  ok")
+    for name, p in zip(rp.names, rp.plants, strict=True):
+        cm = m.conditions[name]
+        cells = []
+        for v in cols:
+            value = cm.handling if v == "handling" else cm.x90[v] / limits[v]
+            star = "*" if m.worst_condition[v] == name else " "
+            cells.append(f"{value:8.3f}{star}")
+        print(f"{name:<{width}}{p.scenario.road.speed:6g}{p.car.params.m_p1:6g}"
+              + "".join(cells) + f"  {'yes' if cm.feasible else 'NO'}")
+    worst = [m.handling if v == "handling" else m.x90[v] / limits[v] for v in cols]
+    print(f"{'worst':<{width}}{'':12}" + "".join(f"{w:8.3f} " for w in worst)
+          + f"  {'yes' if m.feasible else 'NO'}")
+    print(f"worst case: comfort {m.comfort:.4g} ({m.worst_condition['comfort']}), handling "
+          f"{m.handling:.4g} ({m.worst_condition['handling']}), force {m.force:.4g} "
+          f"({m.worst_condition['force']}); spectral abscissa at most "
+          f"{m.spectral_abscissa:.4g} 1/s")
+    print("(handling = tyre-deflection x90 / the condition's static tyre deflection; "
+          "--json gives every x90 in SI units)")
     return 0
 
 
@@ -227,9 +317,10 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
                             if p.feasible else "no feasible trial yet", refresh=False)
         bar.refresh()
 
-    from halfcar_tune.study.yardstick import cached_bound, start_bound
+    from halfcar_tune.study.yardstick import cached_bound, start_bound, start_robust_bound
 
-    bound_proc = start_bound(scenario) if args.comfort == "raw" else None
+    start = start_robust_bound if scenario.conditions is not None else start_bound
+    bound_proc = start(scenario) if args.comfort == "raw" else None
     try:
         result = tune(args.trials, scenario, method=args.method, mode=args.mode,
                       comfort=args.comfort, study_name=name, storage=args.storage,
@@ -245,6 +336,11 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     trials_csv, pareto_csv, trials = write_study_csvs(study, out)
     plant = prepare(scenario)
     print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
+    if scenario.conditions is not None:
+        print(f"(on {scenario.name} every objective and x90 / limit above is the worst case over "
+              f"its {len(scenario.conditions)} conditions, each design made on the nominal "
+              f"{scenario.conditions.names[0]}; handling divides by each condition's own "
+              "static tyre deflections; trials.csv has every condition's x90)")
     if bound_proc is not None:
         try:
             bound_proc.wait(timeout=300)
@@ -252,7 +348,11 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
-    if bound and not bound["feasible"]:
+    if scenario.conditions is not None:  # the nominal bound and direct gain do not apply
+        if args.comfort == "raw":
+            for line in _robust_yardstick_lines(plant, feas, trials):
+                print(line)
+    elif bound and not bound["feasible"]:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
     elif not feas.empty:
         from halfcar_tune.output.ladder import ladder_lines
@@ -284,6 +384,66 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
+
+
+def _nearest_miss(plant: Plant, trials: Any) -> str:
+    """Where the design nearest to feasible (the least largest x90 / limit over every
+    condition and variable) fails, from the per-condition columns of the trials."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    conds = plant.scenario.conditions
+    done = trials[trials["state"] == "COMPLETE"]
+    if conds is None or done.empty:
+        return ""
+    lim = plant.scenario.limits.as_dict()
+    cols = [(c, v) for c in conds.names for v in TABLE3_VARIABLES]
+    ratios = done[[f"{c}:x90_{v}" for c, v in cols]].to_numpy(dtype=float) / [
+        lim[v] for _, v in cols]
+    worst = ratios.max(axis=1)
+    i = int(worst.argmin())
+    c, v = cols[int(ratios[i].argmax())]
+    return (f"; the nearest design, trial {int(done.iloc[i]['number'])}, exceeds "
+            f"{c}:{v} by {100 * (worst[i] - 1):.3g} %")
+
+
+def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> list[str]:
+    """The robust run's yardstick: the best worst-case comfort against the largest cached
+    per-condition LMI bound, or the conditions on which no linear feedback is feasible."""
+    from halfcar_tune.study.yardstick import cached_robust_bound
+
+    rb = cached_robust_bound(plant)
+    n = len(rb.bounds)
+    if rb.infeasible:
+        return [f"LMI bound: on condition {b.condition} no linear state feedback meets every "
+                f"limit (relaxing one of {', '.join(b.relax) or 'no single limit'} alone would "
+                "change that), so no design is feasible on every condition"
+                for b in rb.infeasible]
+    top = rb.largest
+    if top is None:
+        return [f"robust yardstick: no per-condition LMI bound computed yet (run halfcar-tune "
+                f"bound --scenario {plant.scenario.name})"]
+    if feasible.empty:
+        miss = _nearest_miss(plant, trials) if trials is not None else ""
+        return [f"robust yardstick: largest per-condition LMI bound {top.comfort:.5g} "
+                f"({top.condition}; {rb.computed} of {n} conditions computed): every condition "
+                "alone admits a feasible linear feedback, but no design found is feasible on "
+                f"every condition{miss}"]
+    best = float(feasible["comfort"].min())
+    lines = [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
+             f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of "
+             f"{n} conditions computed; a lower bound on the worst case of any linear feedback)"]
+    from halfcar_tune.study.yardstick import cached_direct_robust
+
+    direct = cached_direct_robust(plant)
+    if direct is not None and direct.status == "feasible":
+        lines.append(f"the ladder: largest per-condition LMI bound {top.comfort:.5g} (1) <= "
+                     f"direct-gain optimum on every condition {direct.comfort:.5g} "
+                     f"({direct.comfort / top.comfort:.3f} x) <= best weight design {best:.5g} "
+                     f"({best / top.comfort:.3f} x)")
+    else:
+        lines.append(f"(for the middle rung: halfcar-tune direct --from-study <this study>, "
+                     f"about 20 s a start on {n} conditions)")
+    return lines
 
 
 # ----------------------------------------------------------------------------- export
@@ -421,7 +581,13 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         method = args.method
         starts = []
     starts.insert(0, plant.scenario.weights)
-    r = direct_certificate(plant, starts, method=method)
+    conds = plant.scenario.conditions
+    if conds is not None:
+        from halfcar_tune.study.yardstick import direct_certificate_robust
+
+        r = direct_certificate_robust(plant, starts, method=method)
+    else:
+        r = direct_certificate(plant, starts, method=method)
     if args.json:
         print(json.dumps(r.to_dict(), indent=2))
         return 0
@@ -429,8 +595,9 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         print(f"no stable gain meeting every limit was found from {r.starts} starts "
               f"({r.evaluations} evaluations)")
         return 0
+    where = "" if conds is None else f" on all {len(conds)} conditions (worst case)"
     print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found reaches comfort "
-          f"{r.comfort:.5g} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
+          f"{r.comfort:.5g}{where} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
           f"starts, {r.evaluations} evaluations)")
     from halfcar_tune.compute.augmented import UNITS
 
@@ -444,6 +611,8 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.study.yardstick import bound_json
 
     plant = prepare(_scenario(args.scenario))
+    if plant.scenario.conditions is not None:
+        return _bound_conditions(args, plant)
     out = bound_json(plant, use_cache=not args.no_cache)
     if args.json:
         print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
@@ -463,6 +632,45 @@ def _cmd_bound(args: argparse.Namespace) -> int:
           " and meets every limit:")
     for k, v in out["x90"].items():
         print(f"  {k:<8} x90 {v:.4g}")
+    return 0
+
+
+def _bound_conditions(args: argparse.Namespace, plant: Plant) -> int:
+    """``bound`` on a scenario with operating conditions: every condition's bound, and the
+    largest, a lower bound on the worst-case comfort over the set."""
+    from halfcar_tune.compute.lmi import BOUND_TOLERANCE
+    from halfcar_tune.study.yardstick import robust_bound
+
+    rb = robust_bound(plant, use_cache=not args.no_cache)
+    top = rb.largest
+    if args.json:
+        print(json.dumps({
+            "scenario": plant.scenario.name,
+            "tolerance": BOUND_TOLERANCE,
+            "conditions": {b.condition: {"status": b.status, "feasible": b.feasible,
+                                         "comfort": None if b.comfort != b.comfort
+                                         else b.comfort, "relax": dict(b.relax)}
+                           for b in rb.bounds},
+            "largest": None if top is None else {"condition": top.condition,
+                                                 "comfort": top.comfort},
+            "infeasible": [b.condition for b in rb.infeasible],
+        }, indent=2))
+        return 0
+    print(f"scenario {plant.scenario.name}: the least comfort any linear state feedback of "
+          "the augmented state reaches on each condition (LMI bound, x90 / acceleration limit, "
+          "every other Table 3 limit met)")
+    for b in rb.bounds:
+        value = f"{b.comfort:.5g}" if b.feasible else "infeasible"
+        mark = "  <- largest" if top is not None and b.condition == top.condition else ""
+        print(f"  {b.condition:<20}{value:>12}  ({b.status}){mark}")
+    for b in rb.infeasible:
+        relax = ", ".join(f"{k} (to {v:.4g})" if v is not None else k
+                          for k, v in b.relax.items()) or "none alone"
+        print(f"on {b.condition} no linear state feedback meets every limit; relaxing one of "
+              f"these alone would change that: {relax}")
+    if top is not None and not rb.infeasible:
+        print(f"the worst-case comfort of any design over the {len(rb.bounds)} conditions is at "
+              f"least {top.comfort:.5g} (the bound of {top.condition})")
     return 0
 
 
@@ -543,7 +751,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=weights_help)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (scenario, method, weights, units, x90, limits, "
-                   "ratios, gain) instead of the table")
+                   "ratios, gain; on a scenario with [[conditions]]: conditions, each with its "
+                   "overrides, road, x90, ratios and objectives, and worst) instead of the "
+                   "table")
     p.set_defaults(func=_cmd_evaluate)
 
     p = command("baseline", "the paper's passive, CM and ADM designs beside Table 4, with plots")
@@ -619,7 +829,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="print one JSON object instead of the table")
     p.set_defaults(func=_cmd_crosscheck)
 
-    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach")
+    p = command("bound", "LMI bound on the best comfort any linear state feedback can reach "
+                "(on a scenario with [[conditions]]: on each condition, the largest bounding "
+                "the worst case)")
     p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object instead of the text")
