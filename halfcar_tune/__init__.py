@@ -11,11 +11,19 @@ bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_t
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+import os
 
-from halfcar_tune.compute.evaluate import evaluate
-from halfcar_tune.compute.robust import evaluate_robust
-from halfcar_tune.errors import (
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    # One BLAS thread per process (unless the user sets these first): the matrices are 24 x
+    # 24, where BLAS threads cost about 30 % more CPU for nothing and make --jobs workers
+    # contend for the cores. Effective when numpy is not imported yet (the CLI, workers).
+    os.environ.setdefault(_var, "1")
+
+from typing import TYPE_CHECKING, Any  # noqa: E402
+
+from halfcar_tune.compute.evaluate import evaluate  # noqa: E402
+from halfcar_tune.compute.robust import evaluate_robust  # noqa: E402
+from halfcar_tune.errors import (  # noqa: E402
     DesignError,
     EvaluationError,
     HalfcarError,
