@@ -53,3 +53,43 @@ def test_batches_are_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
                  refine=False).study
     assert states(study) == {"COMPLETE": 50}
     assert sizes == [16, 16, 16, 2]
+
+
+@pytest.mark.slow
+def test_the_stored_study_lags_the_search_by_a_batch_at_most(tmp_path: Path) -> None:
+    """While a run searches, the newest stored trial finished at most a batch period (50 ms)
+    plus a trial and a write ago: what a kill -9 would lose. Sampled 30 times; 1 s allowed
+    for a loaded machine."""
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import time
+    from datetime import UTC, datetime
+
+    from tests.helpers import ROOT, wait_for_trials
+
+    db = tmp_path / "lag.db"
+    proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", "run", "--trials",
+                             "100000", "--no-refine", "--storage", f"sqlite:///{db}",
+                             "--quiet", "--no-report", "--out", str(tmp_path / "out")],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={"HALFCAR_NO_BOUND": "1", "PATH": "/usr/bin:/bin",
+                                 "PYTHONPATH": str(ROOT)})
+    try:
+        wait_for_trials(db, proc, count=100)
+        lags, counts = [], []
+        with sqlite3.connect(db, timeout=5) as c:
+            for _ in range(30):
+                newest, n = c.execute("select max(datetime_complete), count(*) from trials"
+                                      ).fetchone()
+                now = datetime.now(UTC).replace(tzinfo=None)
+                lags.append((now - datetime.fromisoformat(newest)).total_seconds())
+                counts.append(n)
+                time.sleep(0.07)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert counts[-1] > counts[0]  # it was writing
+    assert max(lags) < 1.0, lags
+    assert sorted(lags)[len(lags) // 2] < 0.3, lags
