@@ -3,11 +3,14 @@
 Every speed is reported beside a reference measured in the same run, as a ratio, because the
 machines are noisy. Sections:
 
-1. One design evaluation (Riccati + covariance of every response): median time, its ratio to
-   python-control (``control.lqr`` + ``control.lyap``) on the same problem, the public
-   ``halfcar_tune.evaluate()`` (scenario by name) as a ratio to the same design on a prepared
-   plant, and a time-domain simulation long enough to estimate every x90 within 3 % (two
-   standard errors).
+1. One design evaluation (Riccati + covariance of every response), the search's inner loop:
+   median time of ``evaluate_design(plant, make_design(plant, "adm"))`` and of
+   ``objectives.measure`` (target 0.3 ms), measured interleaved with two references: one LAPACK
+   eigen-decomposition of the 24 x 24 Hamiltonian (the floor of the computation; the 0.3 ms
+   target is 2.5 of them, the issue's 0.3 ms over 0.12 ms) and python-control (``control.lqr``
+   + ``control.lyap``) on the same problem; the public ``halfcar_tune.evaluate()`` (scenario
+   by name) as a ratio to the same design on a prepared plant, and a time-domain simulation
+   long enough to estimate every x90 within 3 % (two standard errors).
 """
 
 from __future__ import annotations
@@ -52,22 +55,49 @@ def paired_medians(fn_a: Callable[[], object], fn_b: Callable[[], object], *,
     return statistics.median(times_a), statistics.median(times_b)
 
 
+def interleaved_medians(fns: dict[str, Callable[[], object]], *, rounds: int = 40,
+                        block: dict[str, int] | None = None) -> dict[str, float]:
+    """Median single-call times [s] of functions measured in turn: each round calls every
+    function ``block[name]`` times in a row (20 by default), timing each call, so that each
+    runs with its own data in cache, as in a loop, and all see the same machine load."""
+    block = block or {}
+    for fn in fns.values():
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    names = list(fns)
+    for i in range(rounds):
+        for name in names if i % 2 else names[::-1]:
+            fn, t = fns[name], times[name]
+            for _ in range(block.get(name, 20)):
+                t0 = time.perf_counter()
+                fn()
+                t.append(time.perf_counter() - t0)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+EVALUATION_TARGET = 0.3e-3
+"""Median evaluation time to reach [s] (issue 11, part 5)."""
+EIGEN_FLOOR_RATIO = 2.5
+"""The same target in units of one 24 x 24 eigen-decomposition (0.3 ms / 0.12 ms, both as the
+issue measured them), a figure that a loaded machine slows alike."""
+
+
 def bench_evaluation() -> None:
     import control
 
     import halfcar_tune
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.compute.simulate import simulate
+    from halfcar_tune.study.objectives import measure
 
     plant = prepare("paper")
-    ours = median_time(lambda: evaluate_design(plant, make_design(plant, "adm")))
-    # the public call names its scenario and re-checks the file (a stat) on every call
-    prepared, public = paired_medians(lambda: evaluate_design(plant, make_design(plant, "adm")),
-                                      lambda: halfcar_tune.evaluate(scenario="paper"))
+    weights = plant.scenario.weights
     prob = make_design(plant, "adm").problem
     assert prob is not None
     aug = plant.aug
     EE = aug.W * np.outer(aug.E, aug.E)
+    # the Hamiltonian of the Riccati equation, the one decomposition the design needs
+    H = np.block([[prob.A, -prob.B @ np.linalg.solve(prob.R, prob.B.T)], [-prob.Q, -prob.A.T]])
 
     def with_control() -> object:
         K, _, _ = control.lqr(prob.A, prob.B, prob.Q, prob.R, prob.N)
@@ -75,7 +105,16 @@ def bench_evaluation() -> None:
         X = control.lyap(Acl, EE)
         return np.einsum("ij,jk,ik->i", C, X, C)
 
-    ref = median_time(with_control, repeat=9, number=30)
+    med = interleaved_medians({
+        "evaluate": lambda: evaluate_design(plant, make_design(plant, "adm")),
+        "measure": lambda: measure(plant, "adm", weights),
+        "eig": lambda: np.linalg.eig(H),
+        "control": with_control,
+    }, rounds=40, block={"control": 2})
+    ours, ref, floor = med["evaluate"], med["control"], med["eig"]
+    # the public call names its scenario and re-checks the file (a stat) on every call
+    prepared, public = paired_medians(lambda: evaluate_design(plant, make_design(plant, "adm")),
+                                      lambda: halfcar_tune.evaluate(scenario="paper"))
     d = make_design(plant, "adm")
     t0 = time.perf_counter()
     sim = simulate(plant, d, duration=1000.0, rng=np.random.default_rng(0))
@@ -84,10 +123,16 @@ def bench_evaluation() -> None:
     # two standard errors within 3 %: SE <= 1.5 %, and SE scales as 1/sqrt(duration)
     needed = 1000.0 * (worst / 0.015) ** 2
     t_needed = t_sim * (needed + sim.settle) / (1000.0 + sim.settle)
-    print("1. one design evaluation (ADM, Table 5 weights, all 16 responses)")
-    print(f"   median                      {ours * 1e3:8.3f} ms   (target <= 0.5 ms)")
+    print("1. one design evaluation (ADM, Table 5 weights, all 16 responses), 800 calls in "
+          "40 rounds, interleaved with the references")
+    print(f"   median evaluate_design      {ours * 1e3:8.3f} ms   (target <= "
+          f"{EVALUATION_TARGET * 1e3:.1f} ms: {'met' if ours <= EVALUATION_TARGET else 'NOT met'})")
+    print(f"   median objectives.measure   {med['measure'] * 1e3:8.3f} ms   (the search's call)")
+    print(f"   24x24 eig (LAPACK floor)    {floor * 1e3:8.3f} ms   evaluation / eig "
+          f"{ours / floor:5.2f} (target <= {EIGEN_FLOOR_RATIO}: the 0.3 ms target at this run's "
+          "speed)")
     print(f"   python-control lqr+lyap     {ref * 1e3:8.3f} ms   ratio {ref / ours:5.2f}x "
-          "(target >= 2x)")
+          "(target >= 2x), 80 calls")
     print(f"   halfcar_tune.evaluate()     {public * 1e3:8.3f} ms   ratio "
           f"{public / prepared:5.3f}x the prepared plant's {prepared * 1e3:.3f} ms, 500 calls "
           "each (target <= 1.1x)")

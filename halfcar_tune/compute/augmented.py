@@ -158,6 +158,42 @@ class ModalData:
     """``C[:, wk] @ V_w``."""
     var_ii: NDArray[np.float64]
     """Output variances due to the input block alone, ``Re diag(C_i X_ii C_i^H)``."""
+    # what every design uses of the above, precomputed for the inner loop
+    M_ip: NDArray[np.complex128]
+    """``W e_i E_p' + X_ii G_pi^H``: with ``Vp^-H`` on the right, the right-hand side of the
+    input-plant block of the modal Lyapunov equation."""
+    H_wp_H: NDArray[np.complex128]
+    """``H_wp^H``."""
+    neg_lam_i: NDArray[np.complex128]
+    """``-lam_i``."""
+    conj_lam_w: NDArray[np.complex128]
+    """``conj(lam_w)``."""
+    neg_D_iw: NDArray[np.complex128]
+    """``-(lam_i + conj(lam_w)')``, the divisor of the input-Wk block."""
+    C_p0: NDArray[np.float64]
+    """``C[:, plant]`` with zero force rows (they become ``-K``)."""
+    GE_p: NDArray[np.complex128]
+    """``[G_pi, E[plant]]``: ``Vp^-1 GE_p`` is the road input from the input modes and the
+    noise input, in plant modal coordinates."""
+    rows_i: NDArray[np.intp] | slice
+    """The outputs that read the input block (the tyre deflections: ``C_i`` is zero
+    elsewhere), a slice when consecutive."""
+    C_i_rows: NDArray[np.complex128]
+    """``C_i[rows_i]``."""
+    rows_w: NDArray[np.intp] | slice
+    """The outputs that read the Wk block (the weighted accelerations), which read nothing
+    else: so their variance is ``diag(C_w X_ww C_w^H)`` alone (a slice when consecutive)."""
+    HG_w: NDArray[np.complex128]
+    """``H_wp' G_r`` side by side over ``r`` in ``rows_w``, ``G_r = c_r' conj(c_r) / -(lam_w
+    + conj(lam_w)')`` with ``c_r = C_w[r]``: with ``X_ww = (T + T^H) / -(lam_w + conj
+    (lam_w)')`` and ``T = H_wp Vp X_pw``, ``c_r X_ww c_r^H = 2 Re sum((Vp' HG_r) * X_pw)``."""
+
+
+def _as_slice(rows: NDArray[np.intp]) -> NDArray[np.intp] | slice:
+    """``rows`` as a slice if they are consecutive (cheaper to index)."""
+    if rows.size and np.array_equal(rows, np.arange(rows[0], rows[0] + rows.size)):
+        return slice(int(rows[0]), int(rows[0]) + rows.size)
+    return rows
 
 
 def _modal_data(A: NDArray[np.float64], E: NDArray[np.float64], C: NDArray[np.float64],
@@ -167,10 +203,27 @@ def _modal_data(A: NDArray[np.float64], E: NDArray[np.float64], C: NDArray[np.fl
     e_i = np.linalg.solve(Vi, E[ii])
     X_ii = -W * np.outer(e_i, e_i.conj()) / (lam_i[:, None] + lam_i.conj()[None, :])
     C_i = C[:, ii] @ Vi
+    G_pi = A[ip, ii] @ Vi
+    H_wp = np.linalg.solve(Vw, A[iw, ip])
+    C_w = C[:, iw] @ Vw
+    C_p0 = np.ascontiguousarray(C[:, ip])
+    rows_i = np.flatnonzero(np.any(C[:, ii] != 0, axis=1))
+    rows_w = np.flatnonzero(np.any(C[:, iw] != 0, axis=1))
+    if np.any(C[np.ix_(rows_w, np.r_[ip, ii])] != 0):  # not a cascade output: programming error
+        raise ValueError("an output reads the Wk filters and another block")
+    neg_D_ww = -(lam_w[:, None] + lam_w.conj()[None, :])
     return ModalData(
-        lam_i=lam_i, e_i=e_i, X_ii=X_ii, G_pi=A[ip, ii] @ Vi, lam_w=lam_w,
-        H_wp=np.linalg.solve(Vw, A[iw, ip]), C_i=C_i, C_w=C[:, iw] @ Vw,
+        lam_i=lam_i, e_i=e_i, X_ii=X_ii, G_pi=G_pi, lam_w=lam_w,
+        H_wp=H_wp, C_i=C_i, C_w=C_w,
         var_ii=np.real(np.sum((C_i @ X_ii) * C_i.conj(), axis=1)),
+        M_ip=W * np.outer(e_i, E[ip]) + X_ii @ G_pi.conj().T,
+        H_wp_H=np.ascontiguousarray(H_wp.conj().T),
+        neg_lam_i=-lam_i, conj_lam_w=lam_w.conj(),
+        neg_D_iw=-(lam_i[:, None] + lam_w.conj()[None, :]),
+        C_p0=C_p0, GE_p=np.column_stack([G_pi, E[ip]]),
+        rows_i=_as_slice(rows_i), C_i_rows=C_i[rows_i], rows_w=_as_slice(rows_w),
+        HG_w=np.concatenate([H_wp.T @ (np.outer(C_w[r], C_w[r].conj()) / neg_D_ww)
+                             for r in rows_w], axis=1),
     )
 
 
@@ -267,6 +320,8 @@ def build_augmented(car: HalfCar, road: RoadParams, *, pade_order: int = 10) -> 
     C[row["xp2_acc_wk"], iw2] = wk.C
     inputs, wks = slice(ir, idl.stop), slice(iw1.start, iw2.stop)
     modal = _modal_data(A, E, C, road.noise_intensity, ix, inputs, wks)
+    if {row["f1"], row["f2"]} & set(np.arange(len(VARIABLES))[modal.rows_w].tolist()):
+        raise ValueError("a force row reads the Wk filters")
     return Augmented(
         A=A, B=B, E=E, W=road.noise_intensity, C=C,
         force_rows=(row["f1"], row["f2"]), n_plant=n,

@@ -9,17 +9,26 @@ accelerations ``Dz = 0`` and the result is Eq. (19), ``Qn = Q + v1' S1 v1 + v2' 
 ``v1``, ``v2`` the model's acceleration rows, not the printed Eq. (16) (§3).
 
 The Riccati equation (docs/paper-notes.md §2:
-``A'P + PA - (PB + N) R^-1 (B'P + N') + Q = 0``) is solved by the ordered real Schur form of
-the Hamiltonian on diagonally scaled states, which is several times faster than
-:func:`scipy.linalg.solve_continuous_are` and agrees with it to better than 1e-9 relative on
-the test designs; the solution is accepted only when its residual is small and the closed loop
-is stable, and otherwise the scipy solver is used.
+``A'P + PA - (PB + N) R^-1 (B'P + N') + Q = 0``) is solved on diagonally scaled states from
+the stable invariant subspace of the Hamiltonian. A design of the half-car (:func:`design`,
+the search's inner loop) takes that subspace from one eigen-decomposition of the Hamiltonian
+(LAPACK ``dgeev``): its stable eigenvectors ``[U1; U2]`` give ``P = U2 U1^-1`` and, since
+``(A - B K) U1 = U1 Lambda``, the closed loop's eigenvalues and eigenvectors (and their
+inverse) as well, which the modal covariance needs next; everything that does not depend on
+the weights (the scaling, the scaled ``A`` and ``B``, the stabilisability) is computed once per
+plant. A general problem (:func:`lqr`) uses the ordered real Schur form of the Hamiltonian
+(``dgees`` and ``dtrsen``). Both agree with :func:`scipy.linalg.solve_continuous_are` to better
+than 1e-8 relative in ``K`` on the test designs; a solution is accepted only when its residual
+is small (and, for the eigenvectors, when they satisfy ``(A - B K) V = V Lambda`` to a small
+backward error), and otherwise the next solver is used: Schur form, then scipy.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
+from operator import attrgetter
 from typing import Literal
 
 import numpy as np
@@ -28,12 +37,13 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from halfcar_tune.errors import DesignError
-from halfcar_tune.model.scenario import Limits, VelocityWeights, Weights
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, VelocityWeights, Weights
 from halfcar_tune.model.vehicle import COORDINATES, HalfCar
 
 __all__ = ["METHODS", "Design", "LqrProblem", "bryson", "design", "lqr", "lqr_problem"]
 
 Method = Literal["passive", "cm", "adm"]
+CArray = NDArray[np.complex128]
 METHODS: tuple[str, ...] = ("passive", "cm", "adm")
 
 
@@ -63,12 +73,14 @@ class Design:
     eigvals: NDArray[np.complex128]
     """Eigenvalues of the closed-loop plant ``A - B K`` [1/s]."""
     eigvecs: NDArray[np.complex128]
-    """Right eigenvectors of ``A - B K``, one per column."""
+    """Right eigenvectors of ``A - B K``, one per column, of unit norm."""
+    eigvecs_inv: NDArray[np.complex128] | None = None
+    """Inverse of :attr:`eigvecs` when the solver had it at hand (None otherwise)."""
 
     @property
     def spectral_abscissa(self) -> float:
         """Largest real part of the closed-loop eigenvalues [1/s]."""
-        return float(np.max(self.eigvals.real))
+        return float(self.eigvals.real.max())
 
 
 def bryson(
@@ -88,15 +100,40 @@ def bryson(
     S : ndarray (2, 2)
         Passenger-acceleration weight [s^4/m^2].
     """
-    def ratio(name: str) -> float:
-        return float(getattr(weights, name) / getattr(limits, name) ** 2)
+    q, r, s = _bryson_diagonals(weights, limits, velocity_weights)
+    return np.diag(q), np.diag(r), np.diag(s)
 
-    q = [ratio(c) for c in COORDINATES]
-    q += list(velocity_weights.as_tuple()) if velocity_weights else [0.0] * 6
-    Q = np.diag(q)
-    R = np.diag([ratio("f1"), ratio("f2")])
-    S = np.diag([ratio("xp1_acc"), ratio("xp2_acc")])
-    return Q, R, S
+
+_WEIGHTS = attrgetter(*TABLE3_VARIABLES)
+# Table 3 order: the six displacements, the two accelerations, the two forces
+_DISPLACEMENTS, _ACCELERATIONS, _FORCES = slice(0, 6), slice(6, 8), slice(8, 10)
+if (TABLE3_VARIABLES[_DISPLACEMENTS] != COORDINATES
+        or TABLE3_VARIABLES[_ACCELERATIONS] != ("xp1_acc", "xp2_acc")
+        or TABLE3_VARIABLES[_FORCES] != ("f1", "f2")):
+    raise ImportError("design.py assumes the Table 3 order of TABLE3_VARIABLES")
+
+
+@lru_cache(maxsize=64)
+def _squared_limits(limits: Limits) -> tuple[float, ...]:
+    """``limit_i^2`` in :data:`TABLE3_VARIABLES` order [SI unit^2] (cached per limits)."""
+    return tuple(float(v) * float(v) for v in _WEIGHTS(limits))
+
+
+@lru_cache(maxsize=64)
+def _velocity_diagonal(velocity_weights: VelocityWeights | None) -> tuple[float, ...]:
+    """The rate states' Q entries [1/(m/s)^2, 1/(rad/s)^2] (cached per weights object)."""
+    if velocity_weights is None:
+        return (0.0,) * len(COORDINATES)
+    return velocity_weights.as_tuple()
+
+
+def _bryson_diagonals(
+    weights: Weights, limits: Limits, velocity_weights: VelocityWeights | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The diagonals of :func:`bryson`'s Q (12), R (2) and S (2), same units."""
+    ratio = np.array(_WEIGHTS(weights), dtype=float) / np.array(_squared_limits(limits))
+    q = np.concatenate([ratio[_DISPLACEMENTS], _velocity_diagonal(velocity_weights)])
+    return q, ratio[_FORCES].copy(), ratio[_ACCELERATIONS].copy()
 
 
 def lqr_problem(
@@ -174,6 +211,27 @@ def _stable(re: float, im: float) -> bool:
     return re < 0.0
 
 
+def _stable_schur(H: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Orthogonal Schur vectors of ``H`` with the ``n`` stable eigenvalues first, or None.
+
+    ``dgees`` unsorted and then ``dtrsen`` with the stable eigenvalues selected: the same
+    reordering that ``dgees`` does when it sorts, without a Python call per eigenvalue (those
+    callbacks cost about as much as the decomposition).
+    """
+    n = H.shape[0] // 2
+    T, _, wr, _, U, _, info = lapack.dgees(_stable, H, sort_t=0, overwrite_a=1)
+    if info != 0:
+        return None
+    select = (wr < 0.0).astype(np.int32)
+    if int(select.sum()) != n:
+        return None
+    _, U, _, _, m, _, _, info = lapack.dtrsen(select, T, U, job="N", overwrite_t=1,
+                                              overwrite_q=1)
+    if info != 0 or m != n:
+        return None
+    return np.asarray(U)
+
+
 def _schur_care(prob: LqrProblem, Rinv: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Riccati solution from the ordered Schur form of the scaled Hamiltonian, or None."""
     A, B, Q, N = prob.A, prob.B, prob.Q, prob.N
@@ -191,16 +249,15 @@ def _schur_care(prob: LqrProblem, Rinv: NDArray[np.float64]) -> NDArray[np.float
     else:
         Ah, Qh = As, Qs
     BRB = Bs @ Rinv @ Bs.T
-    H = np.empty((2 * n, 2 * n))
+    H = np.empty((2 * n, 2 * n), order="F")
     H[:n, :n] = Ah
     H[:n, n:] = -BRB
     H[n:, :n] = -Qh
     H[n:, n:] = -Ah.T
     if not np.isfinite(H.sum()):
         return None
-    # Real Schur form with the stable eigenvalues first (LAPACK dgees with a selector).
-    _, sdim, _, _, U, _, info = lapack.dgees(_stable, H, sort_t=1)
-    if info != 0 or sdim != n:
+    U = _stable_schur(H)
+    if U is None:
         return None
     U11, U21 = U[:n, :n], U[n:, :n]
     try:
@@ -269,6 +326,211 @@ def lqr(
     return K, P, eig, vec
 
 
+@dataclass(frozen=True, eq=False)
+class _CarFactors:
+    """What every design of one half-car shares, whatever the weights."""
+
+    car: HalfCar
+    """The plant (held, so that the cache key ``id(car)`` stays its own)."""
+    structured: bool
+    """The seats carry no actuator (``Dz = 0``), so ADM has no cross term ``N``."""
+    stabilisable: bool
+    t: NDArray[np.float64]
+    """State scaling ``x = diag(t) xs`` (:func:`_scales`)."""
+    t_col: NDArray[np.float64]
+    """``t`` as a column, ``t[:, None]``."""
+    neg_tt: NDArray[np.float64]
+    """``-outer(t, t)``: ``Qs = Q * tt``."""
+    half_inv_tt: NDArray[np.float64]
+    """``0.5 / outer(t, t)``: ``P = Ps / tt``, symmetrised."""
+    Q_basis: NDArray[np.float64]
+    """``Q = [s1, s2, q_1 .. q_n] @ Q_basis`` (flattened): the two passenger-acceleration
+    terms ``outer(cz_k, cz_k)`` and the ``n`` diagonal unit matrices, rows of ``n^2``."""
+    BsT: NDArray[np.float64]
+    """``Bs'``: ``K = R^-1 Bs' Ps diag(t)^-1``."""
+    neg_BB: NDArray[np.float64]
+    """``-outer(bs_j, bs_j)`` per actuator, flattened, with ``bs_j`` the scaled input columns:
+    ``-Bs R^-1 Bs' = (1 / r) @ neg_BB`` for a diagonal ``R``."""
+    H0: NDArray[np.float64]
+    """The scaled Hamiltonian's weight-free blocks, ``[[As, 0], [0, -As']]``."""
+    N0: NDArray[np.float64]
+    """A zero cross term, n x m (read-only, shared by the problems built here)."""
+
+
+_FACTORS: dict[int, _CarFactors] = {}
+
+
+def _car_factors(car: HalfCar) -> _CarFactors:
+    """The weight-independent parts of :func:`_fast_lqr` for ``car`` (cached per object)."""
+    f = _FACTORS.get(id(car))
+    if f is not None and f.car is car:
+        return f
+    A, B = car.A, car.B
+    n, m = B.shape
+    Cz = car.passenger_acceleration_rows
+    Dz = B[[car.index("xp1_dot"), car.index("xp2_dot")], :]
+    N0 = np.zeros((n, m))
+    N0.flags.writeable = False
+    t = _scales(LqrProblem(A, B, np.zeros((n, n)), np.eye(m), N0))
+    As = A * (1 / t)[:, None] * t[None, :]
+    Bs = B * (1 / t)[:, None]
+    H0 = np.zeros((2 * n, 2 * n))
+    H0[:n, :n] = As
+    H0[n:, n:] = -As.T
+    basis = np.stack([*(np.outer(c, c).ravel() for c in Cz),
+                      *(np.diag(e).ravel() for e in np.eye(n))])
+    f = _CarFactors(
+        car=car, structured=not Dz.any(),
+        stabilisable=_stabilisable(A.tobytes(), B.tobytes(), n, m), t=t, t_col=t[:, None],
+        neg_tt=-np.outer(t, t), half_inv_tt=0.5 / np.outer(t, t), Q_basis=basis,
+        BsT=np.ascontiguousarray(Bs.T),
+        neg_BB=np.stack([-np.outer(b, b).ravel() for b in Bs.T]), H0=H0, N0=N0,
+    )
+    if len(_FACTORS) > 64:
+        _FACTORS.clear()
+    _FACTORS[id(car)] = f
+    return f
+
+
+_RESIDUAL_TOL = 1e-9
+"""Largest relative Riccati residual accepted from a fast solver."""
+_EIGEN_TOL = 1e-10
+"""Largest backward error ``||(A - B K) V - V Lambda||_F / ||A - B K||_F`` (unit-norm ``V``)
+accepted for the closed-loop eigenpairs taken from the Hamiltonian (measured at most 3e-12
+over 1200 designs in the search box and at its corners)."""
+
+
+_PAIRINGS: dict[bytes, tuple[CArray, CArray] | None] = {}
+
+
+def _pairing(signs: NDArray[np.float64]) -> tuple[CArray, CArray] | None:
+    """``(J, J^-1)`` turning LAPACK's real eigenvector storage into complex eigenvectors:
+    for a conjugate pair at columns ``k, k+1`` (``signs`` of the imaginary parts ``+1, -1``)
+    LAPACK stores the real and the imaginary part, and ``[re, im] @ [[1, 1], [i, -i]]`` are
+    the eigenvectors; a real eigenvalue keeps its column. None when ``signs`` are not such
+    pairs. Cached by pattern (designs of one plant share a few)."""
+    key = signs.tobytes()
+    if key in _PAIRINGS:
+        return _PAIRINGS[key]
+    n = signs.size
+    J = np.eye(n, dtype=complex)
+    Jinv = np.eye(n, dtype=complex)
+    out: tuple[CArray, CArray] | None = (J, Jinv)
+    k = 0
+    while k < n:
+        if signs[k] > 0 and k + 1 < n and signs[k + 1] < 0:
+            J[k:k + 2, k:k + 2] = [[1, 1], [1j, -1j]]
+            Jinv[k:k + 2, k:k + 2] = [[0.5, -0.5j], [0.5, 0.5j]]
+            k += 2
+        elif signs[k] == 0:
+            k += 1
+        else:
+            out = None
+            break
+    if len(_PAIRINGS) > 256:
+        _PAIRINGS.clear()
+    _PAIRINGS[key] = out
+    return out
+
+
+def _fast_lqr(
+    f: _CarFactors, prob: LqrProblem, rinv: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], CArray, CArray, CArray] | None:
+    """``K, P, eigvals, eigvecs, eigvecs^-1`` of a problem with ``N = 0`` and
+    ``R = diag(1 / rinv)`` from one eigen-decomposition of the scaled Hamiltonian, or None
+    when it fails its checks (a Riccati residual above :data:`_RESIDUAL_TOL`, eigenpairs of
+    ``A - B K`` with a backward error above :data:`_EIGEN_TOL`, or a closed loop whose
+    stability those eigenvalues do not prove).
+
+    The stable eigenvectors ``[U1; U2]`` of ``H = [[As, -Bs R^-1 Bs'], [-Qs, -As']]`` span
+    its stable invariant subspace, so ``Ps = U2 U1^-1``; in LAPACK's real storage (real and
+    imaginary parts of each conjugate pair) ``U`` is a real basis of that subspace and the
+    solve is real. The same ``U1`` diagonalises the closed loop, ``(As - Bs Ks) U1 =
+    U1 Lambda``, so that the eigenvectors ``diag(t) U1 J`` (normalised, :func:`_pairing`) and
+    their inverse come at no further decomposition. ``K`` is ``R^-1 Bs' Ps`` with the
+    unsymmetrised ``Ps``, so that those eigenpairs belong to ``A - B K`` to working precision
+    (ten times closer than with the symmetrised ``Ps``, from which ``K`` differs by rounding);
+    ``P`` is symmetrised.
+    """
+    n = f.t.size
+    A, B, Q = prob.A, prob.B, prob.Q
+    H = f.H0.copy(order="F")
+    H[:n, n:] = (rinv @ f.neg_BB).reshape(n, n)
+    np.multiply(Q, f.neg_tt, out=H[n:, :n])
+    if not math.isfinite(H.sum()):
+        return None
+    wr, wi, _, vr, info = lapack.dgeev(H, compute_vl=0, overwrite_a=1)
+    if info != 0:
+        return None
+    stable = np.flatnonzero(wr < 0.0)
+    if stable.size != n:
+        return None
+    U = vr[:, stable]
+    U1 = U[:n]
+    lu, piv, info = lapack.dgetrf(U1)
+    if info != 0:
+        return None
+    U1inv, info = lapack.dgetri(lu, piv)
+    if info != 0:
+        return None
+    Ps = U[n:] @ U1inv
+    P = (Ps + Ps.T) * f.half_inv_tt
+    PB = P @ B
+    AP = A.T @ P
+    res = AP + AP.T - (PB * rinv) @ PB.T + Q
+    scale = max(float(np.linalg.norm(Q)), float(np.linalg.norm(AP)), 1e-300)
+    if not float(np.linalg.norm(res)) <= _RESIDUAL_TOL * scale:  # also catches NaN
+        return None
+    K = (f.BsT @ Ps) * (rinv[:, None] / f.t)
+    # the closed loop's eigenpairs in the original states, of unit norm, and the inverse
+    w = wi[stable]
+    pairing = _pairing(np.sign(w))
+    if pairing is None:
+        return None
+    J, Jinv = pairing
+    lam = wr[stable] + 1j * w
+    V = (U1 @ J) * f.t_col
+    norm = np.sqrt(np.einsum("ij,ij->j", V.conj(), V).real)
+    V /= norm
+    Vinv = (Jinv @ U1inv) * (norm[:, None] / f.t)
+    Acl = A - B @ K
+    err = float(np.linalg.norm(Acl @ V - V * lam))
+    # Bauer-Fike: the eigenvalues of A - B K lie within cond(V) err of lam
+    if not (err <= _EIGEN_TOL * float(np.linalg.norm(Acl))
+            and lam.real.max() + math.sqrt(n) * float(np.linalg.norm(Vinv)) * err < 0.0):
+        return None
+    return K, P, lam, V, Vinv
+
+
+def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Limits,
+                       velocity_weights: VelocityWeights | None, fast: bool) -> Design:
+    """:func:`design` of a CM or ADM problem on a car with ``Dz = 0`` (so ``N = 0``): the
+    problem of :func:`lqr_problem` (equal to it to rounding) and, when fast, its solution by
+    :func:`_fast_lqr`."""
+    # w / limit^2 (a limit whose square underflows makes the weight infinite, as in bryson)
+    values = [w / l2 if l2 else math.inf
+              for w, l2 in zip(_WEIGHTS(weights), _squared_limits(limits), strict=True)]
+    q = [*values[_DISPLACEMENTS], *_velocity_diagonal(velocity_weights)]
+    s1, s2 = values[_ACCELERATIONS]
+    r1, r2 = values[_FORCES]
+    n = len(q)
+    if method == "adm":
+        Q = (np.array([s1, s2, *q]) @ f.Q_basis).reshape(n, n)
+    else:
+        Q = np.diag(q)
+    prob = LqrProblem(f.car.A, f.car.B, Q, np.array([[r1, 0.0], [0.0, r2]]), f.N0)
+    # the assumptions that lqr() checks, here structurally: R = diag(r) > 0, and
+    # Q = diag(q) + Cz' S Cz >= 0 for finite q, s >= 0 (the weights are validated >= 0)
+    if (fast and f.stabilisable and math.isfinite(sum(values)) and min(values) >= 0.0
+            and min(r1, r2) > 1e-14 * max(1.0, r1, r2)):
+        out = _fast_lqr(f, prob, np.array([1.0 / r1, 1.0 / r2]))
+        if out is not None:
+            K, P, eig, vec, inv = out
+            return Design(method, K, P, prob, eig, vec, inv)
+    K, P, eig, vec = lqr(prob, fast=fast)
+    return Design(method, K, P, prob, eig, vec)
+
+
 def design(
     car: HalfCar,
     *,
@@ -297,6 +559,9 @@ def design(
     if method == "passive":
         eig, vec = np.linalg.eig(car.A)
         return Design("passive", np.zeros(car.B.T.shape), None, None, eig, vec)
+    f = _car_factors(car)
+    if f.structured:
+        return _structured_design(f, method, weights, limits, velocity_weights, fast)
     Q, R, S = bryson(weights, limits, velocity_weights)
     prob = lqr_problem(car, Q, R, S if method == "adm" else None)
     K, P, eig, vec = lqr(prob, fast=fast)

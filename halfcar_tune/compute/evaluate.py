@@ -106,8 +106,9 @@ class Evaluation:
 
 
 def _modal_variances(
-    aug: Augmented, C: NDArray[np.float64],
+    aug: Augmented, K: NDArray[np.float64],
     eig: tuple[NDArray[np.complex128], NDArray[np.complex128]],
+    Vp_inv: NDArray[np.complex128] | None = None,
 ) -> NDArray[np.float64] | None:
     """Output variances by block elimination of the Lyapunov equation in modal coordinates.
 
@@ -117,39 +118,45 @@ def _modal_variances(
     solved block by block, entry by entry:
     ``X_ab = -(Q_ab + F_a,a-1 X_a-1,b + X_a,b-1 F_b,b-1^H) / (l_a + conj(l_b))``.
     Only the 12x12 plant block changes with the design; the rest is decomposed once
-    (:class:`~halfcar_tune.compute.augmented.ModalData`). Returns None when the plant's
-    eigenvectors are too ill-conditioned to trust (the caller falls back to Bartels-Stewart).
+    (:class:`~halfcar_tune.compute.augmented.ModalData`), and so is every product of it that
+    does not involve the plant's modes. The outputs reading the input block (the tyre
+    deflections) and those reading the Wk block (the weighted accelerations, which read
+    nothing else) are two each, and only their rows are formed; the Wk block's covariance
+    enters through its contraction with those two rows (``ModalData.HG_w``). ``Vp_inv``, the
+    inverse of the plant's eigenvectors, is computed here when not given. Returns None when
+    the plant's eigenvectors are too ill-conditioned to trust (the caller falls back to
+    Bartels-Stewart).
     """
     lam_p, Vp = eig
-    try:
-        Vp_inv = np.linalg.inv(Vp)
-    except np.linalg.LinAlgError:
-        return None
+    if Vp_inv is None:
+        try:
+            Vp_inv = np.asarray(np.linalg.inv(Vp), dtype=complex)
+        except np.linalg.LinAlgError:
+            return None
     # the eigenvectors have unit norm, so the largest entry of the inverse bounds the
     # condition number within a factor of n
     if np.abs(Vp_inv).max() > 1e7:
         return None
     m = aug.modal
-    ip = aug.blocks["plant"]
-    F_pi = Vp_inv @ m.G_pi
-    F_wp = m.H_wp @ Vp
-    e_p = Vp_inv @ aug.E[ip]
-    lam_pc, lam_wc = lam_p.conj(), m.lam_w.conj()
-    X_ip = -(aug.W * np.outer(m.e_i, e_p.conj()) + m.X_ii @ F_pi.conj().T) / (
-        m.lam_i[:, None] + lam_pc[None, :])
-    X_iw = -(X_ip @ F_wp.conj().T) / (m.lam_i[:, None] + lam_wc[None, :])
-    T = F_pi @ X_ip
-    X_pp = -(aug.W * np.outer(e_p, e_p.conj()) + T + T.conj().T) / (
-        lam_p[:, None] + lam_pc[None, :])
-    X_pw = -(F_pi @ X_iw + X_pp @ F_wp.conj().T) / (lam_p[:, None] + lam_wc[None, :])
-    T = F_wp @ X_pw
-    X_ww = -(T + T.conj().T) / (m.lam_w[:, None] + lam_wc[None, :])
-    C_p = C[:, ip] @ Vp
-    # Re diag(Ct X Ct^H), grouped by the right-hand factor
-    left_p = C_p @ X_pp + 2 * (m.C_i @ X_ip)
-    left_w = m.C_w @ X_ww + 2 * (m.C_i @ X_iw + C_p @ X_pw)
-    return m.var_ii + np.real(np.sum(left_p * C_p.conj(), axis=1)
-                              + np.sum(left_w * m.C_w.conj(), axis=1))
+    lam_pc = lam_p.conj()
+    neg_lam_p = -lam_p
+    F_wpH = Vp.conj().T @ m.H_wp_H  # (H_wp Vp)^H
+    FE = Vp_inv @ m.GE_p
+    F_pi, e_p = FE[:, :-1], FE[:, -1]
+    X_ip = (m.M_ip @ Vp_inv.conj().T) / np.subtract.outer(m.neg_lam_i, lam_pc)
+    X_iw = (X_ip @ F_wpH) / m.neg_D_iw
+    T = F_pi @ X_ip + np.outer(e_p, (0.5 * aug.W) * e_p.conj())
+    X_pp = (T + T.conj().T) / np.subtract.outer(neg_lam_p, lam_pc)
+    X_pw = (F_pi @ X_iw + X_pp @ F_wpH) / np.subtract.outer(neg_lam_p, m.conj_lam_w)
+    Cp = m.C_p0.copy()
+    Cp[aug.force_rows, :] = -K
+    C_p = Cp @ Vp
+    C_pc = C_p.conj()
+    var = m.var_ii + np.einsum("ij,ij->i", C_p @ X_pp, C_pc).real
+    var[m.rows_i] += 2.0 * np.einsum("ij,ij->i", m.C_i_rows @ X_ip, C_pc[m.rows_i]).real
+    M = (Vp.T @ m.HG_w).reshape(Vp.shape[0], -1, X_pw.shape[1])
+    var[m.rows_w] += 2.0 * np.einsum("jrb,jb->r", M, X_pw).real
+    return var
 
 
 def covariance_x90(
@@ -158,6 +165,7 @@ def covariance_x90(
     *,
     eig: tuple[NDArray[np.complex128], NDArray[np.complex128]] | None = None,
     method: str = "modal",
+    eigvecs_inv: NDArray[np.complex128] | None = None,
 ) -> NDArray[np.float64]:
     """x90 of every variable from the stationary covariance of the closed loop.
 
@@ -168,11 +176,13 @@ def covariance_x90(
     K : ndarray (2, 12)
         State-feedback gain, ``u = -K x``.
     eig : (eigenvalues, eigenvectors) of ``A - B K``, optional
-        Reused from the design if given.
+        Reused from the design if given (eigenvectors of unit norm).
     method : {"modal", "bartels-stewart"}
         ``modal`` (default, fast): block elimination in modal coordinates, falling back to
         ``bartels-stewart`` (:func:`scipy.linalg.solve_continuous_lyapunov`) when the plant's
         eigenvectors are ill-conditioned.
+    eigvecs_inv : ndarray (12, 12), optional
+        The inverse of ``eig``'s eigenvectors, reused if given (with ``eig`` only).
 
     Raises
     ------
@@ -184,11 +194,12 @@ def covariance_x90(
     if method == "modal":
         if eig is None:
             eig = np.linalg.eig(aug.A[:n, :n] - aug.B[:n] @ K)
-        if np.max(eig[0].real) >= 0:
-            raise EvaluationError(
-                f"the closed loop is unstable (spectral abscissa {np.max(eig[0].real):.3g})"
-            )
-        var = _modal_variances(aug, aug.output_matrix(K), eig)
+            eigvecs_inv = None
+        abscissa = float(eig[0].real.max())
+        if not abscissa < 0:
+            raise EvaluationError(f"the closed loop is unstable (spectral abscissa "
+                                  f"{abscissa:.3g})")
+        var = _modal_variances(aug, K, eig, eigvecs_inv)
     elif method != "bartels-stewart":
         raise ParameterError(f"unknown covariance method {method!r}")
     if var is None:
@@ -206,7 +217,8 @@ def covariance_x90(
             raise EvaluationError(f"covariance equation failed: {exc}") from None
         Cs = C * t[None, :]
         var = np.einsum("ij,jk,ik->i", Cs, Xs, Cs)
-    if not np.isfinite(var.sum()) or var.min() < -1e-9 * np.abs(var).max():
+    values = var.tolist()
+    if not math.isfinite(sum(values)) or min(values) < -1e-9 * max(map(abs, values)):
         raise EvaluationError("covariance is not finite and non-negative")
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
 
@@ -346,7 +358,8 @@ def exact_delay_x90(car: HalfCar, road: RoadParams, K: NDArray[np.float64]) -> N
     S = (S + S.T) / 2
     var = (np.einsum("ij,jk,ik->i", c1, S, c1) + np.einsum("ij,jk,ik->i", c2, S, c2)
            + 2 * np.einsum("ij,jk,ik->i", c1, sla.expm(F * tau) @ S, c2))
-    if not np.isfinite(var.sum()) or var.min() < -1e-9 * np.abs(var).max():
+    values = var.tolist()
+    if not math.isfinite(sum(values)) or min(values) < -1e-9 * max(map(abs, values)):
         raise EvaluationError("covariance is not finite and non-negative")
     return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
 
@@ -411,8 +424,8 @@ def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plan
 
 def evaluate_design(plant: Plant, d: Design) -> Evaluation:
     """x90 of every response of a design on a prepared plant."""
-    x90 = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs))
-    return Evaluation(d, dict(zip(VARIABLES, map(float, x90), strict=True)))
+    x90 = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs), eigvecs_inv=d.eigvecs_inv)
+    return Evaluation(d, dict(zip(VARIABLES, x90.tolist(), strict=True)))
 
 
 def make_design(plant: Plant, method: str, weights: Weights | None = None, *,

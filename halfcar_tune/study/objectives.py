@@ -24,7 +24,7 @@ import numpy as np
 
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
 from halfcar_tune.errors import EvaluationError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
 __all__ = [
@@ -78,13 +78,19 @@ def _static_tyre(plant: Plant) -> tuple[float, float]:
     return s["tyre1"], s["tyre2"]
 
 
+@lru_cache(maxsize=16)
+def _table3_limits(limits: Limits) -> tuple[tuple[str, float], ...]:
+    """``(name, limit)`` per Table 3 variable (cached: the inner loop reads them per design)."""
+    values = limits.as_dict()
+    return tuple((v, values[v]) for v in TABLE3_VARIABLES)
+
+
 def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
                       spectral_abscissa: float = math.nan) -> TrialMeasures:
     """Objectives and constraints from an x90 map (see the module docstring)."""
     lim = plant.scenario.limits
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
-    limits = lim.as_dict()
     parts = {"comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
              "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
              "force": (x90["f1"] / lim.f1, x90["f2"] / lim.f2)}
@@ -93,7 +99,7 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
         comfort=max(parts["comfort"]),
         handling=max(parts["handling"]),
         force=max(parts["force"]),
-        constraints={v: x90[v] / limits[v] - 1.0 for v in TABLE3_VARIABLES},
+        constraints={v: x90[v] / limit - 1.0 for v, limit in _table3_limits(lim)},
         spectral_abscissa=spectral_abscissa,
         parts=parts,
     )
