@@ -217,10 +217,20 @@ def covariance_x90(
             raise EvaluationError(f"covariance equation failed: {exc}") from None
         Cs = C * t[None, :]
         var = np.einsum("ij,jk,ik->i", Cs, Xs, Cs)
-    values = var.tolist()
+    return np.array(_x90_of_variances(var.tolist()))
+
+
+def _x90_of_variances(values: list[float]) -> list[float]:
+    """``LAMBDA90 sigma`` of each variance [SI unit^2] (rounding below zero read as zero).
+
+    Raises
+    ------
+    EvaluationError
+        A variance is not finite, or is negative beyond rounding (1e-9 of the largest).
+    """
     if not math.isfinite(sum(values)) or min(values) < -1e-9 * max(map(abs, values)):
         raise EvaluationError("covariance is not finite and non-negative")
-    return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
+    return [LAMBDA90 * math.sqrt(v) if v > 0.0 else 0.0 for v in values]
 
 
 def frequency_response(
@@ -358,10 +368,8 @@ def exact_delay_x90(car: HalfCar, road: RoadParams, K: NDArray[np.float64]) -> N
     S = (S + S.T) / 2
     var = (np.einsum("ij,jk,ik->i", c1, S, c1) + np.einsum("ij,jk,ik->i", c2, S, c2)
            + 2 * np.einsum("ij,jk,ik->i", c1, sla.expm(F * tau) @ S, c2))
-    values = var.tolist()
-    if not math.isfinite(sum(values)) or min(values) < -1e-9 * max(map(abs, values)):
-        raise EvaluationError("covariance is not finite and non-negative")
-    return LAMBDA90 * np.sqrt(np.maximum(var, 0.0))
+    return np.array(_x90_of_variances(var.tolist()))
+
 
 
 def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling | None]:
@@ -424,8 +432,15 @@ def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plan
 
 def evaluate_design(plant: Plant, d: Design) -> Evaluation:
     """x90 of every response of a design on a prepared plant."""
-    x90 = covariance_x90(plant.aug, d.K, eig=(d.eigvals, d.eigvecs), eigvecs_inv=d.eigvecs_inv)
-    return Evaluation(d, dict(zip(VARIABLES, x90.tolist(), strict=True)))
+    aug = plant.aug
+    var = None
+    if d.eigvecs_inv is not None and d.eigvals.real.max() < 0:  # the fast path's design
+        var = _modal_variances(aug, d.K, (d.eigvals, d.eigvecs), d.eigvecs_inv)
+    if var is None:
+        x90 = covariance_x90(aug, d.K, eig=(d.eigvals, d.eigvecs)).tolist()
+    else:
+        x90 = _x90_of_variances(var.tolist())
+    return Evaluation(d, dict(zip(VARIABLES, x90, strict=True)))
 
 
 def make_design(plant: Plant, method: str, weights: Weights | None = None, *,
