@@ -334,7 +334,9 @@ class _CarFactors:
     """The plant (held, so that the cache key ``id(car)`` stays its own)."""
     structured: bool
     """The seats carry no actuator (``Dz = 0``), so ADM has no cross term ``N``."""
-    stabilisable: bool
+    usable: bool
+    """The plant is stabilisable and the factors below are finite (else the general solver
+    is used, which says why no design exists)."""
     t: NDArray[np.float64]
     """State scaling ``x = diag(t) xs`` (:func:`_scales`)."""
     t_col: NDArray[np.float64]
@@ -371,20 +373,24 @@ def _car_factors(car: HalfCar) -> _CarFactors:
     Dz = B[[car.index("xp1_dot"), car.index("xp2_dot")], :]
     N0 = np.zeros((n, m))
     N0.flags.writeable = False
-    t = _scales(LqrProblem(A, B, np.zeros((n, n)), np.eye(m), N0))
-    As = A * (1 / t)[:, None] * t[None, :]
-    Bs = B * (1 / t)[:, None]
-    H0 = np.zeros((2 * n, 2 * n))
-    H0[:n, :n] = As
-    H0[n:, n:] = -As.T
-    basis = np.stack([*(np.outer(c, c).ravel() for c in Cz),
-                      *(np.diag(e).ravel() for e in np.eye(n))])
+    with np.errstate(all="ignore"):  # an extreme plant (a mass of 1e308 kg) under/overflows
+        t = _scales(LqrProblem(A, B, np.zeros((n, n)), np.eye(m), N0))
+        tt = np.outer(t, t)
+        As = A * (1 / t)[:, None] * t[None, :]
+        Bs = B * (1 / t)[:, None]
+        H0 = np.zeros((2 * n, 2 * n))
+        H0[:n, :n] = As
+        H0[n:, n:] = -As.T
+        basis = np.stack([*(np.outer(c, c).ravel() for c in Cz),
+                          *(np.diag(e).ravel() for e in np.eye(n))])
+        neg_BB = np.stack([-np.outer(b, b).ravel() for b in Bs.T])
+        half_inv_tt = 0.5 / tt
+    finite = all(np.isfinite(a).all() for a in (t, tt, half_inv_tt, H0, basis, neg_BB))
     f = _CarFactors(
         car=car, structured=not Dz.any(),
-        stabilisable=_stabilisable(A.tobytes(), B.tobytes(), n, m), t=t, t_col=t[:, None],
-        neg_tt=-np.outer(t, t), half_inv_tt=0.5 / np.outer(t, t), Q_basis=basis,
-        BsT=np.ascontiguousarray(Bs.T),
-        neg_BB=np.stack([-np.outer(b, b).ravel() for b in Bs.T]), H0=H0, N0=N0,
+        usable=finite and _stabilisable(A.tobytes(), B.tobytes(), n, m), t=t,
+        t_col=t[:, None], neg_tt=-tt, half_inv_tt=half_inv_tt, Q_basis=basis,
+        BsT=np.ascontiguousarray(Bs.T), neg_BB=neg_BB, H0=H0, N0=N0,
     )
     if len(_FACTORS) > 64:
         _FACTORS.clear()
@@ -521,7 +527,7 @@ def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Li
     prob = LqrProblem(f.car.A, f.car.B, Q, np.array([[r1, 0.0], [0.0, r2]]), f.N0)
     # the assumptions that lqr() checks, here structurally: R = diag(r) > 0, and
     # Q = diag(q) + Cz' S Cz >= 0 for finite q, s >= 0 (the weights are validated >= 0)
-    if (fast and f.stabilisable and math.isfinite(sum(values)) and min(values) >= 0.0
+    if (fast and f.usable and math.isfinite(sum(values)) and min(values) >= 0.0
             and min(r1, r2) > 1e-14 * max(1.0, r1, r2)):
         out = _fast_lqr(f, prob, np.array([1.0 / r1, 1.0 / r2]))
         if out is not None:

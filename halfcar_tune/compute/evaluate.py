@@ -303,7 +303,7 @@ def exact_delay_x90(car: HalfCar, road: RoadParams, K: NDArray[np.float64]) -> N
 
     ``var z = c1 S c1' + c2 S c2' + 2 c1 expm(F tau) S c2'``
 
-    exactly. A reference for tests: about 2 ms a design, against 0.5 ms for the design and
+    exactly. A reference for tests: about 2 ms a design, against 0.3 ms for the design and
     :func:`covariance_x90` together.
 
     Parameters
