@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -252,7 +253,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
             bound_proc.kill()
     bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
-    if bound and not bound["feasible"]:
+    if bound is not None and not bound.feasible:
         print("LMI bound: no linear state feedback meets every limit of this scenario")
     elif not feas.empty:
         from halfcar_tune.output.ladder import ladder_lines
@@ -261,7 +262,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
         from halfcar_tune.study.yardstick import direct_after_run
 
         direct = direct_after_run(plant, trials, method=args.method, comfort=args.comfort)
-        for line in ladder_lines(best, bound["comfort"] if bound else None, direct):
+        for line in ladder_lines(best, bound.comfort if bound is not None else None, direct):
             print(line)
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
@@ -441,27 +442,25 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
 def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardstick import bound_json
+    from halfcar_tune.study.yardstick import bound_result
 
     plant = prepare(_scenario(args.scenario))
-    out = bound_json(plant, use_cache=not args.no_cache)
+    b = bound_result(plant, use_cache=not args.no_cache)
     if args.json:
-        print(json.dumps({k: out[k] for k in ("scenario", "status", "feasible", "comfort",
-                                              "x90", "achieved_comfort", "tolerance",
-                                              "relax")}, indent=2))
+        print(json.dumps(b.to_dict(), indent=2))
         return 0
-    if not out["feasible"]:
-        print(f"infeasible: no linear state feedback meets these limits ({out['status']})")
-        for k, v in out["relax"].items():
-            value = "value not computed" if v is None else f"to {v:.4g}"
+    if not b.feasible:
+        print(f"infeasible: no linear state feedback meets these limits ({b.status})")
+        for k, v in b.relax.items():
+            value = "value not computed" if math.isnan(v) else f"to {v:.4g}"
             print(f"  relaxing the {k} limit alone makes it feasible ({value})")
         return 0
-    print(f"scenario {out['scenario']}: the best comfort any linear state feedback of the "
-          f"augmented state can reach is {out['comfort']:.5g} (x90 / acceleration limit; "
-          f"status {out['status']}, relative tolerance {out['tolerance']:g})")
-    print(f"its gain, recomputed with the Lyapunov equation, reaches {out['achieved_comfort']:.5g}"
+    print(f"scenario {b.scenario}: the best comfort any linear state feedback of the "
+          f"augmented state can reach is {b.comfort:.5g} (x90 / acceleration limit; "
+          f"status {b.status}, relative tolerance {b.tolerance:g})")
+    print(f"its gain, recomputed with the Lyapunov equation, reaches {b.achieved_comfort:.5g}"
           " and meets every limit:")
-    for k, v in out["x90"].items():
+    for k, v in b.x90.items():
         print(f"  {k:<8} x90 {v:.4g}")
     return 0
 

@@ -303,7 +303,7 @@ def bench_quality() -> None:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.study.front import hypervolume
     from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.yardstick import bound_json
+    from halfcar_tune.study.yardstick import bound_result
 
     print("5. search quality (default scenario, 200 trials, seeds 0 to 4)")
     t0 = time.perf_counter()
@@ -311,7 +311,7 @@ def bench_quality() -> None:
     hv_ref = hypervolume(ref)
     print(f"   reference: 20,000 in-memory NSGA-II evaluations, hypervolume {hv_ref:.4f}, "
           f"best comfort {ref[:, 0].min():.4f} ({time.perf_counter() - t0:.0f} s)")
-    bound = bound_json(prepare("paper"))["comfort"]
+    bound = bound_result(prepare("paper")).comfort
     tmp = Path(tempfile.mkdtemp(prefix="halfcar-quality-"))
     print(f"   {'seed':>4} {'mode':8} {'wall s':>7} {'HV / ref':>9} {'comfort / bound':>16}")
     for seed in range(5):

@@ -42,10 +42,11 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.design import Design, LqrProblem
 from halfcar_tune.compute.evaluate import LAMBDA90, Plant
+from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
 
-__all__ = ["BoundResult", "CrossCheck", "comfort_bound", "h2_crosscheck"]
+__all__ = ["BOUND_TOLERANCE", "BoundResult", "CrossCheck", "comfort_bound", "h2_crosscheck"]
 
 SOLVER_OPTIONS = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-8, "tol_feas": 1e-9,
                   "tol_ktratio": 1e-7, "max_iter": 400, "max_threads": 1}
@@ -272,29 +273,46 @@ def _state_scales(plant: Plant) -> NDArray[np.float64]:
     return np.where(sd > 0, sd, 1.0)
 
 
+_ACCELERATIONS = ("xp1_acc", "xp2_acc")
+"""The comfort variables: the objective of the comfort programme."""
+
+
 @dataclass(frozen=True)
-class BoundResult:
-    """The LMI bound on comfort."""
+class _Lmi:
+    """The covariance inequality of the bound model in scaled coordinates, and the one
+    builder of its variance caps.
 
-    scenario: str
-    status: str
-    feasible: bool
-    comfort: float
-    """Bound on ``max(xp1_acc, xp2_acc) x90 / acc_limit`` (NaN if infeasible)."""
-    x90: dict[str, float]
-    """Recomputed (Lyapunov) x90 of the bound design's gain, checked against the limits."""
-    achieved_comfort: float
-    """Comfort of that gain, recomputed: the optimum lies in [comfort, achieved_comfort]."""
-    relax: dict[str, float]
-    """If infeasible: each single limit that, relaxed to the value given, makes it feasible."""
-    gain: NDArray[np.float64] | None
-    """Gain over the bound model's state (plant states, then reduced road states)."""
+    States are scaled by ``t`` (their passive standard deviation, or 1) and forces by their
+    limits; ``X`` bounds the scaled state covariance and ``Y = K X`` (scaled).
+    """
+
+    X: cp.Variable
+    Y: cp.Variable
+    constraints: tuple[cp.Constraint, ...]
+    """``As X + X As' + Bs Y + Y' Bs' + W Es Es' <= 0`` and ``X >= margin I``."""
+    rows: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
+    """Per Table 3 variable, its output ``c z + d u`` over the scaled state and forces,
+    divided by its cap ``limit / LAMBDA90`` (so that the limit reads "variance <= 1")."""
+    scales: NDArray[np.float64]
+    """``[t, f1_limit, f2_limit]``."""
+
+    def variance_at_most(self, variable: str, bound: float | cp.Expression) -> cp.Constraint:
+        """``variance(variable) / cap^2 <= bound``: ``c X c' <= bound``, linear in ``X``, for
+        an output without a force term; the Schur block ``[[bound, c X + d Y], [., X]] >= 0``
+        for the forces."""
+        c, d = self.rows[variable]
+        if not np.any(d):
+            return c @ self.X @ c <= bound
+        row = (c @ self.X + d @ self.Y)[None, :]
+        corner = (np.array([[bound]]) if isinstance(bound, float)
+                  else cp.reshape(bound, (1, 1), order="C"))
+        return cp.bmat([[corner, row], [row.T, self.X]]) >> 0
 
 
-def _bound_problem(model: BoundModel, limits: Limits, *, drop: str | None = None,
-                   tighten: float = 0.0, objective: str = "comfort", margin: float = 0.0,
-                   scale: bool = True
-                   ) -> tuple[cp.Problem, cp.Variable, cp.Variable, NDArray[np.float64]]:
+def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool = True
+         ) -> _Lmi:
+    """The bound model's covariance inequality with ``X >= margin I``, states scaled by their
+    passive standard deviation (``scale``) or not."""
     n = model.A.shape[0]
     if scale:  # each state by its passive standard deviation
         X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
@@ -308,48 +326,60 @@ def _bound_problem(model: BoundModel, limits: Limits, *, drop: str | None = None
     lim = limits.as_dict()
     X = cp.Variable((n, n), symmetric=True)
     Y = cp.Variable((2, n))
-    g = cp.Variable()  # the objective; for "feasibility", the slack s of every cap 1 + s
     # Scaled states have unit passive variance, and each output is divided by its cap
-    # (limit / lambda90), so every constraint reads "variance <= 1". Outputs without a force
-    # term have the variance c X c', linear in X; the forces need a Schur block
-    # [[1, d Y], [Y' d', X]] >= 0.
-    cons = [As @ X + X @ As.T + Bs @ Y + Y.T @ Bs.T + model.W * np.outer(Es, Es) << 0,
-            X >> margin * np.eye(n)]
-    for i, v in enumerate(TABLE3_VARIABLES):
-        cap = lim[v] / LAMBDA90
-        c, d = model.C[i] * t / cap, model.D[i] * f / cap
-        if np.any(d):
-            row = (c @ X + d @ Y)[None, :]
-            var_le = lambda bound, row=row: cp.bmat([[bound, row], [row.T, X]]) >> 0  # noqa: E731
-        else:
-            var_le = lambda bound, c=c: c @ X @ c <= bound  # noqa: E731
-        if (v in ("xp1_acc", "xp2_acc") and objective in ("comfort", "feasibility")) or (
-                v == drop and objective != v):
-            if objective == "comfort" and v != drop:
-                cons.append(var_le(cp.reshape(g, (1, 1), order="C") if np.any(d) else g))
-            continue
-        if v == drop and objective == v:
-            cons.append(var_le(cp.reshape(g, (1, 1), order="C") if np.any(d) else g))
-        elif objective == "feasibility":
-            cons.append(var_le(cp.reshape(1.0 + g, (1, 1), order="C") if np.any(d) else 1.0 + g))
-        else:
-            cons.append(var_le(np.array([[1.0 - tighten]]) if np.any(d) else 1.0 - tighten))
-    problem = cp.Problem(cp.Minimize(g), cons)
-    return problem, X, Y, np.r_[t, f]
+    # (limit / lambda90), so every constraint reads "variance <= 1".
+    constraints = (As @ X + X @ As.T + Bs @ Y + Y.T @ Bs.T + model.W * np.outer(Es, Es) << 0,
+                   X >> margin * np.eye(n))
+    rows = {v: (model.C[i] * t / (lim[v] / LAMBDA90), model.D[i] * f / (lim[v] / LAMBDA90))
+            for i, v in enumerate(TABLE3_VARIABLES)}
+    return _Lmi(X, Y, constraints, rows, np.r_[t, f])
 
 
-def _gain(X: cp.Variable, Y: cp.Variable, scales: NDArray[np.float64], n: int
-          ) -> NDArray[np.float64]:
-    t, f = scales[:n], scales[n:]
-    Ks = _values(Y) @ np.linalg.inv(_values(X))
-    return f[:, None] * Ks / t[None, :]  # u = K z in original units
+def _feasibility_programme(model: BoundModel, limits: Limits, *, drop: str | None = None
+                           ) -> tuple[cp.Problem, _Lmi]:
+    """Minimise the common relaxation ``s`` of the caps: every Table 3 variance but the
+    accelerations (and ``drop``) at most ``1 + s``. Always feasible; ``s <= 0`` when some
+    linear feedback meets those limits."""
+    lmi = _lmi(model, limits)
+    s = cp.Variable()
+    cons = list(lmi.constraints)
+    cons += [lmi.variance_at_most(v, 1.0 + s) for v in TABLE3_VARIABLES
+             if v not in _ACCELERATIONS and v != drop]
+    return cp.Problem(cp.Minimize(s), cons), lmi
 
 
-BOUND_TOLERANCE = 1e-4
-"""Relative accuracy of the reported bound. The solver stops at a relative gap of 1e-8 (1e-6
-on a retry) on the variance; on the default scenario the bound's own gain, recomputed, came
-out 8e-6 below the bound, so 1e-4 leaves a factor of ten. No feasible design's comfort is
-below ``bound * (1 - BOUND_TOLERANCE)``."""
+def _comfort_programme(model: BoundModel, limits: Limits, *, margin: float = 0.0,
+                       scale: bool = True, tighten: float = 0.0) -> tuple[cp.Problem, _Lmi]:
+    """Minimise ``g``, the larger scaled variance of the two accelerations, with every other
+    Table 3 variance at most ``1 - tighten``: ``g = (comfort)^2`` (equal acceleration
+    limits)."""
+    lmi = _lmi(model, limits, margin=margin, scale=scale)
+    g = cp.Variable()
+    cons = list(lmi.constraints)
+    cons += [lmi.variance_at_most(v, g if v in _ACCELERATIONS else 1.0 - tighten)
+             for v in TABLE3_VARIABLES]
+    return cp.Problem(cp.Minimize(g), cons), lmi
+
+
+def _least_value_programme(model: BoundModel, limits: Limits, variable: str
+                           ) -> tuple[cp.Problem, _Lmi]:
+    """Minimise the scaled variance ``g`` of ``variable`` with every other Table 3 variance,
+    the accelerations included, at most 1: ``limit sqrt(g)`` is the least x90 of
+    ``variable`` that the other limits allow."""
+    lmi = _lmi(model, limits)
+    g = cp.Variable()
+    cons = list(lmi.constraints)
+    cons += [lmi.variance_at_most(v, g if v == variable else 1.0) for v in TABLE3_VARIABLES]
+    return cp.Problem(cp.Minimize(g), cons), lmi
+
+
+def _gain(lmi: _Lmi) -> NDArray[np.float64]:
+    """The solved programme's gain ``K = Y X^-1``, ``u = K z`` in original units."""
+    n = lmi.X.shape[0]
+    t, f = lmi.scales[:n], lmi.scales[n:]
+    Ks = _values(lmi.Y) @ np.linalg.inv(_values(lmi.X))
+    return f[:, None] * Ks / t[None, :]
+
 
 def _solve_optimal(problem: cp.Problem) -> str:
     """Solve; on ``optimal_inaccurate`` retry with the looser gap tolerance (1e-6 relative)
@@ -377,10 +407,10 @@ def _infeasible(plant: Plant, model: BoundModel, limits: Limits, slack: float) -
     for v in TABLE3_VARIABLES:
         if v in ("xp1_acc", "xp2_acc"):
             continue
-        p1, *_ = _bound_problem(model, limits, drop=v, objective="feasibility")
+        p1, _ = _feasibility_programme(model, limits, drop=v)
         if _solve_optimal(p1) != cp.OPTIMAL or float(p1.value) > FEASIBILITY_TOLERANCE:
             continue
-        p2, *_ = _bound_problem(model, limits, drop=v, objective=v)
+        p2, _ = _least_value_programme(model, limits, v)
         try:
             ok = _solve_optimal(p2) == cp.OPTIMAL
         except SolverError:
@@ -388,7 +418,8 @@ def _infeasible(plant: Plant, model: BoundModel, limits: Limits, slack: float) -
         # the least x90 of v with every other limit met (NaN if that solve did not converge)
         relax[v] = lim[v] * math.sqrt(max(float(p2.value), 0.0)) if ok else math.nan
     status = f"infeasible (every cap would need x{math.sqrt(1 + slack):.3g})"
-    return BoundResult(plant.scenario.name, status, False, math.nan, {}, math.nan, relax, None)
+    return BoundResult(scenario=plant.scenario.name, status=status, feasible=False,
+                       comfort=math.nan, x90={}, achieved_comfort=math.nan, relax=relax)
 
 
 PRECONDITION_MARGIN = 1e-8
@@ -429,27 +460,26 @@ def comfort_bound(plant: Plant) -> BoundResult:
     lim = limits.as_dict()
     caps = np.array([lim[v] for v in TABLE3_VARIABLES])
     model = bound_model(plant)
-    n = model.A.shape[0]
     # phase 1: the least common relaxation s of the caps (always feasible); s > 0: infeasible
-    phase1, *_ = _bound_problem(model, limits, objective="feasibility")
+    phase1, _ = _feasibility_programme(model, limits)
     if _solve_optimal(phase1) != cp.OPTIMAL:
         raise SolverError(f"the feasibility SDP ended with status {phase1.status!r}")
     if float(phase1.value) > FEASIBILITY_TOLERANCE:
         return _infeasible(plant, model, limits, float(phase1.value))
-    pre, X0, Y0, sc0 = _bound_problem(model, limits, margin=PRECONDITION_MARGIN)
+    pre, pre_lmi = _comfort_programme(model, limits, margin=PRECONDITION_MARGIN)
     status0 = _solve_optimal(pre)
-    if X0.value is None or Y0.value is None:
+    if pre_lmi.X.value is None or pre_lmi.Y.value is None:
         raise SolverError(f"the preconditioning SDP ended with status {status0!r}")
-    wmodel, L = _whitened(model, _gain(X0, Y0, sc0, n))
+    wmodel, L = _whitened(model, _gain(pre_lmi))
     for tighten in (0.0, 1e-6, 1e-4):
-        problem, X, Y, sc = _bound_problem(wmodel, limits, scale=False, tighten=tighten)
+        problem, lmi = _comfort_programme(wmodel, limits, scale=False, tighten=tighten)
         status = _solve_optimal(problem)
         if status != cp.OPTIMAL:
             raise SolverError(f"the bound SDP ended with status {status!r}, not optimal")
         if tighten == 0.0:
             # g bounds (x90 / limit)^2 of both accelerations (equal limits): comfort = sqrt(g)
             comfort = math.sqrt(max(float(problem.value), 0.0))
-        Kw = _gain(X, Y, sc, n)
+        Kw = _gain(lmi)
         ratios = bound_model_x90(wmodel, Kw) / caps
         others = np.delete(ratios, [TABLE3_VARIABLES.index("xp1_acc"),
                                     TABLE3_VARIABLES.index("xp2_acc")])
@@ -460,4 +490,5 @@ def comfort_bound(plant: Plant) -> BoundResult:
     x90 = dict(zip(TABLE3_VARIABLES, map(float, ratios * caps), strict=True))
     achieved = max(x90["xp1_acc"] / limits.xp1_acc, x90["xp2_acc"] / limits.xp2_acc)
     K = Kw @ np.linalg.inv(L)  # back to the bound model's coordinates
-    return BoundResult(plant.scenario.name, status, True, comfort, x90, achieved, {}, K)
+    return BoundResult(scenario=plant.scenario.name, status=status, feasible=True,
+                       comfort=comfort, x90=x90, achieved_comfort=achieved, relax={}, gain=K)

@@ -225,26 +225,26 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
     """The bound paragraph: the one place that reads the bound's fields."""
     bound = data.bound
     best = data.best_feasible_comfort
-    if bound and bound["feasible"]:
+    if bound is not None and bound.feasible:
         ratio = (f"The best feasible comfort found here, {best:.4g}, is "
-                 f"{best / bound['comfort']:.3f} times the bound." if math.isfinite(best)
+                 f"{best / bound.comfort:.3f} times the bound." if math.isfinite(best)
                  else "No trial of this study is feasible.")
         direct = data.direct
         ladder = ""
         if direct is not None and direct.status == "feasible" and math.isfinite(best):
             ladder = (
-                f" The ladder: LMI bound {bound['comfort']:.5g} <= direct-gain optimum "
-                f"{direct.comfort:.5g} ({direct.comfort / bound['comfort']:.3f} x the bound: "
+                f" The ladder: LMI bound {bound.comfort:.5g} <= direct-gain optimum "
+                f"{direct.comfort:.5g} ({direct.comfort / bound.comfort:.3f} x the bound: "
                 "the 2 x 12 gain on the plant states optimised directly, as systune tunes a "
                 f"fixed-structure controller, stability margin {-direct.spectral_abscissa:.3g}"
-                f" 1/s) <= best weight design {best:.5g} ({best / bound['comfort']:.3f} x). "
+                f" 1/s) <= best weight design {best:.5g} ({best / bound.comfort:.3f} x). "
                 "The first gap is what seeing the road would add; the second what the "
                 "weight parametrisation (and the search) cost.")
         return (Text(
             f"No linear state feedback, even one that also sees the road, reaches a comfort "
-            f"below {bound['comfort']:.4g} (LMI bound, status {bound['status']}). " + ratio
+            f"below {bound.comfort:.4g} (LMI bound, status {bound.status}). " + ratio
             + ladder),)
-    if bound:
+    if bound is not None:
         return (Text("The LMI programme is infeasible: no linear state feedback meets "
                      "every limit of this scenario."),)
     return (Text("The bound has not been computed for this scenario: run "),

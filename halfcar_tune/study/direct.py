@@ -19,8 +19,8 @@ of the best fixed gain, and a lower one of nothing).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,24 +46,74 @@ class DirectGain:
     """The best gain found and how."""
 
     scenario: str
+    """Name of the scenario."""
     status: str
     """``feasible`` (a gain meeting every limit and the margin was found) or ``infeasible``."""
     comfort: float
+    """Comfort of the gain [-] (NaN if infeasible)."""
     x90: dict[str, float]
+    """x90 of every response under the gain [SI units] (empty if infeasible)."""
     gain: list[list[float]]
-    """``K`` [N per state unit], rows f1, f2; columns the plant states."""
+    """``K`` [N per state unit], rows f1, f2; columns the plant states (empty if
+    infeasible)."""
     spectral_abscissa: float
-    """Largest real part of the closed-loop plant eigenvalues [1/s]."""
+    """Largest real part of the closed-loop plant eigenvalues [1/s] (NaN if infeasible)."""
     evaluations: int
+    """Design evaluations spent."""
     starts: int
+    """Start designs given."""
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data (JSON)."""
-        return asdict(self)
+        """Plain JSON-ready data (NaN as None): the cache's entry, ``direct --json``."""
+        return {
+            "scenario": self.scenario, "status": self.status,
+            "comfort": None if math.isnan(self.comfort) else self.comfort,
+            "x90": dict(self.x90), "gain": [list(row) for row in self.gain],
+            "spectral_abscissa": (None if math.isnan(self.spectral_abscissa)
+                                  else self.spectral_abscissa),
+            "evaluations": self.evaluations, "starts": self.starts,
+        }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DirectGain:
-        return cls(**{k: data[k] for k in cls.__dataclass_fields__})
+    def from_dict(cls, data: Mapping[str, Any]) -> DirectGain:
+        """The result from :meth:`to_dict`'s data (also the cache entries written before, which
+        had NaN where this writes None).
+
+        Raises
+        ------
+        ValueError
+            A key is missing or a value has the wrong type (the caller recomputes).
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError("a direct-gain entry is not a mapping")
+        missing = [k for k in cls.__dataclass_fields__ if k not in data]
+        if missing:
+            raise ValueError(f"a direct-gain entry lacks {', '.join(missing)}")
+        scenario, status = data["scenario"], data["status"]
+        if not isinstance(scenario, str) or not isinstance(status, str):
+            raise ValueError("a direct-gain entry's scenario and status are not text")
+        x90, gain = data["x90"], data["gain"]
+        if not isinstance(x90, Mapping) or not isinstance(gain, list) or not all(
+                isinstance(row, list) for row in gain):
+            raise ValueError("a direct-gain entry's x90 or gain has the wrong shape")
+        evaluations, starts = data["evaluations"], data["starts"]
+        if not all(isinstance(v, int) and not isinstance(v, bool)
+                   for v in (evaluations, starts)):
+            raise ValueError("a direct-gain entry's counts are not integers")
+        return cls(scenario=scenario, status=status, comfort=_number(data["comfort"]),
+                   x90={str(k): _number(v) for k, v in x90.items()},
+                   gain=[[_number(v) for v in row] for row in gain],
+                   spectral_abscissa=_number(data["spectral_abscissa"]),
+                   evaluations=evaluations, starts=starts)
+
+
+def _number(value: Any) -> float:
+    """A JSON number (None for NaN) as a float; ValueError for anything else."""
+    if value is None:
+        return math.nan
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"not a number: {value!r}")
+    return float(value)
 
 
 def measure_gain(plant: Plant, K: NDArray[np.float64], comfort: str = "raw"

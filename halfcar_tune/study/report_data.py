@@ -13,7 +13,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import optuna
@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
+from halfcar_tune.compute.lmi_result import BoundResult
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
@@ -168,9 +169,8 @@ class ReportData:
     """Design name -> simulation, all on one seeded road."""
     road_spectrum: RoadSpectrum
     responses: FrequencyResponses
-    bound: dict[str, Any] | None
-    """The cached LMI bound as :func:`~halfcar_tune.study.yardstick.cached_bound` returns
-    it (None when not computed, or for the Wk comfort measure)."""
+    bound: BoundResult | None
+    """The cached LMI bound (None when not computed, or for the Wk comfort measure)."""
     direct: DirectGain | None
     """The cached direct-gain optimum of this scenario and method (None if not computed)."""
     hypervolume: NDArray[np.float64] | None

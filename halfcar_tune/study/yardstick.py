@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
+from halfcar_tune.compute.lmi_result import BoundResult
 from halfcar_tune.errors import DesignError, SolverError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.study.direct import DirectGain
@@ -35,6 +36,7 @@ __all__ = [
     "GAIN_TOLERANCE",
     "CrosscheckRow",
     "bound_json",
+    "bound_result",
     "cached_bound",
     "cached_direct",
     "crosscheck_design",
@@ -69,32 +71,32 @@ def _read_cache(path: Path = CACHE) -> dict[str, Any]:
         return {}
 
 
-def cached_bound(plant: Plant, path: Path = CACHE) -> dict[str, Any] | None:
-    """The cached bound of this scenario, or None."""
-    return _read_cache(path).get(fingerprint(plant))
+def cached_bound(plant: Plant, path: Path = CACHE) -> BoundResult | None:
+    """The cached bound of this scenario, or None (also for an entry that does not read as a
+    bound, which is then recomputed and overwritten)."""
+    hit = _read_cache(path).get(fingerprint(plant))
+    try:
+        return BoundResult.from_dict(hit) if hit is not None else None
+    except ValueError:
+        return None
 
 
-def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> dict[str, Any]:
-    """The bound as plain data (computed, or read from the cache), and cache it."""
+def bound_result(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> BoundResult:
+    """The bound (read from the cache, or computed and cached)."""
     if use_cache:
         hit = cached_bound(plant, path)
         if hit is not None:
             return hit
-    from halfcar_tune.compute.lmi import BOUND_TOLERANCE, comfort_bound
+    from halfcar_tune.compute.lmi import comfort_bound
 
     r = comfort_bound(plant)
-    out = {
-        "scenario": r.scenario,
-        "status": r.status,
-        "feasible": r.feasible,
-        "comfort": None if math.isnan(r.comfort) else r.comfort,
-        "x90": r.x90,
-        "achieved_comfort": None if math.isnan(r.achieved_comfort) else r.achieved_comfort,
-        "tolerance": BOUND_TOLERANCE,
-        "relax": {k: (None if math.isnan(v) else v) for k, v in r.relax.items()},
-    }
-    _write_cache(fingerprint(plant), out, path)
-    return out
+    _write_cache(fingerprint(plant), r.to_dict(), path)
+    return r
+
+
+def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> dict[str, Any]:
+    """The bound as plain data, :meth:`BoundResult.to_dict` of :func:`bound_result`."""
+    return bound_result(plant, use_cache=use_cache, path=path).to_dict()
 
 
 def _write_cache(key: str, value: dict[str, Any], path: Path) -> None:
@@ -118,8 +120,8 @@ def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path:
     """The cached direct-gain optimum of this scenario, or None."""
     hit = _read_cache(path).get(_direct_key(plant, method, comfort))
     try:
-        return DirectGain.from_dict(hit) if isinstance(hit, dict) else None
-    except (KeyError, TypeError):
+        return DirectGain.from_dict(hit) if hit is not None else None
+    except ValueError:
         return None
 
 
