@@ -26,6 +26,7 @@ backward error), and otherwise the next solver is used: Schur form, then scipy.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from operator import attrgetter
@@ -40,7 +41,8 @@ from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, VelocityWeights, Weights
 from halfcar_tune.model.vehicle import COORDINATES, HalfCar
 
-__all__ = ["METHODS", "Design", "LqrProblem", "bryson", "design", "lqr", "lqr_problem"]
+__all__ = ["METHODS", "Design", "LqrProblem", "bryson", "design", "design_many", "lqr",
+           "lqr_problem"]
 
 Method = Literal["passive", "cm", "adm"]
 CArray = NDArray[np.complex128]
@@ -508,11 +510,12 @@ def _fast_lqr(
     return K, P, lam, V, Vinv
 
 
-def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Limits,
-                       velocity_weights: VelocityWeights | None, fast: bool) -> Design:
-    """:func:`design` of a CM or ADM problem on a car with ``Dz = 0`` (so ``N = 0``): the
-    problem of :func:`lqr_problem` (equal to it to rounding) and, when fast, its solution by
-    :func:`_fast_lqr`."""
+def _weighted_problem(f: _CarFactors, method: str, weights: Weights, limits: Limits,
+                      velocity_weights: VelocityWeights | None
+                      ) -> tuple[LqrProblem, NDArray[np.float64] | None]:
+    """The CM or ADM problem on a car with ``Dz = 0`` (so ``N = 0``), the problem of
+    :func:`lqr_problem` (equal to it to rounding), and ``R^-1``'s diagonal [N^2] when the
+    fast solver's assumptions hold (else None)."""
     # w / limit^2 (a limit whose square underflows makes the weight infinite, as in bryson)
     values = [w / l2 if l2 else math.inf
               for w, l2 in zip(_WEIGHTS(weights), _squared_limits(limits), strict=True)]
@@ -527,14 +530,110 @@ def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Li
     prob = LqrProblem(f.car.A, f.car.B, Q, np.array([[r1, 0.0], [0.0, r2]]), f.N0)
     # the assumptions that lqr() checks, here structurally: R = diag(r) > 0, and
     # Q = diag(q) + Cz' S Cz >= 0 for finite q, s >= 0 (the weights are validated >= 0)
-    if (fast and f.usable and math.isfinite(sum(values)) and min(values) >= 0.0
+    if (f.usable and math.isfinite(sum(values)) and min(values) >= 0.0
             and min(r1, r2) > 1e-14 * max(1.0, r1, r2)):
-        out = _fast_lqr(f, prob, np.array([1.0 / r1, 1.0 / r2]))
+        return prob, np.array([1.0 / r1, 1.0 / r2])
+    return prob, None
+
+
+def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Limits,
+                       velocity_weights: VelocityWeights | None, fast: bool) -> Design:
+    """:func:`design` of a CM or ADM problem on a car with ``Dz = 0``: solved by
+    :func:`_fast_lqr` when fast and its checks pass, else by :func:`lqr`."""
+    prob, rinv = _weighted_problem(f, method, weights, limits, velocity_weights)
+    if fast and rinv is not None:
+        out = _fast_lqr(f, prob, rinv)
         if out is not None:
             K, P, eig, vec, inv = out
             return Design(method, K, P, prob, eig, vec, inv)
     K, P, eig, vec = lqr(prob, fast=fast)
     return Design(method, K, P, prob, eig, vec)
+
+
+_Solution = tuple[NDArray[np.float64], NDArray[np.float64], CArray, CArray, CArray]
+"""``K, P, eigvals, eigvecs, eigvecs^-1`` of a fast solve."""
+
+
+def _fast_lqr_many(f: _CarFactors, probs: list[LqrProblem], rinvs: NDArray[np.float64]
+                   ) -> list[_Solution | None]:
+    """:func:`_fast_lqr` of several problems at once: the same computation and checks on a
+    stack (``numpy.linalg.eig`` and ``inv`` loop over it in C), so that the Python around
+    LAPACK is paid once for all. ``rinvs``: one row of ``R^-1``'s diagonal per problem. An
+    entry is None where a check fails (or the whole batch, if LAPACK fails on one)."""
+    n, m = f.t.size, len(probs)
+    A, B = f.car.A, f.car.B
+    Q = np.stack([p.Q for p in probs])
+    H = np.broadcast_to(f.H0, (m, 2 * n, 2 * n)).copy()
+    H[:, :n, n:] = (rinvs @ f.neg_BB).reshape(m, n, n)
+    H[:, n:, :n] = Q * f.neg_tt
+    fail: list[_Solution | None] = [None] * m
+    if not math.isfinite(H.sum()):
+        return fail
+    try:
+        lam, U = np.linalg.eig(H)
+    except np.linalg.LinAlgError:
+        return fail
+    order = np.argsort(lam.real, axis=1, kind="stable")[:, :n]
+    ok = np.count_nonzero(lam.real < 0.0, axis=1) == n
+    lam = np.take_along_axis(lam, order, axis=1)
+    U = np.take_along_axis(U, order[:, None, :], axis=2)
+    U1 = U[:, :n]
+    try:
+        U1inv = np.linalg.inv(U1)
+    except np.linalg.LinAlgError:
+        return fail
+    Ps = (U[:, n:] @ U1inv).real
+    P = (Ps + Ps.transpose(0, 2, 1)) * f.half_inv_tt
+    PB = P @ B
+    AP = A.T @ P
+    res = AP + AP.transpose(0, 2, 1) - (PB * rinvs[:, None, :]) @ PB.transpose(0, 2, 1) + Q
+    scale = np.maximum(np.maximum(np.linalg.norm(Q, axis=(1, 2)),
+                                  np.linalg.norm(AP, axis=(1, 2))), 1e-300)
+    ok &= np.linalg.norm(res, axis=(1, 2)) <= _RESIDUAL_TOL * scale
+    K = (f.BsT @ Ps) * (rinvs[:, :, None] / f.t)
+    V = U1 * f.t_col
+    norm = np.sqrt(np.einsum("bij,bij->bj", V.conj(), V).real)
+    V /= norm[:, None, :]
+    Vinv = U1inv * (norm[:, :, None] / f.t)
+    Acl = A - B @ K
+    err = np.linalg.norm(Acl @ V - V * lam[:, None, :], axis=(1, 2))
+    ok &= err <= _EIGEN_TOL * np.linalg.norm(Acl, axis=(1, 2))
+    ok &= lam.real.max(axis=1) + math.sqrt(n) * np.linalg.norm(Vinv, axis=(1, 2)) * err < 0.0
+    return [(K[i], P[i], lam[i], V[i], Vinv[i]) if ok[i] else None for i in range(m)]
+
+
+def design_many(car: HalfCar, *, method: str, weights: Sequence[Weights], limits: Limits,
+                velocity_weights: VelocityWeights | None = None) -> list[Design | None]:
+    """:func:`design` of several weight sets at once, for nearby designs such as the points
+    of a finite-difference gradient: the same numbers to rounding, in about half the time
+    per design.
+
+    Returns
+    -------
+    list
+        One entry per weight set: its design, or None where the batched fast path did not
+        give one (compute that design alone, with :func:`design`, which raises or falls back
+        as usual).
+    """
+    if method not in ("cm", "adm"):
+        raise DesignError(f"design_many designs cm or adm, not {method!r}")
+    f = _car_factors(car)
+    out: list[Design | None] = [None] * len(weights)
+    if not f.structured:
+        return out
+    problems = [_weighted_problem(f, method, w, limits, velocity_weights) for w in weights]
+    todo = [i for i, (_, rinv) in enumerate(problems) if rinv is not None]
+    if not todo:
+        return out
+    probs = [problems[i][0] for i in todo]
+    rinvs = np.stack([problems[i][1] for i in todo])  # type: ignore[misc]
+    with np.errstate(all="ignore"):  # a failing entry is recomputed alone, which warns
+        solved = _fast_lqr_many(f, probs, rinvs)
+    for i, prob, sol in zip(todo, probs, solved, strict=True):
+        if sol is not None:
+            K, P, eig, vec, inv = sol
+            out[i] = Design(method, K, P, prob, eig, vec, inv)
+    return out
 
 
 def design(

@@ -21,6 +21,7 @@ per order and the modal covariance loses more than the approximant gains from or
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from statistics import NormalDist
@@ -36,7 +37,7 @@ from halfcar_tune.compute.augmented import (
     build_augmented,
     plant_outputs,
 )
-from halfcar_tune.compute.design import Design, design
+from halfcar_tune.compute.design import CArray, Design, design, design_many
 from halfcar_tune.errors import EvaluationError, ParameterError, ScenarioError
 from halfcar_tune.model.iso2631 import wk_filter
 from halfcar_tune.model.road import RoadParams
@@ -51,10 +52,12 @@ __all__ = [
     "covariance_x90",
     "evaluate",
     "evaluate_design",
+    "evaluate_many",
     "exact_delay_x90",
     "frequency_domain_x90",
     "frequency_response",
     "make_design",
+    "make_designs",
     "prepare",
 ]
 
@@ -157,6 +160,68 @@ def _modal_variances(
     M = (Vp.T @ m.HG_w).reshape(Vp.shape[0], -1, X_pw.shape[1])
     var[m.rows_w] += 2.0 * np.einsum("jrb,jb->r", M, X_pw).real
     return var
+
+
+def _modal_variances_many(aug: Augmented, K: NDArray[np.float64], lam_p: CArray,
+                          Vp: CArray, Vp_inv: CArray) -> tuple[NDArray[np.float64],
+                                                               NDArray[np.bool_]]:
+    """:func:`_modal_variances` of a stack of designs (leading axis), the same formulas
+    broadcast; and which entries passed the conditioning check (the others' rows are
+    meaningless)."""
+    m = aug.modal
+    ok = np.abs(Vp_inv).max(axis=(1, 2)) <= 1e7
+    lam_pc = lam_p.conj()
+    neg_lam_p = -lam_p
+    F_wpH = Vp.conj().transpose(0, 2, 1) @ m.H_wp_H
+    FE = Vp_inv @ m.GE_p
+    F_pi, e_p = FE[:, :, :-1], FE[:, :, -1]
+    X_ip = (m.M_ip @ Vp_inv.conj().transpose(0, 2, 1)) / (m.neg_lam_i[None, :, None]
+                                                          - lam_pc[:, None, :])
+    X_iw = (X_ip @ F_wpH) / m.neg_D_iw
+    T = F_pi @ X_ip + e_p[:, :, None] * ((0.5 * aug.W) * e_p.conj())[:, None, :]
+    X_pp = (T + T.conj().transpose(0, 2, 1)) / (neg_lam_p[:, :, None] - lam_pc[:, None, :])
+    X_pw = (F_pi @ X_iw + X_pp @ F_wpH) / (neg_lam_p[:, :, None] - m.conj_lam_w[None, None, :])
+    Cp = np.broadcast_to(m.C_p0, (K.shape[0], *m.C_p0.shape)).copy()
+    Cp[:, aug.force_rows, :] = -K
+    C_p = Cp @ Vp
+    C_pc = C_p.conj()
+    var = m.var_ii + np.einsum("bij,bij->bi", C_p @ X_pp, C_pc).real
+    var[:, m.rows_i] += 2.0 * np.einsum("bij,bij->bi", m.C_i_rows @ X_ip,
+                                        C_pc[:, m.rows_i]).real
+    M = (Vp.transpose(0, 2, 1) @ m.HG_w).reshape(K.shape[0], Vp.shape[1], -1, X_pw.shape[2])
+    var[:, m.rows_w] += 2.0 * np.einsum("bjrk,bjk->br", M, X_pw).real
+    return var, ok
+
+
+def evaluate_many(plant: Plant, designs: Sequence[Design | None]) -> list[Evaluation | None]:
+    """:func:`evaluate_design` of several designs at once (those of
+    :func:`~halfcar_tune.compute.design.design_many`): the same numbers to rounding. None
+    where a design is None or lacks the fast path's eigenvector inverse, or where its
+    covariance fails a check (evaluate those alone, with :func:`evaluate_design`)."""
+    out: list[Evaluation | None] = [None] * len(designs)
+    idx: list[int] = []
+    ds: list[Design] = []
+    invs: list[CArray] = []
+    for i, d in enumerate(designs):
+        if d is not None and d.eigvecs_inv is not None and d.eigvals.real.max() < 0:
+            idx.append(i)
+            ds.append(d)
+            invs.append(d.eigvecs_inv)
+    if not idx:
+        return out
+    with np.errstate(all="ignore"):  # a failing entry is recomputed alone, which warns
+        var, ok = _modal_variances_many(plant.aug, np.stack([d.K for d in ds]),
+                                        np.stack([d.eigvals for d in ds]),
+                                        np.stack([d.eigvecs for d in ds]), np.stack(invs))
+    for i, d, row, good in zip(idx, ds, var.tolist(), ok.tolist(), strict=True):
+        if not good:
+            continue
+        try:
+            x90 = _x90_of_variances(row)
+        except EvaluationError:
+            continue
+        out[i] = Evaluation(d, dict(zip(VARIABLES, x90, strict=True)))
+    return out
 
 
 def covariance_x90(
@@ -451,6 +516,15 @@ def make_design(plant: Plant, method: str, weights: Weights | None = None, *,
         plant.car, method=method, weights=weights or s.weights, limits=s.limits,
         velocity_weights=s.velocity_weights, fast=fast,
     )
+
+
+def make_designs(plant: Plant, method: str, weights: Sequence[Weights]) -> list[Design | None]:
+    """The designs of ``method`` (cm or adm) for several weight sets on ``plant`` at once;
+    None where the batched fast path gave none (see
+    :func:`~halfcar_tune.compute.design.design_many`)."""
+    s = plant.scenario
+    return design_many(plant.car, method=method, weights=weights, limits=s.limits,
+                       velocity_weights=s.velocity_weights)
 
 
 def evaluate(

@@ -17,13 +17,20 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
-from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
-from halfcar_tune.errors import EvaluationError
+from halfcar_tune.compute.evaluate import (
+    Plant,
+    evaluate_design,
+    evaluate_many,
+    make_design,
+    make_designs,
+)
+from halfcar_tune.errors import EvaluationError, HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
@@ -33,6 +40,7 @@ __all__ = [
     "PENALTY_LAMBDA",
     "TrialMeasures",
     "measure",
+    "measure_many",
     "measures_from_x90",
 ]
 
@@ -116,3 +124,23 @@ def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measures_from_x90(plant, ev.x90, comfort=comfort,
                              spectral_abscissa=ev.spectral_abscissa)
+
+
+def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
+                 comfort: str = "raw") -> list[TrialMeasures | None]:
+    """:func:`measure` of several weight sets, designed and evaluated together where the
+    batched fast path allows (cm and adm) and one by one otherwise: the same numbers to
+    rounding. None where no design or evaluation exists (where :func:`measure` raises)."""
+    evs = (evaluate_many(plant, make_designs(plant, method, weights))
+           if method in ("cm", "adm") else [None] * len(weights))
+    out: list[TrialMeasures | None] = []
+    for w, ev in zip(weights, evs, strict=True):
+        if ev is None:
+            try:
+                out.append(measure(plant, method, w, comfort=comfort))
+            except HalfcarError:
+                out.append(None)
+            continue
+        out.append(measures_from_x90(plant, ev.x90, comfort=comfort,
+                                     spectral_abscissa=ev.spectral_abscissa))
+    return out

@@ -183,7 +183,10 @@ class _Best:
 def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 x0: NDArray[np.float64], bounds: Sequence[tuple[float, float]], kind: str,
                 caps: dict[str, float], *, max_iterations: int = MAX_ITERATIONS,
-                step: float = FD_STEP) -> LocalResult:
+                step: float = FD_STEP,
+                measure_many: Callable[[list[NDArray[np.float64]]],
+                                       list[TrialMeasures | None]] | None = None
+                ) -> LocalResult:
     """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits.
 
     Parameters
@@ -198,6 +201,9 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         The objective minimised.
     caps : dict
         Upper bounds of other objectives.
+    measure_many : callable, optional
+        ``measure`` of several points at once, the same numbers (to rounding): the points of
+        each forward-difference gradient are then measured together.
 
     Every entry of the measures' ``constraints`` is kept <= 0 (the Table 3 limits, and
     whatever else the caller adds, such as a stability margin).
@@ -237,9 +243,16 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         jac[:2, -1] = 1.0
         if v0 is None:
             return jac
+        points = []
         for i in range(x.size):
             xi = x.copy()
             xi[i] += step if xi[i] + step <= bounds[i][1] else -step
+            points.append(xi)
+        if measure_many is not None:  # the points not measured yet, in one batch
+            new = {p.tobytes(): p for p in points if p.tobytes() not in cache}
+            if new:
+                cache.update(zip(new, measure_many(list(new.values())), strict=True))
+        for i, xi in enumerate(points):
             vi = terms(xi)
             if vi is not None:
                 d = (vi - v0) / (xi[i] - x[i])
@@ -274,15 +287,22 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
         assert isinstance(d, FloatDistribution)
         bounds.append((math.log10(d.low), math.log10(d.high)))
 
+    def weights(x: NDArray[np.float64]) -> Weights:
+        return Weights(**{n: float(10.0 ** v) for n, v in zip(TABLE3_VARIABLES, x, strict=True)})
+
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
-        w = Weights(**{n: float(10.0 ** v) for n, v in zip(TABLE3_VARIABLES, x, strict=True)})
         try:
-            return objectives.measure(plant, method, w, comfort=comfort)
+            return objectives.measure(plant, method, weights(x), comfort=comfort)
         except HalfcarError:
             return None
 
+    def measure_many(xs: list[NDArray[np.float64]]) -> list[TrialMeasures | None]:
+        return objectives.measure_many(plant, method, [weights(x) for x in xs],
+                                       comfort=comfort)
+
     x0 = np.array([math.log10(task.params[n]) for n in names])
-    r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations)
+    r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
+                    measure_many=measure_many)
     if r.x is None:
         return None, r.evaluations
     params = {}

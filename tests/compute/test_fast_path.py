@@ -94,3 +94,29 @@ def test_failed_check_falls_back_to_the_schur_solver(plant, monkeypatch) -> None
     a = np.array(list(evaluate_design(plant, fast).x90.values()))
     b = np.array(list(evaluate_design(plant, fallback).x90.values()))
     np.testing.assert_allclose(a, b, rtol=1e-8)
+
+
+def test_batched_designs_and_evaluations_equal_single_ones(plant) -> None:
+    """``measure_many`` (design_many + evaluate_many, the finite-difference points of one
+    gradient together) against ``measure`` one by one: x90 to 1e-8 (measured 1.4e-10), and
+    a weight set with no design (a zero force weight) is None in its place, not an error."""
+    from halfcar_tune.errors import HalfcarError
+    from halfcar_tune.study.objectives import measure, measure_many
+
+    rng = np.random.default_rng(6)
+    for method in ("adm", "cm"):
+        x0 = rng.uniform(-3, 3, 10)
+        points = [x0] + [x0 + 1e-4 * e for e in np.eye(10)]
+        ws = [Weights(**dict(zip(TABLE3_VARIABLES, (10.0 ** x).tolist(), strict=True)))
+              for x in points]
+        ws.insert(3, Weights(f1=0.0))
+        many = measure_many(plant, method, ws)
+        assert many[3] is None
+        with pytest.raises(HalfcarError):
+            measure(plant, method, ws[3])
+        for w, m in zip(ws[:3] + ws[4:], many[:3] + many[4:], strict=True):
+            one = measure(plant, method, w)
+            assert m is not None
+            for k, v in one.x90.items():
+                assert m.x90[k] == pytest.approx(v, rel=1e-8, abs=1e-300), k
+            assert m.spectral_abscissa == pytest.approx(one.spectral_abscissa, rel=1e-9)
