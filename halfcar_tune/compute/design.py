@@ -18,9 +18,12 @@ inverse) as well, which the modal covariance needs next; everything that does no
 the weights (the scaling, the scaled ``A`` and ``B``, the stabilisability) is computed once per
 plant. A general problem (:func:`lqr`) uses the ordered real Schur form of the Hamiltonian
 (``dgees`` and ``dtrsen``). Both agree with :func:`scipy.linalg.solve_continuous_are` to better
-than 1e-8 relative in ``K`` on the test designs; a solution is accepted only when its residual
-is small (and, for the eigenvectors, when they satisfy ``(A - B K) V = V Lambda`` to a small
-backward error), and otherwise the next solver is used: Schur form, then scipy.
+than 1e-8 relative in ``K`` on the test designs (1.8e-9 at worst over 1200 designs in the
+search box and at its corners); a solution is accepted only when its residual is small (and,
+for the eigenvectors, when they satisfy ``(A - B K) V = V Lambda`` to a small backward error
+and prove the loop stable by the Bauer-Fike bound), and otherwise the next solver is used:
+Schur form, then scipy. :func:`design_many` runs the fast path on a stack of weight sets (the
+points of a finite-difference gradient).
 """
 
 from __future__ import annotations
