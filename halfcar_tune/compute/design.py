@@ -383,7 +383,7 @@ def _car_factors(car: HalfCar) -> _CarFactors:
         tt = np.outer(t, t)
         As = A * (1 / t)[:, None] * t[None, :]
         Bs = B * (1 / t)[:, None]
-        H0 = np.zeros((2 * n, 2 * n))
+        H0 = np.zeros((2 * n, 2 * n), order="F")  # dgeev overwrites a Fortran copy
         H0[:n, :n] = As
         H0[n:, n:] = -As.T
         basis = np.stack([*(np.outer(c, c).ravel() for c in Cz),
