@@ -25,22 +25,28 @@ x90 is within its limit, the limits being the same on all).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design
+from halfcar_tune.compute.evaluate import (
+    Plant,
+    evaluate_design,
+    evaluate_many,
+    make_design,
+    make_designs,
+)
 from halfcar_tune.compute.robust import (
     RobustEvaluation,
     RobustPlant,
     evaluate_robust_design,
     prepare_robust,
 )
-from halfcar_tune.errors import EvaluationError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.errors import EvaluationError, HalfcarError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
 __all__ = [
@@ -49,6 +55,7 @@ __all__ = [
     "PENALTY_LAMBDA",
     "TrialMeasures",
     "measure",
+    "measure_many",
     "measures_from_x90",
     "robust_measures",
 ]
@@ -112,13 +119,19 @@ def _static_tyre(plant: Plant) -> tuple[float, float]:
     return s["tyre1"], s["tyre2"]
 
 
+@lru_cache(maxsize=16)
+def _table3_limits(limits: Limits) -> tuple[tuple[str, float], ...]:
+    """``(name, limit)`` per Table 3 variable (cached: the inner loop reads them per design)."""
+    values = limits.as_dict()
+    return tuple((v, values[v]) for v in TABLE3_VARIABLES)
+
+
 def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
                       spectral_abscissa: float = math.nan) -> TrialMeasures:
     """Objectives and constraints from an x90 map (see the module docstring)."""
     lim = plant.scenario.limits
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
-    limits = lim.as_dict()
     parts: dict[str, tuple[float, ...]] = {
         "comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
         "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
@@ -128,7 +141,7 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
         comfort=max(parts["comfort"]),
         handling=max(parts["handling"]),
         force=max(parts["force"]),
-        constraints={v: x90[v] / limits[v] - 1.0 for v in TABLE3_VARIABLES},
+        constraints={v: x90[v] / limit - 1.0 for v, limit in _table3_limits(lim)},
         spectral_abscissa=spectral_abscissa,
         parts=parts,
     )
@@ -178,3 +191,25 @@ def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measures_from_x90(plant, ev.x90, comfort=comfort,
                              spectral_abscissa=ev.spectral_abscissa)
+
+
+def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
+                 comfort: str = "raw") -> list[TrialMeasures | None]:
+    """:func:`measure` of several weight sets, designed and evaluated together where the
+    batched fast path allows (cm and adm on a nominal scenario) and one by one otherwise:
+    the same numbers to rounding. None where no design or evaluation exists (where
+    :func:`measure` raises)."""
+    batched = method in ("cm", "adm") and plant.scenario.conditions is None
+    evs = (evaluate_many(plant, make_designs(plant, method, weights)) if batched
+           else [None] * len(weights))
+    out: list[TrialMeasures | None] = []
+    for w, ev in zip(weights, evs, strict=True):
+        if ev is None:
+            try:
+                out.append(measure(plant, method, w, comfort=comfort))
+            except HalfcarError:
+                out.append(None)
+            continue
+        out.append(measures_from_x90(plant, ev.x90, comfort=comfort,
+                                     spectral_abscissa=ev.spectral_abscissa))
+    return out

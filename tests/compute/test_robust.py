@@ -34,7 +34,8 @@ def _robust_file(tmp_path: Path, conditions: str) -> Path:
 
 def test_a_copy_of_the_nominal_gives_the_nominal_results(tmp_path: Path) -> None:
     """Two conditions, the second the nominal again: every x90 and objective equals the
-    nominal scenario's, exactly."""
+    nominal scenario's to 1e-12 relative (the nominal design's fast modal covariance and the
+    general one of a condition's plant agree to rounding)."""
     rp = prepare_robust(_robust_file(tmp_path, "[[conditions]]\nname = 'again'\n"))
     nominal = prepare("paper")
     assert rp.names == ("nominal", "again")
@@ -42,13 +43,17 @@ def test_a_copy_of_the_nominal_gives_the_nominal_results(tmp_path: Path) -> None
     for w in (Weights(), Weights(x=30.0, f1=0.01, xp1_acc=100.0)):
         ev = evaluate_robust_design(rp, make_design(rp.nominal, "adm", w))
         ref = evaluate(w, "adm", "paper")
-        assert ev.x90[0] == ref and ev.x90[1] == ref
+        for x90 in ev.x90:
+            assert dict(x90) == pytest.approx(ref, rel=1e-12, abs=0)
         m = measure(rp.nominal, "adm", w)
         m0 = measure(nominal, "adm", w)
-        assert (m.comfort, m.handling, m.force) == (m0.comfort, m0.handling, m0.force)
-        assert m.constraints == {f"{c}:{k}": v for c in rp.names
-                                 for k, v in m0.constraints.items()}
-        assert m.x90 == m0.x90 and m.feasible == m0.feasible
+        assert (m.comfort, m.handling, m.force) == pytest.approx(
+            (m0.comfort, m0.handling, m0.force), rel=1e-12, abs=0)
+        assert m.constraints == pytest.approx({f"{c}:{k}": v for c in rp.names
+                                               for k, v in m0.constraints.items()},
+                                              rel=1e-12, abs=1e-12)
+        assert m.x90 == pytest.approx(m0.x90, rel=1e-12, abs=0)
+        assert m.feasible == m0.feasible
 
 
 def test_a_condition_equals_evaluate_on_the_equivalent_single_scenario(tmp_path: Path) -> None:

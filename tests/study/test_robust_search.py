@@ -35,8 +35,9 @@ def _file(tmp_path: Path, name: str, conditions: str) -> Path:
 
 
 def test_a_study_on_a_nominal_copy_equals_the_nominal_study(tmp_path: Path) -> None:
-    """The second condition is the nominal again: every trial's weights, objectives and
-    (renamed) constraints equal the nominal study's, exactly."""
+    """The second condition is the nominal again: every trial's weights equal the nominal
+    study's exactly, its objectives, (renamed) constraints and x90 to 1e-9 relative (the
+    nominal design's fast modal covariance and the general one agree to rounding)."""
     url = f"sqlite:///{tmp_path / 's.db'}"
     copy = _file(tmp_path, "copy", "[[conditions]]\nname = 'again'\n")
     nominal = tune(30, _file(tmp_path, "nom", ""), storage=url, study_name="n",
@@ -45,13 +46,14 @@ def test_a_study_on_a_nominal_copy_equals_the_nominal_study(tmp_path: Path) -> N
     assert len(nominal.trials) == len(robust.trials) == 30
     for a, b in zip(nominal.trials, robust.trials, strict=True):
         assert a.params == b.params
-        assert a.values == b.values
-        assert b.constraints == {f"{c}:{k}": v for c in ("nominal", "again")
-                                 for k, v in a.constraints.items()}
-        assert a.user_attrs["x90"] == b.user_attrs["x90"]
+        assert b.values == pytest.approx(a.values, rel=1e-9, abs=0)
+        assert b.constraints == pytest.approx({f"{c}:{k}": v for c in ("nominal", "again")
+                                               for k, v in a.constraints.items()},
+                                              rel=1e-9, abs=1e-12)
+        assert b.user_attrs["x90"] == pytest.approx(a.user_attrs["x90"], rel=1e-9, abs=0)
         per = b.user_attrs["x90_conditions"]
-        assert per["again"] == {v: a.user_attrs["x90"][v]
-                                for v in (*TABLE3_VARIABLES, "tyre1", "tyre2")}
+        assert per["again"] == pytest.approx({v: a.user_attrs["x90"][v] for v in (
+            *TABLE3_VARIABLES, "tyre1", "tyre2")}, rel=1e-9, abs=0)
 
 
 @pytest.mark.parametrize("mode", ["pareto", "penalty"])
