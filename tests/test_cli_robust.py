@@ -91,9 +91,12 @@ def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str]) 
     saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
     try:
         ys.CACHE.parent.mkdir(parents=True, exist_ok=True)
-        ys.CACHE.write_text(json.dumps({ys.fingerprint(p): {
-            "status": "optimal", "feasible": True, "comfort": 0.01 * (i + 1), "relax": {}}
-            for i, p in enumerate(rp.plants)}))
+        from halfcar_tune.compute.lmi_result import BoundResult
+
+        ys.CACHE.write_text(json.dumps({ys.fingerprint(p): BoundResult(
+            scenario=p.scenario.name, status="optimal", feasible=True,
+            comfort=0.01 * (i + 1), x90={}, achieved_comfort=0.01 * (i + 1), relax={}
+        ).to_dict() for i, p in enumerate(rp.plants)}))
         assert main(["bound", "--scenario", "paper-robust"]) == 0
         lines = capsys.readouterr().out.splitlines()
         assert lines[-1] == ("the worst-case comfort of any design over the 12 conditions is "

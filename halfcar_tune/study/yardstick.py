@@ -318,13 +318,10 @@ class RobustBound:
         return max(done, key=lambda b: b.comfort) if done else None
 
 
-def _condition_bound(name: str, data: Mapping[str, Any] | None) -> ConditionBound:
-    if data is None:
+def _condition_bound(name: str, b: BoundResult | None) -> ConditionBound:
+    if b is None:
         return ConditionBound(name, "not computed", None, math.nan, {})
-    comfort = data.get("comfort")
-    return ConditionBound(name, str(data.get("status", "")), bool(data.get("feasible")),
-                          math.nan if comfort is None else float(comfort),
-                          dict(data.get("relax") or {}))
+    return ConditionBound(name, b.status, b.feasible, b.comfort, dict(b.relax))
 
 
 def _robust_plants(plant: Plant) -> tuple[tuple[str, ...], tuple[Plant, ...]]:
@@ -337,9 +334,8 @@ def _robust_plants(plant: Plant) -> tuple[tuple[str, ...], tuple[Plant, ...]]:
 def cached_robust_bound(plant: Plant, path: Path = CACHE) -> RobustBound:
     """The per-condition bounds of a robust scenario that the cache holds (the others
     ``not computed``)."""
-    cache = _read_cache(path)
     names, plants = _robust_plants(plant)
-    return RobustBound(tuple(_condition_bound(n, cache.get(fingerprint(p)))
+    return RobustBound(tuple(_condition_bound(n, cached_bound(p, path))
                              for n, p in zip(names, plants, strict=True)))
 
 
@@ -347,7 +343,8 @@ def robust_bound(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) ->
     """Every condition's bound (computed where the cache lacks it, and cached one by one, so
     an interrupted computation keeps what it finished)."""
     names, plants = _robust_plants(plant)
-    return RobustBound(tuple(_condition_bound(n, bound_json(p, use_cache=use_cache, path=path))
+    return RobustBound(tuple(_condition_bound(n, bound_result(p, use_cache=use_cache,
+                                                              path=path))
                              for n, p in zip(names, plants, strict=True)))
 
 

@@ -22,8 +22,13 @@ PAPER = Path(load_scenario("paper").source).read_text()
 
 
 def _entry(comfort: float | None, feasible: bool = True) -> dict[str, object]:
-    return {"status": "optimal" if feasible else "infeasible", "feasible": feasible,
-            "comfort": comfort, "relax": {} if feasible else {"xp1_acc": 0.3}}
+    """A cache entry as the bound writes it (BoundResult.to_dict), filled by hand."""
+    from halfcar_tune.compute.lmi_result import BoundResult
+
+    value = float("nan") if comfort is None else comfort
+    return BoundResult(scenario="paper-robust", status="optimal" if feasible else "infeasible",
+                       feasible=feasible, comfort=value, x90={}, achieved_comfort=value,
+                       relax={} if feasible else {"xp1_acc": 0.3}).to_dict()
 
 
 @pytest.fixture
