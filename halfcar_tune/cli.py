@@ -786,8 +786,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="seed of the samplers, a whole number >= 0 (default 0)")
     p.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
                    help="worker processes (default 1)")
-    p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "random"],
-                   help="auto: NSGA-II in pareto mode, TPE in penalty mode (default auto)")
+    p.add_argument("--sampler", default="auto", choices=["auto", "tpe", "nsga2", "qmc", "random"],
+                   help="auto: NSGA-II in pareto mode, TPE in penalty mode; qmc: scrambled "
+                        "Sobol points (default auto)")
     p.add_argument("--timeout", type=float, metavar="S",
                    help="stop starting trials after S seconds")
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,

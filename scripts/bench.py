@@ -17,6 +17,9 @@ machines are noisy. Sections:
 7. The storage: a 200-trial run against the same search on Optuna's in-memory storage, the
    cost per trial as the study grows to 2000, and stored trials per second with 1, 2, 4 and 8
    workers on SQLite, the journal and PostgreSQL.
+8. Sampler choice: NSGA-II, multivariate TPE, scrambled Sobol (QMC) and random sampling, each
+   with the warm start and the refinement, 200 trials, seeds 0 to 4: hypervolume over the
+   20,000-evaluation reference.
 """
 
 from __future__ import annotations
@@ -506,9 +509,41 @@ def bench_robust() -> None:
               f"{b / a:.2f} (target <= 3)")
 
 
+def bench_samplers() -> None:
+    """The global samplers with the refinement in place: the 200-trial hypervolume of the
+    main job over five seeds, as a fraction of the 20,000-evaluation NSGA-II reference."""
+    import tempfile
+    from pathlib import Path
+
+    from halfcar_tune.study.front import hypervolume
+    from halfcar_tune.study.opening import load_existing_study
+
+    print("8. sampler choice (default scenario, pareto, 200 trials with refinement, seeds 0-4)")
+    t0 = time.perf_counter()
+    hv_ref = hypervolume(_reference_front(20_000))
+    print(f"   reference hypervolume {hv_ref:.4f} ({time.perf_counter() - t0:.0f} s)")
+    tmp = Path(tempfile.mkdtemp(prefix="halfcar-samplers-"))
+    print(f"   {'sampler':8s}" + "".join(f"{f'seed {k}':>9s}" for k in range(5))
+          + f"{'mean':>9s}{'worst':>9s}")
+    for sampler in ("nsga2", "tpe", "qmc", "random"):
+        ratios = []
+        for seed in range(5):
+            url = f"sqlite:///{tmp / f'{sampler}-{seed}'}.db"
+            _run_cli(["run", "--trials", "200", "--sampler", sampler, "--seed", str(seed),
+                      "--storage", url, "--quiet", "--no-report", "--out",
+                      str(tmp / f"{sampler}-{seed}")])
+            study = load_existing_study("paper-adm-pareto", url)
+            feas = [t.values for t in study.trials if t.state.name == "COMPLETE"
+                    and all(v <= 0 for v in t.constraints.values())]
+            ratios.append(hypervolume(feas) / hv_ref)
+        print(f"   {sampler:8s}" + "".join(f"{r:9.3f}" for r in ratios)
+              + f"{np.mean(ratios):9.3f}{min(ratios):9.3f}")
+    print("   (GPSampler: not measured, it needs PyTorch, which halfcar-tune does not ship)")
+
+
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
             "bound": bench_bound, "quality": bench_quality, "robust": bench_robust,
-            "storage": bench_storage}
+            "storage": bench_storage, "samplers": bench_samplers}
 
 
 def main() -> None:

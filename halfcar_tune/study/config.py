@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 MODES = ("pareto", "penalty")
-SAMPLERS = ("auto", "tpe", "nsga2", "random")
+SAMPLERS = ("auto", "tpe", "nsga2", "qmc", "random")
 COMFORTS = ("raw", "wk")
 METHODS = ("cm", "adm")
 DEFAULT_BOUNDS = (1e-3, 1e3)
@@ -133,6 +133,10 @@ def make_sampler(kind: str, seed: int, mode: str) -> optuna.samplers.BaseSampler
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             return optuna.samplers.NSGAIISampler(seed=seed, population_size=50,
                                                  crossover=SBXCrossover())
+    if kind == "qmc":  # scrambled Sobol points: quasi-random, evenly spread
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.QMCSampler(qmc_type="sobol", scramble=True, seed=seed)
     return optuna.samplers.RandomSampler(seed=seed)
 
 

@@ -321,3 +321,17 @@ def test_stale_running_trials_are_swept_and_requeued(tmp_path: Path) -> None:
     assert "stale RUNNING" in failed.user_attrs["fail_reason"]
     rerun = [t for t in s.trials if t.params == params and t.state == TrialState.COMPLETE]
     assert len(rerun) == 1 and rerun[0].user_attrs["requeued"] == "swept RUNNING trial"
+
+
+def test_the_cli_offers_every_sampler() -> None:
+    """The CLI's --sampler choices (a literal list, to keep optuna out of its start-up) are
+    the samplers the search knows."""
+    import argparse
+
+    from halfcar_tune.cli import _build_parser
+    from halfcar_tune.study.config import SAMPLERS
+
+    run = next(a for a in _build_parser()._actions
+               if isinstance(a, argparse._SubParsersAction))
+    (sampler,) = [a for a in run.choices["run"]._actions if a.dest == "sampler"]
+    assert tuple(sampler.choices) == SAMPLERS
