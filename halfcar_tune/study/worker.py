@@ -6,7 +6,7 @@ How a worker runs (one per ``--jobs``, in its own process when there are several
    parameter), seeded from ``(seed, slot, trials stored at its start)``, where the slot is a
    number the study hands out once per worker start, so that no two workers (of one command
    or of two) draw alike.
-2. It designs and evaluates the weights (about 0.5 ms), sets the ten constraints with
+2. It designs and evaluates the weights (about 0.3 ms), sets the ten constraints with
    ``trial.set_constraint`` and tells the mirror.
 3. It keeps its finished trials in a batch and writes the batch when it is
    :data:`BATCH_SECONDS` old or holds :data:`BATCH_TRIALS` trials (and at once for a refined
