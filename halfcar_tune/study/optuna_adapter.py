@@ -15,10 +15,13 @@ How a batch is written:
   state with one multi-row insert per table (trials, params, values, user and system
   attributes, intermediate values), and each trial's ``number`` is the count of the study's
   trials with a smaller id, Optuna's own rule. A crash before the commit writes none of them.
-* Journal: one ``CREATE_TRIAL`` record per trial, exactly as Optuna's ``create_new_trial``
-  with a template trial writes it, appended in one write (one lock, one ``fsync``).
-* Any other storage, or an RDB schema other than :data:`TESTED_SCHEMA`: Optuna's public
-  per-trial path (``create_new_trial`` with a template), slower but always right.
+* Journal file: one ``CREATE_TRIAL`` record per trial, exactly as Optuna's
+  ``create_new_trial`` with a template trial writes it, appended in one write (one lock, one
+  ``fsync``), so the batch's ids are consecutive.
+* Any other storage (a Redis journal, whose records of one append may interleave with
+  another writer's; Optuna's gRPC proxy), or an RDB schema other than
+  :data:`TESTED_SCHEMA`: Optuna's public per-trial path (``create_new_trial`` with a
+  template), slower but always right.
 
 They are tested against the Optuna versions below (``tests/study/test_optuna_adapter.py``
 writes the same trials both ways and compares what ``optuna.load_study`` reads back): an
@@ -64,7 +67,12 @@ def batched_writes(study: optuna.Study) -> bool:
     """Whether :func:`write_finished_trials` writes this study's batches in one transaction
     (or one journal append) rather than trial by trial."""
     if isinstance(study._storage, JournalStorage):
-        return True
+        # a file journal appends a batch in one write under its lock, so its records are
+        # consecutive; a Redis journal appends record by record (another writer's may come
+        # between them), so it takes the per-trial path
+        from optuna.storages.journal import JournalFileBackend
+
+        return isinstance(study._storage._backend, JournalFileBackend)
     from optuna.storages._rdb import models
 
     return _rdb(study) is not None and models.SCHEMA_VERSION == TESTED_SCHEMA
@@ -100,7 +108,7 @@ def write_finished_trials(study: optuna.Study, frozens: Sequence[FrozenTrial],
     if not batched_writes(study):
         return [int(study._storage.create_new_trial(study._study_id, template_trial=f))
                 for f in frozens]
-    if isinstance(study._storage, JournalStorage):
+    if isinstance(study._storage, JournalStorage):  # a file journal (batched_writes)
         ids, before = _journal_write(study._storage, study._study_id, frozens)
     else:
         rdb = _rdb(study)
@@ -131,9 +139,13 @@ def _rdb_write(rdb: RDBStorage, study_id: int, frozens: Sequence[FrozenTrial]
         before = session.execute(
             sqlalchemy.select(sqlalchemy.func.count(trials.c.trial_id)).where(
                 trials.c.study_id == study_id, trials.c.trial_id < min(ids))).scalar_one()
-        rank = {tid: i for i, tid in enumerate(sorted(ids))}
-        for row, tid in zip(rows, ids, strict=True):
-            row.number = int(before) + rank[tid]
+        # Optuna's numbering rule (the count of the study's trials with a smaller id), for
+        # the whole batch in one statement
+        past = trials.alias("past")
+        session.execute(trials.update().where(trials.c.trial_id.in_(ids)).values(
+            number=sqlalchemy.select(sqlalchemy.func.count(past.c.trial_id)).where(
+                past.c.study_id == study_id, past.c.trial_id < trials.c.trial_id
+            ).scalar_subquery()))
         params, values, user, system, steps = [], [], [], [], []
         for tid, f in zip(ids, frozens, strict=True):
             for name, value in f.params.items():
@@ -158,7 +170,7 @@ def _rdb_write(rdb: RDBStorage, study_id: int, frozens: Sequence[FrozenTrial]
                              (models.TrialUserAttributeModel, user),
                              (models.TrialSystemAttributeModel, system),
                              (models.TrialIntermediateValueModel, steps)):
-            if batch:
+            if batch:  # executemany: SQLAlchemy batches the rows into few statements
                 session.execute(sqlalchemy.insert(model.__table__), batch)
     return ids, int(before)
 

@@ -246,3 +246,26 @@ def test_the_cursor_reads_what_optuna_reads(tmp_path: Path) -> None:
         study.tell(running, [1.0, 2.0, 3.0])
         if kind == "postgresql":
             optuna.delete_study(study_name=name, storage=storage)
+
+
+def test_only_file_journals_take_the_batched_append() -> None:
+    """A journal backend other than a file (Redis appends record by record, so another
+    writer's records may come between a batch's) takes Optuna's per-trial path."""
+    from optuna.storages.journal import BaseJournalBackend
+
+    class Memory(BaseJournalBackend):
+        def __init__(self) -> None:
+            self.logs: list[dict[str, Any]] = []
+
+        def read_logs(self, log_number_from: int) -> list[dict[str, Any]]:
+            return self.logs[log_number_from:]
+
+        def append_logs(self, logs: list[dict[str, Any]]) -> None:
+            self.logs += logs
+
+    study = optuna.create_study(storage=optuna.storages.JournalStorage(Memory()))
+    assert not batched_writes(study)
+    trials = [t for t in _varied_trials(1)]
+    ids = write_finished_trials(study, trials)
+    assert [trial_id(t) for t in study.trials] == ids
+    assert [t.params for t in study.trials] == [t.params for t in trials]
