@@ -79,7 +79,9 @@ class StorageSpec:
             that does not answer, a journal that is not a journal); one line.
         """
         import optuna
-        from optuna.storages import JournalStorage, RDBStorage
+        from optuna.storages import JournalStorage
+
+        from halfcar_tune.study.optuna_adapter import FastReadRDBStorage as RDBStorage
 
         if self.path is not None:
             if not writable:

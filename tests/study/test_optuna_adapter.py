@@ -269,3 +269,29 @@ def test_only_file_journals_take_the_batched_append() -> None:
     ids = write_finished_trials(study, trials)
     assert [trial_id(t) for t in study.trials] == ids
     assert [t.params for t in study.trials] == [t.params for t in trials]
+
+
+def test_the_fast_reader_serves_optunas_own_calls(tmp_path: Path) -> None:
+    """The storage halfcar-tune opens reads trials with the plain-query reader behind
+    Optuna's own calls (``study.trials``, state filters, a missing study's KeyError) and
+    returns what Optuna's ORM reader returns."""
+    from halfcar_tune.study.optuna_adapter import FastReadRDBStorage
+    from halfcar_tune.study.storage import parse_storage
+
+    url = f"sqlite:///{tmp_path / 'f.db'}"
+    fast = parse_storage(url).open()
+    assert isinstance(fast, FastReadRDBStorage)
+    study = optuna.create_study(storage=fast, study_name="f", directions=["minimize"] * 3)
+    write_finished_trials(study, _varied_trials(3))
+    running = study.ask()
+    plain = optuna.storages.RDBStorage(url)
+    sid = study._study_id
+    for states in (None, (TrialState.COMPLETE,), (TrialState.RUNNING, TrialState.FAIL)):
+        a = fast.get_all_trials(sid, states=states)
+        b = plain.get_all_trials(sid, states=states)
+        assert a == b and len(a) > 0
+    assert optuna.load_study(study_name="f", storage=fast).trials == optuna.load_study(
+        study_name="f", storage=plain).trials
+    with pytest.raises(KeyError):
+        fast.get_all_trials(sid + 99)
+    study.tell(running, [1.0, 2.0, 3.0])
