@@ -222,12 +222,13 @@ def bench_search() -> None:
     wall = _run_cli(["run", "--trials", "2000", "--sampler", "nsga2", "--storage", url,
                      "--quiet", "--no-report", "--out", str(tmp / "nsga2000")])
     done = sorted(t.datetime_complete.timestamp()
-                  for t in load_existing_study("paper-adm-pareto", url).trials)
+                  for t in load_existing_study("paper-adm-pareto", url).trials
+                  if "refine_key" not in t.user_attrs)  # the global phase: 1960 trials
     gaps = np.diff(done)
-    at200, at2000 = float(np.median(gaps[150:250])), float(np.median(gaps[1899:1999]))
+    at200, at2000 = float(np.median(gaps[150:250])), float(np.median(gaps[-100:]))
     print(f"   nsga2, 2000 trials in {wall:.1f} s: per trial {at200 * 1e3:.1f} ms around trial "
-          f"200, {at2000 * 1e3:.1f} ms around trial 2000: ratio {at2000 / at200:.2f} "
-          "(target <= 2)")
+          f"200, {at2000 * 1e3:.1f} ms at the end of the global phase (trial 1960): ratio "
+          f"{at2000 / at200:.2f} (target <= 2)")
 
 
 def bench_report() -> None:
@@ -362,6 +363,7 @@ def _search_seconds(storage: str, trials: int, tmp: object) -> float:
     url = f"sqlite:///{tmp / name}.db" if storage == "memory" else storage
     config = SearchConfig(scenario=load_scenario("paper"), study_name=name, storage=url,
                           trials=trials)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     if storage == "memory":
         study = optuna.create_study(directions=config.directions, study_name=name)
         opened = (study, parse_storage(url))  # the file only names the budget lock

@@ -36,6 +36,7 @@ from halfcar_tune.model.scenario import Scenario, load_scenario
 from halfcar_tune.study.config import SearchConfig, default_study_name
 from halfcar_tune.study.front import FrontQuality
 from halfcar_tune.study.opening import open_or_create_study
+from halfcar_tune.study.optuna_adapter import TrialCursor
 from halfcar_tune.study.storage import DEFAULT_STORAGE
 from halfcar_tune.study.worker import (
     FAIL_RATIO,
@@ -166,9 +167,12 @@ def _run_processes(config: SearchConfig, study: optuna.Study, stop: StopFlag,
     with _signals(stop, forward):
         for p in procs:
             p.start()
+        cursor, stats = TrialCursor(study), Progress()
         while any(p.is_alive() for p in procs):
-            if progress is not None:
-                progress(Progress.of(study))
+            if progress is not None:  # only the trials written since the last look
+                for t in cursor.new_finished():
+                    stats.add(t)
+                progress(stats)
             for p in procs:
                 p.join(timeout=0.2)
     messages = []
