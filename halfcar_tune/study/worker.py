@@ -9,8 +9,9 @@ How a worker runs (one per ``--jobs``, in its own process when there are several
 2. It designs and evaluates the weights (about 0.3 ms), sets the ten constraints with
    ``trial.set_constraint`` and tells the mirror.
 3. It keeps its finished trials in a batch and writes the batch when it is
-   :data:`BATCH_SECONDS` old or holds :data:`BATCH_TRIALS` trials (and at once for a refined
-   trial, at the end of its budget, and before it stops): under the study's
+   :data:`BATCH_SECONDS` old (or :data:`BATCH_LOCK_SHARE` times the last write, where writing
+   is slow) or holds :data:`BATCH_TRIALS` trials (and at once for a refined trial, at the end
+   of its budget, and before it stops): under the study's
    :class:`~halfcar_tune.study.storage.BudgetLock` it reads the trials other workers wrote
    since its last look (:class:`~halfcar_tune.study.optuna_adapter.TrialCursor`, only newer
    trials), copies them into its mirror, counts the complete ones, and writes its batch in
@@ -20,7 +21,8 @@ How a worker runs (one per ``--jobs``, in its own process when there are several
 
 So the shared study only ever holds finished trials, each batch written atomically: a
 ``kill -9`` at any moment loses at most the unwritten batch (at most :data:`BATCH_TRIALS`
-trials, or :data:`BATCH_SECONDS` of search plus the trial in hand), leaves the complete trials
+trials, and at most :data:`BATCH_SECONDS` of search, or eight writes' time on a slow
+server, plus the trial in hand), leaves the complete trials
 intact and nothing RUNNING behind, and rerunning the same command tops the study up to exactly
 ``--trials`` complete trials. Should a study contain RUNNING trials from other tools, a
 start-up sweep marks those older than :data:`STALE_RUNNING_GRACE` failed and queues their
@@ -61,6 +63,7 @@ from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
+    "BATCH_LOCK_SHARE",
     "BATCH_SECONDS",
     "BATCH_TRIALS",
     "FAIL_RATIO",
@@ -79,9 +82,14 @@ FAIL_STREAK = 50
 FAIL_RATIO = 10
 """A worker stops when the study holds more than this many failed trials per ``--trials``."""
 BATCH_SECONDS = 0.05
-"""A worker writes its finished trials at least this often [s]."""
+"""A worker writes its finished trials at least this often [s] ..."""
 BATCH_TRIALS = 64
 """... and at most this many at a time."""
+BATCH_LOCK_SHARE = 8
+"""... and, where writing is slow (a server's commit waits for its disk), no more often than
+every this many times its last write took under the budget lock, so that several workers
+do not queue for the lock: on SQLite a write takes a few milliseconds (the 50 ms rule
+decides), on PostgreSQL some 30 ms (batches of about 64)."""
 CLAIM_TTL = 120.0
 """Seconds after which another host's claim of a refinement task lapses (a claim of this
 host lapses as soon as its process is gone)."""
@@ -180,6 +188,8 @@ class Worker:
         self.pending: list[FrozenTrial] = []
         """Finished trials not yet written."""
         self.written = 0
+        self.write_seconds = 0.0
+        """How long the last write took, the wait for the budget lock included [s]."""
 
     # ------------------------------------------------------------------ shared study
     def _sync(self) -> None:
@@ -259,6 +269,7 @@ class Worker:
         sh = self.shared
         batch, self.pending = self.pending, []
         self._sync()  # most of the reading outside the lock; what comes meanwhile, inside
+        t0 = time.monotonic()
         with self.lock:
             self._sync()
             room = self.config.trials - sh.complete
@@ -275,6 +286,7 @@ class Worker:
                     sh.warm_labels.add(str(label))
                 keep.append(frozen)
             ids = write_finished_trials(self.study, keep, self.cursor)
+        self.write_seconds = time.monotonic() - t0
         sh.mirrored.update(ids)
         for frozen in keep:
             if frozen.state == TrialState.COMPLETE:
@@ -377,7 +389,8 @@ class Worker:
                 return WorkerOutcome(self.written, reason)
             if (self.pending and (sh.complete + self._pending() >= config.trials
                                   or len(self.pending) >= BATCH_TRIALS
-                                  or time.monotonic() - since >= BATCH_SECONDS)):
+                                  or time.monotonic() - since >= max(
+                                      BATCH_SECONDS, BATCH_LOCK_SHARE * self.write_seconds))):
                 if not self._flush(on_trial):
                     break
             if not self.pending:
