@@ -131,7 +131,7 @@ def test_no_refine_and_penalty_mode(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("delay", [0.3, 1.2])
+@pytest.mark.parametrize("delay", [0.0, 0.3])
 def test_kill_9_during_refinement_resumes_exactly(tmp_path: Path, delay: float) -> None:
     """A run killed while it refines, rerun: exactly N complete trials, every earlier trial
     unchanged, and the refinement finished (at most one task's claim was lost)."""
@@ -139,7 +139,7 @@ def test_kill_9_during_refinement_resumes_exactly(tmp_path: Path, delay: float) 
 
     db = tmp_path / "k.db"
     url = f"sqlite:///{db}"
-    n = 160
+    n = 160  # 20 refinement tasks, about 1 s: the kill lands on the first or a later one
     args = ["run", "--trials", str(n), "--storage", url, "--study-name", "k", "--quiet",
             "--no-report", "--out", str(tmp_path / "o")]
     proc = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", *args], cwd=ROOT,
