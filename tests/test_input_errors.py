@@ -175,3 +175,15 @@ def test_dashboard_port_in_use(tmp_path: Path) -> None:
     assert one_line_error(r) == (
         f"halfcar-tune: error: --port {port}: 127.0.0.1:{port} is in use")
     assert not (tmp_path / "d.db").exists()  # nothing left behind
+
+
+def test_an_extreme_speed_is_one_line_not_a_traceback(tmp_path: Path) -> None:
+    """road.speed = 1e308 makes the model's matrices overflow: one line naming the scenario,
+    exit 2 (it was a LinAlgError traceback)."""
+    bad = tmp_path / "fast.toml"
+    bad.write_text("[road]\nspeed = 1e308\n")
+    r = run_cli("evaluate", "--scenario", str(bad))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert "fast" in line and "not finite" in line

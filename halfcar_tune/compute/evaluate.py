@@ -482,9 +482,18 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling |
 @lru_cache(maxsize=16)
 def _prepare(scenario: Scenario, pade_order: int) -> Plant:
     car = build_half_car(scenario.vehicle)
-    resolved, rescaling = _calibrated(scenario, car)
-    return Plant(resolved, car, build_augmented(car, resolved.road, pade_order=pade_order),
-                 rescaling)
+    with np.errstate(all="ignore"):  # overflow shows as non-finite matrices, refused below
+        try:
+            resolved, rescaling = _calibrated(scenario, car)
+            aug = build_augmented(car, resolved.road, pade_order=pade_order)
+        except np.linalg.LinAlgError:
+            aug = None
+    if aug is None or not all(np.isfinite(m).all() for m in (car.A, car.B, aug.A, aug.B,
+                                                             aug.E)):
+        raise ScenarioError(
+            f"scenario {scenario.name}: its model matrices are not finite (an extreme value, "
+            "such as road.speed = 1e308 or a mass near 0, overflows them)")
+    return Plant(resolved, car, aug, rescaling)
 
 
 def prepare(scenario: str | Scenario = "paper", *, pade_order: int = 10) -> Plant:
