@@ -122,14 +122,31 @@ def _direct_key(plant: Plant, method: str, comfort: str) -> str:
     return f"{fingerprint(plant)}:direct:{method}:{comfort}"
 
 
-def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path: Path = CACHE
-                  ) -> DirectGain | None:
-    """The cached direct-gain optimum of this scenario, or None."""
-    hit = _read_cache(path).get(_direct_key(plant, method, comfort))
+def _cached_direct_at(key: str, path: Path) -> DirectGain | None:
+    """The direct-gain entry under ``key``, or None (also for one that does not read as a
+    DirectGain, which is then recomputed and overwritten)."""
+    hit = _read_cache(path).get(key)
     try:
         return DirectGain.from_dict(hit) if hit is not None else None
     except ValueError:
         return None
+
+
+def _keep_best_direct(key: str, r: DirectGain, path: Path) -> DirectGain:
+    """Cache ``r`` under ``key`` unless a better feasible result is cached; return the one
+    kept."""
+    old = _cached_direct_at(key, path)
+    if old is not None and old.status == "feasible" and not (
+            r.status == "feasible" and r.comfort < old.comfort):
+        return old
+    _write_cache(key, r.to_dict(), path)
+    return r
+
+
+def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path: Path = CACHE
+                  ) -> DirectGain | None:
+    """The cached direct-gain optimum of this scenario, or None."""
+    return _cached_direct_at(_direct_key(plant, method, comfort), path)
 
 
 def direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
@@ -149,13 +166,8 @@ def direct_certificate(plant: Plant, starts: list[Weights], *, method: str = "ad
     """Optimise the gain from ``starts``; the cache keeps the best result found so far."""
     from halfcar_tune.study.direct import direct_gain
 
-    r = direct_gain(plant, starts, method=method, comfort=comfort)
-    old = cached_direct(plant, method, comfort, path)
-    if old is not None and old.status == "feasible" and not (
-            r.status == "feasible" and r.comfort < old.comfort):
-        return old
-    _write_cache(_direct_key(plant, method, comfort), r.to_dict(), path)
-    return r
+    return _keep_best_direct(_direct_key(plant, method, comfort),
+                             direct_gain(plant, starts, method=method, comfort=comfort), path)
 
 
 _BOUND_MAIN = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
@@ -378,11 +390,7 @@ def _robust_direct_key(plant: Plant, method: str, comfort: str) -> str:
 def cached_direct_robust(plant: Plant, method: str = "adm", comfort: str = "raw",
                          path: Path = CACHE) -> DirectGain | None:
     """The cached direct-gain optimum over every condition of a robust scenario, or None."""
-    hit = _read_cache(path).get(_robust_direct_key(plant, method, comfort))
-    try:
-        return DirectGain.from_dict(hit) if isinstance(hit, dict) else None
-    except (KeyError, TypeError):
-        return None
+    return _cached_direct_at(_robust_direct_key(plant, method, comfort), path)
 
 
 def direct_certificate_robust(plant: Plant, starts: list[Weights], *, method: str = "adm",
@@ -390,10 +398,6 @@ def direct_certificate_robust(plant: Plant, starts: list[Weights], *, method: st
     """Optimise one gain on every condition from ``starts``; the cache keeps the best."""
     from halfcar_tune.study.direct import direct_gain_robust
 
-    r = direct_gain_robust(plant, starts, method=method, comfort=comfort)
-    old = cached_direct_robust(plant, method, comfort, path)
-    if old is not None and old.status == "feasible" and not (
-            r.status == "feasible" and r.comfort < old.comfort):
-        return old
-    _write_cache(_robust_direct_key(plant, method, comfort), r.to_dict(), path)
-    return r
+    return _keep_best_direct(_robust_direct_key(plant, method, comfort),
+                             direct_gain_robust(plant, starts, method=method, comfort=comfort),
+                             path)

@@ -144,3 +144,14 @@ def test_direct_gain_on_every_condition(tmp_path: Path) -> None:
     best = measure_gain_robust(rp, np.array(r.gain))
     assert best is not None and best.feasible and best.comfort == pytest.approx(r.comfort)
     assert best.spectral_abscissa <= -STABILITY_MARGIN
+
+
+def test_a_damaged_robust_direct_entry_is_recomputed_not_a_crash(cache: Path) -> None:
+    """A robust direct-gain cache entry that does not read as a DirectGain (a missing key, a
+    wrong type) is treated as absent, as the nominal one is."""
+    import halfcar_tune.study.yardstick as ys
+
+    plant = prepare("paper-robust")
+    for bad in ({"scenario": "paper-robust"}, {**_entry(0.05), "status": 3}):
+        cache.write_text(json.dumps({ys._robust_direct_key(plant, "adm", "raw"): bad}))
+        assert ys.cached_direct_robust(plant, path=cache) is None
