@@ -28,28 +28,24 @@ def printed_eq1(p: VehicleParams):
     c1, c2, cp1, cp2, ct1, ct2 = p.c1, p.c2, p.c_p1, p.c_p2, p.c_t1, p.c_t2
     b1, b2, d1, d2 = p.b1, p.b2, p.d1, p.d2
     # acceleration = Kd q + Cd q' + Bd u + Kyd y + Cyd y'
-    Kd = np.array([
-        [-(k1 + k2 + kp1 + kp2) / m, -(k1 * b1 - k2 * b2 + kp1 * d1 - kp2 * d2) / m,
-         kp1 / m, kp2 / m, k1 / m, k2 / m],
-        [-(k1 * b1 - k2 * b2 + kp1 * d1 - kp2 * d2) / Ip,
-         -(k1 * b1**2 + k2 * b2**2 + kp1 * d1**2 + kp2 * d2**2) / Ip,
-         -kp1 * d1 / Ip, kp2 * d2 / Ip, -k1 * b1 / Ip, k2 * b2 / Ip],
-        [kp1 / p.m_p1, kp1 * d1 / p.m_p1, -kp1 / p.m_p1, 0, 0, 0],
-        [kp2 / p.m_p2, -kp2 * d2 / p.m_p2, 0, -kp2 / p.m_p2, 0, 0],
-        [k1 / p.m_t1, k1 * b1 / p.m_t1, 0, 0, -(k1 + kt1) / p.m_t1, 0],
-        [k2 / p.m_t2, -k2 * b2 / p.m_t2, 0, 0, 0, -(k2 + kt2) / p.m_t2],
-    ])
-    Cd = np.array([
-        [-(c1 + c2 + cp1 + cp2) / m, -(c1 * b1 - c2 * b2 + cp1 * d1 - cp2 * d2) / m,
-         cp1 / m, cp2 / m, c1 / m, c2 / m],
-        [-(c1 * b1 - c2 * b2 + cp1 * d1 - cp2 * d2) / Ip,
-         -(c1 * b1**2 + c2 * b2**2 + cp1 * d1**2 + cp2 * d2**2) / Ip,
-         -cp1 * d1 / Ip, cp2 * d2 / Ip, -c1 * b1 / Ip, c2 * b2 / Ip],
-        [cp1 / p.m_p1, cp1 * d1 / p.m_p1, -cp1 / p.m_p1, 0, 0, 0],
-        [cp2 / p.m_p2, -cp2 * d2 / p.m_p2, 0, -cp2 / p.m_p2, 0, 0],
-        [c1 / p.m_t1, c1 * b1 / p.m_t1, 0, 0, -(c1 + ct1) / p.m_t1, 0],
-        [c2 / p.m_t2, -c2 * b2 / p.m_t2, 0, 0, 0, -(c2 + ct2) / p.m_t2],
-    ])
+
+    def coupling(s1: float, s2: float, sp1: float, sp2: float, st1: float, st2: float
+                 ) -> np.ndarray:
+        """The same Newton-Euler rows for springs (Kd) and dampers (Cd)."""
+        return np.array([
+            [-(s1 + s2 + sp1 + sp2) / m, -(s1 * b1 - s2 * b2 + sp1 * d1 - sp2 * d2) / m,
+             sp1 / m, sp2 / m, s1 / m, s2 / m],
+            [-(s1 * b1 - s2 * b2 + sp1 * d1 - sp2 * d2) / Ip,
+             -(s1 * b1**2 + s2 * b2**2 + sp1 * d1**2 + sp2 * d2**2) / Ip,
+             -sp1 * d1 / Ip, sp2 * d2 / Ip, -s1 * b1 / Ip, s2 * b2 / Ip],
+            [sp1 / p.m_p1, sp1 * d1 / p.m_p1, -sp1 / p.m_p1, 0, 0, 0],
+            [sp2 / p.m_p2, -sp2 * d2 / p.m_p2, 0, -sp2 / p.m_p2, 0, 0],
+            [s1 / p.m_t1, s1 * b1 / p.m_t1, 0, 0, -(s1 + st1) / p.m_t1, 0],
+            [s2 / p.m_t2, -s2 * b2 / p.m_t2, 0, 0, 0, -(s2 + st2) / p.m_t2],
+        ])
+
+    Kd = coupling(k1, k2, kp1, kp2, kt1, kt2)
+    Cd = coupling(c1, c2, cp1, cp2, ct1, ct2)
     Bd = np.array([[1 / m, 1 / m], [b1 / Ip, -b2 / Ip], [0, 0], [0, 0],
                    [-1 / p.m_t1, 0], [0, -1 / p.m_t2]])
     Kyd = np.zeros((6, 2))
