@@ -81,7 +81,7 @@ class StorageSpec:
         import optuna
         from optuna.storages import JournalStorage
 
-        from halfcar_tune.study.optuna_adapter import FastReadRDBStorage as RDBStorage
+        from halfcar_tune.study.optuna_adapter import FastReadRDBStorage
 
         if self.path is not None:
             if not writable:
@@ -115,7 +115,7 @@ class StorageSpec:
             if self.kind == "sqlite":
                 assert self.path is not None
                 if not writable:
-                    return RDBStorage(self.url, engine_kwargs={"creator": _sqlite_reader(
+                    return FastReadRDBStorage(self.url, engine_kwargs={"creator": _sqlite_reader(
                         self.path)}, skip_table_creation=True)
                 path = str(self.path)
 
@@ -125,8 +125,8 @@ class StorageSpec:
                     conn.execute("PRAGMA synchronous=NORMAL")
                     return conn
 
-                return RDBStorage(self.url, engine_kwargs={"creator": connect})
-            return RDBStorage(self.url, engine_kwargs={"pool_pre_ping": True})
+                return FastReadRDBStorage(self.url, engine_kwargs={"creator": connect})
+            return FastReadRDBStorage(self.url, engine_kwargs={"pool_pre_ping": True})
         except (optuna.exceptions.StorageInternalError, OSError, sqlite3.Error) as exc:
             raise StudyError(f"--storage: cannot open {self.url}: {first_line(exc)}") from None
         except Exception as exc:  # sqlalchemy errors: a server that does not answer, etc.
