@@ -1,9 +1,9 @@
 """halfcar-tune: automated LQR weight search for a half-car active suspension.
 
-The public API: :func:`evaluate` (x90 of every response of one design), :func:`evaluate_robust`
-(one design on every operating condition of a scenario with ``[[conditions]]``) and, for the
-search,
-:func:`tune` (imported on first use, so that ``import halfcar_tune`` stays light). Layers,
+The public API: :func:`evaluate` (x90 of every response of one design),
+:func:`evaluate_robust` (one design on every operating condition of a scenario with
+``[[conditions]]``) and, for the search, :func:`tune` (imported on first use, so that
+``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
 :mod:`halfcar_tune.output` (reports) and :mod:`halfcar_tune.cli`.
