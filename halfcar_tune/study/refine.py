@@ -37,7 +37,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 from optuna.distributions import BaseDistribution, FloatDistribution
-from optuna.trial import FrozenTrial, TrialState
+from optuna.trial import FrozenTrial
 from scipy.optimize import minimize
 
 from halfcar_tune.compute.evaluate import Plant
@@ -45,7 +45,7 @@ from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
 from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
-from halfcar_tune.study.results import pareto_mask
+from halfcar_tune.study.results import is_feasible, pareto_mask
 
 __all__ = [
     "FD_STEP",
@@ -110,10 +110,10 @@ class LocalResult:
     evaluations: int
 
 
-def _objective_vectors(trials: Sequence[FrozenTrial], mode: str
+def _objective_vectors(trials: Sequence[FrozenTrial], mode: str,
+                       feasible: Callable[[FrozenTrial], bool]
                        ) -> tuple[list[FrozenTrial], NDArray[np.float64]]:
-    feas = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
-            and all(v <= 0 for v in t.constraints.values())]
+    feas = [t for t in trials if feasible(t)]
     if mode == "pareto":
         pts = [list(t.values) for t in feas]
     else:
@@ -139,9 +139,14 @@ def _spread(points: NDArray[np.float64], first: list[int]) -> list[int]:
     return chosen
 
 
-def plan_tasks(trials: Sequence[FrozenTrial], mode: str) -> list[RefineTask]:
-    """The refinement tasks of a study, in priority order (see the module docstring)."""
-    feas, pts = _objective_vectors(trials, mode)
+def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
+               feasible: Callable[[FrozenTrial], bool] = is_feasible) -> list[RefineTask]:
+    """The refinement tasks of a study, in priority order (see the module docstring).
+
+    ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
+    :func:`~halfcar_tune.study.results.is_feasible`: Optuna parses a trial's constraints
+    anew on every read)."""
+    feas, pts = _objective_vectors(trials, mode, feasible)
     if not feas:
         return []
     tasks: list[RefineTask] = []

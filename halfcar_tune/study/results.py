@@ -18,6 +18,7 @@ from halfcar_tune.study.objectives import OBJECTIVES
 __all__ = [
     "best_feasible_weights",
     "condition_columns",
+    "is_feasible",
     "pareto_frame",
     "pareto_mask",
     "row_weights",
@@ -27,22 +28,37 @@ __all__ = [
 ]
 
 
+PARETO_BLOCK = 256
+"""Rows :func:`pareto_mask` compares with the front at once."""
+
+
 def pareto_mask(points: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Rows of ``points`` (all objectives minimised) that no other row dominates.
 
     Row ``j`` dominates row ``i`` when it is no worse in every objective and better in one.
     Duplicates do not dominate each other.
+
+    The rows are taken in lexicographic order, in blocks of :data:`PARETO_BLOCK`: a row can
+    only be dominated by a row before it in that order, and then by a non-dominated one
+    (dominance is transitive), so each block is compared with the front found so far and with
+    itself, not with every row.
     """
     p = np.asarray(points, dtype=float)
     n = p.shape[0]
-    keep = np.ones(n, dtype=bool)
-    for i in range(n):
-        if not keep[i]:
-            continue
-        le = np.all(p <= p[i], axis=1)
-        lt = np.any(p < p[i], axis=1)
-        if np.any(le & lt):
-            keep[i] = False
+    keep = np.zeros(n, dtype=bool)
+    if n == 0:
+        return keep
+    order = np.lexsort(p.T[::-1])
+    front = p[:0]
+    for lo in range(0, n, PARETO_BLOCK):
+        idx = order[lo:lo + PARETO_BLOCK]
+        block = p[idx]
+        others = np.concatenate([front, block])
+        le = np.all(others[None, :, :] <= block[:, None, :], axis=2)
+        lt = np.any(others[None, :, :] < block[:, None, :], axis=2)
+        ok = ~np.any(le & lt, axis=1)
+        keep[idx[ok]] = True
+        front = np.concatenate([front, block[ok]])
     return keep
 
 
@@ -61,7 +77,8 @@ REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 """Columns of :func:`trials_frame` on local refinement."""
 
 
-def _feasible(t: FrozenTrial) -> bool:
+def is_feasible(t: FrozenTrial) -> bool:
+    """A COMPLETE trial with constraints, every one <= 0."""
     c = t.constraints
     return t.state == TrialState.COMPLETE and bool(c) and all(v <= 0 for v in c.values())
 
@@ -85,7 +102,7 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
             row[k] = obj.get(k, math.nan)
         if mode == "penalty":
             row["score"] = obj.get("score", math.nan)
-        row["feasible"] = _feasible(t)
+        row["feasible"] = is_feasible(t)
         x90 = t.user_attrs.get("x90", {})
         for v in VARIABLES:
             row[f"x90_{v}"] = x90.get(v, math.nan)

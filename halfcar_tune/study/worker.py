@@ -60,6 +60,7 @@ from halfcar_tune.study.optuna_adapter import (
     write_finished_trials,
 )
 from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
+from halfcar_tune.study.results import is_feasible
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
@@ -189,6 +190,7 @@ class Worker:
         """Finished trials not yet written."""
         self.written = 0
         self.write_seconds = 0.0
+        self._feasible: dict[int, bool] = {}
         """How long the last write took, the wait for the budget lock included [s]."""
 
     # ------------------------------------------------------------------ shared study
@@ -240,7 +242,8 @@ class Worker:
             self.mirror.enqueue_trial(fixed[0], user_attrs=fixed[1])
         trial = self.mirror.ask(self.dists)
         trial.set_user_attr("worker", self.worker_id)
-        w = Weights(**{name: trial.params[f"w_{name}"] for name in TABLE3_VARIABLES})
+        params = trial.params  # a deep copy on every read
+        w = Weights(**{name: params[f"w_{name}"] for name in TABLE3_VARIABLES})
         try:
             m = objectives.measure(self.plant, config.method, w, comfort=config.comfort)
             values = m.values(config.mode)
@@ -299,6 +302,17 @@ class Worker:
         return sh.complete < self.config.trials
 
     # ------------------------------------------------------------------ refinement
+    def _is_feasible(self, t: FrozenTrial) -> bool:
+        """:func:`is_feasible`, remembered per finished trial (planning reads every trial at
+        every claim)."""
+        tid = trial_id(t)
+        known = self._feasible.get(tid)
+        if known is None:
+            known = is_feasible(t)
+            if t.state.is_finished():
+                self._feasible[tid] = known
+        return known
+
     def _claim_live(self, claim: Any, now: float) -> bool:
         if not isinstance(claim, dict):
             return False
@@ -326,7 +340,7 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            for task in plan_tasks(trials, self.config.mode):
+            for task in plan_tasks(trials, self.config.mode, feasible=self._is_feasible):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}",

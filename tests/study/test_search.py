@@ -38,13 +38,17 @@ def test_pareto_mask_synthetic() -> None:
     assert pareto_mask(pts).tolist() == [True, True, True, True, False, False]
 
 
-def test_pareto_mask_random_against_brute_force() -> None:
-    rng = np.random.default_rng(4)
-    pts = rng.random((200, 3))
+@pytest.mark.parametrize(("seed", "n", "grid"), [(4, 200, 0), (5, 700, 0), (6, 600, 5)])
+def test_pareto_mask_random_against_brute_force(seed: int, n: int, grid: int) -> None:
+    """Against the definition, on more rows than one block and, with ``grid``, on integer
+    points with many ties and duplicates."""
+    rng = np.random.default_rng(seed)
+    pts = rng.integers(0, grid, (n, 3)).astype(float) if grid else rng.random((n, 3))
     mask = pareto_mask(pts)
-    for i in range(200):
-        dominated = any(np.all(pts[j] <= pts[i]) and np.any(pts[j] < pts[i]) for j in range(200))
-        assert mask[i] == (not dominated)
+    le = np.all(pts[None, :, :] <= pts[:, None, :], axis=2)
+    lt = np.any(pts[None, :, :] < pts[:, None, :], axis=2)
+    assert mask.tolist() == (~np.any(le & lt, axis=1)).tolist()
+    assert pareto_mask(pts[:0]).shape == (0,)
 
 
 # ---------------------------------------------------------------------------- counts, resume
