@@ -19,10 +19,14 @@ from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 from halfcar_tune.errors import HalfcarError, ParameterError
 
 if TYPE_CHECKING:
+    import optuna
+
     from halfcar_tune.compute.evaluate import Plant
     from halfcar_tune.model.scenario import Scenario
+    from halfcar_tune.study.config import SearchConfig
+    from halfcar_tune.study.storage import StorageSpec
 
-__all__ = ["calibration_notice", "main", "parse_weights"]
+__all__ = ["calibration_notice", "console", "main", "parse_weights"]
 
 PROG = "halfcar-tune"
 
@@ -295,19 +299,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
                           timeout=args.timeout, trials=args.trials, refine=args.refine)
     out = report_folder(name, args.out)
     _check_writable(out)
-    open_or_create_study(config)  # the storage answers and the study matches, or an error
+    opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
     print(f"study {name} in {args.storage}: {args.trials} complete trials, scenario "
           f"{scenario.name}, method {args.method}, mode {args.mode}, sampler {args.sampler}, "
           f"seed {args.seed}, jobs {args.jobs}", flush=True)
-    return _run_and_report(args, scenario, name, out)
+    return _run_and_report(args, config, opened, out)
 
 
-def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Path) -> int:
+def _run_and_report(args: argparse.Namespace, config: SearchConfig,
+                    opened: tuple[optuna.Study, StorageSpec], out: Path) -> int:
     from tqdm import tqdm
 
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.output.study_tables import summary_frame, summary_text, write_study_csvs
-    from halfcar_tune.study.search import Progress, tune
+    from halfcar_tune.study.search import Progress, search
+
+    scenario = config.scenario
 
     bar = tqdm(total=args.trials, unit="trial", dynamic_ncols=True, mininterval=0.2,
                disable=True if args.quiet else None, file=sys.stdout)
@@ -323,10 +330,7 @@ def _run_and_report(args: argparse.Namespace, scenario: Any, name: str, out: Pat
     start = start_robust_bound if scenario.conditions is not None else start_bound
     bound_proc = start(scenario) if args.comfort == "raw" else None
     try:
-        result = tune(args.trials, scenario, method=args.method, mode=args.mode,
-                      comfort=args.comfort, study_name=name, storage=args.storage,
-                      seed=args.seed, jobs=args.jobs, sampler=args.sampler,
-                      timeout=args.timeout, refine=args.refine, progress=progress)
+        result = search(config, opened=opened, progress=progress)
     except HalfcarError:
         if bound_proc is not None:
             bound_proc.kill()
@@ -905,5 +909,20 @@ def _detach_stdout() -> None:
     os.close(devnull)
 
 
+def console() -> NoReturn:
+    """The ``halfcar-tune`` command: :func:`main`, then exit with its status.
+
+    Before the interpreter exits, every object is moved to the collector's permanent
+    generation (:func:`gc.freeze`): its final collections then skip the some 10^6 objects of
+    Optuna, SQLAlchemy, pandas and scipy, which took 0.2 s of every command (a third of the
+    start-up of ``run``), while the exit still runs every handler and closes every file.
+    """
+    import gc
+
+    status = main()
+    gc.freeze()
+    raise SystemExit(status)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console()

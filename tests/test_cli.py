@@ -236,3 +236,23 @@ def test_calibration_is_the_first_line_of_run(tmp_path: Path) -> None:
     lines = r.stdout.splitlines()
     assert lines[0] == CALIBRATION_LINE
     assert lines[1].startswith("study paper-adm-pareto in sqlite:///")
+
+
+def test_run_searches_the_scenarios_search_box(tmp_path: Path) -> None:
+    """``[search.bounds]`` of a scenario file is the box of ``run`` (the CLI checks the study
+    with the same configuration it then searches)."""
+    text = (Path(halfcar_tune.__file__).parent / "scenarios" / "paper.toml").read_text()
+    (tmp_path / "box.toml").write_text(
+        text.replace('name = "paper"', 'name = "box"')
+        + "\n[search.bounds]\nxp1 = [0.5, 2.0]\nf2 = [1.0, 10.0]\n")
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    r = cli("run", "--scenario", str(tmp_path / "box.toml"), "--trials", "16", "--no-refine",
+            "--quiet", "--no-report", "--storage", url, "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    import optuna
+
+    trials = optuna.load_study(study_name="box-adm-pareto", storage=url).trials
+    assert len(trials) == 16
+    for t in trials:
+        assert 0.5 <= t.params["w_xp1"] <= 2.0 and 1.0 <= t.params["w_f2"] <= 10.0, t.params
+        assert t.distributions["w_f2"].low == 1.0 and t.distributions["w_f2"].high == 10.0

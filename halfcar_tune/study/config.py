@@ -63,6 +63,8 @@ class SearchConfig:
     """Seconds after which no new trial is started."""
     trials: int = 200
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Search box of a weight by name; absent: the scenario's ``[search]`` box, else
+    :data:`DEFAULT_BOUNDS`."""
     refine: bool = True
     """Spend the last trials on local refinement (:mod:`halfcar_tune.study.refine`)."""
 
@@ -94,8 +96,9 @@ class SearchConfig:
     @property
     def distributions(self) -> dict[str, BaseDistribution]:
         out: dict[str, BaseDistribution] = {}
+        box = {name: (lo, hi) for name, lo, hi in self.scenario.search_bounds}
         for name in TABLE3_VARIABLES:
-            lo, hi = self.bounds.get(name, DEFAULT_BOUNDS)
+            lo, hi = self.bounds.get(name, box.get(name, DEFAULT_BOUNDS))
             out[f"w_{name}"] = FloatDistribution(lo, hi, log=True)
         return out
 

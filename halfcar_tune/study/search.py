@@ -37,7 +37,7 @@ from halfcar_tune.study.config import SearchConfig, default_study_name
 from halfcar_tune.study.front import FrontQuality
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.optuna_adapter import TrialCursor
-from halfcar_tune.study.storage import DEFAULT_STORAGE
+from halfcar_tune.study.storage import DEFAULT_STORAGE, StorageSpec
 from halfcar_tune.study.worker import (
     FAIL_RATIO,
     FAIL_STREAK,
@@ -46,7 +46,7 @@ from halfcar_tune.study.worker import (
     commonest_fail_reason,
 )
 
-__all__ = ["Progress", "TuneResult", "tune"]
+__all__ = ["Progress", "TuneResult", "search", "tune"]
 
 _EXIT_FAILURES = 3
 """Exit status of a worker process that gave up because no design could be computed."""
@@ -256,8 +256,23 @@ def tune(
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
         trials=trials, bounds=bounds, refine=refine,
     )
-    opened = open_or_create_study(config)
+    return search(config, progress=progress)
+
+
+def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | None = None,
+           progress: Callable[[Progress], None] | None = None) -> TuneResult:
+    """:func:`tune` on a configuration, on the study ``opened`` already by
+    :func:`~halfcar_tune.study.opening.open_or_create_study` for ``config`` if given (the
+    CLI opens it to check it before it starts, and opening an RDB storage costs some 0.3 s).
+
+    Raises
+    ------
+    StudyError
+        As :func:`tune`.
+    """
+    opened = opened or open_or_create_study(config)
     study = opened[0]
+    trials, jobs = config.trials, config.jobs
     stop = StopFlag()
     timed_out = False
     if jobs == 1:
