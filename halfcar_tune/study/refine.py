@@ -1,4 +1,4 @@
-"""Local refinement of the front: epsilon-constraint SLSQP solves over the log-weights.
+"""Local refinement of the front: SLSQP solves over the log-weights (comfort, then hypervolume).
 
 A global sampler explores but does not converge: on the default scenario NSGA-II's best
 comfort after 200 trials is about twice the LMI bound, while a local gradient method from one
@@ -14,15 +14,27 @@ refinements. Each task starts from a feasible design of the study and solves, ov
 with SLSQP and forward-difference gradients (11 evaluations per gradient). An objective has
 two terms (front and rear wheel, driver and rear passenger), and two per condition on a
 scenario with operating conditions, where every condition's limits are constraints too.
-The tasks, in order: the best-comfort design minimises comfort under the limits alone (the
-figure quoted against the LMI bound); the best-handling and best-force designs minimise their own
-objective with the other two capped at their values (a design at a limit adds no
-hypervolume); then a spread of front designs (farthest point first, in objectives
-normalised over the front) each minimise comfort with handling and force capped at their own
-values, so the refined design dominates its start; then the same spread minimising handling,
-then force. A design that is itself the result of a solve of one kind is not solved again
-for that kind. In penalty mode the feasible
-designs, best first, minimise comfort under the limits (a multi-start).
+
+The tasks, in order:
+
+1. the best-comfort design minimises comfort under the limits alone (the figure quoted
+   against the LMI bound);
+2. then every other task maximises the hypervolume (reference point (1, 1, 1)) that its
+   design adds to the study's feasible front without its start: over ``z = (x, t)`` with
+   ``t`` the three objectives' epigraph bounds, maximise the volume the point ``t`` adds,
+   subject to every term <= its bound and the limits. Its starts: the best-force and the
+   best-handling designs, then a spread of front designs in farthest-point order (in
+   objectives normalised over the front) away from the extremes and from every refined
+   design, so that each solve improves the front where no solve has been. Such a design
+   need not dominate its start; it adds more to the front than its start does.
+
+A design that is itself the result of a solve of one kind is not solved again for that kind.
+Measured on the default scenario (200 trials, seeds 0 to 4, against the 20,000-evaluation
+NSGA-II reference of ``make bench``): the hypervolume tasks raised the front's hypervolume
+from 0.873-0.915 of the reference (epsilon-constraint solves: comfort, handling or force
+minimised with the other two capped at the start's values) to the figures in the README.
+In penalty mode the feasible designs, best first, minimise comfort under the limits (a
+multi-start).
 
 The design a task returns is the best feasible point it evaluated (gradient points included);
 it is kept only if it improves on the start.
@@ -44,11 +56,13 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
+from halfcar_tune.study.front import hypervolume
 from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
 from halfcar_tune.study.results import is_feasible, pareto_mask
 
 __all__ = [
     "FD_STEP",
+    "HYPERVOLUME",
     "MAX_ITERATIONS",
     "LocalResult",
     "RefineTask",
@@ -66,11 +80,15 @@ costs one gradient: 11 evaluations)."""
 CAPPED_ITERATIONS = 12
 """SLSQP iterations of every other task (a capped one starts on the front and only moves
 along it; in penalty mode the further starts of the multi-start)."""
+HV_ITERATIONS = 30
+"""SLSQP iterations of a ``hypervolume`` task."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
 feasible in the study's exact sense, not at the boundary to rounding)."""
 PENALTY_FULL_STARTS = 3
 """In penalty mode, the best feasible designs solved with :data:`MAX_ITERATIONS`."""
+HYPERVOLUME = "hypervolume"
+"""The kind of a task that maximises the hypervolume its design adds to the front."""
 REFINE_SHARE = 8
 """One trial in this many (at most :data:`REFINE_MAX`) is a refinement."""
 REFINE_MAX = 40
@@ -88,7 +106,8 @@ class RefineTask:
     key: str
     """Unique in the study: ``<kind>@<start trial number>``."""
     kind: str
-    """The objective minimised: ``comfort``, ``handling`` or ``force``."""
+    """The objective minimised: ``comfort``, ``handling`` or ``force``; or ``hypervolume``:
+    the front's hypervolume maximised (see :func:`local_solve`)."""
     start: int
     """Number of the trial it starts from."""
     params: dict[str, float]
@@ -97,6 +116,9 @@ class RefineTask:
     """Upper bounds on other objectives (absent: the Table 3 limits alone)."""
     iterations: int = CAPPED_ITERATIONS
     """SLSQP iterations allowed."""
+    front: tuple[tuple[float, ...], ...] = ()
+    """Of a ``hypervolume`` task: the study's feasible front without the start (objective
+    vectors), whose hypervolume the new design adds to."""
 
 
 @dataclass(frozen=True)
@@ -169,15 +191,26 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     front = np.flatnonzero(pareto_mask(pts))
     fp = pts[front]
     best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
-    for k, kind in enumerate(OBJECTIVES):
-        i = int(front[best[k]])
-        caps = {o: float(pts[i, j]) for j, o in enumerate(OBJECTIVES) if o != kind}
-        add(i, kind, {} if kind == "comfort" else caps)
-    order = [j for j in _spread(fp, best) if j not in best]
-    for kind in OBJECTIVES:
-        for j in order:
-            i = int(front[j])
-            add(i, kind, {o: float(pts[i, k]) for k, o in enumerate(OBJECTIVES) if o != kind})
+
+    def add_hv(j: int) -> None:
+        t = feas[int(front[j])]
+        if t.user_attrs.get("refine_kind") == HYPERVOLUME:
+            return
+        rest = tuple(tuple(float(v) for v in fp[k]) for k in range(len(fp)) if k != j)
+        tasks.append(RefineTask(key=f"{HYPERVOLUME}@{t.number}", kind=HYPERVOLUME,
+                                start=t.number, params=dict(t.params), front=rest,
+                                iterations=HV_ITERATIONS))
+
+    add(int(front[best[0]]), "comfort", {})
+    for j in best[:0:-1]:  # the best force and the best handling designs
+        add_hv(j)
+    # then starts far from the extremes and from every refined design so far: each solve
+    # improves the front where no solve has been
+    done = [j for j in range(len(front)) if "refine_kind" in feas[int(front[j])].user_attrs]
+    seeds = best + done
+    for j in _spread(fp, seeds):
+        if j not in seeds:
+            add_hv(j)
     return tasks
 
 
@@ -187,14 +220,29 @@ class _Best:
     value: float = math.inf
 
 
+HV_STEP = 1e-7
+"""Forward-difference step of the hypervolume in an objective (the objectives are O(1))."""
+
+
+def _gain(front: NDArray[np.float64]) -> Callable[[NDArray[np.float64]], float]:
+    """Objective vector -> the hypervolume it adds to ``front`` (reference point (1, 1, 1))."""
+    base = hypervolume(front)
+
+    def gain(p: NDArray[np.float64]) -> float:
+        return hypervolume(np.vstack([front, p])) - base
+
+    return gain
+
+
 def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 x0: NDArray[np.float64], bounds: Sequence[tuple[float, float]], kind: str,
                 caps: dict[str, float], *, max_iterations: int = MAX_ITERATIONS,
                 step: float = FD_STEP,
                 measure_many: Callable[[list[NDArray[np.float64]]],
-                                       list[TrialMeasures | None]] | None = None
-                ) -> LocalResult:
-    """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits.
+                                       list[TrialMeasures | None]] | None = None,
+                front: NDArray[np.float64] | None = None) -> LocalResult:
+    """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits, or
+    maximise the hypervolume a design adds to ``front``.
 
     Parameters
     ----------
@@ -205,18 +253,29 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     bounds : sequence of (float, float)
         Box of each ``log10`` weight.
     kind : str
-        The objective minimised.
+        The objective minimised, or ``hypervolume``.
     caps : dict
         Upper bounds of other objectives.
     measure_many : callable, optional
         ``measure`` of several points at once, the same numbers (to rounding): the points of
         each forward-difference gradient are then measured together.
+    front : array, optional
+        Of a ``hypervolume`` solve: objective vectors (rows; comfort, handling, force).
 
     Every entry of the measures' ``constraints`` is kept <= 0 (the Table 3 limits, and
     whatever else the caller adds, such as a stability margin).
+
+    The solve is over ``z = (x, t)``, with one epigraph variable ``t`` per objective
+    solved for, every term of which is kept <= its ``t``: minimise ``t`` for one objective;
+    for ``hypervolume``, maximise the hypervolume that the point ``t`` (the three
+    objectives' bounds) adds to ``front``, a smooth function of ``t`` almost everywhere,
+    whose gradient is taken by forward differences in ``t`` (cheap: no design).
     """
     cache: dict[bytes, TrialMeasures | None] = {}
-    others = [k for k in OBJECTIVES if k in caps]
+    objs = list(OBJECTIVES) if kind == HYPERVOLUME else [kind]
+    others = [k for k in OBJECTIVES if k in caps and k not in objs]
+    gain = _gain(np.asarray(front if front is not None else np.zeros((0, len(OBJECTIVES))),
+                            dtype=float).reshape(-1, len(OBJECTIVES)))
     best = _Best()
 
     def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
@@ -225,6 +284,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
             cache[key] = measure(x)
         return cache[key]
 
+    def score(m: TrialMeasures) -> float:
+        """What the solve minimises, of a measured design."""
+        if kind == HYPERVOLUME:
+            return -gain(np.array([max(m.parts[o]) for o in objs]))
+        return max(m.parts[kind])
+
     def terms(x: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """[objective terms, capped terms - cap, limit ratios - 1]: feasible when the last
         two groups are <= 0."""
@@ -232,23 +297,25 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         if m is None:
             return None
         capped = [v - caps[o] for o in others for v in m.parts[o]]
-        k = len(m.parts[kind])
-        out = np.array([*m.parts[kind], *capped, *m.constraints.values()])
-        if np.all(out[k:] <= 0) and max(m.parts[kind]) < best.value:
-            best.x, best.value = np.array(x, dtype=float), max(m.parts[kind])
+        out = np.array([*(v for o in objs for v in m.parts[o]), *capped,
+                        *m.constraints.values()])
+        if np.all(out[n_obj:] <= 0):
+            value = score(m)
+            if value < best.value:
+                best.x, best.value = np.array(x, dtype=float), value
         return out
 
     def con(z: NDArray[np.float64]) -> NDArray[np.float64]:
-        v = terms(z[:-1])
+        v = terms(z[:n_x])
         if v is None:
             return np.full(n_con, -1e3)
-        return np.concatenate([z[-1] - v[:n_obj], -MARGIN - v[n_obj:]])
+        return np.concatenate([z[n_x:][owner] - v[:n_obj], -MARGIN - v[n_obj:]])
 
     def con_jac(z: NDArray[np.float64]) -> NDArray[np.float64]:
-        x = z[:-1]
+        x = z[:n_x]
         v0 = terms(x)
-        jac = np.zeros((n_con, x.size + 1))
-        jac[:n_obj, -1] = 1.0
+        jac = np.zeros((n_con, z.size))
+        jac[np.arange(n_obj), n_x + owner] = 1.0
         if v0 is None:
             return jac
         points = []
@@ -268,20 +335,38 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 jac[n_obj:, i] = -d[n_obj:]
         return jac
 
-    v0 = terms(np.asarray(x0, dtype=float))
-    if v0 is None:
+    def objective(z: NDArray[np.float64]) -> float:
+        return -gain(z[n_x:]) if kind == HYPERVOLUME else float(z[-1])
+
+    def objective_grad(z: NDArray[np.float64]) -> NDArray[np.float64]:
+        g = np.zeros(z.size)
+        if kind != HYPERVOLUME:
+            g[-1] = 1.0
+            return g
+        f0 = objective(z)
+        for k in range(len(objs)):
+            zk = z.copy()
+            zk[n_x + k] -= HV_STEP  # backwards: a bound at 1 adds nothing beyond it
+            g[n_x + k] = (f0 - objective(zk)) / HV_STEP
+        return g
+
+    x0 = np.asarray(x0, dtype=float)
+    n_x = x0.size
+    m0 = meas(x0)
+    if m0 is None:
         return LocalResult(None, math.nan, math.nan, len(cache))
+    # each objective term's epigraph variable: two terms, or two per condition of a robust
+    # scenario, for every objective solved for
+    owner = np.array([k for k, o in enumerate(objs) for _ in m0.parts[o]])
+    n_obj = owner.size
+    v0 = terms(x0)
+    assert v0 is not None
     n_con = v0.size
-    m0 = meas(np.asarray(x0, dtype=float))
-    assert m0 is not None
-    n_obj = len(m0.parts[kind])  # two terms, or two per condition of a robust scenario
-    start = float(max(v0[:n_obj]))
+    start = score(m0)
     best.x, best.value = None, start
-    z0 = np.append(np.asarray(x0, dtype=float), start)
-    e_t = np.zeros(z0.size)
-    e_t[-1] = 1.0
-    minimize(lambda z: z[-1], z0, jac=lambda z: e_t, method="SLSQP",
-             bounds=[*bounds, (0.0, None)],
+    t0 = [max(m0.parts[o]) for o in objs]
+    minimize(objective, np.append(x0, t0), jac=objective_grad, method="SLSQP",
+             bounds=[*bounds, *[(0.0, None if kind != HYPERVOLUME else 1.0)] * len(objs)],
              constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
              options={"maxiter": max_iterations, "ftol": 1e-9})
     return LocalResult(best.x, start, best.value, len(cache))
@@ -313,7 +398,8 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
-                    measure_many=measure_many)
+                    measure_many=measure_many,
+                    front=np.array(task.front, dtype=float).reshape(-1, len(OBJECTIVES)))
     if r.x is None:
         return None, r.evaluations
     params = {}

@@ -115,8 +115,9 @@ class StorageSpec:
             if self.kind == "sqlite":
                 assert self.path is not None
                 if not writable:
-                    return FastReadRDBStorage(self.url, engine_kwargs={"creator": _sqlite_reader(
-                        self.path)}, skip_table_creation=True)
+                    return _closed_at_exit(FastReadRDBStorage(
+                        self.url, engine_kwargs={"creator": _sqlite_reader(self.path)},
+                        skip_table_creation=True))
                 path = str(self.path)
 
                 def connect() -> sqlite3.Connection:
@@ -125,8 +126,10 @@ class StorageSpec:
                     conn.execute("PRAGMA synchronous=NORMAL")
                     return conn
 
-                return FastReadRDBStorage(self.url, engine_kwargs={"creator": connect})
-            return FastReadRDBStorage(self.url, engine_kwargs={"pool_pre_ping": True})
+                return _closed_at_exit(FastReadRDBStorage(self.url,
+                                                          engine_kwargs={"creator": connect}))
+            return _closed_at_exit(FastReadRDBStorage(self.url,
+                                                      engine_kwargs={"pool_pre_ping": True}))
         except (optuna.exceptions.StorageInternalError, OSError, sqlite3.Error) as exc:
             raise StudyError(f"--storage: cannot open {self.url}: {first_line(exc)}") from None
         except Exception as exc:  # sqlalchemy errors: a server that does not answer, etc.
@@ -135,6 +138,17 @@ class StorageSpec:
                     f"--storage: cannot open {self.url}: {first_line(exc)}"
                 ) from None
             raise
+
+
+def _closed_at_exit(storage: Any) -> Any:
+    """``storage``, its connections closed when it is collected or, at the latest, when the
+    interpreter exits (the ``halfcar-tune`` command freezes the collector before it exits,
+    so Optuna's own ``__del__`` would not run; SQLite's last connection to close checkpoints
+    the ``-wal`` file and removes ``-wal`` and ``-shm``)."""
+    import weakref
+
+    weakref.finalize(storage, storage.engine.dispose)
+    return storage
 
 
 def _sqlite_reader(path: Path) -> Any:

@@ -14,9 +14,10 @@ import pytest
 from optuna.trial import TrialState
 
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.study.front import hypervolume
 from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
 from halfcar_tune.study.opening import load_existing_study
-from halfcar_tune.study.refine import local_solve, plan_tasks, refine_budget
+from halfcar_tune.study.refine import HYPERVOLUME, local_solve, plan_tasks, refine_budget
 from halfcar_tune.study.search import tune
 from tests.helpers import ROOT, cli, states, wait_for_trials
 
@@ -48,6 +49,25 @@ def test_local_solve_reaches_the_closed_form_optimum() -> None:
     assert max(capped.x[0] ** 2, capped.x[1] ** 2) / 4 <= 0.0625 + 1e-12
 
 
+@pytest.mark.parametrize("front", [[], [(0.2, 0.5, 0.1)], [(0.5, 0.5, 0.02), (0.15, 0.5, 0.2)]])
+def test_local_solve_maximises_the_hypervolume_added(front: list[tuple[float, ...]]) -> None:
+    """The toy's (comfort, force) front is the curve x = (a, -a): comfort (1 - a)^2 + 0.1,
+    force a^2 / 4, handling 0.5. The hypervolume a design adds to ``front`` is largest, over
+    every design, at the best point of that curve (found on a grid of 20,001 points)."""
+    a = np.linspace(0.0, 1.0, 20_001)
+    base = hypervolume(front)
+    curve = [hypervolume([*front, (c, 0.5, f)]) - base
+             for c, f in zip((1 - a) ** 2 + 0.1, a ** 2 / 4, strict=True)]
+    x0 = np.zeros(10)
+    x0[:2] = 0.9, -0.9
+    r = local_solve(_toy, x0, [(-3.0, 3.0)] * 10, HYPERVOLUME, {}, max_iterations=60,
+                    step=1e-7, front=np.array(front).reshape(-1, 3))
+    assert r.x is not None
+    assert -r.value == pytest.approx(max(curve), rel=1e-4)
+    assert r.x[:2] == pytest.approx([a[int(np.argmax(curve))], -a[int(np.argmax(curve))]],
+                                    abs=2e-2)
+
+
 def test_local_solve_keeps_the_limits() -> None:
     """Starting at the limit x2 = 0.5 the solver never returns a point beyond it."""
     x0 = np.zeros(10)
@@ -66,21 +86,25 @@ def refined_study(tmp_path_factory: pytest.TempPathFactory):
     return tune(120, storage=url, study_name="r").study
 
 
+def _feasible_values(trials) -> list[tuple[float, ...]]:
+    return [tuple(t.values) for t in trials if t.state == TrialState.COMPLETE
+            and all(v <= 0 for v in t.constraints.values())]
+
+
 def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None:
     study = refined_study
     assert states(study) == {"COMPLETE": 120}
     by_number = {t.number: t for t in study.trials}
     refined = [t for t in study.trials if "refine_key" in t.user_attrs]
     assert len(refined) >= refine_budget(120) - 3  # a task may find nothing better
+    assert refined[0].user_attrs["refine_kind"] == "comfort"
+    assert {t.user_attrs["refine_kind"] for t in refined[1:]} == {HYPERVOLUME}
     for t in refined:
         start = by_number[t.user_attrs["refined_from"]]
-        kind = t.user_attrs["refine_kind"]
         assert all(v <= 0 for v in t.constraints.values()), t.number
-        k = OBJECTIVES.index(kind)
-        assert t.values[k] < start.values[k], (t.number, kind)
-        if t.user_attrs["refine_key"] != f"comfort@{start.number}" or k != 0:
-            continue
-        assert t.user_attrs["evaluations"] > 11
+        if t.user_attrs["refine_kind"] == "comfort":
+            assert t.values[0] < start.values[0]
+            assert t.user_attrs["evaluations"] > 11
     # the best comfort is a refinement, and well below the global phase's
     glob = [t.values[0] for t in study.trials if "refine_key" not in t.user_attrs
             and all(v <= 0 for v in t.constraints.values())]
@@ -88,33 +112,49 @@ def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None
     assert best < 0.75 * min(glob)
 
 
-def test_capped_refinements_dominate_their_start(refined_study) -> None:
-    study = refined_study
-    by_number = {t.number: t for t in study.trials}
-    capped = [t for t in study.trials if "refine_key" in t.user_attrs
-              and t.user_attrs["refine_kind"] != "comfort"]
-    spread = [t for t in study.trials if "refine_key" in t.user_attrs
-              and t.user_attrs["refine_kind"] == "comfort"][1:]  # the first: no caps
-    assert capped and spread
-    for t in capped + spread:
+def test_hypervolume_refinements_add_to_the_front(refined_study) -> None:
+    """Each hypervolume task's design adds more hypervolume to the front of the trials
+    before it (one worker: the front its task was planned on) than its start, so it lies
+    outside what they dominate, and the refinement raises the hypervolume of the global
+    phase's front by more than the best single sampled trial added."""
+    trials = refined_study.trials
+    by_number = {t.number: t for t in trials}
+    hv_trials = [t for t in trials if t.user_attrs.get("refine_kind") == HYPERVOLUME]
+    assert len(hv_trials) >= refine_budget(120) - 4
+    for t in hv_trials:
         start = by_number[t.user_attrs["refined_from"]]
-        assert all(a <= b * (1 + 1e-9) for a, b in zip(t.values, start.values, strict=True)), (
-            t.number, t.values, start.values)
+        earlier = [v for v in _feasible_values(trials[:t.number]) if v != tuple(start.values)]
+        base = hypervolume(earlier)
+        assert hypervolume([*earlier, t.values]) - base > (
+            hypervolume([*earlier, start.values]) - base) * (1 + 1e-6), t.number
+    glob = [t for t in trials if "refine_key" not in t.user_attrs]
+    g = _feasible_values(glob)
+    best_sampled = max(hypervolume(g) - hypervolume(g[:k] + g[k + 1:]) for k in range(len(g)))
+    assert hypervolume(_feasible_values(trials)) - hypervolume(g) > 3 * best_sampled
 
 
 def test_tasks_are_planned_from_the_front(refined_study) -> None:
     glob = [t for t in refined_study.trials if "refine_key" not in t.user_attrs]
     tasks = plan_tasks(glob, "pareto")
     assert len({t.key for t in tasks}) == len(tasks)
-    assert all(t.caps for t in tasks[3:])
-    kinds = [t.kind for t in tasks[3:]]
-    assert kinds == sorted(kinds, key=OBJECTIVES.index)  # comfort, then handling, then force
+    assert tasks[0].kind == "comfort" and not tasks[0].caps
+    assert {t.kind for t in tasks[1:]} == {HYPERVOLUME} and not any(t.caps for t in tasks)
+    feas = {t.number: tuple(t.values) for t in glob
+            if all(v <= 0 for v in t.constraints.values())}
+    front = {v for v in feas.values()
+             if not any(all(a <= b for a, b in zip(w, v, strict=True)) and w != v
+                        for w in feas.values())}
+    assert feas[tasks[0].start] in front and not tasks[0].front
+    for task in tasks[1:]:
+        assert feas[task.start] in front
+        assert set(task.front) == front - {feas[task.start]}
+    # the best comfort, then the best force and the best handling designs
+    assert [feas[t.start] for t in tasks[:3]] == [
+        min(front, key=lambda v: v[k]) for k in (0, 2, 1)]
     # the study ran the first tasks of this plan
     keys = [t.user_attrs["refine_key"] for t in refined_study.trials
             if "refine_key" in t.user_attrs]
     assert keys[:3] == [t.key for t in tasks[:3]]
-    assert tasks[0].kind == "comfort" and not tasks[0].caps
-    assert {t.kind for t in tasks[:3]} == set(OBJECTIVES)
 
 
 def test_no_refine_and_penalty_mode(tmp_path: Path) -> None:
