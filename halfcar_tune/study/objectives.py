@@ -31,7 +31,9 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import (
     Plant,
     evaluate_design,
@@ -45,6 +47,7 @@ from halfcar_tune.compute.robust import (
     evaluate_robust_design,
     prepare_robust,
 )
+from halfcar_tune.compute.sensitivity import x90_sensitivity
 from halfcar_tune.errors import EvaluationError, HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
@@ -53,9 +56,11 @@ __all__ = [
     "INFEASIBLE_OFFSET",
     "OBJECTIVES",
     "PENALTY_LAMBDA",
+    "MeasureSensitivity",
     "TrialMeasures",
     "measure",
     "measure_many",
+    "measure_sensitivity",
     "measures_from_x90",
     "robust_measures",
 ]
@@ -126,22 +131,36 @@ def _table3_limits(limits: Limits) -> tuple[tuple[str, float], ...]:
     return tuple((v, values[v]) for v in TABLE3_VARIABLES)
 
 
-def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
-                      spectral_abscissa: float = math.nan) -> TrialMeasures:
-    """Objectives and constraints from an x90 map (see the module docstring)."""
+_Terms = tuple[dict[str, tuple[tuple[str, float], ...]], tuple[tuple[str, float], ...]]
+
+
+@lru_cache(maxsize=32)
+def _terms(plant: Plant, comfort: str) -> _Terms:
+    """Every part and constraint as a response divided by a scale: ``objective -> ((response,
+    divisor), ...)`` for the parts (``x90 / divisor``) and ``(variable, limit)`` for the
+    constraints (``x90 / limit - 1``), SI units (cached: the inner loop reads them)."""
     lim = plant.scenario.limits
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
+    parts: dict[str, tuple[tuple[str, float], ...]] = {
+        "comfort": ((acc[0], lim.xp1_acc), (acc[1], lim.xp2_acc)),
+        "handling": (("tyre1", t1), ("tyre2", t2)),
+        "force": (("f1", lim.f1), ("f2", lim.f2))}
+    return parts, _table3_limits(lim)
+
+
+def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
+                      spectral_abscissa: float = math.nan) -> TrialMeasures:
+    """Objectives and constraints from an x90 map (see the module docstring)."""
+    spec, limits = _terms(plant, comfort)
     parts: dict[str, tuple[float, ...]] = {
-        "comfort": (x90[acc[0]] / lim.xp1_acc, x90[acc[1]] / lim.xp2_acc),
-        "handling": (x90["tyre1"] / t1, x90["tyre2"] / t2),
-        "force": (x90["f1"] / lim.f1, x90["f2"] / lim.f2)}
+        k: tuple(x90[v] / scale for v, scale in terms) for k, terms in spec.items()}
     return TrialMeasures(
         x90=x90,
         comfort=max(parts["comfort"]),
         handling=max(parts["handling"]),
         force=max(parts["force"]),
-        constraints={v: x90[v] / limit - 1.0 for v, limit in _table3_limits(lim)},
+        constraints={v: x90[v] / limit - 1.0 for v, limit in limits},
         spectral_abscissa=spectral_abscissa,
         parts=parts,
     )
@@ -213,3 +232,63 @@ def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
         out.append(measures_from_x90(plant, ev.x90, comfort=comfort,
                                      spectral_abscissa=ev.spectral_abscissa))
     return out
+
+
+@dataclass(frozen=True)
+class MeasureSensitivity:
+    """The parts and constraints of one design's :class:`TrialMeasures` and their exact
+    derivatives along the ten ``log10`` weights (in
+    :data:`~halfcar_tune.model.scenario.TABLE3_VARIABLES` order)."""
+
+    parts: dict[str, tuple[float, ...]]
+    """As :attr:`TrialMeasures.parts` (dimensionless)."""
+    parts_jacobian: dict[str, NDArray[np.float64]]
+    """Per objective, (terms, 10): ``d part / d log10 w`` [per decade], rows as ``parts``."""
+    constraints: dict[str, float]
+    """As :attr:`TrialMeasures.constraints` (dimensionless)."""
+    constraints_jacobian: NDArray[np.float64]
+    """(constraints, 10): ``d constraint / d log10 w`` [per decade], rows in the order of
+    ``constraints``."""
+
+
+def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
+                        ) -> MeasureSensitivity:
+    """:func:`measure`'s parts and constraints with their exact Jacobians
+    (:func:`~halfcar_tune.compute.sensitivity.x90_sensitivity`): on a scenario with
+    operating conditions, every condition's terms in :func:`robust_measures`' order and
+    names.
+
+    Raises
+    ------
+    DesignError, EvaluationError
+        Where :func:`measure` raises, and where the closed loop's eigenvectors are too
+        ill-conditioned for the modal sensitivity (the caller falls back to finite
+        differences).
+    """
+    robust = plant.scenario.conditions is not None
+    try:
+        target: Plant | RobustPlant = prepare_robust(plant) if robust else plant
+        s = x90_sensitivity(target, method, weights, wk=comfort == "wk")
+    except np.linalg.LinAlgError as exc:
+        raise EvaluationError(f"linear algebra failed: {exc}") from None
+    plants = target.plants if isinstance(target, RobustPlant) else (plant,)
+    index = {v: j for j, v in enumerate(VARIABLES)}
+    parts: dict[str, list[float]] = {k: [] for k in OBJECTIVES}
+    part_rows: dict[str, list[NDArray[np.float64]]] = {k: [] for k in OBJECTIVES}
+    constraints: dict[str, float] = {}
+    cons_rows: list[NDArray[np.float64]] = []
+    for c, (name, p) in enumerate(zip(s.names, plants, strict=True)):
+        x90, jac = s.x90[c], s.jacobian[c]
+        spec, limits = _terms(p, comfort)
+        for k in OBJECTIVES:
+            for v, scale in spec[k]:
+                parts[k].append(float(x90[index[v]]) / scale)
+                part_rows[k].append(jac[index[v]] / scale)
+        prefix = f"{name}:" if robust else ""
+        for v, limit in limits:
+            constraints[prefix + v] = float(x90[index[v]]) / limit - 1.0
+            cons_rows.append(jac[index[v]] / limit)
+    return MeasureSensitivity(
+        parts={k: tuple(v) for k, v in parts.items()},
+        parts_jacobian={k: np.array(v) for k, v in part_rows.items()},
+        constraints=constraints, constraints_jacobian=np.array(cons_rows))
