@@ -11,7 +11,13 @@ refinements. Each task starts from a feasible design of the study and solves, ov
                 every term of every other objective <= its cap     (epsilon constraints)
                 x90_i / limit_i <= 1 for every Table 3 variable
 
-with SLSQP and forward-difference gradients (11 evaluations per gradient). An objective has
+with SLSQP. Its gradients are exact where the caller gives them (:func:`run_task` does:
+:func:`~halfcar_tune.study.objectives.measure_sensitivity`, from the Riccati and Lyapunov
+sensitivity equations of :mod:`halfcar_tune.compute.sensitivity`), and forward differences
+(11 evaluations per gradient) otherwise: where the exact routine raises or declines (a
+closed loop's eigenvectors too ill-conditioned for the modal computation, a measure with
+constraints of its own such as a stability margin), or where its values do not match the
+measured ones. An objective has
 two terms (front and rear wheel, driver and rear passenger), and two per condition on a
 scenario with operating conditions, where every condition's limits are constraints too.
 The tasks, in order: the best-comfort design minimises comfort under the limits alone (the
@@ -25,7 +31,22 @@ for that kind. In penalty mode the feasible
 designs, best first, minimise comfort under the limits (a multi-start).
 
 The design a task returns is the best feasible point it evaluated (gradient points included);
-it is kept only if it improves on the start.
+it is kept only if it improves on the start. SLSQP tends to walk along an active cap or
+limit from just outside it, so that its iterates are infeasible by 1e-7 to 1e-3, and the
+feasible points near them used to come from the forward-difference probes; with an exact
+gradient at such an iterate the solver measures one more point instead, the Gauss-Newton
+step back inside the violated terms (SLSQP does not see it; it is a candidate for the best
+feasible point only). Without it, 10 of the 25 refinement tasks of a 200-trial study on
+``paper`` found nothing better than their start (2 with forward differences).
+
+Counting: a task's ``evaluations`` (stored on a refined trial, and summed in a study's count
+of design evaluations) is the number of distinct points measured (the start, the line
+search, the iterates, the restoration steps and any finite-difference points) plus
+:data:`EXACT_GRADIENT_COST` for each exact gradient. An exact gradient makes the design
+again at a point already measured and solves the covariance and its sensitivity there:
+measured at 1.7 to 2.4 times one evaluation on the ``paper`` scenario and 1.1 to 1.6 times
+one (twelve-condition) evaluation on ``paper-robust``, so it counts as two.
+:attr:`LocalResult.gradients` tells how many there were.
 """
 
 from __future__ import annotations
@@ -44,10 +65,11 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
-from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
+from halfcar_tune.study.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
 from halfcar_tune.study.results import is_feasible, pareto_mask
 
 __all__ = [
+    "EXACT_GRADIENT_COST",
     "FD_STEP",
     "MAX_ITERATIONS",
     "LocalResult",
@@ -60,6 +82,13 @@ __all__ = [
 
 FD_STEP = 1e-4
 """Forward-difference step in ``log10`` weight (a relative step of 2.3e-4)."""
+EXACT_GRADIENT_COST = 2
+"""Design evaluations one exact gradient is counted as (see the module docstring)."""
+EXACT_VALUE_TOL = 1e-7
+"""An exact gradient is used only if its values agree with the measured ones to this
+(relative to one; the parts and constraints are of order one): else it belongs to another
+computation than the measure's (a measure with other terms) and finite differences are
+used."""
 MAX_ITERATIONS = 30
 """SLSQP iterations of the first task, the best-comfort design under the limits alone (each
 costs one gradient: 11 evaluations)."""
@@ -108,6 +137,9 @@ class LocalResult:
     start_value: float
     value: float
     evaluations: int
+    """Distinct points measured plus :data:`EXACT_GRADIENT_COST` per exact gradient."""
+    gradients: int = 0
+    """Exact gradients used (the others were forward differences)."""
 
 
 def _objective_vectors(trials: Sequence[FrozenTrial], mode: str,
@@ -192,8 +224,9 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 caps: dict[str, float], *, max_iterations: int = MAX_ITERATIONS,
                 step: float = FD_STEP,
                 measure_many: Callable[[list[NDArray[np.float64]]],
-                                       list[TrialMeasures | None]] | None = None
-                ) -> LocalResult:
+                                       list[TrialMeasures | None]] | None = None,
+                jacobian: Callable[[NDArray[np.float64]], MeasureSensitivity | None]
+                | None = None) -> LocalResult:
     """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits.
 
     Parameters
@@ -211,13 +244,22 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     measure_many : callable, optional
         ``measure`` of several points at once, the same numbers (to rounding): the points of
         each forward-difference gradient are then measured together.
+    jacobian : callable, optional
+        ``log10`` weights -> the exact derivatives of the measures' parts and constraints
+        (:class:`~halfcar_tune.study.objectives.MeasureSensitivity`), or None (or raising
+        :class:`~halfcar_tune.errors.HalfcarError`) where it has none: used instead of
+        forward differences where it gives the same constraints as ``measure`` with the
+        same values (to :data:`EXACT_VALUE_TOL`).
 
     Every entry of the measures' ``constraints`` is kept <= 0 (the Table 3 limits, and
     whatever else the caller adds, such as a stability margin).
     """
     cache: dict[bytes, TrialMeasures | None] = {}
+    lower = np.array([b[0] for b in bounds], dtype=float)
+    upper = np.array([b[1] for b in bounds], dtype=float)
     others = [k for k in OBJECTIVES if k in caps]
     best = _Best()
+    gradients = 0
 
     def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
         key = np.asarray(x, dtype=float).tobytes()
@@ -244,6 +286,42 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
             return np.full(n_con, -1e3)
         return np.concatenate([z[-1] - v[:n_obj], -MARGIN - v[n_obj:]])
 
+    def exact(x: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The exact Jacobian of :func:`terms` at ``x``, or None (then: forward differences)."""
+        nonlocal gradients
+        assert jacobian is not None
+        m = meas(x)
+        try:
+            s = jacobian(x)
+        except (HalfcarError, np.linalg.LinAlgError):
+            return None
+        if s is None or m is None or list(s.constraints) != list(m.constraints):
+            return None
+        values = np.array([*s.parts[kind], *[v - caps[o] for o in others for v in s.parts[o]],
+                           *s.constraints.values()])
+        J = np.vstack([s.parts_jacobian[kind], *[s.parts_jacobian[o] for o in others],
+                       s.constraints_jacobian])
+        if (values.shape != v0.shape or J.shape != (v0.size, x.size)
+                or not np.all(np.abs(values - v0) <= EXACT_VALUE_TOL * (1.0 + np.abs(v0)))
+                or not np.isfinite(J).all()):
+            return None
+        gradients += 1
+        return J
+
+    def restore(x: NDArray[np.float64], g: NDArray[np.float64], G: NDArray[np.float64]
+                ) -> None:
+        """At an iterate that violates a cap or a limit, measure the Gauss-Newton step back
+        onto them: the least-norm ``dx`` with ``g_A + G_A dx = -2 MARGIN`` over the terms
+        ``A`` at or beyond ``-MARGIN`` (a candidate for the best feasible point, which SLSQP,
+        walking along the boundary from outside, often never evaluates; forward differences
+        had such points among their probes)."""
+        if not np.any(g > 0):
+            return
+        active = g > -MARGIN
+        dx = np.linalg.lstsq(G[active], -(g[active] + 2 * MARGIN), rcond=None)[0]
+        if np.all(np.isfinite(dx)):
+            terms(np.clip(x + dx, lower, upper))
+
     def con_jac(z: NDArray[np.float64]) -> NDArray[np.float64]:
         x = z[:-1]
         v0 = terms(x)
@@ -251,6 +329,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         jac[:n_obj, -1] = 1.0
         if v0 is None:
             return jac
+        if jacobian is not None:
+            J = exact(x, v0)
+            if J is not None:
+                jac[:, :-1] = -J
+                restore(x, v0[n_obj:], J[n_obj:])
+                return jac
         points = []
         for i in range(x.size):
             xi = x.copy()
@@ -284,13 +368,16 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
              bounds=[*bounds, (0.0, None)],
              constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
              options={"maxiter": max_iterations, "ftol": 1e-9})
-    return LocalResult(best.x, start, best.value, len(cache))
+    return LocalResult(best.x, start, best.value, len(cache) + EXACT_GRADIENT_COST * gradients,
+                       gradients)
 
 
 def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
-             distributions: dict[str, BaseDistribution]) -> tuple[dict[str, float] | None, int]:
+             distributions: dict[str, BaseDistribution], *, exact: bool = True
+             ) -> tuple[dict[str, float] | None, int]:
     """Solve ``task``; return the improved weights (``w_<name>``, None if none) and the
-    evaluations spent."""
+    evaluations spent (counted as in the module docstring). ``exact``: exact gradients
+    (default), else forward differences throughout."""
     names = [f"w_{n}" for n in TABLE3_VARIABLES]
     bounds = []
     for name in names:
@@ -311,9 +398,12 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
         return objectives.measure_many(plant, method, [weights(x) for x in xs],
                                        comfort=comfort)
 
+    def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
+        return objectives.measure_sensitivity(plant, method, weights(x), comfort=comfort)
+
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
-                    measure_many=measure_many)
+                    measure_many=measure_many, jacobian=jacobian if exact else None)
     if r.x is None:
         return None, r.evaluations
     params = {}
