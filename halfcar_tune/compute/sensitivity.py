@@ -1,7 +1,7 @@
 """Exact derivatives of every x90 with respect to the ten log10 design weights.
 
 A design's x90 depend on its weights through two linear-algebra steps, each differentiated
-here in closed form (docs of the notation: :mod:`~halfcar_tune.compute.design`,
+here in closed form (the notation of :mod:`~halfcar_tune.compute.design` and
 :mod:`~halfcar_tune.compute.evaluate`).
 
 **The gain.** Bryson's rule makes ``Q``, ``R`` and ``N`` linear in the weights ``w`` (``N``
@@ -15,8 +15,8 @@ K' (B' dP + dN') - K' dR K``, gives the Lyapunov equation
     ``Acl' dP + dP Acl + (dQ - dN K - K' dN' + K' dR K) = 0``,   ``Acl = A - B K``,
 
 and ``dK = R^-1 (B' dP + dN' - dR K)``. In the closed loop's eigenbasis ``Acl = V L V^-1``
-(the design has it), ``V' dP V`` is the right-hand side ``V' M V`` divided entry by entry by
-``-(l_a + l_b)``: the ten directions are one stacked product.
+(the design has it), ``V^T dP V`` (plain transpose) is the right-hand side ``V^T M V``
+divided entry by entry by ``-(l_a + l_b)``: the ten directions are one stacked product.
 
 **The covariance.** The augmented closed loop ``A_aug(K) X + X A_aug' + W E E' = 0`` gives
 ``A_aug dX + dX A_aug' + dA X + X dA' = 0`` where ``dA = -B dK`` sits in the plant block
@@ -29,11 +29,19 @@ transposes), so ``dX`` follows by the same block elimination as ``X``, with ``D 
 force rows only (``c = -K``). ``x90 = LAMBDA90 sqrt(y)``, so ``dx90 = x90 dy / (2 y)``.
 
 Forward, not adjoint: the forward sensitivity needs one ``dX`` per direction (ten), an
-adjoint one ``Y_j`` per output wanted (twelve to fourteen: the ten Table 3 responses, the two
-tyre deflections, and the Wk pair for that comfort measure), and in the known eigenbasis
-both are the same stacked products, so the ten directions are cheaper and give every output
-at once. On a scenario with operating conditions the gain (and so ``dK``) is made once on
-the nominal plant and the covariance sensitivity is solved on each condition's plant, every
+adjoint one ``Y_j`` per output wanted (twelve with the raw comfort measure: the ten Table 3
+responses and the two tyre deflections; fourteen with the Wk pair), and in the known
+eigenbasis both are the same kind of stacked products, so the ten directions are the
+cheaper and give every output at once. ``dA`` has rank two (``D = -(Vp^-1 B)(dK Vp)``),
+which the products use, and the directions are laid side by side so that each product is
+one matrix product per condition. The Wk blocks of ``dX`` (more than half of the work) are
+solved only when the Wk-weighted rows are wanted. Measured on the default scenario, one
+call costs 1.5 to 1.8 evaluations (design and covariance), against about 6 for the
+11-point forward difference it replaces; on the twelve conditions of ``paper-robust``, 1.3
+to 1.8 robust evaluations against about 11.
+
+On a scenario with operating conditions the gain (and so ``dK``) is made once on the
+nominal plant and the covariance sensitivity is solved on each condition's plant, every
 condition's modal data stacked, so that the conditions too are one batch.
 """
 

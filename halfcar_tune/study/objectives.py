@@ -258,6 +258,23 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
     operating conditions, every condition's terms in :func:`robust_measures`' order and
     names.
 
+    Parameters
+    ----------
+    plant : Plant
+        The (nominal) plant; with operating conditions, every condition is measured.
+    method : {"cm", "adm"}
+        The design.
+    weights : Weights
+        The design weights.
+    comfort : {"raw", "wk"}
+        The comfort measure, as in :func:`measure`.
+
+    Returns
+    -------
+    MeasureSensitivity
+        Values (equal to :func:`measure`'s to rounding) and derivatives per decade of each
+        weight.
+
     Raises
     ------
     DesignError, EvaluationError

@@ -44,8 +44,9 @@ of design evaluations) is the number of distinct points measured (the start, the
 search, the iterates, the restoration steps and any finite-difference points) plus
 :data:`EXACT_GRADIENT_COST` for each exact gradient. An exact gradient makes the design
 again at a point already measured and solves the covariance and its sensitivity there:
-measured at 1.7 to 2.4 times one evaluation on the ``paper`` scenario and 1.1 to 1.6 times
-one (twelve-condition) evaluation on ``paper-robust``, so it counts as two.
+measured at 1.5 to 1.8 times one evaluation on the ``paper`` scenario and 1.3 to 1.8 times
+one (twelve-condition) evaluation on ``paper-robust`` (raw and Wk comfort), so it counts as
+two.
 :attr:`LocalResult.gradients` tells how many there were.
 """
 
