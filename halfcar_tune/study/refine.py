@@ -11,7 +11,13 @@ refinements. Each task starts from a feasible design of the study and solves, ov
                 every term of every other objective <= its cap     (epsilon constraints)
                 x90_i / limit_i <= 1 for every Table 3 variable
 
-with SLSQP and forward-difference gradients (11 evaluations per gradient). An objective has
+with SLSQP. Its gradients are exact where the caller gives them (:func:`run_task` does:
+:func:`~halfcar_tune.study.objectives.measure_sensitivity`, from the Riccati and Lyapunov
+sensitivity equations of :mod:`halfcar_tune.compute.sensitivity`), and forward differences
+(11 evaluations per gradient) otherwise: where the exact routine raises or declines (a
+closed loop's eigenvectors too ill-conditioned for the modal computation, a measure with
+constraints of its own such as a stability margin), or where its values do not match the
+measured ones. An objective has
 two terms (front and rear wheel, driver and rear passenger), and two per condition on a
 scenario with operating conditions, where every condition's limits are constraints too.
 
@@ -37,7 +43,23 @@ In penalty mode the feasible designs, best first, minimise comfort under the lim
 multi-start).
 
 The design a task returns is the best feasible point it evaluated (gradient points included);
-it is kept only if it improves on the start.
+it is kept only if it improves on the start. SLSQP tends to walk along an active cap or
+limit from just outside it, so that its iterates are infeasible by 1e-7 to 1e-3, and the
+feasible points near them used to come from the forward-difference probes; with an exact
+gradient at such an iterate the solver measures one more point instead, the Gauss-Newton
+step back inside the violated terms (SLSQP does not see it; it is a candidate for the best
+feasible point only). Without it, 10 of the 25 refinement tasks of a 200-trial study on
+``paper`` found nothing better than their start (2 with forward differences).
+
+Counting: a task's ``evaluations`` (stored on a refined trial, and summed in a study's count
+of design evaluations) is the number of distinct points measured (the start, the line
+search, the iterates, the restoration steps and any finite-difference points) plus
+:data:`EXACT_GRADIENT_COST` for each exact gradient. An exact gradient makes the design
+again at a point already measured and solves the covariance and its sensitivity there:
+measured at 1.5 to 1.8 times one evaluation on the ``paper`` scenario and 1.3 to 1.8 times
+one (twelve-condition) evaluation on ``paper-robust`` (raw and Wk comfort), so it counts as
+two.
+:attr:`LocalResult.gradients` tells how many there were.
 """
 
 from __future__ import annotations
@@ -52,15 +74,17 @@ from optuna.distributions import BaseDistribution, FloatDistribution
 from optuna.trial import FrozenTrial
 from scipy.optimize import minimize
 
-from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.design import Design
+from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
 from halfcar_tune.study.front import hypervolume
-from halfcar_tune.study.objectives import OBJECTIVES, TrialMeasures
+from halfcar_tune.study.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
 from halfcar_tune.study.results import is_feasible, pareto_mask
 
 __all__ = [
+    "EXACT_GRADIENT_COST",
     "FD_STEP",
     "HYPERVOLUME",
     "MAX_ITERATIONS",
@@ -74,13 +98,20 @@ __all__ = [
 
 FD_STEP = 1e-4
 """Forward-difference step in ``log10`` weight (a relative step of 2.3e-4)."""
+EXACT_GRADIENT_COST = 2
+"""Design evaluations one exact gradient is counted as (see the module docstring)."""
+EXACT_VALUE_TOL = 1e-7
+"""An exact gradient is used only if its values agree with the measured ones to this
+(relative to one; the parts and constraints are of order one): else it belongs to another
+computation than the measure's (a measure with other terms) and finite differences are
+used."""
 MAX_ITERATIONS = 30
 """SLSQP iterations of the first task, the best-comfort design under the limits alone (each
 costs one gradient: 11 evaluations)."""
 CAPPED_ITERATIONS = 12
 """SLSQP iterations of every other task (a capped one starts on the front and only moves
 along it; in penalty mode the further starts of the multi-start)."""
-HV_ITERATIONS = 30
+HV_ITERATIONS = 50
 """SLSQP iterations of a ``hypervolume`` task."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
@@ -130,6 +161,9 @@ class LocalResult:
     start_value: float
     value: float
     evaluations: int
+    """Distinct points measured plus :data:`EXACT_GRADIENT_COST` per exact gradient."""
+    gradients: int = 0
+    """Exact gradients used (the others were forward differences)."""
 
 
 def _objective_vectors(trials: Sequence[FrozenTrial], mode: str,
@@ -192,9 +226,9 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     fp = pts[front]
     best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
 
-    def add_hv(j: int) -> None:
+    def add_hv(j: int, again: bool = False) -> None:
         t = feas[int(front[j])]
-        if t.user_attrs.get("refine_kind") == HYPERVOLUME:
+        if t.user_attrs.get("refine_kind") == HYPERVOLUME and not again:
             return
         rest = tuple(tuple(float(v) for v in fp[k]) for k in range(len(fp)) if k != j)
         tasks.append(RefineTask(key=f"{HYPERVOLUME}@{t.number}", kind=HYPERVOLUME,
@@ -211,6 +245,10 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     for j in _spread(fp, seeds):
         if j not in seeds:
             add_hv(j)
+    # last, once every other front design has been a start, the refined designs again (the
+    # front around them has changed since their solve)
+    for j in done:
+        add_hv(j, again=True)
     return tasks
 
 
@@ -228,8 +266,13 @@ def _gain(front: NDArray[np.float64]) -> Callable[[NDArray[np.float64]], float]:
     """Objective vector -> the hypervolume it adds to ``front`` (reference point (1, 1, 1))."""
     base = hypervolume(front)
 
+    memo: dict[bytes, float] = {}
+
     def gain(p: NDArray[np.float64]) -> float:
-        return hypervolume(np.vstack([front, p])) - base
+        key = np.asarray(p, dtype=float).tobytes()
+        if key not in memo:
+            memo[key] = hypervolume(np.vstack([front, p])) - base
+        return memo[key]
 
     return gain
 
@@ -240,6 +283,8 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 step: float = FD_STEP,
                 measure_many: Callable[[list[NDArray[np.float64]]],
                                        list[TrialMeasures | None]] | None = None,
+                jacobian: Callable[[NDArray[np.float64]], MeasureSensitivity | None]
+                | None = None,
                 front: NDArray[np.float64] | None = None) -> LocalResult:
     """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits, or
     maximise the hypervolume a design adds to ``front``.
@@ -259,6 +304,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     measure_many : callable, optional
         ``measure`` of several points at once, the same numbers (to rounding): the points of
         each forward-difference gradient are then measured together.
+    jacobian : callable, optional
+        ``log10`` weights -> the exact derivatives of the measures' parts and constraints
+        (:class:`~halfcar_tune.study.objectives.MeasureSensitivity`), or None (or raising
+        :class:`~halfcar_tune.errors.HalfcarError`) where it has none: used instead of
+        forward differences where it gives the same constraints as ``measure`` with the
+        same values (to :data:`EXACT_VALUE_TOL`).
     front : array, optional
         Of a ``hypervolume`` solve: objective vectors (rows; comfort, handling, force).
 
@@ -272,11 +323,14 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     whose gradient is taken by forward differences in ``t`` (cheap: no design).
     """
     cache: dict[bytes, TrialMeasures | None] = {}
+    lower = np.array([b[0] for b in bounds], dtype=float)
+    upper = np.array([b[1] for b in bounds], dtype=float)
     objs = list(OBJECTIVES) if kind == HYPERVOLUME else [kind]
     others = [k for k in OBJECTIVES if k in caps and k not in objs]
     gain = _gain(np.asarray(front if front is not None else np.zeros((0, len(OBJECTIVES))),
                             dtype=float).reshape(-1, len(OBJECTIVES)))
     best = _Best()
+    gradients = 0
 
     def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
         key = np.asarray(x, dtype=float).tobytes()
@@ -311,6 +365,43 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
             return np.full(n_con, -1e3)
         return np.concatenate([z[n_x:][owner] - v[:n_obj], -MARGIN - v[n_obj:]])
 
+    def exact(x: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The exact Jacobian of :func:`terms` at ``x``, or None (then: forward differences)."""
+        nonlocal gradients
+        assert jacobian is not None
+        m = meas(x)
+        try:
+            s = jacobian(x)
+        except (HalfcarError, np.linalg.LinAlgError):
+            return None
+        if s is None or m is None or list(s.constraints) != list(m.constraints):
+            return None
+        values = np.array([*(v for o in objs for v in s.parts[o]),
+                           *[v - caps[o] for o in others for v in s.parts[o]],
+                           *s.constraints.values()])
+        J = np.vstack([*[s.parts_jacobian[o] for o in objs],
+                       *[s.parts_jacobian[o] for o in others], s.constraints_jacobian])
+        if (values.shape != v0.shape or J.shape != (v0.size, x.size)
+                or not np.all(np.abs(values - v0) <= EXACT_VALUE_TOL * (1.0 + np.abs(v0)))
+                or not np.isfinite(J).all()):
+            return None
+        gradients += 1
+        return J
+
+    def restore(x: NDArray[np.float64], g: NDArray[np.float64], G: NDArray[np.float64]
+                ) -> None:
+        """At an iterate that violates a cap or a limit, measure the Gauss-Newton step back
+        onto them: the least-norm ``dx`` with ``g_A + G_A dx = -2 MARGIN`` over the terms
+        ``A`` at or beyond ``-MARGIN`` (a candidate for the best feasible point, which SLSQP,
+        walking along the boundary from outside, often never evaluates; forward differences
+        had such points among their probes)."""
+        if not np.any(g > 0):
+            return
+        active = g > -MARGIN
+        dx = np.linalg.lstsq(G[active], -(g[active] + 2 * MARGIN), rcond=None)[0]
+        if np.all(np.isfinite(dx)):
+            terms(np.clip(x + dx, lower, upper))
+
     def con_jac(z: NDArray[np.float64]) -> NDArray[np.float64]:
         x = z[:n_x]
         v0 = terms(x)
@@ -318,6 +409,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         jac[np.arange(n_obj), n_x + owner] = 1.0
         if v0 is None:
             return jac
+        if jacobian is not None:
+            J = exact(x, v0)
+            if J is not None:
+                jac[:, :n_x] = -J
+                restore(x, v0[n_obj:], J[n_obj:])
+                return jac
         points = []
         for i in range(x.size):
             xi = x.copy()
@@ -369,13 +466,16 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
              bounds=[*bounds, *[(0.0, None if kind != HYPERVOLUME else 1.0)] * len(objs)],
              constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
              options={"maxiter": max_iterations, "ftol": 1e-9})
-    return LocalResult(best.x, start, best.value, len(cache))
+    return LocalResult(best.x, start, best.value, len(cache) + EXACT_GRADIENT_COST * gradients,
+                       gradients)
 
 
 def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
-             distributions: dict[str, BaseDistribution]) -> tuple[dict[str, float] | None, int]:
+             distributions: dict[str, BaseDistribution], *, exact: bool = True
+             ) -> tuple[dict[str, float] | None, int]:
     """Solve ``task``; return the improved weights (``w_<name>``, None if none) and the
-    evaluations spent."""
+    evaluations spent (counted as in the module docstring). ``exact``: exact gradients
+    (default), else forward differences throughout."""
     names = [f"w_{n}" for n in TABLE3_VARIABLES]
     bounds = []
     for name in names:
@@ -386,19 +486,29 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
     def weights(x: NDArray[np.float64]) -> Weights:
         return Weights(**{n: float(10.0 ** v) for n, v in zip(TABLE3_VARIABLES, x, strict=True)})
 
+    designs: dict[bytes, Design] = {}
+    """The designs of the points measured one by one (not the gradients' batches), which
+    the exact gradient at the same point uses again."""
+
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
         try:
-            return objectives.measure(plant, method, weights(x), comfort=comfort)
-        except HalfcarError:
+            d = make_design(plant, method, weights(x))
+            designs[x.tobytes()] = d
+            return objectives.measure_design(plant, d, comfort=comfort)
+        except (HalfcarError, np.linalg.LinAlgError):
             return None
 
     def measure_many(xs: list[NDArray[np.float64]]) -> list[TrialMeasures | None]:
         return objectives.measure_many(plant, method, [weights(x) for x in xs],
                                        comfort=comfort)
 
+    def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
+        return objectives.measure_sensitivity(plant, method, weights(x), comfort=comfort,
+                                              design=designs.get(x.tobytes()))
+
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
-                    measure_many=measure_many,
+                    measure_many=measure_many, jacobian=jacobian if exact else None,
                     front=np.array(task.front, dtype=float).reshape(-1, len(OBJECTIVES)))
     if r.x is None:
         return None, r.evaluations
