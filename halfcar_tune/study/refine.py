@@ -147,9 +147,18 @@ class RefineTask:
     """Upper bounds on other objectives (absent: the Table 3 limits alone)."""
     iterations: int = CAPPED_ITERATIONS
     """SLSQP iterations allowed."""
-    front: tuple[tuple[float, ...], ...] = ()
-    """Of a ``hypervolume`` task: the study's feasible front without the start (objective
-    vectors), whose hypervolume the new design adds to."""
+    whole_front: tuple[tuple[float, ...], ...] = ()
+    """Of a ``hypervolume`` task: the study's feasible front (objective vectors; one tuple
+    shared by every task of a plan)."""
+    start_index: int = -1
+    """The start's row in :attr:`whole_front`."""
+
+    @property
+    def front(self) -> tuple[tuple[float, ...], ...]:
+        """The front whose hypervolume the new design adds to: :attr:`whole_front` without
+        the start."""
+        k = self.start_index
+        return self.whole_front[:k] + self.whole_front[k + 1:] if k >= 0 else self.whole_front
 
 
 @dataclass(frozen=True)
@@ -225,15 +234,15 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     front = np.flatnonzero(pareto_mask(pts))
     fp = pts[front]
     best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
+    whole = tuple(tuple(float(v) for v in row) for row in fp)
 
     def add_hv(j: int, again: bool = False) -> None:
         t = feas[int(front[j])]
         if t.user_attrs.get("refine_kind") == HYPERVOLUME and not again:
             return
-        rest = tuple(tuple(float(v) for v in fp[k]) for k in range(len(fp)) if k != j)
         tasks.append(RefineTask(key=f"{HYPERVOLUME}@{t.number}", kind=HYPERVOLUME,
-                                start=t.number, params=dict(t.params), front=rest,
-                                iterations=HV_ITERATIONS))
+                                start=t.number, params=dict(t.params), whole_front=whole,
+                                start_index=j, iterations=HV_ITERATIONS))
 
     add(int(front[best[0]]), "comfort", {})
     for j in best[:0:-1]:  # the best force and the best handling designs
@@ -462,10 +471,14 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     start = score(m0)
     best.x, best.value = None, start
     t0 = [max(m0.parts[o]) for o in objs]
+    # SLSQP's tolerance is absolute: for the hypervolume, a millionth of what the start
+    # adds (on a dense front a start adds 1e-6 of the volume, and 1e-9 would end the solve
+    # at its first step)
+    ftol = min(1e-9, 1e-6 * -start) if kind == HYPERVOLUME else 1e-9
     minimize(objective, np.append(x0, t0), jac=objective_grad, method="SLSQP",
              bounds=[*bounds, *[(0.0, None if kind != HYPERVOLUME else 1.0)] * len(objs)],
              constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
-             options={"maxiter": max_iterations, "ftol": 1e-9})
+             options={"maxiter": max_iterations, "ftol": ftol})
     return LocalResult(best.x, start, best.value, len(cache) + EXACT_GRADIENT_COST * gradients,
                        gradients)
 

@@ -218,3 +218,20 @@ def test_penalty_multistart_gives_its_best_starts_full_iterations(refined_study)
     assert tasks[0].start == min((t for t in trials if all(
         v <= 0 for v in t.constraints.values())), key=lambda t: t.values[0]).number
     assert len(tasks) == len(comforts)
+
+
+def test_hypervolume_solve_moves_on_a_dense_front() -> None:
+    """On a dense front a start adds about 1e-8 of the volume: the solve still improves
+    on it by some per cent (with SLSQP's absolute tolerance at 1e-9 it stopped at its first
+    step, as 18 of the 40 tasks of a 2000-trial study did)."""
+    a = np.linspace(0.0, 1.0, 2000)
+    front = np.column_stack([(1 - a) ** 2 + 0.1, np.full(a.size, 0.5), a ** 2 / 4])
+    x0 = np.zeros(10)
+    x0[:2] = 0.6, -0.6
+    start = np.array([(1 - 0.6) ** 2 + 0.1, 0.5, 0.6 ** 2 / 4])
+    added = hypervolume(np.vstack([front, start])) - hypervolume(front)
+    assert 0 < added < 1e-8
+    r = local_solve(_toy, x0, [(-3.0, 3.0)] * 10, HYPERVOLUME, {}, max_iterations=30,
+                    step=1e-7, front=front)
+    assert r.start_value == pytest.approx(-added, rel=1e-6)
+    assert r.x is not None and r.value < 1.02 * r.start_value
