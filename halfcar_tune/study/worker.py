@@ -43,6 +43,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import optuna
 import sqlalchemy.exc
 from optuna.trial import FrozenTrial, TrialState
@@ -60,7 +61,7 @@ from halfcar_tune.study.optuna_adapter import (
     write_finished_trials,
 )
 from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
-from halfcar_tune.study.results import is_feasible
+from halfcar_tune.study.results import is_feasible, pareto_mask
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
@@ -191,6 +192,10 @@ class Worker:
         self.written = 0
         self.write_seconds = 0.0
         self._feasible: dict[int, bool] = {}
+        self._front: list[FrozenTrial] = []
+        """Pareto mode: the feasible front of the trials in :attr:`_planned`."""
+        self._planned: set[int] = set()
+        """Ids of the trials :meth:`_planning` has seen."""
         """How long the last write took, the wait for the budget lock included [s]."""
 
     # ------------------------------------------------------------------ shared study
@@ -329,6 +334,22 @@ class Worker:
                 pass
         return now - float(claim.get("time", 0.0)) < CLAIM_TTL
 
+    def _planning(self, trials: list[FrozenTrial]) -> list[FrozenTrial]:
+        """The trials the refinement is planned from: in pareto mode the feasible front
+        (the front at the last claim and the trials since; a dominated trial stays
+        dominated), which gives the plan of all ``trials`` (:func:`plan_tasks` plans from
+        the front alone) at a fraction of the cost on a large study; in penalty mode, all
+        (it starts from every feasible design)."""
+        if self.config.mode != "pareto":
+            return trials
+        fresh = [t for t in trials if trial_id(t) not in self._planned]
+        self._planned.update(trial_id(t) for t in fresh)
+        candidates = self._front + [t for t in fresh if self._is_feasible(t)]
+        if candidates:
+            keep = pareto_mask(np.array([t.values for t in candidates], dtype=float))
+            self._front = [t for t, k in zip(candidates, keep, strict=True) if k]
+        return self._front
+
     def _claim(self) -> RefineTask | None:
         """Under the lock: the first refinement task nobody has done or is doing, claimed."""
         assert self.mirror is not None
@@ -340,7 +361,8 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            for task in plan_tasks(trials, self.config.mode, feasible=self._is_feasible):
+            for task in plan_tasks(self._planning(trials), self.config.mode,
+                                   feasible=self._is_feasible):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}",

@@ -235,3 +235,17 @@ def test_hypervolume_solve_moves_on_a_dense_front() -> None:
                     step=1e-7, front=front)
     assert r.start_value == pytest.approx(-added, rel=1e-6)
     assert r.x is not None and r.value < 1.02 * r.start_value
+
+
+def test_the_front_alone_gives_the_whole_plan(refined_study) -> None:
+    """A worker plans from the feasible front only (it keeps the front between claims):
+    the same tasks, in the same order, as from every trial."""
+    from halfcar_tune.study.results import pareto_mask
+
+    trials = refined_study.trials
+    feas = [t for t in trials if all(v <= 0 for v in t.constraints.values())]
+    keep = pareto_mask(np.array([t.values for t in feas]))
+    front = [t for t, k in zip(feas, keep, strict=True) if k]
+    assert len(front) < len(trials) / 2
+    whole, part = plan_tasks(trials, "pareto"), plan_tasks(front, "pareto")
+    assert [(t.key, t.front) for t in part] == [(t.key, t.front) for t in whole]
