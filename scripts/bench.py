@@ -303,6 +303,33 @@ def _reference_front(evaluations: int) -> np.ndarray:
     return np.asarray(pooled)
 
 
+def _greedy_subset_hypervolume(points: np.ndarray, sizes: tuple[int, ...]) -> dict[int, float]:
+    """Hypervolume of the best ``k``-point subsets of ``points``' front, chosen greedily
+    (each point the one that adds most; lazily, since what a point adds only shrinks as the
+    subset grows), for each ``k`` in ``sizes``: what ``k`` points on that front can reach."""
+    import heapq
+
+    from halfcar_tune.study.front import hypervolume
+    from halfcar_tune.study.results import pareto_mask
+
+    front = points[pareto_mask(points)]
+    heap = [(-hypervolume(front[i:i + 1]), i) for i in range(len(front))]
+    heapq.heapify(heap)
+    chosen: list[int] = []
+    total, out = 0.0, {}
+    while heap and len(chosen) < max(sizes):
+        _, i = heapq.heappop(heap)
+        gain = hypervolume(front[[*chosen, i]]) - total
+        if heap and gain < -heap[0][0]:
+            heapq.heappush(heap, (-gain, i))
+            continue
+        chosen.append(i)
+        total += gain
+        if len(chosen) in sizes:
+            out[len(chosen)] = total
+    return out
+
+
 def bench_quality() -> None:
     """Search quality against references computed in this run: the hypervolume of the main
     job's feasible front over that of 20,000 in-memory NSGA-II evaluations, and its best
@@ -313,6 +340,7 @@ def bench_quality() -> None:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.study.front import hypervolume
     from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.results import pareto_mask
     from halfcar_tune.study.yardstick import bound_result
 
     print("5. search quality (default scenario, 200 trials, seeds 0 to 4)")
@@ -321,9 +349,14 @@ def bench_quality() -> None:
     hv_ref = hypervolume(ref)
     print(f"   reference: 20,000 in-memory NSGA-II evaluations, hypervolume {hv_ref:.4f}, "
           f"best comfort {ref[:, 0].min():.4f} ({time.perf_counter() - t0:.0f} s)")
+    subsets = _greedy_subset_hypervolume(ref, (25, 50, 200))
+    print(f"   the reference front's {int(pareto_mask(ref).sum())} points; its best 25, 50 and "
+          "200 (greedy): HV / ref " + ", ".join(f"{subsets[k] / hv_ref:.4f}" for k in (25, 50, 200))
+          + " (what a 200-trial front on it can reach)")
     bound = bound_result(prepare("paper")).comfort
     tmp = Path(tempfile.mkdtemp(prefix="halfcar-quality-"))
-    print(f"   {'seed':>4} {'mode':8} {'wall s':>7} {'HV / ref':>9} {'comfort / bound':>16}")
+    print(f"   {'seed':>4} {'mode':8} {'wall s':>7} {'HV / ref':>9} {'comfort / bound':>16} "
+          f"{'(front + ref) / ref':>20}")
     for seed in range(5):
         for mode in ("pareto", "penalty"):
             url = f"sqlite:///{tmp / f'{mode}-{seed}'}.db"
@@ -333,15 +366,19 @@ def bench_quality() -> None:
             study = load_existing_study(f"paper-adm-{mode}", url)
             feas = [t for t in study.trials if t.state.name == "COMPLETE"
                     and all(v <= 0 for v in t.constraints.values())]
+            union = ""
             if mode == "pareto":
                 comfort = min(t.values[0] for t in feas)
                 hv = f"{hypervolume([t.values for t in feas]) / hv_ref:9.3f}"
+                both = np.vstack([ref, [t.values for t in feas]])
+                union = f"{hypervolume(both) / hv_ref:20.5f}"
             else:
                 comfort = min(t.user_attrs["objectives"]["comfort"] for t in feas)
                 hv = f"{'':>9}"
-            print(f"   {seed:4d} {mode:8} {wall:7.2f} {hv} {comfort / bound:16.3f}")
+            print(f"   {seed:4d} {mode:8} {wall:7.2f} {hv} {comfort / bound:16.3f} {union}")
     print("   targets: HV / ref >= 1.00 (pareto), comfort / bound <= 1.07 (pareto) and "
-          "<= 1.065 (penalty), wall <= 10 s")
+          "<= 1.065 (penalty), wall <= 10 s; (front + ref) / ref: how much the front adds "
+          "beyond the reference's")
 
 
 def _search_seconds(storage: str, trials: int, tmp: object) -> float:

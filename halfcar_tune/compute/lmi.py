@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, replace
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -68,11 +69,12 @@ class CrossCheck:
     K_sdp: NDArray[np.float64]
 
 
-def _solve(problem: cp.Problem) -> str:
+def _solve(problem: cp.Problem, options: dict[str, Any] | None = None) -> str:
+    """Solve with Clarabel at ``options`` (:data:`SOLVER_OPTIONS`); the status."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate"
-            problem.solve(solver=cp.CLARABEL, **SOLVER_OPTIONS)
+            problem.solve(solver=cp.CLARABEL, **(options or SOLVER_OPTIONS))
     except cp.error.SolverError as exc:
         raise SolverError(f"the SDP solver failed: {' '.join(str(exc).split())}") from None
     return str(problem.status)
@@ -382,17 +384,16 @@ def _gain(lmi: _Lmi) -> NDArray[np.float64]:
 
 
 def _solve_optimal(problem: cp.Problem) -> str:
-    """Solve; on ``optimal_inaccurate`` retry with the looser gap tolerance (1e-6 relative)
-    that these programmes reach."""
-    status = _solve(problem)
+    """Solve; on ``optimal_inaccurate``, or on a solver failure, retry with the looser gap
+    tolerance (1e-6 relative) that these programmes reach. (Clarabel 0.11 stops with a
+    numerical error at the strict tolerances on the whitened comfort programme of
+    ``paper-robust``'s condition ``v10-base-2x``, which the retry solves to optimal.)"""
+    try:
+        status = _solve(problem)
+    except SolverError:
+        status = cp.OPTIMAL_INACCURATE
     if status == cp.OPTIMAL_INACCURATE:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                problem.solve(solver=cp.CLARABEL, **RETRY_OPTIONS)
-        except cp.error.SolverError as exc:
-            raise SolverError(f"the SDP solver failed: {' '.join(str(exc).split())}") from None
-        status = str(problem.status)
+        status = _solve(problem, RETRY_OPTIONS)
     return status
 
 

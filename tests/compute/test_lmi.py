@@ -149,7 +149,7 @@ def test_crosscheck_of_a_study(capsys: pytest.CaptureFixture[str], tmp_path: Pat
 
 def test_solver_failure_is_a_clear_error(monkeypatch: pytest.MonkeyPatch,
                                          capsys: pytest.CaptureFixture[str]) -> None:
-    def broken(problem):
+    def broken(problem, options=None):
         raise SolverError("the SDP solver failed: injected")
 
     monkeypatch.setattr(lmi, "_solve", broken)
@@ -175,3 +175,24 @@ def test_run_prints_the_ratio_to_a_cached_bound(bound, tmp_path: Path) -> None:
     best, ratio = float(line.split()[3]), float(line.split()[5])
     assert ratio == pytest.approx(best / bound["result"].comfort, rel=2e-3)
     assert ratio >= 1 - lmi.BOUND_TOLERANCE
+
+
+@pytest.mark.slow
+def test_bound_of_a_condition_that_fails_the_strict_solve() -> None:
+    """Condition v10-base-2x of paper-robust: Clarabel (0.11) stops with a numerical error at
+    the strict tolerances and solves it at the retry's; the bound is then optimal, its own
+    gain reaches it, and it lies below the comfort of Table 5 on that condition (a design
+    feasible there)."""
+    from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
+
+    plant = prepare("paper-robust")
+    rp = prepare_robust(plant)
+    k = rp.names.index("v10-base-2x")
+    r = lmi.comfort_bound(rp.plants[k])
+    assert r.status == "optimal" and r.feasible
+    assert r.achieved_comfort == pytest.approx(r.comfort, rel=1e-3)
+    ev = evaluate_robust_design(rp, make_design(plant, "adm"))
+    x90 = ev.x90[k]
+    limits = plant.scenario.limits.as_dict()
+    assert all(x90[v] <= limits[v] for v in TABLE3_VARIABLES)  # Table 5 is feasible there
+    assert r.comfort < max(x90["xp1_acc"], x90["xp2_acc"]) / limits["xp1_acc"]
