@@ -45,11 +45,13 @@ multi-start).
 The design a task returns is the best feasible point it evaluated (gradient points included);
 it is kept only if it improves on the start. SLSQP tends to walk along an active cap or
 limit from just outside it, so that its iterates are infeasible by 1e-7 to 1e-3, and the
-feasible points near them used to come from the forward-difference probes; with an exact
-gradient at such an iterate the solver measures one more point instead, the Gauss-Newton
-step back inside the violated terms (SLSQP does not see it; it is a candidate for the best
-feasible point only). Without it, 10 of the 25 refinement tasks of a 200-trial study on
-``paper`` found nothing better than their start (2 with forward differences).
+feasible points near them came, if at all, from the forward-difference probes; at such an
+iterate the solver measures one more point, the Gauss-Newton step back inside the violated
+terms (SLSQP does not see it; it is a candidate for the best feasible point only), with
+either gradient. Without it, 10 of the 25 refinement tasks of a 200-trial study on
+``paper`` found nothing better than their start with exact gradients (2 with forward
+differences), and the direct-gain solve on ``paper-robust`` (121 constraints, forward
+differences) never left its start.
 
 Counting: a task's ``evaluations`` (stored on a refined trial, and summed in a study's count
 of design evaluations) is the number of distinct points measured (the start, the line
@@ -439,6 +441,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 d = (vi - v0) / (xi[i] - x[i])
                 jac[:n_obj, i] = -d[:n_obj]
                 jac[n_obj:, i] = -d[n_obj:]
+        restore(x, v0[n_obj:], -jac[n_obj:, :n_x])
         return jac
 
     def objective(z: NDArray[np.float64]) -> float:

@@ -155,3 +155,22 @@ def test_a_damaged_robust_direct_entry_is_recomputed_not_a_crash(cache: Path) ->
     for bad in ({"scenario": "paper-robust"}, {**_entry(0.05), "status": 3}):
         cache.write_text(json.dumps({ys._robust_direct_key(plant, "adm", "raw"): bad}))
         assert ys.cached_direct_robust(plant, path=cache) is None
+
+
+def test_the_robust_direct_gain_moves_from_table5() -> None:
+    """On paper-robust, one start from Table 5 (worst-case comfort 0.759, every limit met
+    with room): the direct-gain solve reaches well below it. SLSQP walks along the limits
+    from just outside them; before the restoration point was measured with forward
+    differences too, its best feasible point stayed at the start (0.75899)."""
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.study.direct import STABILITY_MARGIN, direct_gain_robust, measure_gain_robust
+
+    plant = prepare("paper-robust")
+    rp = prepare_robust(plant)
+    start = measure_gain_robust(rp, make_design(plant, "adm", plant.scenario.weights).K)
+    assert start is not None and start.feasible
+    r = direct_gain_robust(plant, [plant.scenario.weights])
+    assert r.status == "feasible" and r.comfort < 0.5 * start.comfort
+    best = measure_gain_robust(rp, np.array(r.gain))
+    assert best is not None and best.feasible and best.comfort == pytest.approx(r.comfort)
+    assert best.spectral_abscissa <= -STABILITY_MARGIN
