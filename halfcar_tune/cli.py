@@ -796,7 +796,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, metavar="S",
                    help="stop starting trials after S seconds")
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
-                   help="spend the last eighth of the trials (at most 40) on local SLSQP "
+                   help="spend the last half of the trials (at most 100) on local SLSQP "
                         "refinement of the front (default: on)")
     p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")

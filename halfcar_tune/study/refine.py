@@ -113,7 +113,7 @@ costs one gradient: 11 evaluations)."""
 CAPPED_ITERATIONS = 12
 """SLSQP iterations of every other task (a capped one starts on the front and only moves
 along it; in penalty mode the further starts of the multi-start)."""
-HV_ITERATIONS = 50
+HV_ITERATIONS = 25
 """SLSQP iterations of a ``hypervolume`` task."""
 MARGIN = 1e-7
 """The solver keeps every capped term and limit ratio this far inside (so that its answer is
@@ -122,13 +122,17 @@ PENALTY_FULL_STARTS = 3
 """In penalty mode, the best feasible designs solved with :data:`MAX_ITERATIONS`."""
 HYPERVOLUME = "hypervolume"
 """The kind of a task that maximises the hypervolume its design adds to the front."""
-REFINE_SHARE = 8
-"""One trial in this many (at most :data:`REFINE_MAX`) is a refinement."""
-REFINE_MAX = 40
+REFINE_SHARE = 2
+"""One trial in this many (at most :data:`REFINE_MAX`) is a refinement. Measured on the
+default scenario, 200 trials, seeds 0 to 4 (hypervolume over the 20,000-evaluation NSGA-II
+reference of ``make bench``, wall time of the run): one in eight (25 solves of 50 iterations)
+0.970-0.981 in 3.1-3.8 s; one in two (100 solves of 25 iterations) 1.002-1.012 in 5.6-7.4 s
+(of 20 iterations: 1.0005-1.009; of 30: 1.008-1.012 in 6.7-8.4 s)."""
+REFINE_MAX = 100
 
 
 def refine_budget(trials: int) -> int:
-    """How many of a study's ``trials`` are refinements: ``trials // 8``, at most 40."""
+    """How many of a study's ``trials`` are refinements: ``trials // 2``, at most 100."""
     return min(REFINE_MAX, trials // REFINE_SHARE)
 
 

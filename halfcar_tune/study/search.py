@@ -231,7 +231,7 @@ def tune(
     timeout : float, optional
         Stop starting new trials after this many seconds [s].
     refine : bool
-        Spend the last eighth of the trials (at most 40) on local refinement of the front
+        Spend the last half of the trials (at most 100) on local refinement of the front
         (:mod:`halfcar_tune.study.refine`).
     progress : callable, optional
         Called with a :class:`Progress` after each trial (one job) or every 0.2 s (several).

@@ -77,7 +77,7 @@ def test_local_solve_keeps_the_limits() -> None:
 
 
 def test_refine_budget() -> None:
-    assert [refine_budget(n) for n in (7, 8, 200, 320, 10_000)] == [0, 1, 25, 40, 40]
+    assert [refine_budget(n) for n in (1, 7, 8, 200, 320, 10_000)] == [0, 3, 4, 100, 100, 100]
 
 
 @pytest.fixture(scope="module")
