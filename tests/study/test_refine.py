@@ -249,3 +249,17 @@ def test_the_front_alone_gives_the_whole_plan(refined_study) -> None:
     assert len(front) < len(trials) / 2
     whole, part = plan_tasks(trials, "pareto"), plan_tasks(front, "pareto")
     assert [(t.key, t.front) for t in part] == [(t.key, t.front) for t in whole]
+
+
+@pytest.mark.slow
+def test_two_workers_refine_their_share(tmp_path: Path) -> None:
+    """With --jobs 2 the refinement takes its share of the trials: each worker sees the
+    other's trials a batch late, and near the start of the refinement it now writes every
+    trial, so that it starts refining on time (before: 36 of 100 refined, the rest sampled
+    while the count lagged)."""
+    s = tune(200, storage=f"sqlite:///{tmp_path / 'j.db'}", study_name="j", jobs=2).study
+    assert states(s) == {"COMPLETE": 200}
+    refined = [t for t in s.trials if "refine_key" in t.user_attrs]
+    assert len(refined) >= refine_budget(200) - 10
+    assert len({t.user_attrs["refine_key"] for t in refined}) == len(refined)
+    assert len({t.user_attrs["worker"] for t in refined}) == 2  # both workers refine
