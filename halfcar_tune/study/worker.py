@@ -92,13 +92,6 @@ BATCH_LOCK_SHARE = 8
 every this many times its last write took under the budget lock, so that several workers
 do not queue for the lock: on SQLite a write takes a few milliseconds (the 50 ms rule
 decides), on PostgreSQL some 30 ms (batches of about 64)."""
-CLAIM_WAIT = 0.01
-"""Seconds a worker in the refinement phase waits before it looks for a task again, when
-every task left is another worker's live claim (a solve takes some 0.05 s, 0.3 s on twelve
-conditions) ..."""
-CLAIM_WAIT_LIMIT = 5.0
-"""... if that claim is younger than this [s]; an older one (a worker on another host that
-may be gone) does not hold the others back: they sample instead."""
 CLAIM_TTL = 120.0
 """Seconds after which another host's claim of a refinement task lapses (a claim of this
 host lapses as soon as its process is gone)."""
@@ -199,8 +192,6 @@ class Worker:
         self.written = 0
         self.write_seconds = 0.0
         self._feasible: dict[int, bool] = {}
-        self.others_refining = False
-        """Whether, at the last claim, another worker held a recent claim of a task."""
         self._front: list[FrozenTrial] = []
         """Pareto mode: the feasible front of the trials in :attr:`_planned`."""
         self._planned: set[int] = set()
@@ -370,15 +361,9 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            self.others_refining = False
             for task in plan_tasks(self._planning(trials), self.config.mode,
                                    feasible=self._is_feasible):
-                claim = attrs.get(f"refine:{task.key}")
-                if task.key in done or self._claim_live(claim, now):
-                    self.others_refining |= (
-                        task.key not in done and isinstance(claim, dict)
-                        and "result" not in claim
-                        and now - float(claim.get("time", 0.0)) < CLAIM_WAIT_LIMIT)
+                if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}",
                                          {"worker": self.worker_id, "time": now})
@@ -460,11 +445,6 @@ class Worker:
                 if self.pending and not self._flush(on_trial):
                     break
                 task = self._claim()
-                if task is None and self.others_refining:
-                    # another worker's solve will add front designs to start from: wait for
-                    # it rather than fill the refinement's share with samples
-                    time.sleep(CLAIM_WAIT)
-                    continue
             frozen = self._evaluate(self._refine(task) if task is not None else None)
             self.pending.append(frozen)
             streak = streak + 1 if frozen.state == TrialState.FAIL else 0
