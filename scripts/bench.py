@@ -309,8 +309,7 @@ def _greedy_subset_hypervolume(points: np.ndarray, sizes: tuple[int, ...]) -> di
     subset grows), for each ``k`` in ``sizes``: what ``k`` points on that front can reach."""
     import heapq
 
-    from halfcar_tune.study.front import hypervolume
-    from halfcar_tune.study.results import pareto_mask
+    from halfcar_tune.study.front import hypervolume, pareto_mask
 
     front = points[pareto_mask(points)]
     heap = [(-hypervolume(front[i:i + 1]), i) for i in range(len(front))]
@@ -338,9 +337,8 @@ def bench_quality() -> None:
     from pathlib import Path
 
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.front import hypervolume
+    from halfcar_tune.study.front import hypervolume, pareto_mask
     from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.results import pareto_mask
     from halfcar_tune.study.yardstick import bound_result
 
     print("5. search quality (default scenario, 200 trials, seeds 0 to 4)")

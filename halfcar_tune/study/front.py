@@ -1,4 +1,5 @@
-"""The quality of a Pareto front: its hypervolume, measured with moocore.
+"""A study's Pareto front: which trials are feasible, which points are non-dominated, and the
+front's quality, its hypervolume, measured with moocore.
 
 The reference point is (1, 1, 1): every objective at its limit (comfort and force at their
 Table 3 limits, handling at the loss of tyre contact). Only feasible designs count; a point
@@ -13,11 +14,52 @@ from dataclasses import dataclass
 import numpy as np
 import optuna
 from numpy.typing import NDArray
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
-__all__ = ["REFERENCE_POINT", "FrontQuality", "hypervolume", "hypervolume_history"]
+__all__ = ["PARETO_BLOCK", "REFERENCE_POINT", "FrontQuality", "hypervolume",
+           "hypervolume_history", "is_feasible", "pareto_mask"]
 
 REFERENCE_POINT = (1.0, 1.0, 1.0)
+
+
+def is_feasible(t: FrozenTrial) -> bool:
+    """A COMPLETE trial with constraints, every one <= 0."""
+    c = t.constraints
+    return t.state == TrialState.COMPLETE and bool(c) and all(v <= 0 for v in c.values())
+
+
+PARETO_BLOCK = 256
+"""Rows :func:`pareto_mask` compares with the front at once."""
+
+
+def pareto_mask(points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Rows of ``points`` (all objectives minimised) that no other row dominates.
+
+    Row ``j`` dominates row ``i`` when it is no worse in every objective and better in one.
+    Duplicates do not dominate each other.
+
+    The rows are taken in lexicographic order, in blocks of :data:`PARETO_BLOCK`: a row can
+    only be dominated by a row before it in that order, and then by a non-dominated one
+    (dominance is transitive), so each block is compared with the front found so far and with
+    itself, not with every row.
+    """
+    p = np.asarray(points, dtype=float)
+    n = p.shape[0]
+    keep = np.zeros(n, dtype=bool)
+    if n == 0:
+        return keep
+    order = np.lexsort(p.T[::-1])
+    front = p[:0]
+    for lo in range(0, n, PARETO_BLOCK):
+        idx = order[lo:lo + PARETO_BLOCK]
+        block = p[idx]
+        others = np.concatenate([front, block])
+        le = np.all(others[None, :, :] <= block[:, None, :], axis=2)
+        lt = np.any(others[None, :, :] < block[:, None, :], axis=2)
+        ok = ~np.any(le & lt, axis=1)
+        keep[idx[ok]] = True
+        front = np.concatenate([front, block[ok]])
+    return keep
 
 
 def hypervolume(points: NDArray[np.float64] | Sequence[Sequence[float]],
@@ -69,7 +111,6 @@ class FrontQuality:
                       for t in done)
         hv = None
         if len(study.directions) == 3:
-            feas = [t.values for t in done if t.state == TrialState.COMPLETE and t.constraints
-                    and all(v <= 0 for v in t.constraints.values())]
+            feas = [t.values for t in done if is_feasible(t)]
             hv = hypervolume(feas)
         return cls(hv, refined, len(done) + inner)

@@ -81,9 +81,8 @@ from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
-from halfcar_tune.study.front import hypervolume
+from halfcar_tune.study.front import hypervolume, is_feasible, pareto_mask
 from halfcar_tune.study.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
-from halfcar_tune.study.results import is_feasible, pareto_mask
 
 __all__ = [
     "EXACT_GRADIENT_COST",
@@ -215,7 +214,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     """The refinement tasks of a study, in priority order (see the module docstring).
 
     ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
-    :func:`~halfcar_tune.study.results.is_feasible`: Optuna parses a trial's constraints
+    :func:`~halfcar_tune.study.front.is_feasible`: Optuna parses a trial's constraints
     anew on every read)."""
     feas, pts = _objective_vectors(trials, mode, feasible)
     if not feas:

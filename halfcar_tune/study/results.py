@@ -5,61 +5,24 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 import optuna
 import pandas as pd
-from numpy.typing import NDArray
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study.front import is_feasible, pareto_mask
 from halfcar_tune.study.objectives import OBJECTIVES
 
 __all__ = [
     "best_feasible_weights",
     "condition_columns",
-    "is_feasible",
     "pareto_frame",
-    "pareto_mask",
     "row_weights",
     "study_conditions",
     "trial_objectives",
     "trials_frame",
 ]
-
-
-PARETO_BLOCK = 256
-"""Rows :func:`pareto_mask` compares with the front at once."""
-
-
-def pareto_mask(points: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Rows of ``points`` (all objectives minimised) that no other row dominates.
-
-    Row ``j`` dominates row ``i`` when it is no worse in every objective and better in one.
-    Duplicates do not dominate each other.
-
-    The rows are taken in lexicographic order, in blocks of :data:`PARETO_BLOCK`: a row can
-    only be dominated by a row before it in that order, and then by a non-dominated one
-    (dominance is transitive), so each block is compared with the front found so far and with
-    itself, not with every row.
-    """
-    p = np.asarray(points, dtype=float)
-    n = p.shape[0]
-    keep = np.zeros(n, dtype=bool)
-    if n == 0:
-        return keep
-    order = np.lexsort(p.T[::-1])
-    front = p[:0]
-    for lo in range(0, n, PARETO_BLOCK):
-        idx = order[lo:lo + PARETO_BLOCK]
-        block = p[idx]
-        others = np.concatenate([front, block])
-        le = np.all(others[None, :, :] <= block[:, None, :], axis=2)
-        lt = np.any(others[None, :, :] < block[:, None, :], axis=2)
-        ok = ~np.any(le & lt, axis=1)
-        keep[idx[ok]] = True
-        front = np.concatenate([front, block[ok]])
-    return keep
 
 
 def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
@@ -75,12 +38,6 @@ def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
 
 REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 """Columns of :func:`trials_frame` on local refinement."""
-
-
-def is_feasible(t: FrozenTrial) -> bool:
-    """A COMPLETE trial with constraints, every one <= 0."""
-    c = t.constraints
-    return t.state == TrialState.COMPLETE and bool(c) and all(v <= 0 for v in c.values())
 
 
 def trials_frame(study: optuna.Study) -> pd.DataFrame:

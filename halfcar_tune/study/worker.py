@@ -53,6 +53,7 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
 from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, worker_seed
+from halfcar_tune.study.front import is_feasible, pareto_mask
 from halfcar_tune.study.opening import open_or_create_study
 from halfcar_tune.study.optuna_adapter import (
     TrialCursor,
@@ -61,7 +62,6 @@ from halfcar_tune.study.optuna_adapter import (
     write_finished_trials,
 )
 from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
-from halfcar_tune.study.results import is_feasible, pareto_mask
 from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [

@@ -240,7 +240,7 @@ def test_hypervolume_solve_moves_on_a_dense_front() -> None:
 def test_the_front_alone_gives_the_whole_plan(refined_study) -> None:
     """A worker plans from the feasible front only (it keeps the front between claims):
     the same tasks, in the same order, as from every trial."""
-    from halfcar_tune.study.results import pareto_mask
+    from halfcar_tune.study.front import pareto_mask
 
     trials = refined_study.trials
     feas = [t for t in trials if all(v <= 0 for v in t.constraints.values())]

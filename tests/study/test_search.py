@@ -21,9 +21,10 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.errors import DesignError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study import objectives, worker
+from halfcar_tune.study.front import pareto_mask
 from halfcar_tune.study.objectives import INFEASIBLE_OFFSET, OBJECTIVES
 from halfcar_tune.study.opening import load_existing_study
-from halfcar_tune.study.results import pareto_frame, pareto_mask, trials_frame
+from halfcar_tune.study.results import pareto_frame, trials_frame
 from halfcar_tune.study.search import tune
 from tests.helpers import ROOT, cli, postgres_url, states, wait_for_trials
 
