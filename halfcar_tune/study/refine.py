@@ -8,8 +8,10 @@ refinements. Each task starts from a feasible design of the study and solves, ov
 
     minimise  t
     subject to  every term of the task's objective <= t            (an epigraph: smooth)
-                every term of every other objective <= its cap     (epsilon constraints)
                 x90_i / limit_i <= 1 for every Table 3 variable
+
+(:func:`local_solve` also takes caps on the other objectives, epsilon constraints; the
+planned tasks use none)
 
 with SLSQP. Its gradients are exact where the caller gives them (:func:`run_task` does:
 :func:`~halfcar_tune.study.objectives.measure_sensitivity`, from the Riccati and Lyapunov
@@ -68,7 +70,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -110,8 +112,8 @@ MAX_ITERATIONS = 30
 """SLSQP iterations of the first task, the best-comfort design under the limits alone (each
 costs one gradient: 11 evaluations)."""
 CAPPED_ITERATIONS = 12
-"""SLSQP iterations of every other task (a capped one starts on the front and only moves
-along it; in penalty mode the further starts of the multi-start)."""
+"""SLSQP iterations of a task's default, and of the further starts of penalty mode's
+multi-start (beyond :data:`PENALTY_FULL_STARTS`)."""
 HV_ITERATIONS = 25
 """SLSQP iterations of a ``hypervolume`` task."""
 MARGIN = 1e-7
@@ -221,21 +223,19 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
         return []
     tasks: list[RefineTask] = []
 
-    def add(i: int, kind: str, caps: dict[str, float]) -> None:
+    def add_comfort(i: int, iterations: int) -> None:
         t = feas[i]
-        if t.user_attrs.get("refine_kind") == kind:
-            return  # a local optimum of this kind already: another solve would only creep
-        first = kind == "comfort" and not caps and not tasks  # the figure against the bound
-        tasks.append(RefineTask(key=f"{kind}@{t.number}", kind=kind, start=t.number,
-                                params=dict(t.params), caps=caps,
-                                iterations=MAX_ITERATIONS if first else CAPPED_ITERATIONS))
+        if t.user_attrs.get("refine_kind") == "comfort":
+            return  # a local optimum of comfort already: another solve would only creep
+        tasks.append(RefineTask(key=f"comfort@{t.number}", kind="comfort", start=t.number,
+                                params=dict(t.params), iterations=iterations))
 
     if mode != "pareto":
-        for i in np.argsort(pts[:, 0], kind="stable"):
-            add(int(i), "comfort", {})
         # the multi-start: its best three starts get the full iterations
-        return [replace(t, iterations=MAX_ITERATIONS) if k < PENALTY_FULL_STARTS else t
-                for k, t in enumerate(tasks)]
+        for i in np.argsort(pts[:, 0], kind="stable"):
+            add_comfort(int(i), MAX_ITERATIONS if len(tasks) < PENALTY_FULL_STARTS
+                        else CAPPED_ITERATIONS)
+        return tasks
     front = np.flatnonzero(pareto_mask(pts))
     fp = pts[front]
     best = [int(np.argmin(fp[:, k])) for k in range(len(OBJECTIVES))]
@@ -249,7 +249,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
                                 start=t.number, params=dict(t.params), whole_front=whole,
                                 start_index=j, iterations=HV_ITERATIONS))
 
-    add(int(front[best[0]]), "comfort", {})
+    add_comfort(int(front[best[0]]), MAX_ITERATIONS)  # the figure against the bound
     for j in best[:0:-1]:  # the best force and the best handling designs
         add_hv(j)
     # then starts far from the extremes and from every refined design so far: each solve
