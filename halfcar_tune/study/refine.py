@@ -127,7 +127,7 @@ REFINE_SHARE = 2
 """One trial in this many (at most :data:`REFINE_MAX`) is a refinement. Measured on the
 default scenario, 200 trials, seeds 0 to 4 (hypervolume over the 20,000-evaluation NSGA-II
 reference of ``make bench``, wall time of the run): one in eight (25 solves of 50 iterations)
-0.970-0.981 in 3.1-3.8 s; one in two (100 solves of 25 iterations) 1.002-1.012 in 5.6-7.4 s
+0.970-0.981 in 3.0-3.8 s; one in two (100 solves of 25 iterations) 1.002-1.012 in 5.6-7.4 s
 (of 20 iterations: 1.0005-1.009; of 30: 1.008-1.012 in 6.7-8.4 s)."""
 REFINE_MAX = 100
 
