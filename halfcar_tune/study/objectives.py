@@ -59,6 +59,7 @@ __all__ = [
     "PENALTY_LAMBDA",
     "MeasureSensitivity",
     "TrialMeasures",
+    "design",
     "measure",
     "measure_design",
     "measure_many",
@@ -202,11 +203,16 @@ def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
     a linear-algebra failure on extreme numbers, such as a mass of 1e-308 kg, is an
     EvaluationError too). On a scenario with operating conditions the design is made on
     ``plant`` (the nominal) and measured on every condition (:func:`robust_measures`)."""
+    return measure_design(plant, design(plant, method, weights), comfort=comfort)
+
+
+def design(plant: Plant, method: str, weights: Weights) -> Design:
+    """The design :func:`measure` measures (raises DesignError, or EvaluationError for a
+    linear-algebra failure)."""
     try:
-        d = make_design(plant, method, weights)
+        return make_design(plant, method, weights)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
-    return measure_design(plant, d, comfort=comfort)
 
 
 def measure_design(plant: Plant, d: Design, *, comfort: str = "raw") -> TrialMeasures:

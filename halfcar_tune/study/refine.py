@@ -79,7 +79,7 @@ from optuna.trial import FrozenTrial
 from scipy.optimize import minimize
 
 from halfcar_tune.compute.design import Design
-from halfcar_tune.compute.evaluate import Plant, make_design
+from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study import objectives
@@ -511,10 +511,9 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
         try:
-            d = make_design(plant, method, weights(x))
-            designs[x.tobytes()] = d
+            d = designs[x.tobytes()] = objectives.design(plant, method, weights(x))
             return objectives.measure_design(plant, d, comfort=comfort)
-        except (HalfcarError, np.linalg.LinAlgError):
+        except HalfcarError:
             return None
 
     def measure_many(xs: list[NDArray[np.float64]]) -> list[TrialMeasures | None]:
