@@ -1,4 +1,4 @@
-"""The README's numbers come from the code."""
+"""The README's and the docs pages' numbers come from the code; every page is reachable."""
 
 from __future__ import annotations
 
@@ -11,11 +11,31 @@ import halfcar_tune
 from halfcar_tune.cli import main
 from halfcar_tune.study.baseline import PAPER_TABLE4
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+PAGES = {p.name: p.read_text() for p in sorted((ROOT / "docs").glob("*.md"))}
+DOCS = "\n".join([README, *PAGES.values()])
+"""The README and every page of docs/, the text the examples below are taken from."""
+
+
+def test_the_readme_is_short_and_links_every_docs_page() -> None:
+    assert len(README.splitlines()) <= 220
+    for name in PAGES:
+        assert f"(docs/{name})" in README, name
+    for heading in ("## Limitations", "## Running the tests", "make run", "make test",
+                    '-m "not slow"'):
+        assert heading in README, heading
+
+
+def test_links_between_pages_resolve() -> None:
+    for name, text in {"README.md": README, **{f"docs/{n}": t for n, t in PAGES.items()}}.items():
+        base = (ROOT / name).parent
+        for target in re.findall(r"\]\(([^)#]+\.md)\)", text):
+            assert (base / target).resolve().is_file(), (name, target)
 
 
 def test_baseline_table_matches_the_code() -> None:
-    block = README.split("<!-- baseline:paper -->")[1].split("<!-- /baseline:paper -->")[0]
+    block = DOCS.split("<!-- baseline:paper -->")[1].split("<!-- /baseline:paper -->")[0]
     rows = [r for r in block.strip().splitlines()[2:]]
     ours = {m: halfcar_tune.evaluate(method=m) for m in ("passive", "cm", "adm")}
     assert len(rows) == 10
@@ -29,7 +49,7 @@ def test_baseline_table_matches_the_code() -> None:
 
 
 def test_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) -> None:
-    block = README.split("$ .venv/bin/halfcar-tune evaluate\n")[1].split("```")[0]
+    block = DOCS.split("$ .venv/bin/halfcar-tune evaluate\n")[1].split("```")[0]
     assert main(["evaluate"]) == 0
     out = capsys.readouterr().out
     norm = [re.sub(r"\s+", " ", ln).strip() for ln in out.strip().splitlines()]
@@ -37,7 +57,7 @@ def test_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_every_name_the_readme_uses_is_importable() -> None:
-    names = set(re.findall(r"halfcar_tune\.([A-Za-z_]\w*)\(", README))
+    names = set(re.findall(r"halfcar_tune\.([A-Za-z_]\w*)\(", DOCS))
     assert {"tune", "evaluate"} <= names
     for name in names:
         assert name in halfcar_tune.__all__, name
@@ -46,7 +66,7 @@ def test_every_name_the_readme_uses_is_importable() -> None:
 
 def test_robust_evaluate_example_matches_the_cli(capsys: pytest.CaptureFixture[str]) -> None:
     head = "$ .venv/bin/halfcar-tune evaluate --scenario paper-robust --weights "
-    weights, block = README.split(head)[1].split("```")[0].split("\n", 1)
+    weights, block = DOCS.split(head)[1].split("```")[0].split("\n", 1)
     assert main(["evaluate", "--scenario", "paper-robust", "--weights", weights]) == 0
     out = capsys.readouterr().out
     norm = [re.sub(r"\s+", " ", ln).strip() for ln in out.strip().splitlines()]
