@@ -21,6 +21,7 @@ from typing import Any
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model._params import from_mapping, param, validate
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
+from halfcar_tune.model.responses import TABLE3_VARIABLES, UNITS, VARIABLES
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
@@ -43,11 +44,6 @@ __all__ = [
 USER_SCENARIOS_DIR = Path("studies")
 """The user's folder, relative to the working directory: scenario files of their own (read by
 name when no bundled scenario has that name) and the default study database."""
-
-TABLE3_VARIABLES: tuple[str, ...] = (
-    "x", "theta", "xp1", "xp2", "xt1", "xt2", "xp1_acc", "xp2_acc", "f1", "f2",
-)
-"""The ten variables of Tables 3 to 5, in the paper's order."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,7 +137,7 @@ roughness can make their passive x90 equal a target."""
 class Calibration:
     """Scale the road's ``Gd(n0)`` so that the passive x90 of ``variable`` equals ``x90``.
 
-    ``variable`` is one of :data:`~halfcar_tune.compute.augmented.VARIABLES` whose passive
+    ``variable`` is one of :data:`~halfcar_tune.model.responses.VARIABLES` whose passive
     response is not identically zero (not ``f1`` or ``f2``); ``x90`` is in its SI unit
     (m, rad, m/s^2), positive and finite.
     """
@@ -153,10 +149,6 @@ class Calibration:
         validate(self)
         if not isinstance(self.variable, str):
             raise ParameterError(f"variable must be a string, got {self.variable!r}")
-        # imported here: the response names live with the augmented plant, which imports
-        # this module
-        from halfcar_tune.compute.augmented import UNITS, VARIABLES
-
         if self.variable not in VARIABLES:
             raise ParameterError(f"variable: unknown variable {self.variable!r} (known: "
                                  f"{', '.join(VARIABLES)})")
