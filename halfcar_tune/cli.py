@@ -112,10 +112,19 @@ def calibration_notice(plant: Plant) -> str | None:
     r = plant.rescaling
     if r is None:
         return None
+    from halfcar_tune.model.scenario import CALIBRATION_REFERENCES
+
     unit = UNITS[r.variable]
+    on = ""
+    if r.differs or r.reference != "paper":
+        on = f" on {CALIBRATION_REFERENCES[r.reference]}"
+    tail = ""
+    if r.differs:
+        tail = ("; this scenario's car and speed are evaluated on that road "
+                '(calibration.reference = "scenario" calibrates on them instead)')
     return (f"calibration: road Gd(n0) rescaled from {r.gd_n0_before:.4g} to "
-            f"{r.gd_n0_after:.4g} m^3 so that the passive x90 of {r.variable} is {r.target:g} "
-            f"{unit} (it was {r.passive_x90:.4g} {unit})")
+            f"{r.gd_n0_after:.4g} m^3 so that the passive x90 of {r.variable}{on} is "
+            f"{r.target:g} {unit} (it was {r.passive_x90:.4g} {unit}){tail}")
 
 
 # ----------------------------------------------------------------------------- evaluate

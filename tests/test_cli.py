@@ -256,3 +256,18 @@ def test_run_searches_the_scenarios_search_box(tmp_path: Path) -> None:
     for t in trials:
         assert 0.5 <= t.params["w_xp1"] <= 2.0 and 1.0 <= t.params["w_f2"] <= 10.0, t.params
         assert t.distributions["w_f2"].low == 1.0 and t.distributions["w_f2"].high == 10.0
+
+
+def test_calibration_line_says_which_car_it_is_computed_on(tmp_path: Path) -> None:
+    """A copied paper scenario with a heavier car: the notice says the road is the paper
+    car's and names the way to calibrate on the scenario's own car (issue 17, item 12)."""
+    text = (Path(halfcar_tune.__file__).parent / "scenarios" / "paper.toml").read_text()
+    p = tmp_path / "heavy.toml"
+    p.write_text(text.replace("[road]\n", "[vehicle]\nm = 2500.0\n\n[road]\n", 1))
+    r = run_cli("evaluate", "--scenario", str(p))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[0] == (
+        "calibration: road Gd(n0) rescaled from 0.000256 to 1.659e-05 m^3 so that the passive "
+        "x90 of x on the paper's car at 20 m/s is 0.0077418 m (it was 0.03041 m); this "
+        "scenario's car and speed are evaluated on that road (calibration.reference = "
+        '"scenario" calibrates on them instead)')

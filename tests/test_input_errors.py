@@ -187,3 +187,31 @@ def test_an_extreme_speed_is_one_line_not_a_traceback(tmp_path: Path) -> None:
     assert "Traceback" not in r.stderr
     (line,) = r.stderr.strip().splitlines()
     assert "fast" in line and "not finite" in line
+
+
+# ----------------------------------------------------------------------------- issue 17
+HUGE = "1" + "0" * 320  # 321 digits: no float holds it
+
+
+@pytest.mark.parametrize(("body", "field"), [
+    (f"[vehicle]\nm = {HUGE}\n", "vehicle.m"),
+    (f"[road]\nspeed = {HUGE}\n", "road.speed"),
+    (f"[weights]\nx = {HUGE}\n", "weights.x"),
+    (f"[limits]\nf1 = -{HUGE}\n", "limits.f1"),
+    (f"[calibration]\nx90 = {HUGE}\n", "calibration.x90"),
+    (f"[search.bounds]\nx = [1, {HUGE}]\n", "search.bounds.x[1]"),
+    (f"[[conditions]]\nname = 'fast'\nroad = {{ speed = {HUGE} }}\n",
+     "conditions[0].road.speed"),
+    (f"[[conditions]]\nname = 'rough'\ngd_n0_scale = {HUGE}\n", "conditions[0].gd_n0_scale"),
+])
+def test_a_321_digit_integer_is_one_line_naming_the_field(tmp_path: Path, body: str,
+                                                          field: str) -> None:
+    """It was an OverflowError traceback, exit 1."""
+    p = tmp_path / "huge.toml"
+    p.write_text(body)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(p)
+    assert str(info.value) == (f"{p}: {field} is an integer of 321 digits, too large for a "
+                               "number (at most about 1.8e308)")
+    line = one_line_error(run_cli("evaluate", "--scenario", str(p)))
+    assert line == f"halfcar-tune: error: {info.value}"

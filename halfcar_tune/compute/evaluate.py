@@ -41,8 +41,8 @@ from halfcar_tune.compute.design import CArray, Design, design, design_many
 from halfcar_tune.errors import EvaluationError, ParameterError, ScenarioError
 from halfcar_tune.model.iso2631 import wk_filter
 from halfcar_tune.model.road import RoadParams
-from halfcar_tune.model.scenario import Scenario, Weights, load_scenario
-from halfcar_tune.model.vehicle import HalfCar, build_half_car
+from halfcar_tune.model.scenario import REFERENCE_SPEED, Scenario, Weights, load_scenario
+from halfcar_tune.model.vehicle import HalfCar, VehicleParams, build_half_car
 
 __all__ = [
     "LAMBDA90",
@@ -80,6 +80,13 @@ class Rescaling:
     """``Gd(n0)`` as written in the scenario [m^3]."""
     gd_n0_after: float
     """``Gd(n0)`` used, ``gd_n0_before (target / passive_x90)^2`` [m^3]."""
+    reference: str = "paper"
+    """The car the passive x90 is computed on (``calibration.reference``): ``paper``, the
+    paper's car at :data:`~halfcar_tune.model.scenario.REFERENCE_SPEED`, or ``scenario``,
+    the scenario's own car and speed."""
+    differs: bool = False
+    """The reference is the paper's car, and the scenario's car or speed is another one
+    (which is then evaluated on the paper car's calibrated road)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -442,6 +449,11 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling |
     variable equals its target (x90 is proportional to ``sqrt(Gd(n0))``), and the record of
     that rescaling (None without a calibration).
 
+    The passive x90 is that of ``calibration.reference``: the paper's car at
+    :data:`~halfcar_tune.model.scenario.REFERENCE_SPEED` on the scenario's road shape
+    (``paper``, the default: the calibrated ``Gd(n0)`` is then the same for any car and
+    speed), or ``car`` at the scenario's speed (``scenario``).
+
     Raises
     ------
     ScenarioError
@@ -454,7 +466,15 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling |
         return scenario, None
     where = f"{scenario.source}: calibration" if scenario.source else "calibration"
     unit = UNITS[cal.variable]
-    aug = build_augmented(car, scenario.road)
+    differs = False
+    if cal.reference == "paper":  # the road is the paper car's calibrated road
+        reference_road = replace(scenario.road, speed=REFERENCE_SPEED)
+        differs = scenario.vehicle != VehicleParams() or scenario.road != reference_road
+        if differs:
+            car = build_half_car(VehicleParams())
+        aug = build_augmented(car, reference_road)
+    else:
+        aug = build_augmented(car, scenario.road)
     try:
         passive = float(covariance_x90(aug, np.zeros((2, 12)))[VARIABLES.index(cal.variable)])
     except EvaluationError as exc:
@@ -476,7 +496,8 @@ def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling |
     except ParameterError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     return replace(scenario, road=road), Rescaling(cal.variable, cal.x90, passive,
-                                                   scenario.road.gd_n0, gd_n0)
+                                                   scenario.road.gd_n0, gd_n0,
+                                                   cal.reference, differs)
 
 
 @lru_cache(maxsize=16)

@@ -5,6 +5,16 @@ A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``
 optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
 (scale ``Gd(n0)`` so that one passive x90 equals a target) and ``[[conditions]]`` (operating
 conditions of a robust search, :mod:`halfcar_tune.model.conditions`). Unknown keys are errors.
+
+The ``[calibration]`` rule (docs/scenarios.md): the calibration defines a *road*. By default
+(``reference = "paper"``) the passive x90 is computed on the paper's car (the default
+``[vehicle]``) at :data:`REFERENCE_SPEED` (20 m/s) on the scenario's road shape, and the
+``Gd(n0)`` found is the road of the scenario whatever its own car and speed: a copied ``paper``
+scenario with a heavier car or at 30 m/s is evaluated on the paper's road (``Gd(n0)``
+1.659e-05 m^3), not on one rescaled for that car. ``reference = "scenario"`` asks for the
+other meaning, the passive x90 of the scenario's own car at its own speed (then the road
+depends on the car). The bundled scenarios use the paper's car at 20 m/s, where both agree.
+A ``TOML`` integer too large for a float (309 digits and more) is refused, naming its key.
 """
 
 from __future__ import annotations
@@ -25,7 +35,9 @@ from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
 __all__ = [
+    "CALIBRATION_REFERENCES",
     "LIMIT_PRESETS",
+    "REFERENCE_SPEED",
     "TABLE3_VARIABLES",
     "USER_SCENARIOS_DIR",
     "Calibration",
@@ -132,9 +144,21 @@ class VelocityWeights:
         return tuple(getattr(self, f"{c}_dot") for c in COORDINATES)
 
 
+REFERENCE_SPEED = 20.0
+"""The speed [m/s] of the paper's car that a ``[calibration]`` with ``reference = "paper"``
+is computed at (the paper gives none; its bundled scenarios assume 20 m/s)."""
+
+
 PASSIVE_ZERO_RESPONSES: tuple[str, ...] = ("f1", "f2")
 """Responses that are exactly zero for the passive car (the actuator forces), so that no road
 roughness can make their passive x90 equal a target."""
+
+
+CALIBRATION_REFERENCES: dict[str, str] = {
+    "paper": f"the paper's car at {REFERENCE_SPEED:g} m/s",
+    "scenario": "this scenario's car and speed",
+}
+"""The cars a ``[calibration]`` can be computed on (``calibration.reference``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,15 +168,26 @@ class Calibration:
     ``variable`` is one of :data:`~halfcar_tune.compute.augmented.VARIABLES` whose passive
     response is not identically zero (not ``f1`` or ``f2``); ``x90`` is in its SI unit
     (m, rad, m/s^2), positive and finite.
+
+    ``reference`` is the car the passive x90 is computed on: ``"paper"`` (the default) the
+    paper's car (the default :class:`~halfcar_tune.model.vehicle.VehicleParams`) at
+    :data:`REFERENCE_SPEED` on the scenario's road shape, so that the calibration defines a
+    road, and the scenario's own car and speed (a heavier car, 30 m/s) are evaluated on that
+    same road; ``"scenario"`` the scenario's own car and speed (the road then depends on the
+    car: a heavier car gets a rougher road so that its passive x90 is the target).
     """
 
     variable: str = "x"
     x90: float = param(7.7418e-3, unit="SI unit of the variable")
+    reference: str = "paper"
 
     def __post_init__(self) -> None:
         validate(self)
         if not isinstance(self.variable, str):
             raise ParameterError(f"variable must be a string, got {self.variable!r}")
+        if not isinstance(self.reference, str) or self.reference not in CALIBRATION_REFERENCES:
+            known = " or ".join(f"{k!r} ({v})" for k, v in CALIBRATION_REFERENCES.items())
+            raise ParameterError(f"reference must be {known}, got {self.reference!r}")
         # imported here: the response names live with the augmented plant, which imports
         # this module
         from halfcar_tune.compute.augmented import UNITS, VARIABLES
@@ -347,11 +382,30 @@ def _read_scenario(path: Path | Traversable) -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read: {exc}") from None
     try:
+        _check_integers(data)
         return _parse(data, default_name=Path(path.name).stem, source=str(path))
     except HalfcarError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     except TypeError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
+
+
+def _check_integers(value: Any, where: str = "") -> None:
+    """Refuse an integer no float holds (TOML integers are unbounded: a 321-digit one would
+    overflow where it is first used as a number), naming its key, ``table.key[index]``."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_integers(v, f"{where}.{k}" if where else str(k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_integers(v, f"{where}[{i}]")
+    elif isinstance(value, int) and not isinstance(value, bool):
+        try:
+            float(value)
+        except OverflowError:
+            digits = len(str(abs(value)))
+            raise ParameterError(f"{where} is an integer of {digits} digits, too large for a "
+                                 "number (at most about 1.8e308)") from None
 
 
 def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:

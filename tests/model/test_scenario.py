@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import halfcar_tune
@@ -117,3 +118,64 @@ def test_partial_scenario_takes_defaults(tmp_path: Path) -> None:
     assert s.road.speed == 30.0 and s.road.gd_n0 == 256e-6
     assert s.weights.x == 5 and s.weights.f2 == 8
     assert s.vehicle.m == 1794.4
+
+
+# ----------------------------------------------------------------------------- issue 17
+PAPER_GD_N0 = 1.659e-5
+"""The calibrated Gd(n0) of the paper scenario [m^3] (printed to 4 digits)."""
+
+
+def _copied_paper(tmp_path: Path, extra: str, calibration: str = "") -> Path:
+    text = (Path(halfcar_tune.__file__).parent / "scenarios" / "paper.toml").read_text()
+    text = text.replace("[road]\n", f"{extra}\n[road]\n", 1)
+    if calibration:
+        text = text.replace("x90 = 7.7418e-3", f"x90 = 7.7418e-3\n{calibration}", 1)
+    p = tmp_path / "copy.toml"
+    p.write_text(text)
+    return p
+
+
+
+def test_a_heavier_car_or_faster_drive_keeps_the_paper_road(tmp_path: Path) -> None:
+    """A copied scenario's [calibration] is computed on the paper's car at 20 m/s, so a
+    heavier car or another speed is evaluated on the paper's road (Gd(n0) 1.659e-5 m^3), not
+    on a road rescaled to give that car the paper's passive x90 (1.737e-5 and 1.551e-5 were
+    printed before)."""
+    from halfcar_tune.compute.evaluate import prepare
+
+    paper = prepare("paper").scenario.road.gd_n0
+    assert paper == pytest.approx(PAPER_GD_N0, rel=3e-4)
+    heavy = _copied_paper(tmp_path, "[vehicle]\nm = 2500.0\n")
+    plant = prepare(heavy)
+    assert plant.scenario.vehicle.m == 2500.0
+    assert plant.scenario.road.gd_n0 == pytest.approx(paper, rel=1e-12)
+    assert plant.rescaling is not None and plant.rescaling.reference == "paper"
+    fast = tmp_path / "fast.toml"
+    fast.write_text(_copied_paper(tmp_path, "").read_text().replace("speed = 20.0",
+                                                                   "speed = 30.0"))
+    plant = prepare(fast)
+    assert plant.scenario.road.speed == 30.0
+    assert plant.scenario.road.gd_n0 == pytest.approx(paper, rel=1e-12)
+
+
+def test_calibrating_on_the_scenarios_own_car_is_asked_for_explicitly(tmp_path: Path) -> None:
+    """``reference = "scenario"`` calibrates on the scenario's own car and speed: the heavier
+    car's road is rescaled so that its own passive x90 is the target."""
+    from halfcar_tune.compute.augmented import VARIABLES
+    from halfcar_tune.compute.evaluate import covariance_x90, prepare
+
+    p = _copied_paper(tmp_path, "[vehicle]\nm = 2500.0\n", 'reference = "scenario"')
+    plant = prepare(p)
+    assert plant.rescaling is not None and plant.rescaling.reference == "scenario"
+    assert plant.scenario.road.gd_n0 == pytest.approx(1.6929e-5, rel=3e-4)  # not 1.659e-5
+    x = covariance_x90(plant.aug, np.zeros((2, 12)))[VARIABLES.index("x")]
+    assert x == pytest.approx(7.7418e-3, rel=1e-9)
+
+
+def test_calibration_reference_must_be_known(tmp_path: Path) -> None:
+    p = _copied_paper(tmp_path, "", 'reference = "mine"')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(p)
+    assert str(info.value) == (f"{p}: calibration.reference must be 'paper' (the paper's car at "
+                               "20 m/s) or 'scenario' (this scenario's car and speed), got "
+                               "'mine'")
