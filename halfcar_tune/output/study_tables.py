@@ -1,7 +1,8 @@
 """Study outputs: ``trials.csv``, ``pareto.csv``, ``gains.csv``, their units companions, and
 the end-of-run summary table.
 
-Every CSV ``NAME.csv`` has a companion ``NAME.units.csv`` with one row per column of it:
+Numbers are written at full precision (read back, they are the floats the front was taken
+of). Every CSV ``NAME.csv`` has a companion ``NAME.units.csv`` with one row per column of it:
 ``column, unit, description`` (``-`` for a dimensionless number or a label).
 """
 
@@ -117,9 +118,13 @@ def _condition_unit(column: str) -> tuple[str, str]:
 
 def write_csv_with_units(frame: pd.DataFrame, path: Path) -> tuple[Path, Path]:
     """Write ``frame`` to ``path`` and its units companion beside it (``NAME.units.csv``),
-    each whole or not at all; return both paths."""
+    each whole or not at all; return both paths.
+
+    Numbers are written at full precision (the shortest text that reads back as the same
+    float): rounded, the rows of a Pareto front taken before the rounding can dominate one
+    another as written."""
     units = path.with_name(f"{path.stem}.units.csv")
-    return (_write_csv(frame, path, float_format="%.8g"),
+    return (_write_csv(frame, path),
             _write_csv(column_units(frame.columns), units))
 
 

@@ -79,3 +79,51 @@ def test_summary_shows_weights_legend_and_static_deflections(study, plant) -> No
         assert w.as_dict() == {n: by_number.loc[row["trial"], f"w_{n}"]
                                for n in TABLE3_VARIABLES}
         assert ln.split()[3:5] == ["--method", "adm"]
+
+
+# ----------------------------------------------------------------------------- issue 17
+def _front_as_written(trials: pd.DataFrame, out: Path) -> pd.DataFrame:
+    from halfcar_tune.output.study_tables import write_trial_csvs
+    from halfcar_tune.study.results import pareto_frame
+
+    write_trial_csvs(trials, pareto_frame(trials), out)
+    return pd.read_csv(out / "pareto.csv")
+
+
+def _dominated_rows(front: pd.DataFrame) -> int:
+    from halfcar_tune.study.front import pareto_mask
+
+    return int((~pareto_mask(front[["comfort", "handling", "force"]].to_numpy())).sum())
+
+
+def test_no_row_of_pareto_csv_is_dominated_as_written(tmp_path: Path) -> None:
+    """Two designs that do not dominate each other at full precision, one of which dominated
+    the other once rounded to 8 digits (as trials 111 and 179 of the issue did: written
+    (0.034123055, 0.16077771, 0.9999998) and (0.034074181, 0.1607731, 0.9999998))."""
+    trials = pd.DataFrame({
+        "number": [0, 1], "feasible": [True, True],
+        "comfort": [0.1, 0.09],
+        "handling": [0.2, 0.2000000001],
+        "force": [0.99999981, 0.99999979],
+        **{f"w_{n}": [1.0, 1.0] for n in TABLE3_VARIABLES},
+    })
+    front = _front_as_written(trials, tmp_path)
+    assert len(front) == 2
+    assert _dominated_rows(front) == 0
+    # the values read back are the values the front was taken of, every bit
+    back = front.sort_values("number")[["comfort", "handling", "force"]].to_numpy()
+    assert (back == trials[["comfort", "handling", "force"]].to_numpy()).all()
+
+
+@pytest.mark.parametrize("mode", ["pareto", "penalty"])
+def test_pareto_csv_of_a_study_read_back_has_no_dominated_row(tmp_path: Path,
+                                                              mode: str) -> None:
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    result = tune(30, storage=url, study_name=f"front-{mode}", mode=mode)
+    _, _, trials = write_study_csvs(result.study, tmp_path)
+    front = pd.read_csv(tmp_path / "pareto.csv")
+    assert len(front) >= 2
+    assert _dominated_rows(front) == 0
+    back = pd.read_csv(tmp_path / "trials.csv")
+    done = trials["state"] == "COMPLETE"
+    assert (back.loc[done, "comfort"].to_numpy() == trials.loc[done, "comfort"].to_numpy()).all()
