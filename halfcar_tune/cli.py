@@ -97,7 +97,8 @@ def _scenario(arg: str, *, notices: TextIO | None = None) -> Scenario:
         conds = scenario.conditions
         if conds is not None and len(conds) > 1:
             own = sum(1 for c in conds.conditions[1:] if any(k == "gd_n0" for k, _ in c.road))
-            print(f"conditions: {len(conds)} ({conds.names[0]} is the nominal); "
+            print(f"conditions: {len(conds)} (the scenario itself, named {conds.names[0]!r}, "
+                  "first); "
                   f"{len(conds) - 1 - own} of the {len(conds) - 1} others set no road.gd_n0 "
                   f"and inherit the nominal's Gd(n0) {plant.scenario.road.gd_n0:.4g} m^3 "
                   "(times their gd_n0_scale)", file=notices, flush=True)
@@ -259,7 +260,7 @@ def _gain_unit(state: str) -> str:
 
 # ----------------------------------------------------------------------------- baseline
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from halfcar_tune.output.baseline_report import write_baseline
+    from halfcar_tune.output.baseline_report import baseline_text, write_baseline
     from halfcar_tune.study.baseline import run_baseline
 
     scenario = _scenario(args.scenario)
@@ -269,6 +270,7 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
         scenario.name)
     _check_writable(out)
     result = run_baseline(scenario, seed=args.seed)
+    print(baseline_text(result))
     for p in write_baseline(result, out):
         print(p)
     return 0

@@ -271,3 +271,23 @@ def test_calibration_line_says_which_car_it_is_computed_on(tmp_path: Path) -> No
         "x90 of x on the paper's car at 20 m/s is 0.0077418 m (it was 0.03041 m); this "
         "scenario's car and speed are evaluated on that road (calibration.reference = "
         '"scenario" calibrates on them instead)')
+
+
+def test_baseline_prints_the_table_of_the_papers_designs(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    """Like the run summary: one row per design, x90 / limit per Table 3 variable (it
+    printed only the paths of its files)."""
+    assert main(["baseline", "--scenario", "paper", "--out", str(tmp_path / "b")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    head = lines.index(next(ln for ln in lines if ln.startswith("design")))
+    assert lines[head].split() == ["design", *TABLE3_VARIABLES]
+    rows = {ln.split()[0]: ln.split()[1:] for ln in lines[head + 2:head + 5]}
+    assert list(rows) == ["passive", "CM", "ADM"]
+    plant = prepare("paper")
+    limits = plant.scenario.limits.as_dict()
+    for method, label in (("passive", "passive"), ("cm", "CM"), ("adm", "ADM")):
+        x90 = halfcar_tune.evaluate(method=method)
+        assert [float(c) for c in rows[label]] == pytest.approx(
+            [x90[v] / limits[v] for v in TABLE3_VARIABLES], abs=6e-4)
+    assert any(ln.endswith("baseline.csv") for ln in lines)

@@ -19,8 +19,8 @@ def test_evaluate_prints_one_row_per_condition_with_the_worst_marked(
     assert main(["evaluate", "--scenario", "paper-robust", "--weights", WEIGHTS]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("calibration: road Gd(n0) rescaled")
-    assert lines[1].startswith("conditions: 12 (v20-base-1x is the nominal); 11 of the 11 "
-                               "others set no road.gd_n0")
+    assert lines[1].startswith("conditions: 12 (the scenario itself, named 'v20-base-1x', "
+                               "first); 11 of the 11 others set no road.gd_n0")
     header = lines.index(next(ln for ln in lines if ln.startswith("condition ")))
     rows = lines[header + 1: header + 13]
     ev = evaluate_robust({"x": 30, "f1": 0.01, "xp1_acc": 100}, "adm", "paper-robust")
@@ -71,7 +71,8 @@ def test_run_on_conditions_prints_the_worst_case_note_and_the_yardstick(
     assert main(["run", "--scenario", str(p), "--trials", "22", "--no-refine", "--no-report",
                  "--quiet", "--storage", url, "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
-    assert "conditions: 2 (nominal is the nominal); 1 of the 1 others set no road.gd_n0" in out
+    assert ("conditions: 2 (the scenario itself, named 'nominal', first); 1 of the 1 others "
+            "set no road.gd_n0") in out
     assert "(on two every objective and x90 / limit above is the worst case over its 2 " \
            "conditions" in out
     assert "robust yardstick: no per-condition LMI bound computed yet" in out

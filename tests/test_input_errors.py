@@ -215,3 +215,9 @@ def test_a_321_digit_integer_is_one_line_naming_the_field(tmp_path: Path, body: 
                                "number (at most about 1.8e308)")
     line = one_line_error(run_cli("evaluate", "--scenario", str(p)))
     assert line == f"halfcar-tune: error: {info.value}"
+
+
+def test_a_negative_weight_names_no_unit() -> None:
+    """Weights are dimensionless: the message had a stray "-" unit ("got -1.0 -")."""
+    line = one_line_error(run_cli("evaluate", "--weights", "x=-1"))
+    assert line == "halfcar-tune: error: weights.x must be non-negative, got -1.0"

@@ -61,12 +61,11 @@ def validate(obj: object, *, where: str = "") -> None:
         if not math.isfinite(value):
             raise ParameterError(f"{name} must be finite, got {value!r}")
         kind = f.metadata["kind"]
+        unit = "" if f.metadata["unit"] == "-" else f" {f.metadata['unit']}"  # "-": no unit
         if kind == "positive" and value <= 0:
-            raise ParameterError(f"{name} must be positive, got {value!r} {f.metadata['unit']}")
+            raise ParameterError(f"{name} must be positive, got {value!r}{unit}")
         if kind == "nonnegative" and value < 0:
-            raise ParameterError(
-                f"{name} must be non-negative, got {value!r} {f.metadata['unit']}"
-            )
+            raise ParameterError(f"{name} must be non-negative, got {value!r}{unit}")
 
 
 def from_mapping(cls: type[T], table: Mapping[str, Any], *, where: str, base: T | None = None) -> T:

@@ -12,7 +12,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.baseline import BaselineResult
 
-__all__ = ["fmt", "markdown_table", "pipe_table", "write_baseline"]
+__all__ = ["baseline_text", "fmt", "markdown_table", "pipe_table", "write_baseline"]
 
 
 def fmt(v: float, digits: int = 4) -> str:
@@ -47,6 +47,24 @@ def _meets(result: BaselineResult) -> list[str]:
         lines.append(f"- **{m}**: " + ("meets every Table 3 limit" if not over
                                        else "exceeds " + ", ".join(over)))
     return lines
+
+
+def baseline_text(result: BaselineResult) -> str:
+    """The paper's designs as an aligned text table, as the run summary prints them: one row
+    per design (passive, CM and ADM with the scenario's weights), x90 / limit per Table 3
+    variable (above 1: the limit is broken)."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    limits = result.plant.scenario.limits.as_dict()
+    head = f"{'design':<10}" + "".join(f"{v:>9}" for v in TABLE3_VARIABLES)
+    lines = [head, "-" * len(head)]
+    for method, ev in result.evaluations.items():
+        label = method if method == "passive" else method.upper()
+        lines.append(f"{label:<10}" + "".join(f"{ev.x90[v] / limits[v]:9.3f}"
+                                               for v in TABLE3_VARIABLES))
+    lines.append("(x90 / limit of each Table 3 variable; CM and ADM with the scenario's "
+                 "weights, Table 5)")
+    return "\n".join(lines)
 
 
 def write_baseline(result: BaselineResult, out: Path) -> list[Path]:

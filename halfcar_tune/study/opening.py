@@ -35,6 +35,7 @@ from halfcar_tune.study.storage import (
     parse_storage,
     root_cause,
 )
+from halfcar_tune.study.stored import check_study
 
 __all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
 
@@ -101,6 +102,7 @@ def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, 
     study = optuna.create_study(storage=storage, study_name=config.study_name,
                                 directions=config.directions, load_if_exists=True)
     if study.user_attrs.get("created_by") or study.get_trials(deepcopy=False):
+        check_study(study)  # a tampered attribute: one line, before anything reads it
         _check(study, config, identity)
         if "model" not in study.user_attrs:  # made by an older version: adopt it
             study.set_user_attr("model", identity)
@@ -180,14 +182,19 @@ def study_scenario(study: optuna.Study) -> Scenario:
 
 
 def load_existing_study(study_name: str, storage: str) -> optuna.Study:
-    """Load a study that must exist; raise :class:`StudyError` otherwise."""
+    """Load a study that must exist, its attributes checked
+    (:func:`~halfcar_tune.study.stored.check_study`); raise :class:`StudyError` otherwise."""
     spec = parse_storage(storage)
     if spec.path is not None and not spec.path.exists():
         raise StudyError(f"no study {study_name!r}: storage file {spec.path} does not exist")
     st = spec.open(writable=False)  # reading needs no write access and changes nothing
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    names = [s.study_name for s in optuna.get_all_study_summaries(storage=st)]
+    # the names only: the summaries compute each study's best trials from its (unchecked)
+    # attributes
+    names = [s.study_name for s in st.get_all_studies()]
     if study_name not in names:
         known = ", ".join(names) if names else "none"
         raise StudyError(f"no study {study_name!r} in {storage} (studies there: {known})")
-    return optuna.load_study(study_name=study_name, storage=st)
+    study = optuna.load_study(study_name=study_name, storage=st)
+    check_study(study)
+    return study
