@@ -325,7 +325,7 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
                             if p.feasible else "no feasible trial yet", refresh=False)
         bar.refresh()
 
-    from halfcar_tune.study.yardstick import cached_bound, start_bound, start_robust_bound
+    from halfcar_tune.study.yardstick import start_bound, start_robust_bound
 
     start = start_robust_bound if scenario.conditions is not None else start_bound
     bound_proc = start(scenario) if args.comfort == "raw" else None
@@ -351,23 +351,32 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
             bound_proc.wait(timeout=300)
         except subprocess.TimeoutExpired:
             bound_proc.kill()
-    bound = cached_bound(plant) if args.comfort == "raw" else None
     feas = trials[trials["feasible"]]
+    best = float(feas["comfort"].min()) if not feas.empty else math.nan
     if scenario.conditions is not None:  # the nominal bound and direct gain do not apply
         if args.comfort == "raw":
             for line in _robust_yardstick_lines(plant, feas, trials):
                 print(line)
-    elif bound is not None and not bound.feasible:
-        print("LMI bound: no linear state feedback meets every limit of this scenario")
-    elif not feas.empty:
-        from halfcar_tune.output.ladder import ladder_lines
+    else:
+        from halfcar_tune.study.yardstick import checked_bound, direct_after_run
 
-        best = float(feas["comfort"].min())
-        from halfcar_tune.study.yardstick import direct_after_run
-
-        direct = direct_after_run(plant, trials, method=args.method, comfort=args.comfort)
-        for line in ladder_lines(best, bound.comfort if bound is not None else None, direct):
+        checked = (checked_bound(plant, best) if args.comfort == "raw"
+                   else None)
+        bound = checked.result if checked is not None else None
+        for line in checked.notes if checked is not None else ():
             print(line)
+        if bound is not None and not bound.feasible:
+            print("LMI bound: no linear state feedback meets every limit of this scenario")
+        elif not feas.empty:
+            from halfcar_tune.output.ladder import ladder_lines
+
+            bound_value = bound.comfort if bound is not None else None
+            direct = direct_after_run(plant, trials, method=args.method, comfort=args.comfort,
+                                      bound=bound_value or math.nan)
+            for line in direct.notes:
+                print(line)
+            for line in ladder_lines(best, bound_value, direct.result, comfort=args.comfort):
+                print(line)
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
@@ -571,7 +580,6 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
 def _cmd_direct(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.model.scenario import TABLE3_VARIABLES
-    from halfcar_tune.study.yardstick import direct_certificate
 
     if args.from_study:
         from halfcar_tune.study.opening import load_existing_study, study_scenario
@@ -585,23 +593,27 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         plant = prepare(args.scenario)
         method = args.method
         starts = []
-    starts.insert(0, plant.scenario.weights)
     conds = plant.scenario.conditions
-    if conds is not None:
-        from halfcar_tune.study.yardstick import direct_certificate_robust
+    from halfcar_tune.study.yardstick import checked_direct
 
-        r = direct_certificate_robust(plant, starts, method=method)
-    else:
-        r = direct_certificate(plant, starts, method=method)
+    checked = checked_direct(plant, starts, method=method, robust=conds is not None,
+                             solve="always")
+    r = checked.result
+    assert r is not None
     if args.json:
-        print(json.dumps(r.to_dict(), indent=2))
+        print(json.dumps({**r.to_dict(), "from_cache": checked.from_cache,
+                          "notes": list(checked.notes)}, indent=2))
         return 0
+    for line in checked.notes:
+        print(line)
     if r.status != "feasible":
         print(f"no stable gain meeting every limit was found from {r.starts} starts "
               f"({r.evaluations} evaluations)")
         return 0
     where = "" if conds is None else f" on all {len(conds)} conditions (worst case)"
-    print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found reaches comfort "
+    source = " (the cache's entry)" if checked.from_cache else ""
+    print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found{source} "
+          "reaches comfort "
           f"{r.comfort:.5g}{where} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
           f"starts, {r.evaluations} evaluations)")
     from halfcar_tune.compute.augmented import UNITS
@@ -613,15 +625,19 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
 def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardstick import bound_result
+    from halfcar_tune.study.yardstick import checked_bound
 
     plant = prepare(_scenario(args.scenario))
     if plant.scenario.conditions is not None:
         return _bound_conditions(args, plant)
-    b = bound_result(plant, use_cache=not args.no_cache)
+    checked = checked_bound(plant, use_cache=not args.no_cache, compute_missing=True)
+    b = checked.result
+    assert b is not None
     if args.json:
-        print(json.dumps(b.to_dict(), indent=2))
+        print(json.dumps({**b.to_dict(), "notes": list(checked.notes)}, indent=2))
         return 0
+    for line in checked.notes:
+        print(line)
     if not b.feasible:
         print(f"infeasible: no linear state feedback meets these limits ({b.status})")
         for k, v in b.relax.items():
@@ -633,8 +649,10 @@ def _cmd_bound(args: argparse.Namespace) -> int:
           f"status {b.status}, relative tolerance {b.tolerance:g})")
     print(f"its gain, recomputed with the Lyapunov equation, reaches {b.achieved_comfort:.5g}"
           " and meets every limit:")
+    from halfcar_tune.compute.augmented import UNITS
+
     for k, v in b.x90.items():
-        print(f"  {k:<8} x90 {v:.4g}")
+        print(f"  {k:<8} x90 {v:.4g} {UNITS.get(k, '')}".rstrip())
     return 0
 
 

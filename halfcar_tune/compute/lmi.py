@@ -492,4 +492,5 @@ def comfort_bound(plant: Plant) -> BoundResult:
     achieved = max(x90["xp1_acc"] / limits.xp1_acc, x90["xp2_acc"] / limits.xp2_acc)
     K = Kw @ np.linalg.inv(L)  # back to the bound model's coordinates
     return BoundResult(scenario=plant.scenario.name, status=status, feasible=True,
-                       comfort=comfort, x90=x90, achieved_comfort=achieved, relax={}, gain=K)
+                       comfort=comfort, x90=x90, achieved_comfort=achieved, relax={}, gain=K,
+                       augmented_gain=model.augmented_gain(K))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -71,12 +71,18 @@ class BoundResult:
     """Relative accuracy of :attr:`comfort` [-]."""
     gain: NDArray[np.float64] | None = field(default=None, compare=False)
     """Gain over the bound model's state (plant states, then reduced road states) [N per
-    state unit]; None if infeasible, and when read from the cache (which keeps the figures,
-    not the gain)."""
+    state unit]; None if infeasible, and when read from the cache (which keeps
+    :attr:`augmented_gain` instead)."""
+    augmented_gain: NDArray[np.float64] | None = field(default=None, compare=False)
+    """The same gain over the evaluation's augmented state ``[plant, road, delay]``,
+    ``u = K z`` [N per state unit]; kept in the cache so that a cached bound is re-evaluated
+    (Lyapunov) before it is printed. None if infeasible or unknown (an entry written before
+    this field)."""
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready data (NaN as None, no gain): the cache's entry, ``bound --json``."""
-        return {
+        """Plain JSON-ready data (NaN as None; :attr:`augmented_gain` when known, never
+        :attr:`gain`): the cache's entry, ``bound --json``."""
+        out: dict[str, Any] = {
             "scenario": self.scenario,
             "status": self.status,
             "feasible": self.feasible,
@@ -86,6 +92,9 @@ class BoundResult:
             "tolerance": self.tolerance,
             "relax": {k: _finite_or_none(v) for k, v in self.relax.items()},
         }
+        if self.augmented_gain is not None:
+            out["augmented_gain"] = np.asarray(self.augmented_gain, dtype=float).tolist()
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> BoundResult:
@@ -117,4 +126,15 @@ class BoundResult:
                   tolerance=_number(data.get("tolerance", BOUND_TOLERANCE), "tolerance"))
         if feasible and not out.comfort > 0:
             raise ValueError(f"a feasible bound entry has comfort {comfort!r}")
+        gain = data.get("augmented_gain")
+        if gain is not None:
+            if not isinstance(gain, list) or not all(
+                    isinstance(row, list) and all(not isinstance(v, bool)
+                                                  and isinstance(v, int | float) for v in row)
+                    for row in gain):
+                raise ValueError("a bound entry's augmented_gain is not rows of numbers")
+            K = np.array(gain, dtype=float)
+            if K.ndim != 2 or K.shape[0] != 2 or not np.isfinite(K).all():
+                raise ValueError("a bound entry's augmented_gain is not a finite 2 x n matrix")
+            out = replace(out, augmented_gain=K)
         return out

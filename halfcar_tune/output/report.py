@@ -231,9 +231,17 @@ def _scenario_items(data: ReportData) -> tuple[tuple[Span, ...], ...]:
 
 
 def _yardstick(data: ReportData) -> tuple[Span, ...]:
-    """The bound paragraph: the one place that reads the bound's fields."""
+    """The bound paragraph: the one place that reads the bound's fields. It begins with how
+    each cached figure was checked (or that it failed and was recomputed)."""
+    from halfcar_tune.output.ladder import ORDER_TOLERANCE
+
+    notes = "".join(f"{n[0].upper()}{n[1:]}. " for n in data.yardstick_notes)
     bound = data.bound
     best = data.best_feasible_comfort
+
+    def order(low: float, high: float) -> str:
+        return "<=" if low <= high * (1 + ORDER_TOLERANCE) else "> (out of order!)"
+
     if bound is not None and bound.feasible:
         ratio = (f"The best feasible comfort found here, {best:.4g}, is "
                  f"{best / bound.comfort:.3f} times the bound." if math.isfinite(best)
@@ -242,21 +250,26 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
         ladder = ""
         if direct is not None and direct.status == "feasible" and math.isfinite(best):
             ladder = (
-                f" The ladder: LMI bound {bound.comfort:.5g} <= direct-gain optimum "
+                f" The ladder: LMI bound {bound.comfort:.5g} {order(bound.comfort, direct.comfort)}"
+                f" direct-gain optimum "
                 f"{direct.comfort:.5g} ({direct.comfort / bound.comfort:.3f} x the bound: "
                 "the 2 x 12 gain on the plant states optimised directly, as systune tunes a "
                 f"fixed-structure controller, stability margin {-direct.spectral_abscissa:.3g}"
-                f" 1/s) <= best weight design {best:.5g} ({best / bound.comfort:.3f} x). "
+                f" 1/s) {order(direct.comfort, best)} best weight design {best:.5g} "
+                f"({best / bound.comfort:.3f} x). "
                 "The first gap is what seeing the road would add; the second what the "
                 "weight parametrisation (and the search) cost.")
         return (Text(
-            f"No linear state feedback, even one that also sees the road, reaches a comfort "
-            f"below {bound.comfort:.4g} (LMI bound, status {bound.status}). " + ratio
+            notes + f"No linear state feedback, even one that also sees the road, reaches a "
+            f"comfort below {bound.comfort:.4g} (LMI bound, status {bound.status}). " + ratio
             + ladder),)
     if bound is not None:
-        return (Text("The LMI programme is infeasible: no linear state feedback meets "
+        return (Text(notes + "The LMI programme is infeasible: no linear state feedback meets "
                      "every limit of this scenario."),)
-    return (Text("The bound has not been computed for this scenario: run "),
+    if data.comfort == "wk":
+        return (Text(notes + "No LMI bound exists for the Wk-weighted comfort measure here: "
+                     "the bound is computed on the raw accelerations only."),)
+    return (Text(notes + "The bound has not been computed for this scenario: run "),
             Code("halfcar-tune bound"), Text(" (it is then cached and shown here)."))
 
 

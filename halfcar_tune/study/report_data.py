@@ -10,6 +10,7 @@ plots, CSVs), so each renderer can be tested on data built by hand.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,8 +31,13 @@ from halfcar_tune.study.direct import DirectGain
 from halfcar_tune.study.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.objectives import OBJECTIVES, measure, measures_from_x90
 from halfcar_tune.study.opening import study_scenario
-from halfcar_tune.study.results import pareto_frame, row_weights, trials_frame
-from halfcar_tune.study.yardstick import cached_bound, cached_direct
+from halfcar_tune.study.results import (
+    best_feasible_weights,
+    pareto_frame,
+    row_weights,
+    trials_frame,
+)
+from halfcar_tune.study.yardstick import checked_bound, checked_direct
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.simulate import SimulationResult
@@ -171,9 +177,14 @@ class ReportData:
     road_spectrum: RoadSpectrum
     responses: FrequencyResponses
     bound: BoundResult | None
-    """The cached LMI bound (None when not computed, or for the Wk comfort measure)."""
+    """The cached LMI bound, checked against its own gain and the study's designs (None when
+    not computed, or for the Wk comfort measure)."""
     direct: DirectGain | None
-    """The cached direct-gain optimum of this scenario and method (None if not computed)."""
+    """The cached direct-gain optimum of this scenario and method, checked (None if not
+    computed)."""
+    yardstick_notes: tuple[str, ...]
+    """Where :attr:`bound` and :attr:`direct` came from and how they were checked, one line
+    each (an entry that failed its check, and its recomputation, included)."""
     hypervolume: NDArray[np.float64] | None
     """Hypervolume of the feasible front after each complete trial, in trial-number order
     (reference point (1, 1, 1); None in penalty mode)."""
@@ -384,6 +395,16 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         from halfcar_tune.study.robust_view import collect_robust_view
 
         robust = collect_robust_view(study, plant, method, comfort, trials)
+    feas = trials[trials["feasible"]]
+    best = float(feas["comfort"].min()) if not feas.empty else math.nan
+    checked = checked_bound(plant, best) if comfort == "raw" and robust is None else None
+    direct = None
+    if robust is None:
+        bound = checked.result if checked is not None else None
+        direct = checked_direct(
+            plant, best_feasible_weights(trials, 3), method=method, comfort=comfort,
+            solve="if-failed", best_design=best,
+            bound=bound.comfort if bound is not None and bound.feasible else math.nan)
     return ReportData(
         study_name=study.study_name, method=method, mode=mode, comfort=comfort,
         scenario=plant.scenario,
@@ -395,8 +416,10 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         time_histories=time_histories(plant, shown, seed=seed, duration=duration),
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
-        bound=cached_bound(plant) if comfort == "raw" and robust is None else None,
-        direct=cached_direct(plant, method, comfort) if robust is None else None,
+        bound=checked.result if checked is not None else None,
+        direct=direct.result if direct is not None else None,
+        yardstick_notes=(*(checked.notes if checked is not None else ()),
+                         *(direct.notes if direct is not None else ())),
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
         robust=robust,

@@ -20,8 +20,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from halfcar_tune.compute.evaluate import Plant, make_design, prepare
-from halfcar_tune.compute.lmi_result import BoundResult
+from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import DesignError, SolverError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.study.direct import DirectGain
@@ -32,23 +35,31 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "CHECK_TOLERANCE",
     "COST_TOLERANCE",
     "GAIN_TOLERANCE",
+    "CheckedBound",
+    "CheckedDirect",
     "ConditionBound",
     "CrosscheckRow",
     "RobustBound",
     "bound_json",
+    "bound_problem",
     "bound_result",
     "cached_bound",
     "cached_direct",
     "cached_direct_robust",
     "cached_robust_bound",
+    "checked_bound",
+    "checked_direct",
+    "computed_at",
     "crosscheck_design",
     "crosscheck_designs",
     "crosscheck_study",
     "direct_after_run",
     "direct_certificate",
     "direct_certificate_robust",
+    "direct_problem",
     "fingerprint",
     "robust_bound",
     "start_bound",
@@ -79,8 +90,8 @@ def _read_cache(path: Path = CACHE) -> dict[str, Any]:
 
 
 def cached_bound(plant: Plant, path: Path = CACHE) -> BoundResult | None:
-    """The cached bound of this scenario, or None (also for an entry that does not read as a
-    bound, which is then recomputed and overwritten)."""
+    """The cached bound of this scenario as stored, unchecked, or None (also for an entry that
+    does not read as a bound). Print only what :func:`checked_bound` returns."""
     hit = _read_cache(path).get(fingerprint(plant))
     try:
         return BoundResult.from_dict(hit) if hit is not None else None
@@ -88,17 +99,172 @@ def cached_bound(plant: Plant, path: Path = CACHE) -> BoundResult | None:
         return None
 
 
-def bound_result(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> BoundResult:
-    """The bound (read from the cache, or computed and cached)."""
-    if use_cache:
-        hit = cached_bound(plant, path)
-        if hit is not None:
-            return hit
+def computed_at(plant: Plant, path: Path = CACHE, *, key: str | None = None) -> str:
+    """When the cache entry of this scenario's bound (or of ``key``) was computed, as
+    ``YYYY-MM-DDTHH:MM:SS+00:00``, or ``at an unknown time`` (an entry written before the
+    time was kept)."""
+    hit = _read_cache(path).get(key or fingerprint(plant))
+    when = hit.get("computed_at") if isinstance(hit, dict) else None
+    return when if isinstance(when, str) and len(when) <= 40 else "at an unknown time"
+
+
+CHECK_TOLERANCE = 1e-6
+"""Largest relative difference between a cached comfort and its gain re-evaluated [-] (the
+re-evaluation is the same computation; the difference is rounding)."""
+REEVALUATION_TOLERANCE = 1e-5
+"""The same for a bound's gain, re-evaluated on the augmented system instead of the bound
+model (they agree to 1e-6)."""
+ACHIEVED_GAP = 1e-3
+"""Largest relative excess of the bound's gain's comfort over the bound itself."""
+
+
+def _bound_gain_x90(plant: Plant, K: NDArray[np.float64]) -> dict[str, float] | None:
+    """x90 of every variable under ``u = K z`` over ``[plant, road, delay]`` (Lyapunov on the
+    evaluation's augmented system), or None if the gain has the wrong shape or does not
+    stabilise it."""
+    import scipy.linalg as sla
+
+    from halfcar_tune.compute.augmented import VARIABLES
+    from halfcar_tune.compute.evaluate import LAMBDA90
+
+    aug = plant.aug
+    b = aug.blocks
+    idx = np.r_[b["plant"], b["inputs"]]
+    if K.shape != (2, len(idx)):
+        return None
+    Acl = aug.A.copy()
+    Acl[:, idx] += aug.B @ K
+    if not np.max(np.linalg.eigvals(Acl).real) < 0:
+        return None
+    rows = list(aug.force_rows)
+    C = aug.C.copy()
+    C[rows] = 0.0
+    C[np.ix_(rows, idx)] = K
+    _, (t, _) = sla.matrix_balance(Acl, permute=False, separate=True)
+    try:
+        Xs = sla.solve_continuous_lyapunov(Acl / t[:, None] * t[None, :],
+                                           -aug.W * np.outer(aug.E / t, aug.E / t))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    Cs = C * t[None, :]
+    var = np.einsum("ij,jk,ik->i", Cs, Xs, Cs)
+    if not np.isfinite(var).all():
+        return None
+    return dict(zip(VARIABLES, map(float, LAMBDA90 * np.sqrt(np.maximum(var, 0.0))),
+                    strict=True))
+
+
+def bound_problem(plant: Plant, b: BoundResult, best_design: float = math.nan) -> str:
+    """Why a cached bound must not be printed (empty if it passes its check).
+
+    A feasible bound's gain is re-evaluated with the Lyapunov equation on the augmented
+    system: it must stabilise it, meet every limit but the accelerations, reach the comfort
+    the entry records (to :data:`REEVALUATION_TOLERANCE`) and that comfort must lie within
+    ``[bound (1 - BOUND_TOLERANCE), bound (1 + ACHIEVED_GAP)]``. Against the study's best
+    feasible comfort ``best_design`` [-] (NaN: none): the bound may not exceed it (beyond
+    :data:`BOUND_TOLERANCE`), nor be infeasible.
+    """
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    has_design = math.isfinite(best_design)
+    if not b.feasible:
+        return (f"it says no linear feedback meets the limits, but the study has feasible "
+                f"designs (best comfort {best_design:.5g})" if has_design else "")
+    if b.augmented_gain is None:
+        return "it holds no gain to re-evaluate (written by an earlier version)"
+    x90 = _bound_gain_x90(plant, b.augmented_gain)
+    if x90 is None:
+        return "its gain does not stabilise the closed loop"
+    lim = plant.scenario.limits.as_dict()
+    over = [v for v in TABLE3_VARIABLES if v not in ("xp1_acc", "xp2_acc")
+            and not x90[v] <= lim[v] * (1 + CHECK_TOLERANCE)]
+    if over:
+        return f"its gain, re-evaluated, breaks the {', '.join(over)} limit"
+    achieved = max(x90["xp1_acc"] / lim["xp1_acc"], x90["xp2_acc"] / lim["xp2_acc"])
+    if not abs(achieved - b.achieved_comfort) <= REEVALUATION_TOLERANCE * achieved:
+        return (f"its gain, re-evaluated, reaches comfort {achieved:.5g}, not the "
+                f"{b.achieved_comfort:.5g} the entry records")
+    if not achieved * (1 - ACHIEVED_GAP) <= b.comfort <= achieved * (1 + BOUND_TOLERANCE):
+        return (f"its value {b.comfort:.5g} does not match its own gain's comfort "
+                f"{achieved:.5g}")
+    if has_design and best_design < b.comfort * (1 - BOUND_TOLERANCE):
+        return (f"it is above the study's best feasible design {best_design:.5g}, which no "
+                "lower bound can be")
+    return ""
+
+
+@dataclass(frozen=True)
+class CheckedBound:
+    """A bound fit to print, and what was done to make sure of it."""
+
+    result: BoundResult | None
+    """The bound (None: none is cached, or the cached one failed and was not recomputed)."""
+    notes: tuple[str, ...]
+    """One line each: where the bound came from, what was checked, what failed."""
+
+
+def _compute_bound(plant: Plant, path: Path) -> BoundResult:
     from halfcar_tune.compute.lmi import comfort_bound
 
     r = comfort_bound(plant)
     _write_cache(fingerprint(plant), r.to_dict(), path)
     return r
+
+
+def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: bool = True,
+                  use_cache: bool = True, compute_missing: bool = False, path: Path = CACHE
+                  ) -> CheckedBound:
+    """The cached bound after :func:`bound_problem`; one that fails is recomputed (with
+    ``recompute``) and the notes say so.
+
+    Parameters
+    ----------
+    best_design : float
+        The study's best feasible comfort [-] (NaN: no study, or no feasible design).
+    compute_missing : bool
+        Compute the bound when the cache has none (else the result is None).
+
+    Raises
+    ------
+    SolverError
+        Only when a bound missing from the cache (``compute_missing``) cannot be computed.
+    """
+    hit = cached_bound(plant, path) if use_cache else None
+    if hit is None:
+        if not compute_missing:
+            return CheckedBound(None, ())
+        return CheckedBound(_compute_bound(plant, path), ())
+    when = computed_at(plant, path)
+    reason = bound_problem(plant, hit, best_design)
+    if not reason:
+        what = (f"its gain, re-evaluated with the Lyapunov equation, reaches "
+                f"{hit.achieved_comfort:.5g} and meets every limit" if hit.feasible else
+                "infeasible, and no feasible design contradicts it")
+        return CheckedBound(hit, (f"LMI bound from the cache (computed {when}), checked: "
+                                  f"{what}",))
+    value = f"{hit.comfort:.5g}" if hit.feasible else "infeasible"
+    note = f"the cached LMI bound ({value}, computed {when}) failed its check: {reason}"
+    if not recompute:
+        return CheckedBound(None, (f"{note}; not used (halfcar-tune bound --no-cache "
+                                   "recomputes it)",))
+    try:
+        fresh = _compute_bound(plant, path)
+    except SolverError as exc:
+        return CheckedBound(None, (f"{note}; recomputing it failed: {exc}",))
+    value = f"{fresh.comfort:.5g}" if fresh.feasible else "infeasible"
+    again = bound_problem(plant, fresh, best_design)
+    notes = [f"{note}; recomputed: {value}"]
+    if again:
+        notes.append(f"the recomputed LMI bound contradicts the study too: {again}")
+    return CheckedBound(fresh, tuple(notes))
+
+
+def bound_result(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> BoundResult:
+    """The bound (read from the cache and checked, or computed and cached)."""
+    c = checked_bound(plant, use_cache=use_cache, compute_missing=True, path=path)
+    if c.result is None:  # the cached entry failed its check, and recomputing it failed
+        raise SolverError("; ".join(c.notes))
+    return c.result
 
 
 def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> dict[str, Any]:
@@ -107,6 +273,10 @@ def bound_json(plant: Plant, *, use_cache: bool = True, path: Path = CACHE) -> d
 
 
 def _write_cache(key: str, value: dict[str, Any], path: Path) -> None:
+    """Write ``value`` (with the time it was computed, ``computed_at``) under ``key``."""
+    from datetime import UTC, datetime
+
+    value = {**value, "computed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     try:  # write atomically; a concurrent writer at worst recomputes
         cache = _read_cache(path)
         cache[key] = value
@@ -123,8 +293,8 @@ def _direct_key(plant: Plant, method: str, comfort: str) -> str:
 
 
 def _cached_direct_at(key: str, path: Path) -> DirectGain | None:
-    """The direct-gain entry under ``key``, or None (also for one that does not read as a
-    DirectGain, which is then recomputed and overwritten)."""
+    """The direct-gain entry under ``key``, unchecked, or None (also for one that does not
+    read as a DirectGain, which is then recomputed and overwritten)."""
     hit = _read_cache(path).get(key)
     try:
         return DirectGain.from_dict(hit) if hit is not None else None
@@ -132,42 +302,139 @@ def _cached_direct_at(key: str, path: Path) -> DirectGain | None:
         return None
 
 
-def _keep_best_direct(key: str, r: DirectGain, path: Path) -> DirectGain:
-    """Cache ``r`` under ``key`` unless a better feasible result is cached; return the one
-    kept."""
-    old = _cached_direct_at(key, path)
-    if old is not None and old.status == "feasible" and not (
-            r.status == "feasible" and r.comfort < old.comfort):
-        return old
+def direct_problem(plant: Plant, d: DirectGain, comfort: str = "raw", *, robust: bool = False,
+                   bound: float = math.nan, best_design: float = math.nan) -> str:
+    """Why a cached direct-gain optimum must not be printed (empty if it passes).
+
+    Its gain is re-evaluated (:func:`~halfcar_tune.study.direct.measure_gain`, or on every
+    condition with ``robust``): stable with the margin, every limit met, its comfort the
+    entry's to :data:`CHECK_TOLERANCE`; the comfort may not lie below the LMI bound ``bound``
+    [-] (NaN: none). An infeasible entry fails when the study has a feasible design
+    (``best_design`` [-] finite), which as a start makes it feasible.
+    """
+    from halfcar_tune.study.direct import measure_gain, measure_gain_robust
+
+    if d.status != "feasible":
+        return (f"it says no feasible gain exists, but the study has feasible designs (best "
+                f"comfort {best_design:.5g})" if math.isfinite(best_design) else "")
+    K = np.array(d.gain, dtype=float)
+    n = plant.aug.n_plant
+    if K.shape != (2, n) or not np.isfinite(K).all():
+        return f"its gain is not a finite 2 x {n} matrix"
+    if robust:
+        from halfcar_tune.compute.robust import prepare_robust
+
+        m = measure_gain_robust(prepare_robust(plant), K, comfort)
+    else:
+        m = measure_gain(plant, K, comfort)
+    if m is None:
+        return "its gain, re-evaluated, does not stabilise the car"
+    bad = [k for k, v in m.constraints.items() if v > 0]
+    if bad:
+        return f"its gain, re-evaluated, breaks {', '.join(bad)}"
+    if not abs(m.comfort - d.comfort) <= CHECK_TOLERANCE * m.comfort:
+        return (f"its gain, re-evaluated, reaches comfort {m.comfort:.5g}, not the "
+                f"{d.comfort:.5g} the entry records")
+    if math.isfinite(bound) and d.comfort < bound * (1 - BOUND_TOLERANCE):
+        return f"it is below the LMI bound {bound:.5g}, which no linear feedback can be"
+    return ""
+
+
+@dataclass(frozen=True)
+class CheckedDirect:
+    """A direct-gain optimum fit to print, and what was done to make sure of it."""
+
+    result: DirectGain | None
+    """The optimum (None: none cached and none computed)."""
+    from_cache: bool
+    """The result is the cache's entry (checked), not this call's solve."""
+    notes: tuple[str, ...]
+    """One line each: where it came from, what was checked, what failed."""
+
+
+def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
+                   comfort: str = "raw", robust: bool = False, solve: str = "if-needed",
+                   best_design: float = math.nan, bound: float = math.nan,
+                   path: Path = CACHE) -> CheckedDirect:
+    """The direct-gain optimum, every cached number checked (:func:`direct_problem`).
+
+    ``solve``: ``always`` solves from the scenario's Table 5 weights and ``starts`` and keeps
+    the better of that and a cached entry that passes; ``if-needed`` solves only when the
+    entry is missing, fails its check, or is beaten by ``best_design`` (the study's best
+    feasible comfort [-], whose designs ``starts`` are: a direct solve from them can only be
+    better); ``if-failed`` as ``if-needed`` but a missing entry stays missing.
+    """
+    from halfcar_tune.study.direct import direct_gain, direct_gain_robust
+
+    key = (_robust_direct_key(plant, method, comfort) if robust
+           else _direct_key(plant, method, comfort))
+    hit = _cached_direct_at(key, path)
+    when = computed_at(plant, path, key=key)
+    note = ""
+    if hit is not None:
+        reason = direct_problem(plant, hit, comfort, robust=robust, bound=bound,
+                                best_design=best_design)
+        beaten = (not reason and hit.status == "feasible" and bool(starts)
+                  and best_design < hit.comfort * (1 - CHECK_TOLERANCE))
+        checked = (f"direct-gain optimum from the cache (computed {when}), checked: its gain, "
+                   "re-evaluated, is stable with the margin, meets every limit and reaches "
+                   f"{hit.comfort:.5g}" if hit.status == "feasible" else
+                   f"direct-gain search from the cache (computed {when}): no feasible gain")
+        if reason:
+            value = f"{hit.comfort:.5g}" if hit.status == "feasible" else "infeasible"
+            note = (f"the cached direct-gain optimum ({value}, computed {when}) failed its "
+                    f"check: {reason}; recomputed")
+            hit = None
+        elif beaten:
+            note = (f"the study's best design {best_design:.5g} beats the cached direct-gain "
+                    f"optimum {hit.comfort:.5g} (computed {when}): re-solved from the study's "
+                    "best designs")
+        elif solve != "always":
+            return CheckedDirect(hit, True, (checked,))
+    elif solve == "if-failed":
+        return CheckedDirect(None, False, ())
+    all_starts = [plant.scenario.weights, *starts]
+    r = (direct_gain_robust(plant, all_starts, method=method, comfort=comfort) if robust
+         else direct_gain(plant, all_starts, method=method, comfort=comfort))
+    value = f"{r.comfort:.5g}" if r.status == "feasible" else "no feasible gain"
+    if hit is not None and hit.status == "feasible" and not (
+            r.status == "feasible" and r.comfort < hit.comfort):
+        return CheckedDirect(hit, True, (*((note,) if note else ()), checked,
+                                         f"(this solve, from {r.starts} starts, reached "
+                                         f"{value}; the cache's is kept)"))
     _write_cache(key, r.to_dict(), path)
-    return r
+    return CheckedDirect(r, False, (f"{note}: {value}",) if note else ())
 
 
 def cached_direct(plant: Plant, method: str = "adm", comfort: str = "raw", path: Path = CACHE
                   ) -> DirectGain | None:
-    """The cached direct-gain optimum of this scenario, or None."""
+    """The cached direct-gain optimum of this scenario as stored, unchecked, or None."""
     return _cached_direct_at(_direct_key(plant, method, comfort), path)
 
 
 def direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
-                     comfort: str = "raw", path: Path = CACHE) -> DirectGain | None:
-    """The cached direct-gain certificate, computed from the run's three best feasible
-    designs when there is none yet (once per scenario; ``HALFCAR_NO_BOUND`` skips it, as it
-    skips the bound)."""
-    hit = cached_direct(plant, method, comfort, path)
-    if hit is not None or os.environ.get("HALFCAR_NO_BOUND"):
-        return hit
-    return direct_certificate(plant, best_feasible_weights(trials, 3), method=method,
-                              comfort=comfort, path=path)
+                     comfort: str = "raw", bound: float = math.nan, path: Path = CACHE
+                     ) -> CheckedDirect:
+    """The direct-gain optimum for a run's ladder: the cache's entry if it passes its check
+    and the run's best feasible design does not beat it, else solved from the run's three
+    best feasible designs (a missing entry is computed once per scenario;
+    ``HALFCAR_NO_BOUND`` skips that, as it skips the bound)."""
+    feas = trials[trials["feasible"]]
+    best = float(feas["comfort"].min()) if not feas.empty else math.nan
+    solve = "if-failed" if os.environ.get("HALFCAR_NO_BOUND") else "if-needed"
+    return checked_direct(plant, best_feasible_weights(trials, 3), method=method,
+                          comfort=comfort, solve=solve, best_design=best, bound=bound,
+                          path=path)
 
 
 def direct_certificate(plant: Plant, starts: list[Weights], *, method: str = "adm",
                        comfort: str = "raw", path: Path = CACHE) -> DirectGain:
-    """Optimise the gain from ``starts``; the cache keeps the best result found so far."""
-    from halfcar_tune.study.direct import direct_gain
-
-    return _keep_best_direct(_direct_key(plant, method, comfort),
-                             direct_gain(plant, starts, method=method, comfort=comfort), path)
+    """Optimise the gain from ``starts`` (Table 5's weights first); the cache keeps the best
+    result found so far that passes its check."""
+    r = checked_direct(plant, [w for w in starts if w != plant.scenario.weights],
+                       method=method, comfort=comfort, solve="always", path=path).result
+    assert r is not None
+    return r
 
 
 _BOUND_MAIN = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
@@ -183,7 +450,8 @@ def start_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
     imported it from, so a ``halfcar_tune/`` folder in the working directory is never run.
     """
     plant = prepare(scenario)
-    if os.environ.get("HALFCAR_NO_BOUND") or cached_bound(plant) is not None:
+    hit = None if os.environ.get("HALFCAR_NO_BOUND") else cached_bound(plant)
+    if os.environ.get("HALFCAR_NO_BOUND") or (hit is not None and not bound_problem(plant, hit)):
         return None
     target = str(Path(scenario.source).resolve()) if scenario.source else scenario.name
     package_root = str(Path(__file__).resolve().parents[2])
@@ -343,11 +611,18 @@ def _robust_plants(plant: Plant) -> tuple[tuple[str, ...], tuple[Plant, ...]]:
     return rp.names, rp.plants
 
 
+def _passing_bound(plant: Plant, path: Path) -> BoundResult | None:
+    """The cached bound if it passes :func:`bound_problem` (alone, without a study), else
+    None."""
+    hit = cached_bound(plant, path)
+    return hit if hit is not None and not bound_problem(plant, hit) else None
+
+
 def cached_robust_bound(plant: Plant, path: Path = CACHE) -> RobustBound:
-    """The per-condition bounds of a robust scenario that the cache holds (the others
-    ``not computed``)."""
+    """The per-condition bounds of a robust scenario that the cache holds and that pass
+    their check (the others ``not computed``)."""
     names, plants = _robust_plants(plant)
-    return RobustBound(tuple(_condition_bound(n, cached_bound(p, path))
+    return RobustBound(tuple(_condition_bound(n, _passing_bound(p, path))
                              for n, p in zip(names, plants, strict=True)))
 
 
@@ -395,9 +670,10 @@ def cached_direct_robust(plant: Plant, method: str = "adm", comfort: str = "raw"
 
 def direct_certificate_robust(plant: Plant, starts: list[Weights], *, method: str = "adm",
                               comfort: str = "raw", path: Path = CACHE) -> DirectGain:
-    """Optimise one gain on every condition from ``starts``; the cache keeps the best."""
-    from halfcar_tune.study.direct import direct_gain_robust
-
-    return _keep_best_direct(_robust_direct_key(plant, method, comfort),
-                             direct_gain_robust(plant, starts, method=method, comfort=comfort),
-                             path)
+    """Optimise one gain on every condition from ``starts``; the cache keeps the best that
+    passes its check."""
+    r = checked_direct(plant, [w for w in starts if w != plant.scenario.weights],
+                       method=method, comfort=comfort, robust=True, solve="always",
+                       path=path).result
+    assert r is not None
+    return r

@@ -73,6 +73,7 @@ def test_direct_command_json(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out) == {"scenario", "status", "comfort", "x90", "gain", "spectral_abscissa",
-                        "evaluations", "starts"}
+                        "evaluations", "starts", "from_cache", "notes"}
+    assert out["from_cache"] is False and out["notes"] == []
     assert out["status"] == "feasible" and np.array(out["gain"]).shape == (2, 12)
     assert out["comfort"] < measure(prepare("paper"), "adm", Weights()).comfort

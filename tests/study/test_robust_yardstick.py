@@ -32,10 +32,13 @@ def _entry(comfort: float | None, feasible: bool = True) -> dict[str, object]:
 
 
 @pytest.fixture
-def cache() -> Iterator[Path]:
-    """The session's bound cache (a temporary file, see conftest), restored afterwards."""
+def cache(monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """The session's bound cache (a temporary file, see conftest), restored afterwards. The
+    entries these tests fill by hand carry no gain, so the check of each cached bound against
+    its gain (tests/study/test_checked_cache.py) is switched off here."""
     import halfcar_tune.study.yardstick as ys
 
+    monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"): "")
     saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
     yield ys.CACHE
     if saved is None:
