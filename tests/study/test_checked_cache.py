@@ -167,7 +167,8 @@ def test_a_better_study_design_gets_its_chance(plant: Plant, tmp_path: Path,
     _write(cache, key, cached.to_dict())
     c = yardstick.checked_direct(plant, [study_best], solve="if-failed",
                                  best_design=1.5 * cached.comfort, path=cache)
-    assert len(seen) == 1 and c.from_cache and "from the cache (computed at an unknown time)" in c.notes[0]
+    assert len(seen) == 1 and c.from_cache
+    assert "from the cache (computed at an unknown time)" in c.notes[0]
 
 
 def test_direct_command_says_when_it_answers_from_the_cache(
