@@ -436,7 +436,66 @@ def _whitened(model: BoundModel, K: NDArray[np.float64]) -> tuple[BoundModel, ND
     return replace(model, A=Li @ model.A @ L, B=Li @ model.B, E=Li @ model.E, C=model.C @ L), L
 
 
+RESCALED_TOLERANCE = 1e-3
+"""Relative accuracy stated for a bound solved with the acceleration limits rescaled, when
+it is looser than :data:`BOUND_TOLERANCE`."""
+
+
 def comfort_bound(plant: Plant) -> BoundResult:
+    """The least comfort any linear static feedback of the augmented state can reach (see
+    :func:`_comfort_bound`).
+
+    The acceleration limits enter the programme only through its objective (the comfort is
+    the acceleration x90 over them; the constraints are the other limits). When the solver
+    fails at the scenario's own limits, the programme is solved again with both acceleration
+    limits multiplied by ``k``, chosen so that they equal the passive car's larger
+    acceleration x90 (then the optimum is of order one), and the comfort multiplied back by
+    ``k``: the same optimum, better scaled. ``paper-literal`` (0.0196 m/s^2, a tenth of
+    ``paper``'s limit, so a comfort of about 0.3 / 0.0196 x 0.196) needs it: Clarabel fails
+    on its preconditioning programme at the literal limit.
+
+    Raises
+    ------
+    SolverError
+        The solver fails at both scalings, or ends with a status other than optimal or
+        infeasible.
+    """
+    limits = plant.scenario.limits
+    try:
+        return _comfort_bound(plant, limits)
+    except SolverError as first:
+        model = bound_model(plant)
+        X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
+        rows = [TABLE3_VARIABLES.index(v) for v in _ACCELERATIONS]
+        passive = max(LAMBDA90 * math.sqrt(max(float(model.C[i] @ X0 @ model.C[i]), 0.0))
+                      for i in rows)
+        k = passive / limits.xp1_acc
+        if not (math.isfinite(k) and k > 0) or abs(k - 1.0) < 1e-3:
+            raise
+        scaled = replace(limits, xp1_acc=limits.xp1_acc * k, xp2_acc=limits.xp2_acc * k)
+        try:
+            r = _comfort_bound(plant, scaled)
+        except SolverError as second:
+            raise SolverError(f"{first} (and again with the acceleration limits rescaled "
+                              f"by {k:.4g}: {second})") from None
+    if not r.feasible:
+        return r
+    achieved = max(r.x90["xp1_acc"] / limits.xp1_acc, r.x90["xp2_acc"] / limits.xp2_acc)
+    comfort = r.comfort * k
+    # the rescaled solve ends at the retry's looser gap: on paper-literal the value came out
+    # 6e-4 above its own gain's comfort; the stated tolerance says so (1e-3, never looser)
+    gap = (comfort - achieved) / achieved
+    if gap > RESCALED_TOLERANCE:
+        raise SolverError(f"the bound SDP failed at the scenario's limits, and with the "
+                          f"acceleration limits rescaled by {k:.4g} its value {comfort:.5g} "
+                          f"exceeds its own gain's comfort {achieved:.5g}")
+    return replace(r, comfort=comfort, achieved_comfort=achieved,
+                   tolerance=RESCALED_TOLERANCE if gap > BOUND_TOLERANCE else BOUND_TOLERANCE,
+                   status=f"{r.status} (solved with the acceleration limits rescaled by "
+                          f"{k:.4g}, the same optimum)")
+
+
+def _comfort_bound(plant: Plant, limits: Limits) -> BoundResult:
     """The least comfort any linear static feedback of the augmented state can reach.
 
     The optimum is degenerate: the best feedback makes the seat deflections almost
@@ -457,7 +516,6 @@ def comfort_bound(plant: Plant) -> BoundResult:
     SolverError
         The solver fails, or ends with a status other than optimal or infeasible.
     """
-    limits = plant.scenario.limits
     lim = limits.as_dict()
     caps = np.array([lim[v] for v in TABLE3_VARIABLES])
     model = bound_model(plant)

@@ -184,7 +184,8 @@ def bound_problem(plant: Plant, b: BoundResult, best_design: float = math.nan) -
     if not abs(achieved - b.achieved_comfort) <= REEVALUATION_TOLERANCE * achieved:
         return (f"its gain, re-evaluated, reaches comfort {achieved:.5g}, not the "
                 f"{b.achieved_comfort:.5g} the entry records")
-    if not achieved * (1 - ACHIEVED_GAP) <= b.comfort <= achieved * (1 + BOUND_TOLERANCE):
+    tol = min(max(BOUND_TOLERANCE, b.tolerance), ACHIEVED_GAP)  # its stated accuracy, capped
+    if not achieved * (1 - ACHIEVED_GAP) <= b.comfort <= achieved * (1 + tol):
         return (f"its value {b.comfort:.5g} does not match its own gain's comfort "
                 f"{achieved:.5g}")
     if has_design and best_design < b.comfort * (1 - BOUND_TOLERANCE):

@@ -196,3 +196,19 @@ def test_bound_of_a_condition_that_fails_the_strict_solve() -> None:
     limits = plant.scenario.limits.as_dict()
     assert all(x90[v] <= limits[v] for v in TABLE3_VARIABLES)  # Table 5 is feasible there
     assert r.comfort < max(x90["xp1_acc"], x90["xp2_acc"]) / limits["xp1_acc"]
+
+
+@pytest.mark.slow
+def test_paper_literal_bound_solves(tmp_path: Path) -> None:
+    """Issue 17 item 14: ``bound --scenario paper-literal`` failed ("Solver 'CLARABEL'
+    failed"); solved with the acceleration limits rescaled, its value (0.3356) is its own
+    gain's comfort to the stated tolerance and the gain meets every limit."""
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.study.yardstick import bound_problem
+
+    plant = prepare("paper-literal")
+    r = lmi.comfort_bound(plant)
+    assert r.feasible and r.status.startswith("optimal (solved with the acceleration limits")
+    assert r.comfort == pytest.approx(0.3355, rel=3e-3)
+    assert abs(r.comfort - r.achieved_comfort) <= r.tolerance * r.achieved_comfort
+    assert bound_problem(plant, r) == ""
