@@ -347,6 +347,11 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
               f"{scenario.conditions.names[0]}; handling divides by each condition's own "
               "static tyre deflections; trials.csv has every condition's x90)")
     if bound_proc is not None:
+        if bound_proc.poll() is None:
+            sys.stderr.write(f"{PROG}: waiting for the LMI bound computation (at most 300 s; "
+                             f"`halfcar-tune bound --scenario {scenario.name}` shows each "
+                             "condition as it is computed)\n")
+            sys.stderr.flush()
         try:
             bound_proc.wait(timeout=300)
         except subprocess.TimeoutExpired:
@@ -436,6 +441,9 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> 
     if top is None:
         return [f"robust yardstick: no per-condition LMI bound computed yet (run halfcar-tune "
                 f"bound --scenario {plant.scenario.name})"]
+    if rb.computed < n:  # a partial set: its largest is no yardstick, so no ratio or ladder
+        return [f"yardstick incomplete: {rb.computed} of {n} bounds computed; run "
+                f"`halfcar-tune bound --scenario {plant.scenario.name}` to finish"]
     if feasible.empty:
         miss = _nearest_miss(plant, trials) if trials is not None else ""
         return [f"robust yardstick: largest per-condition LMI bound {top.comfort:.5g} "

@@ -177,3 +177,16 @@ def test_the_robust_direct_gain_moves_from_table5() -> None:
     best = measure_gain_robust(rp, np.array(r.gain))
     assert best is not None and best.feasible and best.comfort == pytest.approx(r.comfort)
     assert best.spectral_abscissa <= -STABILITY_MARGIN
+
+
+def test_a_partial_yardstick_is_never_printed_as_the_result(cache: Path) -> None:
+    """Issue 17 item 15: with 6 of 12 bounds cached (as when the wait was capped under load),
+    no ratio or ladder is built from the partial set; the line says how to finish."""
+    plant = prepare("paper-robust")
+    rp = prepare_robust(plant)
+    cache.write_text(json.dumps({fingerprint(p): _entry(0.05) for p in rp.plants[:6]}))
+    trials = pd.DataFrame([{"number": 0, "state": "COMPLETE", "comfort": 0.06,
+                            "feasible": True}])
+    lines = _robust_yardstick_lines(plant, trials, trials)
+    assert lines == ["yardstick incomplete: 6 of 12 bounds computed; run `halfcar-tune bound "
+                     "--scenario paper-robust` to finish"]
