@@ -62,10 +62,14 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
     assert [b.status for b in rb.bounds].count("not computed") == 9
     trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
+    # a partial set gives no ratio (issue 17 item 15); with every condition cached it does
+    full = {fingerprint(p): _entry(0.01) for p in rp.plants}
+    full.update({fingerprint(rp.plant(n)): _entry(v) for n, v in values.items()})
+    cache.write_text(json.dumps(full))
     line, hint = _robust_yardstick_lines(plant, trials)
     assert hint.startswith("(for the middle rung: halfcar-tune direct --from-study")
     assert line.startswith("best worst-case comfort 0.07625 is 1.250 x the largest "
-                           "per-condition LMI bound 0.061 (v30-base-2x; 3 of 12 conditions")
+                           "per-condition LMI bound 0.061 (v30-base-2x; 12 of 12 conditions")
     cache.write_text(json.dumps({fingerprint(rp.plant("v30-load-2x")): _entry(None, False)}))
     line, = _robust_yardstick_lines(plant, trials)
     assert line.startswith("LMI bound: on condition v30-load-2x no linear state feedback meets "
