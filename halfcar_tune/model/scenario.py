@@ -4,7 +4,8 @@ A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``
 ``[limits]`` (a ``preset`` and/or per-variable values), ``[weights]`` (Table 5 overrides),
 optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
 (scale ``Gd(n0)`` so that one passive x90 equals a target) and ``[[conditions]]`` (operating
-conditions of a robust search, :mod:`halfcar_tune.model.conditions`). Unknown keys are errors.
+conditions of a robust search, :mod:`halfcar_tune.model.conditions`) and ``[sensors]`` (a
+sampled controller's measurements, :mod:`halfcar_tune.model.sensors`). Unknown keys are errors.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from halfcar_tune.model._params import from_mapping, param, validate
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
 from halfcar_tune.model.responses import TABLE3_VARIABLES, UNITS, VARIABLES
 from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.sensors import SensorSet, parse_sensors
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
 __all__ = [
@@ -178,6 +180,9 @@ class Scenario:
     conditions: ConditionSet | None = None
     """Operating conditions of a robust scenario (the nominal first), None for a nominal
     scenario (:mod:`halfcar_tune.model.conditions`)."""
+    sensors: SensorSet | None = None
+    """The sampled controller's sensors, rate and delay (``[sensors]``,
+    :mod:`halfcar_tune.model.sensors`), None without one."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -189,7 +194,7 @@ class Scenario:
 
 
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
-               "search")
+               "search", "sensors")
 """Top-level keys of a scenario file that must be tables."""
 _TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
@@ -389,4 +394,5 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         search_bounds=_parse_search(data.get("search", {})),
         limits_preset=preset,
         source=source,
+        sensors=parse_sensors(data["sensors"]) if "sensors" in data else None,
     )

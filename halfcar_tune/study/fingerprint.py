@@ -21,6 +21,7 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.conditions import Condition, ConditionSet
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
+from halfcar_tune.model.sensors import SensorSet
 from halfcar_tune.model.vehicle import VehicleParams
 
 __all__ = [
@@ -59,6 +60,12 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
     out["model.delay_states"] = delay.stop - delay.start
     if s.conditions is not None:
         out.update(conditions_identity(plant))
+    if s.sensors is not None:  # absent without [sensors]: older identities stay as they were
+        out["sensors.sample_rate"] = _number(s.sensors.sample_rate)
+        out["sensors.delay_samples"] = s.sensors.delay_samples
+        out["sensors.names"] = list(s.sensors.names)
+        for name, density in s.sensors.noise:
+            out[f"sensors.noise.{name}"] = _number(density)
     return out
 
 
@@ -139,8 +146,15 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
                 Condition(str(n), vehicle=tuple(overrides.get(n, {}).get("vehicle", [])),
                           road=tuple(overrides.get(n, {}).get("road", [])))
                 for n in names[1:])))
+        sensors = None
+        if "sensors.names" in identity:
+            sensors = SensorSet(
+                noise=tuple((str(n), identity[f"sensors.noise.{n}"])
+                            for n in identity["sensors.names"]),
+                sample_rate=identity["sensors.sample_rate"],
+                delay_samples=identity["sensors.delay_samples"])
         return Scenario(name=name, description=description, calibration=None,
                         search_bounds=tuple(bounds), limits_preset=limits_preset,
-                        conditions=conditions, **parts)
-    except (TypeError, HalfcarError) as exc:
+                        conditions=conditions, sensors=sensors, **parts)
+    except (TypeError, KeyError, HalfcarError) as exc:
         raise StudyError(f"the study's stored model cannot be rebuilt: {exc}") from None

@@ -55,9 +55,12 @@ def test_user_scenarios_in_the_working_directory(tmp_path: Path,
     assert load_scenario("studies/paper.toml").road.speed == 35.0
     assert shadowed_user_file("paper") == Path("studies/paper.toml")
     assert shadowed_user_file("mine") is None
-    assert list_scenarios() == ["paper", "paper-literal", "paper-robust", "paper-table2"]
+    assert list_scenarios() == ["paper", "paper-literal", "paper-robust", "paper-sensors",
+                              "paper-table2"]
     with pytest.raises(ScenarioError, match=r"unknown scenario 'nope' \(bundled: paper, "
-                       r"paper-literal, paper-robust, paper-table2; in studies/: mine, paper; "
+                       r"paper-literal, paper-robust, paper-sensors, paper-table2; in studies/: "
+                       r"mine, "
+                       r"paper; "
                        r"or a path"):
         load_scenario("nope")
 
