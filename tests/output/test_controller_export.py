@@ -1,0 +1,71 @@
+"""controller.json and controller.h: the C header computes what the Python controller does."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from halfcar_tune.compute.evaluate import make_design, prepare
+from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.sampled import sample_plant
+from halfcar_tune.output.controller import write_controller
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    plant = prepare("paper-sensors")
+    sp = sample_plant(plant, plant.scenario.sensors, wk=False)
+    ctrl = lqg_design(sp, make_design(plant, "adm"))
+    ev = evaluate_lqg(sp, ctrl)
+    out = tmp_path_factory.mktemp("ctrl")
+    write_controller(out, ctrl, scenario="paper-sensors",
+                     weights=plant.scenario.weights.as_dict(), x90=ev.x90)
+    return out, ctrl
+
+
+def test_json_keys(exported) -> None:
+    out, ctrl = exported
+    data = json.loads((out / "controller.json").read_text())
+    assert set(data) == {"sample_time", "delay_samples", "A", "B", "C", "D", "inputs",
+                         "outputs", "units", "scenario", "weights", "x90"}
+    assert data["sample_time"] == pytest.approx(2e-3) and data["delay_samples"] == 1
+    np.testing.assert_array_equal(np.array(data["A"]), ctrl.A)
+    assert data["units"]["f1"] == "N" and data["units"]["travel1"] == "m"
+
+
+def test_c_header_matches_python(exported, tmp_path) -> None:
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("gcc is not on PATH: the C header cannot be compiled here")
+    out, ctrl = exported
+    rng = np.random.default_rng(11)
+    ny = ctrl.B.shape[1]
+    scale = np.array([1e-3 if u == "m" else 0.5 if u == "m/s^2" else 0.05
+                      for u in ctrl.input_units])
+    y = rng.standard_normal((400, ny)) * scale
+    (tmp_path / "y.txt").write_text("\n".join(" ".join(f"{v:.17g}" for v in row) for row in y))
+    (tmp_path / "main.c").write_text(f"""#include <stdio.h>
+#include "{out / 'controller.h'}"
+int main(void) {{
+    lqg_state s; double y[LQG_NY], u[LQG_NU]; int j;
+    FILE *f = fopen("{tmp_path / 'y.txt'}", "r");
+    lqg_init(&s);
+    for (;;) {{
+        for (j = 0; j < LQG_NY; ++j) if (fscanf(f, "%lf", &y[j]) != 1) return 0;
+        lqg_step(&s, y, u);
+        printf("%.17g %.17g\\n", u[0], u[1]);
+    }}
+}}
+""")
+    exe = tmp_path / "main"
+    subprocess.run([gcc, "-std=c99", "-O0", "-Wall", "-Werror", "-o", str(exe),
+                    str(tmp_path / "main.c")], check=True, capture_output=True)
+    run = subprocess.run([str(exe)], check=True, capture_output=True, text=True)
+    uc = np.array([[float(v) for v in line.split()] for line in run.stdout.splitlines()])
+    up = ctrl.simulate(y)
+    assert uc.shape == up.shape
+    assert np.abs(uc - up).max() <= 1e-9 * max(1.0, np.abs(up).max())
