@@ -43,12 +43,17 @@ __all__ = [
     "StudyError",
     "TuneResult",
     "evaluate",
+    "evaluate_lqg",
     "evaluate_robust",
+    "lqg_design",
+    "sample_plant",
     "tune",
 ]
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
+    from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+    from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.study.search import TuneResult, tune
 
 
@@ -57,4 +62,12 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study import search
 
         return getattr(search, name)
+    if name in ("evaluate_lqg", "lqg_design"):
+        from halfcar_tune.compute import lqg
+
+        return getattr(lqg, name)
+    if name == "sample_plant":
+        from halfcar_tune.compute import sampled
+
+        return sampled.sample_plant
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")

@@ -256,3 +256,23 @@ def test_run_searches_the_scenarios_search_box(tmp_path: Path) -> None:
     for t in trials:
         assert 0.5 <= t.params["w_xp1"] <= 2.0 and 1.0 <= t.params["w_f2"] <= 10.0, t.params
         assert t.distributions["w_f2"].low == 1.0 and t.distributions["w_f2"].high == 10.0
+
+
+def test_controller_command(tmp_path, capsys) -> None:
+    assert main(["controller", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "at 500 Hz, delay 1 samples" in out and "cost" in out
+    assert (tmp_path / "controller.json").is_file() and (tmp_path / "controller.h").is_file()
+
+
+def test_controller_bad_sensors_and_rate(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sensors]\nsample_rate = 500\n[sensors.noise]\ntravel1 = -1\n")
+    assert main(["controller", "--scenario", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "sensors.noise.travel1 must be positive" in err and err.count("\n") == 1
+    slow = tmp_path / "slow.toml"
+    slow.write_text("[sensors]\nsample_rate = 5\n[sensors.noise]\ntravel1 = 1e-5\n")
+    assert main(["controller", "--scenario", str(slow), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "sample_rate 5 Hz is below twice the highest closed-loop frequency" in err

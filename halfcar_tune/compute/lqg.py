@@ -46,11 +46,11 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.design import Design, LqrProblem
-from halfcar_tune.compute.evaluate import LAMBDA90
+from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.compute.sampled import SampledPlant
-from halfcar_tune.errors import DesignError, EvaluationError
+from halfcar_tune.errors import DesignError, EvaluationError, ParameterError
 
-__all__ = ["LqgController", "LqgEvaluation", "closed_loop", "discrete_lqr", "evaluate_lqg",
+__all__ = ["LqgController", "LqgEvaluation", "check_sample_rate", "closed_loop", "discrete_lqr", "evaluate_lqg",
            "kalman_filter", "lqg_design"]
 
 Array = NDArray[np.float64]
@@ -111,6 +111,27 @@ class LqgEvaluation:
     """Covariance of its noise input per sample."""
     X: Array
     """Stationary covariance over ``[z, xc]``."""
+
+
+def check_sample_rate(plant: Plant, sample_rate: float, method: str = "adm") -> float:
+    """Refuse a rate below twice the highest closed-loop frequency ``max |lambda| / 2 pi``
+    of the continuous state-feedback loop of the scenario's own (Table 5) design; return
+    that frequency [Hz].
+
+    Raises
+    ------
+    ParameterError
+        ``sample_rate`` [Hz] is too low; the message gives both numbers.
+    """
+    from halfcar_tune.compute.evaluate import make_design
+
+    d = make_design(plant, method)
+    f_max = float(np.abs(d.eigvals).max()) / (2 * math.pi)
+    if sample_rate < 2 * f_max:
+        raise ParameterError(f"sensors.sample_rate {sample_rate:g} Hz is below twice the "
+                             f"highest closed-loop frequency of the {method} Table 5 design, "
+                             f"2 x {f_max:.4g} Hz = {2 * f_max:.4g} Hz")
+    return f_max
 
 
 # ----------------------------------------------------------------------------- Riccati
