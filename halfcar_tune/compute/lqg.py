@@ -50,8 +50,8 @@ from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import DesignError, EvaluationError, ParameterError
 
-__all__ = ["LqgController", "LqgEvaluation", "check_sample_rate", "closed_loop", "discrete_lqr", "evaluate_lqg",
-           "kalman_filter", "lqg_design"]
+__all__ = ["LqgController", "LqgEvaluation", "check_sample_rate", "closed_loop", "discrete_lqr",
+           "evaluate_lqg", "kalman_filter", "lqg_design"]
 
 Array = NDArray[np.float64]
 
