@@ -54,12 +54,12 @@ __version__ = "0.1.0"
 if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
     from halfcar_tune.compute.sampled import sample_plant
-    from halfcar_tune.study.search import TuneResult, tune
+    from halfcar_tune.study.engine.search import TuneResult, tune
 
 
 def __getattr__(name: str) -> Any:
     if name in ("tune", "TuneResult"):
-        from halfcar_tune.study import search
+        from halfcar_tune.study.engine import search
 
         return getattr(search, name)
     if name in ("evaluate_lqg", "lqg_design"):

@@ -23,8 +23,8 @@ if TYPE_CHECKING:
 
     from halfcar_tune.compute.evaluate import Plant
     from halfcar_tune.model.scenario import Scenario
-    from halfcar_tune.study.config import SearchConfig
-    from halfcar_tune.study.storage import StorageSpec
+    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.store.storage import StorageSpec
 
 __all__ = ["calibration_notice", "console", "main", "parse_weights"]
 
@@ -182,8 +182,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
     method = args.method
     if args.study_name is not None:
-        from halfcar_tune.study.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.results import row_weights, trials_frame
+        from halfcar_tune.study.store.opening import load_existing_study, study_scenario
+        from halfcar_tune.study.tables.results import row_weights, trials_frame
 
         if args.trial is None or args.weights:
             raise ParameterError("--study-name needs --trial N (and no --weights)")
@@ -238,7 +238,7 @@ def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -
     from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
     from halfcar_tune.model.scenario import TABLE3_VARIABLES
     from halfcar_tune.model.vehicle import INPUTS, STATES
-    from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
+    from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
 
     s = plant.scenario
     assert s.conditions is not None
@@ -319,7 +319,7 @@ def _gain_unit(state: str) -> str:
 # ----------------------------------------------------------------------------- baseline
 def _cmd_baseline(args: argparse.Namespace) -> int:
     from halfcar_tune.output.baseline_report import baseline_text, write_baseline
-    from halfcar_tune.study.baseline import run_baseline
+    from halfcar_tune.study.tables.baseline import run_baseline
 
     scenario = _scenario(args.scenario)
     from halfcar_tune.output.folders import REPORTS_DIR, safe_folder_name
@@ -353,9 +353,9 @@ def _check_writable(out: Path) -> None:
 # ----------------------------------------------------------------------------- run
 def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
-    from halfcar_tune.study.config import SearchConfig, default_study_name
-    from halfcar_tune.study.opening import open_or_create_study
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+    from halfcar_tune.study.store.opening import open_or_create_study
+    from halfcar_tune.study.store.storage import parse_storage
 
     # validate everything before the study is touched
     scenario = _scenario(args.scenario, notices=sys.stdout)
@@ -381,7 +381,7 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
 
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.output.study_tables import summary_frame, summary_text, write_study_csvs
-    from halfcar_tune.study.search import Progress, search
+    from halfcar_tune.study.engine.search import Progress, search
 
     scenario = config.scenario
 
@@ -394,7 +394,7 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
                             if p.feasible else "no feasible trial yet", refresh=False)
         bar.refresh()
 
-    from halfcar_tune.study.yardstick import start_bound, start_robust_bound
+    from halfcar_tune.study.yardsticks.yardstick import start_bound, start_robust_bound
 
     start = start_robust_bound if scenario.conditions is not None else start_bound
     bound_proc = start(scenario) if args.comfort == "raw" else None
@@ -432,7 +432,7 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
             for line in _robust_yardstick_lines(plant, feas, trials):
                 print(line)
     else:
-        from halfcar_tune.study.yardstick import checked_bound, direct_after_run
+        from halfcar_tune.study.yardsticks.yardstick import checked_bound, direct_after_run
 
         checked = (checked_bound(plant, best) if args.comfort == "raw"
                    else None)
@@ -497,7 +497,7 @@ def _nearest_miss(plant: Plant, trials: Any) -> str:
 def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> list[str]:
     """The robust run's yardstick: the best worst-case comfort against the largest cached
     per-condition LMI bound, or the conditions on which no linear feedback is feasible."""
-    from halfcar_tune.study.yardstick import cached_robust_bound
+    from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound
 
     rb = cached_robust_bound(plant)
     n = len(rb.bounds)
@@ -523,7 +523,7 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> 
     lines = [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
              f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of "
              f"{n} conditions computed; a lower bound on the worst case of any linear feedback)"]
-    from halfcar_tune.study.yardstick import cached_direct_robust
+    from halfcar_tune.study.yardsticks.yardstick import cached_direct_robust
 
     direct = cached_direct_robust(plant)
     if direct is not None and direct.status == "feasible":
@@ -541,8 +541,8 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> 
 def _cmd_export(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
     from halfcar_tune.output.study_tables import write_study_csvs
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.store.storage import parse_storage
 
     parse_storage(args.storage)
     out = report_folder(args.study_name, args.out)
@@ -557,8 +557,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- report
 def _cmd_report(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.store.storage import parse_storage
 
     parse_storage(args.storage)
     study = load_existing_study(args.study_name, args.storage)
@@ -573,7 +573,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_dashboard(args: argparse.Namespace) -> int:
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.store.storage import parse_storage
 
     spec = parse_storage(args.storage)
     try:
@@ -621,12 +621,12 @@ def _check_port_free(port: int) -> None:
 def _cmd_crosscheck(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.yardstick import crosscheck_designs, crosscheck_study
+    from halfcar_tune.study.yardsticks.yardstick import crosscheck_designs, crosscheck_study
 
     if args.study_name and args.weights:
         raise ParameterError("give either --weights or --study-name, not both")
     if args.study_name:
-        from halfcar_tune.study.opening import load_existing_study
+        from halfcar_tune.study.store.opening import load_existing_study
 
         method, rows = crosscheck_study(load_existing_study(args.study_name, args.storage))
     else:
@@ -659,8 +659,8 @@ def _cmd_direct(args: argparse.Namespace) -> int:
     from halfcar_tune.model.scenario import TABLE3_VARIABLES
 
     if args.from_study:
-        from halfcar_tune.study.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.results import best_feasible_weights, trials_frame
+        from halfcar_tune.study.store.opening import load_existing_study, study_scenario
+        from halfcar_tune.study.tables.results import best_feasible_weights, trials_frame
 
         study = load_existing_study(args.from_study, args.storage)
         plant = prepare(study_scenario(study))
@@ -671,7 +671,7 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         method = args.method
         starts = []
     conds = plant.scenario.conditions
-    from halfcar_tune.study.yardstick import checked_direct
+    from halfcar_tune.study.yardsticks.yardstick import checked_direct
 
     checked = checked_direct(plant, starts, method=method, robust=conds is not None,
                              solve="always")
@@ -702,7 +702,7 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
 def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardstick import checked_bound
+    from halfcar_tune.study.yardsticks.yardstick import checked_bound
 
     plant = prepare(_scenario(args.scenario))
     if plant.scenario.conditions is not None:
@@ -737,7 +737,7 @@ def _bound_conditions(args: argparse.Namespace, plant: Plant) -> int:
     """``bound`` on a scenario with operating conditions: every condition's bound, and the
     largest, a lower bound on the worst-case comfort over the set."""
     from halfcar_tune.compute.lmi import BOUND_TOLERANCE
-    from halfcar_tune.study.yardstick import robust_bound
+    from halfcar_tune.study.yardsticks.yardstick import robust_bound
 
     rb = robust_bound(plant, use_cache=not args.no_cache)
     top = rb.largest
@@ -817,7 +817,7 @@ def _port(text: str) -> int:
 def _build_parser() -> argparse.ArgumentParser:
     from halfcar_tune import __version__
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, list_scenarios
-    from halfcar_tune.study.storage import DEFAULT_STORAGE
+    from halfcar_tune.study.store.storage import DEFAULT_STORAGE
 
     table5 = ",".join(f"{n}={v:g}" for n, v in Weights().as_dict().items())
     weight_names = ", ".join(TABLE3_VARIABLES)

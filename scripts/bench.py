@@ -97,7 +97,7 @@ def bench_evaluation() -> None:
     import halfcar_tune
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.compute.simulate import simulate
-    from halfcar_tune.study.objectives import measure
+    from halfcar_tune.study.engine.objectives import measure
 
     plant = prepare("paper")
     weights = plant.scenario.weights
@@ -166,9 +166,9 @@ def bench_search() -> None:
     import tempfile
     from pathlib import Path
 
-    from halfcar_tune.study.objectives import OBJECTIVES
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.results import pareto_frame, trials_frame
+    from halfcar_tune.study.engine.objectives import OBJECTIVES
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 
     tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-"))
     print("2. the weight search (default scenario, one worker, seed 0)")
@@ -200,7 +200,7 @@ def bench_search() -> None:
 
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-    from halfcar_tune.study.objectives import measure
+    from halfcar_tune.study.engine.objectives import measure
 
     plant = prepare("paper")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -274,7 +274,7 @@ def _reference_front(evaluations: int) -> np.ndarray:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.errors import HalfcarError
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-    from halfcar_tune.study.objectives import measure
+    from halfcar_tune.study.engine.objectives import measure
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     plant = prepare("paper")
@@ -309,7 +309,7 @@ def _greedy_subset_hypervolume(points: np.ndarray, sizes: tuple[int, ...]) -> di
     subset grows), for each ``k`` in ``sizes``: what ``k`` points on that front can reach."""
     import heapq
 
-    from halfcar_tune.study.front import hypervolume, pareto_mask
+    from halfcar_tune.study.engine.front import hypervolume, pareto_mask
 
     front = points[pareto_mask(points)]
     heap = [(-hypervolume(front[i:i + 1]), i) for i in range(len(front))]
@@ -337,9 +337,9 @@ def bench_quality() -> None:
     from pathlib import Path
 
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.front import hypervolume, pareto_mask
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.yardstick import bound_result
+    from halfcar_tune.study.engine.front import hypervolume, pareto_mask
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.yardsticks.yardstick import bound_result
 
     print("5. search quality (default scenario, 200 trials, seeds 0 to 4)")
     t0 = time.perf_counter()
@@ -388,10 +388,10 @@ def _search_seconds(storage: str, trials: int, tmp: object) -> float:
     import optuna
 
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.config import SearchConfig
-    from halfcar_tune.study.opening import open_or_create_study
-    from halfcar_tune.study.storage import parse_storage
-    from halfcar_tune.study.worker import StopFlag, Worker
+    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.engine.worker import StopFlag, Worker
+    from halfcar_tune.study.store.opening import open_or_create_study
+    from halfcar_tune.study.store.storage import parse_storage
 
     assert isinstance(tmp, Path)
     name = f"s{time.monotonic_ns()}"
@@ -437,7 +437,7 @@ def bench_storage() -> None:
 
     import optuna
 
-    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.store.opening import load_existing_study
 
     tmp = Path(tempfile.mkdtemp(prefix="halfcar-bench-storage-"))
     print("7. the storage (default scenario and search, seed 0)")
@@ -493,7 +493,7 @@ def bench_storage() -> None:
 def _completion_gaps(study_name: str, url: str, *, sampled: bool = True) -> np.ndarray:
     """Intervals between the stored completion times of a study's trials [s] (sampled
     trials only: refinements are many evaluations each)."""
-    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.store.opening import load_existing_study
 
     done = sorted(t.datetime_complete.timestamp()
                   for t in load_existing_study(study_name, url).trials
@@ -510,7 +510,7 @@ def bench_robust() -> None:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.robust import prepare_robust
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.objectives import measure
+    from halfcar_tune.study.engine.objectives import measure
 
     print("6. robust tuning over operating conditions (paper-robust, 12 conditions)")
     nominal = prepare("paper")
@@ -552,8 +552,8 @@ def bench_samplers() -> None:
     import tempfile
     from pathlib import Path
 
-    from halfcar_tune.study.front import hypervolume
-    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.engine.front import hypervolume
+    from halfcar_tune.study.store.opening import load_existing_study
 
     print("8. sampler choice (default scenario, pareto, 200 trials with refinement, seeds 0-4)")
     t0 = time.perf_counter()

@@ -15,10 +15,10 @@ for ``--seconds``: (a) builds a batch of finished trials in memory (ten log-unif
 ``w_x`` ... ``w_f2``, three objective values, ten constraints stored as Optuna's
 ``set_constraint`` stores them, in system attributes ``constraints:NAME``, and four user
 attributes, one of them a dict of 16 floats), (b) writes the batch with
-:func:`halfcar_tune.study.optuna_adapter.write_finished_trials` (one transaction or journal
+:func:`halfcar_tune.study.store.optuna_adapter.write_finished_trials` (one transaction or journal
 append per batch on RDB and journal storages; one ``create_new_trial(template_trial=...)``
 per trial through the gRPC proxy), and (c) reads the other workers' new trials with its
-:class:`~halfcar_tune.study.optuna_adapter.TrialCursor`. Batches of 20 trials and of 1 trial
+:class:`~halfcar_tune.study.store.optuna_adapter.TrialCursor`. Batches of 20 trials and of 1 trial
 (Optuna's usual one write per trial) are measured.
 
 Reported per measurement: the stored trials per second summed over all processes (the stored
@@ -83,7 +83,7 @@ class Spec:
 def open_storage(spec: Spec, *, direct: bool = False) -> Any:
     """The Optuna storage of ``spec``; with ``direct``, the storage behind a gRPC proxy."""
     if spec.kind in ("sqlite", "journal", "postgresql") or (direct and spec.kind != "redis"):
-        from halfcar_tune.study.storage import parse_storage
+        from halfcar_tune.study.store.storage import parse_storage
 
         return parse_storage(spec.url).open()
     if spec.kind == "redis":
@@ -103,7 +103,7 @@ def serve_grpc(url: str, port: int) -> None:
     Optuna's cache, as ``run_grpc_proxy_server``'s documentation asks)."""
     from optuna.storages import get_storage, run_grpc_proxy_server
 
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.store.storage import parse_storage
 
     quiet()
     run_grpc_proxy_server(get_storage(parse_storage(url).open()), host="127.0.0.1", port=port)
@@ -143,7 +143,7 @@ def worker(spec: Spec, study_name: str, batch: int, seconds: float, index: int,
     try:
         import optuna
 
-        from halfcar_tune.study.optuna_adapter import TrialCursor, write_finished_trials
+        from halfcar_tune.study.store.optuna_adapter import TrialCursor, write_finished_trials
 
         quiet()
         storage = open_storage(spec)

@@ -85,7 +85,7 @@ def test_run_on_conditions_prints_the_worst_case_note_and_the_yardstick(
 
 def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str]) -> None:
     """Every condition's bound read from the cache (filled by hand: no SDP is solved)."""
-    import halfcar_tune.study.yardstick as ys
+    import halfcar_tune.study.yardsticks.yardstick as ys
     from halfcar_tune.compute.robust import prepare_robust
 
     rp = prepare_robust("paper-robust")

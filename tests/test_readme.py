@@ -9,7 +9,7 @@ import pytest
 
 import halfcar_tune
 from halfcar_tune.cli import main
-from halfcar_tune.study.baseline import PAPER_TABLE4
+from halfcar_tune.study.tables.baseline import PAPER_TABLE4
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

@@ -1,9 +1,9 @@
 """The LMI comfort bound's result, as a typed value that crosses modules without cvxpy.
 
 :func:`halfcar_tune.compute.lmi.comfort_bound` computes it (and imports cvxpy); the bound
-cache (:mod:`halfcar_tune.study.yardstick`), the run summary and the report read it through
-this class alone, and its :meth:`BoundResult.to_dict` is the cache's and ``bound --json``'s
-plain-data form.
+cache (:mod:`halfcar_tune.study.yardsticks.yardstick`), the run summary and the report read it
+through this class alone, and its :meth:`BoundResult.to_dict` is the cache's and
+``bound --json``'s plain-data form.
 """
 
 from __future__ import annotations

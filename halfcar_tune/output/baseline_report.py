@@ -10,7 +10,7 @@ import pandas as pd
 from halfcar_tune.compute.augmented import UNITS
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.output.files import write_atomic
-from halfcar_tune.study.baseline import BaselineResult
+from halfcar_tune.study.tables.baseline import BaselineResult
 
 __all__ = ["baseline_text", "fmt", "markdown_table", "pipe_table", "write_baseline"]
 

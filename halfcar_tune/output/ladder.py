@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from halfcar_tune.study.direct import DirectGain
+from halfcar_tune.study.yardsticks.direct import DirectGain
 
 __all__ = ["ORDER_TOLERANCE", "ladder_lines"]
 

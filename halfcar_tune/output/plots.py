@@ -19,7 +19,7 @@ from halfcar_tune.output.files import write_atomic
 
 if TYPE_CHECKING:
     from halfcar_tune.model.road import RoughnessClass
-    from halfcar_tune.study.report_data import RoadSpectrum
+    from halfcar_tune.study.tables.report_data import RoadSpectrum
 
 __all__ = [
     "conditions_figure",

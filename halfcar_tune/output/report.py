@@ -1,11 +1,12 @@
 """The study report: ``report.md``, a self-contained ``report.html``, PNG plots and the CSVs.
 
-:func:`build_report` is the recipe: :func:`~halfcar_tune.study.report_data.collect_report_data`
+:func:`build_report` is the recipe:
+:func:`~halfcar_tune.study.tables.report_data.collect_report_data`
 computes everything the report shows (in the study layer), then :func:`write_report` renders
 it: the CSVs (:func:`write_tables`), the plots (:func:`draw_figures`) and the document, built
 once as typed blocks (:func:`report_blocks`, :mod:`halfcar_tune.output.document`) and rendered
 to Markdown and to HTML from them. Each renderer works on a
-:class:`~halfcar_tune.study.report_data.ReportData` alone.
+:class:`~halfcar_tune.study.tables.report_data.ReportData` alone.
 """
 
 from __future__ import annotations
@@ -44,14 +45,14 @@ from halfcar_tune.output.study_tables import (
     write_gains_csv,
     write_trial_csvs,
 )
-from halfcar_tune.study.objectives import OBJECTIVES
-from halfcar_tune.study.report_data import (
+from halfcar_tune.study.engine.objectives import OBJECTIVES
+from halfcar_tune.study.tables.report_data import (
     ReportData,
     ReportDesign,
     collect_report_data,
     require_complete_trial,
 )
-from halfcar_tune.study.robust_view import RobustDesignView, RobustView
+from halfcar_tune.study.tables.robust_view import RobustDesignView, RobustView
 
 __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
            "report_blocks", "report_numbers", "require_complete_trial",
@@ -79,7 +80,7 @@ def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
     Parameters
     ----------
     study : optuna.Study
-        A study made by :func:`~halfcar_tune.study.search.tune`.
+        A study made by :func:`~halfcar_tune.study.engine.search.tune`.
     out : Path
         Output folder (created if missing, but only once the study is known to hold a
         complete trial).

@@ -21,11 +21,11 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
-from halfcar_tune.study.objectives import OBJECTIVES, measure
-from halfcar_tune.study.results import pareto_frame, row_weights, trials_frame
+from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
+from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
 
 if TYPE_CHECKING:
-    from halfcar_tune.study.report_data import ReportDesign
+    from halfcar_tune.study.tables.report_data import ReportDesign
 
 __all__ = [
     "column_units",
@@ -107,7 +107,7 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
 
 def _condition_unit(column: str) -> tuple[str, str]:
     """Unit and description of a column of a study with operating conditions
-    (:func:`~halfcar_tune.study.results.condition_columns`); KeyError for anything else."""
+    (:func:`~halfcar_tune.study.tables.results.condition_columns`); KeyError for anything else."""
     if column.startswith("worst_") and column[6:] in OBJECTIVES:
         return "-", f"the operating condition where {column[6:]} is worst"
     cond, sep, rest = column.partition(":x90_")

@@ -230,7 +230,7 @@ def test_passive_has_no_force_and_adm_lowers_accelerations(plant) -> None:
 def test_adm_acceleration_ratios_near_the_paper() -> None:
     """With the 0.2 m/s^2 reading, ADM/CM of the passenger accelerations are within 10 % of
     the paper's 0.301 and 0.453 (Table 4); with 0.2 % g they are far off."""
-    from halfcar_tune.study.baseline import acceleration_ratios
+    from halfcar_tune.study.tables.baseline import acceleration_ratios
 
     df = acceleration_ratios(prepare("paper").scenario).set_index("preset")
     assert df.loc["paper", "xp1_acc adm/cm"] == pytest.approx(0.301, rel=0.1)

@@ -16,9 +16,9 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import LAMBDA90, covariance_x90, make_design, prepare
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
-from halfcar_tune.study.results import trials_frame
-from halfcar_tune.study.search import tune
-from halfcar_tune.study.yardstick import bound_json
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import trials_frame
+from halfcar_tune.study.yardsticks.yardstick import bound_json
 from tests.conftest import random_weights
 
 
@@ -204,7 +204,7 @@ def test_paper_literal_bound_solves(tmp_path: Path) -> None:
     failed"); solved with the acceleration limits rescaled, its value (0.3356) is its own
     gain's comfort to the stated tolerance and the gain meets every limit."""
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardstick import bound_problem
+    from halfcar_tune.study.yardsticks.yardstick import bound_problem
 
     plant = prepare("paper-literal")
     r = lmi.comfort_bound(plant)

@@ -20,7 +20,7 @@ from halfcar_tune.compute.robust import (
 )
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import Weights, load_scenario
-from halfcar_tune.study.objectives import measure
+from halfcar_tune.study.engine.objectives import measure
 
 PAPER = Path(load_scenario("paper").source).read_text()
 CALIBRATED_GD = prepare("paper").scenario.road.gd_n0

@@ -32,7 +32,7 @@ from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, p
 from halfcar_tune.compute.robust import RobustPlant, evaluate_robust_design, prepare_robust
 from halfcar_tune.compute.sensitivity import gain_sensitivity, x90_sensitivity
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.objectives import OBJECTIVES, measure, measure_sensitivity
+from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measure_sensitivity
 
 H = 1e-5
 """Central-difference step in ``log10`` weight."""

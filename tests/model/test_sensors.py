@@ -56,7 +56,7 @@ def test_bad_block_in_a_file(tmp_path) -> None:
 
 def test_identity_differs_with_sensors() -> None:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.fingerprint import digest, model_identity, scenario_from_identity
+    from halfcar_tune.study.store.fingerprint import digest, model_identity, scenario_from_identity
 
     a = model_identity(prepare("paper"), {})
     b = model_identity(prepare("paper-sensors"), {})

@@ -18,8 +18,8 @@ import pytest
 
 from halfcar_tune.cli import main
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.study.objectives import OBJECTIVES
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.objectives import OBJECTIVES
+from halfcar_tune.study.engine.search import tune
 
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
         "road_psd.png",
@@ -218,7 +218,7 @@ def test_weights_options_round_trip(report: Path) -> None:
     from halfcar_tune import evaluate
     from halfcar_tune.cli import parse_weights
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.opening import load_existing_study
+    from halfcar_tune.study.store.opening import load_existing_study
 
     study = load_existing_study("small", f"sqlite:///{report.parent / 's.db'}")
     md = (report / "report.md").read_text()
@@ -274,8 +274,8 @@ def test_the_document_renders_from_report_data_alone(report: Path) -> None:
     """The blocks come from a ReportData and nothing else: no file is read or written."""
     from halfcar_tune.output.document import render_markdown
     from halfcar_tune.output.report import report_blocks
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.report_data import collect_report_data
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.tables.report_data import collect_report_data
 
     data = collect_report_data(
         load_existing_study("small", f"sqlite:///{report.parent / 's.db'}"), duration=5.0)

@@ -18,8 +18,8 @@ from halfcar_tune.output.study_tables import (
     weights_argument,
     write_study_csvs,
 )
-from halfcar_tune.study.results import trials_frame
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import trials_frame
 from tests.conftest import random_weights
 
 
@@ -84,14 +84,14 @@ def test_summary_shows_weights_legend_and_static_deflections(study, plant) -> No
 # ----------------------------------------------------------------------------- issue 17
 def _front_as_written(trials: pd.DataFrame, out: Path) -> pd.DataFrame:
     from halfcar_tune.output.study_tables import write_trial_csvs
-    from halfcar_tune.study.results import pareto_frame
+    from halfcar_tune.study.tables.results import pareto_frame
 
     write_trial_csvs(trials, pareto_frame(trials), out)
     return pd.read_csv(out / "pareto.csv")
 
 
 def _dominated_rows(front: pd.DataFrame) -> int:
-    from halfcar_tune.study.front import pareto_mask
+    from halfcar_tune.study.engine.front import pareto_mask
 
     return int((~pareto_mask(front[["comfort", "handling", "force"]].to_numpy())).sum())
 

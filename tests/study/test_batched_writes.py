@@ -8,8 +8,8 @@ from pathlib import Path
 import optuna
 import pytest
 
-from halfcar_tune.study import worker
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine import worker
+from halfcar_tune.study.engine.search import tune
 from tests.helpers import states
 
 

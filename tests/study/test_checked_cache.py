@@ -16,8 +16,8 @@ from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.output.ladder import ladder_lines
 from halfcar_tune.study import direct as direct_mod
-from halfcar_tune.study import yardstick
-from halfcar_tune.study.direct import DirectGain, measure_gain
+from halfcar_tune.study.yardsticks import yardstick
+from halfcar_tune.study.yardsticks.direct import DirectGain, measure_gain
 
 
 def _design_as_bound(plant: Plant, weights: Weights | None = None) -> lmi_result.BoundResult:

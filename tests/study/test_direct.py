@@ -12,9 +12,9 @@ import pytest
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import exact_delay_x90, make_design, prepare
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.direct import STABILITY_MARGIN, direct_gain, measure_gain
-from halfcar_tune.study.objectives import measure
-from halfcar_tune.study.yardstick import bound_json, cached_direct, direct_certificate
+from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.yardsticks.direct import STABILITY_MARGIN, direct_gain, measure_gain
+from halfcar_tune.study.yardsticks.yardstick import bound_json, cached_direct, direct_certificate
 from tests.helpers import cli
 
 

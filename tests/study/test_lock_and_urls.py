@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from halfcar_tune.errors import ParameterError, StudyError
-from halfcar_tune.study.storage import BudgetLock, parse_storage
+from halfcar_tune.study.store.storage import BudgetLock, parse_storage
 from tests.helpers import postgres_url
 
 

@@ -1,4 +1,4 @@
-"""The private Optuna calls of ``study/optuna_adapter.py``: an Optuna upgrade that changes
+"""The private Optuna calls of ``study/store/optuna_adapter.py``: an Optuna upgrade that changes
 them fails here instead of corrupting a study."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from optuna.distributions import (
 )
 from optuna.trial import FrozenTrial, TrialState
 
-from halfcar_tune.study.optuna_adapter import (
+from halfcar_tune.study.store.optuna_adapter import (
     TESTED_OPTUNA,
     TESTED_SCHEMA,
     TrialCursor,
@@ -275,8 +275,8 @@ def test_the_fast_reader_serves_optunas_own_calls(tmp_path: Path) -> None:
     """The storage halfcar-tune opens reads trials with the plain-query reader behind
     Optuna's own calls (``study.trials``, state filters, a missing study's KeyError) and
     returns what Optuna's ORM reader returns."""
-    from halfcar_tune.study.optuna_adapter import FastReadRDBStorage
-    from halfcar_tune.study.storage import parse_storage
+    from halfcar_tune.study.store.optuna_adapter import FastReadRDBStorage
+    from halfcar_tune.study.store.storage import parse_storage
 
     url = f"sqlite:///{tmp_path / 'f.db'}"
     fast = parse_storage(url).open()

@@ -12,9 +12,9 @@ from optuna.distributions import FloatDistribution
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study import objectives
-from halfcar_tune.study.objectives import MeasureSensitivity, TrialMeasures
-from halfcar_tune.study.refine import (
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.objectives import MeasureSensitivity, TrialMeasures
+from halfcar_tune.study.engine.refine import (
     EXACT_GRADIENT_COST,
     MAX_ITERATIONS,
     RefineTask,

@@ -20,8 +20,8 @@ from optuna.trial import TrialState
 
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study.opening import load_existing_study
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.store.opening import load_existing_study
 from tests.helpers import ROOT, cli, postgres_url, states, wait_for_trials
 
 PY = sys.executable
@@ -108,8 +108,8 @@ def test_study_killed_during_creation_resumes(tmp_path: Path) -> None:
 
 def _create(args: tuple[str, ...]) -> str:
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.config import SearchConfig
-    from halfcar_tune.study.opening import open_or_create_study
+    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.store.opening import open_or_create_study
 
     url, name, start, *options = args
     kw = dict(o.split("=") for o in options)
@@ -214,7 +214,7 @@ def test_bound_process_ignores_a_package_in_the_working_directory(tmp_path: Path
                                                                   monkeypatch: pytest.MonkeyPatch
                                                                   ) -> None:
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study import yardstick
+    from halfcar_tune.study.yardsticks import yardstick
 
     planted = tmp_path / "halfcar_tune"
     planted.mkdir()
@@ -372,7 +372,7 @@ def test_a_linear_algebra_failure_is_an_evaluation_error(monkeypatch: pytest.Mon
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.errors import EvaluationError
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study import objectives
+    from halfcar_tune.study.engine import objectives
 
     def broken(*args: object, **kw: object) -> None:
         raise np.linalg.LinAlgError("Array must not contain infs or NaNs")

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
-from halfcar_tune.study import yardstick
-from halfcar_tune.study.direct import DirectGain
+from halfcar_tune.study.yardsticks import yardstick
+from halfcar_tune.study.yardsticks.direct import DirectGain
 
 OLD_BOUND_ENTRY = {
     "scenario": "paper", "status": "optimal", "feasible": True, "comfort": 0.032786014040802794,

@@ -14,10 +14,10 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import evaluate_robust
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, load_scenario
 from halfcar_tune.output.report import robust_design_table
-from halfcar_tune.study.objectives import measure
-from halfcar_tune.study.results import row_weights, trials_frame
-from halfcar_tune.study.robust_view import collect_robust_view
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import row_weights, trials_frame
+from halfcar_tune.study.tables.robust_view import collect_robust_view
 
 PAPER = Path(load_scenario("paper").source).read_text()
 TWO = ("\n[[conditions]]\nname = 'fast-rough'\nroad = { speed = 30.0 }\ngd_n0_scale = 2.0\n"

@@ -15,8 +15,8 @@ from halfcar_tune.cli import _robust_yardstick_lines
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
 from halfcar_tune.model.scenario import Weights, load_scenario
-from halfcar_tune.study.objectives import measure
-from halfcar_tune.study.yardstick import cached_robust_bound, fingerprint, robust_bound
+from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
 
 PAPER = Path(load_scenario("paper").source).read_text()
 
@@ -36,7 +36,7 @@ def cache(monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     """The session's bound cache (a temporary file, see conftest), restored afterwards. The
     entries these tests fill by hand carry no gain, so the check of each cached bound against
     its gain (tests/study/test_checked_cache.py) is switched off here."""
-    import halfcar_tune.study.yardstick as ys
+    import halfcar_tune.study.yardsticks.yardstick as ys
 
     monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"): "")
     saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
@@ -129,12 +129,12 @@ def test_direct_gain_on_every_condition(tmp_path: Path) -> None:
     stability margin on both, no worse than its start, and measured like any robust gain."""
     from halfcar_tune.compute.evaluate import make_design
     from halfcar_tune.compute.robust import evaluate_gain_robust
-    from halfcar_tune.study.direct import (
+    from halfcar_tune.study.engine.objectives import robust_measures
+    from halfcar_tune.study.yardsticks.direct import (
         STABILITY_MARGIN,
         direct_gain_robust,
         measure_gain_robust,
     )
-    from halfcar_tune.study.objectives import robust_measures
 
     p = tmp_path / "two.toml"
     p.write_text(PAPER + "\n[[conditions]]\nname = 'fast-loaded'\nroad = { speed = 30.0 }\n"
@@ -156,7 +156,7 @@ def test_direct_gain_on_every_condition(tmp_path: Path) -> None:
 def test_a_damaged_robust_direct_entry_is_recomputed_not_a_crash(cache: Path) -> None:
     """A robust direct-gain cache entry that does not read as a DirectGain (a missing key, a
     wrong type) is treated as absent, as the nominal one is."""
-    import halfcar_tune.study.yardstick as ys
+    import halfcar_tune.study.yardsticks.yardstick as ys
 
     plant = prepare("paper-robust")
     for bad in ({"scenario": "paper-robust"}, {**_entry(0.05), "status": 3}):
@@ -170,7 +170,11 @@ def test_the_robust_direct_gain_moves_from_table5() -> None:
     from just outside them; before the restoration point was measured with forward
     differences too, its best feasible point stayed at the start (0.75899)."""
     from halfcar_tune.compute.evaluate import make_design
-    from halfcar_tune.study.direct import STABILITY_MARGIN, direct_gain_robust, measure_gain_robust
+    from halfcar_tune.study.yardsticks.direct import (
+        STABILITY_MARGIN,
+        direct_gain_robust,
+        measure_gain_robust,
+    )
 
     plant = prepare("paper-robust")
     rp = prepare_robust(plant)

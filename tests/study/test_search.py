@@ -20,12 +20,12 @@ import halfcar_tune
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.errors import DesignError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study import objectives, worker
-from halfcar_tune.study.front import pareto_mask
-from halfcar_tune.study.objectives import INFEASIBLE_OFFSET, OBJECTIVES
-from halfcar_tune.study.opening import load_existing_study
-from halfcar_tune.study.results import pareto_frame, trials_frame
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine import objectives, worker
+from halfcar_tune.study.engine.front import pareto_mask
+from halfcar_tune.study.engine.objectives import INFEASIBLE_OFFSET, OBJECTIVES
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.store.opening import load_existing_study
+from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 from tests.helpers import ROOT, cli, postgres_url, states, wait_for_trials
 
 
@@ -334,7 +334,7 @@ def test_the_cli_offers_every_sampler() -> None:
     import argparse
 
     from halfcar_tune.cli import _build_parser
-    from halfcar_tune.study.config import SAMPLERS
+    from halfcar_tune.study.engine.config import SAMPLERS
 
     run = next(a for a in _build_parser()._actions
                if isinstance(a, argparse._SubParsersAction))

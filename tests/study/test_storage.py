@@ -21,8 +21,8 @@ import pytest
 from optuna.trial import TrialState
 
 from halfcar_tune.errors import ParameterError, StudyError
-from halfcar_tune.study.search import tune
-from halfcar_tune.study.storage import parse_storage
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.store.storage import parse_storage
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -305,7 +305,7 @@ READER = """
 import json, sys
 import optuna
 from halfcar_tune.errors import HalfcarError
-from halfcar_tune.study.storage import parse_storage
+from halfcar_tune.study.store.storage import parse_storage
 try:
     st = parse_storage(sys.argv[1]).open(writable=False)
     study = optuna.load_study(study_name=sys.argv[2], storage=st)

@@ -13,7 +13,7 @@ from pathlib import Path
 import optuna
 import pytest
 
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.search import tune
 from tests.helpers import cli
 
 NAME = "paper-adm-pareto"

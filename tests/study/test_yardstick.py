@@ -12,8 +12,8 @@ from halfcar_tune.cli import main
 from halfcar_tune.compute import lmi
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study import yardstick
-from halfcar_tune.study.search import tune
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.yardsticks import yardstick
 
 
 @pytest.fixture(scope="module")
@@ -72,8 +72,8 @@ def test_study_rows_name_their_trials(small_study: str,
     assert main(["crosscheck", "--study-name", "cc", "--storage", small_study]) == 2
     cap = capsys.readouterr()
     lines = cap.out.splitlines()[2:]
-    from halfcar_tune.study.opening import load_existing_study
-    from halfcar_tune.study.results import pareto_frame, trials_frame
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 
     front = pareto_frame(trials_frame(load_existing_study("cc", small_study)))
     assert len(front) >= 3

@@ -27,8 +27,8 @@ from halfcar_tune.compute.evaluate import Plant, make_design, prepare
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import DesignError, SolverError
 from halfcar_tune.model.scenario import Scenario, Weights
-from halfcar_tune.study.direct import DirectGain
-from halfcar_tune.study.results import best_feasible_weights, row_weights
+from halfcar_tune.study.tables.results import best_feasible_weights, row_weights
+from halfcar_tune.study.yardsticks.direct import DirectGain
 
 if TYPE_CHECKING:
     import optuna
@@ -307,13 +307,13 @@ def direct_problem(plant: Plant, d: DirectGain, comfort: str = "raw", *, robust:
                    bound: float = math.nan, best_design: float = math.nan) -> str:
     """Why a cached direct-gain optimum must not be printed (empty if it passes).
 
-    Its gain is re-evaluated (:func:`~halfcar_tune.study.direct.measure_gain`, or on every
-    condition with ``robust``): stable with the margin, every limit met, its comfort the
+    Its gain is re-evaluated (:func:`~halfcar_tune.study.yardsticks.direct.measure_gain`, or on
+    every condition with ``robust``): stable with the margin, every limit met, its comfort the
     entry's to :data:`CHECK_TOLERANCE`; the comfort may not lie below the LMI bound ``bound``
     [-] (NaN: none). An infeasible entry fails when the study has a feasible design
     (``best_design`` [-] finite), which as a start makes it feasible.
     """
-    from halfcar_tune.study.direct import measure_gain, measure_gain_robust
+    from halfcar_tune.study.yardsticks.direct import measure_gain, measure_gain_robust
 
     if d.status != "feasible":
         return (f"it says no feasible gain exists, but the study has feasible designs (best "
@@ -365,7 +365,7 @@ def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
     feasible comfort [-], whose designs ``starts`` are: a direct solve from them can only be
     better); ``if-failed`` as ``if-needed`` but a missing entry stays missing.
     """
-    from halfcar_tune.study.direct import direct_gain, direct_gain_robust
+    from halfcar_tune.study.yardsticks.direct import direct_gain, direct_gain_robust
 
     key = (_robust_direct_key(plant, method, comfort) if robust
            else _direct_key(plant, method, comfort))
@@ -540,8 +540,8 @@ def crosscheck_designs(plant: Plant, method: str, designs: Mapping[str, Weights]
 def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
     """The study's method and the cross-check of each design of its feasible Pareto front
     (in order of comfort), one row each, named ``trial N``."""
-    from halfcar_tune.study.opening import study_scenario
-    from halfcar_tune.study.results import pareto_frame, trials_frame
+    from halfcar_tune.study.store.opening import study_scenario
+    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 
     method = str(study.user_attrs.get("method", "adm"))
     plant = prepare(study_scenario(study))

@@ -11,8 +11,8 @@ from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.front import is_feasible, pareto_mask
-from halfcar_tune.study.objectives import OBJECTIVES
+from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+from halfcar_tune.study.engine.objectives import OBJECTIVES
 
 __all__ = [
     "best_feasible_weights",

@@ -27,21 +27,21 @@ from halfcar_tune.compute.lmi_result import BoundResult
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
-from halfcar_tune.study.direct import DirectGain
-from halfcar_tune.study.front import FrontQuality, hypervolume_history
-from halfcar_tune.study.objectives import OBJECTIVES, measure, measures_from_x90
-from halfcar_tune.study.opening import study_scenario
-from halfcar_tune.study.results import (
+from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
+from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
+from halfcar_tune.study.store.opening import study_scenario
+from halfcar_tune.study.tables.results import (
     best_feasible_weights,
     pareto_frame,
     row_weights,
     trials_frame,
 )
-from halfcar_tune.study.yardstick import checked_bound, checked_direct
+from halfcar_tune.study.yardsticks.direct import DirectGain
+from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direct
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.simulate import SimulationResult
-    from halfcar_tune.study.robust_view import RobustView
+    from halfcar_tune.study.tables.robust_view import RobustView
 
 __all__ = [
     "FrequencyResponses",
@@ -161,7 +161,7 @@ class ReportData:
     static_tyre_deflection: Mapping[str, float]
     """``tyre1, tyre2``: the static tyre compressions that ``handling`` divides by [m]."""
     trials: pd.DataFrame
-    """Every trial (:func:`~halfcar_tune.study.results.trials_frame`)."""
+    """Every trial (:func:`~halfcar_tune.study.tables.results.trials_frame`)."""
     front: pd.DataFrame
     """The feasible Pareto front, sorted by comfort."""
     counts: TrialCounts
@@ -367,7 +367,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     Parameters
     ----------
     study : optuna.Study
-        A study made by :func:`~halfcar_tune.study.search.tune`.
+        A study made by :func:`~halfcar_tune.study.engine.search.tune`.
     seed : int
         Seed of the road of the time histories and the road spectrum.
     duration : float
@@ -392,7 +392,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     static = static_deflection(plant.car)
     robust = None
     if plant.scenario.conditions is not None:
-        from halfcar_tune.study.robust_view import collect_robust_view
+        from halfcar_tune.study.tables.robust_view import collect_robust_view
 
         robust = collect_robust_view(study, plant, method, comfort, trials)
     feas = trials[trials["feasible"]]

@@ -14,7 +14,7 @@ refinements. Each task starts from a feasible design of the study and solves, ov
 planned tasks use none)
 
 with SLSQP. Its gradients are exact where the caller gives them (:func:`run_task` does:
-:func:`~halfcar_tune.study.objectives.measure_sensitivity`, from the Riccati and Lyapunov
+:func:`~halfcar_tune.study.engine.objectives.measure_sensitivity`, from the Riccati and Lyapunov
 sensitivity equations of :mod:`halfcar_tune.compute.sensitivity`), and forward differences
 (11 evaluations per gradient) otherwise: where the exact routine raises or declines (a
 closed loop's eigenvectors too ill-conditioned for the modal computation, a measure with
@@ -82,9 +82,9 @@ from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study import objectives
-from halfcar_tune.study.front import hypervolume, is_feasible, pareto_mask
-from halfcar_tune.study.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.front import hypervolume, is_feasible, pareto_mask
+from halfcar_tune.study.engine.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
 
 __all__ = [
     "EXACT_GRADIENT_COST",
@@ -216,7 +216,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     """The refinement tasks of a study, in priority order (see the module docstring).
 
     ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
-    :func:`~halfcar_tune.study.front.is_feasible`: Optuna parses a trial's constraints
+    :func:`~halfcar_tune.study.engine.front.is_feasible`: Optuna parses a trial's constraints
     anew on every read)."""
     feas, pts = _objective_vectors(trials, mode, feasible)
     if not feas:
@@ -320,7 +320,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         each forward-difference gradient are then measured together.
     jacobian : callable, optional
         ``log10`` weights -> the exact derivatives of the measures' parts and constraints
-        (:class:`~halfcar_tune.study.objectives.MeasureSensitivity`), or None (or raising
+        (:class:`~halfcar_tune.study.engine.objectives.MeasureSensitivity`), or None (or raising
         :class:`~halfcar_tune.errors.HalfcarError`) where it has none: used instead of
         forward differences where it gives the same constraints as ``measure`` with the
         same values (to :data:`EXACT_VALUE_TOL`).

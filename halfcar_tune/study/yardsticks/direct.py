@@ -35,8 +35,8 @@ from halfcar_tune.compute.evaluate import Plant, covariance_x90, make_design
 from halfcar_tune.compute.robust import RobustPlant, evaluate_gain_robust, prepare_robust
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.objectives import TrialMeasures, measures_from_x90, robust_measures
-from halfcar_tune.study.refine import local_solve
+from halfcar_tune.study.engine.objectives import TrialMeasures, measures_from_x90, robust_measures
+from halfcar_tune.study.engine.refine import local_solve
 
 __all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "direct_gain_robust",
            "measure_gain", "measure_gain_robust"]

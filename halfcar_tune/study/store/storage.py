@@ -81,7 +81,7 @@ class StorageSpec:
         import optuna
         from optuna.storages import JournalStorage
 
-        from halfcar_tune.study.optuna_adapter import FastReadRDBStorage
+        from halfcar_tune.study.store.optuna_adapter import FastReadRDBStorage
 
         if self.path is not None:
             if not writable:
@@ -95,7 +95,7 @@ class StorageSpec:
                                      f"{exc.strerror}") from None
         try:
             if self.kind == "journal":
-                from halfcar_tune.study._journal import (
+                from halfcar_tune.study.store._journal import (
                     CheckedJournalBackend,
                     ReadOnlyJournalBackend,
                 )

@@ -1,6 +1,6 @@
 """Opening a study: created atomically, checked against the model it was made with.
 
-Creation happens under the study's :class:`~halfcar_tune.study.storage.BudgetLock`: the
+Creation happens under the study's :class:`~halfcar_tune.study.store.storage.BudgetLock`: the
 storage's tables, the study and every attribute are written by one creator while the others
 wait, and the attribute ``created_by`` is written last. So copies of one command started
 together on several machines all open the same complete study, and a creator killed half-way
@@ -21,21 +21,21 @@ from halfcar_tune import __version__
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, list_scenarios, load_scenario
-from halfcar_tune.study.config import SearchConfig
-from halfcar_tune.study.fingerprint import (
+from halfcar_tune.study.engine.config import SearchConfig
+from halfcar_tune.study.store.fingerprint import (
     digest,
     first_difference,
     model_identity,
     scenario_from_identity,
 )
-from halfcar_tune.study.storage import (
+from halfcar_tune.study.store.storage import (
     BudgetLock,
     StorageSpec,
     first_line,
     parse_storage,
     root_cause,
 )
-from halfcar_tune.study.stored import check_study
+from halfcar_tune.study.store.stored import check_study
 
 __all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
 
@@ -183,7 +183,7 @@ def study_scenario(study: optuna.Study) -> Scenario:
 
 def load_existing_study(study_name: str, storage: str) -> optuna.Study:
     """Load a study that must exist, its attributes checked
-    (:func:`~halfcar_tune.study.stored.check_study`); raise :class:`StudyError` otherwise."""
+    (:func:`~halfcar_tune.study.store.stored.check_study`); raise :class:`StudyError` otherwise."""
     spec = parse_storage(storage)
     if spec.path is not None and not spec.path.exists():
         raise StudyError(f"no study {study_name!r}: storage file {spec.path} does not exist")

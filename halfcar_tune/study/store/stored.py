@@ -4,8 +4,8 @@ typed value, or refused in one line naming the trial and the attribute.
 
 A study is shared data: anyone who can write the database can write any value. The study is
 checked when it is opened (:func:`check_study`, called by
-:func:`~halfcar_tune.study.opening.open_or_create_study` and
-:func:`~halfcar_tune.study.opening.load_existing_study`), so that ``run``, ``export``,
+:func:`~halfcar_tune.study.store.opening.open_or_create_study` and
+:func:`~halfcar_tune.study.store.opening.load_existing_study`), so that ``run``, ``export``,
 ``crosscheck`` and the reports fail with a :class:`~halfcar_tune.errors.StudyError` (exit 2)
 instead of a traceback, and a damaged model identity refuses the run instead of letting any
 scenario into the study.

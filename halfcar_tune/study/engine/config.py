@@ -13,7 +13,7 @@ from optuna.study import StudyDirection
 
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
-from halfcar_tune.study.storage import DEFAULT_STORAGE
+from halfcar_tune.study.store.storage import DEFAULT_STORAGE
 
 __all__ = [
     "COMFORTS",
@@ -66,7 +66,7 @@ class SearchConfig:
     """Search box of a weight by name; absent: the scenario's ``[search]`` box, else
     :data:`DEFAULT_BOUNDS`."""
     refine: bool = True
-    """Spend the last trials on local refinement (:mod:`halfcar_tune.study.refine`)."""
+    """Spend the last trials on local refinement (:mod:`halfcar_tune.study.engine.refine`)."""
 
     def __post_init__(self) -> None:
         for name, value, options in (("method", self.method, METHODS),

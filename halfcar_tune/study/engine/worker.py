@@ -12,8 +12,8 @@ How a worker runs (one per ``--jobs``, in its own process when there are several
    :data:`BATCH_SECONDS` old (or :data:`BATCH_LOCK_SHARE` times the last write, where writing
    is slow) or holds :data:`BATCH_TRIALS` trials (and at once for a refined trial, at the end
    of its budget, and before it stops): under the study's
-   :class:`~halfcar_tune.study.storage.BudgetLock` it reads the trials other workers wrote
-   since its last look (:class:`~halfcar_tune.study.optuna_adapter.TrialCursor`, only newer
+   :class:`~halfcar_tune.study.store.storage.BudgetLock` it reads the trials other workers wrote
+   since its last look (:class:`~halfcar_tune.study.store.optuna_adapter.TrialCursor`, only newer
    trials), copies them into its mirror, counts the complete ones, and writes its batch in
    one transaction (one journal append). Complete trials beyond ``--trials`` are dropped, and
    the worker stops; a warm-start trial another worker has written already is not written
@@ -51,18 +51,18 @@ from optuna.trial import FrozenTrial, TrialState
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study import objectives
-from halfcar_tune.study.config import SearchConfig, make_sampler, warm_start, worker_seed
-from halfcar_tune.study.front import is_feasible, pareto_mask
-from halfcar_tune.study.opening import open_or_create_study
-from halfcar_tune.study.optuna_adapter import (
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.config import SearchConfig, make_sampler, warm_start, worker_seed
+from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+from halfcar_tune.study.engine.refine import RefineTask, plan_tasks, refine_budget, run_task
+from halfcar_tune.study.store.opening import open_or_create_study
+from halfcar_tune.study.store.optuna_adapter import (
     TrialCursor,
     fail_running_trial,
     trial_id,
     write_finished_trials,
 )
-from halfcar_tune.study.refine import RefineTask, plan_tasks, refine_budget, run_task
-from halfcar_tune.study.storage import BudgetLock, StorageSpec, first_line, root_cause
+from halfcar_tune.study.store.storage import BudgetLock, StorageSpec, first_line, root_cause
 
 __all__ = [
     "BATCH_LOCK_SHARE",

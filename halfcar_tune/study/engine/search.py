@@ -10,7 +10,7 @@ process (a fresh interpreter: no database connection or SQLite lock state crosse
 * stops after its running trial on SIGINT or SIGTERM, and the parent forwards both signals,
   so Ctrl-C in the terminal and ``kill -INT <parent>`` alike stop every worker.
 
-See :mod:`halfcar_tune.study.worker` for what one worker does and why every trial it writes
+See :mod:`halfcar_tune.study.engine.worker` for what one worker does and why every trial it writes
 is whole.
 """
 
@@ -33,18 +33,18 @@ from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, load_scenario
-from halfcar_tune.study.config import SearchConfig, default_study_name
-from halfcar_tune.study.front import FrontQuality
-from halfcar_tune.study.opening import open_or_create_study
-from halfcar_tune.study.optuna_adapter import TrialCursor
-from halfcar_tune.study.storage import DEFAULT_STORAGE, StorageSpec
-from halfcar_tune.study.worker import (
+from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+from halfcar_tune.study.engine.front import FrontQuality
+from halfcar_tune.study.engine.worker import (
     FAIL_RATIO,
     FAIL_STREAK,
     StopFlag,
     Worker,
     commonest_fail_reason,
 )
+from halfcar_tune.study.store.opening import open_or_create_study
+from halfcar_tune.study.store.optuna_adapter import TrialCursor
+from halfcar_tune.study.store.storage import DEFAULT_STORAGE, StorageSpec
 
 __all__ = ["Progress", "TuneResult", "search", "tune"]
 
@@ -219,7 +219,7 @@ def tune(
     comfort : {"raw", "wk"}
         Passenger-acceleration measure: plain or ISO 2631-1 Wk-weighted.
     study_name : str, optional
-        Default: :func:`~halfcar_tune.study.config.default_study_name`.
+        Default: :func:`~halfcar_tune.study.engine.config.default_study_name`.
     storage : str
         Optuna storage URL (``sqlite:///...``, ``postgresql://...``, ``journal:...``).
     seed : int
@@ -232,7 +232,7 @@ def tune(
         Stop starting new trials after this many seconds [s].
     refine : bool
         Spend the last half of the trials (at most 100) on local refinement of the front
-        (:mod:`halfcar_tune.study.refine`).
+        (:mod:`halfcar_tune.study.engine.refine`).
     progress : callable, optional
         Called with a :class:`Progress` after each trial (one job) or every 0.2 s (several).
 
@@ -246,7 +246,7 @@ def tune(
     StudyError
         The storage cannot be opened or written, the study was made with other options or on
         another model, or no design could be computed (the failure budget of
-        :mod:`halfcar_tune.study.worker`).
+        :mod:`halfcar_tune.study.engine.worker`).
     """
     s = load_scenario(scenario)
     bounds = {name: (lo, hi) for name, lo, hi in s.search_bounds}
@@ -262,7 +262,7 @@ def tune(
 def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | None = None,
            progress: Callable[[Progress], None] | None = None) -> TuneResult:
     """:func:`tune` on a configuration, on the study ``opened`` already by
-    :func:`~halfcar_tune.study.opening.open_or_create_study` for ``config`` if given (the
+    :func:`~halfcar_tune.study.store.opening.open_or_create_study` for ``config`` if given (the
     CLI opens it to check it before it starts, and opening an RDB storage costs some 0.3 s).
 
     Raises

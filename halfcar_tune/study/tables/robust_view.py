@@ -7,7 +7,7 @@ each made on the nominal plant and evaluated on every condition's own plant:
 * ``nominal best``: the best feasible comfort of a *nominal* study of the same nominal model
   in the same storage (a study whose stored model equals the nominal condition's, same
   method and comfort measure), or, if there is none, computed here: the local comfort solve
-  of :mod:`halfcar_tune.study.refine` from Table 5 on the nominal plant alone (30 SLSQP
+  of :mod:`halfcar_tune.study.engine.refine` from Table 5 on the nominal plant alone (30 SLSQP
   iterations, as a study's first refinement);
 * ``robust best``: the study's feasible design of least worst-case comfort.
 
@@ -32,14 +32,18 @@ from halfcar_tune.compute.evaluate import Plant, make_design, prepare
 from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study import objectives
-from halfcar_tune.study.config import DEFAULT_BOUNDS
-from halfcar_tune.study.direct import DirectGain
-from halfcar_tune.study.fingerprint import first_difference, model_identity
-from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
-from halfcar_tune.study.refine import MAX_ITERATIONS, local_solve
-from halfcar_tune.study.results import row_weights, trials_frame
-from halfcar_tune.study.yardstick import RobustBound, cached_direct_robust, cached_robust_bound
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.config import DEFAULT_BOUNDS
+from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
+from halfcar_tune.study.engine.refine import MAX_ITERATIONS, local_solve
+from halfcar_tune.study.store.fingerprint import first_difference, model_identity
+from halfcar_tune.study.tables.results import row_weights, trials_frame
+from halfcar_tune.study.yardsticks.direct import DirectGain
+from halfcar_tune.study.yardsticks.yardstick import (
+    RobustBound,
+    cached_direct_robust,
+    cached_robust_bound,
+)
 
 __all__ = ["RobustDesignView", "RobustView", "collect_robust_view", "nominal_best"]
 

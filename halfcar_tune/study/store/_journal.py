@@ -1,4 +1,4 @@
-"""Optuna's journal file, checked and repaired (see :mod:`halfcar_tune.study.storage`).
+"""Optuna's journal file, checked and repaired (see :mod:`halfcar_tune.study.store.storage`).
 
 Optuna (5.1) appends each operation as one line of compact JSON, ``{"op_code": ...}\\n``, in
 one ``write`` under its journal lock (:class:`~optuna.storages.journal.JournalFileSymlinkLock`:

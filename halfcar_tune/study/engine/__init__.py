@@ -1,0 +1,1 @@
+"""The weight search: configuration, trial measures, workers, supervision, refinement, front."""

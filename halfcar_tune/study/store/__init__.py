@@ -1,0 +1,1 @@
+"""Where studies live: storages, locks, the batched writer, opening, identity, read-back checks."""

@@ -1,0 +1,1 @@
+"""Typed tables for the output layer: trials and front, report data, robust view, baseline."""
