@@ -15,7 +15,7 @@ from halfcar_tune.compute import lmi_result
 from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.output.ladder import ladder_lines
-from halfcar_tune.study import direct as direct_mod
+from halfcar_tune.study.yardsticks import direct as direct_mod
 from halfcar_tune.study.yardsticks import yardstick
 from halfcar_tune.study.yardsticks.direct import DirectGain, measure_gain
 
