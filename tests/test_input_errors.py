@@ -221,3 +221,26 @@ def test_a_negative_weight_names_no_unit() -> None:
     """Weights are dimensionless: the message had a stray "-" unit ("got -1.0 -")."""
     line = one_line_error(run_cli("evaluate", "--weights", "x=-1"))
     assert line == "halfcar-tune: error: weights.x must be non-negative, got -1.0"
+
+
+# ----------------------------------------------------------------------------- issue 17, item 16
+def test_tiny_but_positive_force_weights_design() -> None:
+    """f1 = f2 = 1e-9 give R = 4e-15 N^-2 on both forces: positive definite relative to its
+    own scale, so the design is solved (the absolute 1e-14 test called it "not positive")."""
+    r = run_cli("evaluate", "--method", "cm", "--weights", "f1=1e-9,f2=1e-9", "--json")
+    assert r.returncode == 0, r.stderr
+    assert "positive value" not in r.stderr and "Warning" not in r.stderr
+
+
+def test_a_zero_force_weight_still_refused() -> None:
+    line = one_line_error(run_cli("evaluate", "--method", "cm", "--weights", "f1=0"))
+    assert "give both force weights f1 and f2 a positive value" in line
+
+
+@pytest.mark.parametrize("method", ["cm", "adm"])
+def test_an_overflowing_weight_warns_nothing(method: str) -> None:
+    """x = 1e300 (Q = 1e304 m^-2): one line (an error) or a result, never a RuntimeWarning."""
+    r = run_cli("evaluate", "--method", method, "--weights", "x=1e300")
+    assert "Warning" not in r.stderr, r.stderr
+    if r.returncode != 0:
+        one_line_error(r)

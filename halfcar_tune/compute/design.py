@@ -175,7 +175,8 @@ def _check(prob: LqrProblem) -> NDArray[np.float64]:
     d = np.diag(R)
     diagonal = np.count_nonzero(R) == np.count_nonzero(d)
     r_min = d.min() if diagonal else np.linalg.eigvalsh(R)[0]
-    if r_min <= 1e-14 * max(1.0, float(np.abs(R).max())):
+    # relative to R's own scale: tiny but positive force weights (R = 4e-15 N^-2) are valid
+    if not r_min > 1e-14 * float(np.abs(R).max()):
         raise DesignError(
             f"R must be positive definite (smallest eigenvalue {r_min:.3g}): "
             "give both force weights f1 and f2 a positive value"
@@ -274,13 +275,22 @@ def _schur_care(prob: LqrProblem, Rinv: NDArray[np.float64]) -> NDArray[np.float
     return P
 
 
+def _norm(M: NDArray[np.float64]) -> float:
+    """Frobenius norm of ``M`` that does not overflow while the norm itself is finite
+    (``M`` scaled by its largest entry first); inf or NaN for a non-finite ``M``."""
+    m = float(np.abs(M).max()) if M.size else 0.0
+    if not 0.0 < m < math.inf:
+        return m
+    return m * float(np.linalg.norm(M / m))
+
+
 def _residual(prob: LqrProblem, P: NDArray[np.float64], Rinv: NDArray[np.float64]) -> float:
     A, B, Q, N = prob.A, prob.B, prob.Q, prob.N
     PBN = P @ B + N
     AP = A.T @ P
     res = AP + AP.T - PBN @ Rinv @ PBN.T + Q
-    scale = max(float(np.linalg.norm(Q)), float(np.linalg.norm(AP)), 1e-300)
-    return float(np.linalg.norm(res)) / scale
+    scale = max(_norm(Q), _norm(AP), 1e-300)
+    return _norm(res) / scale
 
 
 def lqr(
@@ -314,16 +324,20 @@ def lqr(
         stabilising solution.
     """
     Rinv = _check(prob)
-    P = _schur_care(prob, Rinv) if fast else None
-    if P is None or not np.isfinite(P.sum()) or _residual(prob, P, Rinv) > 1e-9:
-        try:
-            P = sla.solve_continuous_are(prob.A, prob.B, prob.Q, prob.R, s=prob.N)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise DesignError(f"the Riccati equation has no stabilising solution: {exc}") from None
-    K = Rinv @ (prob.B.T @ P + prob.N.T)
-    if not np.isfinite(K.sum()):
-        raise DesignError("the Riccati solution is not finite")
-    eig, vec = np.linalg.eig(prob.A - prob.B @ K)
+    # extreme weights (Q = 1e304) over- or underflow inside the solvers: every result below
+    # is checked (finite, small residual, stable), so the floating-point warnings say nothing
+    with np.errstate(all="ignore"):
+        P = _schur_care(prob, Rinv) if fast else None
+        if P is None or not np.isfinite(P.sum()) or not _residual(prob, P, Rinv) <= 1e-9:
+            try:
+                P = sla.solve_continuous_are(prob.A, prob.B, prob.Q, prob.R, s=prob.N)
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                raise DesignError(
+                    f"the Riccati equation has no stabilising solution: {exc}") from None
+        K = Rinv @ (prob.B.T @ P + prob.N.T)
+        if not np.isfinite(K.sum()):
+            raise DesignError("the Riccati solution is not finite")
+        eig, vec = np.linalg.eig(prob.A - prob.B @ K)
     if np.max(eig.real) >= 0:
         raise DesignError(
             f"the design does not stabilise the plant (spectral abscissa {np.max(eig.real):.3g})"
@@ -489,8 +503,8 @@ def _fast_lqr(
     PB = P @ B
     AP = A.T @ P
     res = AP + AP.T - (PB * rinv) @ PB.T + Q
-    scale = max(float(np.linalg.norm(Q)), float(np.linalg.norm(AP)), 1e-300)
-    if not float(np.linalg.norm(res)) <= _RESIDUAL_TOL * scale:  # also catches NaN
+    scale = max(_norm(Q), _norm(AP), 1e-300)
+    if not _norm(res) <= _RESIDUAL_TOL * scale:  # also catches NaN
         return None
     K = (f.BsT @ Ps) * (rinv[:, None] / f.t)
     # the closed loop's eigenpairs in the original states, of unit norm, and the inverse
@@ -534,7 +548,7 @@ def _weighted_problem(f: _CarFactors, method: str, weights: Weights, limits: Lim
     # the assumptions that lqr() checks, here structurally: R = diag(r) > 0, and
     # Q = diag(q) + Cz' S Cz >= 0 for finite q, s >= 0 (the weights are validated >= 0)
     if (f.usable and math.isfinite(sum(values)) and min(values) >= 0.0
-            and min(r1, r2) > 1e-14 * max(1.0, r1, r2)):
+            and min(r1, r2) > 1e-14 * max(r1, r2)):
         return prob, np.array([1.0 / r1, 1.0 / r2])
     return prob, None
 
@@ -545,7 +559,8 @@ def _structured_design(f: _CarFactors, method: str, weights: Weights, limits: Li
     :func:`_fast_lqr` when fast and its checks pass, else by :func:`lqr`."""
     prob, rinv = _weighted_problem(f, method, weights, limits, velocity_weights)
     if fast and rinv is not None:
-        out = _fast_lqr(f, prob, rinv)
+        with np.errstate(all="ignore"):  # extreme weights over/underflow; checked, see lqr
+            out = _fast_lqr(f, prob, rinv)
         if out is not None:
             K, P, eig, vec, inv = out
             return Design(method, K, P, prob, eig, vec, inv)
