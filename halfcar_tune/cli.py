@@ -371,7 +371,8 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     if scenario.conditions is not None:  # the nominal bound and direct gain do not apply
         if args.comfort == "raw":
-            for line in _robust_yardstick_lines(plant, feas, trials):
+            for line in _robust_yardstick_lines(plant, feas, trials, method=args.method,
+                                                comfort=args.comfort):
                 print(line)
     else:
         from halfcar_tune.study.yardstick import checked_bound, direct_after_run
@@ -436,9 +437,11 @@ def _nearest_miss(plant: Plant, trials: Any) -> str:
             f"{c}:{v} by {100 * (worst[i] - 1):.3g} %")
 
 
-def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> list[str]:
+def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None, *,
+                            method: str = "adm", comfort: str = "raw") -> list[str]:
     """The robust run's yardstick: the best worst-case comfort against the largest cached
-    per-condition LMI bound, or the conditions on which no linear feedback is feasible."""
+    per-condition LMI bound, or the conditions on which no linear feedback is feasible; the
+    cached robust direct-gain optimum only once checked (its notes say how)."""
     from halfcar_tune.study.yardstick import cached_robust_bound
 
     rb = cached_robust_bound(plant)
@@ -465,9 +468,12 @@ def _robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None) -> 
     lines = [f"best worst-case comfort {best:.5g} is {best / top.comfort:.3f} x the largest "
              f"per-condition LMI bound {top.comfort:.5g} ({top.condition}; {rb.computed} of "
              f"{n} conditions computed; a lower bound on the worst case of any linear feedback)"]
-    from halfcar_tune.study.yardstick import cached_direct_robust
+    from halfcar_tune.study.yardstick import robust_direct_after_run
 
-    direct = cached_direct_robust(plant)
+    checked = robust_direct_after_run(plant, trials if trials is not None else feasible,
+                                      method=method, comfort=comfort, bound=top.comfort)
+    lines += checked.notes
+    direct = checked.result
     if direct is not None and direct.status == "feasible":
         lines.append(f"the ladder: largest per-condition LMI bound {top.comfort:.5g} (1) <= "
                      f"direct-gain optimum on every condition {direct.comfort:.5g} "

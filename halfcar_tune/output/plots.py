@@ -26,6 +26,7 @@ __all__ = [
     "frequency_response_figure",
     "history_figure",
     "importance_figure",
+    "objective_axes",
     "pareto_figure",
     "road_psd_figure",
     "time_history_figure",
@@ -108,6 +109,33 @@ LIMIT_LINES = {"comfort": 1.0, "force": 1.0}
 """Where an objective meets its Table 3 limit (the acceleration and the force limit)."""
 
 
+def objective_axes(comfort: str = "raw") -> tuple[dict[str, str], dict[str, float]]:
+    """Axis labels of the objectives and the limit lines to draw, for a comfort measure.
+
+    Parameters
+    ----------
+    comfort : {"raw", "wk"}
+        The study's comfort measure. With ``wk`` the comfort axis is the ISO 2631-1
+        Wk-weighted acceleration x90 / limit, while feasibility is judged on the raw
+        accelerations (:mod:`halfcar_tune.study.objectives`): a design is feasible or not
+        at any Wk comfort, so that axis carries no limit line.
+
+    Returns
+    -------
+    labels : dict
+        Objective -> axis label.
+    lines : dict
+        Objective -> value [-] where it meets its Table 3 limit (only the objectives whose
+        limit is a line on their own axis).
+    """
+    labels = dict(OBJECTIVE_LABELS)
+    lines = dict(LIMIT_LINES)
+    if comfort == "wk":
+        labels["comfort"] = "comfort: Wk-weighted acc x90 / limit [-]"
+        del lines["comfort"]
+    return labels, lines
+
+
 def _log_ticks(axis: Any) -> None:
     """Label the minor ticks of a log axis too (most projections span less than a decade,
     where the major ticks alone leave it bare)."""
@@ -135,10 +163,12 @@ class _MinorLogLabels(matplotlib.ticker.Formatter):
 
 
 def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path,
-                  *, title: str) -> Path:
+                  *, title: str, comfort: str = "raw") -> Path:
     """The three pairwise projections of the objectives: infeasible trials grey, feasible
     trials blue, the Pareto front orange, the marked designs (Table 5) as stars, and the
-    limit lines comfort = 1 and force = 1; one legend for the figure."""
+    limit lines comfort = 1 (raw comfort only, see :func:`objective_axes`) and force = 1;
+    one legend for the figure."""
+    labels, limit_lines = objective_axes(comfort)
     pairs = (("comfort", "handling"), ("comfort", "force"), ("handling", "force"))
     names = ("comfort", "handling", "force")
     fig, axes = plt.subplots(1, 3, figsize=(15, 5.0))
@@ -157,12 +187,12 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path
                        c="tab:red", edgecolors="k", label=label, zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        if a in LIMIT_LINES:
-            ax.axvline(LIMIT_LINES[a], c="k", ls="--", lw=0.9, label="limit (= 1)")
-        if b in LIMIT_LINES:
-            ax.axhline(LIMIT_LINES[b], c="k", ls="--", lw=0.9, label="limit (= 1)")
-        ax.set_xlabel(OBJECTIVE_LABELS[a])
-        ax.set_ylabel(OBJECTIVE_LABELS[b])
+        if a in limit_lines:
+            ax.axvline(limit_lines[a], c="k", ls="--", lw=0.9, label="limit (= 1)")
+        if b in limit_lines:
+            ax.axhline(limit_lines[b], c="k", ls="--", lw=0.9, label="limit (= 1)")
+        ax.set_xlabel(labels[a])
+        ax.set_ylabel(labels[b])
         for axis in (ax.xaxis, ax.yaxis):
             _log_ticks(axis)
         ax.grid(alpha=0.3, which="both")
@@ -177,9 +207,11 @@ def pareto_figure(trials, front, marks: dict[str, tuple[float, ...]], path: Path
     return _save(fig, path)
 
 
-def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
-                   ) -> Path:
-    """Each objective against the trial number, with the best feasible value so far."""
+def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str,
+                   comfort: str = "raw") -> Path:
+    """Each objective against the trial number, with the best feasible value so far
+    (labelled for the comfort measure, see :func:`objective_axes`)."""
+    labels = objective_axes(comfort)[0]
     fig, axes = plt.subplots(len(objectives), 1, figsize=(10, 2.6 * len(objectives)),
                              sharex=True, squeeze=False)
     done = trials[trials["state"] == "COMPLETE"].sort_values("number")
@@ -194,7 +226,7 @@ def history_figure(trials, objectives: Sequence[str], path: Path, *, title: str
                 label="best feasible so far")
         ax.set_yscale("log")
         _log_ticks(ax.yaxis)
-        ax.set_ylabel(OBJECTIVE_LABELS[k], fontsize=8)
+        ax.set_ylabel(labels[k], fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("trial number")
     axes[0, 0].legend(fontsize=8, loc="upper right")

@@ -137,10 +137,12 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
             title=f"{name}: x90 / limit of each design (made on the nominal plant) on every "
                   "operating condition"))
     files += [plots.pareto_figure(data.trials, data.front, marks, out / "pareto.png",
-                                 title=f"{name}: Pareto front (log axes)")]
+                                 title=f"{name}: Pareto front (log axes)",
+                                 comfort=data.comfort)]
     hist_objs = [*OBJECTIVES, *(["score"] if data.mode == "penalty" else [])]
     files.append(plots.history_figure(data.trials, hist_objs, out / "history.png",
-                                      title=f"{name}: optimisation history"))
+                                      title=f"{name}: optimisation history",
+                                      comfort=data.comfort))
     if data.hypervolume is not None and len(data.hypervolume):
         done = data.trials[data.trials["state"] == "COMPLETE"].sort_values("number")
         refined = done["refined_from"].notna() if "refined_from" in done else None
@@ -326,6 +328,9 @@ def _robust_yardstick(data: ReportData, view: RobustView) -> tuple[Span, ...]:
         names = ", ".join(b.condition for b in rb.infeasible)
         return (Text(f"On {names} no linear state feedback meets every limit (LMI "
                      "programme infeasible), so no design is feasible on every condition."),)
+    if data.comfort == "wk":
+        return (Text("No LMI bound exists for the Wk-weighted comfort measure here: the "
+                     "per-condition bounds are computed on the raw accelerations only."),)
     top = rb.largest
     if top is None:
         return (Text("No per-condition LMI bound has been computed: run "),
@@ -336,6 +341,7 @@ def _robust_yardstick(data: ReportData, view: RobustView) -> tuple[Span, ...]:
              f"{best / top.comfort:.3f} times it." if math.isfinite(best)
              else " No trial of this study is feasible on every condition.")
     values = "; ".join(f"{b.condition} {b.comfort:.4g}" for b in rb.bounds if b.feasible)
+    ratio += "".join(f" {n[0].upper()}{n[1:]}." for n in view.direct_notes)
     direct = view.direct
     if direct is not None and direct.status == "feasible" and math.isfinite(best):
         ratio += (f" The ladder: largest bound {top.comfort:.5g} <= direct-gain optimum "

@@ -231,6 +231,7 @@ def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
     frame.attrs["static_tyre_deflection"] = {"tyre1": static["tyre1"],
                                              "tyre2": static["tyre2"]}
     frame.attrs["method"] = method
+    frame.attrs["comfort"] = comfort
     return frame
 
 
@@ -248,7 +249,10 @@ def summary_text(df: pd.DataFrame) -> str:
         )
         lines.append(f"{r['design']:<16}{r['trial']!s:>6}{cells}")
     static = df.attrs["static_tyre_deflection"]
-    lines.append("(objectives: comfort = acc x90 / limit, handling = tyre x90 / static "
+    comfort = ("comfort = ISO 2631-1 Wk-weighted acc x90 / acc limit (feasibility: the raw "
+               "xp1_acc, xp2_acc columns, as every Table 3 variable, within 1)"
+               if df.attrs.get("comfort") == "wk" else "comfort = acc x90 / limit")
+    lines.append(f"(objectives: {comfort}, handling = tyre x90 / static "
                  f"deflection ({static['tyre1']:.4f} m front, {static['tyre2']:.4f} m rear), "
                  "force = x90 / limit; then each Table 3 x90 / limit)")
     lines.append(f"({SHORT_LEGEND})")

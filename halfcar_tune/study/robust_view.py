@@ -39,7 +39,11 @@ from halfcar_tune.study.fingerprint import first_difference, model_identity
 from halfcar_tune.study.objectives import OBJECTIVES, robust_measures
 from halfcar_tune.study.refine import MAX_ITERATIONS, local_solve
 from halfcar_tune.study.results import row_weights, trials_frame
-from halfcar_tune.study.yardstick import RobustBound, cached_direct_robust, cached_robust_bound
+from halfcar_tune.study.yardstick import (
+    RobustBound,
+    cached_robust_bound,
+    robust_direct_after_run,
+)
 
 __all__ = ["RobustDesignView", "RobustView", "collect_robust_view", "nominal_best"]
 
@@ -88,7 +92,10 @@ class RobustView:
     bound: RobustBound
     """The per-condition LMI bounds in the cache (some may be ``not computed``)."""
     direct: DirectGain | None = None
-    """The cached direct-gain optimum over every condition (None if not computed)."""
+    """The cached direct-gain optimum over every condition, checked (None if not computed
+    or if it failed its check and could not be recomputed)."""
+    direct_notes: tuple[str, ...] = ()
+    """Where :attr:`direct` came from and how it was checked, one line each."""
 
 
 def _view(rp_plant: Plant, method: str, comfort: str, label: str, source: str,
@@ -179,5 +186,8 @@ def collect_robust_view(study: optuna.Study, plant: Plant, method: str, comfort:
         row = feas.loc[feas["comfort"].idxmin()]
         designs.append(_view(plant, method, comfort, "robust best",
                              f"this study, trial {int(row['number'])}", row_weights(row)))
-    return RobustView(rp.names, tuple(designs), cached_robust_bound(plant),
-                      cached_direct_robust(plant, method, comfort))
+    rb = cached_robust_bound(plant)
+    top = rb.largest
+    direct = robust_direct_after_run(plant, trials, method=method, comfort=comfort,
+                                     bound=top.comfort if top is not None else math.nan)
+    return RobustView(rp.names, tuple(designs), rb, direct.result, direct.notes)

@@ -62,6 +62,7 @@ __all__ = [
     "direct_problem",
     "fingerprint",
     "robust_bound",
+    "robust_direct_after_run",
     "start_bound",
     "start_robust_bound",
 ]
@@ -337,7 +338,8 @@ def direct_problem(plant: Plant, d: DirectGain, comfort: str = "raw", *, robust:
         return (f"its gain, re-evaluated, reaches comfort {m.comfort:.5g}, not the "
                 f"{d.comfort:.5g} the entry records")
     if math.isfinite(bound) and d.comfort < bound * (1 - BOUND_TOLERANCE):
-        return f"it is below the LMI bound {bound:.5g}, which no linear feedback can be"
+        which = "the largest per-condition LMI bound" if robust else "the LMI bound"
+        return f"it is below {which} {bound:.5g}, which no linear feedback can be"
     return ""
 
 
@@ -377,13 +379,15 @@ def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
                                 best_design=best_design)
         beaten = (not reason and hit.status == "feasible" and bool(starts)
                   and best_design < hit.comfort * (1 - CHECK_TOLERANCE))
-        checked = (f"direct-gain optimum from the cache (computed {when}), checked: its gain, "
-                   "re-evaluated, is stable with the margin, meets every limit and reaches "
-                   f"{hit.comfort:.5g}" if hit.status == "feasible" else
-                   f"direct-gain search from the cache (computed {when}): no feasible gain")
+        what = "robust direct-gain" if robust else "direct-gain"
+        on = " on every condition" if robust else ""
+        checked = (f"{what} optimum from the cache (computed {when}), checked: its gain, "
+                   f"re-evaluated{on}, is stable with the margin, meets every limit and "
+                   f"reaches {hit.comfort:.5g}" if hit.status == "feasible" else
+                   f"{what} search from the cache (computed {when}): no feasible gain")
         if reason:
             value = f"{hit.comfort:.5g}" if hit.status == "feasible" else "infeasible"
-            note = (f"the cached direct-gain optimum ({value}, computed {when}) failed its "
+            note = (f"the cached {what} optimum ({value}, computed {when}) failed its "
                     f"check: {reason}; recomputed")
             hit = None
         elif beaten:
@@ -426,6 +430,24 @@ def direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
     return checked_direct(plant, best_feasible_weights(trials, 3), method=method,
                           comfort=comfort, solve=solve, best_design=best, bound=bound,
                           path=path)
+
+
+def robust_direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
+                            comfort: str = "raw", bound: float = math.nan, path: Path = CACHE
+                            ) -> CheckedDirect:
+    """The robust direct-gain optimum for a robust run's ladder or report, checked as
+    :func:`direct_after_run` checks the nominal one: the cache's entry, re-evaluated on every
+    condition (stable with the margin, every limit met, its worst-case comfort reproduced to
+    :data:`CHECK_TOLERANCE`, not below ``bound``, the largest per-condition LMI bound [-],
+    NaN: none), is used if it passes and the run's best feasible design does not beat it;
+    else it is solved again from the run's three best feasible designs, and the notes say
+    so. A missing entry stays missing (about 20 s a start on every condition:
+    ``halfcar-tune direct --from-study`` computes it)."""
+    feas = trials[trials["feasible"]]
+    best = float(feas["comfort"].min()) if not feas.empty else math.nan
+    return checked_direct(plant, best_feasible_weights(trials, 3), method=method,
+                          comfort=comfort, robust=True, solve="if-failed", best_design=best,
+                          bound=bound, path=path)
 
 
 def direct_certificate(plant: Plant, starts: list[Weights], *, method: str = "adm",

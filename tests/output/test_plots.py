@@ -126,3 +126,22 @@ def test_frequency_response_shows_every_design_given(figures, tmp_path: Path) ->
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert labels == ["passive", "Table 5 ADM", "best"]
     assert [ln.get_linestyle() for ln in fig.axes[0].get_lines()] == [":", "-", "--"]
+
+
+def test_wk_comfort_axis_is_labelled_wk_and_has_no_limit_line(figures, tmp_path: Path) -> None:
+    """Issue 17 item 13: on the Wk comfort measure feasibility is the raw acceleration
+    limit, which is no line on the Wk axis: the axis says Wk and draws no comfort = 1."""
+    labels, lines = plots.objective_axes("wk")
+    assert labels["comfort"] == "comfort: Wk-weighted acc x90 / limit [-]"
+    assert "comfort" not in lines and lines["force"] == 1.0
+    raw_labels, raw_lines = plots.objective_axes("raw")
+    assert raw_labels["comfort"] == "comfort: acc x90 / limit [-]"
+    assert raw_lines == {"comfort": 1.0, "force": 1.0}
+    trials, front = _trials()
+    plots.pareto_figure(trials, front, {"Table 5 CM": (1.107, 0.033, 0.32)},
+                        tmp_path / "p.png", title="t", comfort="wk")
+    (fig,) = figures
+    a0, a1, a2 = fig.axes
+    assert _lines_at(a0, x=1.0) == 0 and _lines_at(a1, x=1.0) == 0  # no comfort = 1
+    assert _lines_at(a1, y=1.0) == 1 and _lines_at(a2, y=1.0) == 1  # force = 1 stays
+    assert a0.get_xlabel() == "comfort: Wk-weighted acc x90 / limit [-]"

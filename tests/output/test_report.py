@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import socket
@@ -294,3 +295,26 @@ def test_text_columns_are_left_aligned_in_html(report: Path) -> None:
     assert ('<tr><td class="text">xt1</td><td class="text">m</td><td class="text">front axle: '
             'absolute vertical displacement') in page
     assert ".text{text-align:left}" in page
+
+
+def test_robust_report_in_wk_mode_compares_no_wk_comfort_with_the_raw_bounds() -> None:
+    """Issue 17 item 13: the per-condition LMI bounds are on the raw accelerations; a Wk
+    study's worst-case comfort is not compared with them, nor is `bound` advised."""
+    from types import SimpleNamespace
+
+    from halfcar_tune.output.report import _robust_yardstick
+    from halfcar_tune.study.yardstick import ConditionBound, RobustBound
+
+    rb = RobustBound((ConditionBound("nominal", "optimal", True, 0.2, {}),
+                      ConditionBound("v10", "not computed", None, math.nan, {})))
+    data = SimpleNamespace(comfort="wk", scenario=SimpleNamespace(name="paper-robust"),
+                           best_feasible_comfort=0.5)
+    text = " ".join(s.text for s in _robust_yardstick(data, SimpleNamespace(bound=rb,
+                                                                             direct=None)))
+    assert text == ("No LMI bound exists for the Wk-weighted comfort measure here: the "
+                    "per-condition bounds are computed on the raw accelerations only.")
+    # an infeasible condition still tells, whatever the comfort measure (feasibility is raw)
+    rb = RobustBound((ConditionBound("v10", "infeasible", False, math.nan, {}),))
+    text = " ".join(s.text for s in _robust_yardstick(data, SimpleNamespace(bound=rb,
+                                                                             direct=None)))
+    assert text.startswith("On v10 no linear state feedback meets every limit")

@@ -127,3 +127,24 @@ def test_pareto_csv_of_a_study_read_back_has_no_dominated_row(tmp_path: Path,
     back = pd.read_csv(tmp_path / "trials.csv")
     done = trials["state"] == "COMPLETE"
     assert (back.loc[done, "comfort"].to_numpy() == trials.loc[done, "comfort"].to_numpy()).all()
+
+
+def test_wk_summary_labels_the_wk_measure_and_the_raw_feasibility(tmp_path: Path,
+                                                                  plant) -> None:
+    """Issue 17 item 13: with ``--comfort wk`` the comfort column is the Wk-weighted
+    acceleration x90 / limit, not "acc x90 / limit", and feasibility is the raw limits'."""
+    url = f"sqlite:///{tmp_path / 'wk.db'}"
+    study = tune(8, storage=url, study_name="wk", method="cm", comfort="wk",
+                 refine=False).study
+    trials = trials_frame(study)
+    df = summary_frame(trials, plant, "cm", "wk")
+    # the Table 5 row's comfort is its Wk measure (0.1856 m/s^2 / 0.2 at the front seat),
+    # its xp1_acc column the raw x90 / limit (0.3319 / 0.2)
+    assert df.loc[0, "comfort"] == pytest.approx(0.185623 / 0.2, rel=1e-5)
+    assert df.loc[0, "xp1_acc"] == pytest.approx(0.331913 / 0.2, rel=1e-5)
+    text = summary_text(df)
+    assert "comfort = acc x90 / limit" not in text
+    assert ("comfort = ISO 2631-1 Wk-weighted acc x90 / acc limit (feasibility: the raw "
+            "xp1_acc, xp2_acc columns, as every Table 3 variable, within 1)") in text
+    raw = summary_text(summary_frame(trials, plant, "cm", "raw"))
+    assert "comfort = acc x90 / limit," in raw and "Wk" not in raw

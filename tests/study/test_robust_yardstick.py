@@ -62,10 +62,10 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
     assert [b.status for b in rb.bounds].count("not computed") == 9
     trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
-    line, hint = _robust_yardstick_lines(plant, trials)
-    assert hint.startswith("(for the middle rung: halfcar-tune direct --from-study")
-    assert line.startswith("best worst-case comfort 0.07625 is 1.250 x the largest "
-                           "per-condition LMI bound 0.061 (v30-base-2x; 3 of 12 conditions")
+    # a partial set is no yardstick (issue 17 item 15): no ratio, no ladder
+    line, = _robust_yardstick_lines(plant, trials)
+    assert line == ("yardstick incomplete: 3 of 12 bounds computed; run `halfcar-tune bound "
+                    "--scenario paper-robust` to finish")
     cache.write_text(json.dumps({fingerprint(rp.plant("v30-load-2x")): _entry(None, False)}))
     line, = _robust_yardstick_lines(plant, trials)
     assert line.startswith("LMI bound: on condition v30-load-2x no linear state feedback meets "
