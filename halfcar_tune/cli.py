@@ -357,11 +357,12 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
               f"its {len(scenario.conditions)} conditions, each design made on the nominal "
               f"{scenario.conditions.names[0]}; handling divides by each condition's own "
               "static tyre deflections; trials.csv has every condition's x90)")
-    if bound_proc is not None:
+    if bound_proc is not None and scenario.conditions is not None:
+        _wait_for_bounds(plant, bound_proc)
+    elif bound_proc is not None:
         if bound_proc.poll() is None:
-            sys.stderr.write(f"{PROG}: waiting for the LMI bound computation (at most 300 s; "
-                             f"`halfcar-tune bound --scenario {scenario.name}` shows each "
-                             "condition as it is computed)\n")
+            sys.stderr.write(f"{PROG}: waiting for the LMI bound computation (at most "
+                             "300 s)\n")
             sys.stderr.flush()
         try:
             bound_proc.wait(timeout=300)
@@ -415,6 +416,18 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
         print("interrupted: the study is saved; rerun the same command to continue")
         return 130
     return 0
+
+
+def _wait_for_bounds(plant: Plant, proc: Any) -> None:
+    """Wait for the per-condition bounds of a robust run, one stderr line per bound as it
+    lands (:func:`~halfcar_tune.study.yardstick.wait_for_robust_bounds`)."""
+    from halfcar_tune.study.yardstick import wait_for_robust_bounds
+
+    def say(line: str) -> None:
+        sys.stderr.write(f"{PROG}: {line}\n")
+        sys.stderr.flush()
+
+    wait_for_robust_bounds(plant, proc, say=say)
 
 
 def _nearest_miss(plant: Plant, trials: Any) -> str:

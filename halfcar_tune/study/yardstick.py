@@ -15,7 +15,8 @@ import math
 import os
 import subprocess
 import sys
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -65,6 +66,7 @@ __all__ = [
     "robust_direct_after_run",
     "start_bound",
     "start_robust_bound",
+    "wait_for_robust_bounds",
 ]
 
 CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", "studies/bound-cache.json"))
@@ -666,6 +668,91 @@ def start_robust_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
             _robust_plants(plant)[0]):
         return None
     return _start_bound_process(scenario)
+
+
+BOUND_WAIT = 300.0
+"""How long a run waits for the bound process after its search [s]."""
+WAIT_POLL = 2.0
+"""How often the wait looks at the cache [s] (it re-reads it only when the file changed)."""
+WAIT_HEARTBEAT = 60.0
+"""After this long without a new bound [s], the wait says it is still waiting."""
+
+
+def _mtime(path: Path) -> int | None:
+    """The cache file's modification time [ns] (None if it does not exist)."""
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return None
+
+
+def wait_for_robust_bounds(plant: Plant, proc: Any, *, say: Callable[[str], None],
+                           timeout: float = BOUND_WAIT, poll: float = WAIT_POLL,
+                           path: Path = CACHE, clock: Callable[[], float] = time.monotonic,
+                           sleep: Callable[[float], None] = time.sleep) -> RobustBound:
+    """Wait for the process computing the per-condition bounds of a robust scenario
+    (:func:`start_robust_bound`), saying each bound as it lands in the cache.
+
+    Parameters
+    ----------
+    plant : Plant
+        The nominal plant of the robust scenario.
+    proc : subprocess.Popen
+        The bound process (``poll``, ``kill``, ``wait``).
+    say : callable
+        Receives one line at a time: how many were computed during the search, then
+        ``bound k of n: <condition> <comfort or infeasible> (<t> s)`` per bound that lands
+        (``t`` the time since the wait began [s]), ``still waiting ...`` after each
+        :data:`WAIT_HEARTBEAT` s without one, and a last line if the process is stopped at
+        ``timeout`` [s] or ends with a non-zero status before every bound is in.
+    poll : float
+        Seconds between looks at the cache.
+
+    Returns
+    -------
+    RobustBound
+        The bounds in the cache at the end (checked, as :func:`cached_robust_bound`).
+    """
+    start = clock()
+    rb = cached_robust_bound(plant, path)
+    n = len(rb.bounds)
+    seen = {b.condition for b in rb.bounds if b.feasible is not None}
+    if proc.poll() is None:  # (a process that already ended is only checked for failure)
+        say(f"waiting for the per-condition LMI bounds: {len(seen)} of {n} computed during "
+            f"the search (at most {timeout:g} s more)")
+    stamp = _mtime(path)
+    quiet_since = start
+    while True:
+        status = proc.poll()
+        now_stamp = _mtime(path)
+        if now_stamp != stamp or status is not None:
+            stamp = now_stamp
+            rb = cached_robust_bound(plant, path)
+            for b in rb.bounds:
+                if b.feasible is not None and b.condition not in seen:
+                    seen.add(b.condition)
+                    value = f"{b.comfort:.4g}" if b.feasible else "infeasible"
+                    quiet_since = clock()
+                    say(f"bound {len(seen)} of {n}: {b.condition} {value} "
+                        f"({quiet_since - start:.1f} s)")
+        if status is not None:
+            if status != 0 and len(seen) < n:
+                say(f"the bound computation ended with status {status}: {len(seen)} of {n} "
+                    f"conditions computed (halfcar-tune bound --scenario "
+                    f"{plant.scenario.name} says why)")
+            return rb
+        now = clock()
+        if now - start >= timeout:
+            proc.kill()
+            proc.wait()
+            say(f"stopped the bound computation after {timeout:g} s: {len(seen)} of {n} "
+                "conditions computed")
+            return cached_robust_bound(plant, path)
+        if now - quiet_since >= WAIT_HEARTBEAT:
+            say(f"still waiting for the bounds: {len(seen)} of {n} computed "
+                f"({now - start:.0f} s)")
+            quiet_since = now
+        sleep(poll)
 
 
 def _start_bound_process(scenario: Scenario) -> subprocess.Popen[bytes] | None:
