@@ -62,7 +62,11 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
     assert [b.status for b in rb.bounds].count("not computed") == 9
     trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
-    # a partial set gives no ratio (issue 17 item 15); with every condition cached it does
+    # a partial set is no yardstick (issue 17 item 15): no ratio, no ladder
+    line, = _robust_yardstick_lines(plant, trials)
+    assert line == ("yardstick incomplete: 3 of 12 bounds computed; run `halfcar-tune bound "
+                    "--scenario paper-robust` to finish")
+    # with every condition cached, the ratio
     full = {fingerprint(p): _entry(0.01) for p in rp.plants}
     full.update({fingerprint(rp.plant(n)): _entry(v) for n, v in values.items()})
     cache.write_text(json.dumps(full))
