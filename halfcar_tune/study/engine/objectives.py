@@ -5,7 +5,13 @@
   wheel's static tyre deflection under gravity (below 1, the tyre keeps contact with 90 %
   probability);
 * ``force``: ``max(f1, f2) / force_limit``;
-* constraints, one per Table 3 variable: ``x90 / limit - 1`` (feasible when all <= 0);
+* constraints, one per Table 3 variable: ``x90 / limit - 1`` (feasible when all <= 0), and
+  those of the scenario's buildability limits (:mod:`halfcar_tune.model.buildable`) that are
+  set: ``travel1 ... tyre2`` (``x90 / limit - 1``), ``saturation:f1, f2`` (the force x90 over
+  the x90 at which the actuator's force exceeds ``max_force`` with the given probability),
+  ``damping`` (``1 - zeta_min / min_damping``), ``step_force:f1, f2`` (``(f_s / max_force)^2
+  - 1`` for the steady force after the road step) and ``noise_force:f1, f2`` (the force
+  standard deviation from sensor noise over its limit, minus 1);
 * the ``penalty`` score (single objective):
   ``comfort + PENALTY_LAMBDA * sum(max(0, x90_i/limit_i - 1)^2)``, plus
   ``INFEASIBLE_OFFSET`` for any infeasible trial. A quadratic penalty alone cannot rank every
@@ -28,14 +34,17 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.buildable import gain_measures, gain_measures_jacobian
 from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import (
+    LAMBDA90,
     Plant,
     evaluate_design,
     evaluate_many,
@@ -134,14 +143,28 @@ def _table3_limits(limits: Limits) -> tuple[tuple[str, float], ...]:
     return tuple((v, values[v]) for v in TABLE3_VARIABLES)
 
 
-_Terms = tuple[dict[str, tuple[tuple[str, float], ...]], tuple[tuple[str, float], ...]]
+_Terms = tuple[dict[str, tuple[tuple[str, float], ...]], tuple[tuple[str, str, float], ...]]
+
+
+def force_limits(plant: Plant) -> tuple[float, float]:
+    """The largest force of each actuator [N]: the scenario's ``[actuator] max_force``, else
+    its ``[limits]`` force limits."""
+    s = plant.scenario
+    return s.actuator.force_limits(s.limits.f1, s.limits.f2)
+
+
+def saturation_x90(max_force: float, probability: float) -> float:
+    """The force x90 [N] at which a zero-mean Gaussian force exceeds ``max_force`` [N] in
+    magnitude with ``probability`` [-]: ``LAMBDA90 max_force / z``, ``z`` the standard normal
+    quantile of ``1 - probability / 2``."""
+    return LAMBDA90 * max_force / NormalDist().inv_cdf(1.0 - probability / 2.0)
 
 
 @lru_cache(maxsize=32)
 def _terms(plant: Plant, comfort: str) -> _Terms:
     """Every part and constraint as a response divided by a scale: ``objective -> ((response,
-    divisor), ...)`` for the parts (``x90 / divisor``) and ``(variable, limit)`` for the
-    constraints (``x90 / limit - 1``), SI units (cached: the inner loop reads them)."""
+    divisor), ...)`` for the parts (``x90 / divisor``) and ``(name, response, limit)`` for the
+    constraints on an x90 (``x90 / limit - 1``), SI units (cached: the inner loop reads them)."""
     lim = plant.scenario.limits
     acc = ("xp1_acc_wk", "xp2_acc_wk") if comfort == "wk" else ("xp1_acc", "xp2_acc")
     t1, t2 = _static_tyre(plant)
@@ -149,13 +172,66 @@ def _terms(plant: Plant, comfort: str) -> _Terms:
         "comfort": ((acc[0], lim.xp1_acc), (acc[1], lim.xp2_acc)),
         "handling": (("tyre1", t1), ("tyre2", t2)),
         "force": (("f1", lim.f1), ("f2", lim.f2))}
-    return parts, _table3_limits(lim)
+    b = plant.scenario.buildable
+    cons = [(v, v, limit) for v, limit in _table3_limits(lim)]
+    cons += [(v, v, limit) for v, limit in b.response_limits]
+    if b.saturation_probability is not None:
+        for v, fmax in zip(("f1", "f2"), force_limits(plant), strict=True):
+            cons.append((f"saturation:{v}", v, saturation_x90(fmax, b.saturation_probability)))
+    return parts, tuple(cons)
+
+
+def _gain_constraints(plant: Plant, d: Design) -> dict[str, float]:
+    """The buildability constraints of the gain alone (damping, step force, noise force)."""
+    b = plant.scenario.buildable
+    if b.min_damping is None and b.step_height is None and b.noise_force is None:
+        return {}
+    g = gain_measures(plant.car, d.K, d.eigvals, step_height=b.step_height or 0.0,
+                      position_noise=b.position_noise, rate_noise=b.rate_noise)
+    out: dict[str, float] = {}
+    if b.min_damping is not None:
+        out["damping"] = 1.0 - g.min_damping / b.min_damping
+    if b.step_height is not None:
+        for i, fmax in enumerate(force_limits(plant)):
+            out[f"step_force:f{i + 1}"] = float(g.step_force[i] / fmax) ** 2 - 1.0
+    if b.noise_force is not None:
+        for i in range(2):
+            out[f"noise_force:f{i + 1}"] = float(g.noise_force[i]) / b.noise_force - 1.0
+    return out
+
+
+def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
+                               ) -> list[NDArray[np.float64]]:
+    """Rows of :func:`_gain_constraints`' Jacobian along ``dK`` (10, 2, 12), in its order."""
+    b = plant.scenario.buildable
+    if b.min_damping is None and b.step_height is None and b.noise_force is None:
+        return []
+    V_inv = d.eigvecs_inv if d.eigvecs_inv is not None else np.linalg.inv(d.eigvecs)
+    kw = {"step_height": b.step_height or 0.0, "position_noise": b.position_noise,
+          "rate_noise": b.rate_noise}
+    g = gain_measures(plant.car, d.K, d.eigvals, **kw)
+    j = gain_measures_jacobian(plant.car, d.K, d.eigvals, d.eigvecs, V_inv, dK, **kw)
+    rows: list[NDArray[np.float64]] = []
+    if b.min_damping is not None:
+        rows.append(-j.damping[int(np.argmin(g.damping))] / b.min_damping)
+    if b.step_height is not None:
+        for i, fmax in enumerate(force_limits(plant)):
+            rows.append(2.0 * g.step_force[i] * j.step_force[i] / fmax**2)
+    if b.noise_force is not None:
+        for i in range(2):
+            rows.append(j.noise_force[i] / b.noise_force)
+    return rows
 
 
 def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
-                      spectral_abscissa: float = math.nan) -> TrialMeasures:
-    """Objectives and constraints from an x90 map (see the module docstring)."""
+                      spectral_abscissa: float = math.nan, design: Design | None = None
+                      ) -> TrialMeasures:
+    """Objectives and constraints from an x90 map (see the module docstring); the gain's own
+    buildability constraints come from ``design`` (none without one)."""
     spec, limits = _terms(plant, comfort)
+    constraints = {name: x90[v] / limit - 1.0 for name, v, limit in limits}
+    if design is not None:
+        constraints.update(_gain_constraints(plant, design))
     parts: dict[str, tuple[float, ...]] = {
         k: tuple(x90[v] / scale for v, scale in terms) for k, terms in spec.items()}
     return TrialMeasures(
@@ -163,7 +239,7 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
         comfort=max(parts["comfort"]),
         handling=max(parts["handling"]),
         force=max(parts["force"]),
-        constraints={v: x90[v] / limit - 1.0 for v, limit in limits},
+        constraints=constraints,
         spectral_abscissa=spectral_abscissa,
         parts=parts,
     )
@@ -172,8 +248,10 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
 def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "raw"
                     ) -> TrialMeasures:
     """Worst-case objectives and every condition's constraints of a robust evaluation (see
-    the module docstring)."""
-    per = {name: measures_from_x90(p, dict(x90), comfort=comfort, spectral_abscissa=sa)
+    the module docstring); the gain's own buildability constraints are those of the nominal
+    plant, named ``<nominal>:<name>``."""
+    per = {name: measures_from_x90(p, dict(x90), comfort=comfort, spectral_abscissa=sa,
+                                   design=ev.design if name == rp.names[0] else None)
            for name, p, x90, sa in zip(rp.names, rp.plants, ev.x90, ev.spectral_abscissae,
                                        strict=True)}
     worst: dict[str, str] = {}
@@ -215,6 +293,10 @@ def design(plant: Plant, method: str, weights: Weights) -> Design:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
 
 
+_design = design
+""":func:`design`, for the functions whose ``design`` parameter hides it."""
+
+
 def measure_design(plant: Plant, d: Design, *, comfort: str = "raw") -> TrialMeasures:
     """:func:`measure` of a design made already (on the nominal ``plant``)."""
     try:
@@ -225,7 +307,7 @@ def measure_design(plant: Plant, d: Design, *, comfort: str = "raw") -> TrialMea
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measures_from_x90(plant, ev.x90, comfort=comfort,
-                             spectral_abscissa=ev.spectral_abscissa)
+                             spectral_abscissa=ev.spectral_abscissa, design=d)
 
 
 def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
@@ -246,7 +328,7 @@ def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
                 out.append(None)
             continue
         out.append(measures_from_x90(plant, ev.x90, comfort=comfort,
-                                     spectral_abscissa=ev.spectral_abscissa))
+                                     spectral_abscissa=ev.spectral_abscissa, design=ev.design))
     return out
 
 
@@ -301,6 +383,8 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
         differences).
     """
     robust = plant.scenario.conditions is not None
+    if design is None:
+        design = _design(plant, method, weights)
     try:
         target: Plant | RobustPlant = prepare_robust(plant) if robust else plant
         s = x90_sensitivity(target, method, weights, design=design, wk=comfort == "wk")
@@ -320,9 +404,13 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
                 parts[k].append(float(x90[index[v]]) / scale)
                 part_rows[k].append(jac[index[v]] / scale)
         prefix = f"{name}:" if robust else ""
-        for v, limit in limits:
-            constraints[prefix + v] = float(x90[index[v]]) / limit - 1.0
+        for cname, v, limit in limits:
+            constraints[prefix + cname] = float(x90[index[v]]) / limit - 1.0
             cons_rows.append(jac[index[v]] / limit)
+        if c == 0:  # the gain's own constraints, on the (nominal) plant the design is made on
+            for cname, value in _gain_constraints(p, design).items():
+                constraints[prefix + cname] = value
+            cons_rows += _gain_constraints_jacobian(p, design, s.gain_jacobian)
     return MeasureSensitivity(
         parts={k: tuple(v) for k, v in parts.items()},
         parts_jacobian={k: np.array(v) for k, v in part_rows.items()},
