@@ -3,8 +3,10 @@
 A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``[road]``,
 ``[limits]`` (a ``preset`` and/or per-variable values), ``[weights]`` (Table 5 overrides),
 optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
-(scale ``Gd(n0)`` so that one passive x90 equals a target) and ``[[conditions]]`` (operating
-conditions of a robust search, :mod:`halfcar_tune.model.conditions`). Unknown keys are errors.
+(scale ``Gd(n0)`` so that one passive x90 equals a target), ``[[conditions]]`` (operating
+conditions of a robust search, :mod:`halfcar_tune.model.conditions`), and ``[actuator]`` and
+``[stops]`` (force limit, lag and end-stops for the time-domain verification,
+:mod:`halfcar_tune.model.hardware`). Unknown keys are errors.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Any
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model._params import from_mapping, param, validate
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
+from halfcar_tune.model.hardware import Actuator, Stops, parse_actuator, parse_stops
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
@@ -186,6 +189,10 @@ class Scenario:
     conditions: ConditionSet | None = None
     """Operating conditions of a robust scenario (the nominal first), None for a nominal
     scenario (:mod:`halfcar_tune.model.conditions`)."""
+    actuator: Actuator = field(default_factory=Actuator)
+    """Actuator force limit and lag of the time-domain verification (``[actuator]``)."""
+    stops: Stops | None = None
+    """Suspension end-stops of the time-domain verification (``[stops]``), None: none."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -197,7 +204,7 @@ class Scenario:
 
 
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
-               "search")
+               "search", "actuator", "stops")
 """Top-level keys of a scenario file that must be tables."""
 _TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
@@ -397,4 +404,6 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         search_bounds=_parse_search(data.get("search", {})),
         limits_preset=preset,
         source=source,
+        actuator=parse_actuator(data.get("actuator", {})),
+        stops=parse_stops(data["stops"]) if "stops" in data else None,
     )
