@@ -2,7 +2,8 @@
 
 The public API: :func:`evaluate` (x90 of every response of one design),
 :func:`evaluate_robust` (one design on every operating condition of a scenario with
-``[[conditions]]``) and, for the search, :func:`tune` (imported on first use, so that
+``[[conditions]]``), :func:`verify` (a design in time domain with the car's nonlinearities)
+and, for the search, :func:`tune` (imported on first use, so that
 ``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
@@ -45,11 +46,13 @@ __all__ = [
     "evaluate",
     "evaluate_robust",
     "tune",
+    "verify",
 ]
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from halfcar_tune.study.search import TuneResult, tune
+    from halfcar_tune.study.verify import verify
 
 
 def __getattr__(name: str) -> Any:
@@ -57,4 +60,8 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study import search
 
         return getattr(search, name)
+    if name == "verify":  # imported on first use: the simulator pulls in numba
+        from halfcar_tune.study.verify import verify
+
+        return verify
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")

@@ -1,0 +1,400 @@
+"""Time-domain verification of a design on the car with its nonlinearities.
+
+:func:`verify_design` simulates a gain (:mod:`halfcar_tune.compute.nonlinear`: actuator
+saturation and lag, tyre lift-off, end-stops) on several seeded realisations of the scenario's
+random road and on road events (:mod:`halfcar_tune.model.events`), and states whether the
+design holds up.
+
+The pass rule
+-------------
+A design **passes** when
+
+1. no simulation diverged;
+2. every Table 3 limit holds in simulation within the confidence interval:
+   ``simulated_x90 - ci <= limit`` for each of the ten variables. For ``f1, f2`` the simulated
+   x90 is that of the *commanded* force ``-K x`` before the clip (with ``max_force`` equal to
+   the limit, the command's x90 is above the limit exactly when the actuator saturates more
+   than 10 % of the time; the exerted force can never show it);
+3. after every road event the forces come to rest: no limit cycle (the exerted force still
+   swings by more than :data:`LIMIT_CYCLE_FRACTION` of ``max_force``, half peak-to-peak, over
+   the last :data:`FINAL_WINDOW` seconds of the tail) and no steady commanded force above
+   ``max_force`` (its mean over that window).
+
+``simulated_x90`` of a response is the 90 % quantile of ``|y|`` after the start-up
+transient (the bound ``|y|`` stays below 90 % of the time, Gaussian or not), averaged over the
+realisations; ``ci`` is the Student-t 95 % half-width of that mean from the realisations'
+spread.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import Plant, covariance_x90
+from halfcar_tune.compute.nonlinear import (
+    DEFAULT_DT,
+    NONLINEAR_OUTPUTS,
+    NONLINEAR_UNITS,
+    Nonlinearities,
+    hardware_of,
+    simulate_nonlinear,
+)
+from halfcar_tune.errors import ParameterError
+from halfcar_tune.model.events import EVENT_KINDS, RoadEvent, event_profile
+from halfcar_tune.model.road import generate_profile
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+__all__ = [
+    "DEFAULT_EVENTS",
+    "FINAL_WINDOW",
+    "LIMIT_CYCLE_FRACTION",
+    "SETTLING_BAND",
+    "EventResult",
+    "SeatMeasures",
+    "Verification",
+    "verify",
+    "verify_design",
+]
+
+DEFAULT_EVENTS: tuple[RoadEvent, ...] = tuple(RoadEvent(k) for k in EVENT_KINDS)
+"""A bump, a pothole, a step and a ramp with their default sizes, at the scenario's speed."""
+FINAL_WINDOW = 1.0
+"""Last part of an event's tail [s] read for its steady state and residual swing."""
+LIMIT_CYCLE_FRACTION = 0.05
+"""A residual force swing above this fraction of ``max_force`` is a limit cycle."""
+SETTLING_BAND = 0.05
+"""Settled: every monitored response within this fraction of its peak of its final value."""
+_SETTLING_RESPONSES = ("xp1_acc", "xp2_acc", "f1", "f2")
+_SEATS = {"xp1": "xp1_acc_wk", "xp2": "xp2_acc_wk"}
+
+
+@dataclass(frozen=True)
+class SeatMeasures:
+    """ISO 2631-1 measures of one seat's Wk-weighted vertical acceleration on the random
+    road (means over the realisations)."""
+
+    rms: float
+    """Weighted r.m.s. acceleration ``a_w`` [m/s^2]."""
+    crest_factor: float
+    """Peak ``|a_w|`` over ``a_w`` [-] (ISO 2631-1 6.2.1: above 9 the r.m.s. understates)."""
+    vdv: float
+    """Vibration dose value ``(int a_w^4 dt)^(1/4)`` over one realisation [m/s^1.75]."""
+
+    def to_dict(self) -> dict[str, float]:
+        return {"rms": self.rms, "crest_factor": self.crest_factor, "vdv": self.vdv}
+
+
+@dataclass(frozen=True)
+class EventResult:
+    """The car's response to one road event."""
+
+    event: RoadEvent
+    speed: float
+    """Speed over the event [m/s]."""
+    peaks: dict[str, float]
+    """Largest ``|y|`` of each of :data:`~halfcar_tune.compute.nonlinear.NONLINEAR_OUTPUTS`
+    [SI units]."""
+    settling_time: float | None
+    """Time after the rear wheel leaves the event until the seat accelerations and forces
+    stay within :data:`SETTLING_BAND` of their peaks around their final values [s]; None when
+    they have not settled by the start of the final window."""
+    steady_force: tuple[float, float]
+    """Mean commanded force ``-K x`` of each actuator over the final window [N]."""
+    residual_swing: tuple[float, float]
+    """Half the peak-to-peak exerted force of each actuator over the final window [N]."""
+    limit_cycle: bool
+    """A residual swing above :data:`LIMIT_CYCLE_FRACTION` of ``max_force``."""
+    saturated_fraction: tuple[float, float]
+    lift_off_fraction: tuple[float, float]
+    stop_hits: tuple[int, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        e = self.event
+        return {
+            "kind": e.kind, "height": e.resolved_height, "length": e.resolved_length,
+            "speed": self.speed, "peaks": dict(self.peaks), "settling_time": self.settling_time,
+            "steady_force": {"f1": self.steady_force[0], "f2": self.steady_force[1]},
+            "residual_swing": {"f1": self.residual_swing[0], "f2": self.residual_swing[1]},
+            "limit_cycle": self.limit_cycle,
+            "saturated_fraction": {"f1": self.saturated_fraction[0],
+                                   "f2": self.saturated_fraction[1]},
+            "lift_off_fraction": {"tyre1": self.lift_off_fraction[0],
+                                  "tyre2": self.lift_off_fraction[1]},
+            "stop_hits": {"stop1": self.stop_hits[0], "stop2": self.stop_hits[1]},
+        }
+
+
+@dataclass(frozen=True)
+class Verification:
+    """What the time-domain verification of one design found."""
+
+    design: str
+    """A label of the design."""
+    linear_x90: dict[str, float]
+    """x90 of :data:`~halfcar_tune.compute.augmented.VARIABLES` from the linear covariance."""
+    simulated_x90: dict[str, float]
+    """Mean 90 % quantile of ``|y|`` of each of
+    :data:`~halfcar_tune.compute.nonlinear.NONLINEAR_OUTPUTS` over the realisations."""
+    ci: dict[str, float]
+    """Student-t 95 % half-width of each ``simulated_x90`` (same units)."""
+    saturated_fraction: dict[str, float]
+    """Fraction of time each actuator (``f1``, ``f2``) is saturated on the random road."""
+    lift_off_fraction: dict[str, float]
+    """Fraction of time each tyre (``tyre1``, ``tyre2``) carries no load."""
+    stop_hits: dict[str, int]
+    """Times each end-stop (``stop1``, ``stop2``) engages, summed over the realisations."""
+    stop_fraction: dict[str, float]
+    """Fraction of time each end-stop is engaged."""
+    seats: dict[str, SeatMeasures]
+    """ISO 2631-1 measures of the driver (``xp1``) and the rear passenger (``xp2``)."""
+    events: tuple[EventResult, ...]
+    passes: bool
+    reasons: tuple[str, ...]
+    """What failed, one sentence each (empty when it passes)."""
+    limits: dict[str, float]
+    """Table 3 limits used [SI units]."""
+    max_force: tuple[float, float]
+    """Actuator force limits [N]."""
+    realisations: int
+    duration: float
+    """Length of each realisation after the start-up transient [s]."""
+    dt: float
+    """Time step [s]."""
+    diverged: bool = False
+    units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything as JSON-ready values (``None`` for an unsettled event)."""
+        return {
+            "design": self.design,
+            "linear_x90": dict(self.linear_x90),
+            "simulated_x90": dict(self.simulated_x90),
+            "ci": dict(self.ci),
+            "saturated_fraction": dict(self.saturated_fraction),
+            "lift_off_fraction": dict(self.lift_off_fraction),
+            "stop_hits": dict(self.stop_hits),
+            "stop_fraction": dict(self.stop_fraction),
+            "seats": {k: v.to_dict() for k, v in self.seats.items()},
+            "events": [e.to_dict() for e in self.events],
+            "passes": self.passes,
+            "reasons": list(self.reasons),
+            "limits": dict(self.limits),
+            "max_force": {"f1": self.max_force[0], "f2": self.max_force[1]},
+            "settings": {"realisations": self.realisations, "duration": self.duration,
+                         "dt": self.dt},
+            "diverged": self.diverged,
+            "units": dict(self.units),
+        }
+
+    @property
+    def comfort(self) -> float:
+        """Simulated comfort: the larger seat-acceleration x90 over its limit."""
+        return max(self.simulated_x90[v] / self.limits[v] for v in ("xp1_acc", "xp2_acc"))
+
+
+def _t95(dof: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
+
+
+def _event(plant: Plant, K: Any, ev: RoadEvent, *, dt: float, tail: float,
+           switches: Nonlinearities) -> EventResult:
+    s = plant.scenario
+    speed = float(ev.speed) if ev.speed is not None else s.road.speed
+    wb = plant.car.params.wheelbase
+    lead = 0.5
+    prof = event_profile(ev, wheelbase=wb, speed=speed, dt=dt, lead=lead, tail=tail)
+    r = simulate_nonlinear(plant, K, prof, switches=switches)
+    out = r.outputs
+    peaks = {n: float(np.nanmax(np.abs(v))) for n, v in out.items()}
+    t = r.t
+    final = t >= t[-1] - FINAL_WINDOW
+    leave = lead + (ev.resolved_length + wb) / speed
+    unsettled = np.zeros(t.size, dtype=bool)
+    for n in _SETTLING_RESPONSES:
+        v = out[n]
+        band = SETTLING_BAND * peaks[n]
+        unsettled |= np.abs(v - np.mean(v[final])) > band
+    after = t >= leave
+    last_bad = t[after & unsettled]
+    settling: float | None = float(last_bad[-1] - leave) if last_bad.size else 0.0
+    if last_bad.size and last_bad[-1] >= t[-1] - FINAL_WINDOW:
+        settling = None
+    swing = tuple(float(0.5 * (np.max(out[f][final]) - np.min(out[f][final])))
+                  for f in ("f1", "f2"))
+    steady = tuple(float(np.mean(out[f"{f}_cmd"][final])) for f in ("f1", "f2"))
+    fmax = r.hardware.max_force
+    cycle = any(sw > LIMIT_CYCLE_FRACTION * m for sw, m in zip(swing, fmax, strict=True))
+    return EventResult(
+        event=ev, speed=speed, peaks=peaks, settling_time=settling,
+        steady_force=(steady[0], steady[1]), residual_swing=(swing[0], swing[1]),
+        limit_cycle=bool(cycle or r.diverged), saturated_fraction=r.saturated_fraction,
+        lift_off_fraction=r.lift_off_fraction, stop_hits=r.stop_hits,
+    )
+
+
+def verify_design(
+    plant: Plant, K: Any, *, rng: np.random.Generator, label: str = "design",
+    realisations: int = 12, duration: float = 600.0, settle: float = 10.0,
+    events: Sequence[RoadEvent] = DEFAULT_EVENTS, dt: float = DEFAULT_DT,
+    switches: Nonlinearities | None = None, event_tail: float = 10.0, record_every: int = 4,
+) -> Verification:
+    """Verify a gain in time domain with the car's nonlinearities.
+
+    Parameters
+    ----------
+    plant : Plant
+        Prepared scenario (its calibrated road, ``[actuator]``, ``[stops]`` and limits).
+    K : ndarray (2, 12)
+        State-feedback gain ``u = -K x`` [N per unit of state].
+    rng : numpy.random.Generator
+        Source of the road realisations.
+    label : str
+        Name of the design in the result.
+    realisations : int
+        Independent road realisations (at least 2, for the confidence interval).
+    duration : float
+        Length of each realisation after the start-up transient [s].
+    settle : float
+        Start-up transient simulated first and left out [s].
+    events : sequence of RoadEvent
+        Road events, each on an otherwise flat road from rest.
+    dt : float
+        Largest time step [s].
+    switches : Nonlinearities, optional
+        Which nonlinearities are on (all, by default).
+    event_tail : float
+        Time simulated after the rear wheel leaves an event [s].
+    record_every : int
+        Steps between the samples the quantiles are taken from on the random road.
+
+    Raises
+    ------
+    EvaluationError
+        The linear closed loop is unstable.
+    ParameterError
+        A bad option (the message names it).
+    """
+    if isinstance(realisations, bool) or not isinstance(realisations, int) or realisations < 2:
+        raise ParameterError(f"realisations must be a whole number >= 2, got {realisations!r}")
+    for name, v in (("duration", duration), ("event_tail", event_tail), ("dt", dt)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} must be a positive time in s, got {v!r}")
+    if event_tail <= FINAL_WINDOW:
+        raise ParameterError(f"event_tail must exceed the final window of {FINAL_WINDOW} s, "
+                             f"got {event_tail!r} s")
+    sw = switches if switches is not None else Nonlinearities()
+    K = np.asarray(K, dtype=float)
+    s = plant.scenario
+    hw = hardware_of(plant)
+    linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
+    q90: dict[str, list[float]] = {n: [] for n in NONLINEAR_OUTPUTS}
+    sat, lift, stopf = np.zeros(2), np.zeros(2), np.zeros(2)
+    hits = np.zeros(2, dtype=int)
+    seat: dict[str, list[tuple[float, float, float]]] = {k: [] for k in _SEATS}
+    diverged = False
+    step = dt
+    for _ in range(realisations):
+        road = generate_profile(s.road, wheelbase=plant.car.params.wheelbase,
+                                duration=duration + settle, dt=dt, rng=rng)
+        step = road.dt
+        r = simulate_nonlinear(plant, K, road, switches=sw, hardware=hw, settle=settle,
+                               record_every=record_every)
+        diverged |= r.diverged
+        k = r.kept()
+        for n, arr in r.outputs.items():
+            q90[n].append(float(np.quantile(np.abs(arr[k]), 0.9)))
+        sat += r.saturated_fraction
+        lift += r.lift_off_fraction
+        stopf += r.stop_fraction
+        hits += r.stop_hits
+        h = r.dt * r.record_every
+        for seat_name, out in _SEATS.items():
+            a = r.outputs[out][k]
+            rms = float(np.sqrt(np.mean(a * a)))
+            seat[seat_name].append((rms, float(np.max(np.abs(a))) / rms if rms else 0.0,
+                                    float(np.sum(a**4) * h) ** 0.25))
+    tq = _t95(realisations - 1)
+    sim = {n: float(np.mean(v)) for n, v in q90.items()}
+    ci = {n: float(tq * np.std(v, ddof=1) / math.sqrt(realisations)) for n, v in q90.items()}
+    seats = {n: SeatMeasures(*(float(np.mean([m[i] for m in ms])) for i in range(3)))
+             for n, ms in seat.items()}
+    event_results = tuple(_event(plant, K, ev, dt=dt, tail=event_tail, switches=sw)
+                          for ev in events)
+    limits = s.limits.as_dict()
+    reasons: list[str] = []
+    if diverged:
+        reasons.append("the simulation diverged (a state left +-1000 SI units)")
+    unit = NONLINEAR_UNITS
+    for var in TABLE3_VARIABLES:
+        key = f"{var}_cmd" if var in ("f1", "f2") else var
+        if sim[key] - ci[key] > limits[var]:
+            what = "commanded force" if key != var else "simulated"
+            extra = ""
+            if key != var:
+                i = 0 if var == "f1" else 1
+                extra = (f"; the actuator saturates {100 * sat[i] / realisations:.3g} % of the "
+                         "time")
+            reasons.append(
+                f"{var}: {what} x90 {sim[key]:.4g} +- {ci[key]:.2g} {unit[var]} exceeds the limit "
+                f"{limits[var]:g} {unit[var]} (linear x90 {linear[var]:.4g}){extra}")
+    for e in event_results:
+        if e.limit_cycle:
+            reasons.append(
+                f"{e.event.label()} at {e.speed:g} m/s: limit cycle, the force still swings "
+                f"+-{max(e.residual_swing):.4g} N {event_tail - FINAL_WINDOW:g} s after it")
+        for i, force in enumerate(e.steady_force):
+            if abs(force) > hw.max_force[i]:
+                reasons.append(
+                    f"{e.event.label()} at {e.speed:g} m/s: steady force f{i + 1} {force:.4g} N "
+                    f"above the actuator's maximum {hw.max_force[i]:g} N")
+    return Verification(
+        design=label, linear_x90=linear, simulated_x90=sim, ci=ci,
+        saturated_fraction={"f1": float(sat[0] / realisations),
+                            "f2": float(sat[1] / realisations)},
+        lift_off_fraction={"tyre1": float(lift[0] / realisations),
+                           "tyre2": float(lift[1] / realisations)},
+        stop_hits={"stop1": int(hits[0]), "stop2": int(hits[1])},
+        stop_fraction={"stop1": float(stopf[0] / realisations),
+                       "stop2": float(stopf[1] / realisations)},
+        seats=seats, events=event_results, passes=not reasons, reasons=tuple(reasons),
+        limits=limits, max_force=hw.max_force, realisations=realisations,
+        duration=float(duration), dt=float(step), diverged=diverged,
+    )
+
+
+def verify(weights: Any = None, method: str = "adm", scenario: Any = "paper", *,
+           seed: int = 0, **options: Any) -> Verification:
+    """:func:`verify_design` of one LQR design, by weights (the public API).
+
+    Parameters
+    ----------
+    weights : dict or Weights, optional
+        Keyed by the Table 5 names; missing keys take the scenario's weights.
+    method : {"passive", "cm", "adm"}
+        The design.
+    scenario : str or Scenario
+        A bundled scenario's name, a path to a TOML file, or a :class:`Scenario`.
+    seed : int
+        Seed of the road realisations (``numpy.random.default_rng(seed)``).
+    **options
+        Passed to :func:`verify_design` (``realisations``, ``duration``, ``events``, ...).
+    """
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.model.scenario import Weights
+
+    plant = prepare(scenario)
+    if weights is None or isinstance(weights, Weights):
+        w = weights or plant.scenario.weights
+    else:
+        w = Weights.from_mapping(dict(weights), base=plant.scenario.weights)
+    d = make_design(plant, method, w)
+    options.setdefault("label", f"{method} design")
+    return verify_design(plant, d.K, rng=np.random.default_rng(seed), **options)
