@@ -118,7 +118,9 @@ def test_lift_off_closed_form(plant) -> None:
     car = plant.car
     hw = hardware_of(plant)
     n = 101
-    r = simulate_nonlinear(plant, np.zeros((2, 12)), _flat(n, y1=-0.5), hardware=hw)
+    # without the stops: the axle falls past the 8 cm front stop after 41 ms
+    r = simulate_nonlinear(plant, np.zeros((2, 12)), _flat(n, y1=-0.5), hardware=hw,
+                           switches=Nonlinearities(stops=False))
     assert r.lift_off_fraction == (1.0, 0.0)
     assert np.all(r.outputs["tyre_force1"] == 0.0)
     assert_allclose(r.outputs["tyre_force2"], hw.static_load[1], rtol=1e-3)  # body moves
