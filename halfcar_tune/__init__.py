@@ -2,7 +2,8 @@
 
 The public API: :func:`evaluate` (x90 of every response of one design),
 :func:`evaluate_robust` (one design on every operating condition of a scenario with
-``[[conditions]]``) and, for the search, :func:`tune` (imported on first use, so that
+``[[conditions]]``), :func:`verify` (a design in time domain with the car's nonlinearities)
+and, for the search, :func:`tune` (imported on first use, so that
 ``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
@@ -48,6 +49,7 @@ __all__ = [
     "lqg_design",
     "sample_plant",
     "tune",
+    "verify",
 ]
 __version__ = "0.1.0"
 
@@ -55,6 +57,7 @@ if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.study.engine.search import TuneResult, tune
+    from halfcar_tune.study.verification.verify import verify
 
 
 def __getattr__(name: str) -> Any:
@@ -70,4 +73,8 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.compute import sampled
 
         return sampled.sample_plant
+    if name == "verify":  # imported on first use: the simulator pulls in numba
+        from halfcar_tune.study.verification.verify import verify
+
+        return verify
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")

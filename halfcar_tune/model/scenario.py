@@ -3,9 +3,11 @@
 A scenario file has the tables ``[vehicle]`` (overrides of the Nomenclature), ``[road]``,
 ``[limits]`` (a ``preset`` and/or per-variable values), ``[weights]`` (Table 5 overrides),
 optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``[calibration]``
-(scale ``Gd(n0)`` so that one passive x90 equals a target) and ``[[conditions]]`` (operating
-conditions of a robust search, :mod:`halfcar_tune.model.conditions`) and ``[sensors]`` (a
-sampled controller's measurements, :mod:`halfcar_tune.model.sensors`). Unknown keys are errors.
+(scale ``Gd(n0)`` so that one passive x90 equals a target), ``[[conditions]]`` (operating
+conditions of a robust search, :mod:`halfcar_tune.model.conditions`), ``[sensors]`` (a
+sampled controller's measurements, :mod:`halfcar_tune.model.sensors`), and ``[actuator]`` and
+``[stops]`` (force limit, lag and end-stops for the time-domain verification,
+:mod:`halfcar_tune.model.hardware`). Unknown keys are errors.
 
 The ``[calibration]`` rule (docs/scenarios.md): the calibration defines a *road*. By default
 (``reference = "paper"``) the passive x90 is computed on the paper's car (the default
@@ -32,6 +34,7 @@ from typing import Any
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model._params import from_mapping, param, validate
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
+from halfcar_tune.model.hardware import Actuator, Stops, parse_actuator, parse_stops
 from halfcar_tune.model.responses import TABLE3_VARIABLES, UNITS, VARIABLES
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.sensors import SensorSet, parse_sensors
@@ -218,6 +221,10 @@ class Scenario:
     sensors: SensorSet | None = None
     """The sampled controller's sensors, rate and delay (``[sensors]``,
     :mod:`halfcar_tune.model.sensors`), None without one."""
+    actuator: Actuator = field(default_factory=Actuator)
+    """Actuator force limit and lag of the time-domain verification (``[actuator]``)."""
+    stops: Stops | None = None
+    """Suspension end-stops of the time-domain verification (``[stops]``), None: none."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -229,7 +236,7 @@ class Scenario:
 
 
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
-               "search", "sensors")
+               "search", "sensors", "actuator", "stops")
 """Top-level keys of a scenario file that must be tables."""
 _TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
@@ -449,4 +456,6 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         limits_preset=preset,
         source=source,
         sensors=parse_sensors(data["sensors"]) if "sensors" in data else None,
+        actuator=parse_actuator(data.get("actuator", {})),
+        stops=parse_stops(data["stops"]) if "stops" in data else None,
     )
