@@ -365,7 +365,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = SearchConfig(scenario=scenario, method=args.method, mode=args.mode,
                           comfort=args.comfort, study_name=name, storage=args.storage,
                           seed=args.seed, jobs=args.jobs, sampler=args.sampler,
-                          timeout=args.timeout, trials=args.trials, refine=args.refine)
+                          timeout=args.timeout, trials=args.trials, refine=args.refine,
+                          verify=args.verify)
     out = report_folder(name, args.out)
     _check_writable(out)
     opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
@@ -453,6 +454,12 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
                 print(line)
             for line in ladder_lines(best, bound_value, direct.result, comfort=args.comfort):
                 print(line)
+    v = result.verification
+    if v is not None:
+        print(f"verified in time domain (saturation, tyre lift-off, end-stops, road events): "
+              f"{v.verified} front designs this run, {v.passed} pass; the front of the designs "
+              f"that pass has {v.front} (a design that fails is not feasible; trials.csv "
+              "says why)")
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
@@ -1092,6 +1099,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true",
                    help="write the CSV files but not the report")
+    p.add_argument("--verify", action=argparse.BooleanOptionalAction, default=True,
+                   help="after the search, simulate the front's designs with the car's "
+                        "nonlinearities and offer only those that pass (pareto mode, nominal "
+                        "scenarios; default: on)")
     p.set_defaults(func=_cmd_run)
 
     p = command("report", "write the report of a study (Markdown, HTML, CSV, plots)")

@@ -7,7 +7,9 @@ optionally ``[velocity_weights]`` (diagonal Q entries on the rate states) and ``
 conditions of a robust search, :mod:`halfcar_tune.model.conditions`), ``[sensors]`` (a
 sampled controller's measurements, :mod:`halfcar_tune.model.sensors`), and ``[actuator]`` and
 ``[stops]`` (force limit, lag and end-stops for the time-domain verification,
-:mod:`halfcar_tune.model.hardware`). Unknown keys are errors.
+:mod:`halfcar_tune.model.hardware`) and ``[buildable]`` (with the ``travel1, travel2, tyre1,
+tyre2`` keys of ``[limits]``: the limits beyond Table 3, :mod:`halfcar_tune.model.buildable`).
+Unknown keys are errors.
 
 The ``[calibration]`` rule (docs/scenarios.md): the calibration defines a *road*. By default
 (``reference = "paper"``) the passive x90 is computed on the paper's car (the default
@@ -33,6 +35,7 @@ from typing import Any
 
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model._params import from_mapping, param, validate
+from halfcar_tune.model.buildable import Buildable, parse_buildable
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
 from halfcar_tune.model.hardware import Actuator, Stops, parse_actuator, parse_stops
 from halfcar_tune.model.responses import TABLE3_VARIABLES, UNITS, VARIABLES
@@ -225,6 +228,10 @@ class Scenario:
     """Actuator force limit and lag of the time-domain verification (``[actuator]``)."""
     stops: Stops | None = None
     """Suspension end-stops of the time-domain verification (``[stops]``), None: none."""
+    buildable: Buildable = field(default_factory=Buildable)
+    """Limits beyond Table 3 that keep a design buildable (the travel and tyre keys of
+    ``[limits]`` and ``[buildable]``, :mod:`halfcar_tune.model.buildable`); all off by
+    default."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -236,7 +243,7 @@ class Scenario:
 
 
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
-               "search", "sensors", "actuator", "stops")
+               "search", "sensors", "actuator", "stops", "buildable")
 """Top-level keys of a scenario file that must be tables."""
 _TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
@@ -420,6 +427,7 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         if key in data and not isinstance(data[key], dict):
             raise ParameterError(f"{key} must be a table (got {data[key]!r})")
     limits_table = dict(data.get("limits", {}))
+    buildable = parse_buildable(limits_table, data.get("buildable"))
     preset = limits_table.pop("preset", "paper")
     if preset not in LIMIT_PRESETS:
         raise ParameterError(
@@ -458,4 +466,5 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         sensors=parse_sensors(data["sensors"]) if "sensors" in data else None,
         actuator=parse_actuator(data.get("actuator", {})),
         stops=parse_stops(data["stops"]) if "stops" in data else None,
+        buildable=buildable,
     )

@@ -86,7 +86,13 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
         "number": ("-", "trial number"),
         "trial": ("-", "trial number in the study (empty for the paper's designs)"),
         "state": ("-", "Optuna trial state (COMPLETE, FAIL, ...)"),
-        "feasible": ("-", "every Table 3 x90 within its limit (True/False)"),
+        "feasible": ("-", "every limit within bounds and not failed in time domain: "
+                          "linear_feasible and verified not fail (True/False)"),
+        "linear_feasible": ("-", "every limit of the scenario met by the covariance: Table 3 "
+                                 "and the buildability limits (True/False)"),
+        "verified": ("-", "time-domain verdict with the car's nonlinearities: pass, fail or "
+                          "empty (not simulated)"),
+        "verify_reasons": ("-", "what failed in time domain (verified = fail)"),
         "fail_reason": ("-", "why the design could not be computed (FAIL trials)"),
         "refined_from": ("-", "trial number a local refinement started from (empty: sampled)"),
         "refine_kind": ("-", "objective a local refinement minimised (empty: sampled)"),

@@ -67,6 +67,9 @@ class SearchConfig:
     :data:`DEFAULT_BOUNDS`."""
     refine: bool = True
     """Spend the last trials on local refinement (:mod:`halfcar_tune.study.engine.refine`)."""
+    verify: bool = True
+    """Verify the front in time domain after the search, so that only designs that pass are
+    offered (:mod:`halfcar_tune.study.verification.front`; pareto mode, nominal scenarios)."""
 
     def __post_init__(self) -> None:
         for name, value, options in (("method", self.method, METHODS),

@@ -9,8 +9,9 @@
   those of the scenario's buildability limits (:mod:`halfcar_tune.model.buildable`) that are
   set: ``travel1 ... tyre2`` (``x90 / limit - 1``), ``saturation:f1, f2`` (the force x90 over
   the x90 at which the actuator's force exceeds ``max_force`` with the given probability),
-  ``damping`` (``1 - zeta_min / min_damping``), ``step_force:f1, f2`` (``(f_s / max_force)^2
-  - 1`` for the steady force after the road step) and ``noise_force:f1, f2`` (the force
+  ``damping`` (``1 - zeta_min / min_damping``), ``step_force:f1, f2`` (``(f_s / (m
+  max_force))^2 - 1`` for the steady force after the road step, ``m`` the
+  :data:`STEP_FORCE_MARGIN`) and ``noise_force:f1, f2`` (the force
   standard deviation from sensor noise over its limit, minus 1);
 * the ``penalty`` score (single objective):
   ``comfort + PENALTY_LAMBDA * sum(max(0, x90_i/limit_i - 1)^2)``, plus
@@ -66,6 +67,7 @@ __all__ = [
     "INFEASIBLE_OFFSET",
     "OBJECTIVES",
     "PENALTY_LAMBDA",
+    "STEP_FORCE_MARGIN",
     "MeasureSensitivity",
     "TrialMeasures",
     "design",
@@ -82,6 +84,10 @@ PENALTY_LAMBDA = 10.0
 """Weight of the squared relative limit violations in the penalty score."""
 INFEASIBLE_OFFSET = 2.0
 """Added to the penalty score of any infeasible trial (see the module docstring)."""
+STEP_FORCE_MARGIN = 0.9
+"""The steady force after the road step may use this fraction of ``max_force`` [-]: a design
+at the constraint then holds 10 % in reserve, and the time-domain check (which fails a
+steady force above ``max_force``) does not hang on rounding."""
 
 
 @dataclass(frozen=True)
@@ -193,7 +199,8 @@ def _gain_constraints(plant: Plant, d: Design) -> dict[str, float]:
         out["damping"] = 1.0 - g.min_damping / b.min_damping
     if b.step_height is not None:
         for i, fmax in enumerate(force_limits(plant)):
-            out[f"step_force:f{i + 1}"] = float(g.step_force[i] / fmax) ** 2 - 1.0
+            cap = STEP_FORCE_MARGIN * fmax
+            out[f"step_force:f{i + 1}"] = float(g.step_force[i] / cap) ** 2 - 1.0
     if b.noise_force is not None:
         for i in range(2):
             out[f"noise_force:f{i + 1}"] = float(g.noise_force[i]) / b.noise_force - 1.0
@@ -206,7 +213,8 @@ def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
     b = plant.scenario.buildable
     if b.min_damping is None and b.step_height is None and b.noise_force is None:
         return []
-    V_inv = d.eigvecs_inv if d.eigvecs_inv is not None else np.linalg.inv(d.eigvecs)
+    V_inv = (d.eigvecs_inv if d.eigvecs_inv is not None
+             else np.linalg.inv(d.eigvecs).astype(np.complex128))
     kw = {"step_height": b.step_height or 0.0, "position_noise": b.position_noise,
           "rate_noise": b.rate_noise}
     g = gain_measures(plant.car, d.K, d.eigvals, **kw)
@@ -216,7 +224,7 @@ def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
         rows.append(-j.damping[int(np.argmin(g.damping))] / b.min_damping)
     if b.step_height is not None:
         for i, fmax in enumerate(force_limits(plant)):
-            rows.append(2.0 * g.step_force[i] * j.step_force[i] / fmax**2)
+            rows.append(2.0 * g.step_force[i] * j.step_force[i] / (STEP_FORCE_MARGIN * fmax)**2)
     if b.noise_force is not None:
         for i in range(2):
             rows.append(j.noise_force[i] / b.noise_force)

@@ -45,6 +45,7 @@ from halfcar_tune.study.engine.worker import (
 from halfcar_tune.study.store.opening import open_or_create_study
 from halfcar_tune.study.store.optuna_adapter import TrialCursor
 from halfcar_tune.study.store.storage import DEFAULT_STORAGE, StorageSpec
+from halfcar_tune.study.verification.front import FrontVerification
 
 __all__ = ["Progress", "TuneResult", "search", "tune"]
 
@@ -93,6 +94,9 @@ class TuneResult:
     """Stopped by ``timeout``."""
     quality: FrontQuality | None = None
     """Hypervolume and effort of the study's search."""
+    verification: FrontVerification | None = None
+    """The time-domain verification of the front (None: not run; see
+    :func:`~halfcar_tune.study.verification.front.verify_front`)."""
 
 
 def _failure_error(study: optuna.Study, trials: int) -> StudyError:
@@ -202,6 +206,7 @@ def tune(
     sampler: str = "auto",
     timeout: float | None = None,
     refine: bool = True,
+    verify: bool = True,
     progress: Callable[[Progress], None] | None = None,
 ) -> TuneResult:
     """Search the Q, R, S weights on a stored study; the CLI's ``run`` with its defaults.
@@ -254,7 +259,7 @@ def tune(
         scenario=s, method=method, mode=mode, comfort=comfort,
         study_name=study_name or default_study_name(s.name, method, mode, comfort),
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
-        trials=trials, bounds=bounds, refine=refine,
+        trials=trials, bounds=bounds, refine=refine, verify=verify,
     )
     return search(config, progress=progress)
 
@@ -297,5 +302,14 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     quality = FrontQuality.of(study)
     if quality.hypervolume is not None:
         study.set_user_attr("hypervolume", quality.hypervolume)
-    return TuneResult(study, interrupted=bool(stop) and final.complete < trials,
-                      timed_out=timed_out, quality=quality)
+    interrupted = bool(stop) and final.complete < trials
+    checked = None
+    if (config.verify and not interrupted and config.mode == "pareto"
+            and config.scenario.conditions is None):
+        from halfcar_tune.compute.evaluate import prepare
+        from halfcar_tune.study.verification.front import verify_front
+
+        checked = verify_front(study, prepare(config.scenario), config.method,
+                               seed=config.seed)
+    return TuneResult(study, interrupted=interrupted, timed_out=timed_out, quality=quality,
+                      verification=checked)

@@ -18,7 +18,9 @@ from optuna.distributions import BaseDistribution, FloatDistribution
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError, StudyError
+from halfcar_tune.model.buildable import Buildable
 from halfcar_tune.model.conditions import Condition, ConditionSet
+from halfcar_tune.model.hardware import Actuator
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
 from halfcar_tune.model.sensors import SensorSet
@@ -60,6 +62,10 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
     out["model.delay_states"] = delay.stop - delay.start
     if s.conditions is not None:
         out.update(conditions_identity(plant))
+    if s.buildable.any:  # absent without buildability limits: older identities stay as they were
+        for k, v in s.buildable.as_dict().items():
+            out[f"buildable.{k}"] = _number(v)
+        out["actuator.max_force"] = _number(s.actuator.max_force)
     if s.sensors is not None:  # absent without [sensors]: older identities stay as they were
         out["sensors.sample_rate"] = _number(s.sensors.sample_rate)
         out["sensors.delay_samples"] = s.sensors.delay_samples
@@ -153,8 +159,14 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
                             for n in identity["sensors.names"]),
                 sample_rate=identity["sensors.sample_rate"],
                 delay_samples=identity["sensors.delay_samples"])
+        extra: dict[str, Any] = {}
+        build = {k.partition(".")[2]: v for k, v in identity.items()
+                 if k.startswith("buildable.")}
+        if build:
+            extra["buildable"] = Buildable(**build)
+            extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"))
         return Scenario(name=name, description=description, calibration=None,
                         search_bounds=tuple(bounds), limits_preset=limits_preset,
-                        conditions=conditions, sensors=sensors, **parts)
+                        conditions=conditions, sensors=sensors, **parts, **extra)
     except (TypeError, KeyError, HalfcarError) as exc:
         raise StudyError(f"the study's stored model cannot be rebuilt: {exc}") from None

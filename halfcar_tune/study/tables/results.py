@@ -13,6 +13,7 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.engine.objectives import OBJECTIVES
+from halfcar_tune.study.verification.front import read_verdicts
 
 __all__ = [
     "best_feasible_weights",
@@ -38,17 +39,24 @@ def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
 
 REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 """Columns of :func:`trials_frame` on local refinement."""
+VERIFY_COLUMNS = ("linear_feasible", "verified", "verify_reasons")
+"""Columns of :func:`trials_frame` on the time-domain verification."""
 
 
 def trials_frame(study: optuna.Study) -> pd.DataFrame:
     """One row per trial: ``number, state, w_<name>, comfort, handling, force, [score],
-    feasible, x90_<name>, fail_reason, refined_from, refine_kind, evaluations`` (the last
-    three: the trial a refinement started from and the objective it minimised, empty for a
-    sampled trial, and the design evaluations the trial cost). On a study with operating
+    feasible, x90_<name>, fail_reason, refined_from, refine_kind, evaluations, linear_feasible,
+    verified, verify_reasons`` (``refined_from ... evaluations``: the trial a refinement
+    started from and the objective it minimised, empty for a sampled trial, and the design
+    evaluations the trial cost; ``linear_feasible``: every limit met by the covariance;
+    ``verified``: ``pass``, ``fail`` or empty, the time-domain verdict
+    (:mod:`halfcar_tune.study.verification.front`), with its ``verify_reasons``; a design
+    that failed it is not ``feasible``). On a study with operating
     conditions the objectives and ``x90_<name>`` are the worst case over the conditions, and
     :func:`condition_columns` follow."""
     mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
     conditions = study_conditions(study)
+    verdicts = read_verdicts(study.user_attrs)
     rows: list[dict[str, Any]] = []
     for t in study.get_trials(deepcopy=False):
         row: dict[str, Any] = {"number": t.number, "state": t.state.name}
@@ -59,7 +67,9 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
             row[k] = obj.get(k, math.nan)
         if mode == "penalty":
             row["score"] = obj.get("score", math.nan)
-        row["feasible"] = is_feasible(t)
+        linear = is_feasible(t)
+        verdict = verdicts.get(t.number)
+        row["feasible"] = linear and (verdict is None or verdict.passes)
         x90 = t.user_attrs.get("x90", {})
         for v in VARIABLES:
             row[f"x90_{v}"] = x90.get(v, math.nan)
@@ -68,13 +78,16 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         row["refined_from"] = int(start) if isinstance(start, int | float) else pd.NA
         row["refine_kind"] = str(t.user_attrs.get("refine_kind", ""))
         row["evaluations"] = int(t.user_attrs.get("evaluations", 1))
+        row["linear_feasible"] = linear
+        row["verified"] = "" if verdict is None else ("pass" if verdict.passes else "fail")
+        row["verify_reasons"] = "" if verdict is None else "; ".join(verdict.reasons)
         if conditions:
             _condition_cells(row, t, conditions)
         rows.append(row)
     columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
                *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS,
-               *condition_columns(conditions)]
+               *VERIFY_COLUMNS, *condition_columns(conditions)]
     return pd.DataFrame(rows, columns=columns)
 
 

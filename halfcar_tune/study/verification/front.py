@@ -1,0 +1,141 @@
+"""The front a study offers, verified in time domain: only designs that pass are offered.
+
+After a search, :func:`verify_front` simulates the designs of the feasible Pareto front with
+the car's nonlinearities (:func:`~halfcar_tune.study.verification.verify.verify_design`,
+with the short settings :data:`FRONT_SETTINGS`), and records each verdict in the study
+attribute ``verify:<trial number>`` = ``{"passes": bool, "reasons": [str, ...]}``. A design
+that fails leaves the front, so designs it dominated may join it; those are verified in turn,
+until every design of the front of the designs not failed has passed. The tables
+(:func:`~halfcar_tune.study.tables.results.trials_frame`) then count a failed design as not
+feasible and say why, so the summary's best designs and ``pareto.csv`` are designs that pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import optuna
+
+from halfcar_tune.compute.evaluate import Plant, make_design
+from halfcar_tune.errors import HalfcarError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+
+__all__ = [
+    "FRONT_SETTINGS",
+    "VERIFY_PREFIX",
+    "FrontVerification",
+    "Verdict",
+    "read_verdicts",
+    "verify_front",
+]
+
+VERIFY_PREFIX = "verify:"
+"""Study attribute prefix of a trial's verdict (``verify:<trial number>``)."""
+
+FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 30.0}
+"""The verification of each front design: two seeded roads of 30 s after the start-up, and
+every default road event (docs/verification.md). Short, so the confidence interval is wide
+(a few %); ``halfcar-tune verify`` runs the full-length check of one design."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A trial's time-domain verdict."""
+
+    passes: bool
+    reasons: tuple[str, ...]
+    """What failed (empty when it passes)."""
+
+
+@dataclass(frozen=True)
+class FrontVerification:
+    """What :func:`verify_front` did."""
+
+    verified: int
+    """Designs simulated in this call."""
+    passed: int
+    """Of those, how many passed."""
+    failed: tuple[tuple[int, tuple[str, ...]], ...]
+    """``(trial number, reasons)`` of each design that failed in this call."""
+    front: int
+    """Designs on the front of the verified designs after it."""
+
+
+def _valid_verdict(value: Any) -> Verdict | None:
+    if not isinstance(value, dict) or not isinstance(value.get("passes"), bool):
+        return None
+    reasons = value.get("reasons", [])
+    if not isinstance(reasons, list) or not all(isinstance(r, str) for r in reasons):
+        return None
+    return Verdict(passes=value["passes"], reasons=tuple(reasons))
+
+
+def read_verdicts(attrs: Mapping[str, Any]) -> dict[int, Verdict]:
+    """The verdicts stored in a study's user attributes, by trial number (a malformed entry
+    is ignored: its trial counts as not verified)."""
+    out: dict[int, Verdict] = {}
+    for key, value in attrs.items():
+        if key.startswith(VERIFY_PREFIX) and key[len(VERIFY_PREFIX):].isdigit():
+            v = _valid_verdict(value)
+            if v is not None:
+                out[int(key[len(VERIFY_PREFIX):])] = v
+    return out
+
+
+def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
+                 on_design: Callable[[int, Verdict], None] | None = None
+                 ) -> FrontVerification:
+    """Verify the study's feasible front until every design on it has passed.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A three-objective study (comfort, handling, force) of ``plant``.
+    plant : Plant
+        The prepared (nominal) scenario the designs are made and simulated on.
+    method : {"cm", "adm"}
+        The design method of the study.
+    seed : int
+        Seed of the road realisations (each design gets its own stream from it).
+    on_design : callable, optional
+        Called with each trial number and its verdict as it is verified.
+    """
+    from halfcar_tune.study.verification.verify import verify_design
+
+    trials = [t for t in study.get_trials(deepcopy=False) if is_feasible(t)
+              and t.values is not None and len(t.values) == 3]
+    verdicts = read_verdicts(study.user_attrs)
+    done: list[tuple[int, Verdict]] = []
+    while True:
+        cand = [t for t in trials if not (t.number in verdicts and not verdicts[t.number].passes)]
+        if not cand:
+            break
+        mask = pareto_mask(np.array([t.values for t in cand]))
+        todo = [t for t, on in zip(cand, mask, strict=True) if on and t.number not in verdicts]
+        if not todo:
+            break
+        for t in todo:
+            w = Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
+            rng = np.random.default_rng([seed, t.number])
+            try:
+                d = make_design(plant, method, w)
+                r = verify_design(plant, d.K, rng=rng, label=f"trial {t.number}",
+                                  **FRONT_SETTINGS)
+                verdict = Verdict(passes=r.passes, reasons=tuple(r.reasons))
+            except HalfcarError as exc:
+                verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
+            verdicts[t.number] = verdict
+            study.set_user_attr(f"{VERIFY_PREFIX}{t.number}",
+                                {"passes": verdict.passes, "reasons": list(verdict.reasons)})
+            done.append((t.number, verdict))
+            if on_design is not None:
+                on_design(t.number, verdict)
+    passing = [t for t in trials if t.number in verdicts and verdicts[t.number].passes]
+    front = int(pareto_mask(np.array([t.values for t in passing])).sum()) if passing else 0
+    return FrontVerification(
+        verified=len(done), passed=sum(v.passes for _, v in done),
+        failed=tuple((n, v.reasons) for n, v in done if not v.passes), front=front)

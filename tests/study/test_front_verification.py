@@ -1,0 +1,64 @@
+"""The front a study offers is verified in time domain: failures leave it, and the designs
+they dominated are verified in their place."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import optuna
+import pytest
+
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.model.buildable import Buildable
+from halfcar_tune.model.scenario import load_scenario
+from halfcar_tune.study.engine.front import pareto_mask
+from halfcar_tune.study.tables.results import pareto_frame, trials_frame
+from halfcar_tune.study.verification import front as vf
+from halfcar_tune.study.verification import verify as verify_mod
+
+SCENARIO = replace(load_scenario("paper"), buildable=Buildable())
+"""The default scenario without its buildability limits: many feasible designs at once."""
+
+
+@pytest.fixture
+def study(tmp_path) -> optuna.Study:
+    from halfcar_tune.study.engine.search import tune
+
+    return tune(trials=30, scenario=SCENARIO, refine=False, verify=False,
+                storage=f"sqlite:///{tmp_path / 's.db'}", study_name="v").study
+
+
+def test_failed_designs_leave_the_front_and_the_dominated_are_checked(study, monkeypatch
+                                                                      ) -> None:
+    """A fake check fails every design of comfort below the median of the feasible ones:
+    the offered front then holds only designs that passed, every one verified."""
+    feas = [t for t in study.get_trials() if vf.is_feasible(t)]
+    assert len(feas) >= 5
+    cut = float(np.median([t.values[0] for t in feas]))
+    calls: list[float] = []
+
+    def fake(plant, K, *, rng, label, **kw):
+        comfort = next(t.values[0] for t in feas if f"trial {t.number}" == label)
+        calls.append(comfort)
+        ok = comfort >= cut
+        return SimpleNamespace(passes=ok, reasons=() if ok else ("too good to be true",))
+
+    monkeypatch.setattr(verify_mod, "verify_design", fake)
+    r = vf.verify_front(study, prepare(SCENARIO), "adm", seed=0)
+    assert r.verified == len(calls) and r.passed + len(r.failed) == r.verified
+    assert all(reasons == ("too good to be true",) for _, reasons in r.failed)
+    rows = trials_frame(study)
+    front = pareto_frame(rows)
+    assert len(front) == r.front > 0
+    assert set(front["verified"]) == {"pass"}
+    failed = rows[rows["verified"] == "fail"]
+    assert not failed["feasible"].any() and failed["linear_feasible"].all()
+    assert (failed["verify_reasons"] == "too good to be true").all()
+    # the offered front is the front of the linearly feasible designs that did not fail
+    keep = rows[rows["linear_feasible"] & (rows["verified"] != "fail")]
+    mask = pareto_mask(keep[["comfort", "handling", "force"]].to_numpy())
+    assert sorted(keep[mask]["number"]) == sorted(front["number"])
+    # a second call has nothing left to verify
+    assert vf.verify_front(study, prepare(SCENARIO), "adm", seed=0).verified == 0
