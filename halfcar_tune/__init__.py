@@ -2,7 +2,8 @@
 
 The public API: :func:`evaluate` (x90 of every response of one design),
 :func:`evaluate_robust` (one design on every operating condition of a scenario with
-``[[conditions]]``) and, for the search, :func:`tune` (imported on first use, so that
+``[[conditions]]``) and, for the search, :func:`tune` and :func:`problem` (the search
+problem as a black box for other optimisers; both imported on first use, so that
 ``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
@@ -39,16 +40,19 @@ __all__ = [
     "HalfcarError",
     "ParameterError",
     "ScenarioError",
+    "SearchProblem",
     "SolverError",
     "StudyError",
     "TuneResult",
     "evaluate",
     "evaluate_robust",
+    "problem",
     "tune",
 ]
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
+    from halfcar_tune.study.problem import SearchProblem, problem
     from halfcar_tune.study.search import TuneResult, tune
 
 
@@ -57,4 +61,8 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study import search
 
         return getattr(search, name)
+    if name in ("problem", "SearchProblem"):
+        from halfcar_tune.study import problem as _problem
+
+        return getattr(_problem, name)
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")
