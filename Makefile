@@ -29,7 +29,7 @@ baseline: $(STAMP)
 	$(VENV)/bin/halfcar-tune baseline --scenario paper --out reports/baseline/paper
 	$(VENV)/bin/halfcar-tune baseline --scenario paper-table2 --out reports/baseline/paper-table2
 
-bench: $(STAMP)
+bench: $(DEVSTAMP)
 	$(PY) scripts/bench.py
 
 lint: $(DEVSTAMP)

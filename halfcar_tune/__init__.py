@@ -3,7 +3,8 @@
 The public API: :func:`evaluate` (x90 of every response of one design),
 :func:`evaluate_robust` (one design on every operating condition of a scenario with
 ``[[conditions]]``), :func:`verify` (a design in time domain with the car's nonlinearities)
-and, for the search, :func:`tune` (imported on first use, so that
+and, for the search, :func:`tune` and :func:`problem` (the search problem as a black box
+for other optimisers; both imported on first use, so that
 ``import halfcar_tune`` stays light). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
@@ -40,6 +41,7 @@ __all__ = [
     "HalfcarError",
     "ParameterError",
     "ScenarioError",
+    "SearchProblem",
     "SolverError",
     "StudyError",
     "TuneResult",
@@ -47,6 +49,7 @@ __all__ = [
     "evaluate_lqg",
     "evaluate_robust",
     "lqg_design",
+    "problem",
     "sample_plant",
     "tune",
     "verify",
@@ -56,6 +59,7 @@ __version__ = "0.1.0"
 if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
     from halfcar_tune.compute.sampled import sample_plant
+    from halfcar_tune.study.engine.problem import SearchProblem, problem
     from halfcar_tune.study.engine.search import TuneResult, tune
     from halfcar_tune.study.verification.verify import verify
 
@@ -77,4 +81,8 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study.verification.verify import verify
 
         return verify
+    if name in ("problem", "SearchProblem"):
+        from halfcar_tune.study.engine import problem as _problem
+
+        return getattr(_problem, name)
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")
