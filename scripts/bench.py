@@ -25,6 +25,11 @@ machines are noisy. Sections:
    project's design-evaluation count and at its CPU time, seeds 0 to 4: hypervolume, best
    comfort over the LMI bound, and the time to 0.99 of the best known front (the pooled
    fronts of every run of the section). Needs pymoo (the dev extras).
+10. Designs that survive the car: the nonlinear simulator's speed, ``run`` with and without
+    the front's time-domain verification, and the best comfort that passes over the bound.
+11. One sampled LQG evaluation on ``paper-sensors`` (issue 19: design, cached filter,
+    covariance by blocks) as a ratio to one state-feedback evaluation, interleaved (target
+    4), with and without the Wk filters, and the block solve against the full one.
 """
 
 from __future__ import annotations
@@ -907,10 +912,41 @@ def bench_verify() -> None:
             print(f"   best comfort that passes {best:.5g} (no LMI bound cached: run "
                   "`halfcar-tune bound`)")
 
+
+def bench_lqg() -> None:
+    print("11. one sampled LQG evaluation (paper-sensors: discrete LQR, the cached Kalman "
+          "filter, the loop's covariance by blocks) against one state-feedback evaluation "
+          "(paper), interleaved (target <= 4 x)")
+    from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
+    from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+    from halfcar_tune.compute.sampled import sample_plant
+
+    plant = prepare("paper")
+    ps = prepare("paper-sensors")
+    assert ps.scenario.sensors is not None
+    sp = sample_plant(ps, ps.scenario.sensors)
+    sp_nowk = sample_plant(ps, ps.scenario.sensors, wk=False)
+    ctrl = lqg_design(sp, make_design(ps, "adm"))
+    med = interleaved_medians({
+        "state": lambda: evaluate_design(plant, make_design(plant, "adm")),
+        "lqg": lambda: evaluate_lqg(sp, lqg_design(sp, make_design(ps, "adm"))),
+        "lqg_nowk": lambda: evaluate_lqg(sp_nowk, lqg_design(sp_nowk, make_design(ps, "adm"))),
+        "full": lambda: evaluate_lqg(sp, ctrl, method="full"),
+        "structured": lambda: evaluate_lqg(sp, ctrl),
+    }, rounds=20, block={"full": 5, "structured": 5})
+    st = med["state"]
+    print(f"   state feedback {st * 1e3:.3f} ms; LQG {med['lqg'] * 1e3:.3f} ms = "
+          f"{med['lqg'] / st:.2f} x (target 4); without the Wk filters "
+          f"{med['lqg_nowk'] / st:.2f} x")
+    print(f"   the covariance alone: by blocks {med['structured'] * 1e3:.3f} ms, the full "
+          f"discrete Lyapunov equation {med['full'] * 1e3:.3f} ms "
+          f"({med['full'] / med['structured']:.2f} x)")
+
+
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
             "bound": bench_bound, "quality": bench_quality, "robust": bench_robust,
             "storage": bench_storage, "samplers": bench_samplers, "peers": bench_peers,
-            "verify": bench_verify}
+            "lqg": bench_lqg, "verify": bench_verify}
 
 
 def main() -> None:

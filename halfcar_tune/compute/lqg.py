@@ -180,6 +180,25 @@ def _dare_residual(A: Array, B: Array, Q: Array, R: Array, N: Array, P: Array) -
     return float(np.linalg.norm(res)) / max(float(np.linalg.norm(P)), 1e-300)
 
 
+_COST_MAPS: dict[int, tuple[SampledPlant, Array]] = {}
+
+
+def _cost_map(sp: SampledPlant) -> Array:
+    """The linear map ``vec Mc -> vec Md``, ``Md = sum_j w_j Phit_j' Mc Phit_j`` (cached per
+    sampled plant: one matrix-vector product per design instead of the quadrature)."""
+    hit = _COST_MAPS.get(id(sp))
+    if hit is not None and hit[0] is sp:
+        return hit[1]
+    Ph = sp.cost_Phit
+    N = Ph.shape[1]
+    # Md[a, d] = sum_j w_j sum_bc Ph[j, b, a] Mc[b, c] Ph[j, c, d]
+    K = np.einsum("j,jba,jcd->adbc", sp.cost_w, Ph, Ph).reshape(N * N, N * N)
+    if len(_COST_MAPS) > 32:
+        _COST_MAPS.clear()
+    _COST_MAPS[id(sp)] = (sp, K)
+    return K
+
+
 def discrete_lqr(sp: SampledPlant, problem: LqrProblem) -> Array:
     """The discrete gain ``K`` (2, nx) of the sampled problem, ``u[k] = -K x[k]``.
 
@@ -201,8 +220,8 @@ def discrete_lqr(sp: SampledPlant, problem: LqrProblem) -> Array:
     Mc[:12, nx:] = problem.N
     Mc[nx:, :12] = problem.N.T
     Mc[nx:, nx:] = problem.R
-    Md = np.einsum("j,jab,bc,jcd->ad", sp.cost_w, sp.cost_Phit.transpose(0, 2, 1), Mc,
-                   sp.cost_Phit, optimize=True)
+    Md = _cost_map(sp) @ Mc.ravel()
+    Md = Md.reshape(nx + 2, nx + 2)
     Md = 0.5 * (Md + Md.T)
     Qd, Nd, Rd = Md[:nx, :nx], Md[:nx, nx:], Md[nx:, nx:]
     Phi = sp.Phi[np.ix_(sp.i_x, sp.i_x)]
@@ -267,9 +286,36 @@ def _filter(sp: SampledPlant) -> _Filter:
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise EvaluationError(f"the Kalman filter's Riccati equation failed: {exc}") from None
     P = 0.5 * (P + P.T)
-    S = C @ P @ C.T + R
-    M = np.linalg.solve(S, C @ P).T
-    err = Phi @ (np.eye(i.size) - M @ C)
+    M = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+    # Hewer's iteration (Newton on the Riccati equation): the error covariance of the gain
+    # M, then the optimal gain of that covariance. The states span metres to m/s^2 and
+    # scipy's solution is off by up to 0.6 % of the error's standard deviations on
+    # paper-sensors; two or three steps make the filter optimal to rounding, which the
+    # structured covariance of :func:`evaluate_lqg` relies on (the error orthogonal to the
+    # estimate).
+    # A step is kept only while it converges (the change shrinks and the error dynamics stay
+    # stable): with nearly noiseless sensors the equation is too ill-conditioned for it.
+    eye = np.eye(i.size)
+    last = math.inf
+    for _ in range(8):
+        err = Phi @ (eye - M @ C)
+        PhiM = Phi @ M
+        with np.errstate(all="ignore"):
+            P_new = _dlyap_doubling(err, Q + (PhiM * sp.Rv) @ PhiM.T)
+        if P_new is None or not np.all(np.isfinite(P_new)):
+            break
+        P_new = 0.5 * (P_new + P_new.T)
+        d = np.sqrt(np.abs(np.diag(P_new)))
+        d = np.maximum(d, 1e-300 + 1e-30 * float(d.max()))
+        change = float((np.abs(P_new - P) / d[:, None] / d[None, :]).max())
+        M_new = np.linalg.solve(C @ P_new @ C.T + R, C @ P_new).T
+        if not (change < last
+                and np.abs(np.linalg.eigvals(Phi @ (eye - M_new @ C))).max() < 1.0):
+            break
+        P, M, last = P_new, M_new, change
+        if change < 1e-13:
+            break
+    err = Phi @ (eye - M @ C)
     others = np.setdiff1d(np.arange(sp.Phi.shape[0]), sp.i_x)
     radius = max(float(np.abs(np.linalg.eigvals(err)).max()),
                  float(np.abs(np.linalg.eigvals(sp.Phi[np.ix_(others, others)])).max()))
@@ -388,16 +434,22 @@ def _controller(sp: SampledPlant, K: Array) -> LqgController:
 
 def _dlyap_doubling(A: Array, Q: Array) -> Array | None:
     """``X = sum_k A^k Q A'^k`` by squaring (Smith's doubling), or None if it does not
-    converge in 64 squarings."""
+    converge in 64 squarings.
+
+    Converged when the last term is below 1e-16 of every entry's scale ``sqrt(X_ii X_jj)``
+    (the states span metres to newtons: a test on ``max |X|`` alone stops while the small
+    states' variances are still wrong by 1e-6)."""
     X = Q.copy()
     Ak = A.copy()
     for _ in range(64):
         term = Ak @ X @ Ak.T
         X += term
-        small = float(np.abs(term).max())
+        d = np.sqrt(np.abs(np.diag(X)))
+        d = np.maximum(d, 1e-300 + 1e-30 * float(d.max()))
+        small = float((np.abs(term) / d[:, None] / d[None, :]).max())
         if not math.isfinite(small):
             return None
-        if small <= 1e-16 * float(np.abs(X).max()):
+        if small <= 1e-16:
             return X
         Ak = Ak @ Ak
     return None
@@ -431,8 +483,141 @@ def closed_loop(sp: SampledPlant, ctrl: LqgController
     return Acl, 0.5 * (Qcl + Qcl.T), Ra, Va
 
 
-def evaluate_lqg(sp: SampledPlant, ctrl: LqgController) -> LqgEvaluation:
+def _structure(sp: SampledPlant, nc: int) -> _Structure:
+    """The change of coordinates ``eta = T zeta`` and the weight-independent error block
+    (cached per sampled plant and controller size)."""
+    key = (id(sp), nc)
+    hit = _STRUCTURES.get(key)
+    if hit is not None and hit[0] is sp:
+        return hit[1]
+    nz = sp.Phi.shape[0]
+    i_s = sp.i_s
+    ns = i_s.size
+    i_w = np.setdiff1d(np.arange(nz), i_s)
+    n = nz + nc
+    Tinv = np.zeros((n, n))  # zeta = Tinv eta, eta = [xc, z_w, e]
+    Tinv[nz + np.arange(nc), np.arange(nc)] = 1.0          # xc = R
+    Tinv[i_s, np.arange(ns)] = 1.0                          # z_s = s_hat + e
+    Tinv[i_w, nc + np.arange(i_w.size)] = 1.0               # z_w = W
+    Tinv[i_s, nc + i_w.size + np.arange(ns)] = 1.0
+    T = np.linalg.inv(Tinv)
+    if i_w.size:
+        lam_w, V_w = np.linalg.eig(sp.Phi[np.ix_(i_w, i_w)])
+        V_w_inv = np.linalg.inv(V_w)
+    else:
+        lam_w = V_w = V_w_inv = np.zeros((0, 0), dtype=complex)
+    st = _Structure(T=T, Tinv=Tinv, nc=nc, nw=i_w.size, ns=ns, lam_w=lam_w.ravel(), V_w=V_w,
+                    V_w_inv=V_w_inv)
+    if len(_STRUCTURES) > 32:
+        _STRUCTURES.clear()
+    _STRUCTURES[key] = (sp, st)
+    return st
+
+
+@dataclass(frozen=True, eq=False)
+class _Structure:
+    T: Array
+    Tinv: Array
+    nc: int
+    nw: int
+    ns: int
+    lam_w: NDArray[np.complex128]
+    """Eigenvalues of the Wk filters' block (weight-independent), with its eigenvectors."""
+    V_w: NDArray[np.complex128]
+    V_w_inv: NDArray[np.complex128]
+    X_ee: list[Array] = field(default_factory=list)
+    """The error covariance once computed (a one-element list: the cache)."""
+
+
+_STRUCTURES: dict[tuple[int, int], tuple[SampledPlant, _Structure]] = {}
+
+
+def _stein_left_modal(lam: NDArray[np.complex128], V: NDArray[np.complex128],
+                      V_inv: NDArray[np.complex128], B: Array, C: Array) -> Array:
+    """``X = A X B' + C`` with ``A = V diag(lam) V^-1``: the rows of ``Y = V^-1 X`` solve
+    ``(I - lam_i B) y_i' = (V^-1 C)_i'`` (one batched LU)."""
+    Ct = V_inv @ C
+    m = B.shape[0]
+    Ms = np.eye(m)[None, :, :] - lam[:, None, None] * B[None, :, :]
+    Y = np.linalg.solve(Ms, Ct[:, :, None])[:, :, 0]
+    return np.asarray((V @ Y).real)
+
+
+def _dlyap(A: Array, Q: Array) -> Array:
+    with np.errstate(all="ignore"):
+        X = _dlyap_doubling(A, Q)
+    if X is None:
+        try:
+            X = sla.solve_discrete_lyapunov(A, Q)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise EvaluationError(f"the sampled covariance equation failed: {exc}") from None
+    return np.asarray(0.5 * (X + X.T))
+
+
+def _structured_covariance(sp: SampledPlant, Acl: Array, Qcl: Array, nc: int) -> Array:
+    """The stationary covariance of the loop by blocks (the separation principle).
+
+    In the coordinates ``eta = [R, W, E]`` (``R = xc = [s[k|k-1], commands]``, ``W`` the
+    truth states outside the design model, the Wk filters, and ``E = s - s[k|k-1]`` the
+    a-priori estimation error) the closed loop is block triangular::
+
+        R+ = A_RR R + A_RE E + n_R,   W+ = A_WR R + A_WW W + A_WE E + n_W,   E+ = A_EE E + n_E
+
+    with ``A_EE = Phi (I - M Cy)`` and the noise of ``E``, ``w - Phi M v``, independent of the
+    weights: its covariance ``X_EE`` (the filter's a-priori error covariance) is computed once
+    per sampled plant. The steady-state filter is the optimal one for the truth's design
+    part (same model, same noise), so the error is orthogonal to every past measurement and
+    hence to ``R`` (``X_RE = 0``, the separation principle), and ``R`` is driven by the
+    innovations alone: ``X_RR = A_RR X_RR A_RR' + A_RE X_EE A_RE' + Q_RR`` (doubling on the
+    regulator block, 25 to 29 states instead of the loop's 50 to 70). ``X_WE``, ``X_WR`` and
+    ``X_WW`` solve Stein equations whose left factor is the Wk filters' fixed block,
+    diagonalised once (:func:`_stein_left_modal`). Returns the covariance over ``zeta = [z,
+    xc]`` (``Tinv X_eta Tinv'``).
+    """
+    st = _structure(sp, nc)
+    A = st.T @ Acl @ st.Tinv
+    Q = st.T @ Qcl @ st.T.T
+    R = slice(0, nc)
+    W = slice(nc, nc + st.nw)
+    E = slice(nc + st.nw, nc + st.nw + st.ns)
+    if not st.X_ee:
+        st.X_ee.append(_dlyap(A[E, E], Q[E, E]))
+    X_ee = st.X_ee[0]
+    A_RR, A_RE = A[R, R], A[R, E]
+    X_rr = _dlyap(A_RR, A_RE @ X_ee @ A_RE.T + Q[R, R])
+    X = np.zeros_like(A)
+    X[R, R] = X_rr
+    X[E, E] = X_ee
+    if st.nw:
+        A_WR, A_WW, A_WE, A_EE = A[W, R], A[W, W], A[W, E], A[E, E]
+        args = (st.lam_w, st.V_w, st.V_w_inv)
+        # X_WE = A_WW X_WE A_EE' + (A_WR X_RE + A_WE X_EE) A_EE' + Q_WE, X_RE = 0
+        X_we = _stein_left_modal(*args, A_EE, A_WE @ X_ee @ A_EE.T + Q[W, E])
+        # X_WR = A_WW X_WR A_RR' + (A_WR X_RR + A_WE X_ER) A_RR' + (A_WW X_WE + A_WE X_EE
+        #        + A_WR X_RE) A_RE' + Q_WR
+        X_wr = _stein_left_modal(*args, A_RR, A_WR @ X_rr @ A_RR.T
+                                 + (A_WW @ X_we + A_WE @ X_ee) @ A_RE.T + Q[W, R])
+        # X_WW = A_WW X_WW A_WW' + the rest of (A X A')_WW + Q_WW
+        H = A_WW @ (X_wr @ A_WR.T + X_we @ A_WE.T)
+        C_ww = A_WR @ X_rr @ A_WR.T + A_WE @ X_ee @ A_WE.T + H + H.T + Q[W, W]
+        lam = st.lam_w
+        Y = (st.V_w_inv @ C_ww @ st.V_w_inv.T) / (1.0 - lam[:, None] * lam[None, :])
+        X_ww = (st.V_w @ Y @ st.V_w.T).real
+        X[W, W] = 0.5 * (X_ww + X_ww.T)
+        X[W, E], X[E, W] = X_we, X_we.T
+        X[W, R], X[R, W] = X_wr, X_wr.T
+    return st.Tinv @ X @ st.Tinv.T
+
+
+def evaluate_lqg(sp: SampledPlant, ctrl: LqgController, *,
+                 method: Literal["structured", "full"] = "structured") -> LqgEvaluation:
     """x90 of every response of the sampled loop at the sample instants.
+
+    ``method``: ``structured`` (default) solves the covariance by blocks, the estimation
+    error's once per sampled plant (:func:`_structured_covariance`); ``full`` solves the
+    discrete Lyapunov equation of the whole loop (the reference it is tested against, to
+    1e-9). Both need the controller's filter to be :func:`kalman_filter`'s (every
+    :func:`lqg_design` controller).
 
     Raises
     ------
@@ -450,14 +635,12 @@ def evaluate_lqg(sp: SampledPlant, ctrl: LqgController) -> LqgEvaluation:
         raise EvaluationError(f"the sampled loop is unstable (spectral radius {radius:.4g} at "
                               f"{1 / sp.sample_time:g} Hz, {sp.delay_samples} samples of "
                               "delay)")
-    with np.errstate(all="ignore"):
-        X = _dlyap_doubling(Acl, Qcl)
-    if X is None:
-        try:
-            X = sla.solve_discrete_lyapunov(Acl, Qcl)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise EvaluationError(f"the sampled covariance equation failed: {exc}") from None
-    X = 0.5 * (X + X.T)
+    if method == "structured":
+        X = _structured_covariance(sp, Acl, Qcl, ctrl.A.shape[0])
+    elif method == "full":
+        X = _dlyap(Acl, Qcl)
+    else:
+        raise ParameterError(f"unknown method {method!r} (known: structured, full)")
     nz = sp.Phi.shape[0]
     out = np.zeros((len(VARIABLES), Acl.shape[0]))
     out[:, :nz] = np.nan_to_num(sp.out, nan=0.0)

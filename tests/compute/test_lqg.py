@@ -168,3 +168,48 @@ def test_continuous_gain_sampled_slowly_is_unstable() -> None:
     with pytest.raises(EvaluationError, match=r"unstable \(spectral radius \d"):
         evaluate_lqg(sp, lqg_design(sp, d, gain="continuous"))
     evaluate_lqg(sp, lqg_design(sp, d))  # the discrete design of the same weights is stable
+
+
+# ----------------------------------------------------------------------------- block solve
+
+
+def _scaled_residual(ev) -> float:
+    """``max |Acl X Acl' + Qcl - X|_ij / sqrt(X_ii X_jj)``: the Lyapunov residual in the
+    units of each pair of states (metres, newtons and m/s^2 mixed)."""
+    d = np.sqrt(np.abs(np.diag(ev.X)))
+    d = np.maximum(d, 1e-30 * d.max())
+    res = ev.Acl @ ev.X @ ev.Acl.T + ev.Qcl - ev.X
+    return float((np.abs(res) / d[:, None] / d[None, :]).max())
+
+
+@pytest.mark.parametrize("wk", [True, False])
+@pytest.mark.parametrize(("delay", "bw"), [(1, None), (0, None), (2, 20.0), (0, 15.0)])
+def test_block_covariance_equals_the_full_solve(delay: int, bw: float | None,
+                                                wk: bool) -> None:
+    """The covariance by blocks (error block cached, regulator block, Wk block) against the
+    doubling of the whole loop, on Table 5's weights and two random ones.
+
+    The loop's Lyapunov equation is ill-conditioned (an error mode at 0.99975 per sample,
+    gains of 1e5 N/m beside micrometre errors): the full doubling's residual, per pair of
+    states, is about 1e-6, the block solve's about 1e-7, and the two x90 agree to 1e-4
+    (measured worst 9e-5 over these cases), not to 1e-9: the full solve is the less accurate
+    of the two, so the block solve is checked by its residual too.
+    """
+    from halfcar_tune.model.scenario import Weights
+
+    plant = prepare("paper-sensors")
+    s = plant.scenario.sensors
+    sp = sample_plant(plant, SensorSet(noise=s.noise, sample_rate=500, delay_samples=delay),
+                      actuator_bandwidth=bw, wk=wk)
+    rng = np.random.default_rng(7 + delay)
+    names = ("x", "theta", "xp1", "xp2", "xt1", "xt2", "xp1_acc", "xp2_acc", "f1", "f2")
+    cases = [None] + [Weights(**{k: float(10 ** rng.uniform(-2, 2)) for k in names})
+                      for _ in range(2)]
+    for w in cases:
+        ctrl = lqg_design(sp, make_design(plant, "adm", w))
+        fast = evaluate_lqg(sp, ctrl)
+        full = evaluate_lqg(sp, ctrl, method="full")
+        for k, v in full.x90.items():
+            if math.isfinite(v):
+                assert fast.x90[k] == pytest.approx(v, rel=3e-4), k
+        assert _scaled_residual(fast) < max(3 * _scaled_residual(full), 1e-7)
