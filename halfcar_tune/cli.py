@@ -300,9 +300,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = report_folder(name, args.out)
     _check_writable(out)
     opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
-    print(f"study {name} in {args.storage}: {args.trials} complete trials, scenario "
-          f"{scenario.name}, method {args.method}, mode {args.mode}, sampler {args.sampler}, "
-          f"seed {args.seed}, jobs {args.jobs}", flush=True)
+    from optuna.trial import TrialState
+
+    stored = len(opened[0].get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+    print(f"study {name} in {args.storage}: {min(stored, args.trials)} of {args.trials} complete "
+          f"trials stored, scenario {scenario.name}, method {args.method}, mode {args.mode}, "
+          f"sampler {args.sampler}, seed {args.seed}, jobs {args.jobs}", flush=True)
     return _run_and_report(args, config, opened, out)
 
 
@@ -385,9 +388,15 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
 
         files = build_report(study, out, seed=args.seed)
         print(f"wrote {files[1]}")
+    held = f"the study holds {result.complete} of the {args.trials} complete trials asked"
     if result.interrupted:
-        print("interrupted: the study is saved; rerun the same command to continue")
+        print(f"interrupted: {held}; it is saved; rerun the same command to continue")
         return 130
+    if result.timed_out:
+        print(f"timed out: --timeout {args.timeout:g} s reached and {held}; rerun the same "
+              "command to continue")
+        return TIMEOUT_STATUS
+    print(f"done: {held}")
     return 0
 
 
@@ -769,6 +778,11 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_baseline)
 
     p = command("run", f"search the ten weights ({weight_names}) of one method (the main job)")
+    p.epilog = ("Exit status: 0 when the study holds the --trials complete trials asked; "
+                f"{TIMEOUT_STATUS} when --timeout stopped the search before that; 130 when a "
+                "signal (Ctrl-C, SIGINT or SIGTERM, to this process or to a worker) stopped it "
+                "before that; 2 on an error. The last line says which, with the count the study "
+                "holds; after 3 or 130 the same command continues the study.")
     p.add_argument("--trials", type=_positive_int, default=200, metavar="N",
                    help="complete trials the study ends with; a rerun tops it up (default 200)")
     p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=scenario_help)
@@ -794,7 +808,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="auto: NSGA-II in pareto mode, TPE in penalty mode; qmc: scrambled "
                         "Sobol points (default auto)")
     p.add_argument("--timeout", type=float, metavar="S",
-                   help="stop starting trials after S seconds")
+                   help="stop starting trials after S seconds; if the study then holds fewer "
+                   f"than --trials complete trials, the exit status is {TIMEOUT_STATUS} and the "
+                   "last line says 'timed out'")
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
                    help="spend the last half of the trials (at most 100) on local SLSQP "
                         "refinement of the front (default: on)")
@@ -863,6 +879,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
     return parser
 
+
+TIMEOUT_STATUS = 3
+"""Exit status of a ``run`` that ``--timeout`` stopped before the study held ``--trials``
+complete trials (0 means it holds them; 130 a signal stopped it; 2 an error)."""
 
 SIGPIPE_STATUS = 141
 """Exit status when the reader of standard output has gone (``halfcar-tune evaluate | head

@@ -50,6 +50,10 @@ __all__ = ["Progress", "TuneResult", "search", "tune"]
 
 _EXIT_FAILURES = 3
 """Exit status of a worker process that gave up because no design could be computed."""
+_EXIT_STOPPED = 4
+"""Exit status of a worker process stopped by a signal (or its parent's death)."""
+_EXIT_TIMEOUT = 5
+"""Exit status of a worker process stopped by the timeout."""
 _PR_SET_PDEATHSIG = 1
 
 
@@ -88,11 +92,21 @@ class TuneResult:
     study: optuna.Study
     """The stored study (every trial of every run on it)."""
     interrupted: bool
-    """Stopped by SIGINT or SIGTERM before the study was full: rerun to continue."""
+    """Stopped by SIGINT or SIGTERM (of this process or of its workers) before the study was
+    full: rerun to continue."""
     timed_out: bool = False
-    """Stopped by ``timeout``."""
+    """Stopped by ``timeout`` before the study was full: rerun to continue."""
     quality: FrontQuality | None = None
     """Hypervolume and effort of the study's search."""
+    complete: int = 0
+    """Complete trials the study holds at the end."""
+    trials: int = 0
+    """Complete trials asked for (``trials`` of :func:`tune`)."""
+
+    @property
+    def full(self) -> bool:
+        """Whether the study holds the complete trials asked for."""
+        return self.complete >= self.trials
 
 
 def _failure_error(study: optuna.Study, trials: int) -> StudyError:
@@ -128,6 +142,46 @@ def _worker_main(config: SearchConfig, index: int, parent_pid: int,
         raise SystemExit(2) from None
     if outcome.reason == "failures":
         raise SystemExit(_EXIT_FAILURES)
+    if outcome.reason == "stopped":
+        raise SystemExit(_EXIT_STOPPED)
+    if outcome.reason == "timeout":
+        raise SystemExit(_EXIT_TIMEOUT)
+
+
+@contextmanager
+def _safe_child_path() -> Iterator[None]:
+    """Start child interpreters (the workers and multiprocessing's resource tracker) with
+    ``sys.path`` free of the working folder while the block runs.
+
+    A spawned child starts as ``python -c ...``, which puts the working folder first on
+    ``sys.path`` and imports ``struct``, ``socket``, ``signal``, ``pickle``, ``threading``
+    and others before it reads the parent's path: a ``struct.py`` in the folder would run in
+    every worker. ``PYTHONSAFEPATH=1`` (Python 3.11's ``-P``) keeps it off; an interpreter
+    run with ``-E`` ignores that variable, so then the children get ``-P`` itself. The child
+    then takes the parent's own ``sys.path`` (which holds the working folder only if the
+    parent's does, as with ``python -m``).
+    """
+    import multiprocessing.util as mp_util
+
+    saved = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"
+    flags = mp_util._args_from_interpreter_flags  # type: ignore[attr-defined]
+    if sys.flags.ignore_environment and not sys.flags.safe_path:
+        def with_safe_path() -> list[str]:
+            return [*flags(), "-P"]
+
+        mp_util._args_from_interpreter_flags = with_safe_path  # type: ignore[attr-defined]
+    try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()  # started here, not at the first semaphore
+        yield
+    finally:
+        mp_util._args_from_interpreter_flags = flags  # type: ignore[attr-defined]
+        if saved is None:
+            os.environ.pop("PYTHONSAFEPATH", None)
+        else:
+            os.environ["PYTHONSAFEPATH"] = saved
 
 
 @contextmanager
@@ -150,9 +204,12 @@ def _signals(stop: StopFlag, forward: Callable[[int], None]) -> Iterator[None]:
 
 
 def _run_processes(config: SearchConfig, study: optuna.Study, stop: StopFlag,
-                   progress: Callable[[Progress], None] | None) -> None:
+                   progress: Callable[[Progress], None] | None) -> set[str]:
+    """Run ``config.jobs`` worker processes to their end; return how they ended early
+    (``stopped``: a signal; ``timeout``), empty if every one ran to a full study."""
     ctx = mp.get_context("spawn")
-    errors = ctx.SimpleQueue()
+    with _safe_child_path():
+        errors = ctx.SimpleQueue()
     procs = [ctx.Process(target=_worker_main, args=(config, k, os.getpid(), errors),
                          name=f"halfcar-tune worker {k}") for k in range(config.jobs)]
 
@@ -165,8 +222,9 @@ def _run_processes(config: SearchConfig, study: optuna.Study, stop: StopFlag,
                     pass
 
     with _signals(stop, forward):
-        for p in procs:
-            p.start()
+        with _safe_child_path():
+            for p in procs:
+                p.start()
         cursor, stats = TrialCursor(study), Progress()
         while any(p.is_alive() for p in procs):
             if progress is not None:  # only the trials written since the last look
@@ -183,9 +241,12 @@ def _run_processes(config: SearchConfig, study: optuna.Study, stop: StopFlag,
         raise StudyError(messages[0])
     if _EXIT_FAILURES in codes:
         raise _failure_error(study, config.trials)
-    bad = [c for c in codes if c not in (0, None)]
+    ended = {"stopped" for c in codes if c == _EXIT_STOPPED}
+    ended |= {"timeout" for c in codes if c == _EXIT_TIMEOUT}
+    bad = [c for c in codes if c not in (0, None, _EXIT_STOPPED, _EXIT_TIMEOUT)]
     if bad and not stop:
         raise StudyError(f"{len(bad)} worker(s) failed (exit status {bad[0]})")
+    return ended
 
 
 def tune(
@@ -274,7 +335,7 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     study = opened[0]
     trials, jobs = config.trials, config.jobs
     stop = StopFlag()
-    timed_out = False
+    ended: set[str] = set()
     if jobs == 1:
         stats = Progress.of(study)
 
@@ -288,14 +349,21 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
             outcome = Worker(config, 0, stop, opened).run(cb)
         if outcome.reason == "failures":
             raise _failure_error(study, trials)
-        timed_out = outcome.reason == "timeout"
+        ended.add(outcome.reason)
     else:
-        _run_processes(config, study, stop, progress)
+        ended = _run_processes(config, study, stop, progress)
     final = Progress.of(study)
     if progress is not None:
         progress(final)
+    short = final.complete < trials
+    interrupted = short and (bool(stop) or "stopped" in ended)
+    timed_out = short and not interrupted and "timeout" in ended
+    if short and not (interrupted or timed_out):
+        raise StudyError(f"the search ended with {final.complete} of {trials} complete trials "
+                         "in the study and no signal or timeout to stop it (a worker ended "
+                         "early); rerun the same command to continue")
     quality = FrontQuality.of(study)
     if quality.hypervolume is not None:
         study.set_user_attr("hypervolume", quality.hypervolume)
-    return TuneResult(study, interrupted=bool(stop) and final.complete < trials,
-                      timed_out=timed_out, quality=quality)
+    return TuneResult(study, interrupted=interrupted, timed_out=timed_out, quality=quality,
+                      complete=final.complete, trials=trials)

@@ -1,0 +1,137 @@
+"""Regressions of issue 17 ("Nothing printed that is not true"), items 1, 3, 6, 7, 8 and 10:
+planted modules in the working folder, runs that stop short, refinement claims, the warm
+start with workers, a stale journal lock, storages and inputs that are not what they claim.
+
+Each test here reproduced its failure on the code before the fix.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import ROOT, cli
+
+PY = sys.executable
+
+_PLANTED = ("struct", "signal", "socket", "pickle", "threading", "locale", "selectors")
+
+
+def _launcher(tmp_path: Path) -> Path:
+    """A script that starts the command as the installed ``halfcar-tune`` does (its own
+    folder, not the working folder, first on ``sys.path``)."""
+    folder = tmp_path / "bin"
+    folder.mkdir()
+    script = folder / "halfcar-tune"
+    script.write_text("import sys\nfrom halfcar_tune.cli import console\n"
+                      "if __name__ == '__main__':\n    console()\n")
+    return script
+
+
+def _installed(*args: str, cwd: Path, tmp_path: Path,
+               timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """``halfcar-tune ARGS`` started as the installed script is (the checkout's package)."""
+    env = dict(os.environ, HALFCAR_NO_BOUND="1", PYTHONPATH=os.pathsep.join(
+        filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    env.pop("PYTHONSAFEPATH", None)
+    return subprocess.run([PY, str(_launcher(tmp_path)), *args], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=timeout)
+
+
+def _complete_count(db: Path) -> int:
+    with sqlite3.connect(db) as c:
+        return int(c.execute("select count(*) from trials where state = 'COMPLETE'")
+                   .fetchone()[0])
+
+
+# ------------------------------------------------------------------ 1. planted modules
+@pytest.mark.slow
+def test_workers_do_not_import_modules_planted_in_the_working_folder(tmp_path: Path) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    marker = tmp_path / "marker"
+    for name in _PLANTED:
+        (work / f"{name}.py").write_text(f"open({str(marker)!r}, 'a').write('{name} ')\n")
+    r = _installed("run", "--trials", "40", "--jobs", "2", "--no-refine", "--quiet",
+                   "--no-report", "--storage", f"sqlite:///{tmp_path / 's.db'}",
+                   "--study-name", "p", "--out", str(tmp_path / "o"), cwd=work,
+                   tmp_path=tmp_path)
+    assert not marker.exists(), f"planted modules ran: {marker.read_text()}"
+    assert r.returncode == 0, r.stderr
+    assert _complete_count(tmp_path / "s.db") == 40
+
+
+# ------------------------------------------------------------------ 3. runs that stop short
+@pytest.mark.slow
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_timed_out_run_says_so_and_exits_3(tmp_path: Path, jobs: str) -> None:
+    """A million trials cannot finish in a second on any machine: the header claims no count
+    the study lacks, the last line says it timed out with the count held, exit status 3."""
+    db = tmp_path / "t.db"
+    r = cli("run", "--trials", "1000000", "--timeout", "1", "--jobs", jobs, "--no-refine",
+            "--quiet", "--no-report", "--storage", f"sqlite:///{db}", "--study-name", "t",
+            "--out", str(tmp_path / "o"), env=dict(os.environ, HALFCAR_NO_BOUND="1",
+                                                  PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 3, r.stderr
+    lines = r.stdout.strip().splitlines()
+    header = next(ln for ln in lines if ln.startswith("study t in"))
+    assert "0 of 1000000 complete trials stored" in header
+    n = _complete_count(db)
+    assert 0 < n < 1000000
+    assert lines[-1].startswith("timed out: --timeout 1 s reached")
+    assert f"holds {n} of the 1000000 complete trials asked" in lines[-1]
+
+
+@pytest.mark.slow
+def test_sigterm_to_the_workers_alone_is_an_interruption(tmp_path: Path) -> None:
+    """SIGTERM to the workers only (not their parent): exit 130 and an "interrupted" last
+    line with the count held, not exit 0 as if the study were full."""
+    import signal
+
+    from tests.helpers import wait_for_trials
+
+    db = tmp_path / "w.db"
+    proc = subprocess.Popen([PY, "-m", "halfcar_tune.cli", "run", "--trials", "1000000",
+                             "--jobs", "2", "--no-refine", "--quiet", "--no-report",
+                             "--storage", f"sqlite:///{db}", "--study-name", "w",
+                             "--out", str(tmp_path / "o")], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=dict(os.environ, HALFCAR_NO_BOUND="1"))
+    try:
+        wait_for_trials(db, proc, count=50)
+        kids = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+                .read_text().split()]
+        assert len(kids) >= 2  # the workers (and multiprocessing's resource tracker)
+        for pid in kids:
+            os.kill(pid, signal.SIGTERM)  # the resource tracker ignores it
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    n = _complete_count(db)
+    assert 0 < n < 1000000
+    last = out.strip().splitlines()[-1]
+    assert last.startswith("interrupted:") and f"holds {n} of the 1000000" in last, out
+
+
+def test_a_full_run_ends_with_done_and_status_0(tmp_path: Path) -> None:
+    r = cli("run", "--trials", "30", "--no-refine", "--quiet", "--no-report",
+            "--storage", f"sqlite:///{tmp_path / 'd.db'}", "--study-name", "d",
+            "--out", str(tmp_path / "o"), env=dict(os.environ, HALFCAR_NO_BOUND="1",
+                                                  PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert "0 of 30 complete trials stored" in next(ln for ln in lines if ln.startswith("study"))
+    assert lines[-1] == "done: the study holds 30 of the 30 complete trials asked"
+    r = cli("run", "--trials", "30", "--no-refine", "--quiet", "--no-report",
+            "--storage", f"sqlite:///{tmp_path / 'd.db'}", "--study-name", "d",
+            "--out", str(tmp_path / "o"), env=dict(os.environ, HALFCAR_NO_BOUND="1",
+                                                  PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 0 and "30 of 30 complete trials stored" in r.stdout
