@@ -167,7 +167,8 @@ class Worker:
     config : SearchConfig
         The search.
     index : int
-        The worker's number within its command (0 runs the start-up sweep and the warm start).
+        The worker's number within its command (0 runs the start-up sweep; the first to
+        start writes the warm start).
     stop : StopFlag
         Checked before every trial.
     opened : tuple, optional
@@ -215,9 +216,17 @@ class Worker:
                 sh.warm_labels.add(str(label))
             self.mirror.add_trial(t)
 
-    def _start(self) -> None:
-        """Under the lock: sweep, claim a slot, mirror the study, queue the warm start."""
+    def _start(self, on_trial: Callable[[FrozenTrial, int], None] | None = None) -> None:
+        """Under the lock: sweep, claim a slot, mirror the study, and write the warm-start
+        trials the study lacks.
+
+        The warm start is evaluated and written here, under the lock, by whichever worker
+        starts first (any number): the workers after it find it stored. Left to one worker
+        to write with its first batch, it was lost whenever the others filled the study
+        first (``--jobs 4 --trials 200`` kept 4 of the 21).
+        """
         requeue: list[dict[str, Any]] = []
+        written: tuple[list[FrozenTrial], list[int]] = ([], [])
         with self.lock:
             if self.index == 0:
                 requeue = sweep_stale(self.study)
@@ -230,12 +239,15 @@ class Worker:
                                      worker_seed(self.config.seed, slot, stored),
                                      self.config.mode))
             self._sync()
+            missing = [(params, label) for params, label
+                       in warm_start(self.plant.scenario.weights, self.dists)
+                       if label not in self.shared.warm_labels]
+            if missing and self.shared.complete < self.config.trials:
+                written = self._write([self._evaluate((params, {"warm_start": label}))
+                                       for params, label in missing])
+        self._count(*written, on_trial)
         for params in requeue:
             self.mirror.enqueue_trial(params, user_attrs={"requeued": "swept RUNNING trial"})
-        if self.index == 0:
-            for params, label in warm_start(self.plant.scenario.weights, self.dists):
-                if label not in self.shared.warm_labels:
-                    self.mirror.enqueue_trial(params, user_attrs={"warm_start": label})
 
     # ------------------------------------------------------------------ one trial
     def _evaluate(self, fixed: tuple[dict[str, float], dict[str, Any]] | None = None
@@ -274,27 +286,39 @@ class Worker:
 
     def _flush(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> bool:
         """Write the batch (see the module docstring); False once the study is full."""
-        sh = self.shared
         batch, self.pending = self.pending, []
         self._sync()  # most of the reading outside the lock; what comes meanwhile, inside
         t0 = time.monotonic()
         with self.lock:
             self._sync()
-            room = self.config.trials - sh.complete
-            keep = []
-            for frozen in batch:
-                label = frozen.user_attrs.get("warm_start")
-                if label is not None and label in sh.warm_labels:
-                    continue  # another worker wrote it first
-                if frozen.state == TrialState.COMPLETE:
-                    if room <= 0:
-                        continue
-                    room -= 1
-                if label is not None:
-                    sh.warm_labels.add(str(label))
-                keep.append(frozen)
-            ids = write_finished_trials(self.study, keep, self.cursor)
+            keep, ids = self._write(batch)
         self.write_seconds = time.monotonic() - t0
+        self._count(keep, ids, on_trial)
+        return self.shared.complete < self.config.trials
+
+    def _write(self, batch: list[FrozenTrial]) -> tuple[list[FrozenTrial], list[int]]:
+        """Under the lock, just after :meth:`_sync`: write what of ``batch`` fits the budget
+        (a warm-start trial another worker wrote is dropped); return it and its ids."""
+        sh = self.shared
+        room = self.config.trials - sh.complete
+        keep = []
+        for frozen in batch:
+            label = frozen.user_attrs.get("warm_start")
+            if label is not None and label in sh.warm_labels:
+                continue  # another worker wrote it first
+            if frozen.state == TrialState.COMPLETE:
+                if room <= 0:
+                    continue
+                room -= 1
+            if label is not None:
+                sh.warm_labels.add(str(label))
+            keep.append(frozen)
+        return keep, write_finished_trials(self.study, keep, self.cursor)
+
+    def _count(self, keep: list[FrozenTrial], ids: list[int],
+               on_trial: Callable[[FrozenTrial, int], None] | None) -> None:
+        """Count the trials :meth:`_write` wrote."""
+        sh = self.shared
         sh.mirrored.update(ids)
         for frozen in keep:
             if frozen.state == TrialState.COMPLETE:
@@ -304,7 +328,6 @@ class Worker:
             self.written += 1
             if on_trial is not None:
                 on_trial(frozen, sh.complete)
-        return sh.complete < self.config.trials
 
     # ------------------------------------------------------------------ refinement
     def _is_feasible(self, t: FrozenTrial) -> bool:
@@ -405,7 +428,7 @@ class Worker:
 
     def _run(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> WorkerOutcome:
         config = self.config
-        self._start()
+        self._start(on_trial)
         deadline = None if config.timeout is None else time.monotonic() + config.timeout
         sh = self.shared
         streak = 0

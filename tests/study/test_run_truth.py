@@ -135,3 +135,51 @@ def test_a_full_run_ends_with_done_and_status_0(tmp_path: Path) -> None:
             "--out", str(tmp_path / "o"), env=dict(os.environ, HALFCAR_NO_BOUND="1",
                                                   PYTHONPATH=str(ROOT)), timeout=300)
     assert r.returncode == 0 and "30 of 30 complete trials stored" in r.stdout
+
+
+# ------------------------------------------------------------------ 7. warm start with workers
+@pytest.mark.slow
+@pytest.mark.parametrize("jobs", ["2", "3"])
+def test_every_study_holds_the_21_warm_start_trials_whatever_jobs(tmp_path: Path,
+                                                                  jobs: str) -> None:
+    from halfcar_tune.study.opening import load_existing_study
+
+    url = f"sqlite:///{tmp_path / 'ws.db'}"
+    r = cli("run", "--trials", "200", "--jobs", jobs, "--no-refine", "--quiet", "--no-report",
+            "--storage", url, "--study-name", "ws", "--out", str(tmp_path / "o"),
+            env=dict(os.environ, HALFCAR_NO_BOUND="1", PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 0, r.stderr
+    trials = load_existing_study("ws", url).get_trials(deepcopy=False)
+    labels = [t.user_attrs["warm_start"] for t in trials if "warm_start" in t.user_attrs]
+    assert len(labels) == len(set(labels)) == 21
+    assert "paper Table 5" in labels
+    assert sum(t.state.name == "COMPLETE" for t in trials) == 200
+
+
+def _config(tmp_path: Path, trials: int, **kw: object) -> object:
+    from halfcar_tune.model.scenario import load_scenario
+    from halfcar_tune.study.config import SearchConfig
+
+    s = load_scenario("paper")
+    return SearchConfig(scenario=s, method="adm", mode="pareto", comfort="raw",
+                        study_name="u", storage=f"sqlite:///{tmp_path / 'u.db'}", seed=0,
+                        sampler="auto", trials=trials,
+                        bounds={n: (lo, hi) for n, lo, hi in s.search_bounds},
+                        **kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("index", [1, 2])
+def test_the_first_worker_to_start_writes_the_warm_start_whatever_its_number(
+        tmp_path: Path, index: int) -> None:
+    """A worker other than number 0 that starts first (and fills the study before worker 0
+    writes a trial) still leaves the 21 warm-start trials in it."""
+    from halfcar_tune.study.worker import StopFlag, Worker
+
+    config = _config(tmp_path, 60, jobs=3, refine=False)
+    Worker(config, index, StopFlag()).run()  # type: ignore[arg-type]
+    w0 = Worker(config, 0, StopFlag())  # type: ignore[arg-type]
+    w0.run()
+    trials = w0.study.get_trials(deepcopy=False)
+    labels = [t.user_attrs["warm_start"] for t in trials if "warm_start" in t.user_attrs]
+    assert len(labels) == len(set(labels)) == 21
+    assert sum(t.state.name == "COMPLETE" for t in trials) == 60
