@@ -38,9 +38,11 @@ import math
 import os
 import socket
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -93,8 +95,30 @@ every this many times its last write took under the budget lock, so that several
 do not queue for the lock: on SQLite a write takes a few milliseconds (the 50 ms rule
 decides), on PostgreSQL some 30 ms (batches of about 64)."""
 CLAIM_TTL = 120.0
-"""Seconds after which another host's claim of a refinement task lapses (a claim of this
-host lapses as soon as its process is gone)."""
+"""The lease of a refinement claim [s]: a claim older than this lapses (a claim made on this
+machine lapses as soon as its process is gone)."""
+CLAIM_CLOCK_SKEW = 10.0
+"""A claim dated more than this many seconds ahead of this machine's clock is ignored [s]
+(a clock error or a tampered study; taken as live it would block its task for good)."""
+
+
+def _machine_identity() -> str | None:
+    """What makes a process id meaningful: this boot of this kernel and this process-id
+    namespace (Linux: the random boot id and the pid namespace's inode), or None elsewhere.
+
+    A host name is not unique (two machines, or two containers, may share one), so a claim
+    is only judged by its pid where this identity matches.
+    """
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        namespace = os.readlink("/proc/self/ns/pid")
+    except OSError:
+        return None
+    return f"{boot}/{namespace}" if boot else None
+
+
+MACHINE = _machine_identity()
+"""This process's :func:`_machine_identity`."""
 
 
 @dataclass
@@ -185,7 +209,9 @@ class Worker:
         self.plant = prepare(config.scenario)
         self.dists = config.distributions
         self.shared = _Shared()
-        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}"
+        self.owner = uuid.uuid4().hex
+        """Unique to this worker, across machines and runs (host names and pids repeat)."""
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}:{self.owner[:12]}"
         self.mirror: optuna.Study | None = None
         self.cursor = TrialCursor(self.study)
         self.pending: list[FrozenTrial] = []
@@ -341,21 +367,35 @@ class Worker:
                 self._feasible[tid] = known
         return known
 
+    def _claim_record(self, now: float) -> dict[str, Any]:
+        """This worker's claim of a refinement task at time ``now`` [s since the epoch]."""
+        return {"worker": self.worker_id, "owner": self.owner, "machine": MACHINE,
+                "pid": os.getpid(), "time": now}
+
     def _claim_live(self, claim: Any, now: float) -> bool:
+        """Whether a stored claim still holds its task: a finished one always; otherwise a
+        lease of :data:`CLAIM_TTL` from its time (a time that is not a number, or more than
+        :data:`CLAIM_CLOCK_SKEW` ahead of ``now``, is no claim), ended at once when it was
+        made on this machine (:data:`MACHINE`) by a process that is gone."""
         if not isinstance(claim, dict):
             return False
         if "result" in claim:
             return True  # done, without a better design
-        host, _, rest = str(claim.get("worker", "")).partition(":")
-        pid = rest.partition(":")[0]
-        if host == socket.gethostname() and pid.isdigit():
+        t = claim.get("time")
+        if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
+            return False
+        if not -CLAIM_CLOCK_SKEW <= now - t < CLAIM_TTL:
+            return False
+        pid = claim.get("pid")
+        if MACHINE is not None and claim.get("machine") == MACHINE and isinstance(pid, int) \
+                and not isinstance(pid, bool) and pid > 0:
             try:
-                os.kill(int(pid), 0)
+                os.kill(pid, 0)
             except ProcessLookupError:
                 return False
             except PermissionError:
                 pass
-        return now - float(claim.get("time", 0.0)) < CLAIM_TTL
+        return True
 
     def _planning(self, trials: list[FrozenTrial]) -> list[FrozenTrial]:
         """The trials the refinement is planned from: in pareto mode the feasible front
@@ -388,8 +428,7 @@ class Worker:
                                    feasible=self._is_feasible):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
-                self.study.set_user_attr(f"refine:{task.key}",
-                                         {"worker": self.worker_id, "time": now})
+                self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))
                 return task
         return None
 

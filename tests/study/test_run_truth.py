@@ -183,3 +183,87 @@ def test_the_first_worker_to_start_writes_the_warm_start_whatever_its_number(
     labels = [t.user_attrs["warm_start"] for t in trials if "warm_start" in t.user_attrs]
     assert len(labels) == len(set(labels)) == 21
     assert sum(t.state.name == "COMPLETE" for t in trials) == 60
+
+
+# ------------------------------------------------------------------ 6. refinement claims
+def _dead_pid() -> int:
+    p = subprocess.Popen(["true"])
+    p.wait()
+    return p.pid
+
+
+@pytest.fixture
+def claimer(tmp_path: Path) -> object:
+    from halfcar_tune.study.worker import StopFlag, Worker
+
+    return Worker(_config(tmp_path, 40, jobs=1, refine=True), 0, StopFlag())  # type: ignore[arg-type]
+
+
+def test_a_claim_of_another_machine_with_the_same_hostname_holds(claimer: object) -> None:
+    """Another machine called as this one, whose claiming pid is not alive here: its claim
+    is live within the lease (it was taken as lapsed, and the task solved twice)."""
+    import socket
+    import time
+
+    w = claimer
+    dead = _dead_pid()
+    now = time.time()
+    other = {"worker": f"{socket.gethostname()}:{dead}:0:0123456789abcdef", "pid": dead,
+             "machine": "another-boot/pid:[4026531836]", "time": now - 1}
+    assert w._claim_live(other, now)  # type: ignore[attr-defined]
+    old_format = {"worker": f"{socket.gethostname()}:{dead}:0", "time": now - 1}
+    assert w._claim_live(old_format, now)  # type: ignore[attr-defined]
+
+
+def test_a_claim_of_a_dead_process_of_this_machine_lapses_at_once(claimer: object) -> None:
+    import time
+
+    from halfcar_tune.study import worker
+
+    w = claimer
+    now = time.time()
+    mine = w._claim_record(now)  # type: ignore[attr-defined]
+    assert w._claim_live(mine, now)  # type: ignore[attr-defined]
+    if worker.MACHINE is not None:
+        dead = _dead_pid()
+        assert not w._claim_live({**mine, "pid": dead, "owner": "gone"}, now)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("offset", [3600.0, 1e9, -130.0])
+def test_a_claim_dated_in_the_future_or_past_its_lease_is_ignored(claimer: object,
+                                                                 offset: float) -> None:
+    import time
+
+    w = claimer
+    now = time.time()
+    claim = {"worker": "elsewhere:1:0:feed", "pid": 1, "machine": "another", "time": now + offset}
+    assert not w._claim_live(claim, now)  # type: ignore[attr-defined]
+    for bad in ("abc", None, float("nan"), [1, 2]):
+        assert not w._claim_live({**claim, "time": bad}, now)  # type: ignore[attr-defined]
+
+
+def test_a_future_claim_does_not_block_its_task(claimer: object) -> None:
+    """A refinement task whose claim is dated a day ahead is claimed and solved."""
+    import time
+
+    from halfcar_tune.study.refine import plan_tasks
+
+    w = claimer
+    w._start()  # type: ignore[attr-defined]
+    study = w.study  # type: ignore[attr-defined]
+    trials = study.get_trials(deepcopy=False)
+    first = next(iter(plan_tasks(w._planning(trials), "pareto",  # type: ignore[attr-defined]
+                                 feasible=w._is_feasible)))  # type: ignore[attr-defined]
+    study.set_user_attr(f"refine:{first.key}",
+                        {"worker": "elsewhere:1:0", "time": time.time() + 86400})
+    task = w._claim()  # type: ignore[attr-defined]
+    assert task is not None and task.key == first.key
+
+
+def test_two_workers_of_one_process_and_number_have_distinct_identities(
+        tmp_path: Path) -> None:
+    from halfcar_tune.study.worker import StopFlag, Worker
+
+    config = _config(tmp_path, 40, jobs=1)
+    a, b = (Worker(config, 0, StopFlag()) for _ in range(2))  # type: ignore[arg-type]
+    assert a.worker_id != b.worker_id
