@@ -252,7 +252,6 @@ class Worker:
         first (``--jobs 4 --trials 200`` kept 4 of the 21).
         """
         requeue: list[dict[str, Any]] = []
-        written: tuple[list[FrozenTrial], list[int]] = ([], [])
         with self.lock:
             if self.index == 0:
                 requeue = sweep_stale(self.study)
@@ -269,9 +268,10 @@ class Worker:
                        in warm_start(self.plant.scenario.weights, self.dists)
                        if label not in self.shared.warm_labels]
             if missing and self.shared.complete < self.config.trials:
-                written = self._write([self._evaluate((params, {"warm_start": label}))
-                                       for params, label in missing])
-        self._count(*written, on_trial)
+                batch = [self._evaluate((params, {"warm_start": label}))
+                         for params, label in missing]
+                for k in range(0, len(batch), BATCH_TRIALS):  # a write is a batch at most
+                    self._count(*self._write(batch[k:k + BATCH_TRIALS]), on_trial)
         for params in requeue:
             self.mirror.enqueue_trial(params, user_attrs={"requeued": "swept RUNNING trial"})
 

@@ -52,7 +52,7 @@ def test_batches_are_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     study = tune(50, storage=f"sqlite:///{tmp_path / 'a.db'}", study_name="a",
                  refine=False).study
     assert states(study) == {"COMPLETE": 50}
-    assert sizes == [16, 16, 16, 2]
+    assert sizes == [16, 5, 16, 13]  # the 21 warm-start trials are written at the start
 
 
 @pytest.mark.slow
