@@ -11,6 +11,7 @@ the partial record is cut off before anything is appended.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import sys
@@ -126,13 +127,65 @@ def _repair_tail(path: Path) -> None:
     sys.stderr.flush()
 
 
+class _OwnedSymlinkLock(JournalFileSymlinkLock):
+    """Optuna's journal lock (the symbolic link ``FILE.lock``, which every Optuna process
+    honours), whose holder, when it is a halfcar-tune process, is known to be alive.
+
+    Optuna forces a lock open only after it has not changed for 30 s (its grace period), so a
+    writer killed while it held the lock stalled the next command for 31-35 s. Here each
+    holder also holds an ``flock`` on the journal file itself for as long as it holds the
+    link (the kernel drops it when the process dies, however it dies), and makes the link
+    point at the journal through the path ``DIR/./NAME``, which Optuna never writes. So a
+    process that has the ``flock`` and finds such a link knows that its maker is dead, and
+    removes it at once (with a note on stderr). A link of another tool (Optuna's own path)
+    gets Optuna's grace period, as before.
+    """
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(str(path))
+        self._journal = path
+        absolute = os.path.abspath(path)
+        self._lock_target_file = os.path.join(os.path.dirname(absolute), ".",
+                                              os.path.basename(absolute))
+        self._held_fd: int | None = None
+
+    def acquire(self) -> bool:
+        fd = os.open(self._journal, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)  # no other halfcar-tune process holds the link
+            try:
+                if os.readlink(self._lock_file) == self._lock_target_file:
+                    os.unlink(self._lock_file)  # its maker died holding it
+                    sys.stderr.write(f"halfcar-tune: journal {self._journal}: removed the lock "
+                                     f"{self._lock_file} of a writer that died holding it\n")
+                    sys.stderr.flush()
+            except OSError:  # no link (the usual case), or not a link
+                pass
+            super().acquire()
+        except BaseException:
+            os.close(fd)  # drops the flock
+            raise
+        self._held_fd = fd
+        return True
+
+    def release(self) -> None:
+        try:
+            super().release()
+        finally:
+            if self._held_fd is not None:
+                os.close(self._held_fd)  # drops the flock, after the link is gone
+                self._held_fd = None
+
+
 class CheckedJournalBackend(JournalFileBackend):
     """Optuna's journal file for writing: the whole file is checked when opened, and the tail
     is repaired under the journal lock before every append (see the module docstring)."""
 
     def __init__(self, path: Path) -> None:
         self._path = path
-        self._append_lock = JournalFileSymlinkLock(str(path))
+        if not path.exists():
+            open(path, "ab").close()  # as Optuna's backend does; the lock opens the file
+        self._append_lock = _OwnedSymlinkLock(path)
         super().__init__(str(path), lock_obj=self._append_lock)
         self._append_lock.acquire()
         try:

@@ -267,3 +267,34 @@ def test_two_workers_of_one_process_and_number_have_distinct_identities(
     config = _config(tmp_path, 40, jobs=1)
     a, b = (Worker(config, 0, StopFlag()) for _ in range(2))  # type: ignore[arg-type]
     assert a.worker_id != b.worker_id
+
+
+# ------------------------------------------------------------------ 8. a stale journal lock
+@pytest.mark.slow
+def test_a_journal_lock_left_by_a_killed_writer_is_removed_at_once(tmp_path: Path) -> None:
+    """kill -9 of a writer holding the journal's lock leaves ``FILE.lock``; the next run
+    removes it as soon as it finds it (it waited for Optuna's 30 s grace period)."""
+    from halfcar_tune.study.search import tune
+
+    path = tmp_path / "j.journal"
+    url = f"journal:{path}"
+    tune(5, storage=url, study_name="j", refine=False)
+    holder = ("import os, sys\nfrom pathlib import Path\n"
+              "from halfcar_tune.study._journal import CheckedJournalBackend\n"
+              "CheckedJournalBackend(Path(sys.argv[1]))._append_lock.acquire()\n"
+              "os.kill(os.getpid(), 9)\n")
+    killed = subprocess.run([PY, "-c", holder, str(path)], cwd=ROOT, timeout=120)
+    assert killed.returncode == -9
+    lock = Path(f"{path}.lock")
+    assert os.path.lexists(lock)
+    r = cli("run", "--trials", "30", "--no-refine", "--quiet", "--no-report", "--storage", url,
+            "--study-name", "j", "--out", str(tmp_path / "o"),
+            env=dict(os.environ, HALFCAR_NO_BOUND="1", PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"removed the lock {lock} of a writer that died" in r.stderr
+    assert "Forcibly releasing" not in r.stderr and "taking longer" not in r.stderr
+    assert not os.path.lexists(lock)
+    from halfcar_tune.study.opening import load_existing_study
+
+    study = load_existing_study("j", url)
+    assert sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False)) == 30
