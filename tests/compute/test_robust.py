@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -139,23 +138,33 @@ def test_unstable_on_one_condition_names_it() -> None:
         evaluate_gain_robust(bad, K)
 
 
-def _best_time(f: object, repeats: int = 7, number: int = 20) -> float:
-    best = math.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(number):
-            f()  # type: ignore[operator]
-        best = min(best, (time.perf_counter() - t) / number)
-    return best
-
-
-def test_a_robust_evaluation_costs_at_most_k_nominal_ones() -> None:
+def test_a_robust_evaluation_costs_at_most_k_nominal_ones(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
     """One design and k covariances against one design and one covariance (the conditions
-    prepared once): at most k times the nominal time (measured: about 0.5 k)."""
+    prepared once). Counted, not timed (a ratio of timings depends on the machine's load):
+    the Riccati solve and the closed-loop covariance are the cost of an evaluation."""
+    import halfcar_tune.compute.design as design_module
+    import halfcar_tune.compute.evaluate as evaluate_module
+
     rp = prepare_robust("paper-robust")
     nominal = rp.nominal
     plain = prepare("paper")
     w = Weights(x=3.0, f1=0.3)
-    t_nom = _best_time(lambda: measure(plain, "adm", w))
-    t_rob = _best_time(lambda: measure(nominal, "adm", w))
-    assert t_rob <= len(rp) * t_nom, (t_rob, t_nom)
+    counts = {"design": 0, "covariance": 0}
+
+    def counting(module: object, name: str, key: str) -> None:
+        real = getattr(module, name)
+
+        def spy(*args: object, **kwargs: object) -> object:
+            counts[key] += 1
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(module, name, spy)
+
+    counting(design_module, "_structured_design", "design")
+    counting(evaluate_module, "_x90_of_variances", "covariance")  # once per covariance
+    measure(plain, "adm", w)
+    assert counts == {"design": 1, "covariance": 1}
+    counts.update(design=0, covariance=0)
+    measure(nominal, "adm", w)
+    assert counts == {"design": 1, "covariance": len(rp)}

@@ -57,9 +57,13 @@ def test_batches_are_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
 
 @pytest.mark.slow
 def test_the_stored_study_lags_the_search_by_a_batch_at_most(tmp_path: Path) -> None:
-    """While a run searches, the newest stored trial finished at most a batch period (50 ms)
-    plus a trial and a write ago: what a kill -9 would lose. Sampled 30 times; 1 s allowed
-    for a loaded machine."""
+    """While a run searches, the trials it has finished but not yet stored (what a kill -9
+    would lose) are at most a batch, BATCH_TRIALS, whatever the machine's load.
+
+    Counted, not timed: at each of 30 looks, the stored count is set against the number of
+    trials of the study (read after the run is killed) finished before the look began; the
+    difference is the unstored backlog at that moment. (A bound in seconds, 50 ms, depends on
+    the load: a test of a 0.3 s median lag failed at 0.32 s on a loaded machine.)"""
     import signal
     import sqlite3
     import subprocess
@@ -76,20 +80,23 @@ def test_the_stored_study_lags_the_search_by_a_batch_at_most(tmp_path: Path) -> 
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={"HALFCAR_NO_BOUND": "1", "PATH": "/usr/bin:/bin",
                                  "PYTHONPATH": str(ROOT)})
+    looks: list[tuple[datetime, int, datetime]] = []
     try:
         wait_for_trials(db, proc, count=100)
-        lags, counts = [], []
         with sqlite3.connect(db, timeout=5) as c:
             for _ in range(30):
-                newest, n = c.execute("select max(datetime_complete), count(*) from trials"
-                                      ).fetchone()
-                now = datetime.now(UTC).replace(tzinfo=None)
-                lags.append((now - datetime.fromisoformat(newest)).total_seconds())
-                counts.append(n)
+                before = datetime.now(UTC).replace(tzinfo=None)
+                n = c.execute("select count(*) from trials").fetchone()[0]
+                looks.append((before, n, datetime.now(UTC).replace(tzinfo=None)))
                 time.sleep(0.07)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    assert counts[-1] > counts[0]  # it was writing
-    assert max(lags) < 1.0, lags
-    assert sorted(lags)[len(lags) // 2] < 0.3, lags
+    with sqlite3.connect(db, timeout=5) as c:
+        done = sorted(datetime.fromisoformat(d) for (d,) in
+                      c.execute("select datetime_complete from trials"))
+    assert looks[-1][1] > looks[0][1]  # it was writing
+    backlog = [sum(d <= before for d in done) - n for before, n, _ in looks]
+    assert max(backlog) <= worker.BATCH_TRIALS, backlog
+    seen = [sum(d <= after for d in done) - n for _, n, after in looks]
+    assert min(seen) >= 0, seen  # every stored trial had finished when it was seen
