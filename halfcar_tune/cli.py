@@ -499,6 +499,9 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
     from halfcar_tune.study.storage import parse_storage
 
     spec = parse_storage(args.storage)
+    if spec.path is not None and not spec.path.is_file():
+        raise ParameterError(f"--storage: {spec.path} does not exist (the dashboard shows an "
+                             "existing storage; halfcar-tune run creates one)")
     try:
         import optuna_dashboard
     except ImportError:

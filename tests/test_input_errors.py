@@ -167,6 +167,7 @@ def test_dashboard_port_in_use(tmp_path: Path) -> None:
         s.bind(("127.0.0.1", 0))
         s.listen(1)
         port = s.getsockname()[1]
+        (tmp_path / "d.db").touch()  # an (empty) database: a missing one is refused first
         storage = f"sqlite:///{tmp_path / 'd.db'}"
         try:
             r = run_cli("dashboard", "--port", str(port), "--storage", storage, timeout=60)
@@ -174,7 +175,8 @@ def test_dashboard_port_in_use(tmp_path: Path) -> None:
             pytest.fail(f"dashboard on a port in use ({port}) did not exit within 60 s")
     assert one_line_error(r) == (
         f"halfcar-tune: error: --port {port}: 127.0.0.1:{port} is in use")
-    assert not (tmp_path / "d.db").exists()  # nothing left behind
+    assert [p.name for p in tmp_path.iterdir()] == ["d.db"]  # nothing left behind
+    assert (tmp_path / "d.db").stat().st_size == 0
 
 
 def test_an_extreme_speed_is_one_line_not_a_traceback(tmp_path: Path) -> None:

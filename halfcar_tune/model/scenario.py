@@ -10,6 +10,7 @@ conditions of a robust search, :mod:`halfcar_tune.model.conditions`). Unknown ke
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from functools import cache, lru_cache
@@ -324,6 +325,11 @@ def load_scenario(name_or_path: str | Path | Scenario = "paper") -> Scenario:
         st = os.stat(path)  # follows symbolic links: the file itself
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ScenarioError(f"{path}: not a regular file; a scenario is a .toml file")
+    if st.st_size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: {st.st_size} bytes, more than a scenario file may hold "
+                            f"({MAX_SCENARIO_BYTES} bytes); not read")
     return _load_file(str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
 
 
@@ -339,9 +345,25 @@ def _load_file(spelling: str, dev: int, ino: int, mtime_ns: int, size: int) -> S
     return _read_scenario(Path(spelling))
 
 
+MAX_SCENARIO_BYTES = 1 << 20
+"""The largest scenario file read [B] (1 MiB; the bundled ones are under 4 kB): a larger
+file is refused before it is read (a 2 GB file took 4.2 GB of memory)."""
+
+
+def _read_text(path: Path | Traversable) -> str:
+    """The file's text, at most :data:`MAX_SCENARIO_BYTES` (a file that grew past it since
+    its size was checked is refused)."""
+    with path.open("rb") as f:
+        raw = f.read(MAX_SCENARIO_BYTES + 1)
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: more than a scenario file may hold "
+                            f"({MAX_SCENARIO_BYTES} bytes); not read")
+    return raw.decode("utf-8")
+
+
 def _read_scenario(path: Path | Traversable) -> Scenario:
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(_read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:

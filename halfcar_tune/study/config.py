@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
@@ -46,6 +47,12 @@ def _whole(name: str, value: Any, least: int) -> None:
         raise ParameterError(f"--{name} must be a whole number >= {least}, got {value!r}")
 
 
+MAX_JOBS = max(4, min(64, 4 * (os.cpu_count() or 1)))
+"""The most worker processes one command starts: four per processor, at most 64 (each
+worker holds some 140 MB; twelve took 1.7 GB, and a CPU-bound worker beyond the processors
+only waits for one)."""
+
+
 @dataclass(frozen=True)
 class SearchConfig:
     """Everything a worker needs (picklable, for worker processes)."""
@@ -78,6 +85,10 @@ class SearchConfig:
                                      f"(known: {', '.join(options)})")
         _whole("trials", self.trials, 1)
         _whole("jobs", self.jobs, 1)
+        if self.jobs > MAX_JOBS:
+            raise ParameterError(f"--jobs {self.jobs}: at most {MAX_JOBS} worker processes "
+                                 f"on this machine ({os.cpu_count()} processors, four each, "
+                                 "64 at most)")
         _whole("seed", self.seed, 0)
         if self.timeout is not None and not (self.timeout > 0):
             raise ParameterError(f"--timeout must be positive, got {self.timeout!r}")

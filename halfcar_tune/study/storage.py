@@ -35,6 +35,7 @@ from __future__ import annotations
 import fcntl
 import os
 import sqlite3
+import stat
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -233,7 +234,7 @@ def parse_storage(url: str) -> StorageSpec:
         rest = url[len("sqlite:///"):]
         if not rest or rest.endswith("/"):
             raise ParameterError(f"--storage: {url!r} names no database file")
-        return StorageSpec(url, "sqlite", Path(rest))
+        return _checked_file(StorageSpec(url, "sqlite", Path(rest)))
     if url.startswith("sqlite:"):
         raise ParameterError(f"--storage: {url!r}: write sqlite:///relative.db or "
                              "sqlite:////absolute.db")
@@ -249,13 +250,43 @@ def parse_storage(url: str) -> StorageSpec:
         rest = rest[2:] if rest.startswith("//") else rest
         if not rest:
             raise ParameterError(f"--storage: {url!r} names no journal file")
-        return StorageSpec(url, "journal", Path(rest))
+        return _checked_file(StorageSpec(url, "journal", Path(rest)))
     if url.endswith(".journal") and "://" not in url:
-        return StorageSpec(f"journal:{url}", "journal", Path(url))
+        return _checked_file(StorageSpec(f"journal:{url}", "journal", Path(url)))
     raise ParameterError(
         f"--storage: unsupported storage URL {url!r} (use sqlite:///FILE.db, "
         "postgresql://HOST/DB or journal:FILE.journal)"
     )
+
+
+_SQLITE_HEADER = b"SQLite format 3\x00"
+"""The first 16 bytes of every SQLite database file."""
+
+
+def _checked_file(spec: StorageSpec) -> StorageSpec:
+    """``spec``, unless its file exists and is not one the storage can be: not a regular
+    file (``/dev/null``, a folder, a pipe), or for SQLite a non-empty file without SQLite's
+    header (a text file). Nothing is created: a refused storage leaves no lock file or
+    ``-journal`` beside the file."""
+    assert spec.path is not None
+    try:
+        st = os.stat(spec.path)
+    except FileNotFoundError:
+        return spec  # created by the first command that writes
+    except OSError as exc:
+        raise ParameterError(f"--storage: cannot use {spec.path}: {exc.strerror}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ParameterError(f"--storage: {spec.path} is not a regular file, so it cannot hold "
+                             f"a study")
+    if spec.kind == "sqlite" and st.st_size > 0:
+        try:
+            with open(spec.path, "rb") as f:
+                head = f.read(len(_SQLITE_HEADER))
+        except OSError as exc:
+            raise ParameterError(f"--storage: cannot read {spec.path}: {exc.strerror}") from None
+        if head != _SQLITE_HEADER:
+            raise ParameterError(f"--storage: {spec.path} is not an SQLite database")
+    return spec
 
 
 def _require_driver(url: str) -> None:

@@ -298,3 +298,62 @@ def test_a_journal_lock_left_by_a_killed_writer_is_removed_at_once(tmp_path: Pat
 
     study = load_existing_study("j", url)
     assert sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False)) == 30
+
+
+# ------------------------------------------------------------------ 10. storages and inputs
+def _one_line_error(r: subprocess.CompletedProcess[str], match: str) -> None:
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert match in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("command", ["run", "export"])
+def test_a_device_as_sqlite_storage_is_refused_leaving_nothing(command: str,
+                                                               tmp_path: Path) -> None:
+    assert not os.path.lexists("/dev/null.budget-lock")
+    extra = ["--trials", "5", "--no-report"] if command == "run" else ["--study-name", "x"]
+    r = cli(command, *extra, "--storage", "sqlite:////dev/null", "--out", str(tmp_path / "o"),
+            timeout=120)
+    _one_line_error(r, "/dev/null is not a regular file")
+    assert not os.path.lexists("/dev/null.budget-lock")
+    assert not os.path.lexists("/dev/null-journal")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", ["run", "export"])
+def test_a_text_file_as_sqlite_storage_is_one_line_naming_it(command: str,
+                                                             tmp_path: Path) -> None:
+    text = tmp_path / "notes.db"
+    text.write_text("my notes, not a database\n")
+    extra = ["--trials", "5", "--no-report"] if command == "run" else ["--study-name", "x"]
+    r = cli(command, *extra, "--storage", f"sqlite:///{text}", "--out", str(tmp_path / "o"),
+            timeout=120)
+    _one_line_error(r, f"{text} is not an SQLite database")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.db"]
+    assert text.read_text() == "my notes, not a database\n"
+
+
+def test_the_dashboard_refuses_a_missing_database(tmp_path: Path) -> None:
+    pytest.importorskip("optuna_dashboard")
+    db = tmp_path / "no" / "such" / "h.db"
+    r = cli("dashboard", "--storage", f"sqlite:///{db}", "--port", "1", timeout=120)
+    _one_line_error(r, f"{db} does not exist")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_jobs_has_an_upper_bound(tmp_path: Path) -> None:
+    from halfcar_tune.study.config import MAX_JOBS
+
+    assert 4 <= MAX_JOBS <= 64
+    r = cli("run", "--jobs", str(MAX_JOBS + 1), "--trials", "5", "--storage",
+            f"sqlite:///{tmp_path / 'j.db'}", "--out", str(tmp_path / "o"), timeout=120)
+    _one_line_error(r, f"--jobs {MAX_JOBS + 1}: at most {MAX_JOBS} worker processes")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_scenario_file_above_1_mib_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as f:
+        f.truncate(2 << 30)  # 2 GiB, sparse: reading it whole took 4.2 GB of memory
+    r = cli("evaluate", "--scenario", str(big), timeout=120)
+    _one_line_error(r, "more than a scenario file may hold (1048576 bytes)")
