@@ -145,16 +145,22 @@ class _OwnedSymlinkLock(JournalFileSymlinkLock):
         super().__init__(str(path))
         self._journal = path
         absolute = os.path.abspath(path)
-        self._lock_target_file = os.path.join(os.path.dirname(absolute), ".",
-                                              os.path.basename(absolute))
+        self._plain = self._lock_target_file
+        self._marked = os.path.join(os.path.dirname(absolute), ".", os.path.basename(absolute))
         self._held_fd: int | None = None
 
     def acquire(self) -> bool:
         fd = os.open(self._journal, os.O_RDONLY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)  # no other halfcar-tune process holds the link
+        except OSError:  # a file system without flock: Optuna's own lock, unmarked
+            os.close(fd)
+            self._lock_target_file = self._plain
+            return super().acquire()
+        self._lock_target_file = self._marked  # the link super().acquire() makes
+        try:
             try:
-                if os.readlink(self._lock_file) == self._lock_target_file:
+                if os.readlink(self._lock_file) == self._marked:
                     os.unlink(self._lock_file)  # its maker died holding it
                     sys.stderr.write(f"halfcar-tune: journal {self._journal}: removed the lock "
                                      f"{self._lock_file} of a writer that died holding it\n")
