@@ -499,9 +499,6 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
     from halfcar_tune.study.storage import parse_storage
 
     spec = parse_storage(args.storage)
-    if spec.path is not None and not spec.path.is_file():
-        raise ParameterError(f"--storage: {spec.path} does not exist (the dashboard shows an "
-                             "existing storage; halfcar-tune run creates one)")
     try:
         import optuna_dashboard
     except ImportError:
@@ -509,6 +506,9 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
             "optuna-dashboard is not installed: pip install optuna-dashboard "
             "(or pip install 'halfcar-tune[dashboard]')"
         ) from None
+    if spec.path is not None and not spec.path.is_file():
+        raise ParameterError(f"--storage: {spec.path} does not exist (the dashboard shows an "
+                             "existing storage; halfcar-tune run creates one)")
     _check_port_free(args.port)
     storage = spec.open()
     print(f"optuna-dashboard on http://127.0.0.1:{args.port}/ for {args.storage} (Ctrl-C stops)",
