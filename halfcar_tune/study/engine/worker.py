@@ -38,9 +38,11 @@ import math
 import os
 import socket
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -93,8 +95,30 @@ every this many times its last write took under the budget lock, so that several
 do not queue for the lock: on SQLite a write takes a few milliseconds (the 50 ms rule
 decides), on PostgreSQL some 30 ms (batches of about 64)."""
 CLAIM_TTL = 120.0
-"""Seconds after which another host's claim of a refinement task lapses (a claim of this
-host lapses as soon as its process is gone)."""
+"""The lease of a refinement claim [s]: a claim older than this lapses (a claim made on this
+machine lapses as soon as its process is gone)."""
+CLAIM_CLOCK_SKEW = 10.0
+"""A claim dated more than this many seconds ahead of this machine's clock is ignored [s]
+(a clock error or a tampered study; taken as live it would block its task for good)."""
+
+
+def _machine_identity() -> str | None:
+    """What makes a process id meaningful: this boot of this kernel and this process-id
+    namespace (Linux: the random boot id and the pid namespace's inode), or None elsewhere.
+
+    A host name is not unique (two machines, or two containers, may share one), so a claim
+    is only judged by its pid where this identity matches.
+    """
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        namespace = os.readlink("/proc/self/ns/pid")
+    except OSError:
+        return None
+    return f"{boot}/{namespace}" if boot else None
+
+
+MACHINE = _machine_identity()
+"""This process's :func:`_machine_identity`."""
 
 
 @dataclass
@@ -167,7 +191,8 @@ class Worker:
     config : SearchConfig
         The search.
     index : int
-        The worker's number within its command (0 runs the start-up sweep and the warm start).
+        The worker's number within its command (0 runs the start-up sweep; the first to
+        start writes the warm start).
     stop : StopFlag
         Checked before every trial.
     opened : tuple, optional
@@ -184,7 +209,9 @@ class Worker:
         self.plant = prepare(config.scenario)
         self.dists = config.distributions
         self.shared = _Shared()
-        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}"
+        self.owner = uuid.uuid4().hex
+        """Unique to this worker, across machines and runs (host names and pids repeat)."""
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{index}:{self.owner[:12]}"
         self.mirror: optuna.Study | None = None
         self.cursor = TrialCursor(self.study)
         self.pending: list[FrozenTrial] = []
@@ -215,8 +242,15 @@ class Worker:
                 sh.warm_labels.add(str(label))
             self.mirror.add_trial(t)
 
-    def _start(self) -> None:
-        """Under the lock: sweep, claim a slot, mirror the study, queue the warm start."""
+    def _start(self, on_trial: Callable[[FrozenTrial, int], None] | None = None) -> None:
+        """Under the lock: sweep, claim a slot, mirror the study, and write the warm-start
+        trials the study lacks.
+
+        The warm start is evaluated and written here, under the lock, by whichever worker
+        starts first (any number): the workers after it find it stored. Left to one worker
+        to write with its first batch, it was lost whenever the others filled the study
+        first (``--jobs 4 --trials 200`` kept 4 of the 21).
+        """
         requeue: list[dict[str, Any]] = []
         with self.lock:
             if self.index == 0:
@@ -230,12 +264,16 @@ class Worker:
                                      worker_seed(self.config.seed, slot, stored),
                                      self.config.mode))
             self._sync()
+            missing = [(params, label) for params, label
+                       in warm_start(self.plant.scenario.weights, self.dists)
+                       if label not in self.shared.warm_labels]
+            if missing and self.shared.complete < self.config.trials:
+                batch = [self._evaluate((params, {"warm_start": label}))
+                         for params, label in missing]
+                for k in range(0, len(batch), BATCH_TRIALS):  # a write is a batch at most
+                    self._count(*self._write(batch[k:k + BATCH_TRIALS]), on_trial)
         for params in requeue:
             self.mirror.enqueue_trial(params, user_attrs={"requeued": "swept RUNNING trial"})
-        if self.index == 0:
-            for params, label in warm_start(self.plant.scenario.weights, self.dists):
-                if label not in self.shared.warm_labels:
-                    self.mirror.enqueue_trial(params, user_attrs={"warm_start": label})
 
     # ------------------------------------------------------------------ one trial
     def _evaluate(self, fixed: tuple[dict[str, float], dict[str, Any]] | None = None
@@ -274,27 +312,39 @@ class Worker:
 
     def _flush(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> bool:
         """Write the batch (see the module docstring); False once the study is full."""
-        sh = self.shared
         batch, self.pending = self.pending, []
         self._sync()  # most of the reading outside the lock; what comes meanwhile, inside
         t0 = time.monotonic()
         with self.lock:
             self._sync()
-            room = self.config.trials - sh.complete
-            keep = []
-            for frozen in batch:
-                label = frozen.user_attrs.get("warm_start")
-                if label is not None and label in sh.warm_labels:
-                    continue  # another worker wrote it first
-                if frozen.state == TrialState.COMPLETE:
-                    if room <= 0:
-                        continue
-                    room -= 1
-                if label is not None:
-                    sh.warm_labels.add(str(label))
-                keep.append(frozen)
-            ids = write_finished_trials(self.study, keep, self.cursor)
+            keep, ids = self._write(batch)
         self.write_seconds = time.monotonic() - t0
+        self._count(keep, ids, on_trial)
+        return self.shared.complete < self.config.trials
+
+    def _write(self, batch: list[FrozenTrial]) -> tuple[list[FrozenTrial], list[int]]:
+        """Under the lock, just after :meth:`_sync`: write what of ``batch`` fits the budget
+        (a warm-start trial another worker wrote is dropped); return it and its ids."""
+        sh = self.shared
+        room = self.config.trials - sh.complete
+        keep = []
+        for frozen in batch:
+            label = frozen.user_attrs.get("warm_start")
+            if label is not None and label in sh.warm_labels:
+                continue  # another worker wrote it first
+            if frozen.state == TrialState.COMPLETE:
+                if room <= 0:
+                    continue
+                room -= 1
+            if label is not None:
+                sh.warm_labels.add(str(label))
+            keep.append(frozen)
+        return keep, write_finished_trials(self.study, keep, self.cursor)
+
+    def _count(self, keep: list[FrozenTrial], ids: list[int],
+               on_trial: Callable[[FrozenTrial, int], None] | None) -> None:
+        """Count the trials :meth:`_write` wrote."""
+        sh = self.shared
         sh.mirrored.update(ids)
         for frozen in keep:
             if frozen.state == TrialState.COMPLETE:
@@ -304,7 +354,6 @@ class Worker:
             self.written += 1
             if on_trial is not None:
                 on_trial(frozen, sh.complete)
-        return sh.complete < self.config.trials
 
     # ------------------------------------------------------------------ refinement
     def _is_feasible(self, t: FrozenTrial) -> bool:
@@ -318,21 +367,35 @@ class Worker:
                 self._feasible[tid] = known
         return known
 
+    def _claim_record(self, now: float) -> dict[str, Any]:
+        """This worker's claim of a refinement task at time ``now`` [s since the epoch]."""
+        return {"worker": self.worker_id, "owner": self.owner, "machine": MACHINE,
+                "pid": os.getpid(), "time": now}
+
     def _claim_live(self, claim: Any, now: float) -> bool:
+        """Whether a stored claim still holds its task: a finished one always; otherwise a
+        lease of :data:`CLAIM_TTL` from its time (a time that is not a number, or more than
+        :data:`CLAIM_CLOCK_SKEW` ahead of ``now``, is no claim), ended at once when it was
+        made on this machine (:data:`MACHINE`) by a process that is gone."""
         if not isinstance(claim, dict):
             return False
         if "result" in claim:
             return True  # done, without a better design
-        host, _, rest = str(claim.get("worker", "")).partition(":")
-        pid = rest.partition(":")[0]
-        if host == socket.gethostname() and pid.isdigit():
+        t = claim.get("time")
+        if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
+            return False
+        if not -CLAIM_CLOCK_SKEW <= now - t < CLAIM_TTL:
+            return False
+        pid = claim.get("pid")
+        if MACHINE is not None and claim.get("machine") == MACHINE and isinstance(pid, int) \
+                and not isinstance(pid, bool) and pid > 0:
             try:
-                os.kill(int(pid), 0)
+                os.kill(pid, 0)
             except ProcessLookupError:
                 return False
             except PermissionError:
                 pass
-        return now - float(claim.get("time", 0.0)) < CLAIM_TTL
+        return True
 
     def _planning(self, trials: list[FrozenTrial]) -> list[FrozenTrial]:
         """The trials the refinement is planned from: in pareto mode the feasible front
@@ -365,8 +428,7 @@ class Worker:
                                    feasible=self._is_feasible):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
-                self.study.set_user_attr(f"refine:{task.key}",
-                                         {"worker": self.worker_id, "time": now})
+                self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))
                 return task
         return None
 
@@ -405,7 +467,7 @@ class Worker:
 
     def _run(self, on_trial: Callable[[FrozenTrial, int], None] | None) -> WorkerOutcome:
         config = self.config
-        self._start()
+        self._start(on_trial)
         deadline = None if config.timeout is None else time.monotonic() + config.timeout
         sh = self.shared
         streak = 0
