@@ -90,6 +90,16 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
                           "linear_feasible and verified not fail (True/False)"),
         "linear_feasible": ("-", "every limit of the scenario met by the covariance: Table 3 "
                                  "and the buildability limits (True/False)"),
+        "min_damping": ("-", "least damping ratio of the closed-loop modes (A - B K)"),
+        "gain_position": ("N/m", "largest |K| entry over the displacement states (N/rad for "
+                                 "pitch)"),
+        "gain_rate": ("N s/m", "largest |K| entry over the rate states (N s/rad for pitch)"),
+        "step_force_f1": ("N", "steady front force after the road step under both wheels "
+                               "([buildable] step_height, else 0.05 m)"),
+        "step_force_f2": ("N", "steady rear force after the road step under both wheels"),
+        "noise_force_f1": ("N", "front force s.d. from sensor noise on every state "
+                                "([buildable] position_noise, rate_noise)"),
+        "noise_force_f2": ("N", "rear force s.d. from sensor noise on every state"),
         "verified": ("-", "time-domain verdict with the car's nonlinearities: pass, fail or "
                           "empty (not simulated)"),
         "verify_reasons": ("-", "what failed in time domain (verified = fail)"),

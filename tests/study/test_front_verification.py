@@ -62,3 +62,23 @@ def test_failed_designs_leave_the_front_and_the_dominated_are_checked(study, mon
     assert sorted(keep[mask]["number"]) == sorted(front["number"])
     # a second call has nothing left to verify
     assert vf.verify_front(study, prepare(SCENARIO), "adm", seed=0).verified == 0
+
+
+def test_the_tables_show_each_designs_gain(study) -> None:
+    """Damping, gain size, step and noise forces per trial, as the gain's own measures."""
+    from halfcar_tune.compute.buildable import gain_measures
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.output.study_tables import column_units
+    from halfcar_tune.study.tables.results import GAIN_COLUMNS, row_weights
+
+    rows = trials_frame(study)
+    plant = prepare(SCENARIO)
+    for _, r in rows[rows["state"] == "COMPLETE"].head(3).iterrows():
+        d = make_design(plant, "adm", row_weights(r))
+        g = gain_measures(plant.car, d.K, d.eigvals, step_height=0.05)
+        assert r["min_damping"] == pytest.approx(g.min_damping, rel=1e-12)
+        assert r["step_force_f1"] == pytest.approx(g.step_force[0], rel=1e-12)
+        assert r["noise_force_f2"] == pytest.approx(g.noise_force[1], rel=1e-12)
+        assert r["gain_position"] == pytest.approx(abs(d.K[:, :6]).max(), rel=1e-12)
+    units = column_units(GAIN_COLUMNS).set_index("column")["unit"]
+    assert units["step_force_f1"] == "N" and units["min_damping"] == "-"

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.buildable import gain_measures, gain_measures_jacobian
+from halfcar_tune.compute.buildable import GainMeasures, gain_measures, gain_measures_jacobian
 from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import (
     LAMBDA90,
@@ -107,6 +107,8 @@ class TrialMeasures:
     constrains one by one."""
     conditions: Mapping[str, TrialMeasures] = field(default_factory=dict)
     """Per condition of a robust scenario, its own measures (empty for a nominal one)."""
+    gain: dict[str, float] = field(default_factory=dict)
+    """What the tables show of the design's gain (:func:`gain_summary`; empty without one)."""
     worst_condition: Mapping[str, str] = field(default_factory=dict)
     """Per objective (``comfort, handling, force``) and per response, the condition where it
     is worst (empty for a nominal scenario)."""
@@ -187,13 +189,34 @@ def _terms(plant: Plant, comfort: str) -> _Terms:
     return parts, tuple(cons)
 
 
-def _gain_constraints(plant: Plant, d: Design) -> dict[str, float]:
+STEP_HEIGHT_SHOWN = 0.05
+"""Road step [m] whose steady force the tables show when a scenario sets no ``step_height``."""
+
+
+def _gain_measures(plant: Plant, d: Design) -> GainMeasures:
+    b = plant.scenario.buildable
+    return gain_measures(plant.car, d.K, d.eigvals,
+                         step_height=b.step_height or STEP_HEIGHT_SHOWN,
+                         position_noise=b.position_noise, rate_noise=b.rate_noise)
+
+
+def gain_summary(d: Design, g: GainMeasures) -> dict[str, float]:
+    """What the tables show of a gain: ``min_damping`` [-], ``gain_position`` (largest
+    ``|K|`` over the displacement states [N/m, N/rad]), ``gain_rate`` (over the rates
+    [N s/m, N s/rad]), ``step_force_f1, f2`` (steady force after the road step [N]) and
+    ``noise_force_f1, f2`` (force s.d. from sensor noise [N])."""
+    n = d.K.shape[1] // 2
+    return {"min_damping": g.min_damping,
+            "gain_position": float(np.abs(d.K[:, :n]).max()),
+            "gain_rate": float(np.abs(d.K[:, n:]).max()),
+            "step_force_f1": float(g.step_force[0]), "step_force_f2": float(g.step_force[1]),
+            "noise_force_f1": float(g.noise_force[0]),
+            "noise_force_f2": float(g.noise_force[1])}
+
+
+def _gain_constraints(plant: Plant, g: GainMeasures) -> dict[str, float]:
     """The buildability constraints of the gain alone (damping, step force, noise force)."""
     b = plant.scenario.buildable
-    if b.min_damping is None and b.step_height is None and b.noise_force is None:
-        return {}
-    g = gain_measures(plant.car, d.K, d.eigvals, step_height=b.step_height or 0.0,
-                      position_noise=b.position_noise, rate_noise=b.rate_noise)
     out: dict[str, float] = {}
     if b.min_damping is not None:
         out["damping"] = 1.0 - g.min_damping / b.min_damping
@@ -238,8 +261,11 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
     buildability constraints come from ``design`` (none without one)."""
     spec, limits = _terms(plant, comfort)
     constraints = {name: x90[v] / limit - 1.0 for name, v, limit in limits}
-    if design is not None:
-        constraints.update(_gain_constraints(plant, design))
+    gain: dict[str, float] = {}
+    if design is not None and design.problem is not None:
+        g = _gain_measures(plant, design)
+        constraints.update(_gain_constraints(plant, g))
+        gain = gain_summary(design, g)
     parts: dict[str, tuple[float, ...]] = {
         k: tuple(x90[v] / scale for v, scale in terms) for k, terms in spec.items()}
     return TrialMeasures(
@@ -250,6 +276,7 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
         constraints=constraints,
         spectral_abscissa=spectral_abscissa,
         parts=parts,
+        gain=gain,
     )
 
 
@@ -279,6 +306,7 @@ def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "ra
         spectral_abscissa=ev.spectral_abscissa,
         parts={k: tuple(t for m in per.values() for t in m.parts[k]) for k in OBJECTIVES},
         conditions=per,
+        gain=per[rp.names[0]].gain,
         worst_condition=worst,
     )
 
@@ -416,7 +444,7 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
             constraints[prefix + cname] = float(x90[index[v]]) / limit - 1.0
             cons_rows.append(jac[index[v]] / limit)
         if c == 0:  # the gain's own constraints, on the (nominal) plant the design is made on
-            for cname, value in _gain_constraints(p, design).items():
+            for cname, value in _gain_constraints(p, _gain_measures(p, design)).items():
                 constraints[prefix + cname] = value
             cons_rows += _gain_constraints_jacobian(p, design, s.gain_jacobian)
     return MeasureSensitivity(

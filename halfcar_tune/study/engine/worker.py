@@ -301,6 +301,8 @@ class Worker:
         for key, value in m.condition_attrs().items():  # robust scenarios only
             trial.set_user_attr(key, value)
         trial.set_user_attr("spectral_abscissa", m.spectral_abscissa)
+        if m.gain:
+            trial.set_user_attr("gain", m.gain)
         if config.mode == "penalty":
             trial.set_user_attr("objectives", {"comfort": m.comfort, "handling": m.handling,
                                                "force": m.force})

@@ -78,6 +78,7 @@ def _text(v: Any) -> bool:
 
 _TRIAL_ATTRS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "x90": (_mapping_of(_finite), "a mapping of finite numbers"),
+    "gain": (_mapping_of(_finite), "a mapping of finite numbers"),
     "objectives": (_mapping_of(_finite), "a mapping of finite numbers"),
     "x90_conditions": (_mapping_of(_mapping_of(_finite)),
                        "a mapping of conditions to mappings of finite numbers"),

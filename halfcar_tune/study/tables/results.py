@@ -39,6 +39,10 @@ def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
 
 REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 """Columns of :func:`trials_frame` on local refinement."""
+GAIN_COLUMNS = ("min_damping", "gain_position", "gain_rate", "step_force_f1", "step_force_f2",
+                "noise_force_f1", "noise_force_f2")
+"""Columns of :func:`trials_frame` on the design's gain
+(:func:`~halfcar_tune.study.engine.objectives.gain_summary`)."""
 VERIFY_COLUMNS = ("linear_feasible", "verified", "verify_reasons")
 """Columns of :func:`trials_frame` on the time-domain verification."""
 
@@ -78,6 +82,9 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         row["refined_from"] = int(start) if isinstance(start, int | float) else pd.NA
         row["refine_kind"] = str(t.user_attrs.get("refine_kind", ""))
         row["evaluations"] = int(t.user_attrs.get("evaluations", 1))
+        gain = t.user_attrs.get("gain", {})
+        for k in GAIN_COLUMNS:
+            row[k] = gain.get(k, math.nan)
         row["linear_feasible"] = linear
         row["verified"] = "" if verdict is None else ("pass" if verdict.passes else "fail")
         row["verify_reasons"] = "" if verdict is None else "; ".join(verdict.reasons)
@@ -87,7 +94,7 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
     columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
                *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS,
-               *VERIFY_COLUMNS, *condition_columns(conditions)]
+               *GAIN_COLUMNS, *VERIFY_COLUMNS, *condition_columns(conditions)]
     return pd.DataFrame(rows, columns=columns)
 
 
