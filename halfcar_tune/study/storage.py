@@ -271,10 +271,8 @@ def _checked_file(spec: StorageSpec) -> StorageSpec:
     assert spec.path is not None
     try:
         st = os.stat(spec.path)
-    except FileNotFoundError:
-        return spec  # created by the first command that writes
-    except OSError as exc:
-        raise ParameterError(f"--storage: cannot use {spec.path}: {exc.strerror}") from None
+    except OSError:  # missing: created by the first command that writes; unreachable
+        return spec  # (a file for a folder, no permission): said when it is opened or locked
     if not stat.S_ISREG(st.st_mode):
         raise ParameterError(f"--storage: {spec.path} is not a regular file, so it cannot hold "
                              f"a study")
