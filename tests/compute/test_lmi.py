@@ -93,8 +93,8 @@ def test_bound_gain_meets_limits_on_the_augmented_system(bound) -> None:
 def test_bound_is_below_every_feasible_search_design(bound, tmp_path: Path, mode: str) -> None:
     study = tune(80, storage=f"sqlite:///{tmp_path / 's.db'}", study_name="b", mode=mode).study
     df = trials_frame(study)
-    feas = df[df.feasible]
-    assert len(feas) > 10
+    feas = df[df.linear_feasible]  # the bound holds for every linearly feasible design
+    assert len(feas) >= 5  # paper's buildability limits leave some 10 of 80 feasible
     assert (feas.comfort >= bound["result"].comfort * (1 - lmi.BOUND_TOLERANCE)).all()
 
 
