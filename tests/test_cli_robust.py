@@ -10,6 +10,7 @@ import pytest
 from halfcar_tune.cli import main
 from halfcar_tune.compute.robust import evaluate_robust
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, load_scenario
+from tests.helpers import paper_text_without_buildable
 
 WEIGHTS = "x=30,f1=0.01,xp1_acc=100"
 
@@ -62,10 +63,9 @@ def test_evaluate_json_nests_by_condition(capsys: pytest.CaptureFixture[str]) ->
 
 def test_run_on_conditions_prints_the_worst_case_note_and_the_yardstick(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from halfcar_tune.model.scenario import load_scenario as load
 
     p = tmp_path / "two.toml"
-    p.write_text(Path(load("paper").source).read_text().replace('name = "paper"', 'name = "two"')
+    p.write_text(paper_text_without_buildable().replace('name = "paper"', 'name = "two"')
                  + "\n[[conditions]]\nname = 'fast'\nroad = { speed = 30.0 }\n")
     url = f"sqlite:///{tmp_path / 's.db'}"
     assert main(["run", "--scenario", str(p), "--trials", "22", "--no-refine", "--no-report",
@@ -83,10 +83,15 @@ def test_run_on_conditions_prints_the_worst_case_note_and_the_yardstick(
                               for v in TABLE3_VARIABLES)]
 
 
-def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str]) -> None:
-    """Every condition's bound read from the cache (filled by hand: no SDP is solved)."""
+def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str],
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every condition's bound read from the cache (filled by hand: no SDP is solved). The
+    entries carry no gain, so the check of a cached bound against its gain
+    (tests/study/test_checked_cache.py) is switched off here."""
     import halfcar_tune.study.yardsticks.yardstick as ys
     from halfcar_tune.compute.robust import prepare_robust
+
+    monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"): "")
 
     rp = prepare_robust("paper-robust")
     saved = ys.CACHE.read_text() if ys.CACHE.exists() else None

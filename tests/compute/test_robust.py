@@ -20,8 +20,9 @@ from halfcar_tune.compute.robust import (
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import Weights, load_scenario
 from halfcar_tune.study.engine.objectives import measure
+from tests.helpers import paper_text_without_buildable, paper_without_buildable
 
-PAPER = Path(load_scenario("paper").source).read_text()
+PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits
 CALIBRATED_GD = prepare("paper").scenario.road.gd_n0
 
 
@@ -36,7 +37,7 @@ def test_a_copy_of_the_nominal_gives_the_nominal_results(tmp_path: Path) -> None
     nominal scenario's to 1e-12 relative (the nominal design's fast modal covariance and the
     general one of a condition's plant agree to rounding)."""
     rp = prepare_robust(_robust_file(tmp_path, "[[conditions]]\nname = 'again'\n"))
-    nominal = prepare("paper")
+    nominal = prepare(paper_without_buildable())
     assert rp.names == ("nominal", "again")
     assert rp.nominal.scenario.road == nominal.scenario.road  # calibrated alike
     for w in (Weights(), Weights(x=30.0, f1=0.01, xp1_acc=100.0)):

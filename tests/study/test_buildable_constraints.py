@@ -82,3 +82,22 @@ def test_exact_gradients_of_every_constraint(seed: int) -> None:
         assert np.all(np.abs(fd - s.constraints_jacobian[:, i])
                       <= 1e-4 * np.abs(fd) + 1e-6), (i, names)
     assert all(math.isfinite(v) for v in s.constraints.values())
+
+
+def test_every_condition_carries_the_gains_own_limits(tmp_path) -> None:
+    """On a robust copy of paper the gain's limits hold per condition, each equal to the
+    nominal's (the same plant), and the sensitivity names them alike."""
+    from halfcar_tune.model.scenario import load_scenario as load
+
+    text = (load("paper").source and open(load("paper").source).read())
+    p = tmp_path / "r.toml"
+    p.write_text(text.replace('name = "paper"', 'name = "r"')
+                 + "\n[[conditions]]\nname = 'again'\n")
+    rp, nominal = prepare(p), prepare("paper")
+    m, m0 = o.measure(rp, "adm", Weights()), o.measure(nominal, "adm", Weights())
+    for name in ("damping", "step_force:f1", "noise_force:f2", "saturation:f1", "tyre2"):
+        for c in ("nominal", "again"):
+            assert m.constraints[f"{c}:{name}"] == pytest.approx(m0.constraints[name],
+                                                                 rel=1e-9, abs=1e-12)
+    s = o.measure_sensitivity(rp, "adm", Weights())
+    assert list(s.constraints) == list(m.constraints)

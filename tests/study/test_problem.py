@@ -46,8 +46,9 @@ def _assert_matches_stored(study: optuna.Study, p: SearchProblem, rel: float, *,
         np.testing.assert_allclose(f, t.values, rtol=rel, atol=0)
         assert list(t.constraints) == list(p.constraint_names)
         stored = np.array(list(t.constraints.values()))
-        # a constraint near 0 is a difference of near-equal numbers: relative to x90 / limit
-        np.testing.assert_allclose(g, stored, rtol=0, atol=rel * (1 + np.abs(stored)).max())
+        # a constraint near 0 is a difference of near-equal numbers: relative to x90 / limit;
+        # the squared step force doubles the relative error of a steady-state solve
+        assert np.all(np.abs(g - stored) <= 4 * rel * (1 + np.abs(stored))), (g, stored)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +60,9 @@ def nominal_study(tmp_path_factory: pytest.TempPathFactory) -> optuna.Study:
 def test_public_and_shape() -> None:
     p = halfcar_tune.problem()
     assert "problem" in halfcar_tune.__all__ and isinstance(p, halfcar_tune.SearchProblem)
-    assert (p.n_var, p.n_obj, p.n_constr) == (10, 3, 10)
+    # Table 3's ten limits, then the default scenario's eleven buildability limits
+    assert (p.n_var, p.n_obj, p.n_constr) == (10, 3, 21)
+    assert p.constraint_names[:10] == TABLE3_VARIABLES
     assert p.names == TABLE3_VARIABLES and p.objectives == ("comfort", "handling", "force")
     assert p.xl.tolist() == [-3.0] * 10 and p.xu.tolist() == [3.0] * 10
     with pytest.raises(ParameterError, match="method"):
@@ -135,13 +138,14 @@ def test_to_pymoo(nominal_study: optuna.Study) -> None:
 
     p = halfcar_tune.problem()
     pp = p.to_pymoo()
-    assert (pp.n_var, pp.n_obj, pp.n_ieq_constr) == (10, 3, 10)
+    assert (pp.n_var, pp.n_obj, pp.n_ieq_constr) == (10, 3, 21)
     np.testing.assert_array_equal(pp.xl, p.xl)
     t = next(t for t in nominal_study.trials if t.state == TrialState.COMPLETE)
     out = pp.evaluate(np.array([_log10_params(t)]), return_as_dictionary=True)
     np.testing.assert_allclose(out["F"][0], t.values, rtol=REL_BATCHED)
     res = minimize(pp, NSGA2(pop_size=12), ("n_gen", 2), seed=1, verbose=False)
-    assert p.evaluations == 1 + 24 and res.F is not None
+    # (two generations of 12 may find nothing feasible under the buildability limits)
+    assert p.evaluations == 1 + 24 and res.pop is not None and len(res.pop) == 12
 
 
 def test_to_pymoo_without_pymoo(monkeypatch: pytest.MonkeyPatch) -> None:

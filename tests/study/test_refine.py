@@ -19,7 +19,7 @@ from halfcar_tune.study.engine.objectives import OBJECTIVES, TrialMeasures
 from halfcar_tune.study.engine.refine import HYPERVOLUME, local_solve, plan_tasks, refine_budget
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
-from tests.helpers import ROOT, cli, states, wait_for_trials
+from tests.helpers import ROOT, cli, paper_without_buildable, states, wait_for_trials
 
 
 def _toy(x: np.ndarray) -> TrialMeasures:
@@ -83,7 +83,9 @@ def test_refine_budget() -> None:
 @pytest.fixture(scope="module")
 def refined_study(tmp_path_factory: pytest.TempPathFactory):
     url = f"sqlite:///{tmp_path_factory.mktemp('ref') / 's.db'}"
-    return tune(120, storage=url, study_name="r").study
+    # the refinement's plan on the problem it was written for: paper without its buildability
+    # limits (under them the comfort task is planned again from a second start)
+    return tune(120, paper_without_buildable(), storage=url, study_name="r").study
 
 
 def _feasible_values(trials) -> list[tuple[float, ...]]:

@@ -123,12 +123,12 @@ def _comfort(scenario: str, params: dict[str, float] | None) -> float:
 
 
 def test_first_task_is_at_least_as_good_with_a_third_of_the_evaluations() -> None:
-    """paper: min comfort under the limits from Table 5 (0.4605) reaches 0.034367 either
-    way (measured: forward differences 0.0343676 in 354 evaluations, exact 0.0343670 in
-    114)."""
+    """paper: min comfort under the limits from Table 5 (0.4605) reaches the same optimum
+    either way (without the buildability limits: forward differences 0.0343676 in 354
+    evaluations, exact 0.0343670 in 114; with them, about 0.320)."""
     fd, n_fd, ex, n_ex, start = _first_task("paper")
     c_fd, c_ex = _comfort("paper", fd), _comfort("paper", ex)
-    assert c_ex < 0.1 * start
+    assert c_ex < 0.75 * start
     assert c_ex <= c_fd * (1 + 1e-9)
     assert n_ex < 0.4 * n_fd
 

@@ -18,8 +18,9 @@ from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.fingerprint import model_identity
 from halfcar_tune.study.store.opening import study_scenario
 from halfcar_tune.study.tables.results import condition_columns, trials_frame
+from tests.helpers import paper_text_without_buildable
 
-PAPER = Path(load_scenario("paper").source).read_text()
+PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits
 TWO = """
 [[conditions]]
 name = "fast-loaded.v1"

@@ -12,14 +12,15 @@ import pytest
 from halfcar_tune.cli import main
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import evaluate_robust
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, load_scenario
+from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.output.report import robust_design_table
 from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.results import row_weights, trials_frame
 from halfcar_tune.study.tables.robust_view import collect_robust_view
+from tests.helpers import paper_text_without_buildable, paper_without_buildable
 
-PAPER = Path(load_scenario("paper").source).read_text()
+PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits
 TWO = ("\n[[conditions]]\nname = 'fast-rough'\nroad = { speed = 30.0 }\ngd_n0_scale = 2.0\n"
        "vehicle = { m_p1 = 175.0 }\n")
 
@@ -34,7 +35,8 @@ def _robust(tmp_path: Path) -> Path:
 def test_view_with_a_nominal_study_in_the_storage(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 's.db'}"
     path = _robust(tmp_path)
-    nominal_study = tune(22, "paper", storage=url, study_name="nom", refine=False).study
+    nominal_study = tune(22, paper_without_buildable(), storage=url, study_name="nom",
+                         refine=False).study
     study = tune(22, path, storage=url, study_name="rob", refine=False).study
     plant = prepare(path)
     view = collect_robust_view(study, plant, "adm", "raw")
@@ -54,7 +56,7 @@ def test_view_with_a_nominal_study_in_the_storage(tmp_path: Path) -> None:
         m = measure(plant, "adm", d.weights)
         assert d.worst["comfort"] == m.comfort
         assert d.nominal["comfort"] == pytest.approx(
-            measure(prepare("paper"), "adm", d.weights).comfort, rel=1e-12)
+            measure(prepare(paper_without_buildable()), "adm", d.weights).comfort, rel=1e-12)
     robust_best = trials_frame(study)
     robust_best = robust_best[robust_best["feasible"]].nsmallest(1, "comfort").iloc[0]
     assert view.designs[2].worst["comfort"] == pytest.approx(robust_best["comfort"], rel=1e-12)
@@ -72,7 +74,7 @@ def test_view_computes_the_nominal_best_without_a_nominal_study(tmp_path: Path) 
     view = collect_robust_view(study, prepare(path), "adm", "raw")
     d = view.designs[1]
     assert d.source.startswith("computed: comfort solve from Table 5")
-    at_nominal = measure(prepare("paper"), "adm", d.weights)
+    at_nominal = measure(prepare(paper_without_buildable()), "adm", d.weights)
     assert at_nominal.feasible and np.all(d.ratios[0] <= 1.0)
     assert at_nominal.comfort < 0.2 * view.designs[0].nominal["comfort"]
 

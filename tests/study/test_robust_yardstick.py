@@ -14,7 +14,7 @@ import pytest
 from halfcar_tune.cli import _robust_yardstick_lines
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
-from halfcar_tune.model.scenario import Weights, load_scenario
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
 from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
 
@@ -61,7 +61,8 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert rb.largest is not None
     assert (rb.largest.condition, rb.largest.comfort) == ("v30-base-2x", 0.061)
     assert [b.status for b in rb.bounds].count("not computed") == 9
-    trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
+    trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True],
+                           **{f"w_{n}": [1.0, 1.0] for n in TABLE3_VARIABLES}})
     # a partial set is no yardstick (issue 17 item 15): no ratio, no ladder
     line, = _robust_yardstick_lines(plant, trials)
     assert line == ("yardstick incomplete: 3 of 12 bounds computed; run `halfcar-tune bound "

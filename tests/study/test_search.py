@@ -18,11 +18,12 @@ from optuna.trial import TrialState
 
 import halfcar_tune
 from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import DesignError, StudyError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine import objectives, worker
 from halfcar_tune.study.engine.front import pareto_mask
-from halfcar_tune.study.engine.objectives import INFEASIBLE_OFFSET, OBJECTIVES
+from halfcar_tune.study.engine.objectives import INFEASIBLE_OFFSET, OBJECTIVES, measure
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
 from halfcar_tune.study.tables.results import pareto_frame, trials_frame
@@ -67,7 +68,10 @@ def test_top_up_to_exact_count(tmp_path: Path) -> None:
     x90 = halfcar_tune.evaluate(method="adm")
     assert first.user_attrs["x90"] == pytest.approx(x90, rel=1e-12)
     assert [first.params[f"w_{k}"] for k in TABLE3_VARIABLES] == [1, 1, 1, 6, 1, 3, 1, 2, 1, 8]
-    assert set(first.constraints) == set(TABLE3_VARIABLES)
+    # Table 3 and the default scenario's buildability limits, as the measure names them
+    assert list(first.constraints) == list(
+        measure(prepare("paper"), "adm", Weights()).constraints)
+    assert set(TABLE3_VARIABLES) <= set(first.constraints)
     assert np.isfinite(first.user_attrs["spectral_abscissa"])
     assert first.user_attrs["spectral_abscissa"] < 0
 

@@ -79,6 +79,8 @@ __all__ = [
     "robust_measures",
 ]
 
+CArray = NDArray[np.complex128]
+
 OBJECTIVES: tuple[str, ...] = ("comfort", "handling", "force")
 PENALTY_LAMBDA = 10.0
 """Weight of the squared relative limit violations in the penalty score."""
@@ -193,9 +195,18 @@ STEP_HEIGHT_SHOWN = 0.05
 """Road step [m] whose steady force the tables show when a scenario sets no ``step_height``."""
 
 
-def _gain_measures(plant: Plant, d: Design) -> GainMeasures:
+def _closed_loop_eig(plant: Plant, d: Design, own: bool) -> tuple[CArray, CArray]:
+    """Eigenvalues and right eigenvectors of ``A - B K`` on ``plant``: the design's own
+    (``own``: the plant it was made on), else solved for this plant (a condition's)."""
+    if own:
+        return d.eigvals, d.eigvecs
+    lam, V = np.linalg.eig(plant.car.A - plant.car.B @ d.K)
+    return lam, V
+
+
+def _gain_measures(plant: Plant, d: Design, own: bool = True) -> GainMeasures:
     b = plant.scenario.buildable
-    return gain_measures(plant.car, d.K, d.eigvals,
+    return gain_measures(plant.car, d.K, _closed_loop_eig(plant, d, own)[0],
                          step_height=b.step_height or STEP_HEIGHT_SHOWN,
                          position_noise=b.position_noise, rate_noise=b.rate_noise)
 
@@ -230,18 +241,20 @@ def _gain_constraints(plant: Plant, g: GainMeasures) -> dict[str, float]:
     return out
 
 
-def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
-                               ) -> list[NDArray[np.float64]]:
-    """Rows of :func:`_gain_constraints`' Jacobian along ``dK`` (10, 2, 12), in its order."""
+def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64],
+                               own: bool = True) -> list[NDArray[np.float64]]:
+    """Rows of :func:`_gain_constraints`' Jacobian along ``dK`` (10, 2, 12), in its order
+    (``own``: ``plant`` is the one the design was made on, see :func:`_closed_loop_eig`)."""
     b = plant.scenario.buildable
     if b.min_damping is None and b.step_height is None and b.noise_force is None:
         return []
-    V_inv = (d.eigvecs_inv if d.eigvecs_inv is not None
-             else np.linalg.inv(d.eigvecs).astype(np.complex128))
+    lam, V = _closed_loop_eig(plant, d, own)
+    V_inv = (d.eigvecs_inv if own and d.eigvecs_inv is not None
+             else np.linalg.inv(V).astype(np.complex128))
     kw = {"step_height": b.step_height or 0.0, "position_noise": b.position_noise,
           "rate_noise": b.rate_noise}
-    g = gain_measures(plant.car, d.K, d.eigvals, **kw)
-    j = gain_measures_jacobian(plant.car, d.K, d.eigvals, d.eigvecs, V_inv, dK, **kw)
+    g = gain_measures(plant.car, d.K, lam, **kw)
+    j = gain_measures_jacobian(plant.car, d.K, lam, V, V_inv, dK, **kw)
     rows: list[NDArray[np.float64]] = []
     if b.min_damping is not None:
         rows.append(-j.damping[int(np.argmin(g.damping))] / b.min_damping)
@@ -255,15 +268,16 @@ def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
 
 
 def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
-                      spectral_abscissa: float = math.nan, design: Design | None = None
-                      ) -> TrialMeasures:
+                      spectral_abscissa: float = math.nan, design: Design | None = None,
+                      own: bool = True) -> TrialMeasures:
     """Objectives and constraints from an x90 map (see the module docstring); the gain's own
-    buildability constraints come from ``design`` (none without one)."""
+    buildability constraints come from ``design`` (none without one), on ``plant`` (``own``:
+    the plant the design was made on; else, a condition's, its closed loop is solved)."""
     spec, limits = _terms(plant, comfort)
     constraints = {name: x90[v] / limit - 1.0 for name, v, limit in limits}
     gain: dict[str, float] = {}
     if design is not None and design.problem is not None:
-        g = _gain_measures(plant, design)
+        g = _gain_measures(plant, design, own)
         constraints.update(_gain_constraints(plant, g))
         gain = gain_summary(design, g)
     parts: dict[str, tuple[float, ...]] = {
@@ -283,10 +297,10 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
 def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "raw"
                     ) -> TrialMeasures:
     """Worst-case objectives and every condition's constraints of a robust evaluation (see
-    the module docstring); the gain's own buildability constraints are those of the nominal
-    plant, named ``<nominal>:<name>``."""
+    the module docstring); the gain's own buildability constraints hold on every condition's
+    plant, named ``<condition>:<name>`` as the others."""
     per = {name: measures_from_x90(p, dict(x90), comfort=comfort, spectral_abscissa=sa,
-                                   design=ev.design if name == rp.names[0] else None)
+                                   design=ev.design, own=name == rp.names[0])
            for name, p, x90, sa in zip(rp.names, rp.plants, ev.x90, ev.spectral_abscissae,
                                        strict=True)}
     worst: dict[str, str] = {}
@@ -443,10 +457,10 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
         for cname, v, limit in limits:
             constraints[prefix + cname] = float(x90[index[v]]) / limit - 1.0
             cons_rows.append(jac[index[v]] / limit)
-        if c == 0:  # the gain's own constraints, on the (nominal) plant the design is made on
-            for cname, value in _gain_constraints(p, _gain_measures(p, design)).items():
-                constraints[prefix + cname] = value
-            cons_rows += _gain_constraints_jacobian(p, design, s.gain_jacobian)
+        # the gain's own constraints, on this condition's plant (the design's own: c == 0)
+        for cname, value in _gain_constraints(p, _gain_measures(p, design, c == 0)).items():
+            constraints[prefix + cname] = value
+        cons_rows += _gain_constraints_jacobian(p, design, s.gain_jacobian, c == 0)
     return MeasureSensitivity(
         parts={k: tuple(v) for k, v in parts.items()},
         parts_jacobian={k: np.array(v) for k, v in part_rows.items()},

@@ -110,16 +110,13 @@ class SearchProblem:
         self.xl: NDArray[np.float64] = np.array(lows)
         self.xu: NDArray[np.float64] = np.array(highs)
         self.objectives: tuple[str, ...] = OBJECTIVES
-        conditions = s.conditions
-        if conditions is None:
-            self.constraint_names: tuple[str, ...] = TABLE3_VARIABLES
-        else:
-            # the names robust_measures gives, in its order: learnt from one design
-            m = measure_many(self.plant, method, [s.weights], comfort=comfort)[0]
-            if m is None:
-                raise ParameterError(f"scenario {s.name!r}: its own weights cannot be "
-                                     "designed, so its constraints cannot be named")
-            self.constraint_names = tuple(m.constraints)
+        # the names the measures give (Table 3, the buildability limits that are set, every
+        # condition's on a robust scenario), in their order: learnt from one design
+        m = measure_many(self.plant, method, [s.weights], comfort=comfort)[0]
+        if m is None:
+            raise ParameterError(f"scenario {s.name!r}: its own weights cannot be "
+                                 "designed, so its constraints cannot be named")
+        self.constraint_names: tuple[str, ...] = tuple(m.constraints)
         self.evaluations = 0
 
     @property
