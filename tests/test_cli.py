@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 import halfcar_tune
-from halfcar_tune.cli import _build_parser, main
+from halfcar_tune.cli import main
+from halfcar_tune.cli.app import build_parser
 from halfcar_tune.compute.augmented import UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import make_design, prepare
 from halfcar_tune.model.scenario import (
@@ -158,7 +159,7 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 
 def test_every_option_of_every_command_has_help() -> None:
-    parser = _build_parser()
+    parser = build_parser()
     commands = _subparsers(parser)
     assert {"evaluate", "baseline", "run", "report", "dashboard", "crosscheck", "bound",
             "export", "scenarios"} <= set(commands)

@@ -120,7 +120,7 @@ def test_run_prints_the_progress_lines_on_stderr(robust_plant: Plant,
                                                  monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     """The cli's wait goes through wait_for_robust_bounds, its lines on stderr."""
-    from halfcar_tune import cli
+    from halfcar_tune.cli import run as cli
 
     names = yardstick._robust_plants(robust_plant)[0]
     _fake_cache(monkeypatch, names, [{}, {n: 0.05 for n in names}])

@@ -66,7 +66,7 @@ def _all_bounds(plant: Plant, comfort: float) -> yardstick.RobustBound:
 ])
 def test_an_edited_robust_direct_entry_is_recomputed_and_said(
         robust_plant: Plant, cache: Path, monkeypatch: pytest.MonkeyPatch, edit) -> None:
-    from halfcar_tune import cli
+    from halfcar_tune.cli import run as cli
 
     good = _robust_entry(robust_plant)
     key = yardstick._robust_direct_key(robust_plant, "adm", "raw")
@@ -93,7 +93,7 @@ def test_an_edited_robust_direct_entry_is_recomputed_and_said(
 
 def test_a_robust_entry_below_the_largest_bound_fails_and_a_good_one_is_checked(
         robust_plant: Plant, cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from halfcar_tune import cli
+    from halfcar_tune.cli import run as cli
 
     good = _robust_entry(robust_plant)
     key = yardstick._robust_direct_key(robust_plant, "adm", "raw")

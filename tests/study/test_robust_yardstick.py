@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from halfcar_tune.cli import _robust_yardstick_lines
+from halfcar_tune.cli.run import _robust_yardstick_lines
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
 from halfcar_tune.model.scenario import Weights, load_scenario

@@ -333,10 +333,10 @@ def test_the_cli_offers_every_sampler() -> None:
     the samplers the search knows."""
     import argparse
 
-    from halfcar_tune.cli import _build_parser
+    from halfcar_tune.cli.app import build_parser
     from halfcar_tune.study.engine.config import SAMPLERS
 
-    run = next(a for a in _build_parser()._actions
+    run = next(a for a in build_parser()._actions
                if isinstance(a, argparse._SubParsersAction))
     (sampler,) = [a for a in run.choices["run"]._actions if a.dest == "sampler"]
     assert tuple(sampler.choices) == SAMPLERS

@@ -1,0 +1,162 @@
+"""``evaluate``: the x90 of every response of one design against the Table 3 limits,
+on the nominal scenario or on each of its operating conditions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import TYPE_CHECKING, Any
+
+from halfcar_tune.cli._options import PROG, Commands, parse_weights, scenario_arg
+
+if TYPE_CHECKING:
+    from halfcar_tune.compute.evaluate import Plant
+
+__all__ = ["register"]
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from halfcar_tune.compute.augmented import UNITS, VARIABLES
+    from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.model.vehicle import INPUTS, STATES
+
+    plant = prepare(scenario_arg(args.scenario, notices=sys.stderr if args.json else sys.stdout))
+    s = plant.scenario
+    weights = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
+    if args.method == "passive" and args.weights:
+        sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
+                         "--weights\n")
+    if s.conditions is not None:
+        return _evaluate_conditions(args, plant, weights)
+    ev = evaluate_design(plant, make_design(plant, args.method, weights))
+    limits = s.limits.as_dict()
+    if args.json:
+        print(json.dumps({
+            "scenario": s.name,
+            "method": args.method,
+            "weights": weights.as_dict(),
+            "units": dict(UNITS),
+            "x90": ev.x90,
+            "limits": limits,
+            "ratios": {v: ev.x90[v] / lim for v, lim in limits.items()},
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
+        }, indent=2))
+        return 0
+    print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
+          f"Gd(n0) {s.road.gd_n0:.4g} m^3, V {s.road.speed:g} m/s")
+    print(f"{'variable':<12}{'x90':>12}  {'unit':<7}{'limit':>10}{'ratio':>8}  ok")
+    for v in VARIABLES:
+        lim = limits.get(v)
+        ratio = f"{ev.x90[v] / lim:8.3f}" if lim else " " * 8
+        ok = ("yes" if ev.x90[v] <= lim else "NO") if lim else ""
+        lim_s = f"{lim:10.4g}" if lim else " " * 10
+        print(f"{v:<12}{ev.x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
+    print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+    return 0
+
+
+
+def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
+    """``evaluate`` on a scenario with operating conditions: the nominal design on every
+    condition, one row per condition, the worst condition of each variable marked."""
+    from halfcar_tune.compute.augmented import UNITS
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+    from halfcar_tune.model.vehicle import INPUTS, STATES
+    from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
+
+    s = plant.scenario
+    assert s.conditions is not None
+    rp = prepare_robust(plant)
+    ev = evaluate_robust_design(rp, make_design(plant, args.method, weights))
+    m = robust_measures(rp, ev)
+    limits = s.limits.as_dict()
+    if args.json:
+        conditions = {}
+        for cond, p in zip(s.conditions, rp.plants, strict=True):
+            cm = m.conditions[cond.name]
+            conditions[cond.name] = {
+                "overrides": {**{f"vehicle.{k}": v for k, v in cond.vehicle},
+                              **{f"road.{k}": v for k, v in cond.road},
+                              **({"gd_n0_scale": cond.gd_n0_scale}
+                                 if cond.gd_n0_scale != 1.0 else {})},
+                "road": {"speed": p.scenario.road.speed, "gd_n0": p.scenario.road.gd_n0},
+                "x90": dict(cm.x90),
+                "ratios": {v: cm.x90[v] / lim for v, lim in limits.items()},
+                "objectives": {k: getattr(cm, k) for k in OBJECTIVES},
+                "feasible": cm.feasible,
+                "spectral_abscissa": cm.spectral_abscissa,
+            }
+        print(json.dumps({
+            "scenario": s.name,
+            "method": args.method,
+            "weights": weights.as_dict(),
+            "nominal": rp.names[0],
+            "units": dict(UNITS),
+            "limits": limits,
+            "conditions": conditions,
+            "worst": {v: {"condition": m.worst_condition[v], "x90": m.x90[v],
+                          **({"ratio": m.x90[v] / limits[v]} if v in limits else {})}
+                      for v in m.x90},
+            "objectives": {k: {"value": getattr(m, k), "condition": m.worst_condition[k]}
+                           for k in OBJECTIVES},
+            "feasible": m.feasible,
+            "gain": {"rows": list(INPUTS), "columns": list(STATES),
+                     "units": [_gain_unit(c) for c in STATES],
+                     "values": ev.design.K.tolist()},
+        }, indent=2))
+        return 0
+    width = max(12, *(len(n) + 1 for n in rp.names))
+    print(f"scenario {s.name}, method {args.method}, designed on the nominal condition "
+          f"{rp.names[0]}, evaluated on {len(rp)} conditions")
+    print("x90 / limit of each Table 3 variable (above 1: the limit is exceeded); * marks the "
+          "worst condition of each column")
+    cols = [*TABLE3_VARIABLES, "handling"]
+    print(f"{'condition':<{width}}{'V m/s':>6}{'m_p1':>6}" + "".join(f"{c:>9}" for c in cols)
+          + "  ok")
+    for name, p in zip(rp.names, rp.plants, strict=True):
+        cm = m.conditions[name]
+        cells = []
+        for v in cols:
+            value = cm.handling if v == "handling" else cm.x90[v] / limits[v]
+            star = "*" if m.worst_condition[v] == name else " "
+            cells.append(f"{value:8.3f}{star}")
+        print(f"{name:<{width}}{p.scenario.road.speed:6g}{p.car.params.m_p1:6g}"
+              + "".join(cells) + f"  {'yes' if cm.feasible else 'NO'}")
+    worst = [m.handling if v == "handling" else m.x90[v] / limits[v] for v in cols]
+    print(f"{'worst':<{width}}{'':12}" + "".join(f"{w:8.3f} " for w in worst)
+          + f"  {'yes' if m.feasible else 'NO'}")
+    print(f"worst case: comfort {m.comfort:.4g} ({m.worst_condition['comfort']}), handling "
+          f"{m.handling:.4g} ({m.worst_condition['handling']}), force {m.force:.4g} "
+          f"({m.worst_condition['force']}); spectral abscissa at most "
+          f"{m.spectral_abscissa:.4g} 1/s")
+    print("(handling = tyre-deflection x90 / the condition's static tyre deflection; "
+          "--json gives every x90 in SI units)")
+    return 0
+
+
+def _gain_unit(state: str) -> str:
+    """The unit of a gain entry on ``state``: force per unit of that state."""
+    per = "rad" if state.startswith("theta") else "m"
+    return f"N s/{per}" if state.endswith("_dot") else f"N/{per}"
+
+
+def register(c: Commands) -> None:
+    """Add ``evaluate``."""
+    p = c.add("evaluate", "x90 of every response of one design, against the Table 3 limits")
+    p.add_argument("--scenario", default="paper", metavar="NAME|PATH", help=c.scenario_help)
+    p.add_argument("--method", default="adm", choices=["passive", "cm", "adm"],
+                   help="passive (no actuator; ignores --weights), cm (states and forces "
+                   "weighted) or adm (passenger accelerations weighted too) (default adm)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (scenario, method, weights, units, x90, limits, "
+                   "ratios, gain; on a scenario with [[conditions]]: conditions, each with its "
+                   "overrides, road, x90, ratios and objectives, and worst) instead of the "
+                   "table")
+    p.set_defaults(func=_cmd_evaluate)

@@ -1,0 +1,176 @@
+"""``verify``: the time-domain check of one design on the nonlinear car; exit status 0
+when it passes, :data:`VERIFY_FAILED_STATUS` when it fails."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import TYPE_CHECKING, Any
+
+from halfcar_tune.cli._options import (
+    Commands,
+    parse_weights,
+    positive_number,
+    scenario_arg,
+    seed_number,
+    whole_number,
+)
+from halfcar_tune.errors import ParameterError
+
+if TYPE_CHECKING:
+    from halfcar_tune.compute.evaluate import Plant
+
+__all__ = ["VERIFY_FAILED_STATUS", "register"]
+
+
+VERIFY_FAILED_STATUS = 1
+"""Exit status of ``verify`` when the design fails the verification (2 stays a user error)."""
+
+
+def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str]:
+    """The plant, the gain and a label of the design ``verify`` was given."""
+    from dataclasses import replace
+
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+
+    if args.study_name is not None:
+        if args.weights:
+            raise ParameterError("give either --weights or --study-name with --trial, not both")
+        if args.trial is None:
+            raise ParameterError("--study-name needs --trial N (the trial number to verify)")
+        from halfcar_tune.model.scenario import list_scenarios, load_scenario
+        from halfcar_tune.study.store.opening import load_existing_study, study_scenario
+
+        study = load_existing_study(args.study_name, args.storage)
+        trials = [t for t in study.get_trials(deepcopy=False) if t.number == args.trial]
+        if not trials or any(f"w_{n}" not in trials[0].params for n in TABLE3_VARIABLES):
+            raise ParameterError(f"--trial: study {args.study_name!r} has no trial {args.trial} "
+                                 "with weights")
+        scenario = study_scenario(study)
+        # a study stores no hardware: [actuator] and [stops] come from --scenario, else from
+        # the bundled scenario of the study's name
+        if args.scenario is not None:
+            hw = load_scenario(args.scenario)
+        elif scenario.name in list_scenarios():
+            hw = load_scenario(scenario.name)
+        else:
+            hw = scenario
+        plant = prepare(replace(scenario, actuator=hw.actuator, stops=hw.stops))
+        weights = Weights(**{n: float(trials[0].params[f"w_{n}"]) for n in TABLE3_VARIABLES})
+        method = str(study.user_attrs.get("method", args.method or "adm"))
+        label = f"{args.study_name} trial {args.trial} ({method})"
+    else:
+        if args.trial is not None:
+            raise ParameterError("--trial needs --study-name")
+        plant = prepare(scenario_arg(args.scenario or "paper"))
+        method = args.method or "adm"
+        weights = Weights.from_mapping(parse_weights(args.weights or ""),
+                                       base=plant.scenario.weights)
+        label = f"{method} " + ("given weights" if args.weights else "scenario weights")
+    if plant.scenario.conditions is not None:
+        raise ParameterError("verify: a scenario with [[conditions]] is not supported yet; "
+                             "verify the design on one condition's scenario")
+    if method not in ("cm", "adm"):
+        raise ParameterError(f"--method must be cm or adm, got {method!r}")
+    return plant, make_design(plant, method, weights).K, label
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from halfcar_tune.model.events import RoadEvent
+    from halfcar_tune.study.verification.verify import DEFAULT_EVENTS, verify_design
+
+    plant, K, label = _verify_design_of(args)
+    events: tuple[RoadEvent, ...] = DEFAULT_EVENTS
+    if args.event:
+        events = tuple(RoadEvent(k, height=args.event_height, length=args.event_length,
+                                 speed=args.event_speed) for k in args.event)
+    if args.no_events:
+        events = ()
+    v = verify_design(plant, K, rng=np.random.default_rng(args.seed), label=label,
+                      realisations=args.realisations, duration=args.duration, events=events)
+    if args.json:
+        print(json.dumps(v.to_dict(), indent=2))
+        return 0 if v.passes else VERIFY_FAILED_STATUS
+    u = v.units
+    print(f"verify {label} on scenario {plant.scenario.name}: {v.realisations} road "
+          f"realisations of {v.duration:g} s, step {v.dt * 1e3:.3g} ms; actuator limit "
+          f"{v.max_force[0]:g} / {v.max_force[1]:g} N")
+    print(f"{'response':<12}{'linear x90':>12}{'simulated':>12}{'ci 95%':>10}  {'unit':<7}"
+          f"{'limit':>8}")
+    for name in (*v.linear_x90, "f1_cmd", "f2_cmd"):
+        base = name.removesuffix("_cmd")
+        lin = v.linear_x90.get(base, math.nan)
+        lim = v.limits.get(base)
+        lim_s = f"{lim:8.4g}" if lim is not None and name not in ("f1", "f2") else ""
+        print(f"{name:<12}{lin:12.4g}{v.simulated_x90[name]:12.4g}{v.ci[name]:10.2g}  "
+              f"{u[name]:<7}{lim_s}")
+    print("(x90: 90 % bound of |y|; f1, f2 the forces exerted, f1_cmd, f2_cmd the commands "
+          "-K x that the force limits are checked on)")
+    print(f"saturated: f1 {100 * v.saturated_fraction['f1']:.3g} %, f2 "
+          f"{100 * v.saturated_fraction['f2']:.3g} %; lift-off: front "
+          f"{100 * v.lift_off_fraction['tyre1']:.3g} %, rear "
+          f"{100 * v.lift_off_fraction['tyre2']:.3g} %; end-stop hits: front "
+          f"{v.stop_hits['stop1']}, rear {v.stop_hits['stop2']}")
+    for seat, m in v.seats.items():
+        print(f"ISO 2631-1 {seat}: a_w {m.rms:.4g} m/s^2, crest factor {m.crest_factor:.3g}, "
+              f"VDV {m.vdv:.4g} m/s^1.75")
+    for e in v.events:
+        settle = ("not settled" if e.settling_time is None
+                  else f"settles in {e.settling_time:.3g} s")
+        print(f"event {e.event.label()} at {e.speed:g} m/s: peak seat acc "
+              f"{e.peaks['xp1_acc']:.3g} / {e.peaks['xp2_acc']:.3g} m/s^2, peak force "
+              f"{e.peaks['f1']:.4g} / {e.peaks['f2']:.4g} N, {settle}, steady force "
+              f"{e.steady_force[0]:.4g} / {e.steady_force[1]:.4g} N"
+              + (", LIMIT CYCLE" if e.limit_cycle else ""))
+    if v.passes:
+        print("passes: every Table 3 limit holds in simulation and every event settles")
+        return 0
+    print("FAILS:")
+    for r in v.reasons:
+        print(f"  - {r}")
+    return VERIFY_FAILED_STATUS
+
+
+def register(c: Commands) -> None:
+    """Add ``verify``."""
+    p = c.add("verify", "time-domain check of one design on the car with its nonlinearities "
+                "(actuator saturation and lag, tyre lift-off, end-stops) on random roads and road "
+                "events; exit status 0 when it passes, 1 when it fails, 2 on bad input")
+    p.add_argument("--scenario", metavar="NAME|PATH",
+                   help=c.scenario_help + "; with --study-name the study's own model, with the "
+                   "[actuator] and [stops] of this scenario (default: of the study's scenario "
+                   "if bundled)")
+    p.add_argument("--method", choices=["cm", "adm"],
+                   help="the design (default adm; with --study-name, the study's own)")
+    p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--study-name", metavar="NAME", help="verify a trial of this study")
+    p.add_argument("--trial", type=whole_number(0), metavar="N",
+                   help="the trial number, with --study-name")
+    p.add_argument("--storage", default=c.default_storage, metavar="URL", help=c.storage_help)
+    p.add_argument("--seed", type=seed_number, default=0, metavar="N",
+                   help="seed of the road realisations, a whole number >= 0 (default 0)")
+    p.add_argument("--realisations", type=whole_number(2), default=12, metavar="N",
+                   help="independent road realisations, at least 2 (default 12)")
+    p.add_argument("--duration", type=positive_number, default=600.0, metavar="S",
+                   help="seconds of each realisation after a 10 s start-up (default 600: the "
+                   "95 %% confidence half-width of every x90 below 2 %%)")
+    p.add_argument("--event", action="append", choices=["bump", "pothole", "step", "ramp"],
+                   help="a road event, repeatable (default: all four with their default sizes, "
+                   "docs/verification.md)")
+    p.add_argument("--event-height", type=positive_number, metavar="M",
+                   help="height (pothole: depth) of the --event ones [m] (default 0.05)")
+    p.add_argument("--event-length", type=positive_number, metavar="M",
+                   help="length of the --event ones [m] (default: bump and pothole 0.5, step "
+                   "0, ramp 2)")
+    p.add_argument("--event-speed", type=positive_number, metavar="M/S",
+                   help="speed over the --event ones [m/s] (default: the scenario's)")
+    p.add_argument("--no-events", action="store_true", help="the random road only")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (design, linear_x90, simulated_x90, ci, "
+                   "saturated_fraction, lift_off_fraction, stop_hits, stop_fraction, seats, "
+                   "events, passes, reasons, limits, max_force, settings, units)")
+    p.set_defaults(func=_cmd_verify)
