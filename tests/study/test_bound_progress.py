@@ -119,13 +119,14 @@ def test_a_failed_computation_says_how_many_it_finished(robust_plant: Plant,
 def test_run_prints_the_progress_lines_on_stderr(robust_plant: Plant,
                                                  monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
-    """The cli's wait goes through wait_for_robust_bounds, its lines on stderr."""
+    """The run's wait goes through wait_for_robust_bounds, the cli's lines on stderr."""
     from halfcar_tune.cli import run as cli
+    from halfcar_tune.study.engine import runner
 
     names = yardstick._robust_plants(robust_plant)[0]
     _fake_cache(monkeypatch, names, [{}, {n: 0.05 for n in names}])
     monkeypatch.setattr(yardstick.time, "sleep", lambda s: None)
-    cli._wait_for_bounds(robust_plant, FakeProcess(1))
+    runner.wait_for_bound(robust_plant, FakeProcess(1), say=cli.say)
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("halfcar-tune: waiting for the per-condition LMI bounds: 0 of 12")
     assert [ln.split(":")[1].strip() for ln in err[1:]] == [

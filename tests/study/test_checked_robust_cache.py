@@ -66,7 +66,7 @@ def _all_bounds(plant: Plant, comfort: float) -> yardstick.RobustBound:
 ])
 def test_an_edited_robust_direct_entry_is_recomputed_and_said(
         robust_plant: Plant, cache: Path, monkeypatch: pytest.MonkeyPatch, edit) -> None:
-    from halfcar_tune.cli import run as cli
+    from halfcar_tune.study.engine import runner
 
     good = _robust_entry(robust_plant)
     key = yardstick._robust_direct_key(robust_plant, "adm", "raw")
@@ -81,7 +81,7 @@ def test_an_edited_robust_direct_entry_is_recomputed_and_said(
     monkeypatch.setattr(yardstick, "cached_robust_bound",
                         lambda p, path=None: _all_bounds(robust_plant, 0.5 * good.comfort))
     trials = _trials(1.2 * good.comfort)
-    lines = cli._robust_yardstick_lines(robust_plant, trials[trials["feasible"]], trials)
+    lines = runner.robust_yardstick_lines(robust_plant, trials[trials["feasible"]], trials)
     text = "\n".join(lines)
     assert "0.001 (" not in text and "direct-gain optimum on every condition 0.5 " not in text
     assert solves == [1]
@@ -93,7 +93,7 @@ def test_an_edited_robust_direct_entry_is_recomputed_and_said(
 
 def test_a_robust_entry_below_the_largest_bound_fails_and_a_good_one_is_checked(
         robust_plant: Plant, cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from halfcar_tune.cli import run as cli
+    from halfcar_tune.study.engine import runner
 
     good = _robust_entry(robust_plant)
     key = yardstick._robust_direct_key(robust_plant, "adm", "raw")
@@ -104,12 +104,12 @@ def test_a_robust_entry_below_the_largest_bound_fails_and_a_good_one_is_checked(
     # a bound above the entry: the entry (or the bound) is wrong, and it is said
     monkeypatch.setattr(yardstick, "cached_robust_bound",
                         lambda p, path=None: _all_bounds(robust_plant, 1.1 * good.comfort))
-    text = "\n".join(cli._robust_yardstick_lines(robust_plant, feas, trials))
+    text = "\n".join(runner.robust_yardstick_lines(robust_plant, feas, trials))
     assert "below the largest per-condition LMI bound" in text
     # a consistent entry: used, and said to be from the cache and checked
     monkeypatch.setattr(yardstick, "cached_robust_bound",
                         lambda p, path=None: _all_bounds(robust_plant, 0.5 * good.comfort))
-    lines = cli._robust_yardstick_lines(robust_plant, feas, trials)
+    lines = runner.robust_yardstick_lines(robust_plant, feas, trials)
     assert any(ln.startswith("robust direct-gain optimum from the cache (computed 20")
                and "checked" in ln for ln in lines), lines
     assert math.isclose(good.comfort / (0.5 * good.comfort), 2.0)

@@ -11,11 +11,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from halfcar_tune.cli.run import _robust_yardstick_lines
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
 from halfcar_tune.model.scenario import Weights, load_scenario
 from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.engine.runner import robust_yardstick_lines
 from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
 
 PAPER = Path(load_scenario("paper").source).read_text()
@@ -63,19 +63,19 @@ def test_cached_bounds_largest_and_missing(cache: Path) -> None:
     assert [b.status for b in rb.bounds].count("not computed") == 9
     trials = pd.DataFrame({"comfort": [0.07625, 0.2], "feasible": [True, True]})
     # a partial set is no yardstick (issue 17 item 15): no ratio, no ladder
-    line, = _robust_yardstick_lines(plant, trials)
+    line, = robust_yardstick_lines(plant, trials)
     assert line == ("yardstick incomplete: 3 of 12 bounds computed; run `halfcar-tune bound "
                     "--scenario paper-robust` to finish")
     # with every condition cached, the ratio
     full = {fingerprint(p): _entry(0.01) for p in rp.plants}
     full.update({fingerprint(rp.plant(n)): _entry(v) for n, v in values.items()})
     cache.write_text(json.dumps(full))
-    line, hint = _robust_yardstick_lines(plant, trials)
+    line, hint = robust_yardstick_lines(plant, trials)
     assert hint.startswith("(for the middle rung: halfcar-tune direct --from-study")
     assert line.startswith("best worst-case comfort 0.07625 is 1.250 x the largest "
                            "per-condition LMI bound 0.061 (v30-base-2x; 12 of 12 conditions")
     cache.write_text(json.dumps({fingerprint(rp.plant("v30-load-2x")): _entry(None, False)}))
-    line, = _robust_yardstick_lines(plant, trials)
+    line, = robust_yardstick_lines(plant, trials)
     assert line.startswith("LMI bound: on condition v30-load-2x no linear state feedback meets "
                            "every limit (relaxing one of xp1_acc alone")
 
@@ -122,7 +122,7 @@ def test_no_feasible_design_names_the_nearest_miss(cache: Path) -> None:
         rows.append({"number": number, "state": "COMPLETE", "comfort": 0.3,
                      "feasible": False, **row})
     trials = pd.DataFrame(rows)
-    line, = _robust_yardstick_lines(plant, trials[trials["feasible"]], trials)
+    line, = robust_yardstick_lines(plant, trials[trials["feasible"]], trials)
     assert line.endswith("no design found is feasible on every condition; the nearest "
                          "design, trial 1, exceeds v10-load-2x:xp1 by 4 %")
 
@@ -199,6 +199,6 @@ def test_a_partial_yardstick_is_never_printed_as_the_result(cache: Path) -> None
     cache.write_text(json.dumps({fingerprint(p): _entry(0.05) for p in rp.plants[:6]}))
     trials = pd.DataFrame([{"number": 0, "state": "COMPLETE", "comfort": 0.06,
                             "feasible": True}])
-    lines = _robust_yardstick_lines(plant, trials, trials)
+    lines = robust_yardstick_lines(plant, trials, trials)
     assert lines == ["yardstick incomplete: 6 of 12 bounds computed; run `halfcar-tune bound "
                      "--scenario paper-robust` to finish"]

@@ -1,0 +1,76 @@
+"""The run's recipe (study.engine.runner): the wait for the nominal bound process, the
+yardstick and tally lines, and the exit status, with fake processes and trials."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+
+import pandas as pd
+import pytest
+
+from halfcar_tune.compute.evaluate import Plant, prepare
+from halfcar_tune.study.engine.runner import (
+    INTERRUPTED_STATUS,
+    SearchRun,
+    measure_run,
+    wait_for_bound,
+)
+
+
+@pytest.fixture(scope="module")
+def plant() -> Plant:
+    return prepare("paper")
+
+
+class SlowProcess:
+    """A bound process still running after the wait: it is killed."""
+
+    def __init__(self) -> None:
+        self.killed = False
+
+    def poll(self) -> int | None:
+        return None
+
+    def wait(self, timeout: float | None = None) -> int:
+        raise subprocess.TimeoutExpired("bound", timeout or 0)
+
+    def kill(self) -> None:
+        self.killed = True
+
+
+@dataclass(frozen=True)
+class FakeResult:
+    interrupted: bool
+    quality: None = None
+
+
+@dataclass(frozen=True)
+class FakeConfig:
+    comfort: str = "wk"
+    method: str = "adm"
+
+
+def _trials() -> pd.DataFrame:
+    return pd.DataFrame({"state": ["COMPLETE", "COMPLETE", "FAIL"],
+                         "feasible": [False, False, False], "comfort": [0.1, 0.2, None]})
+
+
+def test_a_bound_process_past_its_wait_is_said_and_killed(plant: Plant) -> None:
+    lines: list[str] = []
+    proc = SlowProcess()
+    wait_for_bound(plant, proc, say=lines.append)
+    assert lines == ["waiting for the LMI bound computation (at most 300 s)"]
+    assert proc.killed
+
+
+@pytest.mark.parametrize(("interrupted", "status"), [(False, 0), (True, INTERRUPTED_STATUS)])
+def test_the_outcome_tallies_and_picks_the_status(plant: Plant, interrupted: bool,
+                                                  status: int) -> None:
+    run = SearchRun(FakeConfig(), FakeResult(interrupted))  # type: ignore[arg-type]
+    outcome = measure_run(run, plant, _trials(), say=print)
+    assert outcome.yardstick == () and outcome.ladder is None
+    assert outcome.tally == ("2 complete (0 feasible), 1 failed",)
+    assert outcome.status == status and outcome.interrupted is interrupted
+    assert outcome.closing == (("interrupted: the study is saved; rerun the same command to "
+                                "continue",) if interrupted else ())
