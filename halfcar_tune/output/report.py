@@ -53,10 +53,13 @@ from halfcar_tune.study.tables.report_data import (
     require_complete_trial,
 )
 from halfcar_tune.study.tables.robust_view import RobustDesignView, RobustView
+from halfcar_tune.study.verification.verify import FINAL_WINDOW, SETTLING_BAND, Verification
 
 __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
            "report_blocks", "report_numbers", "require_complete_trial",
-           "robust_design_table", "robust_summary_table", "write_report", "write_tables"]
+           "robust_design_table", "robust_summary_table", "verification_events_table",
+           "verification_hardware_table", "verification_x90_table", "write_report",
+           "write_tables"]
 
 FIGURES = {"conditions.png": "x90 / limit on every operating condition",
            "pareto.png": "Pareto front", "history.png": "Optimisation history",
@@ -384,6 +387,102 @@ def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
     return out
 
 
+def verification_x90_table(v: Verification) -> Table:
+    """Each Table 3 variable of one verified design: its limit, the linear x90, the simulated
+    x90 +- its 95 % half-width and the ratio to the limit (pass/FAIL by the pass rule:
+    ``simulated - ci <= limit``); for ``f1, f2`` the exerted (clipped) force and the command
+    ``-K x`` before the clip, which the rule reads."""
+    rows = [("variable", "unit", "limit", "linear x90", "simulated x90 +- CI",
+             "simulated / limit")]
+    for var in TABLE3_VARIABLES:
+        lim = v.limits[var]
+        keys = [var, f"{var}_cmd"] if var in ("f1", "f2") else [var]
+        for key in keys:
+            sim, ci = v.simulated_x90[key], v.ci[key]
+            judged = key == f"{var}_cmd" or var not in ("f1", "f2")
+            verdict = (" pass" if sim - ci <= lim else " FAIL") if judged else ""
+            name = (var if var not in ("f1", "f2")
+                    else f"{var} commanded" if judged else f"{var} exerted")
+            rows.append((name, UNITS[var], f"{lim:g}", f"{v.linear_x90[var]:.4g}",
+                         f"{sim:.4g} +- {ci:.2g}", f"{sim / lim:.3f}{verdict}"))
+    return Table(tuple(rows), left=(0, 1))
+
+
+def verification_hardware_table(v: Verification) -> Table:
+    """How often each nonlinearity acted on the random road: each actuator's saturated
+    fraction, each tyre's lift-off fraction and each end-stop's hits."""
+    rows = [("nonlinearity", "front", "rear"),
+            ("actuator saturated [% of time]",
+             *[f"{100 * v.saturated_fraction[k]:.3g}" for k in ("f1", "f2")]),
+            ("tyre lifted off [% of time]",
+             *[f"{100 * v.lift_off_fraction[k]:.3g}" for k in ("tyre1", "tyre2")]),
+            ("end-stop hits [-]", *[str(v.stop_hits[k]) for k in ("stop1", "stop2")])]
+    return Table(tuple(rows), left=(0,))
+
+
+def verification_events_table(v: Verification) -> Table:
+    """Each road event of one verified design: the peaks of the seat accelerations and of
+    the exerted forces, the settling time, the steady commanded forces and whether a limit
+    cycle remains."""
+    rows: list[tuple[str, ...]] = [
+            ("event", "speed [m/s]", "peak xp1_acc [m/s^2]", "peak xp2_acc [m/s^2]",
+             "peak f1 [N]", "peak f2 [N]", "settling time [s]", "steady f1 [N]",
+             "steady f2 [N]", "limit cycle")]
+    for e in v.events:
+        settle = "not settled" if e.settling_time is None else f"{e.settling_time:.3g}"
+        rows.append((e.event.label(), f"{e.speed:g}",
+                     *[f"{e.peaks[k]:.4g}" for k in ("xp1_acc", "xp2_acc", "f1", "f2")],
+                     settle, *[f"{f:.1f}" for f in e.steady_force],
+                     "yes FAIL" if e.limit_cycle else "no"))
+    return Table(tuple(rows), left=(0, 9))
+
+
+def _verification_blocks(data: ReportData) -> list[Block]:
+    view = data.verification
+    if view is None:
+        return []
+    fmax = next(iter(view.results.values())).max_force if view.results else None
+    out: list[Block] = [
+        Heading(2, (Text("Verification on the car with its nonlinearities"),)),
+        Paragraph((Text(
+            "The tables above are the linear model's. Here Table 5 ADM and the four Pareto "
+            "designs are simulated in time domain with what the linear model leaves out: "
+            "the actuator force clipped at its maximum"
+            + (f" ({fmax[0]:g} N front, {fmax[1]:g} N rear)" if fmax else "")
+            + ", with its lag where the scenario declares one; tyres that push only (a "
+            "wheel lifts off when its load would go negative); and the end-stops where "
+            f"declared. Each design meets the same {view.realisations} seeded realisations "
+            f"of the random road, {view.duration:g} s each after the start-up (seed "
+            f"{view.seed}), then each default road event on an otherwise flat road. "
+            "Simulated x90 is the 90 % quantile of |y| averaged over the realisations, +- "
+            "its Student-t 95 % half-width (a few % at this length: "),
+            Code("halfcar-tune verify"), Text(
+            " runs the full-length check). A design passes when every Table 3 limit holds "
+            "within the CI (for the forces, the command -K x before the clip: above the "
+            "limit exactly when the actuator saturates more than 10 % of the time) and "
+            "after every event the forces come to rest (no limit cycle, no steady force "
+            "above the maximum). Settling time: from the rear wheel leaving the event until "
+            f"the seat accelerations and forces stay within {100 * SETTLING_BAND:g} % of "
+            f"their peaks around their final values; steady force: the mean command over "
+            f"the last {FINAL_WINDOW:g} s."),)),
+    ]
+    for name, v in view.results.items():
+        out.append(Heading(3, (Text(f"{name}: " + ("passes" if v.passes else "FAILS")),)))
+        out.append(verification_x90_table(v))
+        out.append(verification_hardware_table(v))
+        out.append(verification_events_table(v))
+        if v.passes:
+            out.append(Paragraph((Text(f"{name} passes: every limit holds in simulation and "
+                                       "every event comes to rest."),)))
+        else:
+            out.append(Paragraph((Text(f"{name} fails:"),)))
+            out.append(BulletList(tuple((Text(r),) for r in v.reasons)))
+    for name, why in view.errors.items():
+        out.append(Heading(3, (Text(f"{name}: not simulated"),)))
+        out.append(Paragraph((Text(why),)))
+    return out
+
+
 def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
     """The document: its blocks in order, the images those of ``figures``."""
     c = data.counts
@@ -439,6 +538,7 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
                  if k in OBJECTIVES or data.mode == "penalty"]), left=(0, 1, 2)),
         *(_robust_blocks(data, data.robust, figures) if data.robust is not None else [
             Heading(2, (Text("The LMI yardstick"),)), Paragraph(_yardstick(data))]),
+        *_verification_blocks(data),
         Heading(2, (Text("Plots"),)),
         *images,
         Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import optuna
@@ -42,17 +42,22 @@ from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direc
 if TYPE_CHECKING:
     from halfcar_tune.compute.simulate import SimulationResult
     from halfcar_tune.study.tables.robust_view import RobustView
+    from halfcar_tune.study.verification.verify import Verification
 
 __all__ = [
+    "VERIFY_SETTINGS",
     "FrequencyResponses",
     "ReportData",
     "ReportDesign",
     "RoadSpectrum",
     "TrialCounts",
+    "VerificationView",
     "choose_designs",
     "collect_report_data",
     "knee_point",
     "require_complete_trial",
+    "verification_rng",
+    "verifications",
 ]
 
 SIMULATION_DT = 2e-3
@@ -64,6 +69,13 @@ ROAD_PSD_SEGMENT = 2**14
 """Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
 RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 """Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
+VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 60.0}
+"""Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
+designs: two road realisations of 60 s after the start-up and the default road events (about
+0.2 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
+verify`` runs the full-length check of one design."""
+VERIFIED_LABELS = ("Table 5 ADM", "best comfort", "best handling", "best force", "knee point")
+"""The designs of the report's verification section, by label."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +158,23 @@ class FrequencyResponses:
 
 
 @dataclass(frozen=True)
+class VerificationView:
+    """The report's designs verified in time domain with the car's nonlinearities."""
+
+    results: Mapping[str, Verification]
+    """Design name -> its verification, in the order of :attr:`ReportData.designs`."""
+    errors: Mapping[str, str]
+    """Design name -> why it could not be simulated (an unstable closed loop)."""
+    realisations: int
+    """Road realisations per design."""
+    duration: float
+    """Length of each realisation after the start-up [s]."""
+    seed: int
+    """The report's seed; every design is simulated on the same realisations
+    (:func:`verification_rng`)."""
+
+
+@dataclass(frozen=True)
 class ReportData:
     """What a study's report shows (see :func:`collect_report_data`)."""
 
@@ -195,6 +224,9 @@ class ReportData:
     the per-condition bounds (None for a nominal scenario). The x90 and objectives of
     :attr:`references` and :attr:`chosen` are then the worst case over the conditions, and
     :attr:`bound` and :attr:`direct` (nominal yardsticks) are None."""
+    verification: VerificationView | None = None
+    """Table 5 ADM and the chosen designs verified with the car's nonlinearities (None when
+    not collected)."""
 
     @property
     def designs(self) -> tuple[ReportDesign, ...]:
@@ -331,6 +363,48 @@ def _road_seed(seed: int) -> int:
     return int(np.random.default_rng(seed).integers(2**63))
 
 
+def verification_rng(seed: int) -> np.random.Generator:
+    """The source of the verification's road realisations for the report's ``seed`` (a
+    fresh one per design, so every design meets the same roads)."""
+    return np.random.default_rng([_road_seed(seed), 20])
+
+
+def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
+                  settings: Mapping[str, Any] = VERIFY_SETTINGS) -> VerificationView:
+    """:func:`~halfcar_tune.study.verification.verify.verify_design` of each design whose
+    label is in :data:`VERIFIED_LABELS`, with ``settings``, on the realisations of
+    :func:`verification_rng`.
+
+    Parameters
+    ----------
+    plant : Plant
+        The prepared scenario (its nominal plant on a scenario with operating conditions).
+    designs : sequence of ReportDesign
+        The report's designs (the others are left out).
+    seed : int
+        The report's seed.
+    settings : mapping
+        Options of ``verify_design`` (``realisations``, ``duration``, ``events``, ...).
+    """
+    from halfcar_tune.errors import EvaluationError
+    from halfcar_tune.study.verification.verify import verify_design
+
+    results: dict[str, Verification] = {}
+    errors: dict[str, str] = {}
+    for d in designs:
+        if d.label not in VERIFIED_LABELS:
+            continue
+        try:
+            results[d.name] = verify_design(plant, d.gain, rng=verification_rng(seed),
+                                            label=d.name, **settings)
+        except EvaluationError as exc:
+            errors[d.name] = " ".join(str(exc).split())
+    realisations = int(settings.get("realisations", 12))
+    duration = float(settings.get("duration", 600.0))
+    return VerificationView(results=results, errors=errors, realisations=realisations,
+                            duration=duration, seed=seed)
+
+
 def road_spectrum(plant: Plant, *, seed: int) -> RoadSpectrum:
     """Welch PSD of a generated front-wheel profile at the simulations' step, beside the
     scenario's spectrum and the exact spectrum of the sampled profile."""
@@ -423,6 +497,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
         robust=robust,
+        verification=verifications(plant, (*references, *chosen), seed=seed),
     )
 
 
