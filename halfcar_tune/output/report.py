@@ -178,9 +178,16 @@ def _cell(x: float, limit: float | None) -> str:
     return f"{x:.4g} ({x / limit:.2f}) {'pass' if ok else 'FAIL'}"
 
 
+GAIN_ROWS = {"min_damping": "-", "gain_position": "N/m", "gain_rate": "N s/m",
+             "step_force_f1": "N", "step_force_f2": "N", "noise_force_f1": "N",
+             "noise_force_f2": "N"}
+"""The gain measures of :func:`x90_table`, with their units (``gain_position`` and
+``gain_rate`` are N/rad and N s/rad where the pitch entry is the largest)."""
+
+
 def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Table:
     """Every response of every design: x90 (ratio to its limit) pass/FAIL, then the
-    objectives."""
+    objectives, then the gain measures (:data:`GAIN_ROWS`, as in ``trials.csv``)."""
     rows = [("variable", "unit", "limit", *[d.name for d in designs])]
     for v in VARIABLES:
         lim = limits.get(v)
@@ -188,7 +195,16 @@ def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Tabl
                      *[_cell(d.x90[v], lim) for d in designs]))
     for k in OBJECTIVES:
         rows.append((k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]))
+    for k, unit in GAIN_ROWS.items():
+        rows.append((k, unit, "", *[f"{d.gain_measures[k]:.4g}" if k in d.gain_measures
+                                    else "" for d in designs]))
     return Table(tuple(rows))
+
+
+def _step_height(data: ReportData) -> float:
+    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN
+
+    return data.scenario.buildable.step_height or STEP_HEIGHT_SHOWN
 
 
 def weights_table(designs: Sequence[ReportDesign]) -> Table:
@@ -514,8 +530,13 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
              f"{len(data.robust.conditions)} operating conditions (see below). ") +
             "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
             "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
-            "deflection, force = force x90 / limit (all minimised). The variables are "
-            "explained below the gains."),)),
+            "deflection, force = force x90 / limit (all minimised). Then the gain: "
+            "min_damping the least damping ratio of the closed-loop modes; gain_position "
+            "and gain_rate the largest |K| entry over the displacement and the rate states "
+            "(N/rad, N s/rad if the pitch entry is the largest); step_force_f1, f2 the "
+            f"steady forces after a {_step_height(data):g} m road step under both wheels; "
+            "noise_force_f1, f2 the force s.d. from sensor noise on every state. The "
+            "variables are explained below the gains."),)),
         x90_table(designs, data.scenario.limits.as_dict()),
         Heading(2, (Text("Weights of the designs"),)),
         Paragraph((Text("The ten Table 5 weights (dimensionless; Bryson's rule divides each "

@@ -21,6 +21,7 @@ from halfcar_tune.cli import main
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import GAIN_COLUMNS
 
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
         "road_psd.png",
@@ -79,7 +80,8 @@ def test_every_number_in_the_report_comes_from_the_csv(report: Path) -> None:
                 limit = float(cells[2])
                 assert f"{ratio:.2f}" == f"{expected / limit:.2f}"
             checked += 1
-    assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES))
+    # the x90, the objectives and the gain measures, each as trials.csv gives it
+    assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES) + len(GAIN_COLUMNS))
     n_feasible = int(trials.feasible.sum())
     assert f"20 complete trials ({n_feasible} feasible;" in md
 

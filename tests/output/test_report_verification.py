@@ -122,3 +122,32 @@ def test_the_realisations_are_the_same_for_every_design() -> None:
     np.testing.assert_array_equal(a.standard_normal(5), b.standard_normal(5))
     assert not np.array_equal(verification_rng(SEED).standard_normal(5),
                               verification_rng(SEED + 1).standard_normal(5))
+
+
+def test_design_table_gives_each_designs_damping_gains_and_forces(data: ReportData) -> None:
+    from halfcar_tune.compute.buildable import gain_measures
+    from halfcar_tune.compute.evaluate import make_design
+
+    plant = prepare("paper")
+    adm = next(d for d in data.designs if d.label == "Table 5 ADM")
+    design = make_design(plant, "adm")
+    g = gain_measures(plant.car, design.K, design.eigvals, step_height=0.05)
+    assert adm.gain_measures["min_damping"] == pytest.approx(g.min_damping, rel=1e-12)
+    assert adm.gain_measures["min_damping"] == pytest.approx(0.136, abs=1e-3)  # issue 20
+    assert adm.gain_measures["gain_position"] == pytest.approx(np.abs(design.K[:, :6]).max())
+    assert adm.gain_measures["gain_rate"] == pytest.approx(np.abs(design.K[:, 6:]).max())
+    assert adm.gain_measures["step_force_f1"] == pytest.approx(g.step_force[0], rel=1e-12)
+    assert adm.gain_measures["noise_force_f2"] == pytest.approx(g.noise_force[1], rel=1e-12)
+    passive = data.designs[0]
+    assert passive.gain_measures["step_force_f1"] == 0 == passive.gain_measures["gain_rate"]
+    trials = data.trials.set_index("number")
+    for d in data.chosen:  # the same numbers as trials.csv
+        for k, v in d.gain_measures.items():
+            assert v == pytest.approx(trials.loc[d.trial, k], rel=1e-9), (d.name, k)
+    md = render_markdown(report_blocks(data, []))
+    row = next(ln for ln in md.splitlines() if ln.startswith("| min_damping |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "-" and len(cells) == 3 + len(data.designs)
+    assert cells[3 + 2] == f"{adm.gain_measures['min_damping']:.4g}"
+    step = next(ln for ln in md.splitlines() if ln.startswith("| step_force_f1 |"))
+    assert step.split("|")[2].strip() == "N"

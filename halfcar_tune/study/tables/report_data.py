@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,6 +40,7 @@ from halfcar_tune.study.yardsticks.direct import DirectGain
 from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direct
 
 if TYPE_CHECKING:
+    from halfcar_tune.compute.design import Design
     from halfcar_tune.compute.simulate import SimulationResult
     from halfcar_tune.study.tables.robust_view import RobustView
     from halfcar_tune.study.verification.verify import Verification
@@ -54,6 +55,7 @@ __all__ = [
     "VerificationView",
     "choose_designs",
     "collect_report_data",
+    "design_gain_measures",
     "knee_point",
     "require_complete_trial",
     "verification_rng",
@@ -100,6 +102,11 @@ class ReportDesign:
     [SI units]."""
     objectives: Mapping[str, float]
     """``comfort, handling, force`` [-]."""
+    gain_measures: Mapping[str, float] = field(default_factory=dict)
+    """The gain's :data:`~halfcar_tune.study.tables.results.GAIN_COLUMNS`
+    (:func:`design_gain_measures`): ``min_damping`` [-], ``gain_position`` [N/m, N/rad],
+    ``gain_rate`` [N s/m, N s/rad], ``step_force_f1, f2`` and ``noise_force_f1, f2`` [N]
+    (empty when not computed)."""
 
     @property
     def name(self) -> str:
@@ -256,13 +263,32 @@ def knee_point(front: pd.DataFrame) -> int:
     return int(np.argmin(np.linalg.norm((pts - lo) / span, axis=1)))
 
 
+def design_gain_measures(plant: Plant, design: Design) -> dict[str, float]:
+    """What the tables show of a design's gain, as ``trials.csv`` does
+    (:func:`~halfcar_tune.study.engine.objectives.gain_summary`): the least closed-loop
+    damping ratio [-], the largest position and rate gains [N/m, N s/m], the steady forces
+    after a road step under both wheels (the scenario's ``[buildable] step_height``, else
+    :data:`~halfcar_tune.study.engine.objectives.STEP_HEIGHT_SHOWN`) and the force s.d.
+    from sensor noise [N]."""
+    from halfcar_tune.compute.buildable import gain_measures
+    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN, gain_summary
+
+    b = plant.scenario.buildable
+    g = gain_measures(plant.car, design.K, design.eigvals,
+                      step_height=b.step_height or STEP_HEIGHT_SHOWN,
+                      position_noise=b.position_noise, rate_noise=b.rate_noise)
+    return gain_summary(design, g)
+
+
 def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
     weights = row_weights(row)
+    design = make_design(plant, method, weights)
     return ReportDesign(
         label=label, trial=int(row["number"]), method=method, weights=weights,
-        gain=make_design(plant, method, weights).K,
+        gain=design.K,
         x90={v: float(row[f"x90_{v}"]) for v in VARIABLES},
         objectives={k: float(row[k]) for k in OBJECTIVES},
+        gain_measures=design_gain_measures(plant, design),
     )
 
 
@@ -280,17 +306,17 @@ def reference_designs(plant: Plant, comfort: str) -> tuple[ReportDesign, ...]:
     """Passive and the paper's Table 5 CM and ADM designs on the scenario."""
     out = []
     for label, m in (("passive", "passive"), ("Table 5 CM", "cm"), ("Table 5 ADM", "adm")):
+        design = make_design(plant, m)
         if plant.scenario.conditions is not None:  # the worst case over the conditions
             meas = measure(plant, m, plant.scenario.weights, comfort=comfort)
-            gain = make_design(plant, m).K
         else:
-            ev = evaluate_design(plant, make_design(plant, m))
+            ev = evaluate_design(plant, design)
             meas = measures_from_x90(plant, ev.x90, comfort=comfort)
-            gain = ev.design.K
         out.append(ReportDesign(
             label=label, trial=None, method=m,
-            weights=None if m == "passive" else plant.scenario.weights, gain=gain,
-            x90=meas.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES}))
+            weights=None if m == "passive" else plant.scenario.weights, gain=design.K,
+            x90=meas.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES},
+            gain_measures=design_gain_measures(plant, design)))
     return tuple(out)
 
 
@@ -346,7 +372,6 @@ def time_histories(plant: Plant, designs: list[ReportDesign], *, seed: int, dura
                    ) -> dict[str, SimulationResult]:
     """Each design simulated for ``duration`` [s] (after the transient) on one road drawn
     from ``seed``."""
-    from halfcar_tune.compute.design import Design
     from halfcar_tune.compute.simulate import simulate
 
     road_seed = _road_seed(seed)
