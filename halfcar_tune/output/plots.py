@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import matplotlib
 import matplotlib.ticker
@@ -14,7 +14,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from halfcar_tune.compute.augmented import UNITS
-from halfcar_tune.compute.simulate import SimulationResult
 from halfcar_tune.output.files import write_atomic
 
 if TYPE_CHECKING:
@@ -22,6 +21,7 @@ if TYPE_CHECKING:
     from halfcar_tune.study.tables.report_data import RoadSpectrum
 
 __all__ = [
+    "TimeHistory",
     "conditions_figure",
     "frequency_response_figure",
     "history_figure",
@@ -41,14 +41,35 @@ LABELS = {
 }
 
 
+class TimeHistory(Protocol):
+    """What :func:`time_history_figure` reads of a simulation
+    (:class:`~halfcar_tune.compute.simulate.SimulationResult` or
+    :class:`~halfcar_tune.compute.nonlinear.NonlinearResult`)."""
+
+    @property
+    def t(self) -> Any: ...
+    @property
+    def outputs(self) -> Mapping[str, Any]: ...
+    @property
+    def settle(self) -> float: ...
+
+
+SATURATION_STYLE: dict[str, Any] = {"color": "tab:red", "ls": "--", "lw": 0.9, "gid": "saturation"}
+"""The +-max_force lines of :func:`time_history_figure` (``gid`` ``saturation``)."""
+LIMIT_STYLE: dict[str, Any] = {"color": "0.35", "ls": (0, (6, 2, 1, 2)), "lw": 0.8, "gid": "limit"}
+"""The +-limit lines of :func:`time_history_figure` (dash-dot, ``gid`` ``limit``)."""
+
+
 def time_history_figure(
-    runs: Mapping[str, SimulationResult],
+    runs: Mapping[str, TimeHistory],
     variables: Sequence[str],
     path: Path,
     *,
     title: str,
     window: float = 10.0,
     styles: Sequence[str] = (":", "-", "--"),
+    saturation: Mapping[str, float] | None = None,
+    limits: Mapping[str, float] | None = None,
 ) -> Path:
     """Plot time histories of ``variables`` for several designs, one panel per variable.
 
@@ -64,6 +85,13 @@ def time_history_figure(
         Figure title.
     window : float
         Seconds shown, starting after the transient.
+    saturation : dict, optional
+        Variable -> actuator force limit [N]: dashed red lines at +-it
+        (:data:`SATURATION_STYLE`), which an exerted force cannot pass.
+    limits : dict, optional
+        Variable -> Table 3 limit [its unit]: grey dash-dot lines at +-it
+        (:data:`LIMIT_STYLE`). The limit bounds x90, not ``|y|``: a response within its
+        limit still crosses the line about 10 % of the time.
     """
     n = len(variables)
     ncols = 2 if n > 1 else 1
@@ -74,6 +102,10 @@ def time_history_figure(
             t0 = run.settle
             keep = (run.t >= t0) & (run.t <= t0 + window)
             ax.plot(run.t[keep] - t0, run.outputs[var][keep], style, lw=1.0, label=label)
+        for lines, line_style in ((limits, LIMIT_STYLE), (saturation, SATURATION_STYLE)):
+            if lines and var in lines:
+                for sign in (1.0, -1.0):
+                    ax.axhline(sign * lines[var], **line_style)
         ax.set_ylabel(f"{LABELS.get(var, var)} [{UNITS[var]}]", fontsize=8)
         ax.grid(alpha=0.3)
     for ax in axes.flat[n:]:

@@ -47,6 +47,7 @@ from halfcar_tune.output.study_tables import (
 )
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.tables.report_data import (
+    HISTORY_SETTLE,
     ReportData,
     ReportDesign,
     collect_report_data,
@@ -65,11 +66,16 @@ FIGURES = {"conditions.png": "x90 / limit on every operating condition",
            "pareto.png": "Pareto front", "history.png": "Optimisation history",
            "hypervolume.png": "Hypervolume history",
            "importance.png": "Weight importances", "time_histories.png": "Time histories",
+           "event.png": "A road event with the car's nonlinearities",
            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
 """The report's plots, by file name, with their alternative text."""
 TIME_HISTORY_VARIABLES = ("x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "travel1",
                           "travel2", "f1", "f2")
 """The responses of the time-history plot, one panel each."""
+EVENT_VARIABLES = ("xp1_acc", "xp2_acc", "f1", "f2")
+"""The responses of the road-event plot: the seat accelerations and the exerted forces."""
+EVENT_WINDOW = 5.0
+"""Seconds of the road-event plot, from the start of its flat lead-in."""
 
 
 def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
@@ -127,6 +133,16 @@ def write_tables(data: ReportData, out: Path) -> list[Path]:
             *write_gains_csv(data.designs, out)]
 
 
+def _saturation(data: ReportData) -> dict[str, float]:
+    """``f1, f2`` -> the actuator's force limit [N] of the time histories' simulations."""
+    runs = [*data.time_histories.values(),
+            *(data.events.runs.values() if data.events is not None else ())]
+    if not runs:
+        return {}
+    fmax = runs[0].hardware.max_force
+    return {"f1": fmax[0], "f2": fmax[1]}
+
+
 def draw_figures(data: ReportData, out: Path) -> list[Path]:
     """Every plot of the report (those of :data:`FIGURES` that have data)."""
     from halfcar_tune.output import plots
@@ -157,10 +173,20 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
     if data.importances:
         files.append(plots.importance_figure(data.importances, out / "importance.png",
                                              title=f"{name}: weight importances"))
+    limits = data.scenario.limits.as_dict()
+    saturation = _saturation(data)
     files.append(plots.time_history_figure(
         data.time_histories, TIME_HISTORY_VARIABLES, out / "time_histories.png",
-        title="Time histories on one seeded road: passive (dotted), Table 5 ADM (solid), "
-              "best comfort (dashed)"))
+        title="With the car's nonlinearities, one seeded road: passive (dotted), Table 5 "
+              "ADM (solid), best comfort (dashed)",
+        saturation=saturation,
+        limits={v: limits[v] for v in TIME_HISTORY_VARIABLES if v in limits}))
+    if data.events is not None:
+        ev = data.events
+        files.append(plots.time_history_figure(
+            ev.runs, EVENT_VARIABLES, out / "event.png", window=EVENT_WINDOW,
+            title=f"{ev.event.label()} at {ev.speed:g} m/s: passive (dotted), Table 5 ADM "
+                  "(solid), best comfort (dashed)", saturation=saturation))
     files.append(plots.road_psd_figure(data.road_spectrum, ISO8608_CLASSES,
                                        out / "road_psd.png", title="Generated road"))
     files.append(plots.frequency_response_figure(
@@ -311,6 +337,31 @@ def _road_note(data: ReportData) -> Paragraph:
         f"letter between its class's lower and upper boundary; this road's Gd(n0) = "
         f"{data.scenario.road.gd_n0:.4g} m^3 lies in class "
         f"{data.scenario.road.roughness_class(ISO8608_CLASSES)}."),))
+
+
+def _history_note(data: ReportData, name: str) -> Paragraph:
+    """The caption of the time-history and the road-event figures: what is simulated and
+    what the dashed lines are."""
+    sat = _saturation(data)
+    force = (f"{sat['f1']:g} N front, {sat['f2']:g} N rear" if sat else "the actuator limit")
+    lines = (f"The red dashed lines are the actuators' saturation, +-max_force ({force}): "
+             "the exerted force (plotted) is the command -K x clipped there, so a force "
+             "pinned on the line is a saturated actuator.")
+    if name == "time_histories.png":
+        return Paragraph((Text(
+            "Time histories: simulated with the car's nonlinearities (actuator saturation, "
+            "tyre lift-off, end-stops where declared) on one road drawn from the report's "
+            f"seed {data.seed}, the first 10 s after a {HISTORY_SETTLE:g} s start-up. " + lines +
+            " The grey dash-dot lines are the Table 3 limits. A limit bounds x90, the "
+            "level |y| stays below 90 % of the time, not |y| itself: a response that meets "
+            "its limit still crosses the line about 10 % of the time."),))
+    ev = data.events
+    what = (f"{ev.event.label()} at {ev.speed:g} m/s, {ev.lead:g} s of flat road first"
+            if ev is not None else "a road event")
+    return Paragraph((Text(
+        f"Road event: the car from rest over a {what}, the same nonlinearities. " + lines
+        + " After a step the forces settle on the steady force the gain asks for: above "
+          "max_force the actuator stays saturated (see the verification above)."),))
 
 
 def robust_summary_table(view: RobustView) -> Table:
@@ -511,6 +562,8 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         images.append(Image(p, FIGURES[p.name]))
         if p.name == "road_psd.png":
             images.append(_road_note(data))
+        elif p.name in ("time_histories.png", "event.png"):
+            images.append(_history_note(data, p.name))
     return [
         Heading(1, (Text("Study "), Code(data.study_name))),
         Paragraph((Text(

@@ -145,3 +145,40 @@ def test_wk_comfort_axis_is_labelled_wk_and_has_no_limit_line(figures, tmp_path:
     assert _lines_at(a0, x=1.0) == 0 and _lines_at(a1, x=1.0) == 0  # no comfort = 1
     assert _lines_at(a1, y=1.0) == 1 and _lines_at(a2, y=1.0) == 1  # force = 1 stays
     assert a0.get_xlabel() == "comfort: Wk-weighted acc x90 / limit [-]"
+
+
+def test_time_histories_draw_the_saturation_and_limit_lines(figures, tmp_path: Path) -> None:
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.compute.nonlinear import simulate_nonlinear
+    from halfcar_tune.model.events import RoadEvent, event_profile
+
+    plant = prepare("paper")
+    prof = event_profile(RoadEvent("step"), wheelbase=plant.car.params.wheelbase, speed=20.0,
+                         dt=5e-4, tail=2.0)
+    run = simulate_nonlinear(plant, make_design(plant, "adm").K, prof, record_every=4)
+    fmax = run.hardware.max_force
+    assert fmax == (500.0, 500.0)
+    plots.time_history_figure({"Table 5 ADM": run}, ["xp1_acc", "f1", "f2"], tmp_path / "e.png",
+                              title="e", window=3.0, saturation={"f1": fmax[0], "f2": fmax[1]},
+                              limits={"xp1_acc": 0.2})
+    (fig,) = figures
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+
+    def levels(ax, gid: str) -> list[float]:
+        out = []
+        for ln in ax.get_lines():
+            if ln.get_gid() == gid:
+                y = np.asarray(ln.get_ydata(), dtype=float)
+                assert y[0] == y[-1] and ln.get_linestyle() in ("--", "-.")
+                out.append(float(y[0]))
+        return sorted(out)
+
+    assert levels(axes[0], "limit") == [-0.2, 0.2] and levels(axes[0], "saturation") == []
+    for ax, m in zip(axes[1:], fmax, strict=True):
+        assert levels(ax, "saturation") == [-m, m] and levels(ax, "limit") == []
+        (force,) = [ln for ln in ax.get_lines() if ln.get_gid() is None]
+        # the exerted force reaches the line after the step and never passes it
+        y = np.abs(np.asarray(force.get_ydata(), dtype=float))
+        assert y.max() == pytest.approx(m, rel=1e-9)
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == ["Table 5 ADM"]  # the lines are explained in the caption, not the key

@@ -24,7 +24,7 @@ from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.results import GAIN_COLUMNS
 
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
-        "road_psd.png",
+        "event.png", "road_psd.png",
         "frequency_response.png"]
 
 
@@ -128,7 +128,7 @@ def test_html_is_self_contained(report: Path) -> None:
     assert "http://" not in page and "https://" not in page
     # the x90 table is a real table: a header and one row per variable and objective
     table = page.split("<table>")[1].split("</table>")[0]
-    assert table.count("<tr>") == 1 + len(VARIABLES) + len(OBJECTIVES)
+    assert table.count("<tr>") == 1 + len(VARIABLES) + len(OBJECTIVES) + len(GAIN_COLUMNS)
 
 
 def test_unknown_study_is_an_error(tmp_path: Path) -> None:

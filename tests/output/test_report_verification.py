@@ -151,3 +151,33 @@ def test_design_table_gives_each_designs_damping_gains_and_forces(data: ReportDa
     assert cells[3 + 2] == f"{adm.gain_measures['min_damping']:.4g}"
     step = next(ln for ln in md.splitlines() if ln.startswith("| step_force_f1 |"))
     assert step.split("|")[2].strip() == "N"
+
+
+def test_time_history_is_simulate_nonlinear_on_the_seeded_road(data: ReportData) -> None:
+    from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
+    from halfcar_tune.model.road import generate_profile
+    from halfcar_tune.study.tables.report_data import HISTORY_SETTLE, _road_seed
+
+    plant = prepare("paper")
+    best = data.chosen[0]
+    road = generate_profile(plant.scenario.road, wheelbase=plant.car.params.wheelbase,
+                            duration=10.0 + HISTORY_SETTLE, dt=DEFAULT_DT,
+                            rng=np.random.default_rng(_road_seed(SEED)))
+    again = simulate_nonlinear(plant, best.gain, road, settle=HISTORY_SETTLE, record_every=4)
+    got = data.time_histories[best.name]
+    for k in ("xp1_acc", "f1", "f1_cmd", "tyre2"):
+        np.testing.assert_allclose(got.outputs[k], again.outputs[k], rtol=0, atol=1e-12)
+    blocks = render_markdown(report_blocks(data, []))
+    assert "Time histories: simulated with the car's nonlinearities" not in blocks  # no PNG
+
+
+def test_captions_say_what_the_dashed_lines_are(data: ReportData, tmp_path) -> None:
+    from halfcar_tune.output.report import draw_figures
+
+    figures = draw_figures(data, tmp_path)
+    assert {p.name for p in figures} >= {"time_histories.png", "event.png"}
+    md = render_markdown(report_blocks(data, figures))
+    assert ("The red dashed lines are the actuators' saturation, +-max_force (500 N front, "
+            "500 N rear)") in md
+    assert "The grey dash-dot lines are the Table 3 limits. A limit bounds x90" in md
+    assert "Road event: the car from rest over a step 0.05 m x 0 m at 20 m/s" in md

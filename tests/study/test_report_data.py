@@ -65,10 +65,16 @@ def test_time_histories_and_responses_show_passive_adm_and_best_comfort(data: Re
     assert list(data.time_histories) == names
     assert list(data.responses.responses) == names
     run = data.time_histories["Table 5 ADM"]
-    assert {"travel1", "travel2"} <= set(run.outputs)
+    assert {"travel1", "travel2", "f1_cmd"} <= set(run.outputs)
     assert run.t[-1] == pytest.approx(30.0 + run.settle, abs=0.01)
-    # one road under all three
-    np.testing.assert_array_equal(run.road.y1, data.time_histories["passive"].road.y1)
+    assert run.t[1] - run.t[0] == pytest.approx(2e-3, rel=0.01)  # 4 steps of 0.5 ms
+    # with the car's nonlinearities: the exerted force never passes max_force
+    for f, fmax in zip(("f1", "f2"), run.hardware.max_force, strict=True):
+        assert np.nanmax(np.abs(run.outputs[f])) <= fmax * (1 + 1e-12)
+    # one road under all three: passive's tyre deflections differ from ADM's, its times not
+    np.testing.assert_array_equal(run.t, data.time_histories["passive"].t)
+    assert data.events is not None and list(data.events.runs) == names
+    assert data.events.event.kind == "step"
     # the response of passive at 0.1 Hz: the body follows the road, |H(xt1)| near 1
     h = data.responses.responses["passive"]["xt1"]
     assert abs(h[0]) == pytest.approx(1.0, abs=0.05)

@@ -41,12 +41,14 @@ from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direc
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.design import Design
-    from halfcar_tune.compute.simulate import SimulationResult
+    from halfcar_tune.compute.nonlinear import NonlinearResult
+    from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.tables.robust_view import RobustView
     from halfcar_tune.study.verification.verify import Verification
 
 __all__ = [
     "VERIFY_SETTINGS",
+    "EventHistories",
     "FrequencyResponses",
     "ReportData",
     "ReportDesign",
@@ -56,15 +58,22 @@ __all__ = [
     "choose_designs",
     "collect_report_data",
     "design_gain_measures",
+    "event_histories",
     "knee_point",
     "require_complete_trial",
+    "time_histories",
     "verification_rng",
     "verifications",
 ]
 
 SIMULATION_DT = 2e-3
-"""Largest time step of the time histories and of the road whose spectrum is shown [s]
-(the default of :func:`~halfcar_tune.compute.simulate.simulate`)."""
+"""Time step of the road whose spectrum is shown [s] (the default of
+:func:`~halfcar_tune.compute.simulate.simulate`), and of the recorded time histories."""
+HISTORY_SETTLE = 20.0
+"""Start-up of the time histories, simulated and not shown [s]."""
+HISTORY_EVENT_KIND = "step"
+"""The road event of the report's event figure (its default size, at the scenario's speed):
+the step shows the steady force a gain asks for after it."""
 ROAD_PSD_DURATION = 1000.0
 """Length of the road record whose Welch spectrum is shown [s] (20 km at 20 m/s)."""
 ROAD_PSD_SEGMENT = 2**14
@@ -165,6 +174,19 @@ class FrequencyResponses:
 
 
 @dataclass(frozen=True)
+class EventHistories:
+    """Designs driven over one road event with the car's nonlinearities."""
+
+    event: RoadEvent
+    speed: float
+    """Speed over the event [m/s]."""
+    lead: float
+    """Time on the flat road before the front wheel reaches the event [s]."""
+    runs: Mapping[str, NonlinearResult]
+    """Design name -> simulation from rest (its ``t`` from 0 [s])."""
+
+
+@dataclass(frozen=True)
 class VerificationView:
     """The report's designs verified in time domain with the car's nonlinearities."""
 
@@ -208,8 +230,10 @@ class ReportData:
     no trial is feasible)."""
     importances: Mapping[str, Mapping[str, float]]
     """Objective -> weight -> PED-ANOVA importance [-] (empty with fewer than 10 trials)."""
-    time_histories: Mapping[str, SimulationResult]
-    """Design name -> simulation, all on one seeded road."""
+    time_histories: Mapping[str, NonlinearResult]
+    """Design name -> simulation with the car's nonlinearities
+    (:func:`~halfcar_tune.compute.nonlinear.simulate_nonlinear`: the exerted forces clipped
+    at ``max_force``), all on one seeded road (:func:`time_histories`)."""
     road_spectrum: RoadSpectrum
     responses: FrequencyResponses
     bound: BoundResult | None
@@ -231,6 +255,9 @@ class ReportData:
     the per-condition bounds (None for a nominal scenario). The x90 and objectives of
     :attr:`references` and :attr:`chosen` are then the worst case over the conditions, and
     :attr:`bound` and :attr:`direct` (nominal yardsticks) are None."""
+    events: EventHistories | None = None
+    """Passive, Table 5 ADM and best comfort over :data:`HISTORY_EVENT_KIND` (None when not
+    collected)."""
     verification: VerificationView | None = None
     """Table 5 ADM and the chosen designs verified with the car's nonlinearities (None when
     not collected)."""
@@ -368,20 +395,58 @@ def _shown(references: tuple[ReportDesign, ...], chosen: tuple[ReportDesign, ...
     return refs + [d for d in chosen if d.label == "best comfort"]
 
 
-def time_histories(plant: Plant, designs: list[ReportDesign], *, seed: int, duration: float
-                   ) -> dict[str, SimulationResult]:
-    """Each design simulated for ``duration`` [s] (after the transient) on one road drawn
-    from ``seed``."""
-    from halfcar_tune.compute.simulate import simulate
+def _design(plant: Plant, d: ReportDesign) -> Design:
+    return (make_design(plant, "passive") if d.weights is None
+            else make_design(plant, d.method, d.weights))
 
-    road_seed = _road_seed(seed)
-    out = {}
-    for d in designs:
-        design: Design = (make_design(plant, "passive") if d.weights is None
-                          else make_design(plant, d.method, d.weights))
-        out[d.name] = simulate(plant, design, duration=duration, dt=SIMULATION_DT,
-                               rng=np.random.default_rng(road_seed))
-    return out
+
+def time_histories(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
+                   duration: float) -> dict[str, NonlinearResult]:
+    """Each design simulated with the car's nonlinearities for ``duration`` [s] after a
+    start-up of :data:`HISTORY_SETTLE` on one road drawn from ``seed``.
+
+    The road is :func:`~halfcar_tune.model.road.generate_profile` at the nonlinear
+    simulation's step (:data:`~halfcar_tune.compute.nonlinear.DEFAULT_DT`) from
+    ``numpy.random.default_rng(road_seed)``; the histories are recorded every
+    :data:`SIMULATION_DT`.
+    """
+    from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
+    from halfcar_tune.model.road import generate_profile
+
+    road = generate_profile(plant.scenario.road, wheelbase=plant.car.params.wheelbase,
+                            duration=duration + HISTORY_SETTLE, dt=DEFAULT_DT,
+                            rng=np.random.default_rng(_road_seed(seed)))
+    every = max(1, round(SIMULATION_DT / road.dt))
+    return {d.name: simulate_nonlinear(plant, _design(plant, d).K, road,
+                                       settle=HISTORY_SETTLE, record_every=every)
+            for d in designs}
+
+
+def event_histories(plant: Plant, designs: Sequence[ReportDesign], *,
+                    kind: str = HISTORY_EVENT_KIND, lead: float = 0.5, tail: float = 6.0
+                    ) -> EventHistories:
+    """Each design driven from rest over the default road event ``kind`` at the scenario's
+    speed, with the car's nonlinearities (recorded every :data:`SIMULATION_DT`).
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`~halfcar_tune.model.events.EVENT_KINDS`.
+    lead, tail : float
+        Flat road before the front wheel reaches the event and after the rear wheel leaves
+        it [s].
+    """
+    from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
+    from halfcar_tune.model.events import RoadEvent, event_profile
+
+    event = RoadEvent(kind)
+    speed = plant.scenario.road.speed
+    prof = event_profile(event, wheelbase=plant.car.params.wheelbase, speed=speed,
+                         dt=DEFAULT_DT, lead=lead, tail=tail)
+    every = max(1, round(SIMULATION_DT / prof.dt))
+    return EventHistories(event=event, speed=speed, lead=lead, runs={
+        d.name: simulate_nonlinear(plant, _design(plant, d).K, prof, record_every=every)
+        for d in designs})
 
 
 def _road_seed(seed: int) -> int:
@@ -513,6 +578,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         references=references, chosen=chosen,
         importances=importances(study, list(OBJECTIVES) if mode == "pareto" else ["score"]),
         time_histories=time_histories(plant, shown, seed=seed, duration=duration),
+        events=event_histories(plant, shown),
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
         bound=checked.result if checked is not None else None,
