@@ -83,7 +83,7 @@ RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 60.0}
 """Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
 designs: two road realisations of 60 s after the start-up and the default road events (about
-0.2 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
+0.3 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
 verify`` runs the full-length check of one design."""
 VERIFIED_LABELS = ("Table 5 ADM", "best comfort", "best handling", "best force", "knee point")
 """The designs of the report's verification section, by label."""
