@@ -47,26 +47,35 @@ from halfcar_tune.output.study_tables import (
 )
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.tables.report_data import (
+    HISTORY_SETTLE,
     ReportData,
     ReportDesign,
     collect_report_data,
     require_complete_trial,
 )
 from halfcar_tune.study.tables.robust_view import RobustDesignView, RobustView
+from halfcar_tune.study.verification.verify import FINAL_WINDOW, SETTLING_BAND, Verification
 
 __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
            "report_blocks", "report_numbers", "require_complete_trial",
-           "robust_design_table", "robust_summary_table", "write_report", "write_tables"]
+           "robust_design_table", "robust_summary_table", "verification_events_table",
+           "verification_hardware_table", "verification_x90_table", "write_report",
+           "write_tables"]
 
 FIGURES = {"conditions.png": "x90 / limit on every operating condition",
            "pareto.png": "Pareto front", "history.png": "Optimisation history",
            "hypervolume.png": "Hypervolume history",
            "importance.png": "Weight importances", "time_histories.png": "Time histories",
+           "event.png": "A road event with the car's nonlinearities",
            "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
 """The report's plots, by file name, with their alternative text."""
 TIME_HISTORY_VARIABLES = ("x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "travel1",
                           "travel2", "f1", "f2")
 """The responses of the time-history plot, one panel each."""
+EVENT_VARIABLES = ("xp1_acc", "xp2_acc", "f1", "f2")
+"""The responses of the road-event plot: the seat accelerations and the exerted forces."""
+EVENT_WINDOW = 5.0
+"""Seconds of the road-event plot, from the start of its flat lead-in."""
 
 
 def build_report(study: optuna.Study, out: Path, *, seed: int = 0,
@@ -124,6 +133,16 @@ def write_tables(data: ReportData, out: Path) -> list[Path]:
             *write_gains_csv(data.designs, out)]
 
 
+def _saturation(data: ReportData) -> dict[str, float]:
+    """``f1, f2`` -> the actuator's force limit [N] of the time histories' simulations."""
+    runs = [*data.time_histories.values(),
+            *(data.events.runs.values() if data.events is not None else ())]
+    if not runs:
+        return {}
+    fmax = runs[0].hardware.max_force
+    return {"f1": fmax[0], "f2": fmax[1]}
+
+
 def draw_figures(data: ReportData, out: Path) -> list[Path]:
     """Every plot of the report (those of :data:`FIGURES` that have data)."""
     from halfcar_tune.output import plots
@@ -154,10 +173,20 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
     if data.importances:
         files.append(plots.importance_figure(data.importances, out / "importance.png",
                                              title=f"{name}: weight importances"))
+    limits = data.scenario.limits.as_dict()
+    saturation = _saturation(data)
     files.append(plots.time_history_figure(
         data.time_histories, TIME_HISTORY_VARIABLES, out / "time_histories.png",
-        title="Time histories on one seeded road: passive (dotted), Table 5 ADM (solid), "
-              "best comfort (dashed)"))
+        title="With the car's nonlinearities, one seeded road: passive (dotted), Table 5 "
+              "ADM (solid), best comfort (dashed)",
+        saturation=saturation,
+        limits={v: limits[v] for v in TIME_HISTORY_VARIABLES if v in limits}))
+    if data.events is not None:
+        ev = data.events
+        files.append(plots.time_history_figure(
+            ev.runs, EVENT_VARIABLES, out / "event.png", window=EVENT_WINDOW,
+            title=f"{ev.event.label()} at {ev.speed:g} m/s: passive (dotted), Table 5 ADM "
+                  "(solid), best comfort (dashed)", saturation=saturation))
     files.append(plots.road_psd_figure(data.road_spectrum, ISO8608_CLASSES,
                                        out / "road_psd.png", title="Generated road"))
     files.append(plots.frequency_response_figure(
@@ -175,9 +204,16 @@ def _cell(x: float, limit: float | None) -> str:
     return f"{x:.4g} ({x / limit:.2f}) {'pass' if ok else 'FAIL'}"
 
 
+GAIN_ROWS = {"min_damping": "-", "gain_position": "N/m", "gain_rate": "N s/m",
+             "step_force_f1": "N", "step_force_f2": "N", "noise_force_f1": "N",
+             "noise_force_f2": "N"}
+"""The gain measures of :func:`x90_table`, with their units (``gain_position`` and
+``gain_rate`` are N/rad and N s/rad where the pitch entry is the largest)."""
+
+
 def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Table:
     """Every response of every design: x90 (ratio to its limit) pass/FAIL, then the
-    objectives."""
+    objectives, then the gain measures (:data:`GAIN_ROWS`, as in ``trials.csv``)."""
     rows = [("variable", "unit", "limit", *[d.name for d in designs])]
     for v in VARIABLES:
         lim = limits.get(v)
@@ -185,7 +221,16 @@ def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Tabl
                      *[_cell(d.x90[v], lim) for d in designs]))
     for k in OBJECTIVES:
         rows.append((k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]))
+    for k, unit in GAIN_ROWS.items():
+        rows.append((k, unit, "", *[f"{d.gain_measures[k]:.4g}" if k in d.gain_measures
+                                    else "" for d in designs]))
     return Table(tuple(rows))
+
+
+def _step_height(data: ReportData) -> float:
+    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN
+
+    return data.scenario.buildable.step_height or STEP_HEIGHT_SHOWN
 
 
 def weights_table(designs: Sequence[ReportDesign]) -> Table:
@@ -294,6 +339,31 @@ def _road_note(data: ReportData) -> Paragraph:
         f"{data.scenario.road.roughness_class(ISO8608_CLASSES)}."),))
 
 
+def _history_note(data: ReportData, name: str) -> Paragraph:
+    """The caption of the time-history and the road-event figures: what is simulated and
+    what the dashed lines are."""
+    sat = _saturation(data)
+    force = (f"{sat['f1']:g} N front, {sat['f2']:g} N rear" if sat else "the actuator limit")
+    lines = (f"The red dashed lines are the actuators' saturation, +-max_force ({force}): "
+             "the exerted force (plotted) is the command -K x clipped there, so a force "
+             "pinned on the line is a saturated actuator.")
+    if name == "time_histories.png":
+        return Paragraph((Text(
+            "Time histories: simulated with the car's nonlinearities (actuator saturation, "
+            "tyre lift-off, end-stops where declared) on one road drawn from the report's "
+            f"seed {data.seed}, the first 10 s after a {HISTORY_SETTLE:g} s start-up. " + lines +
+            " The grey dash-dot lines are the Table 3 limits. A limit bounds x90, the "
+            "level |y| stays below 90 % of the time, not |y| itself: a response that meets "
+            "its limit still crosses the line about 10 % of the time."),))
+    ev = data.events
+    what = (f"{ev.event.label()} at {ev.speed:g} m/s, {ev.lead:g} s of flat road first"
+            if ev is not None else "a road event")
+    return Paragraph((Text(
+        f"Road event: the car from rest over a {what}, the same nonlinearities. " + lines
+        + " After a step the forces settle on the steady force the gain asks for: above "
+          "max_force the actuator stays saturated (see the verification above)."),))
+
+
 def robust_summary_table(view: RobustView) -> Table:
     """Each design of the robust view: its comfort at the nominal condition, its worst case
     (and where), the conditions exceeding a limit and its largest x90 / limit."""
@@ -384,6 +454,102 @@ def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
     return out
 
 
+def verification_x90_table(v: Verification) -> Table:
+    """Each Table 3 variable of one verified design: its limit, the linear x90, the simulated
+    x90 +- its 95 % half-width and the ratio to the limit (pass/FAIL by the pass rule:
+    ``simulated - ci <= limit``); for ``f1, f2`` the exerted (clipped) force and the command
+    ``-K x`` before the clip, which the rule reads."""
+    rows = [("variable", "unit", "limit", "linear x90", "simulated x90 +- CI",
+             "simulated / limit")]
+    for var in TABLE3_VARIABLES:
+        lim = v.limits[var]
+        keys = [var, f"{var}_cmd"] if var in ("f1", "f2") else [var]
+        for key in keys:
+            sim, ci = v.simulated_x90[key], v.ci[key]
+            judged = key == f"{var}_cmd" or var not in ("f1", "f2")
+            verdict = (" pass" if sim - ci <= lim else " FAIL") if judged else ""
+            name = (var if var not in ("f1", "f2")
+                    else f"{var} commanded" if judged else f"{var} exerted")
+            rows.append((name, UNITS[var], f"{lim:g}", f"{v.linear_x90[var]:.4g}",
+                         f"{sim:.4g} +- {ci:.2g}", f"{sim / lim:.3f}{verdict}"))
+    return Table(tuple(rows), left=(0, 1))
+
+
+def verification_hardware_table(v: Verification) -> Table:
+    """How often each nonlinearity acted on the random road: each actuator's saturated
+    fraction, each tyre's lift-off fraction and each end-stop's hits."""
+    rows = [("nonlinearity", "front", "rear"),
+            ("actuator saturated [% of time]",
+             *[f"{100 * v.saturated_fraction[k]:.3g}" for k in ("f1", "f2")]),
+            ("tyre lifted off [% of time]",
+             *[f"{100 * v.lift_off_fraction[k]:.3g}" for k in ("tyre1", "tyre2")]),
+            ("end-stop hits [-]", *[str(v.stop_hits[k]) for k in ("stop1", "stop2")])]
+    return Table(tuple(rows), left=(0,))
+
+
+def verification_events_table(v: Verification) -> Table:
+    """Each road event of one verified design: the peaks of the seat accelerations and of
+    the exerted forces, the settling time, the steady commanded forces and whether a limit
+    cycle remains."""
+    rows: list[tuple[str, ...]] = [
+            ("event", "speed [m/s]", "peak xp1_acc [m/s^2]", "peak xp2_acc [m/s^2]",
+             "peak f1 [N]", "peak f2 [N]", "settling time [s]", "steady f1 [N]",
+             "steady f2 [N]", "limit cycle")]
+    for e in v.events:
+        settle = "not settled" if e.settling_time is None else f"{e.settling_time:.3g}"
+        rows.append((e.event.label(), f"{e.speed:g}",
+                     *[f"{e.peaks[k]:.4g}" for k in ("xp1_acc", "xp2_acc", "f1", "f2")],
+                     settle, *[f"{f:.1f}" for f in e.steady_force],
+                     "yes FAIL" if e.limit_cycle else "no"))
+    return Table(tuple(rows), left=(0, 9))
+
+
+def _verification_blocks(data: ReportData) -> list[Block]:
+    view = data.verification
+    if view is None:
+        return []
+    fmax = next(iter(view.results.values())).max_force if view.results else None
+    out: list[Block] = [
+        Heading(2, (Text("Verification on the car with its nonlinearities"),)),
+        Paragraph((Text(
+            "The tables above are the linear model's. Here Table 5 ADM and the four Pareto "
+            "designs are simulated in time domain with what the linear model leaves out: "
+            "the actuator force clipped at its maximum"
+            + (f" ({fmax[0]:g} N front, {fmax[1]:g} N rear)" if fmax else "")
+            + ", with its lag where the scenario declares one; tyres that push only (a "
+            "wheel lifts off when its load would go negative); and the end-stops where "
+            f"declared. Each design meets the same {view.realisations} seeded realisations "
+            f"of the random road, {view.duration:g} s each after the start-up (seed "
+            f"{view.seed}), then each default road event on an otherwise flat road. "
+            "Simulated x90 is the 90 % quantile of |y| averaged over the realisations, +- "
+            "its Student-t 95 % half-width (a few % at this length: "),
+            Code("halfcar-tune verify"), Text(
+            " runs the full-length check). A design passes when every Table 3 limit holds "
+            "within the CI (for the forces, the command -K x before the clip: above the "
+            "limit exactly when the actuator saturates more than 10 % of the time) and "
+            "after every event the forces come to rest (no limit cycle, no steady force "
+            "above the maximum). Settling time: from the rear wheel leaving the event until "
+            f"the seat accelerations and forces stay within {100 * SETTLING_BAND:g} % of "
+            f"their peaks around their final values; steady force: the mean command over "
+            f"the last {FINAL_WINDOW:g} s."),)),
+    ]
+    for name, v in view.results.items():
+        out.append(Heading(3, (Text(f"{name}: " + ("passes" if v.passes else "FAILS")),)))
+        out.append(verification_x90_table(v))
+        out.append(verification_hardware_table(v))
+        out.append(verification_events_table(v))
+        if v.passes:
+            out.append(Paragraph((Text(f"{name} passes: every limit holds in simulation and "
+                                       "every event comes to rest."),)))
+        else:
+            out.append(Paragraph((Text(f"{name} fails:"),)))
+            out.append(BulletList(tuple((Text(r),) for r in v.reasons)))
+    for name, why in view.errors.items():
+        out.append(Heading(3, (Text(f"{name}: not simulated"),)))
+        out.append(Paragraph((Text(why),)))
+    return out
+
+
 def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
     """The document: its blocks in order, the images those of ``figures``."""
     c = data.counts
@@ -396,6 +562,8 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         images.append(Image(p, FIGURES[p.name]))
         if p.name == "road_psd.png":
             images.append(_road_note(data))
+        elif p.name in ("time_histories.png", "event.png"):
+            images.append(_history_note(data, p.name))
     return [
         Heading(1, (Text("Study "), Code(data.study_name))),
         Paragraph((Text(
@@ -415,8 +583,13 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
              f"{len(data.robust.conditions)} operating conditions (see below). ") +
             "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
             "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
-            "deflection, force = force x90 / limit (all minimised). The variables are "
-            "explained below the gains."),)),
+            "deflection, force = force x90 / limit (all minimised). Then the gain: "
+            "min_damping the least damping ratio of the closed-loop modes; gain_position "
+            "and gain_rate the largest |K| entry over the displacement and the rate states "
+            "(N/rad, N s/rad if the pitch entry is the largest); step_force_f1, f2 the "
+            f"steady forces after a {_step_height(data):g} m road step under both wheels; "
+            "noise_force_f1, f2 the force s.d. from sensor noise on every state. The "
+            "variables are explained below the gains."),)),
         x90_table(designs, data.scenario.limits.as_dict()),
         Heading(2, (Text("Weights of the designs"),)),
         Paragraph((Text("The ten Table 5 weights (dimensionless; Bryson's rule divides each "
@@ -439,6 +612,7 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
                  if k in OBJECTIVES or data.mode == "penalty"]), left=(0, 1, 2)),
         *(_robust_blocks(data, data.robust, figures) if data.robust is not None else [
             Heading(2, (Text("The LMI yardstick"),)), Paragraph(_yardstick(data))]),
+        *_verification_blocks(data),
         Heading(2, (Text("Plots"),)),
         *images,
         Paragraph((Text("Files: "), Code("trials.csv"), Text(" (every trial), "),

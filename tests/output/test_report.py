@@ -21,9 +21,10 @@ from halfcar_tune.cli import main
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import GAIN_COLUMNS
 
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
-        "road_psd.png",
+        "event.png", "road_psd.png",
         "frequency_response.png"]
 
 
@@ -79,7 +80,8 @@ def test_every_number_in_the_report_comes_from_the_csv(report: Path) -> None:
                 limit = float(cells[2])
                 assert f"{ratio:.2f}" == f"{expected / limit:.2f}"
             checked += 1
-    assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES))
+    # the x90, the objectives and the gain measures, each as trials.csv gives it
+    assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES) + len(GAIN_COLUMNS))
     n_feasible = int(trials.feasible.sum())
     assert f"20 complete trials ({n_feasible} feasible;" in md
 
@@ -126,7 +128,7 @@ def test_html_is_self_contained(report: Path) -> None:
     assert "http://" not in page and "https://" not in page
     # the x90 table is a real table: a header and one row per variable and objective
     table = page.split("<table>")[1].split("</table>")[0]
-    assert table.count("<tr>") == 1 + len(VARIABLES) + len(OBJECTIVES)
+    assert table.count("<tr>") == 1 + len(VARIABLES) + len(OBJECTIVES) + len(GAIN_COLUMNS)
 
 
 def test_unknown_study_is_an_error(tmp_path: Path) -> None:

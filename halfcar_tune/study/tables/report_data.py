@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import optuna
@@ -40,30 +40,53 @@ from halfcar_tune.study.yardsticks.direct import DirectGain
 from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direct
 
 if TYPE_CHECKING:
-    from halfcar_tune.compute.simulate import SimulationResult
+    from halfcar_tune.compute.design import Design
+    from halfcar_tune.compute.nonlinear import NonlinearResult
+    from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.tables.robust_view import RobustView
+    from halfcar_tune.study.verification.verify import Verification
 
 __all__ = [
+    "VERIFY_SETTINGS",
+    "EventHistories",
     "FrequencyResponses",
     "ReportData",
     "ReportDesign",
     "RoadSpectrum",
     "TrialCounts",
+    "VerificationView",
     "choose_designs",
     "collect_report_data",
+    "design_gain_measures",
+    "event_histories",
     "knee_point",
     "require_complete_trial",
+    "time_histories",
+    "verification_rng",
+    "verifications",
 ]
 
 SIMULATION_DT = 2e-3
-"""Largest time step of the time histories and of the road whose spectrum is shown [s]
-(the default of :func:`~halfcar_tune.compute.simulate.simulate`)."""
+"""Time step of the road whose spectrum is shown [s] (the default of
+:func:`~halfcar_tune.compute.simulate.simulate`), and of the recorded time histories."""
+HISTORY_SETTLE = 20.0
+"""Start-up of the time histories, simulated and not shown [s]."""
+HISTORY_EVENT_KIND = "step"
+"""The road event of the report's event figure (its default size, at the scenario's speed):
+the step shows the steady force a gain asks for after it."""
 ROAD_PSD_DURATION = 1000.0
 """Length of the road record whose Welch spectrum is shown [s] (20 km at 20 m/s)."""
 ROAD_PSD_SEGMENT = 2**14
 """Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
 RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 """Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
+VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 60.0}
+"""Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
+designs: two road realisations of 60 s after the start-up and the default road events (about
+0.3 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
+verify`` runs the full-length check of one design."""
+VERIFIED_LABELS = ("Table 5 ADM", "best comfort", "best handling", "best force", "knee point")
+"""The designs of the report's verification section, by label."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +111,11 @@ class ReportDesign:
     [SI units]."""
     objectives: Mapping[str, float]
     """``comfort, handling, force`` [-]."""
+    gain_measures: Mapping[str, float] = field(default_factory=dict)
+    """The gain's :data:`~halfcar_tune.study.tables.results.GAIN_COLUMNS`
+    (:func:`design_gain_measures`): ``min_damping`` [-], ``gain_position`` [N/m, N/rad],
+    ``gain_rate`` [N s/m, N s/rad], ``step_force_f1, f2`` and ``noise_force_f1, f2`` [N]
+    (empty when not computed)."""
 
     @property
     def name(self) -> str:
@@ -146,6 +174,36 @@ class FrequencyResponses:
 
 
 @dataclass(frozen=True)
+class EventHistories:
+    """Designs driven over one road event with the car's nonlinearities."""
+
+    event: RoadEvent
+    speed: float
+    """Speed over the event [m/s]."""
+    lead: float
+    """Time on the flat road before the front wheel reaches the event [s]."""
+    runs: Mapping[str, NonlinearResult]
+    """Design name -> simulation from rest (its ``t`` from 0 [s])."""
+
+
+@dataclass(frozen=True)
+class VerificationView:
+    """The report's designs verified in time domain with the car's nonlinearities."""
+
+    results: Mapping[str, Verification]
+    """Design name -> its verification, in the order of :attr:`ReportData.designs`."""
+    errors: Mapping[str, str]
+    """Design name -> why it could not be simulated (an unstable closed loop)."""
+    realisations: int
+    """Road realisations per design."""
+    duration: float
+    """Length of each realisation after the start-up [s]."""
+    seed: int
+    """The report's seed; every design is simulated on the same realisations
+    (:func:`verification_rng`)."""
+
+
+@dataclass(frozen=True)
 class ReportData:
     """What a study's report shows (see :func:`collect_report_data`)."""
 
@@ -172,8 +230,10 @@ class ReportData:
     no trial is feasible)."""
     importances: Mapping[str, Mapping[str, float]]
     """Objective -> weight -> PED-ANOVA importance [-] (empty with fewer than 10 trials)."""
-    time_histories: Mapping[str, SimulationResult]
-    """Design name -> simulation, all on one seeded road."""
+    time_histories: Mapping[str, NonlinearResult]
+    """Design name -> simulation with the car's nonlinearities
+    (:func:`~halfcar_tune.compute.nonlinear.simulate_nonlinear`: the exerted forces clipped
+    at ``max_force``), all on one seeded road (:func:`time_histories`)."""
     road_spectrum: RoadSpectrum
     responses: FrequencyResponses
     bound: BoundResult | None
@@ -195,6 +255,12 @@ class ReportData:
     the per-condition bounds (None for a nominal scenario). The x90 and objectives of
     :attr:`references` and :attr:`chosen` are then the worst case over the conditions, and
     :attr:`bound` and :attr:`direct` (nominal yardsticks) are None."""
+    events: EventHistories | None = None
+    """Passive, Table 5 ADM and best comfort over :data:`HISTORY_EVENT_KIND` (None when not
+    collected)."""
+    verification: VerificationView | None = None
+    """Table 5 ADM and the chosen designs verified with the car's nonlinearities (None when
+    not collected)."""
 
     @property
     def designs(self) -> tuple[ReportDesign, ...]:
@@ -224,13 +290,32 @@ def knee_point(front: pd.DataFrame) -> int:
     return int(np.argmin(np.linalg.norm((pts - lo) / span, axis=1)))
 
 
+def design_gain_measures(plant: Plant, design: Design) -> dict[str, float]:
+    """What the tables show of a design's gain, as ``trials.csv`` does
+    (:func:`~halfcar_tune.study.engine.objectives.gain_summary`): the least closed-loop
+    damping ratio [-], the largest position and rate gains [N/m, N s/m], the steady forces
+    after a road step under both wheels (the scenario's ``[buildable] step_height``, else
+    :data:`~halfcar_tune.study.engine.objectives.STEP_HEIGHT_SHOWN`) and the force s.d.
+    from sensor noise [N]."""
+    from halfcar_tune.compute.buildable import gain_measures
+    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN, gain_summary
+
+    b = plant.scenario.buildable
+    g = gain_measures(plant.car, design.K, design.eigvals,
+                      step_height=b.step_height or STEP_HEIGHT_SHOWN,
+                      position_noise=b.position_noise, rate_noise=b.rate_noise)
+    return gain_summary(design, g)
+
+
 def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
     weights = row_weights(row)
+    design = make_design(plant, method, weights)
     return ReportDesign(
         label=label, trial=int(row["number"]), method=method, weights=weights,
-        gain=make_design(plant, method, weights).K,
+        gain=design.K,
         x90={v: float(row[f"x90_{v}"]) for v in VARIABLES},
         objectives={k: float(row[k]) for k in OBJECTIVES},
+        gain_measures=design_gain_measures(plant, design),
     )
 
 
@@ -248,17 +333,17 @@ def reference_designs(plant: Plant, comfort: str) -> tuple[ReportDesign, ...]:
     """Passive and the paper's Table 5 CM and ADM designs on the scenario."""
     out = []
     for label, m in (("passive", "passive"), ("Table 5 CM", "cm"), ("Table 5 ADM", "adm")):
+        design = make_design(plant, m)
         if plant.scenario.conditions is not None:  # the worst case over the conditions
             meas = measure(plant, m, plant.scenario.weights, comfort=comfort)
-            gain = make_design(plant, m).K
         else:
-            ev = evaluate_design(plant, make_design(plant, m))
+            ev = evaluate_design(plant, design)
             meas = measures_from_x90(plant, ev.x90, comfort=comfort)
-            gain = ev.design.K
         out.append(ReportDesign(
             label=label, trial=None, method=m,
-            weights=None if m == "passive" else plant.scenario.weights, gain=gain,
-            x90=meas.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES}))
+            weights=None if m == "passive" else plant.scenario.weights, gain=design.K,
+            x90=meas.x90, objectives={k: getattr(meas, k) for k in OBJECTIVES},
+            gain_measures=design_gain_measures(plant, design)))
     return tuple(out)
 
 
@@ -310,25 +395,104 @@ def _shown(references: tuple[ReportDesign, ...], chosen: tuple[ReportDesign, ...
     return refs + [d for d in chosen if d.label == "best comfort"]
 
 
-def time_histories(plant: Plant, designs: list[ReportDesign], *, seed: int, duration: float
-                   ) -> dict[str, SimulationResult]:
-    """Each design simulated for ``duration`` [s] (after the transient) on one road drawn
-    from ``seed``."""
-    from halfcar_tune.compute.design import Design
-    from halfcar_tune.compute.simulate import simulate
+def _design(plant: Plant, d: ReportDesign) -> Design:
+    return (make_design(plant, "passive") if d.weights is None
+            else make_design(plant, d.method, d.weights))
 
-    road_seed = _road_seed(seed)
-    out = {}
-    for d in designs:
-        design: Design = (make_design(plant, "passive") if d.weights is None
-                          else make_design(plant, d.method, d.weights))
-        out[d.name] = simulate(plant, design, duration=duration, dt=SIMULATION_DT,
-                               rng=np.random.default_rng(road_seed))
-    return out
+
+def time_histories(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
+                   duration: float) -> dict[str, NonlinearResult]:
+    """Each design simulated with the car's nonlinearities for ``duration`` [s] after a
+    start-up of :data:`HISTORY_SETTLE` on one road drawn from ``seed``.
+
+    The road is :func:`~halfcar_tune.model.road.generate_profile` at the nonlinear
+    simulation's step (:data:`~halfcar_tune.compute.nonlinear.DEFAULT_DT`) from
+    ``numpy.random.default_rng(road_seed)``; the histories are recorded every
+    :data:`SIMULATION_DT`.
+    """
+    from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
+    from halfcar_tune.model.road import generate_profile
+
+    road = generate_profile(plant.scenario.road, wheelbase=plant.car.params.wheelbase,
+                            duration=duration + HISTORY_SETTLE, dt=DEFAULT_DT,
+                            rng=np.random.default_rng(_road_seed(seed)))
+    every = max(1, round(SIMULATION_DT / road.dt))
+    return {d.name: simulate_nonlinear(plant, _design(plant, d).K, road,
+                                       settle=HISTORY_SETTLE, record_every=every)
+            for d in designs}
+
+
+def event_histories(plant: Plant, designs: Sequence[ReportDesign], *,
+                    kind: str = HISTORY_EVENT_KIND, lead: float = 0.5, tail: float = 6.0
+                    ) -> EventHistories:
+    """Each design driven from rest over the default road event ``kind`` at the scenario's
+    speed, with the car's nonlinearities (recorded every :data:`SIMULATION_DT`).
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`~halfcar_tune.model.events.EVENT_KINDS`.
+    lead, tail : float
+        Flat road before the front wheel reaches the event and after the rear wheel leaves
+        it [s].
+    """
+    from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
+    from halfcar_tune.model.events import RoadEvent, event_profile
+
+    event = RoadEvent(kind)
+    speed = plant.scenario.road.speed
+    prof = event_profile(event, wheelbase=plant.car.params.wheelbase, speed=speed,
+                         dt=DEFAULT_DT, lead=lead, tail=tail)
+    every = max(1, round(SIMULATION_DT / prof.dt))
+    return EventHistories(event=event, speed=speed, lead=lead, runs={
+        d.name: simulate_nonlinear(plant, _design(plant, d).K, prof, record_every=every)
+        for d in designs})
 
 
 def _road_seed(seed: int) -> int:
     return int(np.random.default_rng(seed).integers(2**63))
+
+
+def verification_rng(seed: int) -> np.random.Generator:
+    """The source of the verification's road realisations for the report's ``seed`` (a
+    fresh one per design, so every design meets the same roads)."""
+    return np.random.default_rng([_road_seed(seed), 20])
+
+
+def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
+                  settings: Mapping[str, Any] = VERIFY_SETTINGS) -> VerificationView:
+    """:func:`~halfcar_tune.study.verification.verify.verify_design` of each design whose
+    label is in :data:`VERIFIED_LABELS`, with ``settings``, on the realisations of
+    :func:`verification_rng`.
+
+    Parameters
+    ----------
+    plant : Plant
+        The prepared scenario (its nominal plant on a scenario with operating conditions).
+    designs : sequence of ReportDesign
+        The report's designs (the others are left out).
+    seed : int
+        The report's seed.
+    settings : mapping
+        Options of ``verify_design`` (``realisations``, ``duration``, ``events``, ...).
+    """
+    from halfcar_tune.errors import EvaluationError
+    from halfcar_tune.study.verification.verify import verify_design
+
+    results: dict[str, Verification] = {}
+    errors: dict[str, str] = {}
+    for d in designs:
+        if d.label not in VERIFIED_LABELS:
+            continue
+        try:
+            results[d.name] = verify_design(plant, d.gain, rng=verification_rng(seed),
+                                            label=d.name, **settings)
+        except EvaluationError as exc:
+            errors[d.name] = " ".join(str(exc).split())
+    realisations = int(settings.get("realisations", 12))
+    duration = float(settings.get("duration", 600.0))
+    return VerificationView(results=results, errors=errors, realisations=realisations,
+                            duration=duration, seed=seed)
 
 
 def road_spectrum(plant: Plant, *, seed: int) -> RoadSpectrum:
@@ -414,6 +578,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         references=references, chosen=chosen,
         importances=importances(study, list(OBJECTIVES) if mode == "pareto" else ["score"]),
         time_histories=time_histories(plant, shown, seed=seed, duration=duration),
+        events=event_histories(plant, shown),
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
         bound=checked.result if checked is not None else None,
@@ -423,6 +588,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
         robust=robust,
+        verification=verifications(plant, (*references, *chosen), seed=seed),
     )
 
 
