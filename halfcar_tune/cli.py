@@ -353,26 +353,31 @@ def _check_writable(out: Path) -> None:
 # ----------------------------------------------------------------------------- run
 def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
-    from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+    from halfcar_tune.study.engine.config import (
+        SearchConfig,
+        default_study_name,
+        resolve_controller,
+    )
     from halfcar_tune.study.store.opening import open_or_create_study
     from halfcar_tune.study.store.storage import parse_storage
 
     # validate everything before the study is touched
     scenario = _scenario(args.scenario, notices=sys.stdout)
     parse_storage(args.storage)
+    controller = resolve_controller(args.controller, scenario)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
-                                                 args.comfort)
+                                                 args.comfort, controller)
     config = SearchConfig(scenario=scenario, method=args.method, mode=args.mode,
                           comfort=args.comfort, study_name=name, storage=args.storage,
                           seed=args.seed, jobs=args.jobs, sampler=args.sampler,
                           timeout=args.timeout, trials=args.trials, refine=args.refine,
-                          verify=args.verify)
+                          verify=args.verify, controller=controller)
     out = report_folder(name, args.out)
     _check_writable(out)
     opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
     print(f"study {name} in {args.storage}: {args.trials} complete trials, scenario "
           f"{scenario.name}, method {args.method}, mode {args.mode}, sampler {args.sampler}, "
-          f"seed {args.seed}, jobs {args.jobs}", flush=True)
+          f"seed {args.seed}, jobs {args.jobs}, controller {controller}", flush=True)
     return _run_and_report(args, config, opened, out)
 
 
@@ -455,6 +460,9 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
             for line in ladder_lines(best, bound_value, direct.result, comfort=args.comfort):
                 print(line)
     v = result.verification
+    if v is None and config.controller_kind == "lqg" and args.verify:
+        print("not verified in time domain: the nonlinear simulator takes state-feedback "
+              "gains, not the sampled LQG controller (docs/sensors.md)")
     if v is not None:
         print(f"verified in time domain (saturation, tyre lift-off, end-stops, road events): "
               f"{v.verified} front designs this run, {v.passed} pass; the front of the designs "
@@ -1103,6 +1111,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="after the search, simulate the front's designs with the car's "
                         "nonlinearities and offer only those that pass (pareto mode, nominal "
                         "scenarios; default: on)")
+    p.add_argument("--controller", choices=["state", "lqg"], default=None,
+                   help="state: the weights' continuous state-feedback gain; lqg: their "
+                        "sampled LQG controller on the scenario's [sensors] (default lqg on "
+                        "a scenario with [sensors], else state)")
     p.set_defaults(func=_cmd_run)
 
     p = command("report", "write the report of a study (Markdown, HTML, CSV, plots)")

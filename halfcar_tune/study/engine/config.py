@@ -13,16 +13,19 @@ from optuna.study import StudyDirection
 
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
+from halfcar_tune.study.engine.objectives import CONTROLLERS
 from halfcar_tune.study.store.storage import DEFAULT_STORAGE
 
 __all__ = [
     "COMFORTS",
+    "CONTROLLERS",
     "DEFAULT_BOUNDS",
     "MODES",
     "SAMPLERS",
     "SearchConfig",
     "default_study_name",
     "make_sampler",
+    "resolve_controller",
     "resolve_sampler",
     "warm_start",
     "worker_seed",
@@ -36,9 +39,36 @@ DEFAULT_BOUNDS = (1e-3, 1e3)
 """Default search box of every weight (log-uniform)."""
 
 
-def default_study_name(scenario: str, method: str, mode: str, comfort: str = "raw") -> str:
-    """``<scenario>-<method>-<mode>``, with ``-wk`` for the Wk comfort measure."""
-    return f"{scenario}-{method}-{mode}" + ("-wk" if comfort == "wk" else "")
+def default_study_name(scenario: str, method: str, mode: str, comfort: str = "raw",
+                       controller: str = "state") -> str:
+    """``<scenario>-<method>-<mode>``, with ``-wk`` for the Wk comfort measure and ``-lqg``
+    for the sampled LQG controller."""
+    return (f"{scenario}-{method}-{mode}" + ("-wk" if comfort == "wk" else "")
+            + ("-lqg" if controller == "lqg" else ""))
+
+
+def resolve_controller(kind: str | None, scenario: Scenario) -> str:
+    """The controller a search designs: ``kind``, or (None) ``lqg`` on a scenario with
+    ``[sensors]`` and ``state`` otherwise.
+
+    Raises
+    ------
+    ParameterError
+        An unknown kind, ``lqg`` on a scenario without ``[sensors]`` or with operating
+        conditions (the sampled loop is measured on the nominal plant only).
+    """
+    if kind is None:
+        kind = "lqg" if scenario.sensors is not None else "state"
+    if kind not in CONTROLLERS:
+        raise ParameterError(f"--controller: unknown value {kind!r} "
+                             f"(known: {', '.join(CONTROLLERS)})")
+    if kind == "lqg" and scenario.sensors is None:
+        raise ParameterError(f"--controller lqg needs a scenario with a [sensors] block; "
+                             f"{scenario.name} has none (see docs/sensors.md)")
+    if kind == "lqg" and scenario.conditions is not None:
+        raise ParameterError(f"--controller lqg is not available on a scenario with operating "
+                             f"conditions ({scenario.name}); use --controller state")
+    return kind
 
 
 def _whole(name: str, value: Any, least: int) -> None:
@@ -69,9 +99,15 @@ class SearchConfig:
     """Spend the last trials on local refinement (:mod:`halfcar_tune.study.engine.refine`)."""
     verify: bool = True
     """Verify the front in time domain after the search, so that only designs that pass are
-    offered (:mod:`halfcar_tune.study.verification.front`; pareto mode, nominal scenarios)."""
+    offered (:mod:`halfcar_tune.study.verification.front`; pareto mode, nominal scenarios,
+    state feedback)."""
+    controller: str | None = None
+    """:data:`CONTROLLERS`; None: :func:`resolve_controller` (``lqg`` on a scenario with
+    ``[sensors]``), resolved at construction."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", resolve_controller(self.controller,
+                                                                  self.scenario))
         for name, value, options in (("method", self.method, METHODS),
                                      ("mode", self.mode, MODES),
                                      ("comfort", self.comfort, COMFORTS),
@@ -86,6 +122,11 @@ class SearchConfig:
             raise ParameterError(f"--timeout must be positive, got {self.timeout!r}")
         if not isinstance(self.study_name, str) or not self.study_name.strip():
             raise ParameterError("--study-name must not be empty")
+
+    @property
+    def controller_kind(self) -> str:
+        """The resolved :attr:`controller` (``state`` or ``lqg``)."""
+        return self.controller or "state"
 
     @property
     def directions(self) -> list[StudyDirection]:

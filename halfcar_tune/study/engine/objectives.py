@@ -27,6 +27,19 @@ condition's own static tyre deflections), the constraints are every Table 3 limi
 condition, named ``<condition>:<variable>``, and ``x90`` is the worst case of each response
 over the conditions (so the limits hold on every condition exactly when every worst-case
 x90 is within its limit, the limits being the same on all).
+
+With ``controller="lqg"`` (a scenario with ``[sensors]``) the design of the weights is their
+sampled LQG controller (:func:`~halfcar_tune.compute.lqg.lqg_design` on the scenario's
+sampled plant: its sensors, rate and delay, and the ``[actuator] bandwidth`` lag if set) and
+the x90 are the exact statistics of the sampled loop at the sample instants
+(:func:`~halfcar_tune.compute.lqg.evaluate_lqg`), through the same objectives and limits; a
+loop that cannot be designed or is unstable raises (a failed trial). Its
+``spectral_abscissa`` is the continuous equivalent ``ln(rho) / T`` [1/s] of the loop's
+spectral radius ``rho``. With the raw comfort the Wk filters are not sampled (a fifth fewer
+states) and the Wk x90 are NaN. The gain's buildability constraints keep their names and
+are those of the regulator, the discrete LQR gain that the controller applies to its estimate
+(:func:`_lqg_gain_constraints`). There are no exact gradients for it
+(:func:`measure_sensitivity` raises; the refinement uses forward differences).
 """
 
 from __future__ import annotations
@@ -52,18 +65,21 @@ from halfcar_tune.compute.evaluate import (
     make_design,
     make_designs,
 )
+from halfcar_tune.compute.lqg import LqgController, evaluate_lqg, lqg_design
 from halfcar_tune.compute.robust import (
     RobustEvaluation,
     RobustPlant,
     evaluate_robust_design,
     prepare_robust,
 )
+from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.compute.sensitivity import x90_sensitivity
-from halfcar_tune.errors import EvaluationError, HalfcarError
+from halfcar_tune.errors import EvaluationError, HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
 __all__ = [
+    "CONTROLLERS",
     "INFEASIBLE_OFFSET",
     "OBJECTIVES",
     "PENALTY_LAMBDA",
@@ -73,11 +89,18 @@ __all__ = [
     "design",
     "measure",
     "measure_design",
+    "measure_lqg",
     "measure_many",
     "measure_sensitivity",
     "measures_from_x90",
     "robust_measures",
+    "sampled_plant",
 ]
+
+CONTROLLERS = ("state", "lqg")
+"""The designs a trial measures: ``state``, the weights' continuous state-feedback gain (the
+paper's); ``lqg``, their sampled LQG controller on the scenario's ``[sensors]`` (see the
+module docstring)."""
 
 OBJECTIVES: tuple[str, ...] = ("comfort", "handling", "force")
 PENALTY_LAMBDA = 10.0
@@ -189,10 +212,17 @@ def _terms(plant: Plant, comfort: str) -> _Terms:
 
 def _gain_constraints(plant: Plant, d: Design) -> dict[str, float]:
     """The buildability constraints of the gain alone (damping, step force, noise force)."""
+    return _gain_constraint_values(plant, d.K, d.eigvals)
+
+
+def _gain_constraint_values(plant: Plant, K: NDArray[np.float64],
+                            eigvals: NDArray[np.complex128]) -> dict[str, float]:
+    """:func:`_gain_constraints` of a gain ``K`` (2, 12) on the plant state and the
+    closed-loop eigenvalues ``eigvals`` [1/s] its damping is read from."""
     b = plant.scenario.buildable
     if b.min_damping is None and b.step_height is None and b.noise_force is None:
         return {}
-    g = gain_measures(plant.car, d.K, d.eigvals, step_height=b.step_height or 0.0,
+    g = gain_measures(plant.car, K, eigvals, step_height=b.step_height or 0.0,
                       position_noise=b.position_noise, rate_noise=b.rate_noise)
     out: dict[str, float] = {}
     if b.min_damping is not None:
@@ -205,6 +235,37 @@ def _gain_constraints(plant: Plant, d: Design) -> dict[str, float]:
         for i in range(2):
             out[f"noise_force:f{i + 1}"] = float(g.noise_force[i]) / b.noise_force - 1.0
     return out
+
+
+def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
+                          ) -> dict[str, float]:
+    """:func:`_gain_constraints` (the same names) of a sampled LQG controller's regulator.
+
+    * ``damping``: of the regulator's closed-loop modes, the eigenvalues ``z`` of ``Phi -
+      Gam K`` over the regulated state, mapped to ``s = ln(z) / T`` (a mode at ``z = 0``
+      counts as damped). The Kalman filter's error modes are modes of the loop too, but they
+      do not depend on the weights (one filter per sensor set), so they are left out: the
+      search could not move them.
+    * ``step_force`` and ``noise_force``: of the regulator's static gain on the plant state,
+      ``K_x`` (with an actuator lag, whose steady force equals its command, ``(I + K_f)^-1
+      K_x``), as for a state feedback: the steady force after the road step assumes the
+      filter's estimate settles on the true state, and the noise force is the state-feedback
+      measure of the gain (the sensors' own noise is in the LQG force x90 already, exactly).
+
+    Cheap (an eigenvalue problem of the regulated state's size) beside the evaluation.
+    """
+    b = plant.scenario.buildable
+    if b.min_damping is None and b.step_height is None and b.noise_force is None:
+        return {}
+    ix = sp.i_x
+    Phi = sp.Phi[np.ix_(ix, ix)]
+    z = np.linalg.eigvals(Phi - sp.Gam[ix] @ ctrl.K).astype(np.complex128)
+    r = np.abs(z)
+    s = np.where(r > 0, np.log(np.where(r > 0, z, 1.0)) / sp.sample_time, -1.0 + 0.0j)
+    K = np.asarray(ctrl.K[:, :12], dtype=float)
+    if ctrl.K.shape[1] > 12:  # the actuator forces: at rest f = u = -K_x x - K_f f
+        K = np.asarray(np.linalg.solve(np.eye(2) + ctrl.K[:, 12:14], K), dtype=float)
+    return _gain_constraint_values(plant, K, s)
 
 
 def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64]
@@ -283,13 +344,67 @@ def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "ra
     )
 
 
-def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
-            ) -> TrialMeasures:
+def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw",
+            controller: str = "state") -> TrialMeasures:
     """Design, evaluate and measure one weight set (raises DesignError/EvaluationError;
     a linear-algebra failure on extreme numbers, such as a mass of 1e-308 kg, is an
     EvaluationError too). On a scenario with operating conditions the design is made on
-    ``plant`` (the nominal) and measured on every condition (:func:`robust_measures`)."""
+    ``plant`` (the nominal) and measured on every condition (:func:`robust_measures`).
+    ``controller``: :data:`CONTROLLERS` (``lqg``: :func:`measure_lqg`)."""
+    if controller == "lqg":
+        return measure_lqg(plant, method, weights, comfort=comfort)
+    if controller != "state":
+        raise ParameterError(f"unknown controller {controller!r} "
+                             f"(known: {', '.join(CONTROLLERS)})")
     return measure_design(plant, design(plant, method, weights), comfort=comfort)
+
+
+@lru_cache(maxsize=16)
+def sampled_plant(plant: Plant, wk: bool = False) -> SampledPlant:
+    """The sampled plant the LQG designs of ``plant``'s scenario are made and measured on:
+    its ``[sensors]`` (rate, delay, noise) and its ``[actuator] bandwidth`` lag if set;
+    ``wk``: with the Wk filters (cached per plant).
+
+    Raises
+    ------
+    ParameterError
+        The scenario has no ``[sensors]``, or has operating conditions.
+    """
+    s = plant.scenario
+    if s.sensors is None:
+        raise ParameterError(f"the LQG controller needs a scenario with a [sensors] block; "
+                             f"{s.name} has none (see docs/sensors.md)")
+    if s.conditions is not None:
+        raise ParameterError(f"the LQG controller is not measured on operating conditions "
+                             f"({s.name})")
+    return sample_plant(plant, s.sensors, actuator_bandwidth=s.actuator.bandwidth, wk=wk)
+
+
+def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
+                ) -> TrialMeasures:
+    """:func:`measure` of the sampled LQG controller of ``weights`` (see the module
+    docstring).
+
+    Raises
+    ------
+    ParameterError
+        The scenario has no ``[sensors]`` (:func:`sampled_plant`).
+    DesignError, EvaluationError
+        No design, or the sampled loop is unstable or its covariance not finite (the
+        message says which).
+    """
+    sp = sampled_plant(plant, comfort == "wk")
+    d = design(plant, method, weights)
+    try:
+        ctrl = lqg_design(sp, d)
+        ev = evaluate_lqg(sp, ctrl)
+        gain = _lqg_gain_constraints(plant, sp, ctrl)
+    except np.linalg.LinAlgError as exc:
+        raise EvaluationError(f"linear algebra failed: {exc}") from None
+    m = measures_from_x90(plant, dict(ev.x90), comfort=comfort,
+                          spectral_abscissa=math.log(ev.spectral_radius) / sp.sample_time)
+    m.constraints.update(gain)
+    return m
 
 
 def design(plant: Plant, method: str, weights: Weights) -> Design:
@@ -319,11 +434,21 @@ def measure_design(plant: Plant, d: Design, *, comfort: str = "raw") -> TrialMea
 
 
 def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
-                 comfort: str = "raw") -> list[TrialMeasures | None]:
+                 comfort: str = "raw", controller: str = "state"
+                 ) -> list[TrialMeasures | None]:
     """:func:`measure` of several weight sets, designed and evaluated together where the
-    batched fast path allows (cm and adm on a nominal scenario) and one by one otherwise:
-    the same numbers to rounding. None where no design or evaluation exists (where
-    :func:`measure` raises)."""
+    batched fast path allows (cm and adm on a nominal scenario, state feedback) and one by
+    one otherwise: the same numbers to rounding. None where no design or evaluation exists
+    (where :func:`measure` raises)."""
+    if controller != "state":
+        out_lqg: list[TrialMeasures | None] = []
+        for w in weights:
+            try:
+                out_lqg.append(measure(plant, method, w, comfort=comfort,
+                                       controller=controller))
+            except HalfcarError:
+                out_lqg.append(None)
+        return out_lqg
     batched = method in ("cm", "adm") and plant.scenario.conditions is None
     evs = (evaluate_many(plant, make_designs(plant, method, weights)) if batched
            else [None] * len(weights))
@@ -358,7 +483,8 @@ class MeasureSensitivity:
 
 
 def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw",
-                        design: Design | None = None) -> MeasureSensitivity:
+                        design: Design | None = None, controller: str = "state"
+                        ) -> MeasureSensitivity:
     """:func:`measure`'s parts and constraints with their exact Jacobians
     (:func:`~halfcar_tune.compute.sensitivity.x90_sensitivity`): on a scenario with
     operating conditions, every condition's terms in :func:`robust_measures`' order and
@@ -376,6 +502,8 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
         The comfort measure, as in :func:`measure`.
     design : Design, optional
         The design of ``method`` and ``weights`` on ``plant``, if made already.
+    controller : {"state", "lqg"}
+        Only ``state`` has exact derivatives.
 
     Returns
     -------
@@ -389,7 +517,13 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
         Where :func:`measure` raises, and where the closed loop's eigenvectors are too
         ill-conditioned for the modal sensitivity (the caller falls back to finite
         differences).
+    EvaluationError
+        ``controller="lqg"``: the sampled LQG loop has no exact derivatives here (the
+        refinement falls back to forward differences).
     """
+    if controller != "state":
+        raise EvaluationError(f"no exact derivatives of the {controller} controller's "
+                              "measures (forward differences instead)")
     robust = plant.scenario.conditions is not None
     if design is None:
         design = _design(plant, method, weights)

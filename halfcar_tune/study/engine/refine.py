@@ -490,11 +490,13 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
 
 
 def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
-             distributions: dict[str, BaseDistribution], *, exact: bool = True
-             ) -> tuple[dict[str, float] | None, int]:
+             distributions: dict[str, BaseDistribution], *, exact: bool = True,
+             controller: str = "state") -> tuple[dict[str, float] | None, int]:
     """Solve ``task``; return the improved weights (``w_<name>``, None if none) and the
     evaluations spent (counted as in the module docstring). ``exact``: exact gradients
-    (default), else forward differences throughout."""
+    (default), else forward differences throughout. ``controller``: the design measured
+    (:data:`~halfcar_tune.study.engine.objectives.CONTROLLERS`); ``lqg`` has no exact
+    gradients (forward differences throughout)."""
     names = [f"w_{n}" for n in TABLE3_VARIABLES]
     bounds = []
     for name in names:
@@ -511,6 +513,9 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
         try:
+            if controller != "state":
+                return objectives.measure(plant, method, weights(x), comfort=comfort,
+                                          controller=controller)
             d = designs[x.tobytes()] = objectives.design(plant, method, weights(x))
             return objectives.measure_design(plant, d, comfort=comfort)
         except HalfcarError:
@@ -518,7 +523,7 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     def measure_many(xs: list[NDArray[np.float64]]) -> list[TrialMeasures | None]:
         return objectives.measure_many(plant, method, [weights(x) for x in xs],
-                                       comfort=comfort)
+                                       comfort=comfort, controller=controller)
 
     def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
         return objectives.measure_sensitivity(plant, method, weights(x), comfort=comfort,
@@ -526,7 +531,8 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
-                    measure_many=measure_many, jacobian=jacobian if exact else None,
+                    measure_many=measure_many,
+                    jacobian=jacobian if exact and controller == "state" else None,
                     front=np.array(task.front, dtype=float).reshape(-1, len(OBJECTIVES)))
     if r.x is None:
         return None, r.evaluations

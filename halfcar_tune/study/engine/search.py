@@ -33,7 +33,11 @@ from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, load_scenario
-from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+from halfcar_tune.study.engine.config import (
+    SearchConfig,
+    default_study_name,
+    resolve_controller,
+)
 from halfcar_tune.study.engine.front import FrontQuality
 from halfcar_tune.study.engine.worker import (
     FAIL_RATIO,
@@ -207,6 +211,7 @@ def tune(
     timeout: float | None = None,
     refine: bool = True,
     verify: bool = True,
+    controller: str | None = None,
     progress: Callable[[Progress], None] | None = None,
 ) -> TuneResult:
     """Search the Q, R, S weights on a stored study; the CLI's ``run`` with its defaults.
@@ -238,6 +243,14 @@ def tune(
     refine : bool
         Spend the last half of the trials (at most 100) on local refinement of the front
         (:mod:`halfcar_tune.study.engine.refine`).
+    verify : bool
+        Verify the front in time domain after the search (state feedback only; see
+        :func:`search`).
+    controller : {"state", "lqg"}, optional
+        The design of the weights: the continuous state-feedback gain, or the sampled LQG
+        controller on the scenario's ``[sensors]``
+        (:mod:`~halfcar_tune.study.engine.objectives`); default ``lqg`` on a scenario with
+        ``[sensors]``, else ``state``.
     progress : callable, optional
         Called with a :class:`Progress` after each trial (one job) or every 0.2 s (several).
 
@@ -255,11 +268,12 @@ def tune(
     """
     s = load_scenario(scenario)
     bounds = {name: (lo, hi) for name, lo, hi in s.search_bounds}
+    kind = resolve_controller(controller, s)
     config = SearchConfig(
         scenario=s, method=method, mode=mode, comfort=comfort,
-        study_name=study_name or default_study_name(s.name, method, mode, comfort),
+        study_name=study_name or default_study_name(s.name, method, mode, comfort, kind),
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
-        trials=trials, bounds=bounds, refine=refine, verify=verify,
+        trials=trials, bounds=bounds, refine=refine, verify=verify, controller=kind,
     )
     return search(config, progress=progress)
 
@@ -269,6 +283,11 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     """:func:`tune` on a configuration, on the study ``opened`` already by
     :func:`~halfcar_tune.study.store.opening.open_or_create_study` for ``config`` if given (the
     CLI opens it to check it before it starts, and opening an RDB storage costs some 0.3 s).
+
+    The time-domain verification of the front (``config.verify``) runs in pareto mode on a
+    nominal scenario with the state-feedback controller: the nonlinear simulator
+    (:mod:`halfcar_tune.compute.nonlinear`) takes a state-feedback gain, not a sampled LQG
+    controller, so an ``lqg`` study is not verified (``verification`` is None).
 
     Raises
     ------
@@ -305,7 +324,7 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     interrupted = bool(stop) and final.complete < trials
     checked = None
     if (config.verify and not interrupted and config.mode == "pareto"
-            and config.scenario.conditions is None):
+            and config.scenario.conditions is None and config.controller_kind == "state"):
         from halfcar_tune.compute.evaluate import prepare
         from halfcar_tune.study.verification.front import verify_front
 

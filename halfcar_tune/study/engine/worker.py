@@ -250,7 +250,8 @@ class Worker:
         params = trial.params  # a deep copy on every read
         w = Weights(**{name: params[f"w_{name}"] for name in TABLE3_VARIABLES})
         try:
-            m = objectives.measure(self.plant, config.method, w, comfort=config.comfort)
+            m = objectives.measure(self.plant, config.method, w, comfort=config.comfort,
+                                   controller=config.controller_kind)
             values = m.values(config.mode)
             if not all(math.isfinite(v) for v in values):
                 raise HalfcarError("objective is not finite")
@@ -373,7 +374,8 @@ class Worker:
     def _refine(self, task: RefineTask) -> tuple[dict[str, float], dict[str, Any]] | None:
         """Solve ``task``: the improved params and their attributes, or None (recorded)."""
         params, evaluations = run_task(self.plant, self.config.method, self.config.comfort,
-                                       task, self.dists)
+                                       task, self.dists,
+                                       controller=self.config.controller_kind)
         if params is None:
             with self.lock:
                 self.study.set_user_attr(f"refine:{task.key}", {

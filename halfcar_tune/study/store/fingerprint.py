@@ -46,9 +46,12 @@ def _number(v: Any) -> Any:
     return float(v)  # JSON keeps a float exactly
 
 
-def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
-                   ) -> dict[str, Any]:
-    """Flat ``{"road.speed": 20.0, ...}`` of the calibrated scenario and the search box."""
+def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
+                   controller: str = "state") -> dict[str, Any]:
+    """Flat ``{"road.speed": 20.0, ...}`` of the calibrated scenario and the search box; with
+    ``controller="lqg"`` also ``controller`` and the actuator lag it is designed with
+    (``actuator.bandwidth``, None without one), absent for a state-feedback study so that
+    older identities stay as they were (and a state study is never resumed as an LQG one)."""
     s = plant.scenario
     out: dict[str, Any] = {}
     for group, obj in (("vehicle", s.vehicle), ("road", s.road), ("limits", s.limits),
@@ -72,6 +75,10 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution]
         out["sensors.names"] = list(s.sensors.names)
         for name, density in s.sensors.noise:
             out[f"sensors.noise.{name}"] = _number(density)
+    if controller != "state":
+        out["controller"] = controller
+        bw = s.actuator.bandwidth
+        out["actuator.bandwidth"] = None if bw is None else _number(bw)
     return out
 
 
@@ -165,6 +172,9 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
         if build:
             extra["buildable"] = Buildable(**build)
             extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"))
+        if identity.get("actuator.bandwidth") is not None:  # an LQG study's actuator lag
+            extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"),
+                                         bandwidth=identity["actuator.bandwidth"])
         return Scenario(name=name, description=description, calibration=None,
                         search_bounds=tuple(bounds), limits_preset=limits_preset,
                         conditions=conditions, sensors=sensors, **parts, **extra)

@@ -131,7 +131,7 @@ def open_or_create_study(config: SearchConfig) -> tuple[optuna.Study, StorageSpe
     """
     spec = parse_storage(config.storage)
     plant = prepare(config.scenario)
-    identity = model_identity(plant, config.distributions)
+    identity = model_identity(plant, config.distributions, config.controller_kind)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     if spec.kind == "journal" and spec.path is not None and spec.path.exists():
         spec.open(writable=False)  # a garbage file is refused before a lock file is made
