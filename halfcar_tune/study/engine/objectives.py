@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.buildable import gain_measures, gain_measures_jacobian
-from halfcar_tune.compute.design import Design
+from halfcar_tune.compute.design import Design, LqrProblem, bryson, lqr_problem
 from halfcar_tune.compute.evaluate import (
     LAMBDA90,
     Plant,
@@ -74,7 +74,7 @@ from halfcar_tune.compute.robust import (
 )
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.compute.sensitivity import x90_sensitivity
-from halfcar_tune.errors import EvaluationError, HalfcarError, ParameterError
+from halfcar_tune.errors import DesignError, EvaluationError, HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
 
@@ -87,6 +87,7 @@ __all__ = [
     "MeasureSensitivity",
     "TrialMeasures",
     "design",
+    "lqg_problem",
     "measure",
     "measure_design",
     "measure_lqg",
@@ -380,6 +381,24 @@ def sampled_plant(plant: Plant, wk: bool = False) -> SampledPlant:
     return sample_plant(plant, s.sensors, actuator_bandwidth=s.actuator.bandwidth, wk=wk)
 
 
+def lqg_problem(plant: Plant, method: str, weights: Weights) -> LqrProblem:
+    """The continuous weighted problem of ``method`` (``cm`` or ``adm``) and ``weights`` on
+    ``plant`` (Bryson's rule), the one the design of :func:`design` solves (equal to its
+    :attr:`~halfcar_tune.compute.design.Design.problem` to rounding), without solving it: the
+    LQG controller samples the problem, not the continuous gain.
+
+    Raises
+    ------
+    DesignError
+        ``method`` is neither ``cm`` nor ``adm``.
+    """
+    if method not in ("cm", "adm"):
+        raise DesignError(f"the LQG controller needs method cm or adm, not {method!r}")
+    s = plant.scenario
+    Q, R, S = bryson(weights, s.limits, s.velocity_weights)
+    return lqr_problem(plant.car, Q, R, S if method == "adm" else None)
+
+
 def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
                 ) -> TrialMeasures:
     """:func:`measure` of the sampled LQG controller of ``weights`` (see the module
@@ -394,9 +413,8 @@ def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "
         message says which).
     """
     sp = sampled_plant(plant, comfort == "wk")
-    d = design(plant, method, weights)
     try:
-        ctrl = lqg_design(sp, d)
+        ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
         ev = evaluate_lqg(sp, ctrl)
         gain = _lqg_gain_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:

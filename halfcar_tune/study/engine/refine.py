@@ -90,6 +90,7 @@ __all__ = [
     "EXACT_GRADIENT_COST",
     "FD_STEP",
     "HYPERVOLUME",
+    "LQG_REFINE_MAX",
     "MAX_ITERATIONS",
     "LocalResult",
     "RefineTask",
@@ -132,9 +133,19 @@ reference of ``make bench``, wall time of the run): one in eight (25 solves of 5
 REFINE_MAX = 100
 
 
-def refine_budget(trials: int) -> int:
-    """How many of a study's ``trials`` are refinements: ``trials // 2``, at most 100."""
-    return min(REFINE_MAX, trials // REFINE_SHARE)
+LQG_REFINE_MAX = 10
+"""At most this many refinements in a study of the sampled LQG controller: it has no exact
+gradients (forward differences, 11 evaluations per gradient) and one evaluation costs some
+30 times a state-feedback one, so that a task costs about 300 evaluations, 2 to 3 s. Ten
+tasks (the best-comfort solve and nine hypervolume solves) keep a 200-trial ``paper-sensors``
+run within 3 x the state-feedback main job's wall time (README, issue 19)."""
+
+
+def refine_budget(trials: int, controller: str = "state") -> int:
+    """How many of a study's ``trials`` are refinements: ``trials // 2``, at most 100 (at
+    most :data:`LQG_REFINE_MAX` for ``controller="lqg"``)."""
+    cap = LQG_REFINE_MAX if controller == "lqg" else REFINE_MAX
+    return min(cap, trials // REFINE_SHARE)
 
 
 @dataclass(frozen=True)

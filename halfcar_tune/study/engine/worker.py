@@ -411,7 +411,8 @@ class Worker:
         deadline = None if config.timeout is None else time.monotonic() + config.timeout
         sh = self.shared
         streak = 0
-        refining = refine_budget(config.trials) if config.refine else 0
+        refining = (refine_budget(config.trials, config.controller_kind) if config.refine
+                    else 0)
         # with several workers, each sees the others' trials a batch late: near the start of
         # the refinement, write every trial, so that each worker's count of the study is
         # exact when it decides to refine (else the refinement started up to a batch per

@@ -1,0 +1,214 @@
+"""The search of the sampled LQG designs (``--controller lqg``, issue 19 item 5)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from optuna.trial import TrialState
+
+from halfcar_tune.compute.design import Design
+from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
+from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.sampled import sample_plant
+from halfcar_tune.errors import EvaluationError, ParameterError
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+from halfcar_tune.study.engine.refine import LQG_REFINE_MAX, refine_budget
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.store.fingerprint import model_identity
+from tests.helpers import ROOT, cli
+
+SCENARIO = "paper-sensors"
+
+
+def _url(tmp_path: Path, name: str = "s.db") -> str:
+    return f"sqlite:///{tmp_path / name}"
+
+
+def _weights(params: dict[str, float]) -> Weights:
+    return Weights(**{n: params[f"w_{n}"] for n in TABLE3_VARIABLES})
+
+
+def _reference_x90(params: dict[str, float], *, via_design: bool = False) -> dict[str, float]:
+    """``evaluate_lqg`` of the weights' LQG controller, built here from the public pieces:
+    the scenario's sampled plant (no Wk filters, raw comfort) and the weights' problem
+    (Bryson's rule, :func:`~halfcar_tune.study.engine.objectives.lqg_problem`), or with
+    ``via_design`` the continuous design's problem (equal to rounding)."""
+    plant = prepare(load_scenario(SCENARIO))
+    s = plant.scenario
+    assert s.sensors is not None
+    sp = sample_plant(plant, s.sensors, actuator_bandwidth=s.actuator.bandwidth, wk=False)
+    w = _weights(params)
+    prob = objectives.lqg_problem(plant, "adm", w)
+    d = make_design(plant, "adm", w)
+    assert d.problem is not None
+    for a, b in ((prob.Q, d.problem.Q), (prob.R, d.problem.R), (prob.N, d.problem.N)):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(b).max())
+    return evaluate_lqg(sp, lqg_design(sp, d if via_design else prob)).x90
+
+
+def test_controller_defaults_and_names() -> None:
+    s = load_scenario(SCENARIO)
+    assert SearchConfig(scenario=s, study_name="x").controller == "lqg"
+    assert SearchConfig(scenario=s, study_name="x", controller="state").controller == "state"
+    assert SearchConfig(scenario=load_scenario("paper"), study_name="x").controller == "state"
+    with pytest.raises(ParameterError, match=r"\[sensors\]"):
+        SearchConfig(scenario=load_scenario("paper"), study_name="x", controller="lqg")
+    with pytest.raises(ParameterError, match="unknown value"):
+        SearchConfig(scenario=s, study_name="x", controller="pid")
+    assert default_study_name(SCENARIO, "adm", "pareto") == "paper-sensors-adm-pareto"
+    assert (default_study_name(SCENARIO, "adm", "pareto", "wk", "lqg")
+            == "paper-sensors-adm-pareto-wk-lqg")
+    assert refine_budget(200, "lqg") == LQG_REFINE_MAX
+    assert refine_budget(200) == 100
+
+
+def test_identity_differs_between_state_and_lqg() -> None:
+    s = load_scenario(SCENARIO)
+    plant = prepare(s)
+    dists = SearchConfig(scenario=s, study_name="x").distributions
+    state = model_identity(plant, dists)
+    lqg = model_identity(plant, dists, "lqg")
+    assert "controller" not in state  # a state identity is what it was before lqg existed
+    assert lqg["controller"] == "lqg" and lqg["actuator.bandwidth"] is None
+    assert {k: v for k, v in lqg.items() if k not in ("controller", "actuator.bandwidth")} == state
+
+
+def test_lqg_measure_names_and_no_exact_gradient() -> None:
+    """The LQG trial has the state trial's constraint names (buildability ones included, on a
+    scenario with ``[buildable]``), and ``measure_sensitivity`` declines it."""
+    import dataclasses
+
+    from halfcar_tune.model.buildable import Buildable
+
+    s = load_scenario(SCENARIO)
+    s = dataclasses.replace(s, buildable=Buildable(min_damping=0.05, step_height=0.05,
+                                                   noise_force=100.0,
+                                                   saturation_probability=0.01))
+    plant = prepare(s)
+    w = s.weights
+    m_state = objectives.measure(plant, "adm", w)
+    m_lqg = objectives.measure(plant, "adm", w, controller="lqg")
+    assert list(m_lqg.constraints) == list(m_state.constraints)
+    assert "damping" in m_lqg.constraints and "step_force:f1" in m_lqg.constraints
+    assert all(math.isfinite(v) for v in m_lqg.constraints.values())
+    sens = objectives.measure_sensitivity(plant, "adm", w)
+    assert list(sens.constraints) == list(m_state.constraints)
+    with pytest.raises(EvaluationError, match="forward differences"):
+        objectives.measure_sensitivity(plant, "adm", w, controller="lqg")
+
+
+def test_lqg_trials_store_the_sampled_loop_statistics(tmp_path: Path) -> None:
+    r = tune(trials=30, scenario=SCENARIO, refine=False, storage=_url(tmp_path))
+    study = r.study
+    assert study.study_name == "paper-sensors-adm-pareto-lqg"
+    assert study.user_attrs["model"]["controller"] == "lqg"
+    assert r.verification is None  # the time-domain check takes state-feedback gains only
+    complete = [t for t in study.get_trials() if t.state == TrialState.COMPLETE]
+    assert len(complete) == 30
+    for t in complete:
+        ref = _reference_x90(t.params)
+        for v in TABLE3_VARIABLES:
+            assert t.user_attrs["x90"][v] == pytest.approx(ref[v], rel=1e-10, abs=0)
+        # the continuous design's problem, equal to rounding, gives gains equal to 1e-11 but
+        # x90 only to 1e-3: evaluate_lqg's covariance over [truth, estimate] cancels (the
+        # estimate is close to the truth), measured up to 6e-5 relative on random weights
+        alt = _reference_x90(t.params, via_design=True)
+        for v in TABLE3_VARIABLES:
+            assert t.user_attrs["x90"][v] == pytest.approx(alt[v], rel=1e-3, abs=0)
+        lim = load_scenario(SCENARIO).limits.as_dict()
+        assert t.constraints["xp1_acc"] == pytest.approx(ref["xp1_acc"] / lim["xp1_acc"] - 1,
+                                                         rel=1e-9, abs=1e-12)
+        assert t.values[0] == pytest.approx(
+            max(ref["xp1_acc"] / lim["xp1_acc"], ref["xp2_acc"] / lim["xp2_acc"]), rel=1e-10)
+
+
+def test_state_controller_on_sensors_scenario_is_state_feedback(tmp_path: Path) -> None:
+    r = tune(trials=25, scenario=SCENARIO, refine=False, verify=False, controller="state",
+             storage=_url(tmp_path))
+    assert r.study.study_name == "paper-sensors-adm-pareto"
+    assert "controller" not in r.study.user_attrs["model"]
+    plant = prepare(load_scenario(SCENARIO))
+    complete = [t for t in r.study.get_trials() if t.state == TrialState.COMPLETE]
+    assert len(complete) == 25
+    for t in complete:
+        d: Design = make_design(plant, "adm", _weights(t.params))
+        ref = evaluate_design(plant, d).x90
+        for v in TABLE3_VARIABLES:
+            assert t.user_attrs["x90"][v] == pytest.approx(ref[v], rel=1e-10, abs=0)
+
+
+def test_state_study_is_not_resumed_as_lqg(tmp_path: Path) -> None:
+    from halfcar_tune.errors import StudyError
+
+    url = _url(tmp_path)
+    tune(trials=3, scenario=SCENARIO, refine=False, verify=False, controller="state",
+         storage=url, study_name="same")
+    with pytest.raises(StudyError, match="controller"):
+        tune(trials=3, scenario=SCENARIO, refine=False, storage=url, study_name="same")
+
+
+def test_unstable_sampled_loop_is_a_failed_trial(tmp_path: Path) -> None:
+    """Passenger-acceleration weights of 1e15 (and some above) make the sampled loop's Riccati
+    solution lose the stability of the loop numerically (spectral radius 1 at 500 Hz): a
+    failed design with that reason (checked on one); in a search over such weights the
+    failed trials say that or that the sampled Riccati equation has no stabilising solution,
+    beside complete trials (the failures all above 1e12)."""
+    plant = prepare(load_scenario(SCENARIO))
+    w = plant.scenario.weights
+    high = Weights(**{**w.as_dict(), "xp1_acc": 1e15, "xp2_acc": 1e15})
+    with pytest.raises(EvaluationError, match="unstable"):
+        objectives.measure(plant, "adm", high, controller="lqg")
+    toml = (ROOT / "halfcar_tune/scenarios/paper-sensors.toml").read_text()
+    path = tmp_path / "unstable.toml"
+    path.write_text(toml.replace('name = "paper-sensors"', 'name = "unstable"') + """
+[search.bounds]
+xp1_acc = [1e3, 1e20]
+""")
+    r = tune(trials=40, scenario=str(path), refine=False, sampler="random",
+             storage=_url(tmp_path))
+    trials = r.study.get_trials()
+    failed = [t for t in trials if t.state == TrialState.FAIL]
+    assert failed and sum(t.state == TrialState.COMPLETE for t in trials) == 40
+    reasons = [t.user_attrs["fail_reason"] for t in failed]
+    for t, reason in zip(failed, reasons, strict=True):
+        assert reason.startswith(("the sampled loop is unstable",
+                                  "the sampled Riccati equation has no stabilising solution"))
+        assert t.params["w_xp1_acc"] > 1e12  # the default box (<= 1e3) never fails
+
+
+@pytest.mark.slow
+def test_refinement_runs_on_lqg(tmp_path: Path) -> None:
+    """Forward-difference refinement of LQG designs: every refined trial is feasible and
+    improves on its start (the comfort task on comfort; a hypervolume task adds more to the
+    front than its start)."""
+    r = tune(trials=24, scenario=SCENARIO, refine=True, storage=_url(tmp_path))
+    trials = {t.number: t for t in r.study.get_trials()}
+    refined = [t for t in trials.values() if "refine_kind" in t.user_attrs]
+    assert 1 <= len(refined) <= refine_budget(24, "lqg")
+    for t in refined:
+        assert all(v <= 0 for v in t.constraints.values())
+    comfort = [t for t in refined if t.user_attrs["refine_kind"] == "comfort"]
+    assert comfort
+    start = trials[comfort[0].user_attrs["refined_from"]]
+    assert comfort[0].values[0] < 0.5 * start.values[0]
+    # the refined design is the LQG controller of its weights
+    ref = _reference_x90(comfort[0].params)
+    assert comfort[0].user_attrs["x90"]["xp1_acc"] == pytest.approx(ref["xp1_acc"], rel=1e-10)
+    assert np.isfinite(comfort[0].values).all()
+
+
+@pytest.mark.slow
+def test_cli_run_lqg(tmp_path: Path) -> None:
+    p = cli("run", "--scenario", SCENARIO, "--trials", "30", "--no-refine", "--no-report",
+            "--storage", _url(tmp_path), "--out", str(tmp_path / "out"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "controller lqg" in p.stdout
+    assert "study paper-sensors-adm-pareto-lqg" in p.stdout
+    assert "not verified in time domain" in p.stdout
+    assert "30 complete" in p.stdout
+    assert (tmp_path / "out" / "trials.csv").exists()
