@@ -34,20 +34,25 @@ __all__ = ["register"]
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
-    from halfcar_tune.study.engine.config import SearchConfig, default_study_name
+    from halfcar_tune.study.engine.config import (
+        SearchConfig,
+        default_study_name,
+        resolve_controller,
+    )
     from halfcar_tune.study.store.opening import open_or_create_study
     from halfcar_tune.study.store.storage import parse_storage
 
     # validate everything before the study is touched
     scenario = scenario_arg(args.scenario, notices=sys.stdout)
     parse_storage(args.storage)
+    controller = resolve_controller(args.controller, scenario)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
-                                                 args.comfort)
+                                                 args.comfort, controller)
     config = SearchConfig(scenario=scenario, method=args.method, mode=args.mode,
                           comfort=args.comfort, study_name=name, storage=args.storage,
                           seed=args.seed, jobs=args.jobs, sampler=args.sampler,
                           timeout=args.timeout, trials=args.trials, refine=args.refine,
-                          verify=args.verify)
+                          verify=args.verify, controller=controller)
     out = report_folder(name, args.out)
     check_writable(out)
     opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
@@ -56,7 +61,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     stored = len(opened[0].get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     print(f"study {name} in {args.storage}: {min(stored, args.trials)} of {args.trials} complete "
           f"trials stored, scenario {scenario.name}, method {args.method}, mode {args.mode}, "
-          f"sampler {args.sampler}, seed {args.seed}, jobs {args.jobs}", flush=True)
+          f"sampler {args.sampler}, seed {args.seed}, jobs {args.jobs}, controller {controller}",
+          flush=True)
     return _run_and_report(args, config, opened, out)
 
 
@@ -157,6 +163,10 @@ def register(c: Commands) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true",
                    help="write the CSV files but not the report")
+    p.add_argument("--controller", choices=["state", "lqg"], default=None,
+                   help="state: the weights' continuous state-feedback gain; lqg: their "
+                        "sampled LQG controller on the scenario's [sensors] (default lqg on "
+                        "a scenario with [sensors], else state)")
     p.add_argument("--verify", action=argparse.BooleanOptionalAction, default=True,
                    help="after the search, simulate the front's designs with the car's "
                         "nonlinearities and offer only those that pass (pareto mode, nominal "

@@ -90,6 +90,7 @@ __all__ = [
     "EXACT_GRADIENT_COST",
     "FD_STEP",
     "HYPERVOLUME",
+    "LQG_REFINE_MAX",
     "MAX_ITERATIONS",
     "LocalResult",
     "RefineTask",
@@ -132,9 +133,19 @@ reference of ``make bench``, wall time of the run): one in eight (25 solves of 5
 REFINE_MAX = 100
 
 
-def refine_budget(trials: int) -> int:
-    """How many of a study's ``trials`` are refinements: ``trials // 2``, at most 100."""
-    return min(REFINE_MAX, trials // REFINE_SHARE)
+LQG_REFINE_MAX = 10
+"""At most this many refinements in a study of the sampled LQG controller: it has no exact
+gradients (forward differences, 11 evaluations per gradient) and one evaluation costs some
+30 times a state-feedback one, so that a task costs about 300 evaluations, 2 to 3 s. Ten
+tasks (the best-comfort solve and nine hypervolume solves) keep a 200-trial ``paper-sensors``
+run within 3 x the state-feedback main job's wall time (README, issue 19)."""
+
+
+def refine_budget(trials: int, controller: str = "state") -> int:
+    """How many of a study's ``trials`` are refinements: ``trials // 2``, at most 100 (at
+    most :data:`LQG_REFINE_MAX` for ``controller="lqg"``)."""
+    cap = LQG_REFINE_MAX if controller == "lqg" else REFINE_MAX
+    return min(cap, trials // REFINE_SHARE)
 
 
 @dataclass(frozen=True)
@@ -490,11 +501,13 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
 
 
 def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
-             distributions: dict[str, BaseDistribution], *, exact: bool = True
-             ) -> tuple[dict[str, float] | None, int]:
+             distributions: dict[str, BaseDistribution], *, exact: bool = True,
+             controller: str = "state") -> tuple[dict[str, float] | None, int]:
     """Solve ``task``; return the improved weights (``w_<name>``, None if none) and the
     evaluations spent (counted as in the module docstring). ``exact``: exact gradients
-    (default), else forward differences throughout."""
+    (default), else forward differences throughout. ``controller``: the design measured
+    (:data:`~halfcar_tune.study.engine.objectives.CONTROLLERS`); ``lqg`` has no exact
+    gradients (forward differences throughout)."""
     names = [f"w_{n}" for n in TABLE3_VARIABLES]
     bounds = []
     for name in names:
@@ -511,6 +524,9 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
         try:
+            if controller != "state":
+                return objectives.measure(plant, method, weights(x), comfort=comfort,
+                                          controller=controller)
             d = designs[x.tobytes()] = objectives.design(plant, method, weights(x))
             return objectives.measure_design(plant, d, comfort=comfort)
         except HalfcarError:
@@ -518,7 +534,7 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     def measure_many(xs: list[NDArray[np.float64]]) -> list[TrialMeasures | None]:
         return objectives.measure_many(plant, method, [weights(x) for x in xs],
-                                       comfort=comfort)
+                                       comfort=comfort, controller=controller)
 
     def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
         return objectives.measure_sensitivity(plant, method, weights(x), comfort=comfort,
@@ -526,7 +542,8 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
-                    measure_many=measure_many, jacobian=jacobian if exact else None,
+                    measure_many=measure_many,
+                    jacobian=jacobian if exact and controller == "state" else None,
                     front=np.array(task.front, dtype=float).reshape(-1, len(OBJECTIVES)))
     if r.x is None:
         return None, r.evaluations
