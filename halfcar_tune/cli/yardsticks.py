@@ -21,7 +21,7 @@ __all__ = ["register_bound", "register_crosscheck", "register_direct"]
 def _cmd_crosscheck(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.yardsticks.yardstick import crosscheck_designs, crosscheck_study
+    from halfcar_tune.study.yardsticks.crosscheck import crosscheck_designs, crosscheck_study
 
     if args.study_name and args.weights:
         raise ParameterError("give either --weights or --study-name, not both")

@@ -24,6 +24,9 @@ for the eigenvectors, when they satisfy ``(A - B K) V = V Lambda`` to a small ba
 and prove the loop stable by the Bauer-Fike bound), and otherwise the next solver is used:
 Schur form, then scipy. :func:`design_many` runs the fast path on a stack of weight sets (the
 points of a finite-difference gradient).
+
+Longer than 600 lines because the general Riccati solver and the batched fast path of the search
+share the car's factorisations and their checks; split, each would need the other's privates.
 """
 
 from __future__ import annotations

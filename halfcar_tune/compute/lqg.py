@@ -32,6 +32,9 @@ covariance solves the discrete Lyapunov equation ``X = Acl X Acl' + Qcl`` (squar
 ``X = sum Acl^k Qcl Acl'^k``). The x90 are **at the sample instants** (the standard for a
 sampled loop; between the samples the variance differs by O(T)); the force of an ideal
 actuator is the held command, the same all the interval.
+
+Longer than 600 lines because the regulator, the filter and the loop's covariance by blocks are
+one design whose parts share the sampled plant's cached factors.
 """
 
 from __future__ import annotations

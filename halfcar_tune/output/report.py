@@ -7,6 +7,9 @@ it: the CSVs (:func:`write_tables`), the plots (:func:`draw_figures`) and the do
 once as typed blocks (:func:`report_blocks`, :mod:`halfcar_tune.output.document`) and rendered
 to Markdown and to HTML from them. Each renderer works on a
 :class:`~halfcar_tune.study.tables.report_data.ReportData` alone.
+
+Longer than 600 lines because every section of the report is rendered here from the one
+:class:`~halfcar_tune.study.tables.report_data.ReportData`; the figures are in ``plots.py``.
 """
 
 from __future__ import annotations

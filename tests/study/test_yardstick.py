@@ -13,7 +13,7 @@ from halfcar_tune.compute import lmi
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.engine.search import tune
-from halfcar_tune.study.yardsticks import yardstick
+from halfcar_tune.study.yardsticks import crosscheck
 
 
 @pytest.fixture(scope="module")
@@ -42,13 +42,13 @@ def test_one_failure_never_hides_the_others(plant, monkeypatch: pytest.MonkeyPat
     w = plant.scenario.weights
     designs = {"a": w, "b": Weights(**{**w.as_dict(), "x": 3.0}),
                "c": Weights(**{**w.as_dict(), "f1": 3.0})}
-    rows = yardstick.crosscheck_designs(plant, "adm", designs)
+    rows = crosscheck.crosscheck_designs(plant, "adm", designs)
     assert [r.name for r in rows] == ["a", "b", "c"]
-    assert all(isinstance(r, yardstick.CrosscheckRow) for r in rows)
+    assert all(isinstance(r, crosscheck.CrosscheckRow) for r in rows)
     assert [r.passed for r in rows] == [True, False, True]
     assert rows[1].status == "solver failed" and "CLARABEL" in rows[1].reason
     assert math.isnan(rows[1].gain_rel_diff)
-    assert rows[0].gain_rel_diff < yardstick.GAIN_TOLERANCE and rows[0].reason == ""
+    assert rows[0].gain_rel_diff < crosscheck.GAIN_TOLERANCE and rows[0].reason == ""
 
 
 def test_a_gain_outside_the_tolerance_does_not_pass(plant, monkeypatch: pytest.MonkeyPatch
@@ -60,7 +60,7 @@ def test_a_gain_outside_the_tolerance_does_not_pass(plant, monkeypatch: pytest.M
         return lmi.CrossCheck(r.status, 2e-3, r.cost_rel_diff, r.K_sdp)
 
     monkeypatch.setattr(lmi, "h2_crosscheck", off)
-    (row,) = yardstick.crosscheck_designs(plant, "cm", {"Table 5 CM": plant.scenario.weights})
+    (row,) = crosscheck.crosscheck_designs(plant, "cm", {"Table 5 CM": plant.scenario.weights})
     assert row.status == "optimal" and not row.passed
     assert row.reason == "gain differs by 0.002 (tolerance 0.001)"
 

@@ -40,6 +40,9 @@ states) and the Wk x90 are NaN. The gain's buildability constraints keep their n
 are those of the regulator, the discrete LQR gain that the controller applies to its estimate
 (:func:`_lqg_gain_constraints`). There are no exact gradients for it
 (:func:`measure_sensitivity` raises; the refinement uses forward differences).
+
+Longer than 600 lines because the trial's measures, their exact Jacobians and the LQG measures
+must name and order the same constraints; one module keeps them in step.
 """
 
 from __future__ import annotations

@@ -1,4 +1,10 @@
-"""The convex yardstick as a service: cross-checks of designs and the cached comfort bound.
+"""The cached certificates a run is measured against: the LMI comfort bound and the
+direct-gain optimum, nominal and per operating condition (the H2 cross-checks of designs are
+:mod:`halfcar_tune.study.yardsticks.crosscheck`).
+
+Longer than 600 lines because the nominal and the per-condition certificates share one cache
+file, its reader and writer, and the checks every cached number passes before it is printed
+(tests patch them on this module); the bound processes and the wait for them belong here too.
 
 The bound is computed once per scenario and kept in ``studies/bound-cache.json`` under a
 fingerprint of everything it depends on (vehicle, calibrated road, limits, Pade order), so
@@ -24,25 +30,21 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.evaluate import Plant, make_design, prepare
+from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
-from halfcar_tune.errors import DesignError, SolverError
+from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import Scenario, Weights
-from halfcar_tune.study.tables.results import best_feasible_weights, row_weights
+from halfcar_tune.study.tables.results import best_feasible_weights
 from halfcar_tune.study.yardsticks.direct import DirectGain
 
 if TYPE_CHECKING:
-    import optuna
     import pandas as pd
 
 __all__ = [
     "CHECK_TOLERANCE",
-    "COST_TOLERANCE",
-    "GAIN_TOLERANCE",
     "CheckedBound",
     "CheckedDirect",
     "ConditionBound",
-    "CrosscheckRow",
     "RobustBound",
     "bound_json",
     "bound_problem",
@@ -54,9 +56,6 @@ __all__ = [
     "checked_bound",
     "checked_direct",
     "computed_at",
-    "crosscheck_design",
-    "crosscheck_designs",
-    "crosscheck_study",
     "direct_after_run",
     "direct_certificate",
     "direct_certificate_robust",
@@ -488,97 +487,6 @@ def start_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
         return None
 
 
-GAIN_TOLERANCE = 1e-3
-"""Largest relative difference ``||K_sdp - K||_F / ||K||_F`` of a passing cross-check."""
-COST_TOLERANCE = 1e-5
-"""Largest relative difference of the H2 cost from ``tr(Bw' P Bw)`` of a passing
-cross-check."""
-
-
-@dataclass(frozen=True)
-class CrosscheckRow:
-    """The cross-check of one design: the H2 SDP against its Riccati gain."""
-
-    name: str
-    """``trial N`` for a study's design, else ``Table 5 CM``/``Table 5 ADM``/``given
-    weights``."""
-    trial: int | None
-    """The design's trial number in its study (None for a design not from a study)."""
-    status: str
-    """The SDP's status (``optimal``, ``infeasible``, ``optimal_inaccurate``, ...), or
-    ``solver failed`` or ``no design`` when there was none."""
-    gain_rel_diff: float
-    """``||K_sdp - K_lqr||_F / ||K_lqr||_F`` [-]; NaN unless the SDP was solved."""
-    cost_rel_diff: float
-    """``|tr W - tr(Bw' P Bw)| / tr(Bw' P Bw)`` [-]; NaN unless the SDP was solved."""
-    reason: str
-    """Why the design did not pass (empty when it did)."""
-
-    @property
-    def passed(self) -> bool:
-        """Solved to optimality, and gain and cost within :data:`GAIN_TOLERANCE` and
-        :data:`COST_TOLERANCE`."""
-        return not self.reason
-
-    def as_json(self) -> dict[str, Any]:
-        """The row as JSON-ready data (NaN as None), with ``passed``."""
-        out: dict[str, Any] = {k: (None if isinstance(v, float) and math.isnan(v) else v)
-                               for k, v in asdict(self).items()}
-        out["passed"] = self.passed
-        return out
-
-
-def crosscheck_design(plant: Plant, method: str, weights: Weights, *, name: str,
-                      trial: int | None = None) -> CrosscheckRow:
-    """Cross-check one design; a design or solver failure becomes the row's status and
-    reason (never an exception), so that a list of designs is checked whole."""
-    from halfcar_tune.compute.lmi import h2_crosscheck
-
-    nan = math.nan
-    try:
-        design = make_design(plant, method, weights)
-    except DesignError as exc:
-        return CrosscheckRow(name, trial, "no design", nan, nan, " ".join(str(exc).split()))
-    try:
-        r = h2_crosscheck(plant, design)
-    except SolverError as exc:
-        return CrosscheckRow(name, trial, "solver failed", nan, nan,
-                             " ".join(str(exc).split()))
-    if r.status != "optimal":
-        reason = f"the SDP ended with status {r.status!r}"
-    elif not r.gain_rel_diff <= GAIN_TOLERANCE:
-        reason = f"gain differs by {r.gain_rel_diff:.3g} (tolerance {GAIN_TOLERANCE:g})"
-    elif not r.cost_rel_diff <= COST_TOLERANCE:
-        reason = f"cost differs by {r.cost_rel_diff:.3g} (tolerance {COST_TOLERANCE:g})"
-    else:
-        reason = ""
-    return CrosscheckRow(name, trial, r.status, r.gain_rel_diff, r.cost_rel_diff, reason)
-
-
-def crosscheck_designs(plant: Plant, method: str, designs: Mapping[str, Weights]
-                       ) -> list[CrosscheckRow]:
-    """H2-SDP against Riccati for each named weight set, one row each."""
-    return [crosscheck_design(plant, method, w, name=name) for name, w in designs.items()]
-
-
-def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
-    """The study's method and the cross-check of each design of its feasible Pareto front
-    (in order of comfort), one row each, named ``trial N``."""
-    from halfcar_tune.study.store.opening import study_scenario
-    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
-
-    method = str(study.user_attrs.get("method", "adm"))
-    plant = prepare(study_scenario(study))
-    front = pareto_frame(trials_frame(study))
-    rows = []
-    for _, r in front.iterrows():
-        number = int(r["number"])
-        w = row_weights(r)
-        rows.append(crosscheck_design(plant, method, w, name=f"trial {number}", trial=number))
-    return method, rows
-
-
-# ----------------------------------------------------------------------------- robust yardstick
 @dataclass(frozen=True)
 class ConditionBound:
     """The LMI comfort bound of one operating condition (its own plant, the same limits)."""
