@@ -170,6 +170,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
     tally = []
+    if ladder is not None and plant.scenario.buildable.any:
+        tally.append("(the LMI bound and the direct-gain optimum hold the Table 3 limits only, "
+                     "not the buildability limits of this scenario: valid lower bounds on its "
+                     "comfort, not tight ones; docs/buildable.md)")
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
         tally.append(f"hypervolume of the feasible front {q.hypervolume:.4f} (reference point: "
