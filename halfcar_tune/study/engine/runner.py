@@ -172,8 +172,9 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     tally = []
     if ladder is not None and plant.scenario.buildable.any:
         tally.append("(the LMI bound and the direct-gain optimum hold the Table 3 limits only, "
-                     "not the buildability limits of this scenario: valid lower bounds on its "
-                     "comfort, not tight ones; docs/buildable.md)")
+                     "not this scenario's buildability limits: the bound stays a valid lower "
+                     "bound, and most of the gap to the best design is what those limits cost; "
+                     "docs/buildable.md)")
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
         tally.append(f"hypervolume of the feasible front {q.hypervolume:.4f} (reference point: "
