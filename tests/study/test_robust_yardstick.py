@@ -13,12 +13,13 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.runner import robust_yardstick_lines
 from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
+from tests.helpers import paper_text_without_buildable
 
-PAPER = Path(load_scenario("paper").source).read_text()
+PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits
 
 
 def _entry(comfort: float | None, feasible: bool = True) -> dict[str, object]:
