@@ -12,6 +12,7 @@ import pytest
 from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.study.engine.runner import (
     INTERRUPTED_STATUS,
+    TIMEOUT_STATUS,
     SearchRun,
     measure_run,
     wait_for_bound,
@@ -42,13 +43,20 @@ class SlowProcess:
 @dataclass(frozen=True)
 class FakeResult:
     interrupted: bool
+    timed_out: bool = False
+    complete: int = 2
     quality: None = None
+    verification: None = None
 
 
 @dataclass(frozen=True)
 class FakeConfig:
     comfort: str = "wk"
     method: str = "adm"
+    trials: int = 3
+    timeout: float | None = 5.0
+    verify: bool = True
+    controller_kind: str = "state"
 
 
 def _trials() -> pd.DataFrame:
@@ -64,13 +72,21 @@ def test_a_bound_process_past_its_wait_is_said_and_killed(plant: Plant) -> None:
     assert proc.killed
 
 
-@pytest.mark.parametrize(("interrupted", "status"), [(False, 0), (True, INTERRUPTED_STATUS)])
+@pytest.mark.parametrize(("interrupted", "timed_out", "status", "closing"), [
+    (False, False, 0, "done: the study holds 2 of the 3 complete trials asked"),
+    (False, True, TIMEOUT_STATUS, "timed out: --timeout 5 s reached and the study holds 2 of "
+                                  "the 3 complete trials asked; rerun the same command to "
+                                  "continue"),
+    (True, False, INTERRUPTED_STATUS, "interrupted: the study holds 2 of the 3 complete "
+                                      "trials asked; it is saved; rerun the same command to "
+                                      "continue"),
+])
 def test_the_outcome_tallies_and_picks_the_status(plant: Plant, interrupted: bool,
-                                                  status: int) -> None:
-    run = SearchRun(FakeConfig(), FakeResult(interrupted))  # type: ignore[arg-type]
+                                                  timed_out: bool, status: int,
+                                                  closing: str) -> None:
+    run = SearchRun(FakeConfig(), FakeResult(interrupted, timed_out))  # type: ignore[arg-type]
     outcome = measure_run(run, plant, _trials(), say=print)
     assert outcome.yardstick == () and outcome.ladder is None
     assert outcome.tally == ("2 complete (0 feasible), 1 failed",)
     assert outcome.status == status and outcome.interrupted is interrupted
-    assert outcome.closing == (("interrupted: the study is saved; rerun the same command to "
-                                "continue",) if interrupted else ())
+    assert outcome.closing == (closing,)
