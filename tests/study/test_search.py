@@ -141,7 +141,8 @@ def test_parallel_workers_exact_count(tmp_path: Path, kind: str) -> None:
     assert sorted(numbers) == list(range(120))
     # both worker processes contributed
     workers = {t.user_attrs["worker"] for t in study.trials}
-    assert len(workers) == 2 and all(w.endswith((":0", ":1")) for w in workers)
+    # a worker is host:pid:slot:uuid (issue 17 item 6), slots 0 and 1
+    assert len(workers) == 2 and {w.split(":")[2] for w in workers} == {"0", "1"}
 
 
 @pytest.mark.slow
