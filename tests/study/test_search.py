@@ -26,7 +26,12 @@ from halfcar_tune.study.engine.front import pareto_mask
 from halfcar_tune.study.engine.objectives import INFEASIBLE_OFFSET, OBJECTIVES, measure
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
-from halfcar_tune.study.tables.results import pareto_frame, trials_frame
+from halfcar_tune.study.tables.results import (
+    GAIN_COLUMNS,
+    VERIFY_COLUMNS,
+    pareto_frame,
+    trials_frame,
+)
 from tests.helpers import ROOT, cli, postgres_url, states, wait_for_trials
 
 
@@ -221,7 +226,7 @@ def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
     trials = pd.read_csv(tmp_path / "x" / "trials.csv")
     expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                 "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason", "refined_from",
-                "refine_kind", "evaluations"]
+                "refine_kind", "evaluations", *GAIN_COLUMNS, *VERIFY_COLUMNS]
     assert list(trials.columns) == expected
     assert len(trials) == 60
     pareto = pd.read_csv(tmp_path / "x" / "pareto.csv")
@@ -231,10 +236,15 @@ def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
     feas = trials[trials.feasible][list(OBJECTIVES)].to_numpy()
     for row in pareto[list(OBJECTIVES)].to_numpy():
         assert not np.any(np.all(feas <= row, axis=1) & np.any(feas < row, axis=1))
-    # the recorded feasibility agrees with the x90 columns and the limits
-    limits = halfcar_tune.compute.evaluate.prepare("paper").scenario.limits.as_dict()
-    recomputed = np.all([trials[f"x90_{v}"] <= limits[v] for v in TABLE3_VARIABLES], axis=0)
-    assert (recomputed == trials.feasible).all()
+    # the recorded feasibility agrees with the x90 columns and the limits: a linearly
+    # feasible design meets every Table 3 and travel/tyre limit (the gain's own limits are
+    # not x90s), and a feasible one is linearly feasible and passed in time domain
+    s = halfcar_tune.compute.evaluate.prepare("paper").scenario
+    limits = {**s.limits.as_dict(), **dict(s.buildable.response_limits)}
+    recomputed = np.all([trials[f"x90_{v}"] <= limit for v, limit in limits.items()], axis=0)
+    assert (recomputed | ~trials.linear_feasible).all()
+    assert (trials.linear_feasible | ~trials.feasible).all()
+    assert (trials.feasible == trials.linear_feasible & (trials.verified != "fail")).all()
     # comfort from the x90 columns
     assert np.allclose(trials.comfort, np.maximum(trials.x90_xp1_acc, trials.x90_xp2_acc) / 0.2)
     assert pareto_frame(trials_frame(load_existing_study("e", url))).shape[0] == len(pareto)
