@@ -95,7 +95,7 @@ def test_wheel_in_a_fresh_venv_from_an_empty_folder(tmp_path: Path) -> None:
 
     assert run("--version").stdout == f"halfcar-tune {halfcar_tune.__version__}\n"
     assert [ln.split()[0] for ln in run("scenarios").stdout.splitlines()] == [
-        "paper", "paper-literal", "paper-robust", "paper-table2"]
+        "paper", "paper-literal", "paper-robust", "paper-sensors", "paper-table2"]
     out = run("evaluate").stdout
     assert "scenario paper, method adm" in out and "xp1_acc" in out
     run("run", "--trials", "25", "--quiet", "--no-report")

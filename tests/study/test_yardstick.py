@@ -14,6 +14,7 @@ from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.yardsticks import crosscheck
+from tests.helpers import paper_without_buildable
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +107,10 @@ def test_the_main_jobs_study_crosschecks_whole(tmp_path: Path,
     """The default study of ``run --trials 200`` as it was before local refinement (the same
     seeds give the same trials), whose trial 185 the SDP once failed on."""
     url = f"sqlite:///{tmp_path / 's.db'}"
-    tune(200, storage=url, study_name="paper-adm-pareto", refine=False)
+    # the default scenario as it was then: without its buildability limits, and no
+    # time-domain verification of the front
+    tune(200, paper_without_buildable(), storage=url, study_name="paper-adm-pareto",
+         refine=False, verify=False)
     assert main(["crosscheck", "--study-name", "paper-adm-pareto", "--storage", url,
                  "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["designs"]
