@@ -259,10 +259,6 @@ def parse_storage(url: str) -> StorageSpec:
     )
 
 
-_SQLITE_HEADER = b"SQLite format 3\x00"
-"""The first 16 bytes of every SQLite database file."""
-
-
 def _checked_file(spec: StorageSpec) -> StorageSpec:
     """``spec``, unless its file exists and is not one the storage can be: not a regular
     file (``/dev/null``, a folder, a pipe), or for SQLite a non-empty file without SQLite's
@@ -277,13 +273,22 @@ def _checked_file(spec: StorageSpec) -> StorageSpec:
         raise ParameterError(f"--storage: {spec.path} is not a regular file, so it cannot hold "
                              f"a study")
     if spec.kind == "sqlite" and st.st_size > 0:
+        # Asked of SQLite itself, not by reading the file: closing a descriptor of the file
+        # drops every POSIX lock this process holds on it, so a plain open() and close() beside
+        # an open connection lets other writers in, and the file gets corrupted ("database
+        # disk image is malformed", seen with concurrent creators). SQLite keeps its own.
         try:
-            with open(spec.path, "rb") as f:
-                head = f.read(len(_SQLITE_HEADER))
-        except OSError as exc:
-            raise ParameterError(f"--storage: cannot read {spec.path}: {exc.strerror}") from None
-        if head != _SQLITE_HEADER:
-            raise ParameterError(f"--storage: {spec.path} is not an SQLite database")
+            conn = sqlite3.connect(f"{spec.path.resolve().as_uri()}?mode=ro", uri=True,
+                                   timeout=60.0)
+            try:
+                conn.execute("PRAGMA schema_version")
+            finally:
+                conn.close()
+        except sqlite3.DatabaseError as exc:
+            if "not a database" in str(exc) or "malformed" in str(exc):
+                raise ParameterError(f"--storage: {spec.path} is not an SQLite database"
+                                     ) from None
+            # locked, unreadable: said when it is opened or locked
     return spec
 
 
