@@ -477,14 +477,7 @@ def start_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
     hit = None if os.environ.get("HALFCAR_NO_BOUND") else cached_bound(plant)
     if os.environ.get("HALFCAR_NO_BOUND") or (hit is not None and not bound_problem(plant, hit)):
         return None
-    target = str(Path(scenario.source).resolve()) if scenario.source else scenario.name
-    package_root = str(Path(__file__).resolve().parents[2])
-    try:
-        return subprocess.Popen([sys.executable, "-I", "-c", _BOUND_MAIN, package_root, "bound",
-                                 "--scenario", target, "--json"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    except OSError:
-        return None
+    return _start_bound_process(scenario)
 
 
 @dataclass(frozen=True)
@@ -664,8 +657,10 @@ def wait_for_robust_bounds(plant: Plant, proc: Any, *, say: Callable[[str], None
 
 
 def _start_bound_process(scenario: Scenario) -> subprocess.Popen[bytes] | None:
+    """``halfcar-tune bound`` of ``scenario`` in an isolated process (None if it cannot
+    start), importing the package from the folder that holds this one's ``halfcar_tune``."""
     target = str(Path(scenario.source).resolve()) if scenario.source else scenario.name
-    package_root = str(Path(__file__).resolve().parents[2])
+    package_root = str(Path(__file__).resolve().parents[3])  # .../halfcar_tune/study/yardsticks
     try:
         return subprocess.Popen([sys.executable, "-I", "-c", _BOUND_MAIN, package_root, "bound",
                                  "--scenario", target, "--json"],
