@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -279,6 +280,15 @@ def _system(plant: Plant, K: NDArray[np.float64], hw: Hardware, sw: Nonlineariti
                    float(wk.D), lag)
 
 
+@lru_cache(maxsize=8)
+def _cached_system(plant: Plant, k_bytes: bytes, k_shape: tuple[int, ...], hw: Hardware,
+                   sw: Nonlinearities, dt: float) -> _System:
+    """:func:`_system`, kept for the last few gains: a verification simulates one gain on
+    several roads and events, and the 64 discretisations are its fixed cost."""
+    K = np.frombuffer(k_bytes, dtype=float).reshape(k_shape)
+    return _system(plant, K, hw, sw, dt)
+
+
 _KERNEL: Any = None
 
 
@@ -499,7 +509,7 @@ def simulate_nonlinear(
     if np.max(np.linalg.eigvals(car.A - car.B @ K).real) >= 0:
         raise EvaluationError("the closed loop is unstable; it cannot be simulated")
     dt = float(road.dt)
-    sysm = _system(plant, K, hw, sw, dt)
+    sysm = _cached_system(plant, K.tobytes(), K.shape, hw, sw, dt)
     ns = sysm.Phi.shape[1]
     s0 = np.zeros(ns)
     if x0 is not None:
