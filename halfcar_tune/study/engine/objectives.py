@@ -302,17 +302,19 @@ def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
 
 
 def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64],
-                               own: bool = True) -> list[NDArray[np.float64]]:
-    """Rows of :func:`_gain_constraints`' Jacobian along ``dK`` (10, 2, 12), in its order
+                               own: bool = True
+                               ) -> tuple[dict[str, float], list[NDArray[np.float64]]]:
+    """:func:`_gain_constraints` of the design on ``plant`` and the rows of their Jacobian
+    along ``dK`` (10, 2, 12), in its order, from one eigen-decomposition of the closed loop
     (``own``: ``plant`` is the one the design was made on, see :func:`_closed_loop_eig`)."""
     b = plant.scenario.buildable
     if b.min_damping is None and b.step_height is None and b.noise_force is None:
-        return []
+        return {}, []
     lam, V = _closed_loop_eig(plant, d, own)
     V_inv = (d.eigvecs_inv if own and d.eigvecs_inv is not None
              else np.linalg.inv(V).astype(np.complex128))
-    kw = {"step_height": b.step_height or 0.0, "position_noise": b.position_noise,
-          "rate_noise": b.rate_noise}
+    kw = {"step_height": b.step_height or STEP_HEIGHT_SHOWN,
+          "position_noise": b.position_noise, "rate_noise": b.rate_noise}
     g = gain_measures(plant.car, d.K, lam, **kw)
     j = gain_measures_jacobian(plant.car, d.K, lam, V, V_inv, dK, **kw)
     rows: list[NDArray[np.float64]] = []
@@ -324,7 +326,7 @@ def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64],
     if b.noise_force is not None:
         for i in range(2):
             rows.append(j.noise_force[i] / b.noise_force)
-    return rows
+    return _gain_constraints(plant, g), rows
 
 
 def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "raw",
@@ -608,9 +610,10 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
             constraints[prefix + cname] = float(x90[index[v]]) / limit - 1.0
             cons_rows.append(jac[index[v]] / limit)
         # the gain's own constraints, on this condition's plant (the design's own: c == 0)
-        for cname, value in _gain_constraints(p, _gain_measures(p, design, c == 0)).items():
+        values, rows = _gain_constraints_jacobian(p, design, s.gain_jacobian, c == 0)
+        for cname, value in values.items():
             constraints[prefix + cname] = value
-        cons_rows += _gain_constraints_jacobian(p, design, s.gain_jacobian, c == 0)
+        cons_rows += rows
     return MeasureSensitivity(
         parts={k: tuple(v) for k, v in parts.items()},
         parts_jacobian={k: np.array(v) for k, v in part_rows.items()},
