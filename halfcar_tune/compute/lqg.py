@@ -53,8 +53,8 @@ from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import DesignError, EvaluationError, ParameterError
 
-__all__ = ["LqgController", "LqgEvaluation", "check_sample_rate", "closed_loop", "discrete_lqr",
-           "evaluate_lqg", "kalman_filter", "lqg_design"]
+__all__ = ["LqgController", "LqgEvaluation", "check_sample_rate", "closed_loop",
+           "controller_of_gain", "discrete_lqr", "evaluate_lqg", "kalman_filter", "lqg_design"]
 
 Array = NDArray[np.float64]
 
@@ -79,7 +79,8 @@ class LqgController:
     outputs: tuple[str, ...] = ("f1", "f2")
     output_units: tuple[str, ...] = ("N", "N")
     K: Array = field(default_factory=lambda: np.zeros((2, 0)))
-    """Regulator gain over the regulated state (plant, then actuator forces)."""
+    """Regulator gain over the regulated state (plant, then actuator forces), or over the
+    whole design state (:func:`controller_of_gain`)."""
     buffer: int = 0
     """``L``: commands kept in the state (the last ``2 L`` entries of ``xc``)."""
     apply_row: Array = field(default_factory=lambda: np.zeros((2, 0)))
@@ -373,6 +374,26 @@ def lqg_design(sp: SampledPlant, design: Design | LqrProblem, *,
     return _controller(sp, K)
 
 
+def controller_of_gain(sp: SampledPlant, K: Array) -> LqgController:
+    """The controller that applies the regulator gain ``K`` [N per state unit] to the
+    ``d``-step prediction of the Kalman-filtered state, ``u[k] = -K E[s[k+d] | y[0..k]]``.
+
+    ``K`` is (2, nx) over the regulated state (plant, actuator forces) or (2, ns) over the
+    whole design state (road filter and delay states included: the output-feedback bound's
+    optimal controller).
+
+    Raises
+    ------
+    ParameterError
+        ``K`` has neither shape.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape not in ((2, sp.i_x.size), (2, sp.i_s.size)):
+        raise ParameterError(f"a gain of shape {K.shape} fits neither the regulated state "
+                             f"(2, {sp.i_x.size}) nor the design state (2, {sp.i_s.size})")
+    return _controller(sp, K)
+
+
 def _controller(sp: SampledPlant, K: Array) -> LqgController:
     filt = _filter(sp)
     i = sp.i_s
@@ -386,9 +407,12 @@ def _controller(sp: SampledPlant, K: Array) -> LqgController:
     d = sp.delay_samples
     sees_force = bool(np.any(Ds != 0))
     L = d + (1 if sees_force else 0)
-    pos = np.searchsorted(i, sp.i_x)  # the regulated states' places in s
-    Ks = np.zeros((2, ns))
-    Ks[:, pos] = K
+    if K.shape[1] == ns:
+        Ks = K
+    else:
+        pos = np.searchsorted(i, sp.i_x)  # the regulated states' places in s
+        Ks = np.zeros((2, ns))
+        Ks[:, pos] = K
 
     def sel(j: int) -> Array:  # c_j = u[k - j], j = 1..L, as rows over c
         S = np.zeros((2, 2 * L))
@@ -631,8 +655,8 @@ def evaluate_lqg(sp: SampledPlant, ctrl: LqgController, *,
     Acl, Qcl, Ra, Va = closed_loop(sp, ctrl)
     # separation: the loop's eigenvalues are the regulator's, the filter error's and the
     # truth's uncontrolled parts' (road, delay, Wk), plus zeros (the command buffer)
-    Phi = sp.Phi[np.ix_(sp.i_x, sp.i_x)]
-    reg = Phi - sp.Gam[sp.i_x] @ ctrl.K
+    ir = sp.i_s if ctrl.K.shape[1] == sp.i_s.size else sp.i_x
+    reg = sp.Phi[np.ix_(ir, ir)] - sp.Gam[ir] @ ctrl.K
     radius = max(float(np.abs(np.linalg.eigvals(reg)).max()), _filter(sp).radius)
     if not radius < 1.0:
         raise EvaluationError(f"the sampled loop is unstable (spectral radius {radius:.4g} at "
