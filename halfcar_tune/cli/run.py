@@ -77,7 +77,7 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
     from tqdm import tqdm
 
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.output.ladder import ladder_lines
+    from halfcar_tune.output.ladder import ladder_lines, sensor_ladder_lines
     from halfcar_tune.output.study_tables import summary_frame, summary_text, write_study_csvs
     from halfcar_tune.study.engine.runner import measure_run, run_search
     from halfcar_tune.study.engine.search import Progress
@@ -109,7 +109,10 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
         print(line)
     if outcome.ladder is not None:
         lad = outcome.ladder
-        for line in ladder_lines(lad.best, lad.bound, lad.direct, comfort=lad.comfort):
+        lines = (sensor_ladder_lines(lad.best, lad.bound, lad.sensors, lad.same_weights_state)
+                 if config.controller_kind == "lqg"
+                 else ladder_lines(lad.best, lad.bound, lad.direct, comfort=lad.comfort))
+        for line in lines:
             print(line)
     for line in outcome.tally:
         print(line)

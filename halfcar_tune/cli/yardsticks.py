@@ -14,6 +14,7 @@ from halfcar_tune.errors import ParameterError
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.evaluate import Plant
+    from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds
 
 __all__ = ["register_bound", "register_crosscheck", "register_direct"]
 
@@ -107,11 +108,15 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     plant = prepare(scenario_arg(args.scenario))
     if plant.scenario.conditions is not None:
         return _bound_conditions(args, plant)
+    from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
+
     checked = checked_bound(plant, use_cache=not args.no_cache, compute_missing=True)
     b = checked.result
     assert b is not None
+    sb = sensor_bounds(plant)
     if args.json:
-        print(json.dumps({**b.to_dict(), "notes": list(checked.notes)}, indent=2))
+        extra = {"sensor_bounds": sb.to_dict()} if sb is not None else {}
+        print(json.dumps({**b.to_dict(), "notes": list(checked.notes), **extra}, indent=2))
         return 0
     for line in checked.notes:
         print(line)
@@ -130,7 +135,20 @@ def _cmd_bound(args: argparse.Namespace) -> int:
 
     for k, v in b.x90.items():
         print(f"  {k:<8} x90 {v:.4g} {UNITS.get(k, '')}".rstrip())
+    if sb is not None:
+        _print_sensor_bounds(sb)
     return 0
+
+
+def _print_sensor_bounds(sb: SensorBounds) -> None:
+    """The sampled state-feedback and output-feedback bounds of a scenario with sensors."""
+    for b, who in ((sb.state, "a controller reading the whole state exactly"),
+                   (sb.sensors, f"any controller of its {len(sb.sensor_names)} sensors ("
+                                f"{', '.join(sb.sensor_names)})")):
+        print(f"sampled at {b.sample_rate:g} Hz with {b.delay_samples} sample(s) of delay, "
+              f"{who} reaches at best {b.comfort:.5g} ({b.status}; the LQG controller at the "
+              f"final multipliers reaches {b.achieved_comfort:.5g}"
+              f"{'' if b.achieved_feasible else ' but misses a cap'})")
 
 
 def _bound_conditions(args: argparse.Namespace, plant: Plant) -> int:

@@ -156,8 +156,9 @@ class OutputFeedbackBound:
     """Riccati solves the maximisation took."""
     status: str
     """``optimal (primal-dual gap G)`` when the controller at the final multipliers meets
-    the caps and its comfort is within :data:`GAP_TOLERANCE` of the bound, else why the
-    maximisation stopped (the value is a valid bound either way)."""
+    the caps and its comfort is within :data:`GAP_TOLERANCE` of the bound, ``within G of the
+    optimum`` when it meets them with a wider gap, else why the maximisation stopped (the
+    value is a valid bound either way)."""
 
     @property
     def gap(self) -> float:
@@ -346,9 +347,14 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
                                                               strict=True)}}
     comfort = math.sqrt(g)
     gap = achieved / comfort - 1.0
-    status = (f"optimal (primal-dual gap {gap:.1e})" if feasible and gap <= GAP_TOLERANCE
-              else f"not proven optimal ({res.message}; the value is still a valid bound, "
-                   f"weak duality)")
+    if feasible and gap <= GAP_TOLERANCE:
+        status = f"optimal (primal-dual gap {gap:.1e})"
+    elif feasible:
+        status = f"within {gap:.1e} of the optimum (primal-dual gap)"
+    else:
+        status = (f"not proven optimal: the controller at the final multipliers misses a cap "
+                  f"(L-BFGS-B: {str(res.message).strip(': ') or 'stopped'}); the value is "
+                  "still a valid bound (weak duality)")
     return OutputFeedbackBound(
         scenario=scenario, information=information, sample_rate=1.0 / sp.sample_time,
         delay_samples=sp.delay_samples, comfort=comfort, achieved_comfort=achieved,

@@ -1,12 +1,17 @@
-"""The yardstick ladder as text: LMI bound <= direct-gain optimum <= best weight design."""
+"""The yardstick ladder as text: LMI bound <= direct-gain optimum <= best weight design, and
+for an LQG run LMI bound <= sampled state feedback <= output feedback <= best LQG design."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from halfcar_tune.study.yardsticks.direct import DirectGain
 
-__all__ = ["ORDER_TOLERANCE", "ladder_lines"]
+if TYPE_CHECKING:
+    from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds
+
+__all__ = ["ORDER_TOLERANCE", "ladder_lines", "sensor_ladder_lines"]
 
 ORDER_TOLERANCE = 1e-4
 """Relative excess below which a rung still counts as at most the next (the bound's own
@@ -42,4 +47,43 @@ def ladder_lines(best: float, bound: float | None, direct: DirectGain | None, *,
             f"the plant states, spectral abscissa {direct.spectral_abscissa:.3g} 1/s) "
             f"{_order(direct.comfort, best)} best weight design {best:.5g} "
             f"({best / bound:.3f} x)")
+    return lines
+
+
+def sensor_ladder_lines(best: float, bound: float | None, sb: SensorBounds | None,
+                        same_weights_state: float = math.nan) -> list[str]:
+    """Lines placing the best feasible LQG design's comfort ``best`` [-] against the LMI
+    bound (continuous, the whole state), the sampled state-feedback bound (the whole state
+    at the sample rate, with the delay) and the output-feedback bound (any controller of the
+    sensors), each ``<=`` checked; then what each step of information costs, and the best
+    design's weights as continuous state feedback. Without ``sb`` (Wk comfort) only the
+    best comfort is given."""
+    if not math.isfinite(best):
+        return []
+    if sb is None:
+        return [f"best feasible LQG comfort {best:.4g} (no output-feedback bound for the "
+                "Wk-weighted comfort measure)"]
+    st, of = sb.state, sb.sensors
+    ref = bound if bound is not None and bound > 0 else st.comfort
+    rate = (f"{st.sample_rate:g} Hz, {st.delay_samples} sample"
+            f"{'' if st.delay_samples == 1 else 's'} of delay")
+    rungs = []
+    if bound is not None and bound > 0:
+        rungs.append(f"LMI bound {bound:.5g} (1; continuous, the whole state)")
+        rungs.append(_order(bound, st.comfort))
+    rungs += [f"sampled state feedback {st.comfort:.5g} ({st.comfort / ref:.3f} x; the whole "
+              f"state at {rate})", _order(st.comfort, of.comfort),
+              f"output-feedback bound {of.comfort:.5g} ({of.comfort / ref:.3f} x; any "
+              f"controller of the {len(sb.sensor_names)} sensors)", _order(of.comfort, best),
+              f"best LQG design {best:.5g} ({best / ref:.3f} x)"]
+    lines = ["the ladder: " + " ".join(rungs)]
+    costs = [f"the sensors' noise and what they miss {100 * (of.comfort / st.comfort - 1):.1f} %",
+             f"the weights' LQG structure and the search {100 * (best / of.comfort - 1):.1f} %"]
+    if bound is not None and bound > 0:
+        costs.insert(0, f"sampling and delay {100 * (st.comfort / bound - 1):.2f} %")
+    lines.append("what each step costs: " + "; ".join(costs))
+    if math.isfinite(same_weights_state):
+        lines.append(f"the best LQG design's weights as continuous state feedback (every "
+                     f"state measured, no sampling): comfort {same_weights_state:.4g}, so its "
+                     f"sensors and sampling cost {100 * (best / same_weights_state - 1):.1f} %")
     return lines

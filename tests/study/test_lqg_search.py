@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from optuna.trial import TrialState
 
@@ -20,6 +22,7 @@ from halfcar_tune.study.engine.config import SearchConfig, default_study_name
 from halfcar_tune.study.engine.refine import LQG_REFINE_MAX, refine_budget
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.fingerprint import model_identity
+from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 from tests.helpers import cli
 
 SCENARIO = "paper-sensors"
@@ -216,3 +219,38 @@ def test_cli_run_lqg(tmp_path: Path) -> None:
     assert "not verified in time domain" in p.stdout
     assert "30 complete" in p.stdout
     assert (tmp_path / "out" / "trials.csv").exists()
+    # the ladder of the information (issue 19 item 6); no LMI bound under HALFCAR_NO_BOUND
+    m = re.search(r"the ladder: sampled state feedback ([0-9.]+) .*<= output-feedback bound "
+                  r"([0-9.]+) .*<= best LQG design ([0-9.]+)", p.stdout)
+    assert m, p.stdout
+    state, of, best = map(float, m.groups())
+    assert state <= of <= best
+    trials = pd.read_csv(tmp_path / "out" / "trials.csv")
+    assert best == pytest.approx(trials.loc[trials["feasible"], "comfort"].min(), rel=1e-4)
+    b = sensor_bounds(prepare(SCENARIO))
+    assert b is not None
+    assert of == pytest.approx(b.sensors.comfort, rel=1e-4)
+    assert "what each step costs: the sensors' noise and what they miss" in p.stdout
+
+
+@pytest.mark.slow
+def test_cli_bound_on_sensors_scenario_gives_the_ladder_of_information(capsys) -> None:
+    """``bound`` on paper-sensors: the LMI bound (continuous, whole state) <= the sampled
+    state-feedback bound <= the output-feedback bound, in the JSON and the text."""
+    import json
+
+    from halfcar_tune.cli import main
+
+    assert main(["bound", "--scenario", SCENARIO, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    lmi = data["comfort"]
+    st = data["sensor_bounds"]["sampled_state"]["comfort"]
+    of = data["sensor_bounds"]["output_feedback"]["comfort"]
+    assert lmi <= st * (1 + 1e-4) and st <= of
+    assert of < 1.5 * lmi  # the sensors cost something, not everything
+    assert data["sensor_bounds"]["sensors"][0] == "travel1"
+    assert main(["bound", "--scenario", SCENARIO]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1].startswith("sampled at 500 Hz with 1 sample(s) of delay, any controller of "
+                              "its 7 sensors")
+    assert f"reaches at best {of:.5g}" in out[-1]

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from halfcar_tune.study.engine.search import Progress, TuneResult
     from halfcar_tune.study.store.storage import StorageSpec
     from halfcar_tune.study.yardsticks.direct import DirectGain
+    from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds
 
 __all__ = ["INTERRUPTED_STATUS", "TIMEOUT_STATUS", "Ladder", "RunOutcome", "SearchRun",
            "measure_run", "nearest_miss", "robust_yardstick_lines", "run_search", "wait_for_bound"]
@@ -62,6 +63,12 @@ class Ladder:
     bound: float | None
     direct: DirectGain | None
     comfort: str
+    sensors: SensorBounds | None = None
+    """With the LQG controller (raw comfort): the sampled state-feedback and output-feedback
+    bounds, the rungs between the LMI bound and the best design."""
+    same_weights_state: float = float("nan")
+    """With the LQG controller: the comfort of the best LQG design's weights as the
+    continuous state-feedback design (every state measured) [-]."""
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,9 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
         if bound is not None and not bound.feasible:
             yardstick.append("LMI bound: no linear state feedback meets every limit of this "
                              "scenario")
+        elif not feas.empty and config.controller_kind == "lqg":
+            ladder = _lqg_ladder(plant, feas, best, bound.comfort if bound is not None else None,
+                                 config.method, config.comfort)
         elif not feas.empty:
             bound_value = bound.comfort if bound is not None else None
             direct = direct_after_run(plant, trials, method=config.method,
@@ -170,7 +180,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
     tally = []
-    if ladder is not None and plant.scenario.buildable.any:
+    if ladder is not None and ladder.sensors is not None and plant.scenario.buildable.any:
+        tally.append("(every bound holds the Table 3 limits only, not this scenario's "
+                     "buildability limits: they stay valid lower bounds; docs/buildable.md)")
+    elif ladder is not None and plant.scenario.buildable.any:
         tally.append("(the LMI bound and the direct-gain optimum hold the Table 3 limits only, "
                      "not this scenario's buildability limits: the bound stays a valid lower "
                      "bound, and most of the gap to the best design is what those limits cost; "
@@ -204,6 +217,25 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
         closing, status = f"done: {held}", 0
     return RunOutcome(tuple(yardstick), ladder, tuple(tally), (closing,), r.interrupted,
                       status)
+
+
+def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | None,
+                method: str, comfort: str) -> Ladder:
+    """The ladder of an LQG run: the sensor bounds (raw comfort) and the best design's
+    weights measured as continuous state feedback."""
+    from halfcar_tune.errors import DesignError, EvaluationError
+    from halfcar_tune.study.engine.objectives import measure
+    from halfcar_tune.study.tables.results import row_weights
+    from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
+
+    sb = sensor_bounds(plant) if comfort == "raw" else None
+    row = feas.loc[feas["comfort"].idxmin()]
+    try:
+        same = measure(plant, method, row_weights(row), comfort=comfort,
+                       controller="state").comfort
+    except (DesignError, EvaluationError):
+        same = math.nan
+    return Ladder(best, bound, None, comfort, sensors=sb, same_weights_state=same)
 
 
 def nearest_miss(plant: Plant, trials: Any) -> str:
