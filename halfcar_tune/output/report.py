@@ -40,6 +40,7 @@ from halfcar_tune.output.document import (
     render_markdown,
 )
 from halfcar_tune.output.files import write_atomic
+from halfcar_tune.output.report_sensors import sensor_blocks
 from halfcar_tune.output.study_tables import (
     OBJECTIVE_DESCRIPTIONS,
     design_options,
@@ -615,6 +616,7 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
                  if k in OBJECTIVES or data.mode == "penalty"]), left=(0, 1, 2)),
         *(_robust_blocks(data, data.robust, figures) if data.robust is not None else [
             Heading(2, (Text("The LMI yardstick"),)), Paragraph(_yardstick(data))]),
+        *(sensor_blocks(data.sensors) if data.sensors is not None else []),
         *_verification_blocks(data),
         Heading(2, (Text("Plots"),)),
         *images,

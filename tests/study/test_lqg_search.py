@@ -254,3 +254,17 @@ def test_cli_bound_on_sensors_scenario_gives_the_ladder_of_information(capsys) -
     assert out[-1].startswith("sampled at 500 Hz with 1 sample(s) of delay, any controller of "
                               "its 7 sensors")
     assert f"reaches at best {of:.5g}" in out[-1]
+
+
+def test_an_lqg_study_reads_back_as_undamaged(tmp_path: Path) -> None:
+    """An LQG study (raw comfort: the Wk responses are not computed) passes the stored-study
+    check, so report and export can read it. Failed on the main of 2026-12-17: the trials
+    stored NaN for xp1_acc_wk and xp2_acc_wk, and every reader refused the study as
+    damaged."""
+    from halfcar_tune.study.store.stored import check_study
+
+    r = tune(trials=4, scenario=SCENARIO, refine=False, storage=_url(tmp_path))
+    check_study(r.study)
+    t = r.study.get_trials()[0]
+    assert "xp1_acc_wk" not in t.user_attrs["x90"]
+    assert t.user_attrs["x90"]["xp1_acc"] > 0

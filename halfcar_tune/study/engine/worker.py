@@ -298,7 +298,10 @@ class Worker:
             return self.mirror.tell(trial, state=TrialState.FAIL)
         for name, c in m.constraints.items():
             trial.set_constraint(name, c)
-        trial.set_user_attr("x90", m.x90)
+        # a response the loop does not compute (the Wk rows of an LQG design measured on the
+        # raw comfort) is NaN in the measures and left out of the record: the stored-study
+        # check accepts finite numbers only
+        trial.set_user_attr("x90", {k: v for k, v in m.x90.items() if math.isfinite(v)})
         for key, value in m.condition_attrs().items():  # robust scenarios only
             trial.set_user_attr(key, value)
         trial.set_user_attr("spectral_abscissa", m.spectral_abscissa)

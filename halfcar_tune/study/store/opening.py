@@ -181,6 +181,22 @@ def study_scenario(study: optuna.Study) -> Scenario:
                      "with its scenario file to record its model")
 
 
+def study_controller(study: optuna.Study) -> str:
+    """The controller a study's designs are (``state`` or ``lqg``), from its stored model.
+
+    Raises
+    ------
+    StudyError
+        The stored value is neither (a damaged or foreign study).
+    """
+    model = study.user_attrs.get("model")
+    value = model.get("controller", "state") if isinstance(model, dict) else "state"
+    if value not in ("state", "lqg"):
+        raise StudyError(f"study {study.study_name!r}: attribute model.controller is "
+                         f"{str(value)[:40]!r}, not state or lqg")
+    return str(value)
+
+
 def load_existing_study(study_name: str, storage: str) -> optuna.Study:
     """Load a study that must exist, its attributes checked
     (:func:`~halfcar_tune.study.store.stored.check_study`); raise :class:`StudyError` otherwise."""

@@ -29,7 +29,7 @@ from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
-from halfcar_tune.study.store.opening import study_scenario
+from halfcar_tune.study.store.opening import study_controller, study_scenario
 from halfcar_tune.study.tables.results import (
     best_feasible_weights,
     pareto_frame,
@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from halfcar_tune.compute.nonlinear import NonlinearResult
     from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.tables.robust_view import RobustView
+    from halfcar_tune.study.tables.sensors_view import SensorView
     from halfcar_tune.study.verification.verify import Verification
 
 __all__ = [
@@ -261,6 +262,9 @@ class ReportData:
     verification: VerificationView | None = None
     """Table 5 ADM and the chosen designs verified with the car's nonlinearities (None when
     not collected)."""
+    sensors: SensorView | None = None
+    """An LQG study's sensors, its ladder of information and its designs' sensor cost
+    (None for a state-feedback study)."""
 
     @property
     def designs(self) -> tuple[ReportDesign, ...]:
@@ -563,7 +567,16 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     checked = checked_bound(plant, best) if comfort == "raw" and robust is None else None
     direct = None
-    if robust is None:
+    sensors = None
+    if study_controller(study) == "lqg":  # the direct gain is a continuous state gain
+        from halfcar_tune.study.tables.sensors_view import collect_sensor_view
+
+        b = checked.result if checked is not None else None
+        picked = {d.label: d.trial for d in chosen if d.trial is not None}
+        sensors = collect_sensor_view(
+            plant, method, comfort, front, picked,
+            lmi_bound=b.comfort if b is not None and b.feasible else None, best=best)
+    elif robust is None:
         bound = checked.result if checked is not None else None
         direct = checked_direct(
             plant, best_feasible_weights(trials, 3), method=method, comfort=comfort,
@@ -589,6 +602,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         seed=seed,
         robust=robust,
         verification=verifications(plant, (*references, *chosen), seed=seed),
+        sensors=sensors,
     )
 
 
