@@ -268,3 +268,16 @@ def test_an_lqg_study_reads_back_as_undamaged(tmp_path: Path) -> None:
     t = r.study.get_trials()[0]
     assert "xp1_acc_wk" not in t.user_attrs["x90"]
     assert t.user_attrs["x90"]["xp1_acc"] > 0
+
+
+def test_a_tampered_controller_attribute_is_one_clear_error(tmp_path: Path) -> None:
+    from halfcar_tune.errors import StudyError
+    from halfcar_tune.study.store.opening import study_controller
+
+    r = tune(trials=2, scenario=SCENARIO, refine=False, storage=_url(tmp_path))
+    assert study_controller(r.study) == "lqg"
+    model = dict(r.study.user_attrs["model"])
+    model["controller"] = "__import__('os')"
+    r.study.set_user_attr("model", model)
+    with pytest.raises(StudyError, match=r"attribute model.controller is .*not state or lqg"):
+        study_controller(r.study)

@@ -601,7 +601,9 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
         robust=robust,
-        verification=verifications(plant, (*references, *chosen), seed=seed),
+        # the simulator takes state-feedback gains: an LQG study's controllers are not those
+        verification=(None if sensors is not None
+                      else verifications(plant, (*references, *chosen), seed=seed)),
         sensors=sensors,
     )
 
