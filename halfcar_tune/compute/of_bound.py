@@ -8,12 +8,14 @@ commands, acting over ``[t_{k+d}, t_{k+d+1})``. The bound is the least comfort
 ``max(v_acc1, v_acc2)^(1/2)`` such a controller can reach in the stationary regime while every
 other Table 3 variance is at most its cap, ``v_j <= 1``, where ``v_i = var_i / cap_i^2`` with
 ``cap_i = limit_i / 1.6449`` and the variances **at the sample instants**, as
-:func:`~halfcar_tune.compute.lqg.evaluate_lqg` measures them. The buildability limits are
-not imposed (as in the state-feedback LMI bound), so it bounds every LQG design of a search
-from below. ``information="state"`` gives the same bound for a controller that reads the
-whole design state (plant, road filter, delay states) exactly, at the same rate and delay: a
-controller of the sensors can be emulated from the state with noise of its own, so that
-bound is never above the sensors' one.
+:func:`~halfcar_tune.compute.lqg.evaluate_lqg` measures them. The buildability limits that
+are x90 caps can be added (``caps``: the suspension travels, the tyre deflections, a force's
+saturation cap); the structural ones (damping, step force, gain) are not imposed, so the
+bound stays below every LQG design of a search that meets them. ``information="state"``
+gives the same bound for a controller that reads the whole design state (plant, road
+filter, delay states) exactly, at the same rate and delay: a controller of the sensors can
+be emulated from the state with noise of its own, so that bound is never above the
+sensors' one.
 
 **How (Lagrangian duality).** For multipliers ``mu1 in [0, 1]`` and ``lambda_j >= 0``::
 
@@ -54,6 +56,7 @@ used: the bound is then that of the problem with that tiny command cost (the doc
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -96,11 +99,14 @@ class _Model:
     Phi: Array
     Gam: Array
     Qw: Array
+    names: tuple[str, ...]
+    """The variables: Table 3's ten, then the extra capped responses."""
     rows: Array
-    """(10, ns): the Table 3 variables over the design state (force rows zero for an ideal
-    actuator, whose force is the command)."""
+    """(n, ns): the variables over the design state (force rows zero for an ideal actuator,
+    whose force is the command)."""
     caps2: Array
-    """(10,): squared caps ``(limit / LAMBDA90)^2`` [SI unit^2]."""
+    """(n,): squared caps ``(x90 cap / LAMBDA90)^2`` [SI unit^2] (the accelerations': their
+    limits, the objective's scale)."""
     innovation: Array
     """``cov(Phi^d nu)``: what a measurement adds to the prediction per sample."""
     sigma_d: Array
@@ -120,7 +126,8 @@ class DualValue:
     cost: float
     """``sum_i w_i var_i`` of the optimal controller [-]."""
     variance: Array
-    """(10,) at-sample variances of the Table 3 variables [SI unit^2]."""
+    """At-sample variances [SI unit^2] of the Table 3 variables, then of the extra capped
+    responses in the order of the caps given."""
     K: Array
     """(2, ns) regulator gain over the design state, ``u = -K p``."""
     trace_cost: float
@@ -166,7 +173,21 @@ class OutputFeedbackBound:
         return self.achieved_comfort / self.comfort - 1.0 if self.achieved_feasible else math.nan
 
 
-def _model(sp: SampledPlant, limits: Limits, information: str) -> _Model:
+def _caps(limits: Limits, extra: Mapping[str, float] | None) -> dict[str, float]:
+    """x90 caps [SI]: the Table 3 limits, tightened or extended by ``extra``."""
+    caps = dict(limits.as_dict())
+    for name, value in (extra or {}).items():
+        if name not in VARIABLES or name in ACCELERATIONS or name.endswith("_wk"):
+            known = [v for v in VARIABLES if v not in ACCELERATIONS and not v.endswith("_wk")]
+            raise ParameterError(f"no cap can be set on {name!r} (known: {', '.join(known)})")
+        if not (value > 0 and math.isfinite(value)):
+            raise ParameterError(f"the cap of {name} must be positive, got {value!r}")
+        caps[name] = min(caps.get(name, math.inf), float(value))
+    return caps
+
+
+def _model(sp: SampledPlant, limits: Limits, information: str,
+           extra: Mapping[str, float] | None = None) -> _Model:
     """The design-state model in scaled coordinates: each state divided by its passive
     standard deviation, each command by its force limit (unscaled, the Riccati solution
     spans 1e15 and the covariance formulas disagree in their second digit)."""
@@ -179,10 +200,11 @@ def _model(sp: SampledPlant, limits: Limits, information: str) -> _Model:
     Phi = Phi0 / t[:, None] * t[None, :]
     Gam = sp.Gam[i] / t[:, None] * fs[None, :]
     Qw = Qw0 / t[:, None] / t[None, :]
-    idx = np.array([VARIABLES.index(v) for v in TABLE3_VARIABLES], dtype=np.intp)
+    caps = _caps(limits, extra)
+    names = (*TABLE3_VARIABLES, *(v for v in caps if v not in TABLE3_VARIABLES))
+    idx = np.array([VARIABLES.index(v) for v in names], dtype=np.intp)
     rows = np.nan_to_num(sp.out[np.ix_(idx, i)], nan=0.0) * t[None, :]
-    lim = limits.as_dict()
-    caps2 = np.array([(lim[v] / LAMBDA90) ** 2 for v in TABLE3_VARIABLES])
+    caps2 = np.array([(caps[v] / LAMBDA90) ** 2 for v in names])
     d = sp.delay_samples
     if information == "sensors":
         if np.any(sp.meas.e != 0):
@@ -208,15 +230,15 @@ def _model(sp: SampledPlant, limits: Limits, information: str) -> _Model:
         sigma = sigma + Pj @ Qw @ Pj.T
         Pj = Phi @ Pj
     fi = (TABLE3_VARIABLES.index("f1"), TABLE3_VARIABLES.index("f2"))
-    return _Model(Phi=Phi, Gam=Gam, Qw=Qw, rows=rows, caps2=caps2,
+    return _Model(Phi=Phi, Gam=Gam, Qw=Qw, names=names, rows=rows, caps2=caps2,
                   innovation=0.5 * (innov + innov.T), sigma_d=0.5 * (sigma + sigma.T),
                   force_is_command=sp.force_is_command, force_idx=fi, scales=t,
                   force_scales=fs)
 
 
 def _solve(m: _Model, w: Array) -> DualValue:
-    """The optimal controller of the output weights ``w`` (10,) [1/unit^2] and its exact
-    variances."""
+    """The optimal controller of the output weights ``w`` (one per variable) [1/unit^2] and
+    its exact variances."""
     Q = (m.rows.T * w) @ m.rows
     Q = 0.5 * (Q + Q.T)
     if m.force_is_command:
@@ -255,7 +277,8 @@ def _solve(m: _Model, w: Array) -> DualValue:
 
 
 def dual_value(sp: SampledPlant, limits: Limits, weights: dict[str, float], *,
-               information: Literal["sensors", "state"] = "sensors") -> DualValue:
+               information: Literal["sensors", "state"] = "sensors",
+               caps: Mapping[str, float] | None = None) -> DualValue:
     """The exact optimum over every causal controller of ``sum_i w_i var_i`` [-] (the inner
     problem of the bound) for weights ``w_i`` [1/unit^2] on the Table 3 variables (missing
     ones zero).
@@ -265,19 +288,20 @@ def dual_value(sp: SampledPlant, limits: Limits, weights: dict[str, float], *,
     ParameterError
         An unknown variable or a negative weight.
     """
-    w = np.zeros(len(TABLE3_VARIABLES))
+    m = _model(sp, limits, information, caps)
+    w = np.zeros(len(m.names))
     for name, value in weights.items():
-        if name not in TABLE3_VARIABLES:
-            raise ParameterError(f"unknown variable {name!r} (known: "
-                                 f"{', '.join(TABLE3_VARIABLES)})")
+        if name not in m.names:
+            raise ParameterError(f"unknown variable {name!r} (known: {', '.join(m.names)})")
         if not (value >= 0 and math.isfinite(value)):
             raise ParameterError(f"weight of {name} must be >= 0, got {value!r}")
-        w[TABLE3_VARIABLES.index(name)] = value
-    return _solve(_model(sp, limits, information), w)
+        w[m.names.index(name)] = value
+    return _solve(m, w)
 
 
 def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "",
                           information: Literal["sensors", "state"] = "sensors",
+                          caps: Mapping[str, float] | None = None,
                           max_evaluations: int = 400) -> OutputFeedbackBound:
     """Maximise the dual function over the multipliers (L-BFGS-B, exact gradients).
 
@@ -287,6 +311,11 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
         The sampled plant, without the Wk filters (the raw comfort).
     limits : Limits
         The Table 3 limits [SI units].
+    caps : mapping, optional
+        More x90 caps [SI units] on responses of
+        :data:`~halfcar_tune.compute.augmented.VARIABLES` (the tyre deflections, the
+        suspension travels), or tighter ones on Table 3 variables (a force's saturation cap):
+        the least of a cap and its Table 3 limit holds.
     information : {"sensors", "state"}
         What the controller reads (see the module docstring).
 
@@ -295,14 +324,15 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
     SolverError
         The maximisation found no multipliers at which the inner problem solves.
     """
-    m = _model(sp, limits, information)
-    ia = [TABLE3_VARIABLES.index(v) for v in ACCELERATIONS]
-    ic = [TABLE3_VARIABLES.index(v) for v in CONSTRAINED]
+    m = _model(sp, limits, information, caps)
+    constrained = [v for v in m.names if v not in ACCELERATIONS]
+    ia = [m.names.index(v) for v in ACCELERATIONS]
+    ic = [m.names.index(v) for v in constrained]
     count = 0
     best: tuple[float, Array, DualValue] | None = None
 
     def weights(theta: Array) -> Array:
-        w = np.zeros(len(TABLE3_VARIABLES))
+        w = np.zeros(len(m.names))
         w[ia[0]] = theta[0] / m.caps2[ia[0]]
         w[ia[1]] = (1.0 - theta[0]) / m.caps2[ia[1]]
         w[ic] = theta[1:] / m.caps2[ic]
@@ -323,7 +353,7 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
         return -g / scale, -grad / scale
 
     floors = [FORCE_MULTIPLIER_FLOOR if v in ("f1", "f2") and m.force_is_command else 0.0
-              for v in CONSTRAINED]
+              for v in constrained]
     theta0 = np.r_[0.5, np.maximum(1e-3, floors)]
     scale = 1.0
     g0, _ = negative(theta0)
@@ -339,16 +369,16 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
         raise SolverError(f"the output-feedback bound's dual value is {g:.3g}, not positive")
     v = r.variance / m.caps2
     x90 = {name: LAMBDA90 * math.sqrt(max(float(s2), 0.0))
-           for name, s2 in zip(TABLE3_VARIABLES, r.variance, strict=True)}
+           for name, s2 in zip(m.names, r.variance, strict=True)}
     achieved = math.sqrt(max(float(v[ia].max()), 0.0))
     feasible = bool(v[ic].max() <= 1.0 + CAP_TOLERANCE)
     mult = {"mu_xp1_acc": float(theta[0]),
-            **{f"lambda_{name}": float(t) for name, t in zip(CONSTRAINED, theta[1:],
+            **{f"lambda_{name}": float(t) for name, t in zip(constrained, theta[1:],
                                                               strict=True)}}
     comfort = math.sqrt(g)
     gap = achieved / comfort - 1.0
     if feasible and gap <= GAP_TOLERANCE:
-        status = f"optimal (primal-dual gap {gap:.1e})"
+        status = f"optimal (primal-dual gap {max(gap, 0.0):.1e})"
     elif feasible:
         status = f"within {gap:.1e} of the optimum (primal-dual gap)"
     else:

@@ -71,16 +71,21 @@ def sensor_ladder_lines(best: float, bound: float | None, sb: SensorBounds | Non
     if bound is not None and bound > 0:
         rungs.append(f"LMI bound {bound:.5g} (1; continuous, the whole state)")
         rungs.append(_order(bound, st.comfort))
+    caps = (", with the travel, tyre and saturation caps" if sb.caps else "")
     rungs += [f"sampled state feedback {st.comfort:.5g} ({st.comfort / ref:.3f} x; the whole "
-              f"state at {rate})", _order(st.comfort, of.comfort),
+              f"state at {rate}{caps})", _order(st.comfort, of.comfort),
               f"output-feedback bound {of.comfort:.5g} ({of.comfort / ref:.3f} x; any "
               f"controller of the {len(sb.sensor_names)} sensors)", _order(of.comfort, best),
               f"best LQG design {best:.5g} ({best / ref:.3f} x)"]
     lines = ["the ladder: " + " ".join(rungs)]
+    rest = ("the structural buildability limits (damping, step force), the weights' LQG "
+            "structure and the search" if sb.caps else
+            "the weights' LQG structure and the search")
     costs = [f"the sensors' noise and what they miss {100 * (of.comfort / st.comfort - 1):.1f} %",
-             f"the weights' LQG structure and the search {100 * (best / of.comfort - 1):.1f} %"]
+             f"{rest} {100 * (best / of.comfort - 1):.1f} %"]
     if bound is not None and bound > 0:
-        costs.insert(0, f"sampling and delay {100 * (st.comfort / bound - 1):.2f} %")
+        first = "the buildability caps, sampling and delay" if sb.caps else "sampling and delay"
+        costs.insert(0, f"{first} {100 * (st.comfort / bound - 1):.2f} %")
     lines.append("what each step costs: " + "; ".join(costs))
     if math.isfinite(same_weights_state):
         lines.append(f"the best LQG design's weights as continuous state feedback (every "

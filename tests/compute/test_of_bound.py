@@ -155,3 +155,25 @@ def test_a_gain_of_neither_shape_is_refused(sp) -> None:
 
     with pytest.raises(ParameterError, match=r"shape \(2, 5\)"):
         controller_of_gain(sp, np.zeros((2, 5)))
+
+
+def test_more_caps_never_lower_the_bound(plant, sp, bounds) -> None:
+    """Caps on the travels and tighter force caps: a smaller feasible set, a bound at least
+    as high; the controller at the multipliers meets the added caps."""
+    lim = plant.scenario.limits
+    caps = {"travel1": 0.04, "travel2": 0.04, "f1": 320.0, "f2": 320.0}
+    b = output_feedback_bound(sp, lim, caps=caps)
+    assert b.comfort >= bounds["sensors"].comfort * (1 - 1e-6)
+    assert b.achieved_feasible
+    for name, cap in caps.items():
+        assert b.x90[name] <= cap * (1 + 1e-4)
+    assert set(b.multipliers) >= {"lambda_travel1", "lambda_f1"}
+
+
+def test_a_cap_on_an_unknown_response_is_refused(plant, sp) -> None:
+    from halfcar_tune.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="no cap can be set on 'xp1_acc'"):
+        output_feedback_bound(sp, plant.scenario.limits, caps={"xp1_acc": 1.0})
+    with pytest.raises(ParameterError, match="the cap of travel1 must be positive"):
+        output_feedback_bound(sp, plant.scenario.limits, caps={"travel1": -1.0})

@@ -24,8 +24,14 @@ def test_ordered_ladder_and_costs(sb) -> None:
     assert "out of order" not in lines[0]
     assert lines[0].count("<=") == 3
     assert f"output-feedback bound {sb.sensors.comfort:.5g}" in lines[0]
-    assert "what each step costs: sampling and delay 11.11 %" in lines[1]
-    assert "the weights' LQG structure and the search 25.0 %" in lines[1]
+    assert sb.caps  # paper-sensors has paper's buildability caps
+    assert "with the travel, tyre and saturation caps" in lines[0]
+    assert "what each step costs: the buildability caps, sampling and delay 11.11 %" in lines[1]
+    assert ("the structural buildability limits (damping, step force), the weights' LQG "
+            "structure and the search 25.0 %") in lines[1]
+    plain = sensor_ladder_lines(best, None, dataclasses.replace(sb, caps={}))
+    assert "what each step costs: the sensors' noise" in plain[1]
+    assert plain[1].endswith("the weights' LQG structure and the search 25.0 %")
     assert "its sensors and sampling cost 100.0 %" in lines[2]
 
 

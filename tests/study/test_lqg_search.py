@@ -247,7 +247,11 @@ def test_cli_bound_on_sensors_scenario_gives_the_ladder_of_information(capsys) -
     st = data["sensor_bounds"]["sampled_state"]["comfort"]
     of = data["sensor_bounds"]["output_feedback"]["comfort"]
     assert lmi <= st * (1 + 1e-4) and st <= of
-    assert of < 1.5 * lmi  # the sensors cost something, not everything
+    assert of < 1.5 * st  # the sensors cost something, not everything
+    # the sampled bounds hold the buildability caps too (paper's: travel, tyre, saturation)
+    caps = data["sensor_bounds"]["caps"]
+    assert set(caps) == {"travel1", "travel2", "tyre1", "tyre2", "f1", "f2"}
+    assert caps["f1"] == pytest.approx(1.6448536 * 500 / 2.5758293, rel=1e-6)
     assert data["sensor_bounds"]["sensors"][0] == "travel1"
     assert main(["bound", "--scenario", SCENARIO]) == 0
     out = capsys.readouterr().out.splitlines()

@@ -181,8 +181,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     n_fail = int((trials["state"] == "FAIL").sum())
     tally = []
     if ladder is not None and ladder.sensors is not None and plant.scenario.buildable.any:
-        tally.append("(every bound holds the Table 3 limits only, not this scenario's "
-                     "buildability limits: they stay valid lower bounds; docs/buildable.md)")
+        tally.append("(the LMI bound holds the Table 3 limits only; the sampled bounds hold "
+                     "them and the buildability caps (travel, tyre, saturation), not the "
+                     "structural limits (damping, step force): all stay valid lower bounds; "
+                     "docs/sensors.md)")
     elif ladder is not None and plant.scenario.buildable.any:
         tally.append("(the LMI bound and the direct-gain optimum hold the Table 3 limits only, "
                      "not this scenario's buildability limits: the bound stays a valid lower "

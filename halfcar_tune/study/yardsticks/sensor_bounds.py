@@ -8,6 +8,11 @@ every causal controller with that information:
   sample rate, with the computation delay;
 * ``sensors``: the scenario's sensors with their noise.
 
+Both hold the Table 3 limits and the buildability limits that are x90 caps (the suspension
+travels, the tyre deflections and each force's saturation cap, :func:`bound_caps`); the
+structural buildability limits (damping, step force, gains) are not imposed, so both stay
+valid lower bounds of every design that meets them.
+
 With the continuous LMI bound below them and the best LQG design above, they make the
 ladder of a sensors run (:func:`~halfcar_tune.output.ladder.sensor_ladder_lines`). They take
 a fraction of a second, so they are computed when needed and never cached.
@@ -20,9 +25,9 @@ from typing import Any
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.compute.of_bound import OutputFeedbackBound, output_feedback_bound
-from halfcar_tune.study.engine.objectives import sampled_plant
+from halfcar_tune.study.engine.objectives import force_limits, sampled_plant, saturation_x90
 
-__all__ = ["SensorBounds", "sensor_bounds"]
+__all__ = ["SensorBounds", "bound_caps", "sensor_bounds"]
 
 
 @dataclass(frozen=True)
@@ -32,10 +37,14 @@ class SensorBounds:
     state: OutputFeedbackBound
     sensors: OutputFeedbackBound
     sensor_names: tuple[str, ...]
+    caps: dict[str, float]
+    """The x90 caps beyond Table 3 that both hold [SI units] (empty without buildability
+    limits)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready data (``bound --json``)."""
-        return {"sensors": list(self.sensor_names), "sampled_state": _as_dict(self.state),
+        return {"sensors": list(self.sensor_names), "caps": dict(self.caps),
+                "sampled_state": _as_dict(self.state),
                 "output_feedback": _as_dict(self.sensors)}
 
 
@@ -44,6 +53,17 @@ def _as_dict(b: OutputFeedbackBound) -> dict[str, Any]:
             "delay_samples": b.delay_samples, "comfort": b.comfort,
             "achieved_comfort": b.achieved_comfort, "achieved_feasible": b.achieved_feasible,
             "x90": dict(b.x90), "multipliers": dict(b.multipliers), "status": b.status}
+
+
+def bound_caps(plant: Plant) -> dict[str, float]:
+    """The x90 caps [SI units] of ``plant``'s buildability limits: ``[limits] travel1 ...
+    tyre2`` and, with ``saturation_probability``, each force's saturation x90."""
+    b = plant.scenario.buildable
+    caps = {v: float(limit) for v, limit in b.response_limits}
+    if b.saturation_probability is not None:
+        for v, fmax in zip(("f1", "f2"), force_limits(plant), strict=True):
+            caps[v] = saturation_x90(fmax, b.saturation_probability)
+    return caps
 
 
 def sensor_bounds(plant: Plant) -> SensorBounds | None:
@@ -59,7 +79,10 @@ def sensor_bounds(plant: Plant) -> SensorBounds | None:
     if s.sensors is None or s.conditions is not None:
         return None
     sp = sampled_plant(plant)
+    caps = bound_caps(plant)
     return SensorBounds(
-        state=output_feedback_bound(sp, s.limits, scenario=s.name, information="state"),
-        sensors=output_feedback_bound(sp, s.limits, scenario=s.name, information="sensors"),
-        sensor_names=sp.meas.names)
+        state=output_feedback_bound(sp, s.limits, scenario=s.name, information="state",
+                                    caps=caps),
+        sensors=output_feedback_bound(sp, s.limits, scenario=s.name, information="sensors",
+                                      caps=caps),
+        sensor_names=sp.meas.names, caps=caps)
