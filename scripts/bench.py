@@ -964,34 +964,40 @@ def bench_lqg() -> None:
     print(f"   the covariance alone: by blocks {med['structured'] * 1e3:.3f} ms, the full "
           f"discrete Lyapunov equation {med['full'] * 1e3:.3f} ms "
           f"({med['full'] / med['structured']:.2f} x)")
-    print("12. the output-feedback bound of paper-sensors and a 200-trial LQG run beside it "
-          "(target: best LQG comfort <= 1.15 x the bound)")
-    from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
-
-    t0 = time.perf_counter()
-    sb = sensor_bounds(ps)
-    t_bound = time.perf_counter() - t0
-    assert sb is not None
+    print("12. the output-feedback bound and a 200-trial LQG run beside it, on paper-sensors "
+          "and on paper-sensors without its buildability limits (target: best LQG comfort <= "
+          "1.15 x the bound; run <= 3 x the main job)")
+    import dataclasses
     import tempfile
 
+    from halfcar_tune.model.buildable import Buildable
+    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.study.engine.search import tune
+    from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         tune(trials=200, scenario="paper", storage=f"sqlite:///{tmp}/main.db")
         t_main = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        r = tune(trials=200, scenario="paper-sensors", storage=f"sqlite:///{tmp}/s.db")
-        t_run = time.perf_counter() - t0
-        feas = [t.values[0] for t in r.study.get_trials()
-                if t.values is not None and all(c <= 0 for c in t.constraints.values())]
-    best = min(feas) if feas else float("nan")
-    print(f"   sampled state feedback {sb.state.comfort:.5g}, output-feedback bound "
-          f"{sb.sensors.comfort:.5g} ({sb.sensors.status}; both in {t_bound:.2f} s)")
-    print(f"   200 LQG trials in {t_run:.1f} s = {t_run / t_main:.2f} x the main job's search "
-          f"({t_main:.1f} s, paper, front verified; target 3 x): best feasible comfort "
-          f"{best:.5g} = {best / sb.sensors.comfort:.3f} x the output-feedback bound (target "
-          "1.15)")
+        print(f"   the main job's search: {t_main:.1f} s (paper, 200 trials, front verified)")
+        base = load_scenario("paper-sensors")
+        plain = dataclasses.replace(base, name="paper-sensors-plain", buildable=Buildable())
+        for label, sc in (("paper-sensors", base), ("without buildability limits", plain)):
+            t0 = time.perf_counter()
+            sb = sensor_bounds(prepare(sc))
+            t_bound = time.perf_counter() - t0
+            assert sb is not None
+            t0 = time.perf_counter()
+            r = tune(trials=200, scenario=sc, storage=f"sqlite:///{tmp}/{sc.name}.db")
+            t_run = time.perf_counter() - t0
+            feas = [t.values[0] for t in r.study.get_trials()
+                    if t.values is not None and all(c <= 0 for c in t.constraints.values())]
+            best = min(feas) if feas else float("nan")
+            print(f"   {label}: sampled state feedback {sb.state.comfort:.5g}, output-feedback "
+                  f"bound {sb.sensors.comfort:.5g} ({sb.sensors.status}; both in "
+                  f"{t_bound:.2f} s); 200 LQG trials in {t_run:.1f} s = "
+                  f"{t_run / t_main:.2f} x the main job; best feasible comfort {best:.5g} = "
+                  f"{best / sb.sensors.comfort:.3f} x the bound")
 
 
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
