@@ -208,6 +208,8 @@ class _System:
     Wc: NDArray[np.float64]
     Wd: float
     lag: bool
+    Acont: NDArray[np.float64]  # (64, ns, ns): the continuous matrix of each pattern
+    Bcont: NDArray[np.float64]  # (64, ns, 10): its inputs [command, offsets, road, slope]
 
 
 def _system(plant: Plant, K: NDArray[np.float64], hw: Hardware, sw: Nonlinearities,
@@ -246,11 +248,13 @@ def _system(plant: Plant, K: NDArray[np.float64], hw: Hardware, sw: Nonlineariti
     stops_on = sw.stops and hw.travel is not None
     npat = 64
     Phi, Hu = np.zeros((npat, ns, ns)), np.zeros((npat, ns, 2))
+    Acont, Bcont = np.zeros((npat, ns, ns)), np.zeros((npat, ns, 10))
     Hc, Hy, Hs = (np.zeros((npat, ns, 4)), np.zeros((npat, ns, 2)), np.zeros((npat, ns, 2)))
     for pat in range(npat):
         sat, lift, stop = pat & 3, (pat >> 2) & 3, (pat >> 4) & 3
-        if (sat and not sw.saturation) or (lift and not sw.lift_off) or (stop and not stops_on):
-            continue  # a pattern the switches make unreachable
+        if (lift and not sw.lift_off) or (stop and not stops_on):
+            continue  # a pattern the switches make unreachable (the held commands' patterns
+            # are kept without saturation too: a sampled controller holds its command)
         live = [i for i in range(2) if not (sat >> i) & 1]  # actuators following -K x
         Ap = A0 - Bcmd[:, live] @ Kc[live]
         g0p, g1p = G0.copy(), G1.copy()
@@ -263,6 +267,7 @@ def _system(plant: Plant, K: NDArray[np.float64], hw: Hardware, sw: Nonlineariti
             if (stop >> j) & 1:  # in the stop: its stiffness along the suspension
                 Ap -= np.outer(Bc[:, j], hw.stop_stiffness[j] * travel_rows[j])
         Bin = np.hstack([Bcmd, Bc, g0p, g1p])
+        Acont[pat], Bcont[pat] = Ap, Bin
         Phi[pat], g0, g1 = _discretise(Ap, Bin, dt)
         Hu[pat], Hc[pat] = g0[:, :2], g0[:, 2:6]
         Hy[pat] = g0[:, 6:8]
@@ -277,7 +282,7 @@ def _system(plant: Plant, K: NDArray[np.float64], hw: Hardware, sw: Nonlineariti
     if not np.all(np.isfinite(Phi)):
         raise EvaluationError("the discretised loop is not finite")
     return _System(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, np.asarray(wk.C, float),
-                   float(wk.D), lag)
+                   float(wk.D), lag, Acont, Bcont)
 
 
 @lru_cache(maxsize=8)
@@ -290,6 +295,9 @@ def _cached_system(plant: Plant, k_bytes: bytes, k_shape: tuple[int, ...], hw: H
 
 
 _KERNEL: Any = None
+_NO_CONTROLLER = (np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((2, 0)), np.zeros((2, 0)),
+                  np.zeros((0, 1)), np.zeros((0, 6)), np.zeros((1, 0)), 0)
+"""The sampled controller's arguments of the step loop for a continuous feedback."""
 
 
 def _kernel() -> Any:
@@ -305,12 +313,19 @@ def _kernel() -> Any:
 
 def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
           lag, sat_on, fmax, lift_on, load, kt, ct, stop_on, lim, ks, b1, b2, k_settle,
-          record_every, out, counts):
+          record_every, out, counts, m_steps, Acont, Bcont, cA, cB, cC, cD, Ps, Qa, noise,
+          delay):
     """The step loop (plain Python; compiled by numba in :func:`_kernel`).
 
     ``out`` (22, T_rec) receives :data:`NONLINEAR_OUTPUTS`; ``counts`` (8,) the steps after
     ``k_settle`` saturated (2), lifted off (2), in a stop (2), and the stop entries (2).
     Returns the number of steps done (less than the road's when the state diverged).
+
+    ``m_steps = 0``: the continuous feedback ``-Kc s``. ``m_steps > 0``: a sampled
+    controller ``xc+ = cA xc + cB y``, ``u = cC xc + cD y`` run every ``m_steps`` steps on
+    the sensors ``y = Ps s + Qa q'' + noise[j]`` (``q''`` from the continuous matrices of the
+    step's pattern, with the force held over the last interval), its command acting
+    ``delay`` samples later and held (a held command is a "saturated" pattern's constant).
     """
     T = y1.shape[0]
     ns = s0.shape[0]
@@ -327,32 +342,21 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
     tf = np.zeros(2)
     stop_force = np.zeros(2)
     inside = np.zeros(2, dtype=np.bool_)
+    nc = cA.shape[0]
+    xc = np.zeros(nc)
+    xcn = np.zeros(nc)
+    ny = Ps.shape[0]
+    yk = np.zeros(ny)
+    buf = np.zeros((delay + 1, 2))
+    act = np.zeros(2)
+    held = np.zeros(2)
     a1 = 0.0
     a2 = 0.0
     for i in range(ns):
         a1 += V[0, i] * s[i]
         a2 += V[1, i] * s[i]
     for k in range(T):
-        # commands and the saturation pattern
         p = 0
-        for j in range(2):
-            u = 0.0
-            for i in range(ns):
-                u -= Kc[j, i] * s[i]
-            ucmd[j] = u
-            uc[j] = 0.0
-            if sat_on and abs(u) > fmax[j]:
-                p += 1 << j
-                uc[j] = fmax[j] if u > 0 else -fmax[j]
-                if k >= k_settle:
-                    counts[j] += 1
-        for j in range(2):
-            if lag:
-                f[j] = s[12 + j]
-            elif (p >> j) & 1:
-                f[j] = uc[j]
-            else:
-                f[j] = ucmd[j]
         # road slope over the step (the last sample is held)
         if k + 1 < T:
             r1 = (y1[k + 1] - y1[k]) / dt
@@ -398,6 +402,76 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
                         if not inside[j]:
                             counts[6 + j] += 1
                 inside[j] = hit
+        # commands and the saturation pattern
+        if m_steps > 0:
+            if k % m_steps == 0:  # a sample: read the sensors, run the controller
+                q = p + 3  # the pattern with both commands held
+                for r in range(ny):
+                    v = noise[k // m_steps, r]
+                    for i in range(ns):
+                        v += Ps[r, i] * s[i]
+                    for a in range(6):
+                        qa = Qa[r, a]
+                        if qa != 0.0:
+                            d_ = (Bcont[q, 6 + a, 0] * held[0] + Bcont[q, 6 + a, 1] * held[1]
+                                  + Bcont[q, 6 + a, 6] * y1[k] + Bcont[q, 6 + a, 7] * y2[k]
+                                  + Bcont[q, 6 + a, 8] * r1 + Bcont[q, 6 + a, 9] * r2)
+                            for j in range(4):
+                                d_ += Bcont[q, 6 + a, 2 + j] * c[j]
+                            for i in range(ns):
+                                d_ += Acont[q, 6 + a, i] * s[i]
+                            v += qa * d_
+                    yk[r] = v
+                for j in range(2):
+                    u = 0.0
+                    for i in range(nc):
+                        u += cC[j, i] * xc[i]
+                    for r in range(ny):
+                        u += cD[j, r] * yk[r]
+                    buf[0, j] = u
+                for i in range(nc):
+                    v = 0.0
+                    for jj in range(nc):
+                        v += cA[i, jj] * xc[jj]
+                    for r in range(ny):
+                        v += cB[i, r] * yk[r]
+                    xcn[i] = v
+                for i in range(nc):
+                    xc[i] = xcn[i]
+                for j in range(2):
+                    act[j] = buf[delay, j]
+                for dd in range(delay, 0, -1):
+                    for j in range(2):
+                        buf[dd, j] = buf[dd - 1, j]
+            p += 3
+            for j in range(2):
+                ucmd[j] = act[j]
+                uc[j] = act[j]
+                if sat_on and abs(act[j]) > fmax[j]:
+                    uc[j] = fmax[j] if act[j] > 0 else -fmax[j]
+                    if k >= k_settle:
+                        counts[j] += 1
+                held[j] = uc[j]
+                f[j] = s[12 + j] if lag else uc[j]
+        else:
+            for j in range(2):
+                u = 0.0
+                for i in range(ns):
+                    u -= Kc[j, i] * s[i]
+                ucmd[j] = u
+                uc[j] = 0.0
+                if sat_on and abs(u) > fmax[j]:
+                    p += 1 << j
+                    uc[j] = fmax[j] if u > 0 else -fmax[j]
+                    if k >= k_settle:
+                        counts[j] += 1
+            for j in range(2):
+                if lag:
+                    f[j] = s[12 + j]
+                elif (p >> j) & 1:
+                    f[j] = uc[j]
+                else:
+                    f[j] = ucmd[j]
         # record
         if k % record_every == 0:
             m = k // record_every
@@ -534,7 +608,8 @@ def simulate_nonlinear(
         np.asarray(hw.max_force, dtype=float), sw.lift_off,
         np.asarray(hw.static_load, dtype=float), np.array([p.k_t1, p.k_t2]),
         np.array([p.c_t1, p.c_t2]), stops_on, lim, np.asarray(hw.stop_stiffness, float),
-        p.b1, p.b2, k_settle, record_every, out, counts)
+        p.b1, p.b2, k_settle, record_every, out, counts, 0, sysm.Acont, sysm.Bcont,
+        *_NO_CONTROLLER)
     steps = max(1, T - k_settle)
     frac = counts[:6] / steps
     return NonlinearResult(

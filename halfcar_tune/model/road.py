@@ -31,6 +31,7 @@ __all__ = [
     "RoughnessClass",
     "generate_profile",
     "iso8608_psd",
+    "resample_profile",
 ]
 
 
@@ -252,3 +253,25 @@ def generate_profile(
         t=np.arange(n, dtype=float) * step, y1=y1, y2=y2, dt=step, delay_steps=delay_steps,
         speed=road.speed,
     )
+
+
+def resample_profile(profile: RoadProfile, dt: float) -> RoadProfile:
+    """``profile`` on the uniform grid of step ``dt`` [s] over the same time span, both wheels
+    interpolated linearly (the simulators take a road linear between its samples; resample
+    a finer profile onto a coarser grid, such as one that divides a controller's sample
+    time). The rear wheel's delay is then no longer whole steps: ``delay_steps`` is the
+    nearest whole number.
+
+    Raises
+    ------
+    ParameterError
+        ``dt`` is not a positive finite time.
+    """
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ParameterError(f"dt must be positive and finite, got {dt!r}")
+    n = math.floor((profile.t[-1] - profile.t[0]) / dt + 1e-9) + 1
+    t = profile.t[0] + np.arange(n, dtype=float) * dt
+    delay = profile.delay_steps * profile.dt
+    return RoadProfile(t=t, y1=np.interp(t, profile.t, profile.y1),
+                       y2=np.interp(t, profile.t, profile.y2), dt=float(dt),
+                       delay_steps=round(delay / dt), speed=profile.speed)

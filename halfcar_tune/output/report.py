@@ -517,7 +517,11 @@ def _verification_blocks(data: ReportData) -> list[Block]:
         Heading(2, (Text("Verification on the car with its nonlinearities"),)),
         Paragraph((Text(
             "The tables above are the linear model's. Here Table 5 ADM and the four Pareto "
-            "designs are simulated in time domain with what the linear model leaves out: "
+            "designs are simulated in time domain"
+            + (" (each the sampled LQG controller, run as on the car: its sensors with their "
+               "noise, its rate, delay and held command; the road events without the noise)"
+               if data.sensors is not None else "")
+            + " with what the linear model leaves out: "
             "the actuator force clipped at its maximum"
             + (f" ({fmax[0]:g} N front, {fmax[1]:g} N rear)" if fmax else "")
             + ", with its lag where the scenario declares one; tyres that push only (a "

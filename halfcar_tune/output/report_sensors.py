@@ -43,9 +43,9 @@ def sensor_blocks(view: SensorView) -> list[Block]:
             f"sample(s) later through {act}. Their x90 are the exact at-sample statistics of "
             "that loop (the tables above). The gains table shows each design's weights as "
             "continuous state feedback, for comparison only: the controller that runs is "
-            "written by halfcar-tune controller. The sampled controllers are not verified in "
-            "time domain here (the nonlinear simulator takes state-feedback gains), so this "
-            "report has no verification section."),)),
+            "written by halfcar-tune controller. The verification section below runs each "
+            "controller as on the car: its sensors with their noise, its rate and delay, its "
+            "command held and clipped."),)),
         _sensor_table(view),
     ]
     lines = sensor_ladder_lines(view.best, view.lmi_bound, view.bounds)

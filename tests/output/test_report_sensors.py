@@ -51,9 +51,9 @@ def test_sensors_section_holds_the_set_the_ladder_and_the_costs(lqg_report) -> N
         ref = measure(plant, "adm", row_weights(row), controller="state").comfort
         assert float(state) == pytest.approx(ref, rel=1e-3)
         assert float(cost) == pytest.approx(100 * (row["comfort"] / ref - 1), abs=0.06)
-    # the state gains are not the controller: no verification section on them
-    assert "## Verification on the car" not in md
-    assert "not verified in time domain" in section
+    # the verification section runs the sampled controllers as on the car
+    assert "## Verification on the car with its nonlinearities" in md
+    assert "each the sampled LQG controller, run as on the car" in md
 
 
 def test_a_state_study_has_no_sensors_section(tmp_path: Path) -> None:

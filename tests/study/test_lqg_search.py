@@ -110,7 +110,7 @@ def test_lqg_trials_store_the_sampled_loop_statistics(tmp_path: Path) -> None:
     study = r.study
     assert study.study_name == "paper-sensors-adm-pareto-lqg"
     assert study.user_attrs["model"]["controller"] == "lqg"
-    assert r.verification is None  # the time-domain check takes state-feedback gains only
+    assert r.verification is not None  # the front verified as the controllers run
     complete = [t for t in study.get_trials() if t.state == TrialState.COMPLETE]
     assert len(complete) == 30
     for t in complete:
@@ -216,7 +216,7 @@ def test_cli_run_lqg(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     assert "controller lqg" in p.stdout
     assert "study paper-sensors-adm-pareto-lqg" in p.stdout
-    assert "not verified in time domain" in p.stdout
+    assert "verified in time domain as they run on the car" in p.stdout
     assert "30 complete" in p.stdout
     assert (tmp_path / "out" / "trials.csv").exists()
     # the ladder of the information (issue 19 item 6); no LMI bound under HALFCAR_NO_BOUND

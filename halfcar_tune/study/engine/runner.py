@@ -197,13 +197,12 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     effort = (f"; {q.refined} refined, {q.evaluations} design evaluations in all"
               if q is not None else "")
     v = run.result.verification
-    if v is None and config.controller_kind == "lqg" and config.verify:
-        tally.append("not verified in time domain: the nonlinear simulator takes "
-                     "state-feedback gains, not the sampled LQG controller (docs/sensors.md)")
     if v is not None:
-        tally.append(f"verified in time domain (saturation, tyre lift-off, end-stops, road "
-                     f"events): {v.verified} front designs this run, {v.passed} pass; the front "
-                     f"of the designs that pass has {v.front} (a design that fails is not "
+        what = (" as they run on the car (sensors and their noise, rate, delay)"
+                if config.controller_kind == "lqg" else "")
+        tally.append(f"verified in time domain{what} (saturation, tyre lift-off, end-stops, "
+                     f"road events): {v.verified} front designs this run, {v.passed} pass; the "
+                     f"front of the designs that pass has {v.front} (a design that fails is not "
                      "feasible; trials.csv says why)")
     tally.append(f"{n_complete} complete ({n_feasible} feasible{effort}), {n_fail} failed")
     r = run.result

@@ -346,9 +346,8 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     CLI opens it to check it before it starts, and opening an RDB storage costs some 0.3 s).
 
     The time-domain verification of the front (``config.verify``) runs in pareto mode on a
-    nominal scenario with the state-feedback controller: the nonlinear simulator
-    (:mod:`halfcar_tune.compute.nonlinear`) takes a state-feedback gain, not a sampled LQG
-    controller, so an ``lqg`` study is not verified (``verification`` is None).
+    nominal scenario, of the state-feedback gains or of the sampled LQG controllers (run as
+    on the car: :mod:`halfcar_tune.compute.nonlinear_sampled`).
 
     Raises
     ------
@@ -391,11 +390,11 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
         study.set_user_attr("hypervolume", quality.hypervolume)
     checked = None
     if (config.verify and not interrupted and config.mode == "pareto"
-            and config.scenario.conditions is None and config.controller_kind == "state"):
+            and config.scenario.conditions is None):
         from halfcar_tune.compute.evaluate import prepare
         from halfcar_tune.study.verification.front import verify_front
 
         checked = verify_front(study, prepare(config.scenario), config.method,
-                               seed=config.seed)
+                               seed=config.seed, controller=config.controller_kind)
     return TuneResult(study, interrupted=interrupted, timed_out=timed_out, quality=quality,
                       complete=final.complete, trials=trials, verification=checked)

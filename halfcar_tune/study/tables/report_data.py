@@ -464,7 +464,8 @@ def verification_rng(seed: int) -> np.random.Generator:
 
 
 def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
-                  settings: Mapping[str, Any] = VERIFY_SETTINGS) -> VerificationView:
+                  settings: Mapping[str, Any] = VERIFY_SETTINGS,
+                  controller: str = "state") -> VerificationView:
     """:func:`~halfcar_tune.study.verification.verify.verify_design` of each design whose
     label is in :data:`VERIFIED_LABELS`, with ``settings``, on the realisations of
     :func:`verification_rng`.
@@ -479,9 +480,24 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
         The report's seed.
     settings : mapping
         Options of ``verify_design`` (``realisations``, ``duration``, ``events``, ...).
+    controller : {"state", "lqg"}
+        ``lqg``: each design's sampled LQG controller, run as on the car
+        (:func:`~halfcar_tune.study.verification.verify.verify_controller`).
     """
-    from halfcar_tune.errors import EvaluationError
-    from halfcar_tune.study.verification.verify import verify_design
+    from halfcar_tune.errors import DesignError, EvaluationError
+    from halfcar_tune.study.verification.verify import verify_controller, verify_design
+
+    def check(d: ReportDesign) -> Verification:
+        if controller == "lqg" and d.weights is not None:
+            from halfcar_tune.compute.lqg import lqg_design
+            from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+
+            sp = sampled_plant(plant)
+            ctrl = lqg_design(sp, lqg_problem(plant, d.method, d.weights))
+            return verify_controller(plant, ctrl, sp, rng=verification_rng(seed),
+                                     label=d.name, **settings)
+        return verify_design(plant, d.gain, rng=verification_rng(seed), label=d.name,
+                             **settings)
 
     results: dict[str, Verification] = {}
     errors: dict[str, str] = {}
@@ -489,9 +505,8 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
         if d.label not in VERIFIED_LABELS:
             continue
         try:
-            results[d.name] = verify_design(plant, d.gain, rng=verification_rng(seed),
-                                            label=d.name, **settings)
-        except EvaluationError as exc:
+            results[d.name] = check(d)
+        except (DesignError, EvaluationError) as exc:
             errors[d.name] = " ".join(str(exc).split())
     realisations = int(settings.get("realisations", 12))
     duration = float(settings.get("duration", 600.0))
@@ -601,9 +616,8 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         hypervolume=_hypervolume_history(trials) if mode == "pareto" else None,
         seed=seed,
         robust=robust,
-        # the simulator takes state-feedback gains: an LQG study's controllers are not those
-        verification=(None if sensors is not None
-                      else verifications(plant, (*references, *chosen), seed=seed)),
+        verification=verifications(plant, (*references, *chosen), seed=seed,
+                                   controller="lqg" if sensors is not None else "state"),
         sensors=sensors,
     )
 

@@ -87,8 +87,8 @@ def read_verdicts(attrs: Mapping[str, Any]) -> dict[int, Verdict]:
 
 
 def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
-                 on_design: Callable[[int, Verdict], None] | None = None
-                 ) -> FrontVerification:
+                 on_design: Callable[[int, Verdict], None] | None = None,
+                 controller: str = "state") -> FrontVerification:
     """Verify the study's feasible front until every design on it has passed.
 
     Parameters
@@ -103,8 +103,26 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
         Seed of the road realisations (each design gets its own stream from it).
     on_design : callable, optional
         Called with each trial number and its verdict as it is verified.
+    controller : {"state", "lqg"}
+        The study's designs: continuous state-feedback gains
+        (:func:`~halfcar_tune.study.verification.verify.verify_design`), or the sampled LQG
+        controllers of the scenario's sensors, run as on the car
+        (:func:`~halfcar_tune.study.verification.verify.verify_controller`).
     """
-    from halfcar_tune.study.verification.verify import verify_design
+    from halfcar_tune.study.verification.verify import verify_controller, verify_design
+
+    def check(w: Weights, rng: np.random.Generator, label: str) -> Verdict:
+        if controller == "lqg":
+            from halfcar_tune.compute.lqg import lqg_design
+            from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+
+            sp = sampled_plant(plant)
+            ctrl = lqg_design(sp, lqg_problem(plant, method, w))
+            r = verify_controller(plant, ctrl, sp, rng=rng, label=label, **FRONT_SETTINGS)
+        else:
+            r = verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
+                              **FRONT_SETTINGS)
+        return Verdict(passes=r.passes, reasons=tuple(r.reasons))
 
     trials = [t for t in study.get_trials(deepcopy=False) if is_feasible(t)
               and t.values is not None and len(t.values) == 3]
@@ -122,10 +140,7 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
             w = Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
             rng = np.random.default_rng([seed, t.number])
             try:
-                d = make_design(plant, method, w)
-                r = verify_design(plant, d.K, rng=rng, label=f"trial {t.number}",
-                                  **FRONT_SETTINGS)
-                verdict = Verdict(passes=r.passes, reasons=tuple(r.reasons))
+                verdict = check(w, rng, f"trial {t.number}")
             except HalfcarError as exc:
                 verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
             verdicts[t.number] = verdict

@@ -29,9 +29,9 @@ spread.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,13 +42,18 @@ from halfcar_tune.compute.nonlinear import (
     NONLINEAR_OUTPUTS,
     NONLINEAR_UNITS,
     Nonlinearities,
+    NonlinearResult,
     hardware_of,
     simulate_nonlinear,
 )
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.events import EVENT_KINDS, RoadEvent, event_profile
-from halfcar_tune.model.road import generate_profile
+from halfcar_tune.model.road import RoadProfile, generate_profile, resample_profile
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+if TYPE_CHECKING:
+    from halfcar_tune.compute.lqg import LqgController
+    from halfcar_tune.compute.sampled import SampledPlant
 
 __all__ = [
     "DEFAULT_EVENTS",
@@ -59,6 +64,7 @@ __all__ = [
     "SeatMeasures",
     "Verification",
     "verify",
+    "verify_controller",
     "verify_design",
 ]
 
@@ -204,14 +210,27 @@ def _t95(dof: int) -> float:
     return float(t.ppf(0.975, dof))
 
 
-def _event(plant: Plant, K: Any, ev: RoadEvent, *, dt: float, tail: float,
-           switches: Nonlinearities) -> EventResult:
+@dataclass(frozen=True)
+class _Simulator:
+    """How one controller meets a road: the road's grid and the simulation."""
+
+    grid: Callable[[RoadProfile], RoadProfile]
+    """The profile on the simulation's grid (the identity for a continuous gain)."""
+    run: Callable[[RoadProfile, float, int], NonlinearResult]
+    """``run(profile, settle, record_every)`` on a random road."""
+    event: Callable[[RoadProfile], NonlinearResult]
+    """The run over a road event, from rest (without sensor noise: the event's response is
+    what is judged, and a noisy force would read as a limit cycle)."""
+
+
+def _event(plant: Plant, sim: _Simulator, ev: RoadEvent, *, dt: float, tail: float
+           ) -> EventResult:
     s = plant.scenario
     speed = float(ev.speed) if ev.speed is not None else s.road.speed
     wb = plant.car.params.wheelbase
     lead = 0.5
-    prof = event_profile(ev, wheelbase=wb, speed=speed, dt=dt, lead=lead, tail=tail)
-    r = simulate_nonlinear(plant, K, prof, switches=switches)
+    prof = sim.grid(event_profile(ev, wheelbase=wb, speed=speed, dt=dt, lead=lead, tail=tail))
+    r = sim.event(prof)
     out = r.outputs
     peaks = {n: float(np.nanmax(np.abs(v))) for n, v in out.items()}
     t = r.t
@@ -282,6 +301,83 @@ def verify_design(
     ParameterError
         A bad option (the message names it).
     """
+    _check_options(realisations, duration, event_tail, dt)
+    sw = switches if switches is not None else Nonlinearities()
+    K = np.asarray(K, dtype=float)
+    hw = hardware_of(plant)
+    linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
+    sim = _Simulator(
+        grid=lambda prof: prof,
+        run=lambda prof, settle_, every: simulate_nonlinear(
+            plant, K, prof, switches=sw, hardware=hw, settle=settle_, record_every=every),
+        event=lambda prof: simulate_nonlinear(plant, K, prof, switches=sw))
+    return _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
+                   duration=duration, settle=settle, events=events, dt=dt,
+                   event_tail=event_tail, record_every=record_every)
+
+
+def verify_controller(
+    plant: Plant, ctrl: LqgController, sp: SampledPlant, *, rng: np.random.Generator,
+    label: str = "controller", realisations: int = 12, duration: float = 600.0,
+    settle: float = 10.0, events: Sequence[RoadEvent] = DEFAULT_EVENTS,
+    dt: float = DEFAULT_DT, switches: Nonlinearities | None = None, event_tail: float = 10.0,
+) -> Verification:
+    """Verify a sampled controller in time domain with the car's nonlinearities (the pass
+    rule of :func:`verify_design`; the linear x90 are the sampled loop's exact ones).
+
+    The controller runs as on the car (:func:`~halfcar_tune.compute.nonlinear_sampled.
+    simulate_sampled`: its sensors with their noise, its rate and delay, its command held
+    and clipped); over the road events without the sensor noise (the event's own response
+    is judged: the noise alone moves the force by more than the limit-cycle threshold of
+    some designs). The road is generated on a grid four times finer than the largest step
+    ``T / m <= dt`` that divides the sample time ``T`` and resampled onto it; the random
+    roads are recorded at the sample instants.
+
+    Parameters
+    ----------
+    ctrl : LqgController
+        The controller (:func:`~halfcar_tune.compute.lqg.lqg_design` on ``sp``).
+    sp : SampledPlant
+        Its sampled plant.
+    rng : numpy.random.Generator
+        Source of the road realisations and of the sensor noise.
+
+    The other parameters are those of :func:`verify_design`.
+
+    Raises
+    ------
+    EvaluationError
+        The sampled loop is unstable.
+    ParameterError
+        A bad option.
+    """
+    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
+
+    _check_options(realisations, duration, event_tail, dt)
+    sw = switches if switches is not None else Nonlinearities()
+    hw = hardware_of(plant)
+    ev = evaluate_lqg(sp, ctrl)
+    linear = {k: float(v) for k, v in ev.x90.items()}
+    T = ctrl.sample_time
+    m = max(1, math.ceil(T / dt - 1e-9))
+    step = T / m
+
+    def run(prof: RoadProfile, settle_: float, every: int) -> NonlinearResult:
+        return simulate_sampled(plant, ctrl, sp, prof, rng=rng, switches=sw, hardware=hw,
+                                settle=settle_, record_every=m if every > 1 else 1)
+
+    def event(prof: RoadProfile) -> NonlinearResult:
+        return simulate_sampled(plant, ctrl, sp, prof, rng=rng, switches=sw, hardware=hw,
+                                noise=False)
+
+    sim = _Simulator(grid=lambda prof: resample_profile(prof, step), run=run, event=event)
+    return _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
+                   duration=duration, settle=settle, events=events, dt=step / 4,
+                   event_tail=event_tail, record_every=m)
+
+
+def _check_options(realisations: Any, duration: Any, event_tail: Any, dt: Any) -> None:
     if isinstance(realisations, bool) or not isinstance(realisations, int) or realisations < 2:
         raise ParameterError(f"realisations must be a whole number >= 2, got {realisations!r}")
     for name, v in (("duration", duration), ("event_tail", event_tail), ("dt", dt)):
@@ -290,11 +386,15 @@ def verify_design(
     if event_tail <= FINAL_WINDOW:
         raise ParameterError(f"event_tail must exceed the final window of {FINAL_WINDOW} s, "
                              f"got {event_tail!r} s")
-    sw = switches if switches is not None else Nonlinearities()
-    K = np.asarray(K, dtype=float)
+
+
+def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
+            rng: np.random.Generator, label: str, realisations: int, duration: float,
+            settle: float, events: Sequence[RoadEvent], dt: float, event_tail: float,
+            record_every: int) -> Verification:
+    """The simulations and the pass rule, for any controller ``sim`` runs."""
     s = plant.scenario
     hw = hardware_of(plant)
-    linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
     q90: dict[str, list[float]] = {n: [] for n in NONLINEAR_OUTPUTS}
     sat, lift, stopf = np.zeros(2), np.zeros(2), np.zeros(2)
     hits = np.zeros(2, dtype=int)
@@ -302,11 +402,10 @@ def verify_design(
     diverged = False
     step = dt
     for _ in range(realisations):
-        road = generate_profile(s.road, wheelbase=plant.car.params.wheelbase,
-                                duration=duration + settle, dt=dt, rng=rng)
+        road = simulator.grid(generate_profile(s.road, wheelbase=plant.car.params.wheelbase,
+                                         duration=duration + settle, dt=dt, rng=rng))
         step = road.dt
-        r = simulate_nonlinear(plant, K, road, switches=sw, hardware=hw, settle=settle,
-                               record_every=record_every)
+        r = simulator.run(road, settle, record_every)
         diverged |= r.diverged
         k = r.kept()
         for n, arr in r.outputs.items():
@@ -326,7 +425,7 @@ def verify_design(
     ci = {n: float(tq * np.std(v, ddof=1) / math.sqrt(realisations)) for n, v in q90.items()}
     seats = {n: SeatMeasures(*(float(np.mean([m[i] for m in ms])) for i in range(3)))
              for n, ms in seat.items()}
-    event_results = tuple(_event(plant, K, ev, dt=dt, tail=event_tail, switches=sw)
+    event_results = tuple(_event(plant, simulator, ev, dt=dt, tail=event_tail)
                           for ev in events)
     limits = s.limits.as_dict()
     reasons: list[str] = []

@@ -1,0 +1,152 @@
+"""Time-domain simulation of a sampled controller on the car with its nonlinearities.
+
+The plant and its nonlinearities are those of :mod:`~halfcar_tune.compute.nonlinear` (the
+same exact piecewise-affine recursion and step loop). The controller is the one that runs on
+the car (:class:`~halfcar_tune.compute.lqg.LqgController`): every ``T = m dt`` it reads its
+sensors, each the exact physical quantity of the simulated car (a travel, a rate, or an
+acceleration from the equations of motion of the step's pattern, so a bump-stop or an
+airborne wheel shows in the accelerometers) plus its white noise sampled at the rate
+(variance ``d^2 fs / 2``, as the design assumes), updates its state, and its command acts
+``delay_samples`` samples later, held over the sample and clipped at the actuator's maximum
+(the controller is not told of the clip: a real controller without anti-windup).
+
+The road must be sampled on a grid that divides the sample time
+(:func:`~halfcar_tune.model.road.resample_profile`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.nonlinear import (
+    NONLINEAR_OUTPUTS,
+    Hardware,
+    Nonlinearities,
+    NonlinearResult,
+    _cached_system,
+    _kernel,
+    hardware_of,
+)
+from halfcar_tune.compute.sampled import SampledPlant
+from halfcar_tune.errors import ParameterError
+from halfcar_tune.model.road import RoadProfile
+from halfcar_tune.model.sensors import SENSORS, sensor_coefficients
+
+__all__ = ["sample_steps", "simulate_sampled"]
+
+
+def sample_steps(sample_time: float, dt: float) -> int:
+    """The whole number of road steps ``m`` in a sample, ``m dt = T``.
+
+    Raises
+    ------
+    ParameterError
+        ``dt`` does not divide ``sample_time`` (to 1e-9).
+    """
+    m = round(sample_time / dt)
+    if m < 1 or abs(m * dt - sample_time) > 1e-9 * sample_time:
+        raise ParameterError(f"the road's step {dt:.6g} s does not divide the sample time "
+                             f"{sample_time:.6g} s (resample the road)")
+    return int(m)
+
+
+def _sensor_rows(plant: Plant, names: tuple[str, ...], ns: int
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(Ps, Qa)``: each sensor over the simulated state and over ``q''``."""
+    Ps = np.zeros((len(names), ns))
+    Qa = np.zeros((len(names), 6))
+    for r, name in enumerate(names):
+        c = np.array(sensor_coefficients(name, plant.scenario.vehicle))
+        q = SENSORS[name].quantity
+        if q == "displacement":
+            Ps[r, :6] = c
+        elif q == "velocity":
+            Ps[r, 6:12] = c
+        else:
+            Qa[r] = c
+    return Ps, Qa
+
+
+def simulate_sampled(
+    plant: Plant, ctrl: LqgController, sp: SampledPlant, road: RoadProfile, *,
+    rng: np.random.Generator, switches: Nonlinearities | None = None,
+    hardware: Hardware | None = None, settle: float = 0.0, record_every: int = 1,
+    noise: bool = True,
+) -> NonlinearResult:
+    """Simulate the sampled controller ``ctrl`` with the car's nonlinearities on ``road``.
+
+    Parameters
+    ----------
+    plant : Plant
+        Prepared scenario.
+    ctrl : LqgController
+        The controller (:func:`~halfcar_tune.compute.lqg.lqg_design` on ``sp``).
+    sp : SampledPlant
+        Its sampled plant (the sensors' names and noise densities are read from it).
+    road : RoadProfile
+        Road heights at both wheels on a grid whose step divides the sample time.
+    rng : numpy.random.Generator
+        Source of the sensor noise.
+    noise : bool
+        Add the sensors' noise (on by default).
+
+    The recorded ``f1_cmd, f2_cmd`` are the commands acting (before the clip); the other
+    outputs are those of :func:`~halfcar_tune.compute.nonlinear.simulate_nonlinear`.
+
+    Raises
+    ------
+    ParameterError
+        The road's step does not divide the sample time, or a bad option.
+    """
+    sw = switches if switches is not None else Nonlinearities()
+    hw = hardware if hardware is not None else hardware_of(plant)
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
+    if not (settle >= 0 and math.isfinite(settle)):
+        raise ParameterError(f"settle must be a non-negative time in s, got {settle!r}")
+    dt = float(road.dt)
+    m = sample_steps(ctrl.sample_time, dt)
+    K0 = np.zeros((2, 12))
+    sysm = _cached_system(plant, K0.tobytes(), K0.shape, hw, sw, dt)
+    ns = sysm.Phi.shape[1]
+    Ps, Qa = _sensor_rows(plant, ctrl.inputs, ns)
+    T = road.y1.size
+    n_samples = (T - 1) // m + 1
+    sd = np.sqrt(sp.meas.densities**2 / (2.0 * ctrl.sample_time))
+    vk = (rng.standard_normal((n_samples, sd.size)) * sd if noise
+          else np.zeros((n_samples, sd.size)))
+    nrec = (T - 1) // record_every + 1
+    out = np.full((len(NONLINEAR_OUTPUTS), nrec), np.nan)
+    counts = np.zeros(8, dtype=np.int64)
+    p = plant.car.params
+    stops_on = sw.stops and hw.travel is not None
+    lim = np.asarray(hw.travel if hw.travel is not None else (np.inf, np.inf), dtype=float)
+    k_settle = math.ceil(settle / dt - 1e-9)
+    done = _kernel()(
+        sysm.Phi, sysm.Hu, sysm.Hc, sysm.Hy, sysm.Hs, sysm.Kc, sysm.V, sysm.Wphi, sysm.Wa,
+        sysm.Wb, sysm.Wc, sysm.Wd, np.ascontiguousarray(road.y1, dtype=float),
+        np.ascontiguousarray(road.y2, dtype=float), dt, np.zeros(ns), sysm.lag,
+        sw.saturation, np.asarray(hw.max_force, dtype=float), sw.lift_off,
+        np.asarray(hw.static_load, dtype=float), np.array([p.k_t1, p.k_t2]),
+        np.array([p.c_t1, p.c_t2]), stops_on, lim, np.asarray(hw.stop_stiffness, float),
+        p.b1, p.b2, k_settle, record_every, out, counts, m, sysm.Acont, sysm.Bcont,
+        np.ascontiguousarray(ctrl.A), np.ascontiguousarray(ctrl.B),
+        np.ascontiguousarray(ctrl.C), np.ascontiguousarray(ctrl.D), Ps, Qa, vk,
+        int(ctrl.delay_samples))
+    steps = max(1, T - k_settle)
+    frac = counts[:6] / steps
+    return NonlinearResult(
+        t=np.arange(nrec, dtype=np.float64) * (dt * record_every),
+        outputs={name: out[i] for i, name in enumerate(NONLINEAR_OUTPUTS)},
+        dt=dt, record_every=record_every, settle=settle, hardware=hw, switches=sw,
+        saturated_fraction=(float(frac[0]), float(frac[1])),
+        lift_off_fraction=(float(frac[2]), float(frac[3])),
+        stop_fraction=(float(frac[4]), float(frac[5])),
+        stop_hits=(int(counts[6]), int(counts[7])),
+        diverged=bool(done < T),
+    )

@@ -1,0 +1,54 @@
+"""Time-domain verification of sampled LQG controllers, and of an LQG study's front."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import trials_frame
+from halfcar_tune.study.verification.front import FRONT_SETTINGS, VERIFY_PREFIX
+from halfcar_tune.study.verification.verify import verify_controller
+
+SCENARIO = "paper-sensors"
+
+
+def test_table5_lqg_rings_after_a_road_step() -> None:
+    """Table 5's weights as the LQG controller of paper-sensors: the random road is within
+    every limit, but after a 5 cm step (and a ramp) the force still swings 9 s later, a slow
+    oscillation of the estimated absolute heights; the verdict says so. The linear x90 it
+    compares against are the sampled loop's exact ones."""
+    plant = prepare(SCENARIO)
+    sp = sampled_plant(plant)
+    ctrl = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
+    v = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), **FRONT_SETTINGS)
+    exact = evaluate_lqg(sp, ctrl).x90
+    assert v.linear_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=1e-12)
+    assert not v.passes
+    assert any(r.startswith("step 0.05 m x 0 m at 20 m/s: limit cycle") for r in v.reasons)
+    assert not any(r.startswith(("xp1_acc", "f1:", "f2:")) for r in v.reasons)
+    step = next(e for e in v.events if e.event.kind == "step")
+    assert max(step.residual_swing) > 0.05 * 500.0
+    # the seat accelerations on the random road: simulated within 25 % of the exact x90
+    # (two 30 s roads)
+    assert v.simulated_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=0.25)
+
+
+@pytest.mark.slow
+def test_an_lqg_study_verifies_its_front(tmp_path: Path) -> None:
+    """An LQG run verifies its front as the controllers run on the car: a verdict per
+    verified trial, and the tables count a failed one as not feasible."""
+    r = tune(trials=24, scenario=SCENARIO, refine=False,
+             storage=f"sqlite:///{tmp_path / 's.db'}")
+    assert r.verification is not None and r.verification.verified >= 1
+    verdicts = {k: v for k, v in r.study.user_attrs.items() if k.startswith(VERIFY_PREFIX)}
+    assert len(verdicts) == r.verification.verified
+    frame = trials_frame(r.study)
+    verified = frame[frame["verified"] != ""]
+    assert len(verified) == r.verification.verified
+    assert not frame.loc[frame["verified"] == "fail", "feasible"].any()
