@@ -50,3 +50,19 @@ def test_bad_input_is_one_line_exit_2() -> None:
         r = cli("verify", *args)
         assert r.returncode == 2, args
         assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_verify_on_a_sensors_scenario_runs_the_lqg_controller() -> None:
+    """On paper-sensors `verify` runs the sampled LQG controller (the default there): Table
+    5's rings after the step (exit 1); `--controller lqg` on a scenario without sensors is
+    one line, exit 2."""
+    p = cli("verify", "--scenario", "paper-sensors", "--realisations", "2", "--duration",
+            "20", "--event", "step", "--json")
+    assert p.returncode == 1, p.stderr
+    data = json.loads(p.stdout)
+    assert data["design"].endswith("the sampled LQG controller of its 7 sensors")
+    assert data["reasons"][0].startswith("step 0.05 m x 0 m at 20 m/s: limit cycle")
+    bad = cli("verify", "--scenario", "paper", "--controller", "lqg", "--no-events")
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].endswith("(see docs/sensors.md)")
+    assert "Traceback" not in bad.stderr

@@ -28,8 +28,9 @@ VERIFY_FAILED_STATUS = 1
 """Exit status of ``verify`` when the design fails the verification (2 stays a user error)."""
 
 
-def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str]:
-    """The plant, the gain and a label of the design ``verify`` was given."""
+def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, Any]:
+    """The plant, the method, a label, the controller kind and the weights of the design
+    ``verify`` was given."""
     from dataclasses import replace
 
     from halfcar_tune.compute.evaluate import make_design, prepare
@@ -41,9 +42,14 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str]:
         if args.trial is None:
             raise ParameterError("--study-name needs --trial N (the trial number to verify)")
         from halfcar_tune.model.scenario import list_scenarios, load_scenario
-        from halfcar_tune.study.store.opening import load_existing_study, study_scenario
+        from halfcar_tune.study.store.opening import (
+            load_existing_study,
+            study_controller,
+            study_scenario,
+        )
 
         study = load_existing_study(args.study_name, args.storage)
+        stored_controller: str | None = study_controller(study)
         trials = [t for t in study.get_trials(deepcopy=False) if t.number == args.trial]
         if not trials or any(f"w_{n}" not in trials[0].params for n in TABLE3_VARIABLES):
             raise ParameterError(f"--trial: study {args.study_name!r} has no trial {args.trial} "
@@ -69,29 +75,52 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str]:
         weights = Weights.from_mapping(parse_weights(args.weights or ""),
                                        base=plant.scenario.weights)
         label = f"{method} " + ("given weights" if args.weights else "scenario weights")
+        stored_controller = None
     if plant.scenario.conditions is not None:
         raise ParameterError("verify: a scenario with [[conditions]] is not supported yet; "
                              "verify the design on one condition's scenario")
     if method not in ("cm", "adm"):
         raise ParameterError(f"--method must be cm or adm, got {method!r}")
-    return plant, make_design(plant, method, weights).K, label
+    from halfcar_tune.study.engine.config import resolve_controller
+
+    controller = resolve_controller(args.controller or stored_controller, plant.scenario)
+    make_design(plant, method, weights)  # a design that cannot be made is refused here
+    return plant, method, label, controller, weights
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from halfcar_tune.compute.evaluate import make_design
     from halfcar_tune.model.events import RoadEvent
-    from halfcar_tune.study.verification.verify import DEFAULT_EVENTS, verify_design
+    from halfcar_tune.study.verification.verify import (
+        DEFAULT_EVENTS,
+        verify_controller,
+        verify_design,
+    )
 
-    plant, K, label = _verify_design_of(args)
+    plant, method, label, controller, weights = _verify_design_of(args)
     events: tuple[RoadEvent, ...] = DEFAULT_EVENTS
     if args.event:
         events = tuple(RoadEvent(k, height=args.event_height, length=args.event_length,
                                  speed=args.event_speed) for k in args.event)
     if args.no_events:
         events = ()
-    v = verify_design(plant, K, rng=np.random.default_rng(args.seed), label=label,
-                      realisations=args.realisations, duration=args.duration, events=events)
+    rng = np.random.default_rng(args.seed)
+    if controller == "lqg":
+        from halfcar_tune.compute.lqg import lqg_design
+        from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+
+        sp = sampled_plant(plant)
+        ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
+        label += f", the sampled LQG controller of its {len(sp.meas.names)} sensors"
+        v = verify_controller(plant, ctrl, sp, rng=rng, label=label,
+                              realisations=args.realisations, duration=args.duration,
+                              events=events)
+    else:
+        v = verify_design(plant, make_design(plant, method, weights).K, rng=rng, label=label,
+                          realisations=args.realisations, duration=args.duration,
+                          events=events)
     if args.json:
         print(json.dumps(v.to_dict(), indent=2))
         return 0 if v.passes else VERIFY_FAILED_STATUS
@@ -147,6 +176,10 @@ def register(c: Commands) -> None:
     p.add_argument("--method", choices=["cm", "adm"],
                    help="the design (default adm; with --study-name, the study's own)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--controller", choices=["state", "lqg"], default=None,
+                   help="state: the weights' continuous state-feedback gain; lqg: their "
+                        "sampled LQG controller of the scenario's [sensors], run as on the car "
+                        "(default lqg on a scenario with [sensors], or the study's own)")
     p.add_argument("--study-name", metavar="NAME", help="verify a trial of this study")
     p.add_argument("--trial", type=whole_number(0), metavar="N",
                    help="the trial number, with --study-name")
