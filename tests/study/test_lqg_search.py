@@ -285,3 +285,31 @@ def test_a_tampered_controller_attribute_is_one_clear_error(tmp_path: Path) -> N
     r.study.set_user_attr("model", model)
     with pytest.raises(StudyError, match=r"attribute model.controller is .*not state or lqg"):
         study_controller(r.study)
+
+
+def _sensors_scenario_file(tmp_path: Path, **sensors: object) -> Path:
+    text = (Path(__file__).parents[2] / "halfcar_tune" / "scenarios"
+            / "paper-sensors.toml").read_text()
+    for key, value in sensors.items():
+        text = re.sub(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(("rate", "message"), [
+    (10, "sensors.sample_rate 10 Hz is below twice the highest closed-loop frequency"),
+    (20, "sensors.sample_rate 20 Hz: no steady-state Kalman filter of these sensors exists"),
+])
+def test_a_rate_no_sampled_design_can_run_at_is_one_line_exit_2(tmp_path: Path, rate: int,
+                                                                 message: str) -> None:
+    """Failed on the main of 2026-12-17: at 20 Hz the run stored 51 failed trials (the Kalman
+    filter's Riccati equation failed) before it stopped, at 10 Hz as many. Now both are
+    refused before any study is made."""
+    path = _sensors_scenario_file(tmp_path, sample_rate=rate)
+    p = cli("run", "--scenario", str(path), "--trials", "5", "--no-report", "--quiet",
+            "--storage", _url(tmp_path), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], lines
+    assert not (tmp_path / "s.db").exists()

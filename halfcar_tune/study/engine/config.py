@@ -122,6 +122,24 @@ class SearchConfig:
             if value not in options:
                 raise ParameterError(f"--{name}: unknown value {value!r} "
                                      f"(known: {', '.join(options)})")
+        if self.controller == "lqg":
+            # refused before a study is made: below twice the loop's frequency no sampled
+            # design exists, and every trial would fail
+            from halfcar_tune.compute.evaluate import prepare
+            from halfcar_tune.compute.lqg import check_sample_rate, kalman_filter
+            from halfcar_tune.errors import EvaluationError
+            from halfcar_tune.study.engine.objectives import sampled_plant
+
+            sensors = self.scenario.sensors
+            assert sensors is not None
+            plant = prepare(self.scenario)
+            check_sample_rate(plant, sensors.sample_rate, self.method)
+            try:  # the filter does not depend on the weights: without it every trial fails
+                kalman_filter(sampled_plant(plant, self.comfort == "wk"))
+            except EvaluationError as exc:
+                raise ParameterError(f"sensors.sample_rate {sensors.sample_rate:g} Hz: no "
+                                     f"steady-state Kalman filter of these sensors exists at "
+                                     f"this rate ({' '.join(str(exc).split())[:160]})") from None
         _whole("trials", self.trials, 1)
         _whole("jobs", self.jobs, 1)
         if self.jobs > MAX_JOBS:
