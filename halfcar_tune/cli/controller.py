@@ -16,11 +16,12 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     """``controller``: the sampled LQG controller of one design, exported."""
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg, lqg_design
-    from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
+    from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
 
     method = args.method
+    comfort = "raw"
     if args.study_name is not None:
         from halfcar_tune.study.store.opening import load_existing_study, study_scenario
         from halfcar_tune.study.tables.results import row_weights, trials_frame
@@ -38,6 +39,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
             scenario = scenario_arg(args.scenario)
         weights = row_weights(rows.iloc[0])
         method = str(study.user_attrs.get("method", method))
+        comfort = "wk" if study.user_attrs.get("comfort") == "wk" else "raw"
     else:
         if args.trial is not None:
             raise ParameterError("--trial needs --study-name")
@@ -52,8 +54,12 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     check_sample_rate(plant, s.sensors.sample_rate, method)
     d = make_design(plant, method, weights)
     sf = evaluate_design(plant, d).x90
-    sp = sample_plant(plant, s.sensors, actuator_bandwidth=None)
-    ctrl = lqg_design(sp, d)
+    # the controller the search designs and stores: the weights' problem on the search's
+    # sampled plant (the scenario's actuator lag; the Wk filters with the Wk comfort only,
+    # whose x90 are otherwise not computed: the Kalman filter's Riccati equation is so
+    # ill-conditioned that the model's rounding moves its gain by some 5e-5)
+    sp = sampled_plant(plant, comfort == "wk")
+    ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
     ev = evaluate_lqg(sp, ctrl)
     js, h = write_controller(Path(args.out), ctrl, scenario=s.name,
                              weights=weights.as_dict(), x90=ev.x90)

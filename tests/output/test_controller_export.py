@@ -69,3 +69,41 @@ int main(void) {{
     up = ctrl.simulate(y)
     assert uc.shape == up.shape
     assert np.abs(uc - up).max() <= 1e-9 * max(1.0, np.abs(up).max())
+
+
+def test_cli_controller_is_the_searched_one_with_the_actuator_lag(tmp_path) -> None:
+    """`halfcar-tune controller` exports the controller the search designs and stores: on a
+    scenario with `[actuator] bandwidth` the lag is in its model (two more states), and its
+    x90 are those a trial of the same weights stores. Failed on the main of 2026-12-17: the
+    lag was ignored, and the controller came from the solved continuous
+    design instead of the weights' problem (the lag's force states replace the held force in
+    the command buffer, so the size is the same)."""
+    import re
+    from pathlib import Path
+
+    from halfcar_tune.model.scenario import load_scenario
+    from halfcar_tune.study.engine.objectives import lqg_problem, measure, sampled_plant
+    from tests.helpers import cli
+
+    text = (Path(__file__).parents[2] / "halfcar_tune" / "scenarios"
+            / "paper-sensors.toml").read_text()
+    text = re.sub(r"^max_force = 500\.0.*$", "max_force = 500.0\nbandwidth = 15.0", text,
+                  flags=re.M)
+    path = tmp_path / "lag.toml"
+    path.write_text(text)
+    p = cli("controller", "--scenario", str(path), "--out", str(tmp_path / "c"))
+    assert p.returncode == 0, p.stderr
+    data = json.loads((tmp_path / "c" / "controller.json").read_text())
+    plant = prepare(load_scenario(path))
+    sp = sampled_plant(plant)
+    ref = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
+    assert np.array(data["A"]).shape == ref.A.shape
+    np.testing.assert_allclose(np.array(data["A"]), ref.A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.array(data["D"]), ref.D, rtol=1e-12, atol=1e-12)
+    # and it is not the ideal actuator's controller
+    ideal = lqg_design(sample_plant(plant, plant.scenario.sensors, wk=False),
+                       lqg_problem(plant, "adm", plant.scenario.weights))
+    assert np.abs(ideal.D - ref.D).max() > 0.01 * np.abs(ref.D).max()
+    stored = measure(plant, "adm", plant.scenario.weights, controller="lqg").x90
+    for v in ("xp1_acc", "f1", "x"):
+        assert data["x90"][v] == pytest.approx(stored[v], rel=1e-12)
