@@ -832,10 +832,11 @@ def bench_peers() -> None:
     cpu_project = [rec.arrays()[2][-1] for rec, _ in project]
     print(f"   best known front (pooled, {sum(len(f) for f in fronts)} points): HV {best:.4f}; "
           f"LMI comfort bound {bound:.5f}")
-    head = (f"   {'method':44s} {'HV mean':>8s} {'worst':>7s} {'/proj':>6s} {'worst':>6s} "
-            f"{'comfort/bound':>13s} {'worst':>6s} {'evals':>7s} {'CPU/proj':>8s} "
+    head = (f"   {'method':44s} {'HV mean':>8s} {'worst':>7s} {'/proj':>6s} {'min':>6s} "
+            f"{'max':>6s} {'comfort/bound':>13s} {'worst':>6s} {'evals':>7s} {'CPU/proj':>8s} "
             f"{'to 0.99 best: CPU s (wall s), seeds':>36s}")
     print(head)
+    ratios: dict[str, list[float]] = {}
     for label, rs in runs.items():
         hv, ratio, comfort, evals, cpus, reached = [], [], [], [], [], []
         for k, (rec, budget) in enumerate(rs):
@@ -853,11 +854,16 @@ def bench_peers() -> None:
         if label == project_label:  # one row per stored trial: count the refinements'
             evals = project_evals    # inner evaluations too
         print(f"   {label:44s} {np.mean(hv):8.4f} {min(hv):7.4f} {np.mean(ratio):6.3f} "
-              f"{min(ratio):6.3f} {np.mean(comfort):13.3f} {max(comfort):6.3f} "
-              f"{np.mean(evals):7.0f} {np.mean(cpus):8.2f} {when:>36s}")
-    print(f"   HV: feasible points at (1, 1, 1); /proj: per seed over the project's; CPU: this "
-          f"process's, start-up excluded; to 0.99 best: mean over the seeds that reached "
-          f"{PEERS_TARGET} x {best:.4f} within their budget")
+              f"{min(ratio):6.3f} {max(ratio):6.3f} {np.mean(comfort):13.3f} "
+              f"{max(comfort):6.3f} {np.mean(evals):7.0f} {np.mean(cpus):8.2f} {when:>36s}")
+        ratios[label] = ratio
+    print(f"   HV: feasible points at (1, 1, 1); /proj: per seed over the project's (mean, min, "
+          f"max); CPU: this process's, start-up excluded; to 0.99 best: mean over the seeds "
+          f"that reached {PEERS_TARGET} x {best:.4f} within their budget")
+    for budget in ("project's evaluations", "project's CPU"):
+        r = np.array(ratios[f"pymoo SMS-EMOA, {budget}"])
+        print(f"   the project over SMS-EMOA at the {budget}: HV {np.mean(1 / r):.3f} x in the "
+              f"mean, {np.min(1 / r):.3f} x in its worst seed (targets 1.01 and 1.00)")
 
 
 def bench_verify() -> None:

@@ -25,7 +25,11 @@ discretisation of the linear closed loop, the same as
 :func:`~halfcar_tune.compute.simulate.simulate_on_profile` to rounding. The step loop is
 compiled with numba (imported on first use, compiled once and cached on disk); the ISO
 2631-1 Wk filters of the seat accelerations run inside it, discretised exactly for an
-acceleration linear between samples.
+acceleration linear between samples. The same loop runs a sampled controller
+(:mod:`halfcar_tune.compute.nonlinear_sampled`).
+
+Longer than 600 lines because the step loop is one compiled function, for the continuous
+feedback and the sampled controller alike, with the system matrices it steps.
 """
 
 from __future__ import annotations
@@ -53,7 +57,9 @@ __all__ = [
     "Hardware",
     "NonlinearResult",
     "Nonlinearities",
+    "check_run_options",
     "hardware_of",
+    "run_loop",
     "simulate_nonlinear",
 ]
 
@@ -574,10 +580,7 @@ def simulate_nonlinear(
     """
     sw = switches if switches is not None else Nonlinearities()
     hw = hardware if hardware is not None else hardware_of(plant)
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
-        raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
-    if not (settle >= 0 and math.isfinite(settle)):
-        raise ParameterError(f"settle must be a non-negative time in s, got {settle!r}")
+    check_run_options(record_every, settle)
     K = np.asarray(K, dtype=float)
     car = plant.car
     if np.max(np.linalg.eigvals(car.A - car.B @ K).real) >= 0:
@@ -593,14 +596,40 @@ def simulate_nonlinear(
         s0[: x0.size] = x0
         if sysm.lag and x0.size == 12:
             s0[12:] = -K @ x0
+    return run_loop(plant, sysm, hw, sw, road, s0, settle=settle, record_every=record_every)
+
+
+def check_run_options(record_every: Any, settle: Any) -> None:
+    """Refuse a bad ``record_every`` (a whole number >= 1) or ``settle`` (a time >= 0 [s]).
+
+    Raises
+    ------
+    ParameterError
+        The message names the option.
+    """
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
+    if not (settle >= 0 and math.isfinite(settle)):
+        raise ParameterError(f"settle must be a non-negative time in s, got {settle!r}")
+
+
+def run_loop(plant: Plant, sysm: _System, hw: Hardware, sw: Nonlinearities,
+             road: RoadProfile, s0: NDArray[np.float64], *, settle: float,
+             record_every: int, sampled: tuple[Any, ...] | None = None) -> NonlinearResult:
+    """Run the compiled step loop of ``sysm`` on ``road`` from ``s0`` and collect its result.
+
+    ``sampled``: the sampled controller's arguments of the loop (``m_steps, cA, cB, cC, cD,
+    Ps, Qa, noise, delay``), None for the continuous feedback of ``sysm``."""
+    dt = float(road.dt)
     T = road.y1.size
     nrec = (T - 1) // record_every + 1
     out = np.full((len(NONLINEAR_OUTPUTS), nrec), np.nan)
     counts = np.zeros(8, dtype=np.int64)
-    p = car.params
+    p = plant.car.params
     stops_on = sw.stops and hw.travel is not None
     lim = np.asarray(hw.travel if hw.travel is not None else (np.inf, np.inf), dtype=float)
     k_settle = math.ceil(settle / dt - 1e-9)
+    m_steps, *ctrl = sampled if sampled is not None else (0, *_NO_CONTROLLER)
     done = _kernel()(
         sysm.Phi, sysm.Hu, sysm.Hc, sysm.Hy, sysm.Hs, sysm.Kc, sysm.V, sysm.Wphi, sysm.Wa,
         sysm.Wb, sysm.Wc, sysm.Wd, np.ascontiguousarray(road.y1, dtype=float),
@@ -608,8 +637,8 @@ def simulate_nonlinear(
         np.asarray(hw.max_force, dtype=float), sw.lift_off,
         np.asarray(hw.static_load, dtype=float), np.array([p.k_t1, p.k_t2]),
         np.array([p.c_t1, p.c_t2]), stops_on, lim, np.asarray(hw.stop_stiffness, float),
-        p.b1, p.b2, k_settle, record_every, out, counts, 0, sysm.Acont, sysm.Bcont,
-        *_NO_CONTROLLER)
+        p.b1, p.b2, k_settle, record_every, out, counts, m_steps, sysm.Acont, sysm.Bcont,
+        *ctrl)
     steps = max(1, T - k_settle)
     frac = counts[:6] / steps
     return NonlinearResult(

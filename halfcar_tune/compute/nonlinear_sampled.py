@@ -16,21 +16,19 @@ The road must be sampled on a grid that divides the sample time
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.nonlinear import (
-    NONLINEAR_OUTPUTS,
     Hardware,
     Nonlinearities,
     NonlinearResult,
     _cached_system,
-    _kernel,
+    check_run_options,
     hardware_of,
+    run_loop,
 )
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import ParameterError
@@ -105,48 +103,19 @@ def simulate_sampled(
     """
     sw = switches if switches is not None else Nonlinearities()
     hw = hardware if hardware is not None else hardware_of(plant)
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
-        raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
-    if not (settle >= 0 and math.isfinite(settle)):
-        raise ParameterError(f"settle must be a non-negative time in s, got {settle!r}")
+    check_run_options(record_every, settle)
     dt = float(road.dt)
     m = sample_steps(ctrl.sample_time, dt)
     K0 = np.zeros((2, 12))
     sysm = _cached_system(plant, K0.tobytes(), K0.shape, hw, sw, dt)
     ns = sysm.Phi.shape[1]
     Ps, Qa = _sensor_rows(plant, ctrl.inputs, ns)
-    T = road.y1.size
-    n_samples = (T - 1) // m + 1
+    n_samples = (road.y1.size - 1) // m + 1
     sd = np.sqrt(sp.meas.densities**2 / (2.0 * ctrl.sample_time))
     vk = (rng.standard_normal((n_samples, sd.size)) * sd if noise
           else np.zeros((n_samples, sd.size)))
-    nrec = (T - 1) // record_every + 1
-    out = np.full((len(NONLINEAR_OUTPUTS), nrec), np.nan)
-    counts = np.zeros(8, dtype=np.int64)
-    p = plant.car.params
-    stops_on = sw.stops and hw.travel is not None
-    lim = np.asarray(hw.travel if hw.travel is not None else (np.inf, np.inf), dtype=float)
-    k_settle = math.ceil(settle / dt - 1e-9)
-    done = _kernel()(
-        sysm.Phi, sysm.Hu, sysm.Hc, sysm.Hy, sysm.Hs, sysm.Kc, sysm.V, sysm.Wphi, sysm.Wa,
-        sysm.Wb, sysm.Wc, sysm.Wd, np.ascontiguousarray(road.y1, dtype=float),
-        np.ascontiguousarray(road.y2, dtype=float), dt, np.zeros(ns), sysm.lag,
-        sw.saturation, np.asarray(hw.max_force, dtype=float), sw.lift_off,
-        np.asarray(hw.static_load, dtype=float), np.array([p.k_t1, p.k_t2]),
-        np.array([p.c_t1, p.c_t2]), stops_on, lim, np.asarray(hw.stop_stiffness, float),
-        p.b1, p.b2, k_settle, record_every, out, counts, m, sysm.Acont, sysm.Bcont,
-        np.ascontiguousarray(ctrl.A), np.ascontiguousarray(ctrl.B),
-        np.ascontiguousarray(ctrl.C), np.ascontiguousarray(ctrl.D), Ps, Qa, vk,
-        int(ctrl.delay_samples))
-    steps = max(1, T - k_settle)
-    frac = counts[:6] / steps
-    return NonlinearResult(
-        t=np.arange(nrec, dtype=np.float64) * (dt * record_every),
-        outputs={name: out[i] for i, name in enumerate(NONLINEAR_OUTPUTS)},
-        dt=dt, record_every=record_every, settle=settle, hardware=hw, switches=sw,
-        saturated_fraction=(float(frac[0]), float(frac[1])),
-        lift_off_fraction=(float(frac[2]), float(frac[3])),
-        stop_fraction=(float(frac[4]), float(frac[5])),
-        stop_hits=(int(counts[6]), int(counts[7])),
-        diverged=bool(done < T),
-    )
+    controller = (m, np.ascontiguousarray(ctrl.A), np.ascontiguousarray(ctrl.B),
+                  np.ascontiguousarray(ctrl.C), np.ascontiguousarray(ctrl.D), Ps, Qa, vk,
+                  int(ctrl.delay_samples))
+    return run_loop(plant, sysm, hw, sw, road, np.zeros(ns), settle=settle,
+                    record_every=record_every, sampled=controller)
