@@ -104,6 +104,14 @@ def simulate_sampled(
     sw = switches if switches is not None else Nonlinearities()
     hw = hardware if hardware is not None else hardware_of(plant)
     check_run_options(record_every, settle)
+    simulated = hw.bandwidth if sw.lag else None
+    if simulated != sp.actuator_bandwidth:
+        def name(bw: float | None) -> str:
+            return "an ideal actuator" if bw is None else f"a {bw:g} Hz lag"
+
+        raise ParameterError(f"the controller is designed for {name(sp.actuator_bandwidth)}, "
+                             f"the simulated car has {name(simulated)} (switches.lag and the "
+                             "hardware's bandwidth must match the sampled plant's)")
     dt = float(road.dt)
     m = sample_steps(ctrl.sample_time, dt)
     K0 = np.zeros((2, 12))

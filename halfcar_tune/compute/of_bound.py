@@ -82,6 +82,8 @@ CONSTRAINED = tuple(v for v in TABLE3_VARIABLES if v not in ACCELERATIONS)
 """The variables capped at their limit (the accelerations are the objective)."""
 LAG_COMMAND_WEIGHT = 1e-9
 """With an actuator lag: the command's weight relative to the mean force weight."""
+RESTARTS = 8
+"""Most L-BFGS-B runs of one maximisation (each from the best multipliers so far)."""
 GAP_TOLERANCE = 1e-3
 """Relative primal-dual gap below which the bound is reported ``optimal``."""
 CAP_TOLERANCE = 1e-4
@@ -132,7 +134,8 @@ class DualValue:
     """(2, ns) regulator gain over the design state, ``u = -K p``."""
     trace_cost: float
     """The same optimum by the separation formula ``tr(S Qw) + tr(K'(R + Gam'S Gam)K
-    Sigma_d)`` (a second method: equal to :attr:`cost` to rounding)."""
+    Sigma_d)``, ``S`` the value of the gain (a second method: equal to :attr:`cost` to
+    rounding)."""
 
 
 @dataclass(frozen=True)
@@ -236,9 +239,51 @@ def _model(sp: SampledPlant, limits: Limits, information: str,
                   force_scales=fs)
 
 
-def _solve(m: _Model, w: Array) -> DualValue:
+def _policy_iteration(m: _Model, Q: Array, R: Array, K: Array, *, steps: int = 30
+                      ) -> tuple[Array, Array]:
+    """Hewer's policy iteration from a stabilising ``K``: the value ``S`` of the policy
+    (``S = Acl' S Acl + Q + K'RK``), then the gain that is optimal for it, until the gain
+    stops changing (to 1e-12) or ``steps`` are done. Every iterate stabilises (Hewer 1971);
+    it polishes the Riccati solvers' gain (with an actuator lag the equation is so
+    ill-conditioned that their solution is indefinite) and stands in for them where they
+    fail, from the last multipliers' gain. Returns ``(S, K)``, ``S`` the value of ``K``."""
+    S = np.zeros_like(Q)
+    for _ in range(steps):
+        Acl = m.Phi - m.Gam @ K
+        S = _dlyap(Acl.T, Q + K.T @ R @ K)
+        H = R + m.Gam.T @ S @ m.Gam
+        K_new = np.linalg.solve(H, m.Gam.T @ S @ m.Phi)
+        change = float(np.abs(K_new - K).max()) / max(float(np.abs(K).max()), 1e-300)
+        if not float(np.abs(np.linalg.eigvals(m.Phi - m.Gam @ K_new)).max()) < 1.0:
+            break  # rounding at the edge: keep the last stabilising gain and its value
+        K = np.asarray(K_new, dtype=np.float64)
+        if change < 1e-12:
+            break
+    S = _dlyap((m.Phi - m.Gam @ K).T, Q + K.T @ R @ K)
+    return 0.5 * (S + S.T), K
+
+
+def _riccati_gain(m: _Model, Q: Array, R: Array) -> Array | None:
+    """The stabilising gain of the discrete Riccati equation (symplectic eigenvectors, else
+    scipy), or None when both fail or give a gain that does not stabilise."""
+    S = _dare_symplectic(m.Phi, m.Gam, Q, R, np.zeros((Q.shape[0], 2)))
+    if S is None:
+        try:
+            S = sla.solve_discrete_are(m.Phi, m.Gam, Q, R)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    K = np.linalg.solve(R + m.Gam.T @ S @ m.Gam, m.Gam.T @ S @ m.Phi)
+    if not (np.all(np.isfinite(K))
+            and float(np.abs(np.linalg.eigvals(m.Phi - m.Gam @ K)).max()) < 1.0):
+        return None
+    return np.asarray(K)
+
+
+def _solve(m: _Model, w: Array, warm: Array | None = None) -> tuple[DualValue, Array]:
     """The optimal controller of the output weights ``w`` (one per variable) [1/unit^2] and
-    its exact variances."""
+    its exact variances; with it, the gain in the model's scaled coordinates (a warm start
+    for the next weights: :func:`_policy_iteration` from it where the Riccati solvers
+    fail)."""
     Q = (m.rows.T * w) @ m.rows
     Q = 0.5 * (Q + Q.T)
     if m.force_is_command:
@@ -246,19 +291,15 @@ def _solve(m: _Model, w: Array) -> DualValue:
     else:
         R = (LAG_COMMAND_WEIGHT * max(float(w[list(m.force_idx)].mean()), 1e-300)
              * np.diag(m.force_scales**2))
-    N = np.zeros((Q.shape[0], 2))
-    S = _dare_symplectic(m.Phi, m.Gam, Q, R, N)
-    if S is None:
-        try:
-            S = sla.solve_discrete_are(m.Phi, m.Gam, Q, R)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise DesignError(f"the bound's Riccati equation has no stabilising solution: "
-                              f"{exc}") from None
+    K0 = _riccati_gain(m, Q, R)
+    if K0 is None and warm is not None and float(
+            np.abs(np.linalg.eigvals(m.Phi - m.Gam @ warm)).max()) < 1.0:
+        K0 = warm
+    if K0 is None:
+        raise DesignError("the bound's Riccati equation has no stabilising solution")
+    S, K = _policy_iteration(m, Q, R, K0)
     H = R + m.Gam.T @ S @ m.Gam
-    K = np.linalg.solve(H, m.Gam.T @ S @ m.Phi)
     Acl = m.Phi - m.Gam @ K
-    if not float(np.abs(np.linalg.eigvals(Acl)).max()) < 1.0:
-        raise EvaluationError("the bound's regulator is not stabilising")
     Xp = _dlyap(Acl, m.innovation)
     X = Xp + m.sigma_d
     var = np.einsum("ij,jk,ik->i", m.rows, X, m.rows)
@@ -273,7 +314,7 @@ def _solve(m: _Model, w: Array) -> DualValue:
     if not (np.all(np.isfinite(var)) and math.isfinite(cost)):
         raise EvaluationError("the bound's covariance is not finite")
     K_si = (K * m.force_scales[:, None]) / m.scales[None, :]
-    return DualValue(cost=cost, variance=np.asarray(var), K=K_si, trace_cost=trace)
+    return DualValue(cost=cost, variance=np.asarray(var), K=K_si, trace_cost=trace), K
 
 
 def dual_value(sp: SampledPlant, limits: Limits, weights: dict[str, float], *,
@@ -296,7 +337,7 @@ def dual_value(sp: SampledPlant, limits: Limits, weights: dict[str, float], *,
         if not (value >= 0 and math.isfinite(value)):
             raise ParameterError(f"weight of {name} must be >= 0, got {value!r}")
         w[m.names.index(name)] = value
-    return _solve(m, w)
+    return _solve(m, w)[0]
 
 
 def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "",
@@ -330,6 +371,7 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
     ic = [m.names.index(v) for v in constrained]
     count = 0
     best: tuple[float, Array, DualValue] | None = None
+    warm: list[Array] = []
 
     def weights(theta: Array) -> Array:
         w = np.zeros(len(m.names))
@@ -342,9 +384,10 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
         nonlocal count, best
         count += 1
         try:
-            r = _solve(m, weights(theta))
+            r, K = _solve(m, weights(theta), warm[0] if warm else None)
         except (DesignError, EvaluationError, np.linalg.LinAlgError):
             return 1e30, np.zeros_like(theta)
+        warm[:] = [K]
         v = r.variance / m.caps2
         g = r.cost - float(theta[1:].sum())
         if best is None or g > best[0]:
@@ -360,9 +403,19 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
     if best is None:
         raise SolverError("the output-feedback bound's inner problem fails at its start")
     scale = max(abs(g0), 1e-300)
-    res = sopt.minimize(negative, theta0, jac=True, method="L-BFGS-B",
-                        bounds=[(0.0, 1.0), *[(f, None) for f in floors]],
-                        options={"maxfun": max_evaluations, "ftol": 1e-13, "gtol": 1e-10})
+    # L-BFGS-B ends its run at a failed inner solve in a line search (or an ill-scaled
+    # step): it is restarted from the best multipliers until a run adds nothing
+    message = ""
+    for _ in range(RESTARTS):
+        assert best is not None
+        before = best[0]
+        res = sopt.minimize(negative, best[1], jac=True, method="L-BFGS-B",
+                            bounds=[(0.0, 1.0), *[(f, None) for f in floors]],
+                            options={"maxfun": max_evaluations, "ftol": 1e-13,
+                                     "gtol": 1e-10})
+        message = str(res.message)
+        if not best[0] > before + 1e-12 * abs(before) or count >= max_evaluations:
+            break
     assert best is not None
     g, theta, r = best
     if not g > 0:
@@ -383,7 +436,7 @@ def output_feedback_bound(sp: SampledPlant, limits: Limits, *, scenario: str = "
         status = f"within {gap:.1e} of the optimum (primal-dual gap)"
     else:
         status = (f"not proven optimal: the controller at the final multipliers misses a cap "
-                  f"(L-BFGS-B: {str(res.message).strip(': ') or 'stopped'}); the value is "
+                  f"(L-BFGS-B: {message.strip(': ') or 'stopped'}); the value is "
                   "still a valid bound (weak duality)")
     return OutputFeedbackBound(
         scenario=scenario, information=information, sample_rate=1.0 / sp.sample_time,

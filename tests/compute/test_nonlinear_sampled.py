@@ -111,3 +111,16 @@ def test_resample_profile_is_exact_for_a_linear_road() -> None:
     np.testing.assert_allclose(r.y2, 0.3 * np.maximum(r.t - 0.1, 0), atol=1e-12)
     with pytest.raises(ParameterError):
         resample_profile(prof, 0.0)
+
+
+def test_a_controller_simulated_with_another_actuator_is_refused(loop) -> None:
+    """The controller of an ideal actuator on a car with a 15 Hz lag (or the reverse, with
+    the lag switched off) would be a silent mismatch: one clear error instead."""
+    plant, sp, ctrl = loop
+    hw = hardware_of(plant)
+    lagged = type(hw)(max_force=hw.max_force, bandwidth=15.0, travel=hw.travel,
+                      stop_stiffness=hw.stop_stiffness, static_load=hw.static_load)
+    road = _road(plant, sp, np.random.default_rng(0), 1.0)
+    with pytest.raises(ParameterError, match="designed for an ideal actuator, the simulated "
+                                             "car has a 15 Hz lag"):
+        simulate_sampled(plant, ctrl, sp, road, rng=np.random.default_rng(0), hardware=lagged)

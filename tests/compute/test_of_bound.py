@@ -103,7 +103,9 @@ def test_bound_brackets_and_information_order(plant, bounds) -> None:
     assert st.comfort <= se.comfort
     for b in (st, se):
         assert b.achieved_feasible
-        assert b.comfort <= b.achieved_comfort * (1 + 1e-9)
+        # its controller may sit up to CAP_TOLERANCE (1e-4) above an active cap, and so a
+        # hair below the bound: 4e-7 on paper-sensors
+        assert b.comfort <= b.achieved_comfort * (1 + 1e-5)
         assert b.gap < 2e-3
         assert all(b.multipliers[f"lambda_{v}"] >= 0 for v in CONSTRAINED)
     sp = sampled_plant(plant)
@@ -177,3 +179,19 @@ def test_a_cap_on_an_unknown_response_is_refused(plant, sp) -> None:
         output_feedback_bound(sp, plant.scenario.limits, caps={"xp1_acc": 1.0})
     with pytest.raises(ParameterError, match="the cap of travel1 must be positive"):
         output_feedback_bound(sp, plant.scenario.limits, caps={"travel1": -1.0})
+
+
+def test_the_two_formulas_agree_with_an_actuator_lag() -> None:
+    """With a 15 Hz lag the Riccati equation is cheap-control ill-conditioned (the solvers'
+    solution was indefinite, and the separation formula read -32 against a cost of 0.11); the
+    policy iteration makes the gain's value consistent: the formulas agree to 1e-5."""
+    from halfcar_tune.model.hardware import Actuator
+    from halfcar_tune.model.scenario import load_scenario
+
+    s = load_scenario("paper-sensors")
+    plant = prepare(dataclasses.replace(s, actuator=Actuator(max_force=500.0, bandwidth=15.0)))
+    sp = sampled_plant(plant)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        r = dual_value(sp, plant.scenario.limits, _random_weights(plant, rng))
+        assert r.cost == pytest.approx(r.trace_cost, rel=1e-5)

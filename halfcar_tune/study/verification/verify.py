@@ -448,7 +448,8 @@ def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
         if e.limit_cycle:
             reasons.append(
                 f"{e.event.label()} at {e.speed:g} m/s: limit cycle, the force still swings "
-                f"+-{max(e.residual_swing):.4g} N {event_tail - FINAL_WINDOW:g} s after it")
+                f"+-{max(e.residual_swing):.4g} N {event_tail - FINAL_WINDOW:g} s after it (a "
+                "cycle, or a transient slower than that)")
         for i, force in enumerate(e.steady_force):
             if abs(force) > hw.max_force[i]:
                 reasons.append(
