@@ -11,6 +11,9 @@ from halfcar_tune.compute.evaluate import Plant, prepare
 # the bound cache goes to a temporary file, and runs do not start bound computations
 os.environ.setdefault("HALFCAR_BOUND_CACHE", os.path.join(tempfile.mkdtemp(), "bound.json"))
 os.environ.setdefault("HALFCAR_NO_BOUND", "1")
+# runs do not verify their front in time domain (and say so): the tests of the verification
+# remove it with monkeypatch.delenv (docs/verification.md)
+os.environ.setdefault("HALFCAR_NO_VERIFY", "1")
 
 
 @pytest.fixture(scope="session")

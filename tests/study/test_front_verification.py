@@ -82,3 +82,32 @@ def test_the_tables_show_each_designs_gain(study) -> None:
         assert r["gain_position"] == pytest.approx(abs(d.K[:, :6]).max(), rel=1e-12)
     units = column_units(GAIN_COLUMNS).set_index("column")["unit"]
     assert units["step_force_f1"] == "N" and units["min_damping"] == "-"
+
+
+def test_no_verify_env_skips_the_check_and_the_run_says_so(tmp_path, monkeypatch) -> None:
+    """``HALFCAR_NO_VERIFY`` (set for the suite in conftest): no design is simulated and no
+    verdict stored, the result says why, and ``run``'s tally says the front is not verified
+    (without it a search verifies its front: test_search's test_csv_columns_and_pareto_front)."""
+    from halfcar_tune.study.engine.search import NO_VERIFY_ENV, tune
+    from tests.helpers import cli
+
+    def boom(*args, **kw):
+        raise AssertionError("verify_design was called")
+
+    monkeypatch.setenv(NO_VERIFY_ENV, "1")
+    with monkeypatch.context() as m:
+        m.setattr(verify_mod, "verify_design", boom)
+        r = tune(trials=30, scenario=SCENARIO, refine=False,
+                 storage=f"sqlite:///{tmp_path / 's.db'}", study_name="n")
+    assert r.verification is None and r.unverified == f"{NO_VERIFY_ENV} is set"
+    assert not vf.read_verdicts(r.study.user_attrs)
+    assert set(trials_frame(r.study)["verified"]) == {""}
+    off = tune(trials=21, scenario=SCENARIO, refine=False, verify=False,
+               storage=f"sqlite:///{tmp_path / 'o.db'}", study_name="o")
+    assert off.verification is None and "--no-verify" in (off.unverified or "")
+    p = cli("run", "--trials", "21", "--no-refine", "--quiet", "--no-report",
+            "--storage", f"sqlite:///{tmp_path / 'c.db'}", "--study-name", "c",
+            "--out", str(tmp_path / "out"))
+    assert p.returncode == 0, p.stderr
+    assert f"not verified in time domain: {NO_VERIFY_ENV} is set" in p.stdout
+    assert "verified in time domain (" not in p.stdout

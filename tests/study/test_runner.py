@@ -47,6 +47,7 @@ class FakeResult:
     complete: int = 2
     quality: None = None
     verification: None = None
+    unverified: str | None = None
 
 
 @dataclass(frozen=True)
@@ -90,3 +91,15 @@ def test_the_outcome_tallies_and_picks_the_status(plant: Plant, interrupted: boo
     assert outcome.tally == ("2 complete (0 feasible), 1 failed",)
     assert outcome.status == status and outcome.interrupted is interrupted
     assert outcome.closing == (closing,)
+
+
+def test_a_front_not_verified_is_said(plant: Plant) -> None:
+    """A search that skipped the time-domain check (``HALFCAR_NO_VERIFY``, ``--no-verify``)
+    says so in the tally, never as a verified front."""
+    result = FakeResult(False, unverified="HALFCAR_NO_VERIFY is set")
+    outcome = measure_run(SearchRun(FakeConfig(), result),  # type: ignore[arg-type]
+                          plant, _trials(), say=print)
+    assert outcome.tally == (
+        "not verified in time domain: HALFCAR_NO_VERIFY is set; the front, the best designs "
+        "above and pareto.csv are feasible in the linear model only (docs/verification.md)",
+        "2 complete (0 feasible), 1 failed")

@@ -218,9 +218,11 @@ def test_failing_designs_become_fail_trials(tmp_path: Path, monkeypatch: pytest.
 
 # ---------------------------------------------------------------------------- CSVs
 @pytest.mark.slow
-def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
+def test_csv_columns_and_pareto_front(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("HALFCAR_NO_VERIFY", raising=False)  # the real time-domain check
     url = sqlite_url(tmp_path)
-    tune(60, storage=url, study_name="e")
+    r = tune(60, storage=url, study_name="e")
+    assert r.unverified is None and r.verification is not None and r.verification.verified > 0
     r = cli("export", "--study-name", "e", "--storage", url, "--out", str(tmp_path / "x"))
     assert r.returncode == 0, r.stderr
     trials = pd.read_csv(tmp_path / "x" / "trials.csv")
@@ -245,6 +247,7 @@ def test_csv_columns_and_pareto_front(tmp_path: Path) -> None:
     assert (recomputed | ~trials.linear_feasible).all()
     assert (trials.linear_feasible | ~trials.feasible).all()
     assert (trials.feasible == trials.linear_feasible & (trials.verified != "fail")).all()
+    assert (pareto.verified == "pass").all()  # the offered front: verified designs that pass
     # comfort from the x90 columns
     assert np.allclose(trials.comfort, np.maximum(trials.x90_xp1_acc, trials.x90_xp2_acc) / 0.2)
     assert pareto_frame(trials_frame(load_existing_study("e", url))).shape[0] == len(pareto)

@@ -185,6 +185,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     if v is None and config.controller_kind == "lqg" and config.verify:
         tally.append("not verified in time domain: the nonlinear simulator takes "
                      "state-feedback gains, not the sampled LQG controller (docs/sensors.md)")
+    if v is None and run.result.unverified:
+        tally.append(f"not verified in time domain: {run.result.unverified}; the front, the "
+                     "best designs above and pareto.csv are feasible in the linear model only "
+                     "(docs/verification.md)")
     if v is not None:
         tally.append(f"verified in time domain (saturation, tyre lift-off, end-stops, road "
                      f"events): {v.verified} front designs this run, {v.passed} pass; the front "

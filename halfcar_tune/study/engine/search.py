@@ -51,7 +51,15 @@ from halfcar_tune.study.store.optuna_adapter import TrialCursor
 from halfcar_tune.study.store.storage import DEFAULT_STORAGE, StorageSpec
 from halfcar_tune.study.verification.front import FrontVerification
 
-__all__ = ["Progress", "TuneResult", "search", "tune"]
+__all__ = ["NO_VERIFY_ENV", "Progress", "TuneResult", "search", "tune"]
+
+NO_VERIFY_ENV = "HALFCAR_NO_VERIFY"
+"""Environment variable: set (non-empty), :func:`search` skips the time-domain verification of
+the front even when ``config.verify`` asks for it, and says so (:attr:`TuneResult.unverified`,
+a ``not verified in time domain`` line of the run's tally). The test suite sets it
+(``tests/conftest.py``) so that tests of a run's mechanics do not spend their time simulating
+fronts, as ``HALFCAR_NO_BOUND`` spares them the LMI bound; the tests of the verification
+remove it (docs/verification.md)."""
 
 _EXIT_FAILURES = 3
 """Exit status of a worker process that gave up because no design could be computed."""
@@ -106,6 +114,10 @@ class TuneResult:
     verification: FrontVerification | None = None
     """The time-domain verification of the front (None: not run; see
     :func:`~halfcar_tune.study.verification.front.verify_front`)."""
+    unverified: str | None = None
+    """Why the front of a study that would be verified (pareto mode, a nominal scenario,
+    state feedback, not interrupted) was not: ``verify`` turned off, or
+    :data:`NO_VERIFY_ENV` set; None otherwise. The run's tally says so."""
     complete: int = 0
     """Complete trials the study holds at the end."""
     trials: int = 0
@@ -348,7 +360,8 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     The time-domain verification of the front (``config.verify``) runs in pareto mode on a
     nominal scenario with the state-feedback controller: the nonlinear simulator
     (:mod:`halfcar_tune.compute.nonlinear`) takes a state-feedback gain, not a sampled LQG
-    controller, so an ``lqg`` study is not verified (``verification`` is None).
+    controller, so an ``lqg`` study is not verified (``verification`` is None). The
+    environment variable :data:`NO_VERIFY_ENV` skips it too (``unverified`` says why).
 
     Raises
     ------
@@ -389,13 +402,19 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     quality = FrontQuality.of(study)
     if quality.hypervolume is not None:
         study.set_user_attr("hypervolume", quality.hypervolume)
-    checked = None
-    if (config.verify and not interrupted and config.mode == "pareto"
+    checked, unverified = None, None
+    if (not interrupted and config.mode == "pareto"
             and config.scenario.conditions is None and config.controller_kind == "state"):
-        from halfcar_tune.compute.evaluate import prepare
-        from halfcar_tune.study.verification.front import verify_front
+        if not config.verify:
+            unverified = "verification turned off (--no-verify, verify=False)"
+        elif os.environ.get(NO_VERIFY_ENV):
+            unverified = f"{NO_VERIFY_ENV} is set"
+        else:
+            from halfcar_tune.compute.evaluate import prepare
+            from halfcar_tune.study.verification.front import verify_front
 
-        checked = verify_front(study, prepare(config.scenario), config.method,
-                               seed=config.seed)
+            checked = verify_front(study, prepare(config.scenario), config.method,
+                                   seed=config.seed)
     return TuneResult(study, interrupted=interrupted, timed_out=timed_out, quality=quality,
-                      complete=final.complete, trials=trials, verification=checked)
+                      complete=final.complete, trials=trials, verification=checked,
+                      unverified=unverified)
