@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,6 +21,15 @@ os.environ.setdefault("HALFCAR_NO_VERIFY", "1")
 def plant() -> Plant:
     """The default scenario, calibrated."""
     return prepare("paper")
+
+
+@pytest.fixture(scope="session")
+def paper_bound(plant: Plant) -> Any:
+    """The LMI comfort bound of the default scenario (``lmi.comfort_bound``, an SDP of some
+    10 s), solved once for the session: a frozen result, read it."""
+    from halfcar_tune.compute import lmi
+
+    return lmi.comfort_bound(plant)
 
 
 def random_weights(rng: np.random.Generator) -> dict[str, float]:

@@ -39,10 +39,10 @@ def test_h2_sdp_equals_lqr(plant, method: str, w) -> None:
 
 
 @pytest.fixture(scope="module")
-def bound(tmp_path_factory: pytest.TempPathFactory) -> dict:
+def bound(tmp_path_factory: pytest.TempPathFactory, paper_bound: lmi.BoundResult) -> dict:
     cache = tmp_path_factory.mktemp("cache") / "bound.json"
     return {"plant": prepare("paper"),
-            "result": lmi.comfort_bound(prepare("paper")),
+            "result": paper_bound,  # lmi.comfort_bound(prepare("paper")), solved once
             "json": bound_json(prepare("paper"), path=cache), "cache": cache}
 
 

@@ -14,7 +14,7 @@ from halfcar_tune.compute.evaluate import exact_delay_x90, make_design, prepare
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.yardsticks.direct import STABILITY_MARGIN, direct_gain, measure_gain
-from halfcar_tune.study.yardsticks.yardstick import bound_json, cached_direct, direct_certificate
+from halfcar_tune.study.yardsticks.yardstick import cached_direct, direct_certificate
 from tests.helpers import cli
 
 
@@ -36,7 +36,7 @@ def test_an_unstable_gain_is_refused(plant) -> None:
 
 
 @pytest.mark.slow
-def test_the_ladder_on_the_default_scenario(plant, tmp_path: Path) -> None:
+def test_the_ladder_on_the_default_scenario(plant, paper_bound, tmp_path: Path) -> None:
     """From Table 5 and a refined-looking start the optimum is feasible, stable with the
     margin, below both starts, above the LMI bound (which may also use the road), and its
     x90 is confirmed by the exact-delay covariance to the Pade error (3e-3 on forces)."""
@@ -50,7 +50,7 @@ def test_the_ladder_on_the_default_scenario(plant, tmp_path: Path) -> None:
     assert all(r.x90[k] <= v for k, v in lim.items())
     start = min(measure(plant, "adm", w).comfort for w in starts)
     assert r.comfort < 0.9 * start
-    bound = bound_json(plant, path=tmp_path / "b.json")["comfort"]
+    bound = paper_bound.comfort  # what bound_json(plant) reports, solved once per session
     assert r.comfort >= bound * (1 - 1e-4)
     exact = dict(zip(VARIABLES, exact_delay_x90(plant.car, plant.scenario.road, K), strict=True))
     acc = max(exact["xp1_acc"] / lim["xp1_acc"], exact["xp2_acc"] / lim["xp2_acc"])
