@@ -9,8 +9,13 @@ import pytest
 
 from halfcar_tune.compute.evaluate import Plant, prepare
 
-# the bound cache goes to a temporary file, and runs do not start bound computations
-os.environ.setdefault("HALFCAR_BOUND_CACHE", os.path.join(tempfile.mkdtemp(), "bound.json"))
+# the bound cache goes to a temporary file, one per test process: a pytest-xdist worker
+# inherits the path made by the main process (marked in _HALFCAR_TEST_CACHE) and makes its
+# own, as some tests write the session's cache whole; a HALFCAR_BOUND_CACHE the user set is
+# kept. Runs do not start bound computations.
+if os.environ.get("HALFCAR_BOUND_CACHE", "") in ("", os.environ.get("_HALFCAR_TEST_CACHE")):
+    _cache = os.path.join(tempfile.mkdtemp(), "bound.json")
+    os.environ["HALFCAR_BOUND_CACHE"] = os.environ["_HALFCAR_TEST_CACHE"] = _cache
 os.environ.setdefault("HALFCAR_NO_BOUND", "1")
 # runs do not verify their front in time domain (and say so): the tests of the verification
 # remove it with monkeypatch.delenv (docs/verification.md)

@@ -21,6 +21,9 @@ from halfcar_tune.study.tables.results import trials_frame
 from halfcar_tune.study.yardsticks.yardstick import bound_json
 from tests.conftest import random_weights
 
+# one pytest-xdist worker: the session's paper_bound (with test_direct) and the bound fixture
+pytestmark = pytest.mark.xdist_group("paper_bound")
+
 
 def _designs():
     rng = np.random.default_rng(2024)

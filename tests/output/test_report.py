@@ -23,6 +23,9 @@ from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.results import GAIN_COLUMNS
 
+# one pytest-xdist worker: the report fixture is made once
+pytestmark = pytest.mark.xdist_group("report")
+
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
         "event.png", "road_psd.png",
         "frequency_response.png"]

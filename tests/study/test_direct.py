@@ -17,6 +17,9 @@ from halfcar_tune.study.yardsticks.direct import STABILITY_MARGIN, direct_gain, 
 from halfcar_tune.study.yardsticks.yardstick import cached_direct, direct_certificate
 from tests.helpers import cli
 
+# one pytest-xdist worker with tests/compute/test_lmi.py: the session's paper_bound solved once
+pytestmark = pytest.mark.xdist_group("paper_bound")
+
 
 def test_measure_gain_matches_the_weight_design(plant) -> None:
     d = make_design(plant, "adm")

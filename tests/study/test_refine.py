@@ -21,6 +21,9 @@ from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
 from tests.helpers import ROOT, cli, paper_without_buildable, states, wait_for_trials
 
+# one pytest-xdist worker: the 120-trial refined_study is made once
+pytestmark = pytest.mark.xdist_group("refined_study")
+
 
 def _toy(x: np.ndarray) -> TrialMeasures:
     """comfort terms (x0 - 1)^2 + 0.1 and (x1 + 1)^2 + 0.1; force terms x0^2/4 and x1^2/4;
