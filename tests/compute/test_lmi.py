@@ -170,8 +170,8 @@ def test_run_prints_the_ratio_to_a_cached_bound(bound, tmp_path: Path) -> None:
     env = {**os.environ, "HALFCAR_BOUND_CACHE": str(bound["cache"])}
     env.pop("HALFCAR_NO_BOUND", None)
     r = subprocess.run([sys.executable, "-m", "halfcar_tune.cli", "run", "--trials", "30",
-                        "--storage", f"sqlite:///{tmp_path / 'r.db'}", "--quiet", "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                        "--storage", f"sqlite:///{tmp_path / 'r.db'}", "--quiet", "--no-report",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     line = next(ln for ln in r.stdout.splitlines() if "x the LMI bound" in ln)
