@@ -21,6 +21,9 @@ from halfcar_tune.study.tables.results import trials_frame
 from halfcar_tune.study.yardsticks.yardstick import bound_json
 from tests.conftest import random_weights
 
+# one pytest-xdist worker: the session's paper_bound (with test_direct) and the bound fixture
+pytestmark = pytest.mark.xdist_group("paper_bound")
+
 
 def _designs():
     rng = np.random.default_rng(2024)
@@ -39,10 +42,10 @@ def test_h2_sdp_equals_lqr(plant, method: str, w) -> None:
 
 
 @pytest.fixture(scope="module")
-def bound(tmp_path_factory: pytest.TempPathFactory) -> dict:
+def bound(tmp_path_factory: pytest.TempPathFactory, paper_bound: lmi.BoundResult) -> dict:
     cache = tmp_path_factory.mktemp("cache") / "bound.json"
     return {"plant": prepare("paper"),
-            "result": lmi.comfort_bound(prepare("paper")),
+            "result": paper_bound,  # lmi.comfort_bound(prepare("paper")), solved once
             "json": bound_json(prepare("paper"), path=cache), "cache": cache}
 
 
@@ -167,8 +170,8 @@ def test_run_prints_the_ratio_to_a_cached_bound(bound, tmp_path: Path) -> None:
     env = {**os.environ, "HALFCAR_BOUND_CACHE": str(bound["cache"])}
     env.pop("HALFCAR_NO_BOUND", None)
     r = subprocess.run([sys.executable, "-m", "halfcar_tune.cli", "run", "--trials", "30",
-                        "--storage", f"sqlite:///{tmp_path / 'r.db'}", "--quiet", "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                        "--storage", f"sqlite:///{tmp_path / 'r.db'}", "--quiet", "--no-report",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     line = next(ln for ln in r.stdout.splitlines() if "x the LMI bound" in ln)

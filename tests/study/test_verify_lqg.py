@@ -40,9 +40,11 @@ def test_table5_lqg_rings_after_a_road_step() -> None:
 
 
 @pytest.mark.slow
-def test_an_lqg_study_verifies_its_front(tmp_path: Path) -> None:
+def test_an_lqg_study_verifies_its_front(tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
     """An LQG run verifies its front as the controllers run on the car: a verdict per
     verified trial, and the tables count a failed one as not feasible."""
+    monkeypatch.delenv("HALFCAR_NO_VERIFY", raising=False)  # the real time-domain check
     r = tune(trials=24, scenario=SCENARIO, refine=False,
              storage=f"sqlite:///{tmp_path / 's.db'}")
     assert r.verification is not None and r.verification.verified >= 1

@@ -197,6 +197,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     effort = (f"; {q.refined} refined, {q.evaluations} design evaluations in all"
               if q is not None else "")
     v = run.result.verification
+    if v is None and run.result.unverified:
+        tally.append(f"not verified in time domain: {run.result.unverified}; the front, the "
+                     "best designs above and pareto.csv are feasible in the linear model only "
+                     "(docs/verification.md)")
     if v is not None:
         what = (" as they run on the car (sensors and their noise, rate, delay)"
                 if config.controller_kind == "lqg" else "")
