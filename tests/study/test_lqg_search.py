@@ -238,8 +238,24 @@ def test_cli_run_lqg(tmp_path: Path) -> None:
     assert "what each step costs: the sensors' noise and what they miss" in p.stdout
 
 
+@pytest.fixture
+def session_bound_cache():
+    """The session's bound cache (a temporary file, see conftest) restored afterwards:
+    ``bound`` writes paper's LMI bound into it, which later tests that expect no cached bound
+    for paper's plant (test_cli_robust's run on conditions) would read."""
+    import halfcar_tune.study.yardsticks.yardstick as ys
+
+    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
+    yield ys.CACHE
+    if saved is None:
+        ys.CACHE.unlink(missing_ok=True)
+    else:
+        ys.CACHE.write_text(saved)
+
+
 @pytest.mark.slow
-def test_cli_bound_on_sensors_scenario_gives_the_ladder_of_information(capsys) -> None:
+def test_cli_bound_on_sensors_scenario_gives_the_ladder_of_information(
+        capsys, session_bound_cache) -> None:
     """``bound`` on paper-sensors: the LMI bound (continuous, whole state) <= the sampled
     state-feedback bound <= the output-feedback bound, in the JSON and the text."""
     import json
