@@ -7,6 +7,8 @@ import sqlite3
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -86,3 +88,19 @@ def paper_without_buildable() -> Any:
     from halfcar_tune.model.scenario import load_scenario
 
     return replace(load_scenario("paper"), buildable=Buildable())
+
+
+@contextmanager
+def restored_bound_cache() -> Iterator[Path]:
+    """The session's bound cache file (a temporary one, see conftest), restored on exit to
+    what it held (or removed if there was none)."""
+    import halfcar_tune.study.yardsticks.yardstick as ys
+
+    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
+    try:
+        yield ys.CACHE
+    finally:
+        if saved is None:
+            ys.CACHE.unlink(missing_ok=True)
+        else:
+            ys.CACHE.write_text(saved)

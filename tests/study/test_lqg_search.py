@@ -243,14 +243,10 @@ def session_bound_cache():
     """The session's bound cache (a temporary file, see conftest) restored afterwards:
     ``bound`` writes paper's LMI bound into it, which later tests that expect no cached bound
     for paper's plant (test_cli_robust's run on conditions) would read."""
-    import halfcar_tune.study.yardsticks.yardstick as ys
+    from tests.helpers import restored_bound_cache
 
-    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
-    yield ys.CACHE
-    if saved is None:
-        ys.CACHE.unlink(missing_ok=True)
-    else:
-        ys.CACHE.write_text(saved)
+    with restored_bound_cache() as path:
+        yield path
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.runner import robust_yardstick_lines
 from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
-from tests.helpers import paper_text_without_buildable
+from tests.helpers import paper_text_without_buildable, restored_bound_cache
 
 PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits
 
@@ -40,12 +40,8 @@ def cache(monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     import halfcar_tune.study.yardsticks.yardstick as ys
 
     monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"): "")
-    saved = ys.CACHE.read_text() if ys.CACHE.exists() else None
-    yield ys.CACHE
-    if saved is None:
-        ys.CACHE.unlink(missing_ok=True)
-    else:
-        ys.CACHE.write_text(saved)
+    with restored_bound_cache() as path:
+        yield path
 
 
 def test_cached_bounds_largest_and_missing(cache: Path) -> None:
