@@ -9,6 +9,7 @@ state measured exactly (:func:`~halfcar_tune.study.engine.objectives.measure` wi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -91,10 +92,12 @@ def collect_sensor_view(plant: Plant, method: str, comfort: str, front: pd.DataF
         return None
     sensors = tuple((n, d, SENSORS[n].density_unit, SENSORS[n].description)
                     for n, d in s.sensors.noise)
-    by_number = {int(r["number"]): r for _, r in front.iterrows()}
-    picked = tuple(_cost(plant, method, comfort, label, by_number[n])
-                   for label, n in chosen.items() if n in by_number)
-    ratios = [_cost(plant, method, comfort, "", r).ratio for r in by_number.values()]
+    # every front design measured once as state feedback; the chosen ones are on the front
+    costs = {int(r["number"]): _cost(plant, method, comfort, "", r)
+             for _, r in front.iterrows()}
+    picked = tuple(dataclasses.replace(costs[n], label=label)
+                   for label, n in chosen.items() if n in costs)
+    ratios = [c.ratio for c in costs.values()]
     return SensorView(
         sensors=sensors, sample_rate=float(s.sensors.sample_rate),
         delay_samples=s.sensors.delay_samples, actuator_bandwidth=s.actuator.bandwidth,
