@@ -43,7 +43,9 @@ class StateSpace:
         s = 2j * math.pi * f
         M = s[:, None, None] * np.eye(n) - self.A
         X = np.linalg.solve(M, np.broadcast_to(self.B, (f.size, n))[..., None])[..., 0]
-        return X @ self.C + self.D
+        # numpy's stubs type the solve as complexfloating[Any, Any] and its product with the
+        # float C as float64 (numpy >= 2.4): the value is complex128, said here once
+        return np.asarray(X @ self.C + self.D, dtype=np.complex128)
 
 
 def _w(f: float) -> float:
