@@ -87,6 +87,11 @@ class LqgController:
     """The command acting now as rows over ``xc`` (with a delay), empty without one."""
     held_row: Array = field(default_factory=lambda: np.zeros((2, 0)))
     """The force acting at the sample as rows over ``xc`` (used by ``Dy``)."""
+    plain: bool = True
+    """The controller is :func:`lqg_design`'s on the true noise model: its filter is the
+    optimal one, so the loop separates into regulator and filter error. False for the
+    robust structure of :mod:`halfcar_tune.compute.robust_lqg` (recovered filter, washout):
+    its statistics come from the whole loop."""
 
     def simulate(self, y: Array, xc0: Array | None = None) -> Array:
         """The commands ``u[k]`` (N, 2) for the sensor samples ``y`` (N, ny), from ``xc0``
@@ -643,8 +648,9 @@ def evaluate_lqg(sp: SampledPlant, ctrl: LqgController, *,
     ``method``: ``structured`` (default) solves the covariance by blocks, the estimation
     error's once per sampled plant (:func:`_structured_covariance`); ``full`` solves the
     discrete Lyapunov equation of the whole loop (the reference it is tested against, to
-    1e-9). Both need the controller's filter to be :func:`kalman_filter`'s (every
-    :func:`lqg_design` controller).
+    1e-9). ``structured`` needs the controller's filter to be :func:`kalman_filter`'s
+    (every :func:`lqg_design` controller); a controller that is not ``plain`` is solved
+    ``full`` whatever ``method`` says.
 
     Raises
     ------
@@ -653,11 +659,15 @@ def evaluate_lqg(sp: SampledPlant, ctrl: LqgController, *,
         covariance is not finite.
     """
     Acl, Qcl, Ra, Va = closed_loop(sp, ctrl)
-    # separation: the loop's eigenvalues are the regulator's, the filter error's and the
-    # truth's uncontrolled parts' (road, delay, Wk), plus zeros (the command buffer)
-    ir = sp.i_s if ctrl.K.shape[1] == sp.i_s.size else sp.i_x
-    reg = sp.Phi[np.ix_(ir, ir)] - sp.Gam[ir] @ ctrl.K
-    radius = max(float(np.abs(np.linalg.eigvals(reg)).max()), _filter(sp).radius)
+    if ctrl.plain:
+        # separation: the loop's eigenvalues are the regulator's, the filter error's and the
+        # truth's uncontrolled parts' (road, delay, Wk), plus zeros (the command buffer)
+        ir = sp.i_s if ctrl.K.shape[1] == sp.i_s.size else sp.i_x
+        reg = sp.Phi[np.ix_(ir, ir)] - sp.Gam[ir] @ ctrl.K
+        radius = max(float(np.abs(np.linalg.eigvals(reg)).max()), _filter(sp).radius)
+    else:  # no separation: the whole loop's, and its covariance from the whole loop
+        radius = float(np.abs(np.linalg.eigvals(Acl)).max())
+        method = "full"
     if not radius < 1.0:
         raise EvaluationError(f"the sampled loop is unstable (spectral radius {radius:.4g} at "
                               f"{1 / sp.sample_time:g} Hz, {sp.delay_samples} samples of "

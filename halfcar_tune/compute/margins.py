@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.sampled import SampledPlant
@@ -140,12 +139,14 @@ def _balanced_inverse_mu(L: CArray) -> Array:
 
 
 def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
-                points: int = 400) -> DiskMargin:
+                points: int = 150, rounds: int = 3) -> DiskMargin:
     """The balanced disk margin of ``loop`` over ``[f_min, f_max]`` [Hz].
 
-    A log grid of ``points`` frequencies, then a bounded scalar minimisation in log frequency
-    around the grid's least margin (the curve is smooth; the grid only has to bracket it).
-    ``stable`` is the nominal closed loop's stability (a margin means nothing otherwise).
+    A log grid of ``points`` frequencies, then ``rounds`` finer grids of 17 points (in log
+    frequency) over the two grid intervals beside the least margin, each round's interval
+    an eighth of the last, and a parabola through the last three points: the curve is
+    smooth, so the grid only has to bracket its minimum. ``stable`` is the nominal closed
+    loop's stability (a margin means nothing otherwise: the margin is then 0).
     """
     f = np.geomspace(f_min, f_max, points)
     curve = _balanced_inverse_mu(loop(f))
@@ -153,15 +154,61 @@ def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
         return DiskMargin(alpha=0.0, frequency=math.nan, frequencies=f, curve=curve,
                           stable=False)
     i = int(np.argmin(curve))
-    lo, hi = math.log(f[max(i - 1, 0)]), math.log(f[min(i + 1, points - 1)])
     best_f, best = float(f[i]), float(curve[i])
-    if hi > lo:
-        res = minimize_scalar(
-            lambda lf: float(_balanced_inverse_mu(loop(np.array([math.exp(lf)])))[0]),
-            bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
-        if res.success and float(res.fun) < best:
-            best_f, best = math.exp(float(res.x)), float(res.fun)
+    lo, hi = math.log(f[max(i - 1, 0)]), math.log(f[min(i + 1, points - 1)])
+    for _ in range(rounds):
+        lf = np.linspace(lo, hi, 17)
+        c = _balanced_inverse_mu(loop(np.exp(lf)))
+        j = int(np.argmin(c))
+        if c[j] < best:
+            best_f, best = math.exp(float(lf[j])), float(c[j])
+        step = (hi - lo) / 16
+        if 0 < j < 16:  # a parabola through the least point and its neighbours
+            a, b, cc = float(c[j - 1]), float(c[j]), float(c[j + 1])
+            den = a - 2 * b + cc
+            if den > 0:
+                x = float(lf[j]) + 0.5 * step * (a - cc) / den
+                v = float(_balanced_inverse_mu(loop(np.array([math.exp(x)])))[0])
+                if v < best:
+                    best_f, best = math.exp(x), v
+        lo, hi = float(lf[j]) - step, float(lf[j]) + step
+        lo, hi = max(lo, math.log(f_min)), min(hi, math.log(f_max))
     return DiskMargin(alpha=best, frequency=best_f, frequencies=f, curve=curve, stable=True)
+
+
+_MODAL: dict[bytes, tuple[CArray, CArray, CArray]] = {}
+
+
+def _modal(A: Array, B: Array) -> tuple[CArray, CArray, CArray] | None:
+    """``(lam, V, W)`` with ``(s I - A)^-1 B = V diag(1 / (s - lam)) W`` (cached per
+    matrices), or None where ``A``'s eigenvectors are too ill-conditioned to trust."""
+    key = A.tobytes() + B.tobytes()
+    hit = _MODAL.get(key)
+    if hit is not None:
+        return hit
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > 1e8:
+        return None
+    out = (lam.astype(np.complex128), V.astype(np.complex128),
+           np.linalg.solve(V, B).astype(np.complex128))
+    if len(_MODAL) > 64:
+        _MODAL.clear()
+    _MODAL[key] = out
+    return out
+
+
+def _resolvent(A: Array, B: Array, s: CArray, *, modal: bool = True) -> CArray:
+    """``(s I - A)^-1 B`` at each of ``s``, (n_s, n, m): modal where ``A`` allows (and
+    ``modal``: a matrix met again and again, the plant's; not a design's own)."""
+    m = _modal(A, B) if modal else None
+    if m is None:
+        n = A.shape[0]
+        return np.asarray(np.linalg.solve(s[:, None, None] * np.eye(n) - A,
+                                          np.broadcast_to(B, (s.size, *B.shape))),
+                          dtype=complex)
+    lam, V, W = m
+    return np.asarray(np.einsum("ij,fj,jk->fik", V, 1.0 / (s[:, None] - lam), W),
+                      dtype=complex)
 
 
 def state_feedback_loop(A: Array, B: Array, K: Array, *,
@@ -172,13 +219,10 @@ def state_feedback_loop(A: Array, B: Array, K: Array, *,
     ``a(s) = w_b / (s + w_b)``, ``w_b = 2 pi actuator_bandwidth``, for a first-order lag
     (``actuator_bandwidth`` [Hz]).
     """
-    n = A.shape[0]
 
     def L(f: Array) -> CArray:
         s = 2j * np.pi * np.asarray(f, dtype=float)
-        X = np.linalg.solve(s[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (s.size,
-                                                                                  *B.shape)))
-        out = np.asarray(K @ X, dtype=complex)
+        out = np.asarray(K @ _resolvent(A, B, s), dtype=complex)
         if actuator_bandwidth is not None:
             wb = 2 * np.pi * actuator_bandwidth
             out = out * (wb / (s + wb))[:, None, None]
@@ -194,25 +238,16 @@ def lqg_loop(Phi: Array, Gam: Array, Cy: Array, Dy: Array, Ac: Array, Bc: Array,
     Plant, from the force applied over sample ``k`` (``a[k]``) to the sensors:
     ``z[k+1] = Phi z[k] + Gam a[k]``, ``y[k] = Cy z[k] + Dy a[k-1]`` (the accelerometers see
     the force acting up to the sample, the one applied over the previous interval; ``Dy`` zero
-    with an actuator lag, whose force is a state of ``z``). Controller, from the sensors to the
-    force applied: ``xc[k+1] = Ac xc[k] + Bc y[k]``, ``a[k] = Cc xc[k] + Dc y[k]``. The loop
-    in negative feedback is ``L(z) = -K(z) P(z)`` at ``z = exp(j 2 pi f T)``.
+    with an actuator lag, whose force is a state of ``z``), so ``P(z) = Cy (z I - Phi)^-1 Gam
+    + Dy / z``. Controller, from the sensors to the force applied: ``xc[k+1] = Ac xc[k] + Bc
+    y[k]``, ``a[k] = Cc xc[k] + Dc y[k]``. The loop in negative feedback is
+    ``L(z) = -K(z) P(z)`` at ``z = exp(j 2 pi f T)``.
     """
-    nz, nu = Gam.shape
-    Ap = np.zeros((nz + nu, nz + nu))
-    Ap[:nz, :nz] = Phi
-    Bp = np.vstack([Gam, np.eye(nu)])
-    Cp = np.hstack([Cy, Dy])
-    nc = Ac.shape[0]
 
     def L(f: Array) -> CArray:
         z = np.exp(2j * np.pi * np.asarray(f, dtype=float) * sample_time)
-        Xp = np.linalg.solve(z[:, None, None] * np.eye(nz + nu) - Ap,
-                             np.broadcast_to(Bp, (z.size, *Bp.shape)))
-        P = Cp @ Xp
-        Xc = np.linalg.solve(z[:, None, None] * np.eye(nc) - Ac,
-                             np.broadcast_to(Bc, (z.size, *Bc.shape)))
-        Kz = Cc @ Xc + Dc
+        P = Cy @ _resolvent(Phi, Gam, z) + Dy[None] / z[:, None, None]
+        Kz = Cc @ _resolvent(Ac, Bc, z, modal=False) + Dc
         return np.asarray(-(Kz @ P), dtype=complex)
 
     return L

@@ -39,8 +39,10 @@ from halfcar_tune.model._params import from_mapping, param, validate
 from halfcar_tune.model.buildable import Buildable, parse_buildable
 from halfcar_tune.model.conditions import ConditionSet, parse_conditions
 from halfcar_tune.model.hardware import Actuator, Stops, parse_actuator, parse_stops
+from halfcar_tune.model.lqg_structure import LqgStructure, parse_lqg_structure
 from halfcar_tune.model.responses import TABLE3_VARIABLES, UNITS, VARIABLES
 from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.robustness import Robustness, parse_robustness
 from halfcar_tune.model.sensors import SensorSet, parse_sensors
 from halfcar_tune.model.vehicle import COORDINATES, GRAVITY, VehicleParams
 
@@ -233,6 +235,13 @@ class Scenario:
     """Limits beyond Table 3 that keep a design buildable (the travel and tyre keys of
     ``[limits]`` and ``[buildable]``, :mod:`halfcar_tune.model.buildable`); all off by
     default."""
+    robustness: Robustness = field(default_factory=Robustness)
+    """Robustness limits (``[robustness]``, :mod:`halfcar_tune.model.robustness`): disk
+    margin, slowest mode, static load and sensor offsets; all off by default."""
+    lqg: LqgStructure = field(default_factory=LqgStructure)
+    """The sampled LQG controller's robust structure (``[lqg]``,
+    :mod:`halfcar_tune.model.lqg_structure`): loop-transfer recovery, washout, travel
+    stiffness; the plain LQG controller by default."""
 
     def with_limits_preset(self, preset: str) -> Scenario:
         """The same scenario with another named limit set."""
@@ -244,7 +253,8 @@ class Scenario:
 
 
 _TABLE_KEYS = ("vehicle", "road", "limits", "weights", "velocity_weights", "calibration",
-               "search", "sensors", "actuator", "stops", "buildable")
+               "search", "sensors", "actuator", "stops", "buildable", "robustness",
+               "lqg")
 """Top-level keys of a scenario file that must be tables."""
 _TOP_KEYS = {"name", "description", "conditions", "nominal_name", *_TABLE_KEYS}
 
@@ -489,4 +499,6 @@ def _parse(data: dict[str, Any], *, default_name: str, source: str) -> Scenario:
         actuator=parse_actuator(data.get("actuator", {})),
         stops=parse_stops(data["stops"]) if "stops" in data else None,
         buildable=buildable,
+        robustness=parse_robustness(data.get("robustness")),
+        lqg=parse_lqg_structure(data.get("lqg")),
     )

@@ -69,6 +69,9 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
         for k, v in s.buildable.as_dict().items():
             out[f"buildable.{k}"] = _number(v)
         out["actuator.max_force"] = _number(s.actuator.max_force)
+    if s.robustness.any:  # absent without robustness limits: older identities stay as they were
+        for k, v in s.robustness.as_dict().items():
+            out[f"robustness.{k}"] = _number(v)
     if s.sensors is not None:  # absent without [sensors]: older identities stay as they were
         out["sensors.sample_rate"] = _number(s.sensors.sample_rate)
         out["sensors.delay_samples"] = s.sensors.delay_samples
@@ -77,6 +80,9 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
             out[f"sensors.noise.{name}"] = _number(density)
     if controller != "state":
         out["controller"] = controller
+        if s.lqg.any:  # absent for the plain LQG: older identities stay as they were
+            for k, v in s.lqg.as_dict().items():
+                out[f"lqg.{k}"] = _number(v)
         bw = s.actuator.bandwidth
         out["actuator.bandwidth"] = None if bw is None else _number(bw)
     return out

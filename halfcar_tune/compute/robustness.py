@@ -1,0 +1,257 @@
+"""The robustness measures of a design, on the loop the car runs.
+
+For a state-feedback gain, the continuous loop ``u = -K x`` with the scenario's actuator lag
+where it declares one; for a sampled LQG controller, the sampled loop with its delay, its lag
+and its estimator (:mod:`halfcar_tune.compute.margins`, :mod:`halfcar_tune.compute.static`):
+
+- the balanced multi-loop disk margin at the actuator inputs (both channels perturbed at once);
+- the slowest closed-loop time constant, every mode included (the estimator's too);
+- the static behaviour: travel and force under each static load, force from each sensor offset;
+- stability with each actuator's gain at 0.7 and 1.4 (each channel alone and both) and with
+  the rear actuator lost (gain 0; reported, not limited).
+
+:func:`robustness_constraints` turns them into the search's constraints (``<= 0`` holds) for a
+scenario's ``[robustness]`` limits (:class:`~halfcar_tune.model.robustness.Robustness`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.margins import (
+    DiskMargin,
+    disk_margin,
+    sampled_loop,
+    slowest_time_constant,
+    slowest_time_constant_discrete,
+    state_feedback_loop,
+)
+from halfcar_tune.compute.sampled import SampledPlant
+from halfcar_tune.compute.static import (
+    StaticBehaviour,
+    controller_dc_gain,
+    lqg_static,
+    state_feedback_static,
+)
+from halfcar_tune.model.robustness import Robustness
+from halfcar_tune.model.vehicle import HalfCar
+
+__all__ = [
+    "ACTUATOR_GAINS",
+    "GainCase",
+    "RobustnessMeasures",
+    "lqg_robustness",
+    "robustness_constraints",
+    "state_feedback_robustness",
+]
+
+Array = NDArray[np.float64]
+
+ACTUATOR_GAINS: tuple[tuple[str, tuple[float, float]], ...] = (
+    ("both x0.7", (0.7, 0.7)), ("both x1.4", (1.4, 1.4)),
+    ("f1 x0.7", (0.7, 1.0)), ("f1 x1.4", (1.4, 1.0)),
+    ("f2 x0.7", (1.0, 0.7)), ("f2 x1.4", (1.0, 1.4)),
+    ("f2 lost", (1.0, 0.0)),
+)
+"""The actuator gain cases checked: name, (gain of f1, gain of f2) [-]. The loss of the rear
+actuator is reported, not limited."""
+
+LIMITED_GAIN_CASES: tuple[str, ...] = tuple(n for n, _ in ACTUATOR_GAINS if "lost" not in n)
+"""The gain cases a design must stay stable in (issue: actuator gain 0.7 to 1.4)."""
+
+CONTINUOUS_BAND = (1e-3, 1e3)
+"""Frequency range of the continuous loop's disk margin [Hz] (the loop has rolled off long
+before 1 kHz; below 1 mHz it is at its static gain)."""
+SAMPLED_LOW = 1e-4
+"""Lowest frequency of the sampled loop's disk margin [Hz]; the highest is 0.499 fs."""
+
+
+@dataclass(frozen=True)
+class GainCase:
+    """The loop with the actuators' gains changed."""
+
+    name: str
+    gains: tuple[float, float]
+    """Gain of ``f1`` and ``f2`` [-] (1: nominal)."""
+    stable: bool
+    decay: float
+    """The slowest mode's decay rate [1/s] (negative: a growing mode)."""
+
+
+@dataclass(frozen=True)
+class RobustnessMeasures:
+    """Every robustness measure of one design's loop."""
+
+    kind: Literal["state", "lqg"]
+    """``state``: the continuous state-feedback loop; ``lqg``: the sampled controller's."""
+    disk_margin: DiskMargin
+    time_constant: float
+    """Slowest closed-loop time constant [s] (inf: not stable)."""
+    static: StaticBehaviour
+    gain_cases: tuple[GainCase, ...]
+
+    @property
+    def stable_gain_range(self) -> bool:
+        """Stable in every limited gain case (0.7 and 1.4, each channel and both)."""
+        return all(c.stable for c in self.gain_cases if c.name in LIMITED_GAIN_CASES)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (RFC 8259: a value that is not finite is null): SI units."""
+        def num(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        dm = self.disk_margin
+        return {
+            "loop": self.kind,
+            "disk_margin": {"alpha": num(dm.alpha), "gain_db": num(dm.gain_db),
+                            "phase_deg": num(dm.phase_deg), "frequency_hz": num(dm.frequency)},
+            "time_constant_s": num(self.time_constant),
+            "static_loads": [
+                {"load": r.load.name, "mass_kg": r.load.mass, "place": r.load.place,
+                 "travel_m": [num(v) for v in r.travel],
+                 "passive_travel_m": [num(v) for v in r.passive_travel],
+                 "travel_ratio": [num(v) for v in r.ratio],
+                 "force_n": [num(v) for v in r.force]} for r in self.static.loads],
+            "sensor_offsets": [
+                {"offset": r.offset.name, "sensor": r.sensor, "value": r.offset.value,
+                 "force_n": [num(v) for v in r.force], "travel_m": [num(v) for v in r.travel]}
+                for r in self.static.offsets],
+            "actuator_gains": [
+                {"case": c.name, "gains": list(c.gains), "stable": c.stable,
+                 "decay_per_s": num(c.decay)} for c in self.gain_cases],
+        }
+
+
+def _lag_loop(car: HalfCar, K: Array, bw: float | None, gains: tuple[float, float]) -> Array:
+    """The closed-loop matrix of ``u = -K x`` with actuator gains, through the lag if any."""
+    G = np.diag(gains)
+    if bw is None:
+        return np.asarray(car.A - car.B @ G @ K, dtype=float)
+    wb = 2 * math.pi * bw
+    n = car.A.shape[0]
+    Acl = np.zeros((n + 2, n + 2))
+    Acl[:n, :n] = car.A
+    Acl[:n, n:] = car.B @ G
+    Acl[n:, :n] = -wb * K
+    Acl[n:, n:] = -wb * np.eye(2)
+    return Acl
+
+
+def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
+                              points: int = 150) -> RobustnessMeasures:
+    """The :class:`RobustnessMeasures` of ``u = -K x`` (``K`` (2, 12) [N per state unit]) on
+    ``car``, through a first-order actuator lag of ``actuator_bandwidth`` [Hz] if given;
+    ``points``: the disk margin's frequency grid."""
+    lam = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, (1.0, 1.0))).astype(complex)
+    stable = bool(lam.real.max() < 0)
+    dm = disk_margin(state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth),
+                     stable=stable, f_min=CONTINUOUS_BAND[0], f_max=CONTINUOUS_BAND[1],
+                     points=points)
+    cases = []
+    for name, g in ACTUATOR_GAINS:
+        lg = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, g))
+        decay = float(-lg.real.max())
+        cases.append(GainCase(name, g, decay > 0, decay))
+    return RobustnessMeasures(kind="state", disk_margin=dm,
+                              time_constant=slowest_time_constant(lam),
+                              static=state_feedback_static(car, K), gain_cases=tuple(cases))
+
+
+def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float]) -> Array:
+    """The sampled loop with the applied force explicit, ``[z, a[k-1], xc]``, the actuators'
+    gains on the force applied (and seen by the accelerometers)."""
+    nz, nu = sp.Gam.shape
+    Ap = np.zeros((nz + nu, nz + nu))
+    Ap[:nz, :nz] = sp.Phi
+    Bp = np.vstack([sp.Gam, np.eye(nu)])
+    Cp = np.hstack([sp.Cy, sp.Dy])
+    G = np.diag(gains)
+    if sp.delay_samples > 0:
+        Cc, Dc = ctrl.apply_row, np.zeros((nu, Cp.shape[0]))
+    else:
+        Cc, Dc = ctrl.C, ctrl.D
+    return np.block([[Ap + Bp @ G @ Dc @ Cp, Bp @ G @ Cc], [ctrl.B @ Cp, ctrl.A]])
+
+
+def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150
+                   ) -> RobustnessMeasures:
+    """The :class:`RobustnessMeasures` of the sampled controller ``ctrl`` on ``sp``."""
+    T = sp.sample_time
+    lam = np.linalg.eigvals(_split_loop(sp, ctrl, (1.0, 1.0))).astype(complex)
+    stable = bool(np.abs(lam).max() < 1)
+    dm = disk_margin(sampled_loop(sp, ctrl), stable=stable, f_min=SAMPLED_LOW,
+                     f_max=0.499 / T, points=points)
+    cases = []
+    for name, g in ACTUATOR_GAINS:
+        r = float(np.abs(np.linalg.eigvals(_split_loop(sp, ctrl, g))).max())
+        decay = -math.log(r) / T if r > 0 else math.inf
+        cases.append(GainCase(name, g, r < 1, decay))
+    if sp.delay_samples > 0:
+        Cc, Dc = ctrl.apply_row, np.zeros((2, sp.Cy.shape[0]))
+    else:
+        Cc, Dc = ctrl.C, ctrl.D
+    static = lqg_static(sp.plant.car, sp.meas.names, controller_dc_gain(ctrl.A, ctrl.B, Cc, Dc))
+    return RobustnessMeasures(kind="lqg", disk_margin=dm,
+                              time_constant=slowest_time_constant_discrete(lam, T),
+                              static=static, gain_cases=tuple(cases))
+
+
+LIMITED_LOADS: tuple[str, ...] = ("passenger_seat1", "passenger_seat2")
+"""The load cases the ``load_*`` limits hold (the luggage is reported only)."""
+
+
+def robustness_constraints(m: RobustnessMeasures, limits: Robustness) -> dict[str, float]:
+    """The search's constraints of the limits that are set (``<= 0``: the limit holds):
+
+    - ``disk_margin``: ``1 - alpha / min_disk_margin``;
+    - ``time_constant``: ``tau / max_time_constant - 1``;
+    - ``gain_stability``: ``1 - decay / (1 / max_time_constant)`` of the slowest gain case
+      (with a time-constant limit; every limited gain case as stable as the nominal must be);
+    - ``load_travel_low:<load>:<axle>`` ``-ratio`` and ``load_travel_high:...``
+      ``ratio / load_travel_ratio - 1`` for each seat's passenger and axle;
+    - ``load_force:<load>:f<i>``: ``(force / load_force)^2 - 1``;
+    - ``offset_force:<sensor>:f<i>``: ``(force / offset_force)^2 - 1`` of the worst offset of
+      each sensor.
+
+    A loop that is not stable violates each by at least 1.
+    """
+    out: dict[str, float] = {}
+    unstable = not m.disk_margin.stable
+    if limits.min_disk_margin is not None:
+        out["disk_margin"] = 1.0 - m.disk_margin.alpha / limits.min_disk_margin
+    if limits.max_time_constant is not None:
+        tau = m.time_constant
+        out["time_constant"] = (tau / limits.max_time_constant - 1.0 if math.isfinite(tau)
+                                else 1.0)
+        least = min((c.decay for c in m.gain_cases if c.name in LIMITED_GAIN_CASES),
+                    default=math.inf)
+        out["gain_stability"] = (1.0 - least * limits.max_time_constant
+                                 if math.isfinite(least) else -1.0)
+    for r in m.static.loads:
+        if r.load.name not in LIMITED_LOADS:
+            continue
+        if limits.load_travel_ratio is not None:
+            for axle, ratio in zip(("front", "rear"), r.ratio, strict=True):
+                ok = math.isfinite(ratio) and not unstable
+                out[f"load_travel_low:{r.load.name}:{axle}"] = -ratio if ok else 1.0
+                out[f"load_travel_high:{r.load.name}:{axle}"] = (
+                    ratio / limits.load_travel_ratio - 1.0 if ok else 1.0)
+        if limits.load_force is not None:
+            for i, f in enumerate(r.force):
+                out[f"load_force:{r.load.name}:f{i + 1}"] = (
+                    (f / limits.load_force) ** 2 - 1.0 if not unstable else 1.0)
+    if limits.offset_force is not None:
+        worst: dict[str, Array] = {}
+        for o in m.static.offsets:
+            worst[o.sensor] = np.maximum(worst.get(o.sensor, np.zeros(2)), np.abs(o.force))
+        for sensor, f in worst.items():
+            for i in range(2):
+                out[f"offset_force:{sensor}:f{i + 1}"] = (
+                    (f[i] / limits.offset_force) ** 2 - 1.0 if not unstable else 1.0)
+    return out

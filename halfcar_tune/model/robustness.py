@@ -1,0 +1,98 @@
+"""Robustness limits: what keeps a controller stable and level on a real car.
+
+A design can meet every x90 limit on the nominal model and still be refused by the engineer
+who puts it in a car: a loop that a 1 % actuator tolerance destabilises, a filter whose
+height estimate drifts for tens of seconds, a controller that fights a passenger with kN of
+steady force or answers a 1 mm ride-height-sensor offset with kN. A scenario's
+``[robustness]`` table limits the measures of :mod:`halfcar_tune.compute.robustness`; each
+limit is off unless set (docs/robust.md gives the values of the bundled scenarios and why)::
+
+    [robustness]
+    min_disk_margin = 0.67       # balanced multi-loop disk margin alpha at the actuator
+                                 # inputs [-] (0.67: +-6.05 dB and +-37.0 deg at once)
+    max_time_constant = 4.0      # slowest closed-loop mode, every mode included [s]
+    load_travel_ratio = 1.0      # under a 75 kg passenger on either seat, each axle's
+                                 # travel change within [0, this] x the passive car's [-]
+    load_force = 450.0           # ... and the steady force it asks within this [N]
+    offset_force = 100.0         # steady force from each sensor offset or bias [N]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from halfcar_tune.errors import ParameterError
+
+__all__ = ["Robustness", "parse_robustness"]
+
+_UNITS = {"min_disk_margin": "-", "max_time_constant": "s", "load_travel_ratio": "-",
+          "load_force": "N", "offset_force": "N"}
+
+
+@dataclass(frozen=True, slots=True)
+class Robustness:
+    """Robustness limits (each None: off). SI units."""
+
+    min_disk_margin: float | None = None
+    """Least balanced multi-loop disk margin ``alpha`` at the actuator inputs [-], in (0, 2)."""
+    max_time_constant: float | None = None
+    """Largest time constant of any closed-loop mode, estimator included [s]."""
+    load_travel_ratio: float | None = None
+    """Under each seat's 75 kg passenger, each axle's steady travel change over the passive
+    car's must lie in ``[0, load_travel_ratio]`` [-]."""
+    load_force: float | None = None
+    """Largest steady actuator force under each seat's passenger [N]."""
+    offset_force: float | None = None
+    """Largest steady actuator force from each sensor offset or bias [N]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue
+            unit = "" if _UNITS[f.name] == "-" else f" {_UNITS[f.name]}"
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ParameterError(f"{f.name} must be a number{unit}, got {value!r}")
+            if not (math.isfinite(value) and value > 0):
+                raise ParameterError(f"{f.name} must be positive and finite, got {value!r}{unit}")
+        if self.min_disk_margin is not None and not self.min_disk_margin < 2:
+            raise ParameterError(f"min_disk_margin must be below 2 (a disk margin of 2 covers "
+                                 f"every gain), got {self.min_disk_margin!r}")
+
+    @property
+    def any(self) -> bool:
+        """Whether any limit is set."""
+        return any(getattr(self, f.name) is not None for f in fields(self))
+
+    def as_dict(self) -> dict[str, float | None]:
+        """Every field by name (the study's identity records them)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @staticmethod
+    def units() -> dict[str, str]:
+        """The SI unit of every field."""
+        return dict(_UNITS)
+
+
+def parse_robustness(table: Any) -> Robustness:
+    """The :class:`Robustness` of a scenario's ``[robustness]`` table (None: every limit off).
+
+    Raises
+    ------
+    ParameterError
+        An unknown key or a bad value, naming it (``robustness.min_disk_margin must be ...``).
+    """
+    if table is None:
+        return Robustness()
+    if not isinstance(table, dict):
+        raise ParameterError(f"robustness must be a table (got {table!r})")
+    known = [f.name for f in fields(Robustness)]
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ParameterError(f"unknown key robustness.{unknown[0]} (known: {', '.join(known)})")
+    try:
+        return Robustness(**table)
+    except ParameterError as exc:
+        raise ParameterError(f"robustness.{exc}") from None
