@@ -15,10 +15,10 @@ __all__ = ["register"]
 def _cmd_controller(args: argparse.Namespace) -> int:
     """``controller``: the sampled LQG controller of one design, exported."""
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
-    from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg, lqg_design
+    from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
-    from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+    from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
 
     method = args.method
     comfort = "raw"
@@ -59,7 +59,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     # whose x90 are otherwise not computed: the Kalman filter's Riccati equation is so
     # ill-conditioned that the model's rounding moves its gain by some 5e-5)
     sp = sampled_plant(plant, comfort == "wk")
-    ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
+    ctrl = lqg_controller(plant, method, weights, sp)
     ev = evaluate_lqg(sp, ctrl)
     js, h = write_controller(Path(args.out), ctrl, scenario=s.name,
                              weights=weights.as_dict(), x90=ev.x90)

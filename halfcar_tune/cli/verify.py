@@ -108,11 +108,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         events = ()
     rng = np.random.default_rng(args.seed)
     if controller == "lqg":
-        from halfcar_tune.compute.lqg import lqg_design
-        from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+        from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
 
         sp = sampled_plant(plant)
-        ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
+        ctrl = lqg_controller(plant, method, weights, sp)
         label += f", the sampled LQG controller of its {len(sp.meas.names)} sensors"
         v = verify_controller(plant, ctrl, sp, rng=rng, label=label,
                               realisations=args.realisations, duration=args.duration,

@@ -46,6 +46,7 @@ __all__ = [
     "ACTUATOR_GAINS",
     "GainCase",
     "RobustnessMeasures",
+    "lqg_loop_damping",
     "lqg_robustness",
     "robustness_constraints",
     "state_feedback_robustness",
@@ -200,6 +201,23 @@ def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150
     return RobustnessMeasures(kind="lqg", disk_margin=dm,
                               time_constant=slowest_time_constant_discrete(lam, T),
                               static=static, gain_cases=tuple(cases))
+
+
+def lqg_loop_damping(sp: SampledPlant, ctrl: LqgController) -> Array:
+    """Damping ratio [-] of every mode of the sampled loop the controller moves: the plant,
+    its actuator lag, the applied-force memory and the controller (its filter and command
+    buffer) with the actuators nominal; the truth's road, delay and Wk filter states, which
+    no controller moves, left out. A mode ``z`` maps to ``s = ln(z) / T``; a mode at ``z = 0``
+    (a buffer) is fully damped (1)."""
+    A = _split_loop(sp, ctrl, (1.0, 1.0))
+    nz = sp.Phi.shape[0]
+    keep = np.r_[sp.i_x, np.arange(nz, A.shape[0])]
+    z = np.linalg.eigvals(A[np.ix_(keep, keep)]).astype(complex)
+    r = np.abs(z)
+    live = r > 1e-12
+    s = np.log(np.where(live, z, 1.0)) / sp.sample_time
+    mag = np.abs(s)
+    return np.where(live & (mag > 0), -s.real / np.where(mag > 0, mag, 1.0), 1.0)
 
 
 LIMITED_LOADS: tuple[str, ...] = ("passenger_seat1", "passenger_seat2")

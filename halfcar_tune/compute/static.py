@@ -37,6 +37,7 @@ __all__ = [
     "StaticBehaviour",
     "controller_dc_gain",
     "lqg_static",
+    "lqg_step_force",
     "state_feedback_static",
 ]
 
@@ -175,3 +176,18 @@ def lqg_static(car: HalfCar, sensors: tuple[str, ...], dc_gain: Array, *,
             q, f = _solve(car, Kst, car.Bq @ dc_gain @ e, dc_gain @ Cq, dc_gain @ e)
             resp.append(OffsetResponse(offset=off, sensor=s, force=f, travel=P @ q))
     return StaticBehaviour(loads=tuple(out), offsets=tuple(resp))
+
+
+def lqg_step_force(car: HalfCar, sensors: tuple[str, ...], dc_gain: Array, height: float
+                   ) -> Array:
+    """(2,) the steady force [N] of a sampled controller (static gain ``dc_gain`` (2, ny)) after
+    a road step of ``height`` [m] under both wheels: ``(K - Bq K_0 C_q) q = K_y [h, h]``.
+
+    A uniform step lifts the whole car without deflecting anything, so a controller of
+    relative and inertial-rate sensors asks nothing once the car has settled (the regulator's
+    static gain on the state, which the plain LQG constraint used to hold, is not what acts).
+    """
+    Cq = np.array([sensor_coefficients(s, car.params) if SENSORS[s].quantity == "displacement"
+                   else (0.0,) * 6 for s in sensors])
+    q = np.linalg.solve(car.K - car.Bq @ dc_gain @ Cq, car.Ky @ np.array([height, height]))
+    return np.asarray(dc_gain @ Cq @ q, dtype=float)

@@ -22,6 +22,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
+from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
 from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
 
 if TYPE_CHECKING:
@@ -100,6 +101,7 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
         "noise_force_f1": ("N", "front force s.d. from sensor noise on every state "
                                 "([buildable] position_noise, rate_noise)"),
         "noise_force_f2": ("N", "rear force s.d. from sensor noise on every state"),
+        **ROBUST_COLUMN_DOCS,
         "verified": ("-", "time-domain verdict with the car's nonlinearities: pass, fail or "
                           "empty (not simulated)"),
         "verify_reasons": ("-", "what failed in time domain (verified = fail)"),

@@ -36,9 +36,13 @@ the x90 are the exact statistics of the sampled loop at the sample instants
 loop that cannot be designed or is unstable raises (a failed trial). Its
 ``spectral_abscissa`` is the continuous equivalent ``ln(rho) / T`` [1/s] of the loop's
 spectral radius ``rho``. With the raw comfort the Wk filters are not sampled (a fifth fewer
-states) and the Wk x90 are NaN. The gain's buildability constraints keep their names and
-are those of the regulator, the discrete LQR gain that the controller applies to its estimate
-(:func:`_lqg_gain_constraints`). There are no exact gradients for it
+states) and the Wk x90 are NaN. The scenario's ``[lqg]`` structure (recovery, washout, travel
+stiffness: :func:`lqg_controller`) makes the controller. The gain's buildability constraints
+keep their names and hold the loop that runs (:func:`_lqg_loop_constraints`: every mode's
+damping, the filter's included, and the loop's steady force after the step); the noise force
+is the regulator's. With ``[robustness]`` limits, their constraints
+(:func:`~halfcar_tune.compute.robustness.robustness_constraints`) hold on the nominal car, for
+both controllers. There are no exact gradients for it
 (:func:`measure_sensitivity` raises; the refinement uses forward differences).
 
 Longer than 600 lines because the trial's measures, their exact Jacobians and the LQG measures
@@ -49,7 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from statistics import NormalDist
 from typing import Any
@@ -68,18 +72,30 @@ from halfcar_tune.compute.evaluate import (
     make_design,
     make_designs,
 )
-from halfcar_tune.compute.lqg import LqgController, evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import LqgController, evaluate_lqg
 from halfcar_tune.compute.robust import (
     RobustEvaluation,
     RobustPlant,
     evaluate_robust_design,
     prepare_robust,
 )
+from halfcar_tune.compute.robust_lqg import structured_lqg_design
+from halfcar_tune.compute.robustness import (
+    lqg_loop_damping,
+    robustness_constraints,
+)
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.compute.sensitivity import x90_sensitivity
+from halfcar_tune.compute.static import controller_dc_gain, lqg_step_force
 from halfcar_tune.errors import DesignError, EvaluationError, HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
+from halfcar_tune.study.engine.robustness_terms import (
+    lqg_robust_measures,
+    robust_summary,
+    state_robust_constraints,
+    state_robust_jacobian,
+)
 
 __all__ = [
     "CONTROLLERS",
@@ -90,6 +106,7 @@ __all__ = [
     "MeasureSensitivity",
     "TrialMeasures",
     "design",
+    "lqg_controller",
     "lqg_problem",
     "measure",
     "measure_design",
@@ -141,6 +158,9 @@ class TrialMeasures:
     worst_condition: Mapping[str, str] = field(default_factory=dict)
     """Per objective (``comfort, handling, force``) and per response, the condition where it
     is worst (empty for a nominal scenario)."""
+    robust: dict[str, float] = field(default_factory=dict)
+    """The design's robustness summary (:data:`~halfcar_tune.study.engine.robustness_terms.
+    ROBUST_COLUMNS`) when the scenario sets ``[robustness]`` limits (empty otherwise)."""
 
     @property
     def feasible(self) -> bool:
@@ -301,6 +321,51 @@ def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
     return _gain_constraints(plant, g)
 
 
+def _lqg_loop_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
+                          ) -> tuple[dict[str, float], dict[str, float]]:
+    """:func:`_gain_constraints` (the same names) of the sampled loop that runs, and the
+    tables' summary of it (:func:`gain_summary`'s keys):
+
+    * ``damping``: of every mode the controller moves, its filter's and its buffer's
+      included (:func:`~halfcar_tune.compute.robustness.lqg_loop_damping`);
+    * ``step_force``: the loop's steady force after the road step under both wheels
+      (:func:`~halfcar_tune.compute.static.lqg_step_force`: zero for a controller of
+      relative and inertial-rate sensors, whatever its gains);
+    * ``noise_force``: the regulator's static gain on the plant state under the state
+      noise model, as before (:func:`_lqg_gain_constraints`; the sensors' own noise is in
+      the force x90 exactly).
+
+    The summary's ``gain_position`` and ``gain_rate`` are the controller's static gains on
+    the travel sensors [N/m] and on the others [N per unit]; it has no ``noise_force_*`` (the
+    sensors' noise is in the force x90).
+    """
+    b = plant.scenario.buildable
+    damping = lqg_loop_damping(sp, ctrl)
+    if sp.delay_samples > 0:
+        Cc, Dc = ctrl.apply_row, np.zeros((2, sp.Cy.shape[0]))
+    else:
+        Cc, Dc = ctrl.C, ctrl.D
+    K0 = controller_dc_gain(ctrl.A, ctrl.B, Cc, Dc)
+    step = lqg_step_force(plant.car, sp.meas.names, K0, b.step_height or STEP_HEIGHT_SHOWN)
+    regulator = _lqg_gain_constraints(plant, sp, ctrl)
+    out: dict[str, float] = {}
+    if b.min_damping is not None:
+        out["damping"] = 1.0 - float(damping.min()) / b.min_damping
+    if b.step_height is not None:
+        for i, fmax in enumerate(force_limits(plant)):
+            out[f"step_force:f{i + 1}"] = float(step[i] / (STEP_FORCE_MARGIN * fmax)) ** 2 - 1
+    for k, v in regulator.items():
+        if k.startswith("noise_force"):
+            out[k] = v
+    travel = [i for i, s in enumerate(sp.meas.names) if s.startswith("travel")]
+    rates = [i for i, s in enumerate(sp.meas.names) if not s.startswith("travel")]
+    summary = {"min_damping": float(damping.min()),
+               "gain_position": float(np.abs(K0[:, travel]).max()) if travel else math.nan,
+               "gain_rate": float(np.abs(K0[:, rates]).max()) if rates else math.nan,
+               "step_force_f1": float(step[0]), "step_force_f2": float(step[1])}
+    return out, {k: v for k, v in summary.items() if math.isfinite(v)}
+
+
 def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64],
                                own: bool = True
                                ) -> tuple[dict[str, float], list[NDArray[np.float64]]]:
@@ -338,10 +403,14 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
     spec, limits = _terms(plant, comfort)
     constraints = {name: x90[v] / limit - 1.0 for name, v, limit in limits}
     gain: dict[str, float] = {}
+    robust: dict[str, float] = {}
     if design is not None and design.problem is not None:
         g = _gain_measures(plant, design, own)
         constraints.update(_gain_constraints(plant, g))
         gain = gain_summary(design, g)
+        if own and plant.scenario.robustness.any:  # on the car the design was made for
+            rc, robust = state_robust_constraints(plant, design.K)
+            constraints.update(rc)
     parts: dict[str, tuple[float, ...]] = {
         k: tuple(x90[v] / scale for v, scale in terms) for k, terms in spec.items()}
     return TrialMeasures(
@@ -353,6 +422,7 @@ def measures_from_x90(plant: Plant, x90: dict[str, float], *, comfort: str = "ra
         spectral_abscissa=spectral_abscissa,
         parts=parts,
         gain=gain,
+        robust=robust,
     )
 
 
@@ -384,6 +454,7 @@ def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "ra
         conditions=per,
         gain=per[rp.names[0]].gain,
         worst_condition=worst,
+        robust=per[rp.names[0]].robust,
     )
 
 
@@ -456,15 +527,37 @@ def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "
     """
     sp = sampled_plant(plant, comfort == "wk")
     try:
-        ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
+        ctrl = lqg_controller(plant, method, weights, sp)
         ev = evaluate_lqg(sp, ctrl)
-        gain = _lqg_gain_constraints(plant, sp, ctrl)
+        rob = lqg_robust_measures(sp, ctrl)
+        gain, summary = _lqg_loop_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     m = measures_from_x90(plant, dict(ev.x90), comfort=comfort,
                           spectral_abscissa=math.log(ev.spectral_radius) / sp.sample_time)
     m.constraints.update(gain)
-    return m
+    robust: dict[str, float] = {}
+    if plant.scenario.robustness.any:
+        m.constraints.update(robustness_constraints(rob, plant.scenario.robustness))
+        robust = robust_summary(rob)
+    return replace(m, gain=summary, robust=robust)
+
+
+def lqg_controller(plant: Plant, method: str, weights: Weights,
+                   sp: SampledPlant | None = None) -> LqgController:
+    """The sampled controller of ``weights`` that ``plant``'s scenario runs: the LQG design
+    of :func:`lqg_problem` on :func:`sampled_plant` (or ``sp``) with the scenario's ``[lqg]``
+    structure (:func:`~halfcar_tune.compute.robust_lqg.structured_lqg_design`; the plain
+    LQG controller without one). Every command that designs a study's controller uses it.
+
+    Raises
+    ------
+    DesignError, EvaluationError, ParameterError
+        As :func:`~halfcar_tune.compute.robust_lqg.structured_lqg_design`.
+    """
+    if sp is None:
+        sp = sampled_plant(plant)
+    return structured_lqg_design(sp, lqg_problem(plant, method, weights), plant.scenario.lqg)
 
 
 def design(plant: Plant, method: str, weights: Weights) -> Design:
@@ -611,6 +704,10 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
             cons_rows.append(jac[index[v]] / limit)
         # the gain's own constraints, on this condition's plant (the design's own: c == 0)
         values, rows = _gain_constraints_jacobian(p, design, s.gain_jacobian, c == 0)
+        if c == 0 and p.scenario.robustness.any:  # as measures_from_x90: the nominal car's
+            rvalues, rrows = state_robust_jacobian(p, design.K, s.gain_jacobian)
+            values = {**values, **rvalues}
+            rows = [*rows, *rrows]
         for cname, value in values.items():
             constraints[prefix + cname] = value
         cons_rows += rows

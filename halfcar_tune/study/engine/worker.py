@@ -307,6 +307,9 @@ class Worker:
         trial.set_user_attr("spectral_abscissa", m.spectral_abscissa)
         if m.gain:
             trial.set_user_attr("gain", m.gain)
+        if m.robust:
+            trial.set_user_attr("robust", {k: v for k, v in m.robust.items()
+                                           if math.isfinite(v)})
         if config.mode == "penalty":
             trial.set_user_attr("objectives", {"comfort": m.comfort, "handling": m.handling,
                                                "force": m.force})

@@ -489,11 +489,10 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
 
     def check(d: ReportDesign) -> Verification:
         if controller == "lqg" and d.weights is not None:
-            from halfcar_tune.compute.lqg import lqg_design
-            from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+            from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
 
             sp = sampled_plant(plant)
-            ctrl = lqg_design(sp, lqg_problem(plant, d.method, d.weights))
+            ctrl = lqg_controller(plant, d.method, d.weights, sp)
             return verify_controller(plant, ctrl, sp, rng=verification_rng(seed),
                                      label=d.name, **settings)
         return verify_design(plant, d.gain, rng=verification_rng(seed), label=d.name,

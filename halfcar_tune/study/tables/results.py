@@ -13,6 +13,7 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.engine.objectives import OBJECTIVES
+from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
 from halfcar_tune.study.verification.front import read_verdicts
 
 __all__ = [
@@ -43,6 +44,9 @@ GAIN_COLUMNS = ("min_damping", "gain_position", "gain_rate", "step_force_f1", "s
                 "noise_force_f1", "noise_force_f2")
 """Columns of :func:`trials_frame` on the design's gain
 (:func:`~halfcar_tune.study.engine.objectives.gain_summary`)."""
+ROBUST_COLUMNS: tuple[str, ...] = tuple(ROBUST_COLUMN_DOCS)
+"""Columns of :func:`trials_frame` on the design's robustness, filled where the scenario sets
+``[robustness]`` limits (:data:`~halfcar_tune.study.engine.robustness_terms.ROBUST_COLUMNS`)."""
 VERIFY_COLUMNS = ("linear_feasible", "verified", "verify_reasons")
 """Columns of :func:`trials_frame` on the time-domain verification."""
 
@@ -85,6 +89,9 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         gain = t.user_attrs.get("gain", {})
         for k in GAIN_COLUMNS:
             row[k] = gain.get(k, math.nan)
+        robust = t.user_attrs.get("robust", {})
+        for k in ROBUST_COLUMNS:
+            row[k] = robust.get(k, math.nan)
         row["linear_feasible"] = linear
         row["verified"] = "" if verdict is None else ("pass" if verdict.passes else "fail")
         row["verify_reasons"] = "" if verdict is None else "; ".join(verdict.reasons)
@@ -94,7 +101,7 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
     columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
                *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS,
-               *GAIN_COLUMNS, *VERIFY_COLUMNS, *condition_columns(conditions)]
+               *GAIN_COLUMNS, *ROBUST_COLUMNS, *VERIFY_COLUMNS, *condition_columns(conditions)]
     return pd.DataFrame(rows, columns=columns)
 
 

@@ -113,11 +113,10 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
 
     def check(w: Weights, rng: np.random.Generator, label: str) -> Verdict:
         if controller == "lqg":
-            from halfcar_tune.compute.lqg import lqg_design
-            from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+            from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
 
             sp = sampled_plant(plant)
-            ctrl = lqg_design(sp, lqg_problem(plant, method, w))
+            ctrl = lqg_controller(plant, method, w, sp)
             r = verify_controller(plant, ctrl, sp, rng=rng, label=label, **FRONT_SETTINGS)
         else:
             r = verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,

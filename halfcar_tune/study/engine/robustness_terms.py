@@ -1,0 +1,115 @@
+"""A trial's robustness: the measures of :mod:`halfcar_tune.compute.robustness` on the loop a
+scenario's car runs, the constraints of its ``[robustness]`` limits, their Jacobians for the
+local refinement, and the summary the tables show.
+
+The state-feedback loop includes the scenario's ``[actuator] bandwidth`` lag where it declares
+one (the search's x90 do not, the verification does); the sampled controller's loop is the one
+:func:`~halfcar_tune.compute.robustness.lqg_robustness` builds (delay, lag, estimator).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.robustness import (
+    LIMITED_LOADS,
+    RobustnessMeasures,
+    lqg_robustness,
+    robustness_constraints,
+    state_feedback_robustness,
+)
+from halfcar_tune.compute.sampled import SampledPlant
+
+__all__ = [
+    "FD_STEP",
+    "ROBUST_COLUMNS",
+    "lqg_robust_measures",
+    "robust_summary",
+    "state_robust_constraints",
+    "state_robust_jacobian",
+    "state_robust_measures",
+]
+
+Array = NDArray[np.float64]
+
+ROBUST_COLUMNS: dict[str, tuple[str, str]] = {
+    "disk_margin": ("-", "balanced multi-loop disk margin alpha at the actuator inputs"),
+    "disk_gain_db": ("dB", "the simultaneous gain margin it guarantees, +-"),
+    "disk_phase_deg": ("deg", "the simultaneous phase margin it guarantees, +-"),
+    "time_constant": ("s", "slowest closed-loop time constant, every mode included"),
+    "gain_range_stable": ("-", "1: stable at actuator gain 0.7 and 1.4, each and both"),
+    "load_force": ("N", "largest steady actuator force under a 75 kg passenger on a seat"),
+    "load_travel_ratio_min": ("-", "least travel change under a seat's passenger over the "
+                                   "passive car's (an axle, a seat)"),
+    "load_travel_ratio_max": ("-", "largest travel change under a seat's passenger over the "
+                                   "passive car's"),
+    "luggage_force": ("N", "largest steady actuator force under 100 kg over the rear axle"),
+    "luggage_travel_rear": ("m", "rear travel change under 100 kg over the rear axle"),
+    "offset_force": ("N", "largest steady actuator force from a sensor offset or bias "
+                          "(1 mm ride height, 0.05 m/s^2, 0.5 deg/s)"),
+}
+"""The robustness columns of the trial tables: unit and meaning."""
+
+FD_STEP = 1e-3
+"""Forward-difference step of the robustness constraints' Jacobian [decades of a weight]."""
+
+
+def state_robust_measures(plant: Plant, K: Array) -> RobustnessMeasures:
+    """The measures of ``u = -K x`` on ``plant``'s car, through its actuator lag if any."""
+    return state_feedback_robustness(plant.car, K,
+                                     actuator_bandwidth=plant.scenario.actuator.bandwidth)
+
+
+def lqg_robust_measures(sp: SampledPlant, ctrl: LqgController) -> RobustnessMeasures:
+    """The measures of the sampled controller ``ctrl`` on ``sp``."""
+    return lqg_robustness(sp, ctrl)
+
+
+def robust_summary(m: RobustnessMeasures) -> dict[str, float]:
+    """The :data:`ROBUST_COLUMNS` of one design (NaN where a measure does not exist)."""
+    limited = [r for r in m.static.loads if r.load.name in LIMITED_LOADS]
+    ratios = np.array([r.ratio for r in limited]).ravel()
+    ratios = ratios[np.isfinite(ratios)]
+    luggage = [r for r in m.static.loads if r.load.name not in LIMITED_LOADS]
+    return {
+        "disk_margin": m.disk_margin.alpha,
+        "disk_gain_db": m.disk_margin.gain_db,
+        "disk_phase_deg": m.disk_margin.phase_deg,
+        "time_constant": m.time_constant,
+        "gain_range_stable": float(m.stable_gain_range),
+        "load_force": max((float(np.abs(r.force).max()) for r in limited), default=math.nan),
+        "load_travel_ratio_min": float(ratios.min()) if ratios.size else math.nan,
+        "load_travel_ratio_max": float(ratios.max()) if ratios.size else math.nan,
+        "luggage_force": (float(np.abs(luggage[0].force).max()) if luggage else math.nan),
+        "luggage_travel_rear": float(luggage[0].travel[1]) if luggage else math.nan,
+        "offset_force": m.static.worst_offset_force() if m.static.offsets else math.nan,
+    }
+
+
+def state_robust_constraints(plant: Plant, K: Array
+                             ) -> tuple[dict[str, float], dict[str, float]]:
+    """``(constraints, summary)`` of ``u = -K x`` for ``plant``'s ``[robustness]`` limits
+    (no constraint where none is set; the summary always)."""
+    m = state_robust_measures(plant, K)
+    return robustness_constraints(m, plant.scenario.robustness), robust_summary(m)
+
+
+def state_robust_jacobian(plant: Plant, K: Array, dK: Array
+                          ) -> tuple[dict[str, float], list[Array]]:
+    """:func:`state_robust_constraints`' constraints and their Jacobian rows along ``dK``
+    (p, 2, 12) [per decade of each weight], by forward differences in the gain
+    (``K + FD_STEP dK_j``: exact to first order, no design made again)."""
+    base, _ = state_robust_constraints(plant, K)
+    if not base:
+        return {}, []
+    cols = []
+    for j in range(dK.shape[0]):
+        c, _ = state_robust_constraints(plant, K + FD_STEP * dK[j])
+        cols.append([(c[k] - base[k]) / FD_STEP for k in base])
+    J = np.array(cols).T  # (constraints, p)
+    return base, [np.asarray(row, dtype=float) for row in J]
