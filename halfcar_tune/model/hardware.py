@@ -8,9 +8,9 @@ linear covariance, the designs and a study's identity do not depend on them.
     ``max_force`` [N]: the largest force either actuator can exert (its command is clipped
     to ``+-max_force``); omitted, each actuator's limit is its ``[limits]`` force limit (500 N
     in the bundled scenarios). ``bandwidth`` [Hz], optional: a first-order force lag
-    ``f' = 2 pi bandwidth (u - f)``; omitted, the force follows its command at once.
-    First order because the force loop of a hydraulic or electromechanical suspension
-    actuator is dominated by one pole (the servo-valve/fluid compliance or the motor's
+    ``f' = 2 pi bandwidth (u - f)``, from 0.1 to 1000 Hz; omitted, the force follows its
+    command at once. First order because the force loop of a hydraulic or electromechanical
+    suspension actuator is dominated by one pole (the servo-valve/fluid compliance or the motor's
     current loop) over the 0-25 Hz band the body and the wheels respond in; see
     docs/verification.md.
 ``[stops]``
@@ -31,9 +31,18 @@ from typing import Any
 
 from halfcar_tune.errors import ParameterError
 
-__all__ = ["STOP_STIFFNESS_FACTOR", "Actuator", "Stops", "parse_actuator", "parse_stops"]
+__all__ = ["MAX_BANDWIDTH", "MIN_BANDWIDTH", "STOP_STIFFNESS_FACTOR", "Actuator", "Stops",
+           "parse_actuator", "parse_stops"]
 
 STOP_STIFFNESS_FACTOR = 10.0
+MIN_BANDWIDTH = 0.1
+"""The slowest force lag accepted [Hz] (time constant 1.6 s): slower than the body's own
+modes, no suspension actuator."""
+MAX_BANDWIDTH = 1000.0
+"""The fastest force lag accepted [Hz] (time constant 0.16 ms, a third of the simulation's
+0.5 ms step and 40 times the 0-25 Hz band the car responds in): a faster lag cannot be told
+from none (omit ``bandwidth`` for an ideal force source), and the simulation and the sampled
+plant of a stiffer one grow without bound (1e12 Hz ran out of memory)."""
 """Default bump-stop stiffness as a multiple of the suspension spring it sits beside."""
 
 
@@ -66,6 +75,11 @@ class Actuator:
     def __post_init__(self) -> None:
         _check("actuator", "max_force", self.max_force, "N", optional=True)
         _check("actuator", "bandwidth", self.bandwidth, "Hz", optional=True)
+        bw = self.bandwidth
+        if bw is not None and not MIN_BANDWIDTH <= bw <= MAX_BANDWIDTH:
+            raise ParameterError(f"actuator.bandwidth must be from {MIN_BANDWIDTH:g} to "
+                                 f"{MAX_BANDWIDTH:g} Hz (a physical force lag; omit it for an "
+                                 f"ideal force source), got {float(bw)!r} Hz")
 
     def force_limits(self, limit_f1: float, limit_f2: float) -> tuple[float, float]:
         """Force limit of each actuator [N]: ``max_force``, else the given limits."""

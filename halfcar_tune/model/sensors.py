@@ -49,7 +49,8 @@ from typing import Any, Literal
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.vehicle import VehicleParams
 
-__all__ = ["SENSORS", "Sensor", "SensorSet", "parse_sensors", "sensor_coefficients"]
+__all__ = ["MAX_DELAY_SAMPLES", "SENSORS", "Sensor", "SensorSet", "parse_sensors",
+           "sensor_coefficients"]
 
 Quantity = Literal["displacement", "velocity", "acceleration"]
 
@@ -124,8 +125,8 @@ class SensorSet:
         ``fs`` [Hz], > 0: the controller reads every sensor and updates its command every
         ``1 / fs`` s (zero-order hold).
     delay_samples : int
-        Computation delay ``d`` >= 0 [samples]: the command computed from the samples at
-        instant ``k`` acts from instant ``k + d`` (``d = 0``: at once).
+        Computation delay ``d``, 0 to :data:`MAX_DELAY_SAMPLES` [samples]: the command
+        computed from the samples at instant ``k`` acts from instant ``k + d`` (``d = 0``: at once).
     """
 
     noise: tuple[tuple[str, float], ...]
@@ -156,8 +157,11 @@ class SensorSet:
         if fs <= 0:
             raise ParameterError(f"sensors.sample_rate must be positive, got {fs!r} Hz")
         dl = self.delay_samples
-        if isinstance(dl, bool) or not isinstance(dl, int) or dl < 0:
-            raise ParameterError(f"sensors.delay_samples must be a whole number >= 0, got {dl!r}")
+        if isinstance(dl, bool) or not isinstance(dl, int) or not 0 <= dl <= MAX_DELAY_SAMPLES:
+            raise ParameterError(f"sensors.delay_samples must be a whole number from 0 to "
+                                 f"{MAX_DELAY_SAMPLES} (a computation delay longer than that "
+                                 "is a controller too fast for its processor: lower "
+                                 f"sensors.sample_rate), got {dl!r}")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -190,6 +194,11 @@ class SensorSet:
                 "noise": dict(self.noise)}
 
 
+MAX_DELAY_SAMPLES = 10
+"""The longest computation delay accepted [samples]. A controller that needs more than ten
+sample periods to compute its command runs faster than its processor can (lower the
+``sample_rate``); each sample of delay adds two states to the sampled plant and the LQG
+controller, so 1000 took 42 s and wrote 45 MB, and 100000 did not end."""
 _KEYS = ("sample_rate", "delay_samples", "noise")
 
 

@@ -1,0 +1,102 @@
+"""Issue 26 (trust, round 4), items 5-10, 15, 17 and the nits: out-of-range hardware and
+``verify`` options refused with one line and exit 2 before any heavy work, a diverged event
+written as JSON ``null``, a bound cache that is no regular file or too large refused, the
+bound's provenance and its certificate said as they are, SIGTERM said as it is.
+
+Each test failed on 0fb6274 (the hang cases by their subprocess timeout) before its fix."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from halfcar_tune.errors import ScenarioError
+from halfcar_tune.model.hardware import MAX_BANDWIDTH, Actuator
+from halfcar_tune.model.scenario import bundled_scenario, load_scenario
+from halfcar_tune.model.sensors import MAX_DELAY_SAMPLES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, timeout: float = 120, env: dict[str, str] | None = None,
+            cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "halfcar_tune.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout, env=env)
+
+
+def one_line_error(r: subprocess.CompletedProcess[str]) -> str:
+    """The single stderr line of a refused command (status 2, no traceback, no warning)."""
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr and "Warning" not in r.stderr
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- item 7
+def _with_actuator(tmp_path: Path, body: str) -> Path:
+    p = tmp_path / "lag.toml"
+    p.write_text(f"[actuator]\nmax_force = 500.0\n{body}\n")
+    return p
+
+
+@pytest.mark.parametrize("value", ["1e6", "1e12", "1e300", "0.01"])
+def test_bandwidth_outside_its_physical_range_is_refused_on_loading(tmp_path: Path,
+                                                                   value: str) -> None:
+    p = _with_actuator(tmp_path, f"bandwidth = {value}")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(p)
+    msg = str(info.value)
+    assert msg.startswith(f"{p}: actuator.bandwidth must be from 0.1 to {MAX_BANDWIDTH:g} Hz")
+    assert f"got {float(value)!r} Hz" in msg and "\n" not in msg
+
+
+def test_bandwidth_at_its_limits_is_accepted() -> None:
+    assert Actuator(bandwidth=MAX_BANDWIDTH).bandwidth == MAX_BANDWIDTH == 1000.0
+    assert Actuator(bandwidth=0.1).bandwidth == 0.1
+
+
+def test_a_huge_bandwidth_is_one_line_before_any_simulation(tmp_path: Path) -> None:
+    """It was a MemoryError traceback after 96 s (1e12), or a misleading Riccati error after
+    39 s (1e6); the timeout turns the old behaviour into a failure."""
+    p = _with_actuator(tmp_path, "bandwidth = 1e12")
+    line = one_line_error(run_cli("verify", "--scenario", str(p), "--no-events",
+                                  "--realisations", "2", "--duration", "10", timeout=60))
+    assert "actuator.bandwidth must be from 0.1 to 1000 Hz" in line
+
+
+def _sensors_with_delay(tmp_path: Path, delay: int) -> Path:
+    src = bundled_scenario("paper-sensors")
+    assert src is not None
+    text = src.read_text()
+    assert "delay_samples = 1 " in text
+    p = tmp_path / "slow.toml"
+    p.write_text(text.replace("delay_samples = 1 ", f"delay_samples = {delay} ", 1))
+    return p
+
+
+@pytest.mark.parametrize("delay", [MAX_DELAY_SAMPLES + 1, 1000, 100000, 1000000000])
+def test_delay_samples_above_its_range_is_refused_on_loading(tmp_path: Path,
+                                                            delay: int) -> None:
+    p = _sensors_with_delay(tmp_path, delay)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(p)
+    assert str(info.value) == (
+        f"{p}: sensors.delay_samples must be a whole number from 0 to {MAX_DELAY_SAMPLES} "
+        f"(a computation delay longer than that is a controller too fast for its processor: "
+        f"lower sensors.sample_rate), got {delay}")
+
+
+def test_delay_samples_at_its_limit_loads(tmp_path: Path) -> None:
+    s = load_scenario(_sensors_with_delay(tmp_path, MAX_DELAY_SAMPLES))
+    assert s.sensors is not None and s.sensors.delay_samples == MAX_DELAY_SAMPLES == 10
+
+
+def test_a_huge_delay_is_one_line_not_a_hang(tmp_path: Path) -> None:
+    """delay_samples = 100000 hung (killed at 300 s)."""
+    p = _sensors_with_delay(tmp_path, 100000)
+    line = one_line_error(run_cli("evaluate", "--scenario", str(p), timeout=60))
+    assert "sensors.delay_samples must be a whole number from 0 to 10" in line
