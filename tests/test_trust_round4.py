@@ -7,13 +7,15 @@ Each test failed on 0fb6274 (the hang cases by their subprocess timeout) before 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from halfcar_tune.errors import ScenarioError
+from halfcar_tune.errors import ParameterError, ScenarioError
+from halfcar_tune.model.events import RoadEvent
 from halfcar_tune.model.hardware import MAX_BANDWIDTH, Actuator
 from halfcar_tune.model.scenario import bundled_scenario, load_scenario
 from halfcar_tune.model.sensors import MAX_DELAY_SAMPLES
@@ -100,3 +102,93 @@ def test_a_huge_delay_is_one_line_not_a_hang(tmp_path: Path) -> None:
     p = _sensors_with_delay(tmp_path, 100000)
     line = one_line_error(run_cli("evaluate", "--scenario", str(p), timeout=60))
     assert "sensors.delay_samples must be a whole number from 0 to 10" in line
+
+
+# ----------------------------------------------------------------------------- item 8
+VERIFY_QUICK = ("verify", "--realisations", "2", "--duration", "10")
+
+
+@pytest.mark.parametrize(("args", "culprit"), [
+    (("--duration", "1e-9"), "--duration: must be from 1 to 3600 s"),
+    (("--realisations", "100000", "--duration", "0.001"),
+     "--realisations: must be from 2 to 1000"),
+    (("--realisations", "3", "--duration", "0.001"), "--duration: must be from 1 to 3600 s"),
+    (("--duration", "1e9"), "--duration: must be from 1 to 3600 s"),
+    (("--realisations", "100000"), "--realisations: must be from 2 to 1000"),
+    (("--event", "bump", "--event-speed", "1e-6"), "--event-speed: must be from 1 to 100 m/s"),
+    (("--event", "bump", "--event-speed", "1e300"), "--event-speed: must be from 1 to 100 m/s"),
+    (("--event", "ramp", "--event-length", "1e300"), "--event-length: must be at most 100 m"),
+    (("--event", "bump", "--event-height", "1e300"), "--event-height: must be at most 0.5 m"),
+    (("--event", "bump", "--event-height", "10"), "--event-height: must be at most 0.5 m"),
+])
+def test_verify_options_out_of_range_are_usage_errors(args: tuple[str, ...],
+                                                      culprit: str) -> None:
+    """They passed the argument check and crashed with exit 1 (IndexError, MemoryError,
+    ValueError), which verify documents as "the design fails"."""
+    line = one_line_error(run_cli("verify", *args, timeout=60))
+    assert culprit in line
+
+
+@pytest.mark.parametrize(("field", "value", "why"), [
+    ("height", 0.6, "height must be at most 0.5 m"),
+    ("length", 101.0, "length must be at most 100 m"),
+    ("speed", 0.5, "speed must be from 1 to 100 m/s"),
+    ("speed", 101.0, "speed must be from 1 to 100 m/s"),
+])
+def test_road_event_outside_its_physical_range(field: str, value: float, why: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        RoadEvent("bump", **{field: value})
+    assert str(info.value).startswith(f"event bump: {why}")
+
+
+# ----------------------------------------------------------------------------- item 17
+def test_no_events_with_an_event_is_refused() -> None:
+    """It silently ran no event."""
+    line = one_line_error(run_cli("verify", "--no-events", "--event", "step"))
+    assert line == ("halfcar-tune: error: verify: give either --no-events or --event, "
+                    "not both")
+
+
+def test_a_sharp_step_of_length_0_is_accepted() -> None:
+    """A step's default length is 0, and --event-length 0 was refused."""
+    r = run_cli(*VERIFY_QUICK, "--event", "step", "--event-length", "0", "--json")
+    assert r.returncode in (0, 1), r.stderr
+    (ev,) = json.loads(r.stdout)["events"]
+    assert (ev["kind"], ev["length"], ev["height"]) == ("step", 0.0, 0.05)
+
+
+def test_length_0_for_a_bump_is_still_refused() -> None:
+    line = one_line_error(run_cli("verify", "--event", "bump", "--event-length", "0"))
+    assert "event bump: length must be positive, got 0.0 m" in line
+
+
+# ----------------------------------------------------------------------------- item 15
+def test_a_diverged_event_is_json_null_and_said_so() -> None:
+    """A height no scenario allows, forced past the check, diverges at once: its JSON had
+    bare NaN (not JSON, RFC 8259), and its reason read "limit cycle ... +-nan N"."""
+    import numpy as np
+
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.study.verification.verify import verify_design
+
+    plant = prepare("paper")
+    ev = RoadEvent("step")
+    object.__setattr__(ev, "height", 1e300)
+    v = verify_design(plant, make_design(plant, "adm", plant.scenario.weights).K,
+                      rng=np.random.default_rng(0), label="adm", realisations=2,
+                      duration=10.0, events=(ev,))
+    text = json.dumps(v.to_dict(), allow_nan=False)  # raises on NaN or infinity
+    (e,) = json.loads(text)["events"]
+    assert e["diverged"] is True
+    assert e["residual_swing"] == {"f1": None, "f2": None}
+    assert not v.passes
+    assert any(r.startswith("step 1e+300 m x 0 m at 20 m/s: the simulation diverged")
+               for r in v.reasons), v.reasons
+    assert not any("nan" in r for r in v.reasons), v.reasons
+
+
+# ----------------------------------------------------------------------------- nits
+def test_an_overflowing_weight_in_verify_is_one_line_naming_it() -> None:
+    """--weights x=1e308 printed a numpy RuntimeWarning before its error."""
+    line = one_line_error(run_cli(*VERIFY_QUICK, "--no-events", "--weights", "x=1e308"))
+    assert line.startswith("halfcar-tune: error: weights: x = 1e+308")

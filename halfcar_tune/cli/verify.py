@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.cli._options import (
@@ -26,6 +27,61 @@ __all__ = ["VERIFY_FAILED_STATUS", "register"]
 
 VERIFY_FAILED_STATUS = 1
 """Exit status of ``verify`` when the design fails the verification (2 stays a user error)."""
+
+
+def _number_within(least: float | None, most: float, unit: str, *, zero: bool = False
+                   ) -> Callable[[str], float]:
+    """An argparse type: a number from ``least`` to ``most`` [``unit``] (``least`` None: above
+    zero, or from zero with ``zero``)."""
+    def parse(text: str) -> float:
+        if not zero:
+            v = positive_number(text)
+        else:
+            try:
+                v = float(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+            if not (v >= 0 and math.isfinite(v)):
+                raise argparse.ArgumentTypeError(f"must be zero or positive and finite, got "
+                                                 f"{text}")
+        if least is not None and not least <= v <= most:
+            raise argparse.ArgumentTypeError(f"must be from {least:g} to {most:g} {unit}, got "
+                                             f"{text}")
+        if v > most:
+            raise argparse.ArgumentTypeError(f"must be at most {most:g} {unit}, got {text}")
+        return v
+
+    return parse
+
+
+def _duration(text: str) -> float:
+    """``--duration``: within :data:`~halfcar_tune.study.verification.verify.DURATION_RANGE`."""
+    from halfcar_tune.study.verification.verify import DURATION_RANGE
+
+    return _number_within(*DURATION_RANGE, "s")(text)
+
+
+def _realisations(text: str) -> int:
+    """``--realisations``: from 2 to
+    :data:`~halfcar_tune.study.verification.verify.MAX_REALISATIONS`."""
+    from halfcar_tune.study.verification.verify import MAX_REALISATIONS
+
+    v = whole_number(2)(text)
+    if v > MAX_REALISATIONS:
+        raise argparse.ArgumentTypeError(f"must be from 2 to {MAX_REALISATIONS}, got {v}")
+    return v
+
+
+def _event_option(name: str) -> Callable[[str], float]:
+    """The argparse type of ``--event-height``, ``--event-length`` or ``--event-speed``: the
+    physical range of :class:`~halfcar_tune.model.events.RoadEvent`."""
+    from halfcar_tune.model.events import MAX_EVENT_HEIGHT, MAX_EVENT_LENGTH, SPEED_RANGE
+
+    if name == "speed":
+        return _number_within(*SPEED_RANGE, "m/s")
+    if name == "length":  # 0 is a sharp step (refused for the other kinds by RoadEvent)
+        return _number_within(None, MAX_EVENT_LENGTH, "m", zero=True)
+    return _number_within(None, MAX_EVENT_HEIGHT, "m")
 
 
 def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, Any]:
@@ -99,13 +155,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         verify_design,
     )
 
-    plant, method, label, controller, weights = _verify_design_of(args)
-    events: tuple[RoadEvent, ...] = DEFAULT_EVENTS
-    if args.event:
+    if args.no_events and (args.event or args.event_height is not None
+                           or args.event_length is not None or args.event_speed is not None):
+        raise ParameterError("verify: give either --no-events or --event, not both")
+    events: tuple[RoadEvent, ...] = () if args.no_events else DEFAULT_EVENTS
+    if args.event:  # checked before the design is made
         events = tuple(RoadEvent(k, height=args.event_height, length=args.event_length,
                                  speed=args.event_speed) for k in args.event)
-    if args.no_events:
-        events = ()
+    plant, method, label, controller, weights = _verify_design_of(args)
     rng = np.random.default_rng(args.seed)
     if controller == "lqg":
         from halfcar_tune.compute.lqg import lqg_design
@@ -121,8 +178,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         v = verify_design(plant, make_design(plant, method, weights).K, rng=rng, label=label,
                           realisations=args.realisations, duration=args.duration,
                           events=events)
-    if args.json:
-        print(json.dumps(v.to_dict(), indent=2))
+    if args.json:  # NaN (a diverged simulation's figures) is null: JSON has no NaN
+        print(json.dumps(v.to_dict(), indent=2, allow_nan=False))
         return 0 if v.passes else VERIFY_FAILED_STATUS
     u = v.units
     print(f"verify {label} on scenario {plant.scenario.name}: {v.realisations} road "
@@ -154,7 +211,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
               f"{e.peaks['xp1_acc']:.3g} / {e.peaks['xp2_acc']:.3g} m/s^2, peak force "
               f"{e.peaks['f1']:.4g} / {e.peaks['f2']:.4g} N, {settle}, steady force "
               f"{e.steady_force[0]:.4g} / {e.steady_force[1]:.4g} N"
-              + (", LIMIT CYCLE" if e.limit_cycle else ""))
+              + (", DIVERGED" if e.diverged else ", LIMIT CYCLE" if e.limit_cycle else ""))
     if v.passes:
         print("passes: every Table 3 limit holds in simulation and every event settles")
         return 0
@@ -186,24 +243,28 @@ def register(c: Commands) -> None:
     p.add_argument("--storage", default=c.default_storage, metavar="URL", help=c.storage_help)
     p.add_argument("--seed", type=seed_number, default=0, metavar="N",
                    help="seed of the road realisations, a whole number >= 0 (default 0)")
-    p.add_argument("--realisations", type=whole_number(2), default=12, metavar="N",
-                   help="independent road realisations, at least 2 (default 12)")
-    p.add_argument("--duration", type=positive_number, default=600.0, metavar="S",
-                   help="seconds of each realisation after a 10 s start-up (default 600: the "
-                   "95 %% confidence half-width of every x90 below 2 %%)")
+    p.add_argument("--realisations", type=_realisations, default=12, metavar="N",
+                   help="independent road realisations, from 2 to 1000 (default 12)")
+    p.add_argument("--duration", type=_duration, default=600.0, metavar="S",
+                   help="seconds of each realisation after a 10 s start-up, from 1 to 3600 "
+                   "(default 600: the 95 %% confidence half-width of every x90 below 2 %%)")
     p.add_argument("--event", action="append", choices=["bump", "pothole", "step", "ramp"],
                    help="a road event, repeatable (default: all four with their default sizes, "
                    "docs/verification.md)")
-    p.add_argument("--event-height", type=positive_number, metavar="M",
-                   help="height (pothole: depth) of the --event ones [m] (default 0.05)")
-    p.add_argument("--event-length", type=positive_number, metavar="M",
-                   help="length of the --event ones [m] (default: bump and pothole 0.5, step "
-                   "0, ramp 2)")
-    p.add_argument("--event-speed", type=positive_number, metavar="M/S",
-                   help="speed over the --event ones [m/s] (default: the scenario's)")
-    p.add_argument("--no-events", action="store_true", help="the random road only")
+    p.add_argument("--event-height", type=_event_option("height"), metavar="M",
+                   help="height (pothole: depth) of the --event ones [m], above 0 and at most "
+                   "0.5 (default 0.05)")
+    p.add_argument("--event-length", type=_event_option("length"), metavar="M",
+                   help="length of the --event ones [m], at most 100; 0 only for a sharp step "
+                   "(default: bump and pothole 0.5, step 0, ramp 2)")
+    p.add_argument("--event-speed", type=_event_option("speed"), metavar="M/S",
+                   help="speed over the --event ones [m/s], from 1 to 100 (default: the "
+                   "scenario's)")
+    p.add_argument("--no-events", action="store_true",
+                   help="the random road only (not with --event)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (design, linear_x90, simulated_x90, ci, "
                    "saturated_fraction, lift_off_fraction, stop_hits, stop_fraction, seats, "
-                   "events, passes, reasons, limits, max_force, settings, units)")
+                   "events, passes, reasons, limits, max_force, settings, units); a figure a "
+                   "diverged simulation has no value of is null")
     p.set_defaults(func=_cmd_verify)

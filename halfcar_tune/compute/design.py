@@ -539,6 +539,10 @@ def _weighted_problem(f: _CarFactors, method: str, weights: Weights, limits: Lim
     # w / limit^2 (a limit whose square underflows makes the weight infinite, as in bryson)
     values = [w / l2 if l2 else math.inf
               for w, l2 in zip(_WEIGHTS(weights), _squared_limits(limits), strict=True)]
+    for name, v, w in zip(TABLE3_VARIABLES, values, _WEIGHTS(weights), strict=True):
+        if not math.isfinite(v):  # named here, before a matmul of inf x 0 warns of NaN
+            raise DesignError(f"weights: {name} = {w:g} over its limit squared is not a finite "
+                              "number (more than about 1.8e308): no design")
     q = [*values[_DISPLACEMENTS], *_velocity_diagonal(velocity_weights)]
     s1, s2 = values[_ACCELERATIONS]
     r1, r2 = values[_FORCES]

@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.road import RoadProfile, time_step_for_delay
 
-__all__ = ["EVENT_DEFAULTS", "EVENT_KINDS", "RoadEvent", "event_profile"]
+__all__ = ["EVENT_DEFAULTS", "EVENT_KINDS", "MAX_EVENT_HEIGHT", "MAX_EVENT_LENGTH",
+           "SPEED_RANGE", "RoadEvent", "event_profile"]
 
 EVENT_KINDS: tuple[str, ...] = ("bump", "pothole", "step", "ramp")
 """The kinds of road event."""
@@ -39,6 +40,17 @@ EVENT_DEFAULTS: dict[str, tuple[float, float]] = {
     "bump": (0.05, 0.5), "pothole": (0.05, 0.5), "step": (0.05, 0.0), "ramp": (0.05, 2.0),
 }
 """Default ``(height [m], length [m])`` of each kind."""
+
+MAX_EVENT_HEIGHT = 0.5
+"""The tallest event (the deepest pothole) accepted [m]: a kerb is about 0.15 m, and 0.5 m is
+six times the bundled scenarios' suspension travel; a 10 m step was simulated as if a car
+could drive over it, and 1e300 m diverged at once."""
+MAX_EVENT_LENGTH = 100.0
+"""The longest event accepted [m] (a ramp of 100 m is a hill, not an event); its simulation
+lasts ``(length + wheelbase) / speed`` s more (1e300 m could not be simulated)."""
+SPEED_RANGE = (1.0, 100.0)
+"""Speeds accepted over an event [m/s]: from walking pace to 360 km/h (at 1e-6 m/s the
+event's simulation ran out of memory, at 1e300 m/s its time step was zero)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,13 +62,13 @@ class RoadEvent:
     kind : {"bump", "pothole", "step", "ramp"}
         The profile.
     height : float or None
-        Height of the bump, step or ramp, depth of the pothole [m] (positive); None: the
-        kind's default (:data:`EVENT_DEFAULTS`).
+        Height of the bump, step or ramp, depth of the pothole [m] (positive, at most
+        :data:`MAX_EVENT_HEIGHT`); None: the kind's default (:data:`EVENT_DEFAULTS`).
     length : float or None
         Length along the road [m] (positive for bump, pothole and ramp; zero or positive
-        for the step); None: the kind's default.
+        for the step; at most :data:`MAX_EVENT_LENGTH`); None: the kind's default.
     speed : float or None
-        Vehicle speed [m/s]; None: the scenario's road speed.
+        Vehicle speed [m/s], within :data:`SPEED_RANGE`; None: the scenario's road speed.
     """
 
     kind: str
@@ -80,6 +92,14 @@ class RoadEvent:
                 need = "non-negative" if zero_ok else "positive"
                 raise ParameterError(f"event {self.kind}: {name} must be {need}, got {v!r} "
                                      f"{unit}")
+            most = {"height": MAX_EVENT_HEIGHT, "length": MAX_EVENT_LENGTH}.get(name)
+            if most is not None and v > most:
+                raise ParameterError(f"event {self.kind}: {name} must be at most {most:g} m, "
+                                     f"got {v!r} m")
+            lo, hi = SPEED_RANGE
+            if name == "speed" and not lo <= v <= hi:
+                raise ParameterError(f"event {self.kind}: speed must be from {lo:g} to {hi:g} "
+                                     f"m/s, got {v!r} m/s")
 
     @property
     def resolved_height(self) -> float:

@@ -57,8 +57,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_EVENTS",
+    "DURATION_RANGE",
     "FINAL_WINDOW",
     "LIMIT_CYCLE_FRACTION",
+    "MAX_REALISATIONS",
     "SETTLING_BAND",
     "EventResult",
     "SeatMeasures",
@@ -70,6 +72,13 @@ __all__ = [
 
 DEFAULT_EVENTS: tuple[RoadEvent, ...] = tuple(RoadEvent(k) for k in EVENT_KINDS)
 """A bump, a pothole, a step and a ramp with their default sizes, at the scenario's speed."""
+DURATION_RANGE = (1.0, 3600.0)
+"""Lengths of a random-road realisation accepted [s]: at least a second (the period of the
+body's slowest mode; shorter left no sample to take a quantile of, an IndexError), at most an
+hour (a realisation is simulated whole, about 0.2 GB a 600 s; 1e9 s ran out of memory)."""
+MAX_REALISATIONS = 1000
+"""The most road realisations accepted (the confidence half-width shrinks as ``1 / sqrt(n)``:
+1000 is a tenth of the default 12's; 100000 would take days)."""
 FINAL_WINDOW = 1.0
 """Last part of an event's tail [s] read for its steady state and residual swing."""
 LIMIT_CYCLE_FRACTION = 0.05
@@ -115,14 +124,20 @@ class EventResult:
     residual_swing: tuple[float, float]
     """Half the peak-to-peak exerted force of each actuator over the final window [N]."""
     limit_cycle: bool
-    """A residual swing above :data:`LIMIT_CYCLE_FRACTION` of ``max_force``."""
+    """A residual swing above :data:`LIMIT_CYCLE_FRACTION` of ``max_force`` (also true when the
+    simulation diverged)."""
     saturated_fraction: tuple[float, float]
     lift_off_fraction: tuple[float, float]
     stop_hits: tuple[int, int]
+    diverged: bool = False
+    """The simulation left +-1000 SI units and stopped: the final window's figures
+    (``steady_force``, ``residual_swing``) are NaN, JSON ``null``."""
 
     def to_dict(self) -> dict[str, Any]:
+        """Everything as JSON-ready values (``None`` for an unsettled event and for a figure
+        a diverged simulation has no value of)."""
         e = self.event
-        return {
+        return _json_safe({
             "kind": e.kind, "height": e.resolved_height, "length": e.resolved_length,
             "speed": self.speed, "peaks": dict(self.peaks), "settling_time": self.settling_time,
             "steady_force": {"f1": self.steady_force[0], "f2": self.steady_force[1]},
@@ -133,7 +148,20 @@ class EventResult:
             "lift_off_fraction": {"tyre1": self.lift_off_fraction[0],
                                   "tyre2": self.lift_off_fraction[1]},
             "stop_hits": {"stop1": self.stop_hits[0], "stop2": self.stop_hits[1]},
-        }
+            "diverged": self.diverged,
+        })
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None, recursively: JSON (RFC
+    8259) has no NaN, and ``json.dumps`` would write a bare ``NaN``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 @dataclass(frozen=True)
@@ -176,8 +204,9 @@ class Verification:
     units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
 
     def to_dict(self) -> dict[str, Any]:
-        """Everything as JSON-ready values (``None`` for an unsettled event)."""
-        return {
+        """Everything as JSON-ready values (``None`` for an unsettled event and for every
+        figure that is NaN, as after a divergence)."""
+        return _json_safe({
             "design": self.design,
             "linear_x90": dict(self.linear_x90),
             "simulated_x90": dict(self.simulated_x90),
@@ -196,7 +225,7 @@ class Verification:
                          "dt": self.dt},
             "diverged": self.diverged,
             "units": dict(self.units),
-        }
+        })
 
     @property
     def comfort(self) -> float:
@@ -255,7 +284,7 @@ def _event(plant: Plant, sim: _Simulator, ev: RoadEvent, *, dt: float, tail: flo
         event=ev, speed=speed, peaks=peaks, settling_time=settling,
         steady_force=(steady[0], steady[1]), residual_swing=(swing[0], swing[1]),
         limit_cycle=bool(cycle or r.diverged), saturated_fraction=r.saturated_fraction,
-        lift_off_fraction=r.lift_off_fraction, stop_hits=r.stop_hits,
+        lift_off_fraction=r.lift_off_fraction, stop_hits=r.stop_hits, diverged=bool(r.diverged),
     )
 
 
@@ -380,9 +409,15 @@ def verify_controller(
 def _check_options(realisations: Any, duration: Any, event_tail: Any, dt: Any) -> None:
     if isinstance(realisations, bool) or not isinstance(realisations, int) or realisations < 2:
         raise ParameterError(f"realisations must be a whole number >= 2, got {realisations!r}")
+    if realisations > MAX_REALISATIONS:
+        raise ParameterError(f"realisations must be at most {MAX_REALISATIONS}, got "
+                             f"{realisations!r}")
     for name, v in (("duration", duration), ("event_tail", event_tail), ("dt", dt)):
         if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
             raise ParameterError(f"{name} must be a positive time in s, got {v!r}")
+    lo, hi = DURATION_RANGE
+    if not lo <= duration <= hi:
+        raise ParameterError(f"duration must be from {lo:g} to {hi:g} s, got {duration!r} s")
     if event_tail <= FINAL_WINDOW:
         raise ParameterError(f"event_tail must exceed the final window of {FINAL_WINDOW} s, "
                              f"got {event_tail!r} s")
@@ -445,6 +480,10 @@ def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
                 f"{var}: {what} x90 {sim[key]:.4g} +- {ci[key]:.2g} {unit[var]} exceeds the limit "
                 f"{limits[var]:g} {unit[var]} (linear x90 {linear[var]:.4g}){extra}")
     for e in event_results:
+        if e.diverged:
+            reasons.append(f"{e.event.label()} at {e.speed:g} m/s: the simulation diverged (a "
+                           "state left +-1000 SI units)")
+            continue
         if e.limit_cycle:
             reasons.append(
                 f"{e.event.label()} at {e.speed:g} m/s: limit cycle, the force still swings "
