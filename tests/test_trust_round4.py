@@ -192,3 +192,57 @@ def test_an_overflowing_weight_in_verify_is_one_line_naming_it() -> None:
     """--weights x=1e308 printed a numpy RuntimeWarning before its error."""
     line = one_line_error(run_cli(*VERIFY_QUICK, "--no-events", "--weights", "x=1e308"))
     assert line.startswith("halfcar-tune: error: weights: x = 1e+308")
+
+
+# ----------------------------------------------------------------------------- item 9
+def _bound_env(cache: Path) -> dict[str, str]:
+    import os
+
+    return {**os.environ, "HALFCAR_BOUND_CACHE": str(cache)}
+
+
+@pytest.mark.parametrize("no_bound", [False, True])
+def test_a_fifo_as_the_bound_cache_is_refused_not_a_hang(tmp_path: Path,
+                                                         no_bound: bool) -> None:
+    """``bound`` hung reading it (also with HALFCAR_NO_BOUND=1)."""
+    import os
+
+    fifo = tmp_path / "cache.json"
+    os.mkfifo(fifo)
+    env = _bound_env(fifo)
+    if no_bound:
+        env["HALFCAR_NO_BOUND"] = "1"
+    r = run_cli("bound", "--scenario", "paper", timeout=60, env=env)
+    line = one_line_error(r)
+    assert line == (f"halfcar-tune: error: bound cache {fifo}: not a regular file; "
+                    "HALFCAR_BOUND_CACHE names the cache, a JSON file")
+
+
+def test_a_bound_cache_too_large_is_refused_unread(tmp_path: Path) -> None:
+    from halfcar_tune.errors import StudyError
+    from halfcar_tune.study.yardsticks.yardstick import MAX_CACHE_BYTES, read_cache
+
+    big = tmp_path / "cache.json"
+    with big.open("wb") as f:
+        f.truncate(MAX_CACHE_BYTES + 1)
+    with pytest.raises(StudyError) as info:
+        read_cache(big)
+    assert str(info.value) == (f"bound cache {big}: {MAX_CACHE_BYTES + 1} bytes, more than a "
+                               f"bound cache may hold ({MAX_CACHE_BYTES} bytes); not read")
+    assert MAX_CACHE_BYTES == 16 << 20
+
+
+def test_run_refuses_a_fifo_as_the_bound_cache_before_its_search(tmp_path: Path) -> None:
+    """``run`` hung after its summary (also with HALFCAR_NO_BOUND=1); now it refuses before
+    the study is touched: no storage is left behind."""
+    import os
+
+    fifo = tmp_path / "cache.json"
+    os.mkfifo(fifo)
+    env = {**_bound_env(fifo), "HALFCAR_NO_BOUND": "1"}
+    db = tmp_path / "s.db"
+    r = run_cli("run", "--trials", "2", "--storage", f"sqlite:///{db}", "--study-name", "t",
+                "--out", str(tmp_path / "out"), timeout=120, env=env, cwd=tmp_path)
+    assert one_line_error(r).endswith(f"bound cache {fifo}: not a regular file; "
+                                      "HALFCAR_BOUND_CACHE names the cache, a JSON file")
+    assert not db.exists() and not (tmp_path / "out").exists()

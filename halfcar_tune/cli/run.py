@@ -45,6 +45,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # validate everything before the study is touched
     scenario = scenario_arg(args.scenario, notices=sys.stdout)
     parse_storage(args.storage)
+    from halfcar_tune.study.yardsticks.yardstick import check_cache
+
+    check_cache()  # a FIFO or a huge file as the bound cache: refused before the search
     controller = resolve_controller(args.controller, scenario)
     name = args.study_name or default_study_name(scenario.name, args.method, args.mode,
                                                  args.comfort, controller)

@@ -103,8 +103,9 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
 def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardsticks.yardstick import checked_bound
+    from halfcar_tune.study.yardsticks.yardstick import check_cache, checked_bound
 
+    check_cache()
     plant = prepare(scenario_arg(args.scenario))
     if plant.scenario.conditions is not None:
         return _bound_conditions(args, plant)

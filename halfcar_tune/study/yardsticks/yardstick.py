@@ -19,6 +19,7 @@ import hashlib
 import json
 import math
 import os
+import stat
 import subprocess
 import sys
 import time
@@ -32,7 +33,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
-from halfcar_tune.errors import SolverError
+from halfcar_tune.errors import SolverError, StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.study.tables.results import best_feasible_weights
 from halfcar_tune.study.yardsticks.direct import DirectGain
@@ -42,6 +43,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CHECK_TOLERANCE",
+    "MAX_CACHE_BYTES",
     "CheckedBound",
     "CheckedDirect",
     "ConditionBound",
@@ -53,6 +55,7 @@ __all__ = [
     "cached_direct",
     "cached_direct_robust",
     "cached_robust_bound",
+    "check_cache",
     "checked_bound",
     "checked_direct",
     "computed_at",
@@ -61,6 +64,7 @@ __all__ = [
     "direct_certificate_robust",
     "direct_problem",
     "fingerprint",
+    "read_cache",
     "robust_bound",
     "robust_direct_after_run",
     "start_bound",
@@ -83,12 +87,60 @@ def fingerprint(plant: Plant) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
-def _read_cache(path: Path = CACHE) -> dict[str, Any]:
+MAX_CACHE_BYTES = 16 << 20
+"""The largest bound cache read [B] (16 MiB; an entry is a few kB): a larger file is refused
+unread (a 300 MB one was read whole, 8.6 s and 780 MB of memory)."""
+
+
+def read_cache(path: Path = CACHE) -> dict[str, Any]:
+    """The bound cache's entries: ``{}`` when it is missing, unreadable or not a JSON object
+    (its entries are then computed again and the file rewritten).
+
+    Opened without blocking and checked on the open file, so a FIFO or a device in its place
+    cannot hang the command, whatever replaced the file since.
+
+    Raises
+    ------
+    StudyError
+        The path is not a regular file (a FIFO, a folder, a device), or holds more than
+        :data:`MAX_CACHE_BYTES`: the user's mistake, said on one line, nothing written.
+    """
     try:
-        data = json.loads(path.read_text())
-        return data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except IsADirectoryError:
+        raise StudyError(f"bound cache {path}: not a regular file; HALFCAR_BOUND_CACHE names "
+                         "the cache, a JSON file") from None
+    except OSError:
         return {}
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise StudyError(f"bound cache {path}: not a regular file; HALFCAR_BOUND_CACHE "
+                             "names the cache, a JSON file")
+        if st.st_size > MAX_CACHE_BYTES:
+            raise StudyError(f"bound cache {path}: {st.st_size} bytes, more than a bound cache "
+                             f"may hold ({MAX_CACHE_BYTES} bytes); not read")
+        try:
+            raw = f.read(MAX_CACHE_BYTES + 1)
+        except OSError:
+            return {}
+    if len(raw) > MAX_CACHE_BYTES:  # grew since its size was read
+        raise StudyError(f"bound cache {path}: more than a bound cache may hold "
+                         f"({MAX_CACHE_BYTES} bytes); not read")
+    try:
+        data = json.loads(raw)
+    except ValueError:
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+_read_cache = read_cache
+
+
+def check_cache(path: Path = CACHE) -> None:
+    """Refuse a bound cache that :func:`read_cache` refuses, before a command's heavy work
+    (``run`` checks it before its search, not after)."""
+    read_cache(path)
 
 
 def cached_bound(plant: Plant, path: Path = CACHE) -> BoundResult | None:
