@@ -71,7 +71,26 @@ def test_a_consistent_bound_entry_is_used_and_says_it_is_from_the_cache(
     c = yardstick.checked_bound(plant, path=cache)
     assert c.result == b and fresh_bound == []
     (note,) = c.notes
-    assert note.startswith("LMI bound from the cache (computed 20") and "checked" in note
+    assert note.startswith("LMI bound from the cache (computed 20")
+    # issue 26 item 5: this entry is the Table 5 design planted as a bound; re-evaluating its
+    # gain shows it is reached, not that it is a bound, so it is not called checked
+    assert "checked:" not in note
+    assert note.endswith("so that comfort is reachable; that none lower is (that it is a "
+                         "bound) rests on the SDP solve that wrote it and is not re-checked "
+                         "here (halfcar-tune bound --no-cache solves it again)")
+
+
+def test_a_bound_solved_by_this_run_is_not_said_to_be_from_the_cache(
+        plant: Plant, tmp_path: Path, fresh_bound: list[int]) -> None:
+    """Issue 26 item 6: a fresh run said "from the cache" of the bound its own second
+    process had computed a minute earlier."""
+    cache = tmp_path / "c.json"
+    b = _design_as_bound(plant)
+    yardstick._write_cache(yardstick.fingerprint(plant), b.to_dict(), cache)
+    (note,) = yardstick.checked_bound(plant, path=cache, solved_by_this_run=True).notes
+    assert note.startswith("LMI bound solved by this run (in a second process during its "
+                           "search, written 20")
+    assert "from the cache" not in note
 
 
 @pytest.mark.parametrize("edit", [

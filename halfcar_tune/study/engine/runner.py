@@ -161,7 +161,10 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     else:
         from halfcar_tune.study.yardsticks.yardstick import checked_bound, direct_after_run
 
-        checked = checked_bound(plant, best) if config.comfort == "raw" else None
+        proc = run.bound_process  # started because the cache had no bound that passed
+        ours = proc is not None and proc.poll() == 0
+        checked = (checked_bound(plant, best, solved_by_this_run=ours)
+                   if config.comfort == "raw" else None)
         bound = checked.result if checked is not None else None
         yardstick += checked.notes if checked is not None else ()
         if bound is not None and not bound.feasible:

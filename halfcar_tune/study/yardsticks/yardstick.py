@@ -267,8 +267,8 @@ def _compute_bound(plant: Plant, path: Path) -> BoundResult:
 
 
 def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: bool = True,
-                  use_cache: bool = True, compute_missing: bool = False, path: Path = CACHE
-                  ) -> CheckedBound:
+                  use_cache: bool = True, compute_missing: bool = False, path: Path = CACHE,
+                  solved_by_this_run: bool = False) -> CheckedBound:
     """The cached bound after :func:`bound_problem`; one that fails is recomputed (with
     ``recompute``) and the notes say so.
 
@@ -278,6 +278,17 @@ def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: boo
         The study's best feasible comfort [-] (NaN: no study, or no feasible design).
     compute_missing : bool
         Compute the bound when the cache has none (else the result is None).
+    solved_by_this_run : bool
+        The entry was written by this run's own bound process (``run`` started it because
+        the cache had none): the note says so instead of "from the cache".
+
+    Notes
+    -----
+    Re-evaluating a cached gain shows that the comfort it records is *reached*, not that
+    none lower is: a gain of any design, padded with zeros, makes an entry that passes every
+    re-evaluation. That the value is a lower bound rests on the SDP solve that wrote the
+    entry (its dual is not kept), and the note says so rather than calling the bound
+    checked; ``halfcar-tune bound --no-cache`` solves it again.
 
     Raises
     ------
@@ -292,11 +303,19 @@ def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: boo
     when = computed_at(plant, path)
     reason = bound_problem(plant, hit, best_design)
     if not reason:
-        what = (f"its gain, re-evaluated with the Lyapunov equation, reaches "
-                f"{hit.achieved_comfort:.5g} and meets every limit" if hit.feasible else
-                "infeasible, and no feasible design contradicts it")
-        return CheckedBound(hit, (f"LMI bound from the cache (computed {when}), checked: "
-                                  f"{what}",))
+        source = (f"LMI bound solved by this run (in a second process during its search, "
+                  f"written {when})" if solved_by_this_run
+                  else f"LMI bound from the cache (computed {when})")
+        if hit.feasible:
+            what = (f"its gain, re-evaluated with the Lyapunov equation, reaches "
+                    f"{hit.achieved_comfort:.5g} and meets every limit, so that comfort is "
+                    "reachable; that none lower is (that it is a bound) rests on the SDP "
+                    "solve that wrote it and is not re-checked here (halfcar-tune bound "
+                    "--no-cache solves it again)")
+        else:
+            what = ("infeasible, and no feasible design contradicts it (that none exists "
+                    "rests on the SDP solve that wrote it)")
+        return CheckedBound(hit, (f"{source}: {what}",))
     value = f"{hit.comfort:.5g}" if hit.feasible else "infeasible"
     note = f"the cached LMI bound ({value}, computed {when}) failed its check: {reason}"
     if not recompute:
