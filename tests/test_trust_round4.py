@@ -246,3 +246,20 @@ def test_run_refuses_a_fifo_as_the_bound_cache_before_its_search(tmp_path: Path)
     assert one_line_error(r).endswith(f"bound cache {fifo}: not a regular file; "
                                       "HALFCAR_BOUND_CACHE names the cache, a JSON file")
     assert not db.exists() and not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------------- item 10
+def test_sigterm_outside_the_search_exits_130_and_says_so() -> None:
+    """SIGTERM outside the search (the front verification of a run, or a verify) killed the
+    process with 143 and no line, while run --help promises 130 for SIGINT or SIGTERM."""
+    import signal
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", "verify", "--no-events"],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # past the imports, inside the simulation (12 x 600 s take about 40 s)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, (p.returncode, err)
+    assert err.strip().splitlines()[-1] == "halfcar-tune: stopped by SIGTERM"
+    assert "Traceback" not in err

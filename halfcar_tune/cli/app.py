@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from halfcar_tune.cli import (
     baseline,
@@ -77,20 +77,53 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        previous = _terminate_as_interrupt()
         try:
             status = int(args.func(args))
         except HalfcarError as exc:
             msg = " ".join(str(exc).split())
             sys.stderr.write(f"{PROG}: error: {msg}\n")
             status = 2
+        except Terminated:
+            sys.stderr.write(f"{PROG}: stopped by SIGTERM\n")
+            status = 130
         except KeyboardInterrupt:
             sys.stderr.write(f"{PROG}: interrupted\n")
             status = 130
+        finally:
+            _restore_sigterm(previous)
         sys.stdout.flush()  # here, so that a closed pipe is met inside the handler below
         return status
     except BrokenPipeError:
         _detach_stdout()
         return SIGPIPE_STATUS
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside the search (whose own handler stops its workers): raised in the main
+    thread so that the command ends as after Ctrl-C, status 130 and one line, instead of
+    being killed silently (status 143)."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated
+
+
+def _terminate_as_interrupt() -> Any:
+    """Make SIGTERM raise :class:`Terminated` (main thread only); the previous handler."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def _restore_sigterm(previous: Any) -> None:
+    import signal
+
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _detach_stdout() -> None:
