@@ -2,7 +2,9 @@
 suspension's end-stops (scenario blocks ``[actuator]`` and ``[stops]``).
 
 Both are read by the time-domain verification (:mod:`halfcar_tune.compute.nonlinear`); the
-linear covariance, the designs and a study's identity do not depend on them.
+linear covariance and the state-feedback designs do not depend on them (an LQG design and the
+buildability limits read the actuator). A study's identity holds both, so that its verdicts
+are never read for another car.
 
 ``[actuator]``
     ``max_force`` [N]: the largest force either actuator can exert (its command is clipped

@@ -77,8 +77,9 @@ def test_identity_differs_between_state_and_lqg() -> None:
     state = model_identity(plant, dists)
     lqg = model_identity(plant, dists, "lqg")
     assert "controller" not in state  # a state identity is what it was before lqg existed
+    assert state["actuator.bandwidth"] is None and state["stops.travel1"] is not None
     assert lqg["controller"] == "lqg" and lqg["actuator.bandwidth"] is None
-    assert {k: v for k, v in lqg.items() if k not in ("controller", "actuator.bandwidth")} == state
+    assert {k: v for k, v in lqg.items() if k != "controller"} == state  # the hardware in both
 
 
 def test_lqg_measure_names_and_no_exact_gradient() -> None:

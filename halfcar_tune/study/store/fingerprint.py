@@ -20,24 +20,34 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.buildable import Buildable
 from halfcar_tune.model.conditions import Condition, ConditionSet
-from halfcar_tune.model.hardware import Actuator
+from halfcar_tune.model.hardware import Actuator, Stops
 from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
 from halfcar_tune.model.sensors import SensorSet
 from halfcar_tune.model.vehicle import VehicleParams
 
 __all__ = [
+    "HARDWARE_KEYS",
     "RELATIVE_TOLERANCE",
     "conditions_identity",
     "digest",
     "first_difference",
+    "hardware_identity",
     "model_identity",
+    "records_hardware",
     "scenario_from_identity",
 ]
 
 RELATIVE_TOLERANCE = 1e-9
 """Values closer than this (relative) are the same: a calibration recomputed on another
 machine may differ in the last bits."""
+
+
+HARDWARE_KEYS = ("actuator.max_force", "actuator.bandwidth", "stops.travel1", "stops.travel2",
+                 "stops.stiffness", "hardware")
+"""The identity's fields of the hardware the time-domain verification simulates (the
+scenario's ``[actuator]`` and ``[stops]`` as declared, None where not); ``hardware`` is the
+marker that the identity records them (absent in a study made before it did)."""
 
 
 def _number(v: Any) -> Any:
@@ -49,9 +59,9 @@ def _number(v: Any) -> Any:
 def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
                    controller: str = "state") -> dict[str, Any]:
     """Flat ``{"road.speed": 20.0, ...}`` of the calibrated scenario and the search box; with
-    ``controller="lqg"`` also ``controller`` and the actuator lag it is designed with
-    (``actuator.bandwidth``, None without one), absent for a state-feedback study so that
-    older identities stay as they were (and a state study is never resumed as an LQG one)."""
+    ``controller="lqg"`` also ``controller`` (absent for a state-feedback study, which is
+    never resumed as an LQG one); and, last, the hardware the designs are verified on
+    (:func:`hardware_identity`), so that a verdict can never be read for another car."""
     s = plant.scenario
     out: dict[str, Any] = {}
     for group, obj in (("vehicle", s.vehicle), ("road", s.road), ("limits", s.limits),
@@ -68,7 +78,6 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
     if s.buildable.any:  # absent without buildability limits: older identities stay as they were
         for k, v in s.buildable.as_dict().items():
             out[f"buildable.{k}"] = _number(v)
-        out["actuator.max_force"] = _number(s.actuator.max_force)
     if s.sensors is not None:  # absent without [sensors]: older identities stay as they were
         out["sensors.sample_rate"] = _number(s.sensors.sample_rate)
         out["sensors.delay_samples"] = s.sensors.delay_samples
@@ -77,9 +86,28 @@ def model_identity(plant: Plant, distributions: dict[str, BaseDistribution],
             out[f"sensors.noise.{name}"] = _number(density)
     if controller != "state":
         out["controller"] = controller
-        bw = s.actuator.bandwidth
-        out["actuator.bandwidth"] = None if bw is None else _number(bw)
+    out.update(hardware_identity(s))
     return out
+
+
+def hardware_identity(scenario: Scenario) -> dict[str, Any]:
+    """The fields :data:`HARDWARE_KEYS` of a scenario: its ``[actuator]`` (``max_force`` [N],
+    ``bandwidth`` [Hz]) and ``[stops]`` (``travel1``, ``travel2`` [m], ``stiffness`` [N/m])
+    as declared (None where not), and the marker ``hardware = 1``."""
+    a, st = scenario.actuator, scenario.stops
+    return {
+        "actuator.max_force": None if a.max_force is None else _number(a.max_force),
+        "actuator.bandwidth": None if a.bandwidth is None else _number(a.bandwidth),
+        "stops.travel1": None if st is None else _number(st.travel1),
+        "stops.travel2": None if st is None else _number(st.travel2),
+        "stops.stiffness": None if st is None or st.stiffness is None else _number(st.stiffness),
+        "hardware": 1,
+    }
+
+
+def records_hardware(identity: Any) -> bool:
+    """Whether a stored identity records the hardware (made by this version or adopted)."""
+    return isinstance(identity, dict) and identity.get("hardware") == 1
 
 
 def conditions_identity(plant: Plant) -> dict[str, Any]:
@@ -129,7 +157,9 @@ _GROUPS: dict[str, Any] = {"vehicle": VehicleParams, "road": RoadParams, "limits
 
 def scenario_from_identity(identity: dict[str, Any], *, name: str, description: str = "",
                            limits_preset: str = "paper") -> Scenario:
-    """The (already calibrated) scenario an identity describes, for reports of a study.
+    """The (already calibrated) scenario an identity describes, for reports of a study; with
+    its hardware when the identity records it (:func:`records_hardware`), else with no lag
+    and no stops (check :func:`records_hardware` before simulating it).
 
     Raises
     ------
@@ -171,10 +201,12 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
                  if k.startswith("buildable.")}
         if build:
             extra["buildable"] = Buildable(**build)
-            extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"))
-        if identity.get("actuator.bandwidth") is not None:  # an LQG study's actuator lag
-            extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"),
-                                         bandwidth=identity["actuator.bandwidth"])
+        extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"),
+                                     bandwidth=identity.get("actuator.bandwidth"))
+        if identity.get("stops.travel1") is not None:
+            extra["stops"] = Stops(travel1=identity["stops.travel1"],
+                                   travel2=identity["stops.travel2"],
+                                   stiffness=identity.get("stops.stiffness"))
         return Scenario(name=name, description=description, calibration=None,
                         search_bounds=tuple(bounds), limits_preset=limits_preset,
                         conditions=conditions, sensors=sensors, **parts, **extra)

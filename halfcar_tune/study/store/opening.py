@@ -23,9 +23,11 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, list_scenarios, load_scenario
 from halfcar_tune.study.engine.config import SearchConfig
 from halfcar_tune.study.store.fingerprint import (
+    HARDWARE_KEYS,
     digest,
     first_difference,
     model_identity,
+    records_hardware,
     scenario_from_identity,
 )
 from halfcar_tune.study.store.storage import (
@@ -65,6 +67,11 @@ def _check(study: optuna.Study, config: SearchConfig, identity: dict[str, Any]) 
                          f"mode {config.mode!r} needs {len(config.directions)}")
     stored = attrs.get("model")
     if isinstance(stored, dict):
+        if not records_hardware(stored):  # made before studies recorded their hardware:
+            # the rest must match; the hardware is adopted and the old verdicts, made on a
+            # car nobody recorded, are not read (front.read_verdicts)
+            identity = {k: v for k, v in identity.items()
+                        if k not in HARDWARE_KEYS or k in stored}
         diff = first_difference(stored, identity)
         if diff is not None:
             key, old, new = diff
@@ -104,8 +111,9 @@ def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, 
     if study.user_attrs.get("created_by") or study.get_trials(deepcopy=False):
         check_study(study)  # a tampered attribute: one line, before anything reads it
         _check(study, config, identity)
-        if "model" not in study.user_attrs:  # made by an older version: adopt it
-            study.set_user_attr("model", identity)
+        if not records_hardware(study.user_attrs.get("model")):  # made by an older version
+            study.set_user_attr("model", identity)  # (checked above): adopt it
+            study.set_user_attr("model_digest", digest(identity))
     else:  # new, or its creator was killed half-way (it holds no trial yet)
         if len(study.directions) != len(config.directions):
             raise StudyError(

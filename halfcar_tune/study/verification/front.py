@@ -3,7 +3,11 @@
 After a search, :func:`verify_front` simulates the designs of the feasible Pareto front with
 the car's nonlinearities (:func:`~halfcar_tune.study.verification.verify.verify_design`,
 with the short settings :data:`FRONT_SETTINGS`), and records each verdict in the study
-attribute ``verify:<trial number>`` = ``{"passes": bool, "reasons": [str, ...]}``. A design
+attribute ``verify:<trial number>`` = ``{"passes": bool, "reasons": [str, ...], "basis": str}``,
+where ``basis`` (:func:`verdict_basis`) is a digest of the study's stored model (its car and
+its hardware, :func:`~halfcar_tune.study.store.fingerprint.model_identity`), of the pass rule
+and of the settings: a verdict of another basis (made on other hardware, under another rule,
+or by a version that recorded no basis) is not read, its trial counts as not verified. A design
 that fails leaves the front, so designs it dominated may join it; those are verified in turn,
 until every design of the front of the designs not failed has passed. The tables
 (:func:`~halfcar_tune.study.tables.results.trials_frame`) then count a failed design as not
@@ -23,13 +27,16 @@ from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+from halfcar_tune.study.store.fingerprint import digest, records_hardware
 
 __all__ = [
     "FRONT_SETTINGS",
+    "VERDICT_RULE",
     "VERIFY_PREFIX",
     "FrontVerification",
     "Verdict",
     "read_verdicts",
+    "verdict_basis",
     "verify_front",
 ]
 
@@ -40,6 +47,22 @@ FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 30.0}
 """The verification of each front design: two seeded roads of 30 s after the start-up, and
 every default road event (docs/verification.md). Short, so the confidence interval is wide
 (a few %); ``halfcar-tune verify`` runs the full-length check of one design."""
+
+
+VERDICT_RULE = 2
+"""Version of the pass rule and of the front's settings; part of every verdict's basis, so a
+verdict made under an older rule is made again. 2: a design passes only when each Table 3
+x90 is below its limit with 95 % confidence (issue 26)."""
+
+
+def verdict_basis(identity: Any) -> str | None:
+    """The basis a verdict of a study with the stored model ``identity`` must carry to be read:
+    a digest of the identity (with its hardware), :data:`VERDICT_RULE` and
+    :data:`FRONT_SETTINGS`; None for an identity that records no hardware (no verdict of
+    such a study is read)."""
+    if not records_hardware(identity):
+        return None
+    return digest({"model": identity, "rule": VERDICT_RULE, "settings": dict(FRONT_SETTINGS)})
 
 
 @dataclass(frozen=True)
@@ -65,8 +88,10 @@ class FrontVerification:
     """Designs on the front of the verified designs after it."""
 
 
-def _valid_verdict(value: Any) -> Verdict | None:
+def _valid_verdict(value: Any, basis: str | None) -> Verdict | None:
     if not isinstance(value, dict) or not isinstance(value.get("passes"), bool):
+        return None
+    if basis is None or value.get("basis") != basis:
         return None
     reasons = value.get("reasons", [])
     if not isinstance(reasons, list) or not all(isinstance(r, str) for r in reasons):
@@ -75,12 +100,14 @@ def _valid_verdict(value: Any) -> Verdict | None:
 
 
 def read_verdicts(attrs: Mapping[str, Any]) -> dict[int, Verdict]:
-    """The verdicts stored in a study's user attributes, by trial number (a malformed entry
-    is ignored: its trial counts as not verified)."""
+    """The verdicts stored in a study's user attributes, by trial number (a malformed entry,
+    or one whose basis is not :func:`verdict_basis` of the stored model, is ignored: its
+    trial counts as not verified)."""
+    basis = verdict_basis(attrs.get("model"))
     out: dict[int, Verdict] = {}
     for key, value in attrs.items():
         if key.startswith(VERIFY_PREFIX) and key[len(VERIFY_PREFIX):].isdigit():
-            v = _valid_verdict(value)
+            v = _valid_verdict(value, basis)
             if v is not None:
                 out[int(key[len(VERIFY_PREFIX):])] = v
     return out
@@ -126,6 +153,7 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
 
     trials = [t for t in study.get_trials(deepcopy=False) if is_feasible(t)
               and t.values is not None and len(t.values) == 3]
+    basis = verdict_basis(study.user_attrs.get("model"))
     verdicts = read_verdicts(study.user_attrs)
     done: list[tuple[int, Verdict]] = []
     while True:
@@ -145,7 +173,8 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
                 verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
             verdicts[t.number] = verdict
             study.set_user_attr(f"{VERIFY_PREFIX}{t.number}",
-                                {"passes": verdict.passes, "reasons": list(verdict.reasons)})
+                                {"passes": verdict.passes, "reasons": list(verdict.reasons),
+                                 "basis": basis})
             done.append((t.number, verdict))
             if on_design is not None:
                 on_design(t.number, verdict)
