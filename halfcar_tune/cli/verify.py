@@ -31,8 +31,6 @@ VERIFY_FAILED_STATUS = 1
 def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, Any]:
     """The plant, the method, a label, the controller kind and the weights of the design
     ``verify`` was given."""
-    from dataclasses import replace
-
     from halfcar_tune.compute.evaluate import make_design, prepare
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 
@@ -41,29 +39,23 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
             raise ParameterError("give either --weights or --study-name with --trial, not both")
         if args.trial is None:
             raise ParameterError("--study-name needs --trial N (the trial number to verify)")
-        from halfcar_tune.model.scenario import list_scenarios, load_scenario
         from halfcar_tune.study.store.opening import (
             load_existing_study,
             study_controller,
-            study_scenario,
+            study_hardware_scenario,
         )
 
+        if args.scenario is not None:
+            raise ParameterError("give either --scenario or --study-name, not both: a study's "
+                                 "trial is verified on the study's own car and hardware")
         study = load_existing_study(args.study_name, args.storage)
         stored_controller: str | None = study_controller(study)
         trials = [t for t in study.get_trials(deepcopy=False) if t.number == args.trial]
         if not trials or any(f"w_{n}" not in trials[0].params for n in TABLE3_VARIABLES):
             raise ParameterError(f"--trial: study {args.study_name!r} has no trial {args.trial} "
                                  "with weights")
-        scenario = study_scenario(study)
-        # a study stores no hardware: [actuator] and [stops] come from --scenario, else from
-        # the bundled scenario of the study's name
-        if args.scenario is not None:
-            hw = load_scenario(args.scenario)
-        elif scenario.name in list_scenarios():
-            hw = load_scenario(scenario.name)
-        else:
-            hw = scenario
-        plant = prepare(replace(scenario, actuator=hw.actuator, stops=hw.stops))
+        # the study's own [actuator] and [stops], recorded in its identity (or a refusal)
+        plant = prepare(study_hardware_scenario(study))
         weights = Weights(**{n: float(trials[0].params[f"w_{n}"]) for n in TABLE3_VARIABLES})
         method = str(study.user_attrs.get("method", args.method or "adm"))
         label = f"{args.study_name} trial {args.trial} ({method})"
@@ -170,9 +162,8 @@ def register(c: Commands) -> None:
                 "(actuator saturation and lag, tyre lift-off, end-stops) on random roads and road "
                 "events; exit status 0 when it passes, 1 when it fails, 2 on bad input")
     p.add_argument("--scenario", metavar="NAME|PATH",
-                   help=c.scenario_help + "; with --study-name the study's own model, with the "
-                   "[actuator] and [stops] of this scenario (default: of the study's scenario "
-                   "if bundled)")
+                   help=c.scenario_help + "; not with --study-name, whose trial is verified on "
+                   "the study's own car, [actuator] and [stops]")
     p.add_argument("--method", choices=["cm", "adm"],
                    help="the design (default adm; with --study-name, the study's own)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)

@@ -89,3 +89,90 @@ def test_the_rebuilt_scenario_has_the_studys_hardware(tmp_path) -> None:
     assert rebuilt.stops == Stops(travel1=0.05, travel2=0.06, stiffness=2e5)
     assert scenario_from_identity(model_identity(prepare(replace(SCENARIO, stops=None)), {}),
                                   name="x").stops is None
+
+
+@pytest.fixture
+def lagged(tmp_path) -> tuple[optuna.Study, str]:
+    """A study of ``paper`` (by name: a bundled one) made with a 0.5 Hz lag, and its storage."""
+    from halfcar_tune.study.engine.search import tune
+
+    storage = f"sqlite:///{tmp_path / 'l.db'}"
+    return tune(trials=21, scenario=LAGGED, refine=False, verify=False, storage=storage,
+                study_name="lag").study, storage
+
+
+def test_the_report_simulates_what_verify_scenario_does(lagged) -> None:
+    """Item 2: the report's plant is the study's car with its lag and its stops, and its
+    verification of a design gives exactly the numbers ``verify`` gives on the scenario the
+    study was made on (same seed, same settings)."""
+    from halfcar_tune.compute.evaluate import make_design, prepare
+    from halfcar_tune.study.tables.report_data import (
+        ReportDesign,
+        report_plant,
+        verification_rng,
+        verifications,
+    )
+    from halfcar_tune.study.verification.verify import verify_design
+
+    study, _ = lagged
+    plant = report_plant(study)
+    assert plant.scenario.actuator.bandwidth == 0.5
+    assert plant.scenario.stops == SCENARIO.stops
+    d = make_design(plant, "adm", SCENARIO.weights)
+    rd = ReportDesign(label="Table 5 ADM", trial=None, method="adm", weights=SCENARIO.weights,
+                      gain=d.K, x90={}, objectives={})
+    settings = {"realisations": 2, "duration": 5.0, "events": ()}
+    got = verifications(plant, (rd,), seed=3, settings=settings).results["Table 5 ADM"]
+    want = verify_design(prepare(LAGGED), d.K, rng=verification_rng(3), label="Table 5 ADM",
+                         **settings)
+    for k, v in want.simulated_x90.items():
+        assert got.simulated_x90[k] == pytest.approx(v, rel=1e-12), k
+    assert got.saturated_fraction == want.saturated_fraction
+    # the lag matters here: without it the car saturates far less (issue 26: 85 % vs 0.19 %)
+    assert want.saturated_fraction["f1"] > 0.2
+
+
+def test_an_older_study_without_hardware_is_refused_by_the_report(study) -> None:
+    from halfcar_tune.study.store.fingerprint import HARDWARE_KEYS
+    from halfcar_tune.study.tables.report_data import report_plant
+
+    study.set_user_attr("model", {k: v for k, v in study.user_attrs["model"].items()
+                                  if k not in HARDWARE_KEYS})
+    with pytest.raises(StudyError, match="hardware"):
+        report_plant(study)
+
+
+def test_verify_a_trial_on_the_studys_own_hardware(lagged) -> None:
+    """Item 3: ``verify --study-name S --trial N`` simulates the lag the study was made with,
+    not the bundled scenario's actuator of the study's name."""
+    import argparse
+
+    from halfcar_tune.cli.verify import _verify_design_of
+
+    study, storage = lagged
+    n = next(t.number for t in study.get_trials() if vf.is_feasible(t))
+    args = argparse.Namespace(study_name="lag", storage=storage, trial=n, weights=None,
+                              scenario=None, method=None, controller=None)
+    plant = _verify_design_of(args)[0]
+    assert plant.scenario.actuator.bandwidth == 0.5
+    assert plant.scenario.stops == SCENARIO.stops
+
+
+def test_verify_refuses_another_scenarios_hardware_or_none(lagged) -> None:
+    """``--scenario`` beside ``--study-name``, and a study that records no hardware, are
+    refused with one line and exit status 2."""
+    from halfcar_tune.study.store.fingerprint import HARDWARE_KEYS
+    from tests.helpers import cli
+
+    study, storage = lagged
+    n = next(t.number for t in study.get_trials() if vf.is_feasible(t))
+    base = ("verify", "--study-name", "lag", "--storage", storage, "--trial", str(n),
+            "--realisations", "2", "--duration", "1", "--no-events")
+    p = cli(*base, "--scenario", "paper")
+    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1, p.stderr
+    assert "--scenario" in p.stderr
+    study.set_user_attr("model", {k: v for k, v in study.user_attrs["model"].items()
+                                  if k not in HARDWARE_KEYS})
+    p = cli(*base)
+    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1, p.stderr
+    assert "hardware" in p.stderr

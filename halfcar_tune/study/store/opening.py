@@ -39,7 +39,8 @@ from halfcar_tune.study.store.storage import (
 )
 from halfcar_tune.study.store.stored import check_study
 
-__all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
+__all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_hardware_scenario",
+           "study_scenario"]
 
 CREATED_BY = f"halfcar-tune {__version__}"
 """The last attribute written at creation: its presence means the study is complete."""
@@ -187,6 +188,23 @@ def study_scenario(study: optuna.Study) -> Scenario:
     raise StudyError(f"study {study.study_name!r} was made by an older halfcar-tune on "
                      f"scenario {name!r}, which is not bundled: rerun `halfcar-tune run` on it "
                      "with its scenario file to record its model")
+
+
+def study_hardware_scenario(study: optuna.Study) -> Scenario:
+    """:func:`study_scenario` with the study's own hardware (``[actuator]``, ``[stops]``), for
+    simulating its designs as ``verify --scenario`` of the study's scenario does.
+
+    Raises
+    ------
+    StudyError
+        The study records no hardware (made before studies did: its verdicts and its
+        simulations would be on a guessed car), or :func:`study_scenario` fails.
+    """
+    if not records_hardware(study.user_attrs.get("model")):
+        raise StudyError(f"study {study.study_name!r} records no hardware ([actuator], [stops]; "
+                         "made by an older halfcar-tune): resume it with `halfcar-tune run` "
+                         "on its scenario file to record it")
+    return study_scenario(study)
 
 
 def study_controller(study: optuna.Study) -> str:

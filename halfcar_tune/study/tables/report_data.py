@@ -29,7 +29,7 @@ from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
-from halfcar_tune.study.store.opening import study_controller, study_scenario
+from halfcar_tune.study.store.opening import study_controller, study_hardware_scenario
 from halfcar_tune.study.tables.results import (
     best_feasible_weights,
     pareto_frame,
@@ -543,6 +543,19 @@ def frequency_responses(plant: Plant, designs: list[ReportDesign]) -> FrequencyR
 
 
 # ----------------------------------------------------------------------------- the recipe
+def report_plant(study: optuna.Study) -> Plant:
+    """The plant the report computes and simulates: the study's car with its own hardware
+    (``[actuator]`` lag and force limit, ``[stops]``), so that its verification is exactly
+    what ``verify --scenario`` of the study's scenario gives.
+
+    Raises
+    ------
+    StudyError
+        The study records no hardware, or its stored model is invalid.
+    """
+    return prepare(study_hardware_scenario(study))
+
+
 def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float = 60.0
                         ) -> ReportData:
     """Collect everything the report of ``study`` shows.
@@ -559,14 +572,15 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     Raises
     ------
     StudyError
-        The study holds no complete trial, or its stored model is invalid.
+        The study holds no complete trial, records no hardware, or its stored model is
+        invalid.
     """
     require_complete_trial(study)
     attrs = study.user_attrs
     method = str(attrs.get("method", "adm"))
     mode = str(attrs.get("mode", "pareto"))
     comfort = str(attrs.get("comfort", "raw"))
-    plant = prepare(study_scenario(study))
+    plant = report_plant(study)
     trials = trials_frame(study)
     front = pareto_frame(trials)
     references = reference_designs(plant, comfort)
