@@ -54,6 +54,7 @@ from halfcar_tune.study.tables.report_data import (
     HISTORY_SETTLE,
     ReportData,
     ReportDesign,
+    VerificationView,
     collect_report_data,
     require_complete_trial,
 )
@@ -460,9 +461,10 @@ def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
 
 def verification_x90_table(v: Verification) -> Table:
     """Each Table 3 variable of one verified design: its limit, the linear x90, the simulated
-    x90 +- its 95 % half-width and the ratio to the limit (pass/FAIL by the pass rule:
-    ``simulated - ci <= limit``); for ``f1, f2`` the exerted (clipped) force and the command
-    ``-K x`` before the clip, which the rule reads."""
+    x90 +- its 95 % half-width and the ratio to the limit (pass, FAIL or undecided by the pass
+    rule, :attr:`~halfcar_tune.study.verification.verify.Verification.judged`); for ``f1,
+    f2`` the exerted (clipped) force and the command ``-K x`` before the clip, which the rule
+    reads."""
     rows = [("variable", "unit", "limit", "linear x90", "simulated x90 +- CI",
              "simulated / limit")]
     for var in TABLE3_VARIABLES:
@@ -471,12 +473,23 @@ def verification_x90_table(v: Verification) -> Table:
         for key in keys:
             sim, ci = v.simulated_x90[key], v.ci[key]
             judged = key == f"{var}_cmd" or var not in ("f1", "f2")
-            verdict = (" pass" if sim - ci <= lim else " FAIL") if judged else ""
+            verdict = ({"pass": " pass", "fail": " FAIL"}.get(v.judged.get(var, ""),
+                                                              " undecided")
+                       if judged else "")
             name = (var if var not in ("f1", "f2")
                     else f"{var} commanded" if judged else f"{var} exerted")
             rows.append((name, UNITS[var], f"{lim:g}", f"{v.linear_x90[var]:.4g}",
                          f"{sim:.4g} +- {ci:.2g}", f"{sim / lim:.3f}{verdict}"))
     return Table(tuple(rows), left=(0, 1))
+
+
+def _widest_ci(view: VerificationView) -> str:
+    """The widest half-width the section shows, relative to its simulated x90."""
+    rel = [v.ci[k] / v.simulated_x90[k] for v in view.results.values() for k in
+           (f"{var}_cmd" if var in ("f1", "f2") else var for var in TABLE3_VARIABLES)
+           if v.simulated_x90[k] > 0]
+    return (f"here at most {100 * max(rel):.2g} % of the simulated x90" if rel
+            else "no design simulated")
 
 
 def verification_hardware_table(v: Verification) -> Table:
@@ -530,11 +543,14 @@ def _verification_blocks(data: ReportData) -> list[Block]:
             f"of the random road, {view.duration:g} s each after the start-up (seed "
             f"{view.seed}), then each default road event on an otherwise flat road. "
             "Simulated x90 is the 90 % quantile of |y| averaged over the realisations, +- "
-            "its Student-t 95 % half-width (a few % at this length: "),
+            "its Student-t 95 % half-width (" + _widest_ci(view) + "; "),
             Code("halfcar-tune verify"), Text(
-            " runs the full-length check). A design passes when every Table 3 limit holds "
-            "within the CI (for the forces, the command -K x before the clip: above the "
-            "limit exactly when the actuator saturates more than 10 % of the time) and "
+            " runs the full-length check). A design passes when every Table 3 x90 is below "
+            "its limit with 95 % confidence, simulated + CI <= limit (for the forces, the "
+            "command -K x before the clip: above the limit exactly when the actuator "
+            "saturates more than 10 % of the time); where the loop stayed linear on every "
+            "road (no lag, saturation, lift-off or stop contact) on the exact linear x90 "
+            "instead; a limit inside the CI is undecided, not a pass; and "
             "after every event the forces come to rest (no limit cycle, no steady force "
             "above the maximum). Settling time: from the rear wheel leaving the event until "
             f"the seat accelerations and forces stay within {100 * SETTLING_BAND:g} % of "

@@ -44,9 +44,9 @@ def test_section_verifies_adm_and_the_four_pareto_designs(data: ReportData) -> N
     assert view is not None and not view.errors
     names = [d.name for d in data.designs if d.label not in ("passive", "Table 5 CM")]
     assert list(view.results) == names and len(names) == 5
-    assert (view.realisations, view.duration, view.seed) == (2, 60.0, SEED)
+    assert (view.realisations, view.duration, view.seed) == (8, 60.0, SEED)
     for v in view.results.values():
-        assert v.realisations == 2 and v.duration == 60.0
+        assert v.realisations == 8 and v.duration == 60.0
         assert [e.event.kind for e in v.events] == ["bump", "pothole", "step", "ramp"]
 
 
@@ -72,10 +72,12 @@ def test_simulated_x90_is_verify_designs_on_the_same_seed(data: ReportData) -> N
         assert f"{sim:.4g}" == f"{again.simulated_x90[key]:.4g}", var
         assert f"{ci:.2g}" == f"{again.ci[key]:.2g}", var
         assert float(row[3]) == pytest.approx(best.x90[var], rel=5e-4)  # linear x90
-        assert row[5].endswith(" pass") == (again.simulated_x90[key] - again.ci[key]
-                                            <= again.limits[var])
+        lim = again.limits[var]  # below the limit with 95 % confidence, or exactly linear
+        below = (again.linear_x90[var] <= lim * (1 + 1e-9) if again.linear_loop
+                 else again.simulated_x90[key] + again.ci[key] <= lim)
+        assert row[5].endswith(" pass") == below, var
     sat = rows["actuator saturated \\[% of time\\]"]
-    assert float(sat[1]) == pytest.approx(100 * again.saturated_fraction["f1"], rel=1e-3)
+    assert sat[1] == f"{100 * again.saturated_fraction['f1']:.3g}"  # shown to 3 figures
     bump = next(c for k, c in rows.items() if k.startswith("bump"))
     e = again.events[0]
     assert float(bump[2]) == pytest.approx(e.peaks["xp1_acc"], rel=5e-4)

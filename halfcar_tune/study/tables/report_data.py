@@ -81,11 +81,12 @@ ROAD_PSD_SEGMENT = 2**14
 """Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
 RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 """Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
-VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 60.0}
+VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 8, "duration": 60.0}
 """Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
-designs: two road realisations of 60 s after the start-up and the default road events (about
-0.3 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
-verify`` runs the full-length check of one design."""
+designs: eight road realisations of 60 s after the start-up and the default road events. A
+design passes only when each Table 3 x90 is below its limit with 95 % confidence (or, where
+the loop stayed linear, its exact linear x90 is); the report states the widest interval it
+shows. ``halfcar-tune verify`` runs the full-length check of one design."""
 VERIFIED_LABELS = ("Table 5 ADM", "best comfort", "best handling", "best force", "knee point")
 """The designs of the report's verification section, by label."""
 

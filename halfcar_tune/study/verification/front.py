@@ -30,6 +30,7 @@ from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.fingerprint import digest, records_hardware
 
 __all__ = [
+    "FRONT_RETRY_REALISATIONS",
     "FRONT_SETTINGS",
     "VERDICT_RULE",
     "VERIFY_PREFIX",
@@ -43,10 +44,16 @@ __all__ = [
 VERIFY_PREFIX = "verify:"
 """Study attribute prefix of a trial's verdict (``verify:<trial number>``)."""
 
-FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 30.0}
-"""The verification of each front design: two seeded roads of 30 s after the start-up, and
-every default road event (docs/verification.md). Short, so the confidence interval is wide
-(a few %); ``halfcar-tune verify`` runs the full-length check of one design."""
+FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 4, "duration": 30.0}
+"""The verification of each front design: four seeded roads of 30 s after the start-up, and
+every default road event (docs/verification.md). A design passes only when each Table 3 x90
+is below its limit with 95 % confidence (or, where the loop stayed linear, its exact linear
+x90 is); one left undecided by these four roads is simulated again on
+:data:`FRONT_RETRY_REALISATIONS` fresh ones, and that verdict stands (still undecided: not a
+pass). ``halfcar-tune verify`` runs the full-length check of one design."""
+FRONT_RETRY_REALISATIONS = 16
+"""Realisations of the second look at a design the first left undecided (the 95 % half-width
+shrinks about 2.6 x against four)."""
 
 
 VERDICT_RULE = 2
@@ -62,7 +69,8 @@ def verdict_basis(identity: Any) -> str | None:
     such a study is read)."""
     if not records_hardware(identity):
         return None
-    return digest({"model": identity, "rule": VERDICT_RULE, "settings": dict(FRONT_SETTINGS)})
+    return digest({"model": identity, "rule": VERDICT_RULE, "settings": dict(FRONT_SETTINGS),
+                   "retry": FRONT_RETRY_REALISATIONS})
 
 
 @dataclass(frozen=True)
@@ -138,17 +146,25 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
     """
     from halfcar_tune.study.verification.verify import verify_controller, verify_design
 
-    def check(w: Weights, rng: np.random.Generator, label: str) -> Verdict:
+    def once(w: Weights, rng: np.random.Generator, label: str, settings: Mapping[str, Any]
+             ) -> Any:
         if controller == "lqg":
             from halfcar_tune.compute.lqg import lqg_design
             from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
 
             sp = sampled_plant(plant)
             ctrl = lqg_design(sp, lqg_problem(plant, method, w))
-            r = verify_controller(plant, ctrl, sp, rng=rng, label=label, **FRONT_SETTINGS)
-        else:
-            r = verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
-                              **FRONT_SETTINGS)
+            return verify_controller(plant, ctrl, sp, rng=rng, label=label, **settings)
+        return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
+                             **settings)
+
+    def check(w: Weights, number: int, label: str) -> Verdict:
+        r = once(w, np.random.default_rng([seed, number]), label, FRONT_SETTINGS)
+        undecided = tuple(getattr(r, "undecided", ()))
+        if not r.passes and undecided and len(undecided) == len(r.reasons):
+            # only undecided limits: a second look on more, fresh roads decides
+            more = {**FRONT_SETTINGS, "realisations": FRONT_RETRY_REALISATIONS}
+            r = once(w, np.random.default_rng([seed, number, 1]), label, more)
         return Verdict(passes=r.passes, reasons=tuple(r.reasons))
 
     trials = [t for t in study.get_trials(deepcopy=False) if is_feasible(t)
@@ -166,9 +182,8 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
             break
         for t in todo:
             w = Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
-            rng = np.random.default_rng([seed, t.number])
             try:
-                verdict = check(w, rng, f"trial {t.number}")
+                verdict = check(w, t.number, f"trial {t.number}")
             except HalfcarError as exc:
                 verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
             verdicts[t.number] = verdict

@@ -10,11 +10,17 @@ The pass rule
 A design **passes** when
 
 1. no simulation diverged;
-2. every Table 3 limit holds in simulation within the confidence interval:
-   ``simulated_x90 - ci <= limit`` for each of the ten variables. For ``f1, f2`` the simulated
-   x90 is that of the *commanded* force ``-K x`` before the clip (with ``max_force`` equal to
-   the limit, the command's x90 is above the limit exactly when the actuator saturates more
-   than 10 % of the time; the exerted force can never show it);
+2. every Table 3 limit holds with 95 % confidence: ``simulated_x90 + ci <= limit`` for each
+   of the ten variables (the upper end of the interval below the limit). A variable whose
+   interval holds its limit (``simulated_x90 - ci <= limit < simulated_x90 + ci``) is
+   *undecided*: the design does not pass, and more realisations may decide it
+   (:attr:`Verification.undecided`). Where the loop stayed linear on every realisation (a
+   continuous gain without an actuator lag, and no saturation, lift-off or stop contact), the
+   simulation is the linear loop's and each limit is judged on the exact covariance x90
+   instead (``linear_x90 <= limit``, :attr:`Verification.linear_loop`). For ``f1, f2`` the
+   simulated x90 is that of the *commanded* force ``-K x`` before the clip (with
+   ``max_force`` equal to the limit, the command's x90 is above the limit exactly when the
+   actuator saturates more than 10 % of the time; the exerted force can never show it);
 3. after every road event the forces come to rest: no limit cycle (the exerted force still
    swings by more than :data:`LIMIT_CYCLE_FRACTION` of ``max_force``, half peak-to-peak, over
    the last :data:`FINAL_WINDOW` seconds of the tail) and no steady commanded force above
@@ -77,6 +83,9 @@ LIMIT_CYCLE_FRACTION = 0.05
 SETTLING_BAND = 0.05
 """Settled: every monitored response within this fraction of its peak of its final value."""
 _SETTLING_RESPONSES = ("xp1_acc", "xp2_acc", "f1", "f2")
+_LINEAR_TOLERANCE = 1e-9
+"""Relative slack of the exact linear x90 against its limit (the search's own constraint is
+met to rounding)."""
 _SEATS = {"xp1": "xp1_acc_wk", "xp2": "xp2_acc_wk"}
 
 
@@ -174,6 +183,14 @@ class Verification:
     """Time step [s]."""
     diverged: bool = False
     units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
+    judged: dict[str, str] = field(default_factory=dict)
+    """Each Table 3 variable's verdict: ``pass``, ``fail`` or ``undecided`` (its interval
+    holds the limit)."""
+    undecided: tuple[str, ...] = ()
+    """The Table 3 variables judged ``undecided``."""
+    linear_loop: bool = False
+    """The loop stayed linear on every realisation, and the limits were judged on the exact
+    linear x90."""
 
     def to_dict(self) -> dict[str, Any]:
         """Everything as JSON-ready values (``None`` for an unsettled event)."""
@@ -195,6 +212,9 @@ class Verification:
             "settings": {"realisations": self.realisations, "duration": self.duration,
                          "dt": self.dt},
             "diverged": self.diverged,
+            "judged": dict(self.judged),
+            "undecided": list(self.undecided),
+            "linear_loop": self.linear_loop,
             "units": dict(self.units),
         }
 
@@ -221,6 +241,9 @@ class _Simulator:
     event: Callable[[RoadProfile], NonlinearResult]
     """The run over a road event, from rest (without sensor noise: the event's response is
     what is judged, and a noisy force would read as a limit cycle)."""
+    linear_exact: bool = False
+    """Without saturation, lift-off and stop contact the simulated loop is the one whose
+    linear x90 were computed (so they are its exact x90)."""
 
 
 def _event(plant: Plant, sim: _Simulator, ev: RoadEvent, *, dt: float, tail: float
@@ -310,7 +333,8 @@ def verify_design(
         grid=lambda prof: prof,
         run=lambda prof, settle_, every: simulate_nonlinear(
             plant, K, prof, switches=sw, hardware=hw, settle=settle_, record_every=every),
-        event=lambda prof: simulate_nonlinear(plant, K, prof, switches=sw))
+        event=lambda prof: simulate_nonlinear(plant, K, prof, switches=sw),
+        linear_exact=hw.bandwidth is None or not sw.lag)
     return _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
                    duration=duration, settle=settle, events=events, dt=dt,
                    event_tail=event_tail, record_every=record_every)
@@ -432,18 +456,37 @@ def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
     if diverged:
         reasons.append("the simulation diverged (a state left +-1000 SI units)")
     unit = NONLINEAR_UNITS
+    linear_loop = (simulator.linear_exact and not diverged and not sat.any()
+                   and not lift.any() and not stopf.any() and not hits.any())
+    judged: dict[str, str] = {}
     for var in TABLE3_VARIABLES:
         key = f"{var}_cmd" if var in ("f1", "f2") else var
-        if sim[key] - ci[key] > limits[var]:
-            what = "commanded force" if key != var else "simulated"
-            extra = ""
-            if key != var:
-                i = 0 if var == "f1" else 1
-                extra = (f"; the actuator saturates {100 * sat[i] / realisations:.3g} % of the "
-                         "time")
+        lim, u = limits[var], unit[var]
+        what = "commanded force" if key != var else "simulated"
+        extra = ""
+        if key != var:
+            i = 0 if var == "f1" else 1
+            extra = f"; the actuator saturates {100 * sat[i] / realisations:.3g} % of the time"
+        if linear_loop:
+            judged[var] = "fail" if linear[var] > lim * (1 + _LINEAR_TOLERANCE) else "pass"
+            if judged[var] == "fail":
+                reasons.append(
+                    f"{var}: linear x90 {linear[var]:.4g} {u} exceeds the limit {lim:g} {u} (the "
+                    "loop stayed linear on every road, so the linear x90 is exact; simulated "
+                    f"{sim[key]:.4g} +- {ci[key]:.2g})")
+        elif sim[key] - ci[key] > lim:
+            judged[var] = "fail"
             reasons.append(
-                f"{var}: {what} x90 {sim[key]:.4g} +- {ci[key]:.2g} {unit[var]} exceeds the limit "
-                f"{limits[var]:g} {unit[var]} (linear x90 {linear[var]:.4g}){extra}")
+                f"{var}: {what} x90 {sim[key]:.4g} +- {ci[key]:.2g} {u} exceeds the limit "
+                f"{lim:g} {u} (linear x90 {linear[var]:.4g}){extra}")
+        elif sim[key] + ci[key] > lim:
+            judged[var] = "undecided"
+            reasons.append(
+                f"{var}: {what} x90 {sim[key]:.4g} +- {ci[key]:.2g} {u} is not below the limit "
+                f"{lim:g} {u} with 95 % confidence ({realisations} realisations; linear x90 "
+                f"{linear[var]:.4g}){extra}")
+        else:
+            judged[var] = "pass"
     for e in event_results:
         if e.limit_cycle:
             reasons.append(
@@ -466,7 +509,9 @@ def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
                        "stop2": float(stopf[1] / realisations)},
         seats=seats, events=event_results, passes=not reasons, reasons=tuple(reasons),
         limits=limits, max_force=hw.max_force, realisations=realisations,
-        duration=float(duration), dt=float(step), diverged=diverged,
+        duration=float(duration), dt=float(step), diverged=diverged, judged=judged,
+        undecided=tuple(v for v, j in judged.items() if j == "undecided"),
+        linear_loop=bool(linear_loop),
     )
 
 
