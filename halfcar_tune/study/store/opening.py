@@ -23,9 +23,11 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, list_scenarios, load_scenario
 from halfcar_tune.study.engine.config import SearchConfig
 from halfcar_tune.study.store.fingerprint import (
+    HARDWARE_KEYS,
     digest,
     first_difference,
     model_identity,
+    records_hardware,
     scenario_from_identity,
 )
 from halfcar_tune.study.store.storage import (
@@ -37,7 +39,8 @@ from halfcar_tune.study.store.storage import (
 )
 from halfcar_tune.study.store.stored import check_study
 
-__all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_scenario"]
+__all__ = ["CREATED_BY", "load_existing_study", "open_or_create_study", "study_hardware_scenario",
+           "study_scenario"]
 
 CREATED_BY = f"halfcar-tune {__version__}"
 """The last attribute written at creation: its presence means the study is complete."""
@@ -65,6 +68,11 @@ def _check(study: optuna.Study, config: SearchConfig, identity: dict[str, Any]) 
                          f"mode {config.mode!r} needs {len(config.directions)}")
     stored = attrs.get("model")
     if isinstance(stored, dict):
+        if not records_hardware(stored):  # made before studies recorded their hardware:
+            # the rest must match; the hardware is adopted and the old verdicts, made on a
+            # car nobody recorded, are not read (front.read_verdicts)
+            identity = {k: v for k, v in identity.items()
+                        if k not in HARDWARE_KEYS or k in stored}
         diff = first_difference(stored, identity)
         if diff is not None:
             key, old, new = diff
@@ -104,8 +112,9 @@ def _create_or_complete(storage: Any, config: SearchConfig, identity: dict[str, 
     if study.user_attrs.get("created_by") or study.get_trials(deepcopy=False):
         check_study(study)  # a tampered attribute: one line, before anything reads it
         _check(study, config, identity)
-        if "model" not in study.user_attrs:  # made by an older version: adopt it
-            study.set_user_attr("model", identity)
+        if not records_hardware(study.user_attrs.get("model")):  # made by an older version
+            study.set_user_attr("model", identity)  # (checked above): adopt it
+            study.set_user_attr("model_digest", digest(identity))
     else:  # new, or its creator was killed half-way (it holds no trial yet)
         if len(study.directions) != len(config.directions):
             raise StudyError(
@@ -179,6 +188,23 @@ def study_scenario(study: optuna.Study) -> Scenario:
     raise StudyError(f"study {study.study_name!r} was made by an older halfcar-tune on "
                      f"scenario {name!r}, which is not bundled: rerun `halfcar-tune run` on it "
                      "with its scenario file to record its model")
+
+
+def study_hardware_scenario(study: optuna.Study) -> Scenario:
+    """:func:`study_scenario` with the study's own hardware (``[actuator]``, ``[stops]``), for
+    simulating its designs as ``verify --scenario`` of the study's scenario does.
+
+    Raises
+    ------
+    StudyError
+        The study records no hardware (made before studies did: its verdicts and its
+        simulations would be on a guessed car), or :func:`study_scenario` fails.
+    """
+    if not records_hardware(study.user_attrs.get("model")):
+        raise StudyError(f"study {study.study_name!r} records no hardware ([actuator], [stops]; "
+                         "made by an older halfcar-tune): resume it with `halfcar-tune run` "
+                         "on its scenario file to record it")
+    return study_scenario(study)
 
 
 def study_controller(study: optuna.Study) -> str:

@@ -29,7 +29,7 @@ from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
-from halfcar_tune.study.store.opening import study_controller, study_scenario
+from halfcar_tune.study.store.opening import study_controller, study_hardware_scenario
 from halfcar_tune.study.tables.results import (
     best_feasible_weights,
     pareto_frame,
@@ -81,11 +81,12 @@ ROAD_PSD_SEGMENT = 2**14
 """Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
 RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 """Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
-VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 60.0}
+VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 8, "duration": 60.0}
 """Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
-designs: two road realisations of 60 s after the start-up and the default road events (about
-0.3 s of CPU per design). Short, so the confidence intervals are a few %; ``halfcar-tune
-verify`` runs the full-length check of one design."""
+designs: eight road realisations of 60 s after the start-up and the default road events. A
+design passes only when each Table 3 x90 is below its limit with 95 % confidence (or, where
+the loop stayed linear, its exact linear x90 is); the report states the widest interval it
+shows. ``halfcar-tune verify`` runs the full-length check of one design."""
 VERIFIED_LABELS = ("Table 5 ADM", "best comfort", "best handling", "best force", "knee point")
 """The designs of the report's verification section, by label."""
 
@@ -542,6 +543,19 @@ def frequency_responses(plant: Plant, designs: list[ReportDesign]) -> FrequencyR
 
 
 # ----------------------------------------------------------------------------- the recipe
+def report_plant(study: optuna.Study) -> Plant:
+    """The plant the report computes and simulates: the study's car with its own hardware
+    (``[actuator]`` lag and force limit, ``[stops]``), so that its verification is exactly
+    what ``verify --scenario`` of the study's scenario gives.
+
+    Raises
+    ------
+    StudyError
+        The study records no hardware, or its stored model is invalid.
+    """
+    return prepare(study_hardware_scenario(study))
+
+
 def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float = 60.0
                         ) -> ReportData:
     """Collect everything the report of ``study`` shows.
@@ -558,14 +572,15 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     Raises
     ------
     StudyError
-        The study holds no complete trial, or its stored model is invalid.
+        The study holds no complete trial, records no hardware, or its stored model is
+        invalid.
     """
     require_complete_trial(study)
     attrs = study.user_attrs
     method = str(attrs.get("method", "adm"))
     mode = str(attrs.get("mode", "pareto"))
     comfort = str(attrs.get("comfort", "raw"))
-    plant = prepare(study_scenario(study))
+    plant = report_plant(study)
     trials = trials_frame(study)
     front = pareto_frame(trials)
     references = reference_designs(plant, comfort)

@@ -3,7 +3,11 @@
 After a search, :func:`verify_front` simulates the designs of the feasible Pareto front with
 the car's nonlinearities (:func:`~halfcar_tune.study.verification.verify.verify_design`,
 with the short settings :data:`FRONT_SETTINGS`), and records each verdict in the study
-attribute ``verify:<trial number>`` = ``{"passes": bool, "reasons": [str, ...]}``. A design
+attribute ``verify:<trial number>`` = ``{"passes": bool, "reasons": [str, ...], "basis": str}``,
+where ``basis`` (:func:`verdict_basis`) is a digest of the study's stored model (its car and
+its hardware, :func:`~halfcar_tune.study.store.fingerprint.model_identity`), of the pass rule
+and of the settings: a verdict of another basis (made on other hardware, under another rule,
+or by a version that recorded no basis) is not read, its trial counts as not verified. A design
 that fails leaves the front, so designs it dominated may join it; those are verified in turn,
 until every design of the front of the designs not failed has passed. The tables
 (:func:`~halfcar_tune.study.tables.results.trials_frame`) then count a failed design as not
@@ -23,23 +27,50 @@ from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+from halfcar_tune.study.store.fingerprint import digest, records_hardware
 
 __all__ = [
+    "FRONT_RETRY_REALISATIONS",
     "FRONT_SETTINGS",
+    "VERDICT_RULE",
     "VERIFY_PREFIX",
     "FrontVerification",
     "Verdict",
     "read_verdicts",
+    "verdict_basis",
     "verify_front",
 ]
 
 VERIFY_PREFIX = "verify:"
 """Study attribute prefix of a trial's verdict (``verify:<trial number>``)."""
 
-FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 2, "duration": 30.0}
-"""The verification of each front design: two seeded roads of 30 s after the start-up, and
-every default road event (docs/verification.md). Short, so the confidence interval is wide
-(a few %); ``halfcar-tune verify`` runs the full-length check of one design."""
+FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 4, "duration": 30.0}
+"""The verification of each front design: four seeded roads of 30 s after the start-up, and
+every default road event (docs/verification.md). A design passes only when each Table 3 x90
+is below its limit with 95 % confidence (or, where the loop stayed linear, its exact linear
+x90 is); one left undecided by these four roads is simulated again on
+:data:`FRONT_RETRY_REALISATIONS` fresh ones, and that verdict stands (still undecided: not a
+pass). ``halfcar-tune verify`` runs the full-length check of one design."""
+FRONT_RETRY_REALISATIONS = 16
+"""Realisations of the second look at a design the first left undecided (the 95 % half-width
+shrinks about 2.6 x against four)."""
+
+
+VERDICT_RULE = 2
+"""Version of the pass rule and of the front's settings; part of every verdict's basis, so a
+verdict made under an older rule is made again. 2: a design passes only when each Table 3
+x90 is below its limit with 95 % confidence (issue 26)."""
+
+
+def verdict_basis(identity: Any) -> str | None:
+    """The basis a verdict of a study with the stored model ``identity`` must carry to be read:
+    a digest of the identity (with its hardware), :data:`VERDICT_RULE` and
+    :data:`FRONT_SETTINGS`; None for an identity that records no hardware (no verdict of
+    such a study is read)."""
+    if not records_hardware(identity):
+        return None
+    return digest({"model": identity, "rule": VERDICT_RULE, "settings": dict(FRONT_SETTINGS),
+                   "retry": FRONT_RETRY_REALISATIONS})
 
 
 @dataclass(frozen=True)
@@ -65,8 +96,10 @@ class FrontVerification:
     """Designs on the front of the verified designs after it."""
 
 
-def _valid_verdict(value: Any) -> Verdict | None:
+def _valid_verdict(value: Any, basis: str | None) -> Verdict | None:
     if not isinstance(value, dict) or not isinstance(value.get("passes"), bool):
+        return None
+    if basis is None or value.get("basis") != basis:
         return None
     reasons = value.get("reasons", [])
     if not isinstance(reasons, list) or not all(isinstance(r, str) for r in reasons):
@@ -75,12 +108,14 @@ def _valid_verdict(value: Any) -> Verdict | None:
 
 
 def read_verdicts(attrs: Mapping[str, Any]) -> dict[int, Verdict]:
-    """The verdicts stored in a study's user attributes, by trial number (a malformed entry
-    is ignored: its trial counts as not verified)."""
+    """The verdicts stored in a study's user attributes, by trial number (a malformed entry,
+    or one whose basis is not :func:`verdict_basis` of the stored model, is ignored: its
+    trial counts as not verified)."""
+    basis = verdict_basis(attrs.get("model"))
     out: dict[int, Verdict] = {}
     for key, value in attrs.items():
         if key.startswith(VERIFY_PREFIX) and key[len(VERIFY_PREFIX):].isdigit():
-            v = _valid_verdict(value)
+            v = _valid_verdict(value, basis)
             if v is not None:
                 out[int(key[len(VERIFY_PREFIX):])] = v
     return out
@@ -111,20 +146,29 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
     """
     from halfcar_tune.study.verification.verify import verify_controller, verify_design
 
-    def check(w: Weights, rng: np.random.Generator, label: str) -> Verdict:
+    def once(w: Weights, rng: np.random.Generator, label: str, settings: Mapping[str, Any]
+             ) -> Any:
         if controller == "lqg":
             from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
 
             sp = sampled_plant(plant)
             ctrl = lqg_controller(plant, method, w, sp)
-            r = verify_controller(plant, ctrl, sp, rng=rng, label=label, **FRONT_SETTINGS)
-        else:
-            r = verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
-                              **FRONT_SETTINGS)
+            return verify_controller(plant, ctrl, sp, rng=rng, label=label, **settings)
+        return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
+                             **settings)
+
+    def check(w: Weights, number: int, label: str) -> Verdict:
+        r = once(w, np.random.default_rng([seed, number]), label, FRONT_SETTINGS)
+        undecided = tuple(getattr(r, "undecided", ()))
+        if not r.passes and undecided and len(undecided) == len(r.reasons):
+            # only undecided limits: a second look on more, fresh roads decides
+            more = {**FRONT_SETTINGS, "realisations": FRONT_RETRY_REALISATIONS}
+            r = once(w, np.random.default_rng([seed, number, 1]), label, more)
         return Verdict(passes=r.passes, reasons=tuple(r.reasons))
 
     trials = [t for t in study.get_trials(deepcopy=False) if is_feasible(t)
               and t.values is not None and len(t.values) == 3]
+    basis = verdict_basis(study.user_attrs.get("model"))
     verdicts = read_verdicts(study.user_attrs)
     done: list[tuple[int, Verdict]] = []
     while True:
@@ -137,14 +181,14 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
             break
         for t in todo:
             w = Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
-            rng = np.random.default_rng([seed, t.number])
             try:
-                verdict = check(w, rng, f"trial {t.number}")
+                verdict = check(w, t.number, f"trial {t.number}")
             except HalfcarError as exc:
                 verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
             verdicts[t.number] = verdict
             study.set_user_attr(f"{VERIFY_PREFIX}{t.number}",
-                                {"passes": verdict.passes, "reasons": list(verdict.reasons)})
+                                {"passes": verdict.passes, "reasons": list(verdict.reasons),
+                                 "basis": basis})
             done.append((t.number, verdict))
             if on_design is not None:
                 on_design(t.number, verdict)
