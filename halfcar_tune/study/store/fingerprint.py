@@ -21,7 +21,9 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.buildable import Buildable
 from halfcar_tune.model.conditions import Condition, ConditionSet
 from halfcar_tune.model.hardware import Actuator, Stops
+from halfcar_tune.model.lqg_structure import LqgStructure
 from halfcar_tune.model.road import RoadParams
+from halfcar_tune.model.robustness import Robustness
 from halfcar_tune.model.scenario import Limits, Scenario, VelocityWeights, Weights
 from halfcar_tune.model.sensors import SensorSet
 from halfcar_tune.model.vehicle import VehicleParams
@@ -207,6 +209,13 @@ def scenario_from_identity(identity: dict[str, Any], *, name: str, description: 
                  if k.startswith("buildable.")}
         if build:
             extra["buildable"] = Buildable(**build)
+        robust = {k.partition(".")[2]: v for k, v in identity.items()
+                  if k.startswith("robustness.")}
+        if robust:
+            extra["robustness"] = Robustness(**robust)
+        lqg = {k.partition(".")[2]: v for k, v in identity.items() if k.startswith("lqg.")}
+        if lqg:
+            extra["lqg"] = LqgStructure(**lqg)
         extra["actuator"] = Actuator(max_force=identity.get("actuator.max_force"),
                                      bandwidth=identity.get("actuator.bandwidth"))
         if identity.get("stops.travel1") is not None:
