@@ -22,6 +22,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
     method = args.method
     comfort = "raw"
+    source: dict[str, object] | None = None
     if args.study_name is not None:
         from halfcar_tune.study.store.opening import load_existing_study, study_scenario
         from halfcar_tune.study.tables.results import row_weights, trials_frame
@@ -61,8 +62,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     sp = sampled_plant(plant, comfort == "wk")
     ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
     ev = evaluate_lqg(sp, ctrl)
-    js, h = write_controller(Path(args.out), ctrl, scenario=s.name,
-                             weights=weights.as_dict(), x90=ev.x90)
+    files = write_controller(Path(args.out), ctrl, scenario=s.name,
+                             weights=weights.as_dict(), x90=ev.x90, source=source)
     print(f"scenario {s.name}, method {method}: LQG on {len(ctrl.inputs)} sensors "
           f"({', '.join(ctrl.inputs)}) at {s.sensors.sample_rate:g} Hz, delay "
           f"{s.sensors.delay_samples} samples, {ctrl.A.shape[0]} controller states, "
@@ -72,7 +73,9 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     for v in TABLE3_VARIABLES:
         print(f"{v:<10}{ev.x90[v] / limits[v]:11.3f}{sf[v] / limits[v]:13.3f}"
               f"{ev.x90[v] / sf[v]:8.3f}")
-    print(f"wrote {js} and {h}")
+    if files.replaced:
+        print(f"replaced the existing {' and '.join(files.replaced)} in {args.out}")
+    print(f"wrote {files.json} and {files.header}")
     return 0
 
 

@@ -10,6 +10,9 @@ significant digits, so that the C header computes what Python does to rounding.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,12 +21,14 @@ import numpy as np
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.errors import OutputError
 
-__all__ = ["controller_dict", "controller_header", "write_controller"]
+__all__ = ["ControllerFiles", "controller_dict", "controller_header", "write_controller"]
 
 
 def controller_dict(ctrl: LqgController, *, scenario: str, weights: dict[str, float],
-                    x90: dict[str, float]) -> dict[str, Any]:
-    """The content of ``controller.json``."""
+                    x90: dict[str, float], source: dict[str, Any] | None = None
+                    ) -> dict[str, Any]:
+    """The content of ``controller.json``; ``source`` (the study, trial, its state and
+    feasibility, or None for weights given directly) is written as ``source``."""
     return {
         "sample_time": ctrl.sample_time, "delay_samples": ctrl.delay_samples,
         "A": ctrl.A.tolist(), "B": ctrl.B.tolist(), "C": ctrl.C.tolist(), "D": ctrl.D.tolist(),
@@ -32,6 +37,7 @@ def controller_dict(ctrl: LqgController, *, scenario: str, weights: dict[str, fl
                   **dict(zip(ctrl.outputs, ctrl.output_units, strict=True))},
         "scenario": scenario, "weights": dict(weights),
         "x90": {k: (v if np.isfinite(v) else None) for k, v in x90.items()},
+        "source": None if source is None else dict(source),
     }
 
 
@@ -96,22 +102,99 @@ static void {prefix}_step({prefix}_state *s, const double *y, double *u)
 """
 
 
+@dataclass(frozen=True)
+class ControllerFiles:
+    """The pair :func:`write_controller` wrote.
+
+    Attributes
+    ----------
+    json, header : Path
+        ``controller.json`` and ``controller.h``.
+    replaced : tuple of str
+        The names of the files of an earlier export that this one replaced (empty when the
+        folder held neither).
+    """
+
+    json: Path
+    header: Path
+    replaced: tuple[str, ...]
+
+
+def _check_target(path: Path) -> None:
+    if path.is_symlink():
+        raise OutputError(f"{path} is a symbolic link: the controller is never written "
+                          "through one (remove it, or choose another --out)")
+    if path.exists() and not path.is_file():
+        raise OutputError(f"cannot write the controller to {path}: it exists and is not a "
+                          "regular file")
+
+
+def _temporary(folder: Path, name: str, text: str) -> Path:
+    """``text`` in a new temporary file of ``folder`` (flushed to disk); removed again if the
+    write fails."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return Path(tmp)
+
+
 def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
-                     weights: dict[str, float], x90: dict[str, float]) -> tuple[Path, Path]:
-    """Write ``controller.json`` and ``controller.h`` into ``folder`` (created).
+                     weights: dict[str, float], x90: dict[str, float],
+                     source: dict[str, Any] | None = None) -> ControllerFiles:
+    """Write ``controller.json`` and ``controller.h`` into ``folder`` (created), as a pair.
+
+    Both files are first written in full to temporary files in ``folder``, then renamed over
+    the old ones, header first: a failed or cut-short write (a full disk, ``ulimit -f``)
+    leaves the old pair as it was and no temporary file. Neither file is ever written
+    through a symbolic link.
+
+    Parameters
+    ----------
+    source : dict, optional
+        Where the design comes from (``study``, ``trial``, ``state``, ``feasible``), written
+        as the JSON's ``source``; None for weights given directly.
 
     Raises
     ------
     OutputError
-        The folder or a file cannot be written.
+        The folder or a file cannot be written, ``folder`` is a dangling symbolic link, or
+        either file is a symbolic link or not a regular file (nothing is written).
     """
     js, h = folder / "controller.json", folder / "controller.h"
+    if folder.is_symlink() and not folder.exists():
+        raise OutputError(f"--out {folder} is a symbolic link to {os.readlink(folder)}, "
+                          "which does not exist")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        js.write_text(json.dumps(controller_dict(ctrl, scenario=scenario, weights=weights,
-                                                 x90=x90), indent=1) + "\n")
-        h.write_text(controller_header(ctrl))
+    except OSError as exc:
+        raise OutputError(f"cannot create the folder {folder}: {exc.strerror or exc}") from None
+    for path in (js, h):
+        _check_target(path)
+    replaced = tuple(p.name for p in (js, h) if p.exists())
+    texts = ((h, controller_header(ctrl)),
+             (js, json.dumps(controller_dict(ctrl, scenario=scenario, weights=weights,
+                                             x90=x90, source=source), indent=1) + "\n"))
+    temps: list[tuple[Path, Path]] = []
+    try:
+        for path, text in texts:
+            temps.append((_temporary(folder, path.name, text), path))
+        for tmp, path in temps:
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise OutputError(f"cannot write the controller to {path}: "
+                                  f"{exc.strerror or exc}") from None
     except OSError as exc:
         raise OutputError(f"cannot write the controller to {folder}: "
                           f"{exc.strerror or exc}") from None
-    return js, h
+    finally:
+        for tmp, _ in temps:
+            tmp.unlink(missing_ok=True)
+    return ControllerFiles(json=js, header=h, replaced=tuple(
+        n for n in ("controller.json", "controller.h") if n in replaced))

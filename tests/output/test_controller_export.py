@@ -31,7 +31,7 @@ def test_json_keys(exported) -> None:
     out, ctrl = exported
     data = json.loads((out / "controller.json").read_text())
     assert set(data) == {"sample_time", "delay_samples", "A", "B", "C", "D", "inputs",
-                         "outputs", "units", "scenario", "weights", "x90"}
+                         "outputs", "units", "scenario", "weights", "x90", "source"}
     assert data["sample_time"] == pytest.approx(2e-3) and data["delay_samples"] == 1
     np.testing.assert_array_equal(np.array(data["A"]), ctrl.A)
     assert data["units"]["f1"] == "N" and data["units"]["travel1"] == "m"

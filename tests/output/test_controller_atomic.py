@@ -1,0 +1,110 @@
+"""Issue 26 item 11: ``controller --out DIR`` writes its pair atomically, never through a
+symbolic link, says when it replaces an existing pair, and refuses a dangling ``--out`` with a
+clear line. Each test failed on 0fb6274."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+from pathlib import Path
+
+import pytest
+
+from halfcar_tune.compute.evaluate import make_design, prepare
+from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.sampled import sample_plant
+from halfcar_tune.errors import OutputError
+from halfcar_tune.output.controller import write_controller
+from tests.helpers import cli
+
+
+@pytest.fixture(scope="module")
+def design():
+    plant = prepare("paper-sensors")
+    sp = sample_plant(plant, plant.scenario.sensors, wk=False)
+    ctrl = lqg_design(sp, make_design(plant, "adm"))
+    return ctrl, evaluate_lqg(sp, ctrl).x90, plant.scenario.weights.as_dict()
+
+
+def _write(folder: Path, design):
+    ctrl, x90, weights = design
+    return write_controller(folder, ctrl, scenario="paper-sensors", weights=weights, x90=x90)
+
+
+def _no_temporaries(folder: Path) -> None:
+    assert sorted(p.name for p in folder.iterdir()
+                  if p.name not in ("controller.json", "controller.h")) == []
+
+
+def test_a_linked_json_is_refused_and_its_target_untouched(tmp_path, design) -> None:
+    outside = tmp_path / "precious.txt"
+    outside.write_text("keep me\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "controller.json").symlink_to(outside)
+    with pytest.raises(OutputError, match=r"controller\.json is a symbolic link"):
+        _write(out, design)
+    assert outside.read_text() == "keep me\n"
+    assert (out / "controller.json").is_symlink()
+    assert not (out / "controller.h").exists()
+    _no_temporaries(out)
+
+
+def test_an_unwritable_header_leaves_the_old_pair(tmp_path, design) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "controller.json").write_text("old json\n")
+    (out / "controller.h").mkdir()  # cannot be replaced by a file
+    with pytest.raises(OutputError, match=r"controller\.h"):
+        _write(out, design)
+    assert (out / "controller.json").read_text() == "old json\n"
+    assert (out / "controller.h").is_dir()
+    assert sorted(p.name for p in out.iterdir()) == ["controller.h", "controller.json"]
+
+
+def test_a_write_cut_short_leaves_the_old_pair(tmp_path, design) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "controller.json").write_text("old json\n")
+    (out / "controller.h").write_text("old header\n")
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, hard))
+    try:
+        with pytest.raises(OutputError, match=r"cannot write the controller"):
+            _write(out, design)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert (out / "controller.json").read_text() == "old json\n"
+    assert (out / "controller.h").read_text() == "old header\n"
+    _no_temporaries(out)
+
+
+def test_the_pair_is_written_and_a_replacement_is_reported(tmp_path, design) -> None:
+    out = tmp_path / "out"
+    first = _write(out, design)
+    assert first.replaced == ()
+    data = json.loads(first.json.read_text())
+    assert data["delay_samples"] == 1
+    assert "lqg_step" in first.header.read_text()
+    again = _write(out, design)
+    assert again.replaced == ("controller.json", "controller.h")
+    assert json.loads(again.json.read_text()) == data
+    _no_temporaries(out)
+
+
+def test_cli_dangling_out_and_replacement_lines(tmp_path) -> None:
+    dangling = tmp_path / "gone"
+    dangling.symlink_to(tmp_path / "nowhere")
+    p = cli("controller", "--out", str(dangling))
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert "symbolic link" in p.stderr and "does not exist" in p.stderr
+    assert "File exists" not in p.stderr
+    assert not (tmp_path / "nowhere").exists()
+    out = tmp_path / "c"
+    assert cli("controller", "--out", str(out)).returncode == 0
+    p = cli("controller", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "replaced the existing controller.json and controller.h" in p.stdout
+    assert os.path.isfile(out / "controller.json")
