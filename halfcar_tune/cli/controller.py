@@ -4,10 +4,15 @@ header."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from halfcar_tune.cli._options import Commands, parse_weights, scenario_arg
+from halfcar_tune.cli._options import PROG, Commands, parse_weights, scenario_arg
 from halfcar_tune.errors import ParameterError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["register"]
 
@@ -35,15 +40,19 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         if rows.empty:
             raise ParameterError(f"--trial: study {args.study_name!r} has no complete trial "
                                  f"{args.trial}")
+        row = rows.iloc[0]
+        source = _trial_source(args.study_name, args.trial, row, args.allow_infeasible)
         scenario = study_scenario(study)
         if args.scenario is not None:
             scenario = scenario_arg(args.scenario)
-        weights = row_weights(rows.iloc[0])
+        weights = row_weights(row)
         method = str(study.user_attrs.get("method", method))
         comfort = "wk" if study.user_attrs.get("comfort") == "wk" else "raw"
     else:
         if args.trial is not None:
             raise ParameterError("--trial needs --study-name")
+        if args.allow_infeasible:
+            raise ParameterError("--allow-infeasible needs --study-name and --trial")
         scenario = scenario_arg(args.scenario or "paper-sensors")
         weights = Weights.from_mapping(parse_weights(args.weights or ""),
                                        base=scenario.weights)
@@ -79,6 +88,38 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     return 0
 
 
+def _trial_source(study: str, trial: int, row: pd.Series, allow_infeasible: bool
+                  ) -> dict[str, object]:
+    """The ``source`` of ``controller.json`` for a trial's row of
+    :func:`~halfcar_tune.study.tables.results.trials_frame`, after the checks: a trial that is
+    not COMPLETE is refused, an infeasible one too unless ``allow_infeasible`` (then a
+    warning says so).
+
+    Raises
+    ------
+    ParameterError
+        The trial is not COMPLETE, or is infeasible without ``allow_infeasible``.
+    """
+    state = str(row["state"])
+    if state != "COMPLETE":
+        raise ParameterError(f"--trial: trial {trial} of study {study!r} is {state}, not a "
+                             "complete design: nothing exported")
+    verified = str(row["verified"]) or None
+    feasible = bool(row["feasible"])
+    if not feasible:
+        why = (f"failed its time-domain verification ({row['verify_reasons']})"
+               if verified == "fail" else "breaks a limit of its scenario")
+        if not allow_infeasible:
+            raise ParameterError(f"--trial: trial {trial} of study {study!r} is infeasible "
+                                 f"(it {why}): nothing exported; --allow-infeasible exports "
+                                 "it anyway")
+        sys.stderr.write(f"{PROG}: warning: trial {trial} of study {study!r} is infeasible "
+                         f"(it {why}): exported on --allow-infeasible, recorded as such in "
+                         "controller.json\n")
+    return {"study": study, "trial": trial, "state": state, "feasible": feasible,
+            "verified": verified}
+
+
 def register(c: Commands) -> None:
     """Add ``controller``."""
     p = c.add("controller", "the sampled LQG controller of one design (sensors, rate and "
@@ -92,6 +133,9 @@ def register(c: Commands) -> None:
     p.add_argument("--study-name", metavar="NAME", help="take the weights of a study's trial")
     p.add_argument("--trial", type=int, metavar="N", help="the trial's number (with "
                    "--study-name)")
+    p.add_argument("--allow-infeasible", action="store_true",
+                   help="with --study-name: export a complete trial that breaks a limit or "
+                   "failed its verification (with a warning; refused otherwise)")
     p.add_argument("--storage", default=c.default_storage, metavar="URL", help=c.storage_help)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=_cmd_controller)
