@@ -115,9 +115,10 @@ class TuneResult:
     """The time-domain verification of the front (None: not run; see
     :func:`~halfcar_tune.study.verification.front.verify_front`)."""
     unverified: str | None = None
-    """Why the front of a study that would be verified (pareto mode, a nominal scenario,
-    state feedback, not interrupted) was not: ``verify`` turned off, or
-    :data:`NO_VERIFY_ENV` set; None otherwise. The run's tally says so."""
+    """Why the front of a run that was not interrupted was not verified in time domain:
+    ``verify`` turned off, :data:`NO_VERIFY_ENV` set, penalty mode, or a scenario with
+    operating conditions (the verification checks the Pareto front of a nominal scenario
+    only); None otherwise. The run's tally says so."""
     complete: int = 0
     """Complete trials the study holds at the end."""
     trials: int = 0
@@ -402,8 +403,15 @@ def search(config: SearchConfig, *, opened: tuple[optuna.Study, StorageSpec] | N
     if quality.hypervolume is not None:
         study.set_user_attr("hypervolume", quality.hypervolume)
     checked, unverified = None, None
-    if (not interrupted and config.mode == "pareto"
-            and config.scenario.conditions is None):
+    if not interrupted and config.verify and config.mode != "pareto":
+        unverified = (f"--mode {config.mode} (the time-domain verification checks the "
+                      "Pareto front of --mode pareto only)")
+    elif not interrupted and config.verify and config.scenario.conditions is not None:
+        unverified = (f"scenario {config.scenario.name} has "
+                      f"{len(config.scenario.conditions)} operating conditions (the "
+                      "time-domain verification simulates one car; `halfcar-tune verify` "
+                      "checks one design on one scenario)")
+    elif not interrupted:
         if not config.verify:
             unverified = "verification turned off (--no-verify, verify=False)"
         elif os.environ.get(NO_VERIFY_ENV):
