@@ -15,14 +15,18 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from halfcar_tune.output.study_tables import write_study_csvs
     from halfcar_tune.study.store.opening import load_existing_study
     from halfcar_tune.study.store.storage import parse_storage
+    from halfcar_tune.study.tables.results import pareto_frame, unverified_note
 
     parse_storage(args.storage)
     out = report_folder(args.study_name, args.out)
     study = load_existing_study(args.study_name, args.storage)
     check_writable(out)
-    trials_csv, pareto_csv, _ = write_study_csvs(study, out)
+    trials_csv, pareto_csv, trials = write_study_csvs(study, out)
     print(trials_csv)
     print(pareto_csv)
+    note = unverified_note(study, pareto_frame(trials))
+    if note is not None:
+        print(note)
     return 0
 
 

@@ -23,6 +23,7 @@ __all__ = [
     "study_conditions",
     "trial_objectives",
     "trials_frame",
+    "unverified_note",
 ]
 
 
@@ -147,3 +148,21 @@ def pareto_frame(trials: pd.DataFrame) -> pd.DataFrame:
         return feas.copy()
     mask = pareto_mask(feas[list(OBJECTIVES)].to_numpy())
     return feas[mask].sort_values("comfort", kind="stable").reset_index(drop=True)
+
+
+def unverified_note(study: optuna.Study, pareto: pd.DataFrame) -> str | None:
+    """A line saying how many rows of ``pareto`` (:func:`pareto_frame` of ``study``) have no
+    time-domain verdict (``verified`` empty: feasible in the linear model only) and what
+    would verify them; None when every row has one (or there is no row)."""
+    n = int((pareto["verified"] == "").sum()) if len(pareto) else 0
+    if n == 0:
+        return None
+    mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
+    if mode != "pareto" or study_conditions(study):
+        how = ("the time-domain verification runs on a --mode pareto study of a nominal "
+               "scenario only; `halfcar-tune verify --study-name S --trial N` checks one")
+    else:
+        how = ("a run that was stopped or made with --no-verify; `halfcar-tune run` on the "
+               "study with the verification on verifies them")
+    return (f"{n} of {len(pareto)} rows of pareto.csv are not verified in time domain "
+            f"(verified empty: feasible in the linear model only; {how})")
