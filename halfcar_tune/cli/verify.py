@@ -155,12 +155,18 @@ def _cmd_verify(args: argparse.Namespace) -> int:
               f"{e.peaks['f1']:.4g} / {e.peaks['f2']:.4g} N, {settle}, steady force "
               f"{e.steady_force[0]:.4g} / {e.steady_force[1]:.4g} N"
               + (", LIMIT CYCLE" if e.limit_cycle else ""))
+    said = v.event_verdict()
     if v.passes:
-        print("passes: every Table 3 limit holds in simulation and every event settles")
+        if v.unsettled:
+            said = ("after every event no limit cycle and no steady force above the "
+                    f"actuator's maximum, but {said}")
+        print(f"passes: every Table 3 limit holds in simulation{'; ' + said if said else ''}")
         return 0
     print("FAILS:")
     for r in v.reasons:
         print(f"  - {r}")
+    if v.unsettled:
+        print(f"  (and {said})")
     return VERIFY_FAILED_STATUS
 
 

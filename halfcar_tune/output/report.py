@@ -547,11 +547,14 @@ def _verification_blocks(data: ReportData) -> list[Block]:
         out.append(verification_hardware_table(v))
         out.append(verification_events_table(v))
         if v.passes:
-            out.append(Paragraph((Text(f"{name} passes: every limit holds in simulation and "
-                                       "every event comes to rest."),)))
+            events = v.event_verdict()
+            out.append(Paragraph((Text(f"{name} passes: every limit holds in simulation"
+                                       + (f"; {events}." if events else ".")),)))
         else:
             out.append(Paragraph((Text(f"{name} fails:"),)))
-            out.append(BulletList(tuple((Text(r),) for r in v.reasons)))
+            out.append(BulletList(tuple((Text(r),) for r in
+                                        (*v.reasons, *([v.event_verdict()] if v.unsettled
+                                                        else [])))))
     for name, why in view.errors.items():
         out.append(Heading(3, (Text(f"{name}: not simulated"),)))
         out.append(Paragraph((Text(why),)))

@@ -175,6 +175,26 @@ class Verification:
     diverged: bool = False
     units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
 
+    @property
+    def unsettled(self) -> tuple[str, ...]:
+        """The events (``<label> at <speed> m/s``) whose responses have not settled by the
+        final window: reported, not a criterion of :attr:`passes` (which asks for no limit
+        cycle and no steady force above the maximum)."""
+        return tuple(f"{e.event.label()} at {e.speed:g} m/s" for e in self.events
+                     if e.settling_time is None)
+
+    def event_verdict(self) -> str:
+        """What the events showed, for the verdict's sentence: empty without events;
+        ``every event settles``; or, when one has not settled, which (and that the settling
+        is no criterion)."""
+        if not self.events:
+            return ""
+        if not self.unsettled:
+            return "every event settles"
+        return (f"not settled by the final {FINAL_WINDOW:g} s window: "
+                f"{', '.join(self.unsettled)} (settling is reported, not a criterion: no "
+                "limit cycle and no steady force above the actuator's maximum is)")
+
     def to_dict(self) -> dict[str, Any]:
         """Everything as JSON-ready values (``None`` for an unsettled event)."""
         return {
