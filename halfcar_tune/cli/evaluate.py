@@ -9,6 +9,7 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.cli._options import PROG, Commands, parse_weights, scenario_arg
+from halfcar_tune.errors import ParameterError
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.evaluate import Plant
@@ -17,7 +18,7 @@ __all__ = ["register"]
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from halfcar_tune.compute.augmented import UNITS, VARIABLES
+    from halfcar_tune.compute.augmented import UNITS
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
     from halfcar_tune.model.scenario import Weights
     from halfcar_tune.model.vehicle import INPUTS, STATES
@@ -28,14 +29,25 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.method == "passive" and args.weights:
         sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
                          "--weights\n")
+    if args.method == "passive":
+        if args.controller is not None:
+            raise ParameterError("--controller: --method passive has no controller")
+        controller = "passive"
+    else:
+        from halfcar_tune.study.engine.config import resolve_controller
+
+        controller = resolve_controller(args.controller, s)
     if s.conditions is not None:
         return _evaluate_conditions(args, plant, weights)
+    if controller == "lqg":
+        return _evaluate_lqg(args, plant, weights)
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
     if args.json:
         print(json.dumps({
             "scenario": s.name,
             "method": args.method,
+            "controller": controller,
             "weights": weights.as_dict(),
             "units": dict(UNITS),
             "x90": ev.x90,
@@ -48,14 +60,67 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
           f"Gd(n0) {s.road.gd_n0:.4g} m^3, V {s.road.speed:g} m/s")
+    if s.sensors is not None:  # the scenario has two controllers: say which this is
+        print("controller: " + ("none (the passive car)" if controller == "passive" else
+                                "continuous state feedback u = -K x (every state measured, "
+                                "no sampling, no delay); --controller lqg evaluates the "
+                                "sampled LQG controller of the scenario's [sensors]"))
+    _x90_table(ev.x90, limits)
+    print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+    return 0
+
+
+def _x90_table(x90: dict[str, float], limits: dict[str, float]) -> None:
+    from halfcar_tune.compute.augmented import UNITS, VARIABLES
+
     print(f"{'variable':<12}{'x90':>12}  {'unit':<7}{'limit':>10}{'ratio':>8}  ok")
     for v in VARIABLES:
+        if v not in x90:
+            continue
         lim = limits.get(v)
-        ratio = f"{ev.x90[v] / lim:8.3f}" if lim else " " * 8
-        ok = ("yes" if ev.x90[v] <= lim else "NO") if lim else ""
+        ratio = f"{x90[v] / lim:8.3f}" if lim else " " * 8
+        ok = ("yes" if x90[v] <= lim else "NO") if lim else ""
         lim_s = f"{lim:10.4g}" if lim else " " * 10
-        print(f"{v:<12}{ev.x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
-    print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+        print(f"{v:<12}{x90[v]:12.5g}  {UNITS[v]:<7}{lim_s}{ratio}  {ok}")
+
+
+def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
+    """``evaluate`` of the sampled LQG controller of the scenario's ``[sensors]``: the x90 a
+    search's trial of the same weights stores (the sampled loop at the sample instants)."""
+    from halfcar_tune.compute.augmented import UNITS
+    from halfcar_tune.study.engine.objectives import measure, sampled_plant
+
+    s = plant.scenario
+    assert s.sensors is not None
+    m = measure(plant, args.method, weights, controller="lqg")
+    sp = sampled_plant(plant)
+    limits = s.limits.as_dict()
+    x90 = {k: float(v) for k, v in m.x90.items()}
+    if args.json:
+        print(json.dumps({
+            "scenario": s.name,
+            "method": args.method,
+            "controller": "lqg",
+            "sensors": list(sp.meas.names),
+            "sample_rate": s.sensors.sample_rate,
+            "delay_samples": s.sensors.delay_samples,
+            "weights": weights.as_dict(),
+            "units": {k: UNITS[k] for k in x90 if k in UNITS},
+            "x90": x90,
+            "limits": limits,
+            "ratios": {v: x90[v] / lim for v, lim in limits.items()},
+            "spectral_abscissa": m.spectral_abscissa,
+        }, indent=2))
+        return 0
+    print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
+          f"Gd(n0) {s.road.gd_n0:.4g} m^3, V {s.road.speed:g} m/s")
+    print(f"controller: the sampled LQG controller of the scenario's {len(sp.meas.names)} "
+          f"sensors ({', '.join(sp.meas.names)}) at {s.sensors.sample_rate:g} Hz, delay "
+          f"{s.sensors.delay_samples} samples (--controller state evaluates the continuous "
+          "state feedback)")
+    _x90_table(x90, limits)
+    print(f"spectral abscissa {m.spectral_abscissa:.4g} 1/s (of the sampled loop: ln(spectral "
+          "radius) / sample time)")
     return 0
 
 
@@ -154,8 +219,13 @@ def register(c: Commands) -> None:
                    help="passive (no actuator; ignores --weights), cm (states and forces "
                    "weighted) or adm (passenger accelerations weighted too) (default adm)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--controller", choices=["state", "lqg"], default=None,
+                   help="state: the weights' continuous state-feedback gain; lqg: their "
+                   "sampled LQG controller of the scenario's [sensors] (default lqg on a "
+                   "scenario with [sensors], as run designs; the output names it)")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object (scenario, method, weights, units, x90, limits, "
+                   help="print one JSON object (scenario, method, controller, weights, units, "
+                   "x90, limits, "
                    "ratios, gain; on a scenario with [[conditions]]: conditions, each with its "
                    "overrides, road, x90, ratios and objectives, and worst) instead of the "
                    "table")
