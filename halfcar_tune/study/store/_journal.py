@@ -138,7 +138,8 @@ class _OwnedSymlinkLock(JournalFileSymlinkLock):
     point at the journal through the path ``DIR/./NAME``, which Optuna never writes. So a
     process that has the ``flock`` and finds such a link knows that its maker is dead, and
     removes it at once (with a note on stderr). A link of another tool (Optuna's own path)
-    gets Optuna's grace period, as before.
+    gets Optuna's grace period, as before, and stderr says once that the command waits for
+    it and for how long at most.
     """
 
     def __init__(self, path: Path) -> None:
@@ -148,6 +149,7 @@ class _OwnedSymlinkLock(JournalFileSymlinkLock):
         self._plain = self._lock_target_file
         self._marked = os.path.join(os.path.dirname(absolute), ".", os.path.basename(absolute))
         self._held_fd: int | None = None
+        self._said_wait = False
 
     def acquire(self) -> bool:
         fd = os.open(self._journal, os.O_RDONLY)
@@ -167,12 +169,27 @@ class _OwnedSymlinkLock(JournalFileSymlinkLock):
                     sys.stderr.flush()
             except OSError:  # no link (the usual case), or not a link
                 pass
+            self._say_foreign_wait()
             super().acquire()
         except BaseException:
             os.close(fd)  # drops the flock
             raise
         self._held_fd = fd
         return True
+
+    def _say_foreign_wait(self) -> None:
+        """Under the ``flock``, a lock link that is still there is another Optuna client's:
+        say once that the command waits for it, and for how long at most."""
+        if self._said_wait or not os.path.lexists(self._lock_file):
+            return
+        self._said_wait = True
+        grace = (f"up to {self.grace_period:g} s (Optuna forces a lock that has not changed for "
+                 "that long; a live client's lock cannot be told from a stale one)"
+                 if self.grace_period is not None else "until it is released")
+        sys.stderr.write(f"halfcar-tune: journal {self._journal}: waiting for the lock "
+                         f"{self._lock_file}, held by another Optuna client (not a "
+                         f"halfcar-tune writer): {grace}\n")
+        sys.stderr.flush()
 
     def release(self) -> None:
         try:
