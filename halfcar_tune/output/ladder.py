@@ -81,7 +81,9 @@ def sensor_ladder_lines(best: float, bound: float | None, sb: SensorBounds | Non
     rest = ("the structural buildability limits (damping, step force), the weights' LQG "
             "structure and the search" if sb.caps else
             "the weights' LQG structure and the search")
-    costs = [f"the sensors' noise and what they miss {100 * (of.comfort / st.comfort - 1):.1f} %",
+    costs = [f"the sensors' noise and what they miss {100 * (of.comfort / st.comfort - 1):.1f} % "
+             "(the output-feedback bound over the sampled state-feedback bound: the best "
+             "controller of each kind)",
              f"{rest} {100 * (best / of.comfort - 1):.1f} %"]
     if bound is not None and bound > 0:
         first = "the buildability caps, sampling and delay" if sb.caps else "sampling and delay"
@@ -90,5 +92,8 @@ def sensor_ladder_lines(best: float, bound: float | None, sb: SensorBounds | Non
     if math.isfinite(same_weights_state):
         lines.append(f"the best LQG design's weights as continuous state feedback (every "
                      f"state measured, no sampling): comfort {same_weights_state:.4g}, so its "
-                     f"sensors and sampling cost {100 * (best / same_weights_state - 1):.1f} %")
+                     f"sensors and sampling cost {100 * (best / same_weights_state - 1):.1f} % "
+                     "(this design's LQG comfort over the same weights' continuous state "
+                     "feedback: one weight set, not the best of each kind as in the step "
+                     "costs above)")
     return lines

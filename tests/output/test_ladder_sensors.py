@@ -56,3 +56,16 @@ def test_to_dict_keys(sb) -> None:
     assert d["sampled_state"]["information"] == "state"
     assert len(d["sensors"]) == 7
     assert dataclasses.asdict(sb.sensors)["delay_samples"] == 1
+
+
+def test_each_sensor_cost_says_what_it_compares(sb) -> None:
+    """Issue 26 item 20: the two sensor costs on adjacent lines (30.4 % and 2.3 % on a run of
+    paper-sensors) say what each compares. Failed on 0fb6274: no word on either."""
+    best = sb.sensors.comfort * 1.25
+    lines = sensor_ladder_lines(best, 0.9 * sb.state.comfort, sb, same_weights_state=0.5 * best)
+    miss = 100 * (sb.sensors.comfort / sb.state.comfort - 1)
+    assert (f"the sensors' noise and what they miss {miss:.1f} % (the output-feedback bound "
+            "over the sampled state-feedback bound: the best controller of each kind)"
+            ) in lines[1]
+    assert ("(this design's LQG comfort over the same weights' continuous state feedback: one "
+            "weight set, not the best of each kind as in the step costs above)") in lines[2]

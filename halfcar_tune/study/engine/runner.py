@@ -180,6 +180,15 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
     tally = []
+    b = plant.scenario.buildable
+    if b.any and b.noise_force is None:
+        why = ("the sampled loop's force x90 and saturation cap hold the sensors' real noise, "
+               "so the state-feedback noise model is left out; its designs are not held to "
+               "the noise_force limit a scenario such as paper sets, one reason they can beat "
+               "paper's full-state designs" if config.controller_kind == "lqg"
+               else "the force from sensor noise through the gain is not limited")
+        tally.append(f"(no noise_force cap on {plant.scenario.name}, whose other buildability "
+                     f"limits hold: {why}; docs/buildable.md)")
     if ladder is not None and ladder.sensors is not None and plant.scenario.buildable.any:
         tally.append("(the LMI bound holds the Table 3 limits only; the sampled bounds hold "
                      "them and the buildability caps (travel, tyre, saturation), not the "
