@@ -90,9 +90,12 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
                           "linear_feasible and verified not fail (True/False)"),
         "linear_feasible": ("-", "every limit of the scenario met by the covariance: Table 3 "
                                  "and the buildability limits (True/False)"),
-        "min_damping": ("-", "least damping ratio of the closed-loop modes (A - B K)"),
+        "min_damping": ("-", "least damping ratio of the closed-loop modes (A - B K; for a "
+                             "sampled LQG controller, of its regulator's sampled modes, "
+                             "ln(z) / T of Phi - Gam K)"),
         "gain_position": ("N/m", "largest |K| entry over the displacement states (N/rad for "
-                                 "pitch)"),
+                                 "pitch; for an LQG controller, of its regulator's static gain "
+                                 "on the plant state)"),
         "gain_rate": ("N s/m", "largest |K| entry over the rate states (N s/rad for pitch)"),
         "step_force_f1": ("N", "steady front force after the road step under both wheels "
                                "([buildable] step_height, else 0.05 m)"),

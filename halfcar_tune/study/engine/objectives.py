@@ -243,10 +243,15 @@ def gain_summary(d: Design, g: GainMeasures) -> dict[str, float]:
     ``|K|`` over the displacement states [N/m, N/rad]), ``gain_rate`` (over the rates
     [N s/m, N s/rad]), ``step_force_f1, f2`` (steady force after the road step [N]) and
     ``noise_force_f1, f2`` (force s.d. from sensor noise [N])."""
-    n = d.K.shape[1] // 2
+    return _gain_summary(d.K, g)
+
+
+def _gain_summary(K: NDArray[np.float64], g: GainMeasures) -> dict[str, float]:
+    """:func:`gain_summary` of a static gain ``K`` (2, 12) on the plant state."""
+    n = K.shape[1] // 2
     return {"min_damping": g.min_damping,
-            "gain_position": float(np.abs(d.K[:, :n]).max()),
-            "gain_rate": float(np.abs(d.K[:, n:]).max()),
+            "gain_position": float(np.abs(K[:, :n]).max()),
+            "gain_rate": float(np.abs(K[:, n:]).max()),
             "step_force_f1": float(g.step_force[0]), "step_force_f2": float(g.step_force[1]),
             "noise_force_f1": float(g.noise_force[0]),
             "noise_force_f2": float(g.noise_force[1])}
@@ -269,8 +274,10 @@ def _gain_constraints(plant: Plant, g: GainMeasures) -> dict[str, float]:
 
 
 def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
-                          ) -> dict[str, float]:
-    """:func:`_gain_constraints` (the same names) of a sampled LQG controller's regulator.
+                          ) -> tuple[dict[str, float], dict[str, float]]:
+    """:func:`_gain_constraints` (the same names) of a sampled LQG controller's regulator,
+    and :func:`gain_summary` of the same measures (the ``trials.csv`` columns
+    ``min_damping ... noise_force_f2``; ``gain_position`` and ``gain_rate`` of ``K_x``).
 
     * ``damping``: of the regulator's closed-loop modes, the eigenvalues ``z`` of ``Phi -
       Gam K`` over the regulated state, mapped to ``s = ln(z) / T`` (a mode at ``z = 0``
@@ -286,8 +293,6 @@ def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
     Cheap (an eigenvalue problem of the regulated state's size) beside the evaluation.
     """
     b = plant.scenario.buildable
-    if b.min_damping is None and b.step_height is None and b.noise_force is None:
-        return {}
     ix = sp.i_x
     Phi = sp.Phi[np.ix_(ix, ix)]
     z = np.linalg.eigvals(Phi - sp.Gam[ix] @ ctrl.K).astype(np.complex128)
@@ -298,7 +303,7 @@ def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
         K = np.asarray(np.linalg.solve(np.eye(2) + ctrl.K[:, 12:14], K), dtype=float)
     g = gain_measures(plant.car, K, s, step_height=b.step_height or STEP_HEIGHT_SHOWN,
                       position_noise=b.position_noise, rate_noise=b.rate_noise)
-    return _gain_constraints(plant, g)
+    return _gain_constraints(plant, g), _gain_summary(K, g)
 
 
 def _gain_constraints_jacobian(plant: Plant, d: Design, dK: NDArray[np.float64],
@@ -458,12 +463,13 @@ def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "
     try:
         ctrl = lqg_design(sp, lqg_problem(plant, method, weights))
         ev = evaluate_lqg(sp, ctrl)
-        gain = _lqg_gain_constraints(plant, sp, ctrl)
+        gain, summary = _lqg_gain_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     m = measures_from_x90(plant, dict(ev.x90), comfort=comfort,
                           spectral_abscissa=math.log(ev.spectral_radius) / sp.sample_time)
     m.constraints.update(gain)
+    m.gain.update(summary)
     return m
 
 

@@ -1,0 +1,57 @@
+"""Issue 26 item 19: the LQG study's ``trials.csv`` fills ``min_damping``, ``gain_position``,
+``gain_rate``, ``step_force_*`` and ``noise_force_*``: those of the regulator's sampled modes
+and static gain on the plant state, the measures its buildability constraints are made of.
+Failed on 0fb6274: all empty."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from halfcar_tune.compute.buildable import gain_measures
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study.engine.objectives import (
+    STEP_FORCE_MARGIN,
+    force_limits,
+    lqg_problem,
+    sampled_plant,
+)
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import GAIN_COLUMNS, trials_frame
+
+
+def test_lqg_trials_have_their_gain_columns(tmp_path) -> None:
+    r = tune(trials=2, scenario="paper-sensors", refine=False, verify=False,
+             storage=f"sqlite:///{tmp_path / 's.db'}")
+    frame = trials_frame(r.study)
+    done = frame[frame["state"] == "COMPLETE"]
+    assert len(done) == 2
+    for k in GAIN_COLUMNS:
+        assert done[k].map(math.isfinite).all(), k
+    plant = prepare("paper-sensors")
+    b = plant.scenario.buildable
+    t = next(t for t in r.study.trials if t.number == int(done.iloc[0]["number"]))
+    row = done.iloc[0]
+    w = Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
+    sp = sampled_plant(plant)
+    ctrl = lqg_design(sp, lqg_problem(plant, "adm", w))
+    K = np.asarray(ctrl.K[:, :12], dtype=float)
+    if ctrl.K.shape[1] > 12:
+        K = np.linalg.solve(np.eye(2) + ctrl.K[:, 12:14], K)
+    assert row["gain_position"] == pytest.approx(np.abs(K[:, :6]).max(), rel=1e-9)
+    assert row["gain_rate"] == pytest.approx(np.abs(K[:, 6:]).max(), rel=1e-9)
+    # the stored constraints are made of the same measures
+    c = t.constraints
+    assert isinstance(c, dict)
+    assert row["min_damping"] == pytest.approx(b.min_damping * (1 - c["damping"]), rel=1e-9)
+    cap = STEP_FORCE_MARGIN * force_limits(plant)[0]
+    assert abs(row["step_force_f1"]) == pytest.approx(
+        cap * math.sqrt(c["step_force:f1"] + 1), rel=1e-9)
+    g = gain_measures(plant.car, K, np.array([-1.0 + 0j]), step_height=b.step_height,
+                      position_noise=b.position_noise, rate_noise=b.rate_noise)
+    assert row["noise_force_f1"] == pytest.approx(float(g.noise_force[0]), rel=1e-9)
+    assert row["step_force_f2"] == pytest.approx(float(g.step_force[1]), rel=1e-9)
