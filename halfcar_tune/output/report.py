@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,7 @@ from halfcar_tune.output.study_tables import (
     write_gains_csv,
     write_trial_csvs,
 )
+from halfcar_tune.study.engine.limits import LimitInForce, limits_in_force
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.tables.report_data import (
     HISTORY_SETTLE,
@@ -133,7 +134,7 @@ def write_report(data: ReportData, out: Path) -> list[Path]:
 
 def write_tables(data: ReportData, out: Path) -> list[Path]:
     """``trials.csv``, ``pareto.csv`` and ``gains.csv``, each with its ``.units.csv``."""
-    return [*write_trial_csvs(data.trials, data.front, out),
+    return [*write_trial_csvs(data.trials, data.front, out, limits_in_force(data.scenario)),
             *write_gains_csv(data.designs, out)]
 
 
@@ -201,11 +202,10 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------- the document
-def _cell(x: float, limit: float | None) -> str:
+def _cell(x: float, limit: LimitInForce | None) -> str:
     if limit is None:
         return f"{x:.4g}"
-    ok = x <= limit
-    return f"{x:.4g} ({x / limit:.2f}) {'pass' if ok else 'FAIL'}"
+    return f"{x:.4g} ({limit.ratio(x):.2f}) {'pass' if limit.holds(x) else 'FAIL'}"
 
 
 GAIN_ROWS = {"min_damping": "-", "gain_position": "N/m", "gain_rate": "N s/m",
@@ -215,19 +215,24 @@ GAIN_ROWS = {"min_damping": "-", "gain_position": "N/m", "gain_rate": "N s/m",
 ``gain_rate`` are N/rad and N s/rad where the pitch entry is the largest)."""
 
 
-def x90_table(designs: Sequence[ReportDesign], limits: dict[str, float]) -> Table:
+def x90_table(designs: Sequence[ReportDesign], limits: Mapping[str, LimitInForce]) -> Table:
     """Every response of every design: x90 (ratio to its limit) pass/FAIL, then the
-    objectives, then the gain measures (:data:`GAIN_ROWS`, as in ``trials.csv``)."""
+    objectives, then the gain measures (:data:`GAIN_ROWS`, as in ``trials.csv``); every row
+    with a limit in force (``limits``,
+    :func:`~halfcar_tune.study.engine.limits.limits_in_force`: Table 3, travel, tyre, the
+    saturation cap on a force, damping, step force, noise force) shows it and a verdict."""
     rows = [("variable", "unit", "limit", *[d.name for d in designs])]
     for v in VARIABLES:
         lim = limits.get(v)
-        rows.append((v, UNITS[v], f"{lim:g}" if lim else "",
+        rows.append((v, UNITS[v], lim.text if lim else "",
                      *[_cell(d.x90[v], lim) for d in designs]))
     for k in OBJECTIVES:
         rows.append((k, "-", "", *[f"{d.objectives[k]:.4g}" for d in designs]))
     for k, unit in GAIN_ROWS.items():
-        rows.append((k, unit, "", *[f"{d.gain_measures[k]:.4g}" if k in d.gain_measures
-                                    else "" for d in designs]))
+        lim = limits.get(k)
+        rows.append((k, unit, lim.text if lim else "",
+                     *[_cell(d.gain_measures[k], lim) if k in d.gain_measures
+                       else "" for d in designs]))
     return Table(tuple(rows))
 
 
@@ -592,7 +597,10 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
             ("" if data.robust is None else
              f"On this scenario every value is the worst case over its "
              f"{len(data.robust.conditions)} operating conditions (see below). ") +
-            "Each cell: x90 (ratio to its Table 3 limit) pass/FAIL. Objectives: comfort = "
+            "Each cell: x90 (ratio to its limit) pass/FAIL, on every row with a limit in "
+            "force: Table 3, and the scenario's travel, tyre and buildability limits (a "
+            "force's limit is the tighter of its Table 3 limit and its saturation cap; "
+            "min a least value, ± a bound on the magnitude). Objectives: comfort = "
             "passenger-acceleration x90 / limit, handling = tyre-deflection x90 / static "
             "deflection, force = force x90 / limit (all minimised). Then the gain: "
             "min_damping the least damping ratio of the closed-loop modes; gain_position "
@@ -601,7 +609,7 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
             f"steady forces after a {_step_height(data):g} m road step under both wheels; "
             "noise_force_f1, f2 the force s.d. from sensor noise on every state. The "
             "variables are explained below the gains."),)),
-        x90_table(designs, data.scenario.limits.as_dict()),
+        x90_table(designs, limits_in_force(data.scenario)),
         Heading(2, (Text("Weights of the designs"),)),
         Paragraph((Text("The ten Table 5 weights (dimensionless; Bryson's rule divides each "
                         "by the square of its limit). Passive has none."),)),

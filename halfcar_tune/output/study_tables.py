@@ -3,13 +3,15 @@ the end-of-run summary table.
 
 Numbers are written at full precision (read back, they are the floats the front was taken
 of). Every CSV ``NAME.csv`` has a companion ``NAME.units.csv`` with one row per column of it:
-``column, unit, description`` (``-`` for a dimensionless number or a label).
+``column, unit, description`` (``-`` for a dimensionless number or a label), and for
+``trials.csv`` and ``pareto.csv`` ``limit, limit_source``: the limit in force on the column's
+value and where the scenario sets it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -21,6 +23,7 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
+from halfcar_tune.study.engine.limits import LimitInForce, limits_in_force
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
 from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
 
@@ -74,8 +77,13 @@ def gain_unit(state: str) -> str:
     return f"N s/{per}" if state.endswith("_dot") else f"N/{per}"
 
 
-def column_units(columns: Iterable[str]) -> pd.DataFrame:
-    """The units companion of a table with these columns: ``column, unit, description``.
+def column_units(columns: Iterable[str],
+                 limits: Mapping[str, LimitInForce] | None = None) -> pd.DataFrame:
+    """The units companion of a table with these columns: ``column, unit, description``,
+    and with ``limits`` (:func:`~halfcar_tune.study.engine.limits.limits_in_force`) ``limit,
+    limit_source``: the limit in force on the column's value (``0.2`` a maximum, ``min
+    0.05`` a least value, ``±450`` a bound on the magnitude; empty where none) and where the
+    scenario sets it.
 
     Raises
     ------
@@ -121,7 +129,20 @@ def column_units(columns: Iterable[str]) -> pd.DataFrame:
            for s in STATES},
     }
     rows = [(c, *(known[c] if c in known else _condition_unit(c))) for c in columns]
-    return pd.DataFrame(rows, columns=["column", "unit", "description"])
+    frame = pd.DataFrame(rows, columns=["column", "unit", "description"])
+    if limits is not None:
+        found = [limits.get(_limited_value(c)) for c in frame["column"]]
+        frame["limit"] = [lim.text if lim else "" for lim in found]
+        frame["limit_source"] = [lim.source if lim else "" for lim in found]
+    return frame
+
+
+def _limited_value(column: str) -> str:
+    """The name :func:`~halfcar_tune.study.engine.limits.limits_in_force` gives the value of
+    a column: ``x90_<v>`` and ``<condition>:x90_<v>`` are ``<v>``; a gain column its name."""
+    if ":x90_" in column:
+        return column.partition(":x90_")[2]
+    return column.removeprefix("x90_")
 
 
 def _condition_unit(column: str) -> tuple[str, str]:
@@ -135,16 +156,19 @@ def _condition_unit(column: str) -> tuple[str, str]:
     raise KeyError(column)
 
 
-def write_csv_with_units(frame: pd.DataFrame, path: Path) -> tuple[Path, Path]:
-    """Write ``frame`` to ``path`` and its units companion beside it (``NAME.units.csv``),
-    each whole or not at all; return both paths.
+def write_csv_with_units(frame: pd.DataFrame, path: Path,
+                         limits: Mapping[str, LimitInForce] | None = None
+                         ) -> tuple[Path, Path]:
+    """Write ``frame`` to ``path`` and its units companion beside it (``NAME.units.csv``,
+    with the ``limits`` in force if given: :func:`column_units`), each whole or not at all;
+    return both paths.
 
     Numbers are written at full precision (the shortest text that reads back as the same
     float): rounded, the rows of a Pareto front taken before the rounding can dominate one
     another as written."""
     units = path.with_name(f"{path.stem}.units.csv")
     return (_write_csv(frame, path),
-            _write_csv(column_units(frame.columns), units))
+            _write_csv(column_units(frame.columns, limits), units))
 
 
 def _write_csv(frame: pd.DataFrame, path: Path, float_format: str | None = None) -> Path:
@@ -152,17 +176,19 @@ def _write_csv(frame: pd.DataFrame, path: Path, float_format: str | None = None)
                                                        float_format=float_format))
 
 
-def write_trial_csvs(trials: pd.DataFrame, front: pd.DataFrame, out: Path) -> list[Path]:
-    """Write ``trials.csv`` and ``pareto.csv`` with their units companions into ``out``;
-    return the four paths (trials, its units, pareto, its units).
+def write_trial_csvs(trials: pd.DataFrame, front: pd.DataFrame, out: Path,
+                     limits: Mapping[str, LimitInForce] | None = None) -> list[Path]:
+    """Write ``trials.csv`` and ``pareto.csv`` with their units companions into ``out``
+    (each with the ``limits`` in force on its columns, if given); return the four paths
+    (trials, its units, pareto, its units).
 
     Raises
     ------
     OutputError
         A file cannot be written (the message names it).
     """
-    return [*write_csv_with_units(trials, out / "trials.csv"),
-            *write_csv_with_units(front, out / "pareto.csv")]
+    return [*write_csv_with_units(trials, out / "trials.csv", limits),
+            *write_csv_with_units(front, out / "pareto.csv", limits)]
 
 
 def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.DataFrame]:
@@ -175,8 +201,20 @@ def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.Dat
         A file cannot be written (the message names it).
     """
     trials = trials_frame(study)
-    paths = write_trial_csvs(trials, pareto_frame(trials), out)
+    paths = write_trial_csvs(trials, pareto_frame(trials), out, study_limits(study))
     return paths[0], paths[2], trials
+
+
+def study_limits(study: optuna.Study) -> dict[str, LimitInForce] | None:
+    """The limits in force on a study's designs, from the scenario its stored model
+    rebuilds; None when it cannot be rebuilt (an old study of a scenario not bundled)."""
+    from halfcar_tune.errors import StudyError
+    from halfcar_tune.study.store.opening import study_scenario
+
+    try:
+        return limits_in_force(study_scenario(study))
+    except StudyError:
+        return None
 
 
 # ----------------------------------------------------------------------------- weights and gains

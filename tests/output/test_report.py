@@ -78,10 +78,13 @@ def test_every_number_in_the_report_comes_from_the_csv(report: Path) -> None:
             expected = (trials.loc[number, f"x90_{var}"] if var in VARIABLES
                         else trials.loc[number, var])
             assert f"{value:.4g}" == f"{expected:.4g}", (var, number)
-            if "(" in cells[i]:
+            if "(" in cells[i]:  # a limit in force (issue 26 item 22: buildability too)
                 ratio = float(cells[i].split("(")[1].split(")")[0])
-                limit = float(cells[2])
-                assert f"{ratio:.2f}" == f"{expected / limit:.2f}"
+                limit = float(cells[2].removeprefix("±").removeprefix("min "))
+                shown = abs(expected) if cells[2].startswith("±") else expected
+                assert ratio == pytest.approx(shown / limit, abs=0.006), (var, number)
+                assert cells[i].endswith("FAIL" if ratio > 1.005 and not
+                                         cells[2].startswith("min") else ("pass", "FAIL"))
             checked += 1
     # the x90, the objectives and the gain measures, each as trials.csv gives it
     assert checked == 4 * (len(VARIABLES) + len(OBJECTIVES) + len(GAIN_COLUMNS))
@@ -252,7 +255,9 @@ def test_every_csv_has_a_units_companion(report: Path) -> None:
         table = pd.read_csv(report / name)
         units = pd.read_csv(report / name.replace(".csv", ".units.csv"),
                             keep_default_na=False)
-        assert list(units.columns) == ["column", "unit", "description"]
+        assert list(units.columns) == (["column", "unit", "description"]
+                                       + (["limit", "limit_source"]
+                                          if name in ("trials.csv", "pareto.csv") else []))
         assert units["column"].tolist() == list(table.columns)
         assert (units["unit"] != "").all() and (units["description"] != "").all()
     units = pd.read_csv(report / "trials.units.csv").set_index("column")
