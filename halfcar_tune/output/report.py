@@ -313,9 +313,7 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
                 "the 2 x 12 gain on the plant states optimised directly, as systune tunes a "
                 f"fixed-structure controller, stability margin {-direct.spectral_abscissa:.3g}"
                 f" 1/s) {order(direct.comfort, best)} best weight design {best:.5g} "
-                f"({best / bound.comfort:.3f} x). "
-                "The first gap is what seeing the road would add; the second what the "
-                "weight parametrisation (and the search) cost.")
+                f"({best / bound.comfort:.3f} x). " + _rungs(data))
         return (Text(
             notes + f"No linear state feedback, even one that also sees the road, reaches a "
             f"comfort below {bound.comfort:.4g} (LMI bound, status {bound.status}). " + ratio
@@ -328,6 +326,24 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
                      "the bound is computed on the raw accelerations only."),)
     return (Text(notes + "The bound has not been computed for this scenario: run "),
             Code("halfcar-tune bound"), Text(" (it is then cached and shown here)."))
+
+
+def _rungs(data: ReportData) -> str:
+    """What limits each rung of the state-feedback ladder holds, and so what its gaps
+    measure (the LMI bound and the direct-gain optimum hold the Table 3 limits only)."""
+    b = data.scenario.buildable
+    if not b.any:
+        return ("Every rung holds the same limits (Table 3): the first gap is what seeing the "
+                "road would add; the second what the weight parametrisation (and the search) "
+                "cost.")
+    held = [f"{k} {v:g}" for k, v in b.as_dict().items()
+            if v is not None and k not in ("position_noise", "rate_noise")]
+    return ("The rungs do not hold the same limits: the LMI bound and the direct-gain optimum "
+            "hold the Table 3 limits only; the best weight design holds them and the "
+            f"scenario's travel, tyre and buildability limits ({', '.join(held)}). So the "
+            "first gap is at most what seeing the road would add, and the second is, for the "
+            "most part, what those further limits cost (then the weight parametrisation and "
+            "the search): the bound stays a valid lower bound (docs/buildable.md).")
 
 
 def _road_note(data: ReportData) -> Paragraph:

@@ -1,0 +1,36 @@
+"""Issue 26 item 23: the report's yardstick paragraph says what limits each rung of the
+ladder holds, instead of reading the gaps as what the road preview and the weight
+parametrisation cost while the rungs hold different limits. Failed on 0fb6274."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from halfcar_tune.model.scenario import load_scenario
+from halfcar_tune.output.report import _yardstick
+from tests.helpers import paper_text_without_buildable
+
+
+def _text(scenario) -> str:
+    data = SimpleNamespace(
+        yardstick_notes=(), best_feasible_comfort=0.3196, comfort="raw", scenario=scenario,
+        bound=SimpleNamespace(feasible=True, comfort=0.032786, status="optimal"),
+        direct=SimpleNamespace(status="feasible", comfort=0.0329, spectral_abscissa=-1.2))
+    return "".join(span.text for span in _yardstick(data))
+
+
+def test_rungs_with_buildability_limits_say_what_each_holds() -> None:
+    text = _text(load_scenario("paper"))
+    assert "The first gap is what seeing the road would add" not in text
+    assert ("the LMI bound and the direct-gain optimum hold the Table 3 limits only; the best "
+            "weight design holds them and the scenario's travel, tyre and buildability "
+            "limits") in text
+    assert "min_damping" in text and "step_height" in text
+
+
+def test_rungs_on_one_set_of_limits_keep_the_gap_reading(tmp_path) -> None:
+    path = tmp_path / "nb.toml"
+    path.write_text(paper_text_without_buildable())
+    text = _text(load_scenario(path))
+    assert "Every rung holds the same limits (Table 3)" in text
+    assert "the first gap is what seeing the road would add" in text
