@@ -170,6 +170,8 @@ def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
     if folder.is_symlink() and not folder.exists():
         raise OutputError(f"--out {folder} is a symbolic link to {os.readlink(folder)}, "
                           "which does not exist")
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--out {folder} exists and is not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

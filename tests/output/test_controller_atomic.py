@@ -108,3 +108,11 @@ def test_cli_dangling_out_and_replacement_lines(tmp_path) -> None:
     assert p.returncode == 0, p.stderr
     assert "replaced the existing controller.json and controller.h" in p.stdout
     assert os.path.isfile(out / "controller.json")
+
+
+def test_out_that_is_a_file_is_named(tmp_path, design) -> None:
+    out = tmp_path / "f"
+    out.write_text("x")
+    with pytest.raises(OutputError, match=r"exists and is not a folder"):
+        _write(out, design)
+    assert out.read_text() == "x"
