@@ -144,15 +144,62 @@ def _temporary(folder: Path, name: str, text: str) -> Path:
     return Path(tmp)
 
 
+def _write_pair(folder: Path, texts: tuple[tuple[Path, str], ...]) -> None:
+    """Write each ``(path, text)`` as a pair: every text to a temporary file of ``folder``
+    first, then the renames in order; if a rename fails, the files already renamed are put
+    back as they were (the old file restored from a hard link, or a new one removed).
+
+    Raises
+    ------
+    OutputError
+        A write or a rename failed (the old files are as they were; no temporary is left).
+    """
+    temps: list[tuple[Path, Path]] = []
+    backups: list[tuple[Path, Path | None]] = []
+    try:
+        for path, text in texts:
+            temps.append((_temporary(folder, path.name, text), path))
+        for tmp, path in temps:
+            backup: Path | None = None
+            if path.exists():
+                backup = Path(tempfile.mktemp(prefix=f".{path.name}.", suffix=".old",
+                                              dir=folder))
+                os.link(path, backup)
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                if backup is not None:
+                    backup.unlink(missing_ok=True)
+                for done, old in reversed(backups):
+                    if old is not None:
+                        os.replace(old, done)
+                    else:
+                        done.unlink(missing_ok=True)
+                backups.clear()
+                raise OutputError(f"cannot write the controller to {path}: "
+                                  f"{exc.strerror or exc}") from None
+            backups.append((path, backup))
+    except OSError as exc:
+        raise OutputError(f"cannot write the controller to {folder}: "
+                          f"{exc.strerror or exc}") from None
+    finally:
+        for tmp, _ in temps:
+            tmp.unlink(missing_ok=True)
+        for _, old in backups:
+            if old is not None:
+                old.unlink(missing_ok=True)
+
+
 def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
                      weights: dict[str, float], x90: dict[str, float],
                      source: dict[str, Any] | None = None) -> ControllerFiles:
     """Write ``controller.json`` and ``controller.h`` into ``folder`` (created), as a pair.
 
     Both files are first written in full to temporary files in ``folder``, then renamed over
-    the old ones, header first: a failed or cut-short write (a full disk, ``ulimit -f``)
-    leaves the old pair as it was and no temporary file. Neither file is ever written
-    through a symbolic link.
+    the old ones, header first (:func:`_write_pair`): a failed or cut-short write (a full
+    disk, ``ulimit -f``) or a failed rename leaves the old pair as it was, no temporary
+    file, and no folder this call made. Neither file is ever written through a symbolic
+    link.
 
     Parameters
     ----------
@@ -172,31 +219,25 @@ def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
                           "which does not exist")
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"--out {folder} exists and is not a folder")
+    created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create the folder {folder}: {exc.strerror or exc}") from None
-    for path in (js, h):
-        _check_target(path)
-    replaced = tuple(p.name for p in (js, h) if p.exists())
-    texts = ((h, controller_header(ctrl)),
-             (js, json.dumps(controller_dict(ctrl, scenario=scenario, weights=weights,
-                                             x90=x90, source=source), indent=1) + "\n"))
-    temps: list[tuple[Path, Path]] = []
     try:
-        for path, text in texts:
-            temps.append((_temporary(folder, path.name, text), path))
-        for tmp, path in temps:
+        for path in (js, h):
+            _check_target(path)
+        replaced = tuple(p.name for p in (js, h) if p.exists())
+        _write_pair(folder, ((h, controller_header(ctrl)),
+                             (js, json.dumps(controller_dict(
+                                 ctrl, scenario=scenario, weights=weights, x90=x90,
+                                 source=source), indent=1) + "\n")))
+    except BaseException:
+        if created:
             try:
-                os.replace(tmp, path)
-            except OSError as exc:
-                raise OutputError(f"cannot write the controller to {path}: "
-                                  f"{exc.strerror or exc}") from None
-    except OSError as exc:
-        raise OutputError(f"cannot write the controller to {folder}: "
-                          f"{exc.strerror or exc}") from None
-    finally:
-        for tmp, _ in temps:
-            tmp.unlink(missing_ok=True)
+                folder.rmdir()  # the folder this call made, empty again
+            except OSError:
+                pass
+        raise
     return ControllerFiles(json=js, header=h, replaced=tuple(
         n for n in ("controller.json", "controller.h") if n in replaced))

@@ -116,3 +116,39 @@ def test_out_that_is_a_file_is_named(tmp_path, design) -> None:
     with pytest.raises(OutputError, match=r"exists and is not a folder"):
         _write(out, design)
     assert out.read_text() == "x"
+
+
+def test_a_failed_second_rename_puts_the_old_header_back(tmp_path, design, monkeypatch
+                                                         ) -> None:
+    from halfcar_tune.output import controller as mod
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "controller.json").write_text("old json\n")
+    (out / "controller.h").write_text("old header\n")
+    real = os.replace
+
+    def replace(src, dst):
+        if Path(dst).name == "controller.json":
+            raise PermissionError(13, "Permission denied")
+        return real(src, dst)
+
+    monkeypatch.setattr(mod.os, "replace", replace)
+    with pytest.raises(OutputError, match=r"controller\.json: Permission denied"):
+        _write(out, design)
+    monkeypatch.undo()
+    assert (out / "controller.json").read_text() == "old json\n"
+    assert (out / "controller.h").read_text() == "old header\n"
+    _no_temporaries(out)
+
+
+def test_a_failed_write_leaves_no_new_folder(tmp_path, design) -> None:
+    out = tmp_path / "new"
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, hard))
+    try:
+        with pytest.raises(OutputError):
+            _write(out, design)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert not out.exists()
