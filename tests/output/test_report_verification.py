@@ -148,7 +148,10 @@ def test_design_table_gives_each_designs_damping_gains_and_forces(data: ReportDa
     row = next(ln for ln in md.splitlines() if ln.startswith("| min_damping |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == "-" and len(cells) == 3 + len(data.designs)
-    assert cells[3 + 2] == f"{adm.gain_measures['min_damping']:.4g}"
+    # with its limit in force and a verdict (issue 26 item 22)
+    assert cells[2] == "min 0.05"
+    assert cells[3 + 2] == (f"{adm.gain_measures['min_damping']:.4g} "
+                            f"({adm.gain_measures['min_damping'] / 0.05:.2f}) pass")
     step = next(ln for ln in md.splitlines() if ln.startswith("| step_force_f1 |"))
     assert step.split("|")[2].strip() == "N"
 
