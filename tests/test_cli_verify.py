@@ -52,16 +52,31 @@ def test_bad_input_is_one_line_exit_2() -> None:
         assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
 
 
-def test_verify_on_a_sensors_scenario_runs_the_lqg_controller() -> None:
-    """On paper-sensors `verify` runs the sampled LQG controller (the default there): Table
-    5's rings after the step (exit 1); `--controller lqg` on a scenario without sensors is
-    one line, exit 2."""
-    p = cli("verify", "--scenario", "paper-sensors", "--realisations", "2", "--duration",
-            "20", "--event", "step", "--json")
+def test_verify_on_a_sensors_scenario_runs_the_lqg_controller(tmp_path) -> None:
+    """On paper-sensors `verify` runs the sampled LQG controller (the default there): the
+    plain LQG controller of Table 5 rings after the step (exit 1); with paper-sensors' [lqg]
+    structure (recovery, washout, travel stiffness: issue 28 item 4) it settles, with a
+    steady force of a few N; `--controller lqg` on a scenario without sensors is one line,
+    exit 2."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "halfcar_tune" / "scenarios"
+            / "paper-sensors.toml").read_text()
+    plain = re.sub(r"^\[lqg\].*?(?=^\[weights\])", "", text, flags=re.M | re.S)
+    assert "recovery_force" not in plain
+    (tmp_path / "plain.toml").write_text(plain)
+    args = ("--realisations", "2", "--duration", "20", "--event", "step", "--json")
+    p = cli("verify", "--scenario", str(tmp_path / "plain.toml"), *args)
     assert p.returncode == 1, p.stderr
     data = json.loads(p.stdout)
     assert data["design"].endswith("the sampled LQG controller of its 7 sensors")
     assert data["reasons"][0].startswith("step 0.05 m x 0 m at 20 m/s: limit cycle")
+    p = cli("verify", "--scenario", "paper-sensors", *args)
+    assert p.returncode == 0, p.stdout
+    step = json.loads(p.stdout)["events"][0]
+    assert step["settling_time"] is not None
+    assert max(abs(f) for f in step["steady_force"].values()) < 10.0  # N: -1.4 / -1.9 measured
     bad = cli("verify", "--scenario", "paper", "--controller", "lqg", "--no-events")
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines()[-1].endswith("(see docs/sensors.md)")

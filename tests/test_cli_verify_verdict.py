@@ -27,8 +27,10 @@ def unsettled(monkeypatch):
 
 
 def _verify(capsys, *extra: str) -> tuple[int, str]:
+    """Enough realisations that the pass is decided with 95 % confidence (issue 26 item 4:
+    with 2 of 2 s the half-width is about the limit itself)."""
     rc = main(["verify", "--scenario", "paper", "--controller", "state", "--realisations",
-               "2", "--duration", "2", "--event", "bump", *extra])
+               "6", "--duration", "10", "--event", "bump", *extra])
     return rc, capsys.readouterr().out
 
 

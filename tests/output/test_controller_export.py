@@ -82,7 +82,7 @@ def test_cli_controller_is_the_searched_one_with_the_actuator_lag(tmp_path) -> N
     from pathlib import Path
 
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.engine.objectives import lqg_problem, measure, sampled_plant
+    from halfcar_tune.study.engine.objectives import lqg_controller, measure, sampled_plant
     from tests.helpers import cli
 
     text = (Path(__file__).parents[2] / "halfcar_tune" / "scenarios"
@@ -96,13 +96,13 @@ def test_cli_controller_is_the_searched_one_with_the_actuator_lag(tmp_path) -> N
     data = json.loads((tmp_path / "c" / "controller.json").read_text())
     plant = prepare(load_scenario(path))
     sp = sampled_plant(plant)
-    ref = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
+    ref = lqg_controller(plant, "adm", plant.scenario.weights, sp)  # with its [lqg]
     assert np.array(data["A"]).shape == ref.A.shape
     np.testing.assert_allclose(np.array(data["A"]), ref.A, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.array(data["D"]), ref.D, rtol=1e-12, atol=1e-12)
     # and it is not the ideal actuator's controller
-    ideal = lqg_design(sample_plant(plant, plant.scenario.sensors, wk=False),
-                       lqg_problem(plant, "adm", plant.scenario.weights))
+    ideal = lqg_controller(plant, "adm", plant.scenario.weights,
+                           sample_plant(plant, plant.scenario.sensors, wk=False))
     assert np.abs(ideal.D - ref.D).max() > 0.01 * np.abs(ref.D).max()
     stored = measure(plant, "adm", plant.scenario.weights, controller="lqg").x90
     for v in ("xp1_acc", "f1", "x"):

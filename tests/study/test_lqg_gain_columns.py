@@ -13,14 +13,13 @@ import pytest
 
 from halfcar_tune.compute.buildable import gain_measures
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.compute.lqg import lqg_design
 from halfcar_tune.compute.robustness import lqg_loop_damping
 from halfcar_tune.compute.static import controller_dc_gain, lqg_step_force
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.objectives import (
     STEP_FORCE_MARGIN,
     force_limits,
-    lqg_problem,
+    lqg_controller,
     sampled_plant,
 )
 from halfcar_tune.study.engine.search import tune
@@ -41,7 +40,7 @@ def test_lqg_trials_have_their_gain_columns(tmp_path) -> None:
     row = done.iloc[0]
     w = Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
     sp = sampled_plant(plant)
-    ctrl = lqg_design(sp, lqg_problem(plant, "adm", w))
+    ctrl = lqg_controller(plant, "adm", w, sp)  # the scenario's [lqg] structure
     K = np.asarray(ctrl.K[:, :12], dtype=float)
     if ctrl.K.shape[1] > 12:
         K = np.linalg.solve(np.eye(2) + ctrl.K[:, 12:14], K)
@@ -51,6 +50,9 @@ def test_lqg_trials_have_their_gain_columns(tmp_path) -> None:
     travel = [i for i, n in enumerate(sp.meas.names) if n.startswith("travel")]
     others = [i for i in range(len(sp.meas.names)) if i not in travel]
     assert row["gain_position"] == pytest.approx(np.abs(K0[:, travel]).max(), rel=1e-9)
+    # the washout leaves the travel stiffness alone on the travel sensors (paper-sensors)
+    assert row["gain_position"] == pytest.approx(plant.scenario.lqg.travel_stiffness,
+                                                 rel=1e-9)
     assert row["gain_rate"] == pytest.approx(np.abs(K0[:, others]).max(), rel=1e-9)
     assert row["min_damping"] == pytest.approx(float(lqg_loop_damping(sp, ctrl).min()),
                                                rel=1e-9)

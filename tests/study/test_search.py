@@ -28,6 +28,7 @@ from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
 from halfcar_tune.study.tables.results import (
     GAIN_COLUMNS,
+    ROBUST_COLUMNS,
     VERIFY_COLUMNS,
     pareto_frame,
     trials_frame,
@@ -228,7 +229,8 @@ def test_csv_columns_and_pareto_front(tmp_path: Path, monkeypatch: pytest.Monkey
     trials = pd.read_csv(tmp_path / "x" / "trials.csv")
     expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
                 "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason", "refined_from",
-                "refine_kind", "evaluations", *GAIN_COLUMNS, *VERIFY_COLUMNS]
+                "refine_kind", "evaluations", *GAIN_COLUMNS, *ROBUST_COLUMNS,
+                *VERIFY_COLUMNS]
     assert list(trials.columns) == expected
     assert len(trials) == 60
     pareto = pd.read_csv(tmp_path / "x" / "pareto.csv")
