@@ -25,7 +25,7 @@ from typing import Any
 
 from halfcar_tune.errors import ParameterError
 
-__all__ = ["Robustness", "parse_robustness"]
+__all__ = ["RECOMMENDED", "Robustness", "parse_robustness", "relaxed_limits"]
 
 _UNITS = {"min_disk_margin": "-", "max_time_constant": "s", "load_travel_ratio": "-",
           "load_force": "N", "offset_force": "N"}
@@ -74,6 +74,29 @@ class Robustness:
     def units() -> dict[str, str]:
         """The SI unit of every field."""
         return dict(_UNITS)
+
+
+RECOMMENDED = Robustness(min_disk_margin=0.67, max_time_constant=4.0, load_travel_ratio=1.0,
+                         load_force=450.0, offset_force=100.0)
+"""The limits an engineer holds a production controller to (docs/robust-loop.md): +-6 dB and
++-37 deg at both actuator inputs at once; no mode slower than 4 s (the passive car's slowest
+is 4.7 s); a passenger sinks each axle between 0 and 1 x the passive car's travel, asking at
+most 450 N; each sensor offset or bias asks at most 100 N. A scenario may relax them; a run
+says which it relaxes (:func:`relaxed_limits`)."""
+
+_LOWER = ("min_disk_margin",)
+"""The limits that are lower bounds (a smaller value relaxes them)."""
+
+
+def relaxed_limits(r: Robustness) -> tuple[str, ...]:
+    """The fields of :data:`RECOMMENDED` that ``r`` leaves off or sets looser, in field
+    order."""
+    out = []
+    for f in fields(Robustness):
+        rec, got = getattr(RECOMMENDED, f.name), getattr(r, f.name)
+        if got is None or (got < rec if f.name in _LOWER else got > rec):
+            out.append(f.name)
+    return tuple(out)
 
 
 def parse_robustness(table: Any) -> Robustness:

@@ -202,6 +202,7 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
                      "not this scenario's buildability limits: the bound stays a valid lower "
                      "bound, and most of the gap to the best design is what those limits cost; "
                      "docs/buildable.md)")
+    tally.append(robustness_line(plant))
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
         tally.append(f"hypervolume of the feasible front {q.hypervolume:.4f} (reference point: "
@@ -253,6 +254,28 @@ def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | No
     except (DesignError, EvaluationError):
         same = math.nan
     return Ladder(best, bound, None, comfort, sensors=sb, same_weights_state=same)
+
+
+def robustness_line(plant: Plant) -> str:
+    """What the run held of the recommended robustness limits, and what its scenario relaxes
+    (:func:`~halfcar_tune.model.robustness.relaxed_limits`)."""
+    from halfcar_tune.model.robustness import RECOMMENDED, relaxed_limits
+
+    r = plant.scenario.robustness
+    units = r.units()
+    relaxed = relaxed_limits(r)
+
+    def show(limits: object, names: tuple[str, ...]) -> str:
+        return ", ".join(f"{n} {getattr(limits, n):g}"
+                         + ("" if units[n] == "-" else f" {units[n]}") for n in names)
+
+    held = tuple(n for n in r.as_dict() if getattr(r, n) is not None)
+    text = (f"robustness limits held: {show(r, held)}" if held
+            else "robustness limits held: none")
+    if relaxed:
+        text += (f"; relaxed from the recommended ({show(RECOMMENDED, relaxed)}) by "
+                 f"{plant.scenario.name}")
+    return text + " (docs/robust-loop.md)"
 
 
 def nearest_miss(plant: Plant, trials: Any) -> str:
