@@ -67,27 +67,29 @@ def postgres_url() -> str | None:
 
 
 def paper_text_without_buildable() -> str:
-    """``paper.toml`` without its buildability limits (``[buildable]`` and the travel and tyre
-    keys of ``[limits]``): the problem the engine's mechanics tests were written on, where
-    small searches find many feasible designs."""
+    """``paper.toml`` without its buildability and robustness limits (``[buildable]``,
+    ``[robustness]`` and the travel and tyre keys of ``[limits]``): the problem the engine's
+    mechanics tests were written on, where small searches find many feasible designs."""
     import re
 
     from halfcar_tune.model.scenario import load_scenario
 
     text = Path(load_scenario("paper").source).read_text()
     text = re.sub(r"\n\[buildable\][^\[]*", "\n", text)
+    text = re.sub(r"\n\[robustness\][^\[]*", "\n", text)
     return re.sub(r"^(travel|tyre)[12] = .*\n", "", text, flags=re.M)
 
 
 def paper_without_buildable() -> Any:
-    """The ``paper`` scenario object without its buildability limits (see
+    """The ``paper`` scenario object without its buildability and robustness limits (see
     :func:`paper_text_without_buildable`)."""
     from dataclasses import replace
 
     from halfcar_tune.model.buildable import Buildable
+    from halfcar_tune.model.robustness import Robustness
     from halfcar_tune.model.scenario import load_scenario
 
-    return replace(load_scenario("paper"), buildable=Buildable())
+    return replace(load_scenario("paper"), buildable=Buildable(), robustness=Robustness())
 
 
 @contextmanager

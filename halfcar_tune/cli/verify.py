@@ -72,6 +72,17 @@ def _realisations(text: str) -> int:
     return v
 
 
+def _model_draws(text: str) -> int:
+    """``--model-draws``: from 0 to
+    :data:`~halfcar_tune.study.verification.verify.MAX_MODEL_DRAWS`."""
+    from halfcar_tune.study.verification.verify import MAX_MODEL_DRAWS
+
+    v = whole_number(0)(text)
+    if v > MAX_MODEL_DRAWS:
+        raise argparse.ArgumentTypeError(f"must be from 0 to {MAX_MODEL_DRAWS}, got {v}")
+    return v
+
+
 def _event_option(name: str) -> Callable[[str], float]:
     """The argparse type of ``--event-height``, ``--event-length`` or ``--event-speed``: the
     physical range of :class:`~halfcar_tune.model.events.RoadEvent`."""
@@ -140,6 +151,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     import numpy as np
 
     from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.compute.tolerance import TOLERANCES
     from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.verification.verify import (
         DEFAULT_EVENTS,
@@ -156,19 +168,25 @@ def _cmd_verify(args: argparse.Namespace) -> int:
                                  speed=args.event_speed) for k in args.event)
     plant, method, label, controller, weights = _verify_design_of(args)
     rng = np.random.default_rng(args.seed)
+    draws = None if args.no_tolerances else args.model_draws
     if controller == "lqg":
-        from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+        from halfcar_tune.study.engine.objectives import (
+            lqg_controller,
+            sampled_plant,
+            speed_schedule,
+        )
 
         sp = sampled_plant(plant)
         ctrl = lqg_controller(plant, method, weights, sp)
         label += f", the sampled LQG controller of its {len(sp.meas.names)} sensors"
         v = verify_controller(plant, ctrl, sp, rng=rng, label=label,
                               realisations=args.realisations, duration=args.duration,
-                              events=events)
+                              events=events, model_draws=draws,
+                              schedule=speed_schedule(plant, method, weights))
     else:
         v = verify_design(plant, make_design(plant, method, weights).K, rng=rng, label=label,
                           realisations=args.realisations, duration=args.duration,
-                          events=events)
+                          events=events, model_draws=draws)
     if args.json:  # NaN (a diverged simulation's figures) is null: JSON has no NaN
         print(json.dumps(v.to_dict(), indent=2, allow_nan=False))
         return 0 if v.passes else VERIFY_FAILED_STATUS
@@ -203,12 +221,29 @@ def _cmd_verify(args: argparse.Namespace) -> int:
               f"{e.peaks['f1']:.4g} / {e.peaks['f2']:.4g} N, {settle}, steady force "
               f"{e.steady_force[0]:.4g} / {e.steady_force[1]:.4g} N"
               + (", DIVERGED" if e.diverged else ", LIMIT CYCLE" if e.limit_cycle else ""))
+    if v.robustness is not None:
+        from halfcar_tune.study.verification.robust_verdict import robustness_line
+
+        print(robustness_line(v.robustness))
+    if v.tolerance is not None:
+        sched = ("; the LQG controller scheduled on the car's speed" if v.tolerance.scheduled
+                 else "")
+        print(f"tolerances (actuator gain {TOLERANCES.actuator_gain[0]:g}-"
+              f"{TOLERANCES.actuator_gain[1]:g} at the six corners and {draws} cars drawn "
+              f"with seed {args.seed}: gains, sensor scale +-5 %, masses +-10 %, springs "
+              f"+-15 %, speed {TOLERANCES.speed[0]:g}-{TOLERANCES.speed[1]:g} m/s; the "
+              f"exact linear loop{sched}): {v.tolerance.summary()}")
+    elif draws is not None:
+        print("tolerances not checked: a state gain with an actuator lag (its loop is not "
+              "the continuous one the check runs; docs/robust-loop.md)")
     said = v.event_verdict()
     if v.passes:
         if v.unsettled:
             said = ("after every event no limit cycle and no steady force above the "
                     f"actuator's maximum, but {said}")
-        print(f"passes: every Table 3 limit holds in simulation{'; ' + said if said else ''}")
+        cars = "; on every car within the tolerances" if v.tolerance is not None else ""
+        print(f"passes: every Table 3 limit holds in simulation{cars}"
+              f"{'; ' + said if said else ''}")
         return 0
     print("FAILS:")
     for r in v.reasons:
@@ -241,6 +276,13 @@ def register(c: Commands) -> None:
                    help="seed of the road realisations, a whole number >= 0 (default 0)")
     p.add_argument("--realisations", type=_realisations, default=12, metavar="N",
                    help="independent road realisations, from 2 to 1000 (default 12)")
+    p.add_argument("--model-draws", type=_model_draws, default=20, metavar="N",
+                   help="cars drawn within the tolerances (actuator gain 0.7-1.4, sensor scale "
+                   "+-5 %%, masses +-10 %%, springs +-15 %%, speed 15-25 m/s), seeded by --seed, "
+                   "checked beside the six actuator-gain corners on the exact linear loop; a "
+                   "car it fails on fails the design (default 20; 0: the corners only)")
+    p.add_argument("--no-tolerances", action="store_true",
+                   help="skip the tolerance check (the nominal car only)")
     p.add_argument("--duration", type=_duration, default=600.0, metavar="S",
                    help="seconds of each realisation after a 10 s start-up, from 1 to 3600 "
                    "(default 600: the 95 %% confidence half-width of every x90 below 2 %%)")

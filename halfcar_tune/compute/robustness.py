@@ -145,10 +145,11 @@ def _lag_loop(car: HalfCar, K: Array, bw: float | None, gains: tuple[float, floa
 
 
 def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
-                              points: int = 150) -> RobustnessMeasures:
+                              points: int = 150, static: bool = True) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of ``u = -K x`` (``K`` (2, 12) [N per state unit]) on
     ``car``, through a first-order actuator lag of ``actuator_bandwidth`` [Hz] if given;
-    ``points``: the disk margin's frequency grid."""
+    ``points``: the disk margin's frequency grid; ``static=False`` leaves the static loads
+    and offsets out (no case: for a caller that limits neither)."""
     lam = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, (1.0, 1.0))).astype(complex)
     stable = bool(lam.real.max() < 0)
     dm = disk_margin(state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth),
@@ -161,7 +162,9 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
         cases.append(GainCase(name, g, decay > 0, decay))
     return RobustnessMeasures(kind="state", disk_margin=dm,
                               time_constant=slowest_time_constant(lam),
-                              static=state_feedback_static(car, K), gain_cases=tuple(cases))
+                              static=(state_feedback_static(car, K) if static
+                                      else StaticBehaviour(loads=(), offsets=())),
+                              gain_cases=tuple(cases))
 
 
 def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float]) -> Array:

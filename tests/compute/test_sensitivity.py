@@ -33,6 +33,7 @@ from halfcar_tune.compute.robust import RobustPlant, evaluate_robust_design, pre
 from halfcar_tune.compute.sensitivity import gain_sensitivity, x90_sensitivity
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measure_sensitivity
+from halfcar_tune.study.engine.robustness_terms import SCREEN, is_robust_constraint
 
 H = 1e-5
 """Central-difference step in ``log10`` weight."""
@@ -187,6 +188,50 @@ def test_gain_derivative_with_a_cross_term_equals_central_differences(plant: Pla
     assert np.abs(wrong[0] - fd).max() > 1e-3 * np.abs(fd).max()
 
 
+def _screened(constraints: dict[str, float]) -> set[str]:
+    """The robustness constraints whose Jacobian rows are screened to zero: all of them
+    when every one is at least SCREEN inside its limit."""
+    robust = [k for k in constraints if is_robust_constraint(k)]
+    if robust and max(constraints[k] for k in robust) <= -SCREEN:
+        return set(robust)
+    return set()
+
+
+def test_robustness_rows_near_their_limits_equal_central_differences() -> None:
+    """With a disk-margin limit near the design's own margin the rows are not screened: the
+    forward differences in the gain equal central differences of measure."""
+    import dataclasses
+
+    from halfcar_tune.model.robustness import Robustness
+
+    base = prepare("paper")
+    x = np.random.default_rng(11).uniform(-3, 3, 10)
+    alpha = robust_measures_alpha(base, x)
+    s0 = dataclasses.replace(base.scenario, robustness=Robustness(
+        min_disk_margin=0.95 * alpha, max_time_constant=4.0))
+    plant = prepare(s0)
+    s = measure_sensitivity(plant, "adm", _weights(x))
+    assert not _screened(s.constraints)
+    m = measure(plant, "adm", _weights(x))
+    J = np.vstack([*(s.parts_jacobian[k] for k in OBJECTIVES), s.constraints_jacobian])
+    names = [*(f"{k}{i}" for k in OBJECTIVES for i in range(len(s.parts[k]))),
+             *s.constraints]
+    fd = _central(lambda y: _terms(measure(plant, "adm", _weights(y))), x)
+    row = names.index("disk_margin")
+    assert np.abs(J[row]).max() > 0
+    np.testing.assert_allclose(J[row], fd[row], rtol=0.05,
+                               atol=0.05 * np.abs(fd[row]).max())
+    assert _terms(s) == pytest.approx(_terms(m), rel=1e-10, abs=1e-12)
+
+
+def robust_measures_alpha(plant: Plant, x: NDArray[np.float64]) -> float:
+    from halfcar_tune.compute.evaluate import make_design
+    from halfcar_tune.study.engine.robustness_terms import state_robust_measures
+
+    return state_robust_measures(plant, make_design(plant, "adm", _weights(x)).K
+                                 ).disk_margin.alpha
+
+
 def _terms(m: object) -> NDArray[np.float64]:
     parts = m.parts  # type: ignore[attr-defined]
     return np.array([*(t for k in OBJECTIVES for t in parts[k]),
@@ -211,5 +256,21 @@ def test_measure_sensitivity_equals_central_differences_of_measure(
     fd = _central(lambda y: _terms(measure(plant, method, _weights(y), comfort=comfort)), x)
     magnitude = np.array([*(t for k in OBJECTIVES for t in s.parts[k]),
                           *(c + 1.0 for c in s.constraints.values())])  # x90 / scale
-    err = _excess(J, fd, magnitude)
+    # the robustness constraints a quarter or more inside their limits have zero rows
+    # (robustness_terms.SCREEN: SLSQP sees their exact values); the others are compared
+    names = [*(f"{k}{i}" for k in OBJECTIVES for i in range(len(s.parts[k]))),
+             *s.constraints]
+    # (forward differences in the gain, exact to first order: compared to 2 %)
+    screened = _screened(s.constraints)
+    robust = [n for n in s.constraints if is_robust_constraint(n)]
+    for k in robust:
+        row = J[names.index(k)]
+        if k in screened:
+            assert s.constraints[k] <= -SCREEN
+            assert not row.any()
+        else:
+            ref = fd[names.index(k)]
+            np.testing.assert_allclose(row, ref, rtol=0.02, atol=0.02 * np.abs(ref).max())
+    keep = [i for i, n in enumerate(names) if n not in robust]
+    err = _excess(J[keep], fd[keep], magnitude[keep])
     assert err.max() <= 1.0, err.max()

@@ -18,10 +18,17 @@ from halfcar_tune.study.tables.results import trials_frame
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    """A 4-trial state-feedback study of paper-sensors (trial 2 feasible, 0 not), with a
-    FAIL trial 4 and a RUNNING trial 5 of trial 0's weights added."""
+    """A 4-trial state-feedback study of paper-sensors without its [robustness] limits (a
+    state gain cannot meet its load limits; trial 2 feasible, 0 not), with a FAIL trial 4
+    and a RUNNING trial 5 of trial 0's weights added."""
+    import dataclasses
+
+    from halfcar_tune.model.robustness import Robustness
+    from halfcar_tune.model.scenario import load_scenario
+
     url = f"sqlite:///{tmp_path_factory.mktemp('st') / 's.db'}"
-    tune(trials=4, scenario="paper-sensors", refine=False, verify=False, controller="state",
+    scenario = dataclasses.replace(load_scenario("paper-sensors"), robustness=Robustness())
+    tune(trials=4, scenario=scenario, refine=False, verify=False, controller="state",
          storage=url, study_name="s")
     st = optuna.load_study(study_name="s", storage=url)
     t0 = st.trials[0]

@@ -21,7 +21,8 @@ SCENARIO = "paper-sensors"
 @pytest.fixture(scope="module")
 def lqg_report(tmp_path_factory: pytest.TempPathFactory):
     tmp = tmp_path_factory.mktemp("lqg-report")
-    r = tune(trials=16, scenario=SCENARIO, refine=False, storage=f"sqlite:///{tmp / 's.db'}")
+    # 24 trials: the first feasible designs under every [robustness] limit are #16 and #19
+    r = tune(trials=24, scenario=SCENARIO, refine=False, storage=f"sqlite:///{tmp / 's.db'}")
     out = tmp / "report"
     build_report(r.study, out, duration=5.0)
     return r.study, (out / "report.md").read_text(encoding="utf-8")

@@ -11,6 +11,7 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import ScenarioError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
 from halfcar_tune.study.engine import objectives as o
+from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
 
 
 def _scenario(tmp_path, text: str):
@@ -70,8 +71,10 @@ def test_exact_gradients_of_every_constraint(seed: int) -> None:
         return Weights(**dict(zip(TABLE3_VARIABLES, 10.0**v, strict=True)))
 
     s = o.measure_sensitivity(plant, "adm", w(x))
-    names = list(s.constraints)
-    assert names == list(o.measure(plant, "adm", w(x)).constraints)
+    assert list(s.constraints) == list(o.measure(plant, "adm", w(x)).constraints)
+    # the [robustness] rows are forward differences or screened (test_sensitivity)
+    exact = [i for i, k in enumerate(s.constraints) if not is_robust_constraint(k)]
+    names = [list(s.constraints)[i] for i in exact]
     h = 1e-6
     for i in range(10):
         e = np.zeros(10)
@@ -79,7 +82,7 @@ def test_exact_gradients_of_every_constraint(seed: int) -> None:
         cp = o.measure(plant, "adm", w(x + e)).constraints
         cm = o.measure(plant, "adm", w(x - e)).constraints
         fd = np.array([(cp[k] - cm[k]) / (2 * h) for k in names])
-        assert np.all(np.abs(fd - s.constraints_jacobian[:, i])
+        assert np.all(np.abs(fd - s.constraints_jacobian[exact, i])
                       <= 1e-4 * np.abs(fd) + 1e-6), (i, names)
     assert all(math.isfinite(v) for v in s.constraints.values())
 

@@ -105,7 +105,13 @@ def test_lqg_measure_names_and_no_exact_gradient() -> None:
     w = s.weights
     m_state = objectives.measure(plant, "adm", w)
     m_lqg = objectives.measure(plant, "adm", w, controller="lqg")
-    assert list(m_lqg.constraints) == list(m_state.constraints)
+    # the same names, but for the offsets: of the LQG's sensors, of the state gain's heights
+    def common(c: dict[str, float]) -> list[str]:
+        return [k for k in c if not k.startswith("offset_force:")]
+
+    assert common(m_lqg.constraints) == common(m_state.constraints)
+    assert {k.split(":")[1] for k in m_lqg.constraints if k.startswith("offset_force:")} \
+        == set(plant.scenario.sensors.names)
     assert "damping" in m_lqg.constraints and "step_force:f1" in m_lqg.constraints
     assert all(math.isfinite(v) for v in m_lqg.constraints.values())
     sens = objectives.measure_sensitivity(plant, "adm", w)
@@ -210,7 +216,8 @@ def test_refinement_runs_on_lqg(tmp_path: Path) -> None:
     comfort = [t for t in refined if t.user_attrs["refine_kind"] == "comfort"]
     assert comfort
     start = trials[comfort[0].user_attrs["refined_from"]]
-    assert comfort[0].values[0] < 0.8 * start.values[0]  # 0.345 from 0.585 (seed 0)
+    # 0.658 from 0.741 (seed 0, every [robustness] limit held; 0.345 from 0.585 without)
+    assert comfort[0].values[0] < 0.95 * start.values[0]
     # the refined design is the LQG controller of its weights
     ref = _reference_x90(comfort[0].params)
     assert comfort[0].user_attrs["x90"]["xp1_acc"] == pytest.approx(ref["xp1_acc"], rel=1e-10)

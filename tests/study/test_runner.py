@@ -60,6 +60,12 @@ class FakeConfig:
     controller_kind: str = "state"
 
 
+ROBUSTNESS = ("robustness limits held: min_disk_margin 0.67, max_time_constant 4 s; relaxed "
+              "from the recommended (load_travel_ratio 1, load_force 450 N, offset_force 100 "
+              "N) by paper (docs/robust-loop.md)")
+"""The tally's robustness line of a paper run (issue 28 item 2)."""
+
+
 def _trials() -> pd.DataFrame:
     return pd.DataFrame({"state": ["COMPLETE", "COMPLETE", "FAIL"],
                          "feasible": [False, False, False], "comfort": [0.1, 0.2, None]})
@@ -88,7 +94,7 @@ def test_the_outcome_tallies_and_picks_the_status(plant: Plant, interrupted: boo
     run = SearchRun(FakeConfig(), FakeResult(interrupted, timed_out))  # type: ignore[arg-type]
     outcome = measure_run(run, plant, _trials(), say=print)
     assert outcome.yardstick == () and outcome.ladder is None
-    assert outcome.tally == ("2 complete (0 feasible), 1 failed",)
+    assert outcome.tally == (ROBUSTNESS, "2 complete (0 feasible), 1 failed")
     assert outcome.status == status and outcome.interrupted is interrupted
     assert outcome.closing == (closing,)
 
@@ -100,6 +106,7 @@ def test_a_front_not_verified_is_said(plant: Plant) -> None:
     outcome = measure_run(SearchRun(FakeConfig(), result),  # type: ignore[arg-type]
                           plant, _trials(), say=print)
     assert outcome.tally == (
+        ROBUSTNESS,
         "not verified in time domain: HALFCAR_NO_VERIFY is set; the front, the best designs "
         "above and pareto.csv are feasible in the linear model only (docs/verification.md)",
         "2 complete (0 feasible), 1 failed")

@@ -11,12 +11,14 @@ import pytest
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.buildable import Buildable
 from halfcar_tune.model.hardware import Actuator, Stops
+from halfcar_tune.model.robustness import Robustness
 from halfcar_tune.model.scenario import load_scenario
 from halfcar_tune.study.tables.results import trials_frame
 from halfcar_tune.study.verification import front as vf
 
-SCENARIO = replace(load_scenario("paper"), buildable=Buildable())
-"""The default scenario (with its ``[stops]``) without its buildability limits."""
+SCENARIO = replace(load_scenario("paper"), buildable=Buildable(), robustness=Robustness())
+"""The default scenario (with its ``[stops]``) without its buildability and robustness limits
+(a 0.5 Hz lag leaves no design its disk margin)."""
 LAGGED = replace(SCENARIO, actuator=Actuator(max_force=500.0, bandwidth=0.5))
 """The same car with a 0.5 Hz actuator lag (issue 26's ``bandwidth = 0.5``)."""
 

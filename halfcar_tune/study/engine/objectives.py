@@ -52,7 +52,7 @@ must name and order the same constraints; one module keeps them in step.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from statistics import NormalDist
@@ -564,6 +564,23 @@ def lqg_controller(plant: Plant, method: str, weights: Weights,
     if sp is None:
         sp = sampled_plant(plant)
     return structured_lqg_design(sp, lqg_problem(plant, method, weights), plant.scenario.lqg)
+
+
+def speed_schedule(plant: Plant, method: str, weights: Weights
+                   ) -> Callable[[float], LqgController]:
+    """``schedule(speed)``: the sampled controller of ``weights`` (:func:`lqg_controller`)
+    designed on ``plant``'s car and road surface (its calibrated roughness kept) at ``speed``
+    [m/s]: the controller a car scheduled on its measured speed runs there."""
+    from dataclasses import replace
+
+    from halfcar_tune.compute.evaluate import prepare
+
+    def at(speed: float) -> LqgController:
+        s = plant.scenario
+        p = prepare(replace(s, road=replace(s.road, speed=float(speed)), calibration=None))
+        return lqg_controller(p, method, weights)
+
+    return at
 
 
 def design(plant: Plant, method: str, weights: Weights) -> Design:

@@ -57,6 +57,26 @@ ROBUST_COLUMNS: dict[str, tuple[str, str]] = {
 
 FD_STEP = 1e-3
 """Forward-difference step of the robustness constraints' Jacobian [decades of a weight]."""
+SCREEN = 0.25
+"""When every robustness constraint is at least this far inside its limit (``<= -SCREEN``:
+alpha at least 1.25 x its limit, the slowest mode at most 0.75 x, ...), its Jacobian rows are
+given as zero instead of by differences: the refinement's SLSQP sees each constraint's exact
+value at every point it tries, so it computes the rows again as soon as one comes near its
+limit. On ``paper`` this is every design the refinement meets (alpha 0.97-1.47 against 0.67,
+time constants below 0.9 s against 4 s), and it takes the refinement's cost back to what it
+was without the limits (50 ms per step to 7 ms)."""
+
+
+ROBUST_CONSTRAINT_KINDS = ("disk_margin", "time_constant", "gain_stability", "load_travel_low",
+                           "load_travel_high", "load_force", "offset_force")
+"""The kinds of the robustness constraints (a name's part before its first ``:``;
+:func:`~halfcar_tune.compute.robustness.robustness_constraints`)."""
+
+
+def is_robust_constraint(name: str) -> bool:
+    """Whether the constraint ``name`` is one of the ``[robustness]`` limits (its Jacobian
+    rows come from forward differences, or are screened to zero: :data:`SCREEN`)."""
+    return name.split(":")[0] in ROBUST_CONSTRAINT_KINDS
 
 
 def state_robust_measures(plant: Plant, K: Array) -> RobustnessMeasures:
@@ -107,9 +127,16 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
     base, _ = state_robust_constraints(plant, K)
     if not base:
         return {}, []
+    if max(base.values()) <= -SCREEN:
+        return base, [np.zeros(dK.shape[0]) for _ in base]
+    limits = plant.scenario.robustness
+    static = limits.load_travel_ratio is not None or limits.load_force is not None or (
+        limits.offset_force is not None)
     cols = []
     for j in range(dK.shape[0]):
-        c, _ = state_robust_constraints(plant, K + FD_STEP * dK[j])
+        m = state_feedback_robustness(plant.car, K + FD_STEP * dK[j], static=static,
+                                      actuator_bandwidth=plant.scenario.actuator.bandwidth)
+        c = robustness_constraints(m, limits)
         cols.append([(c[k] - base[k]) / FD_STEP for k in base])
     J = np.array(cols).T  # (constraints, p)
     return base, [np.asarray(row, dtype=float) for row in J]

@@ -44,9 +44,11 @@ __all__ = [
 VERIFY_PREFIX = "verify:"
 """Study attribute prefix of a trial's verdict (``verify:<trial number>``)."""
 
-FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 4, "duration": 30.0}
-"""The verification of each front design: four seeded roads of 30 s after the start-up, and
-every default road event (docs/verification.md). A design passes only when each Table 3 x90
+FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 4, "duration": 30.0, "model_draws": 20}
+"""The verification of each front design: four seeded roads of 30 s after the start-up,
+every default road event (docs/verification.md), and the cars within the tolerances (the six
+actuator-gain corners and 20 seeded model draws on the exact linear loop;
+docs/robust-loop.md). A design passes only when each Table 3 x90
 is below its limit with 95 % confidence (or, where the loop stayed linear, its exact linear
 x90 is); one left undecided by these four roads is simulated again on
 :data:`FRONT_RETRY_REALISATIONS` fresh ones, and that verdict stands (still undecided: not a
@@ -56,10 +58,11 @@ FRONT_RETRY_REALISATIONS = 16
 shrinks about 2.6 x against four)."""
 
 
-VERDICT_RULE = 2
+VERDICT_RULE = 3
 """Version of the pass rule and of the front's settings; part of every verdict's basis, so a
 verdict made under an older rule is made again. 2: a design passes only when each Table 3
-x90 is below its limit with 95 % confidence (issue 26)."""
+x90 is below its limit with 95 % confidence (issue 26); 3: and it passes on every car within
+the tolerances (issue 28)."""
 
 
 def verdict_basis(identity: Any) -> str | None:
@@ -149,11 +152,16 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
     def once(w: Weights, rng: np.random.Generator, label: str, settings: Mapping[str, Any]
              ) -> Any:
         if controller == "lqg":
-            from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+            from halfcar_tune.study.engine.objectives import (
+                lqg_controller,
+                sampled_plant,
+                speed_schedule,
+            )
 
             sp = sampled_plant(plant)
             ctrl = lqg_controller(plant, method, w, sp)
-            return verify_controller(plant, ctrl, sp, rng=rng, label=label, **settings)
+            return verify_controller(plant, ctrl, sp, rng=rng, label=label,
+                                     schedule=speed_schedule(plant, method, w), **settings)
         return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
                              **settings)
 

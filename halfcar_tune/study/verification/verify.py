@@ -59,18 +59,25 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import LqgController
+    from halfcar_tune.compute.robustness import RobustnessMeasures
     from halfcar_tune.compute.sampled import SampledPlant
+    from halfcar_tune.compute.tolerance import ToleranceCheck
 
 __all__ = [
     "DEFAULT_EVENTS",
     "DURATION_RANGE",
     "FINAL_WINDOW",
     "LIMIT_CYCLE_FRACTION",
+    "MAX_EVENT_TAIL",
+    "MAX_MODEL_DRAWS",
     "MAX_REALISATIONS",
+    "MIN_EVENT_TAIL",
+    "MODEL_DRAWS",
     "SETTLING_BAND",
     "EventResult",
     "SeatMeasures",
     "Verification",
+    "event_tail_for",
     "verify",
     "verify_controller",
     "verify_design",
@@ -96,6 +103,50 @@ _LINEAR_TOLERANCE = 1e-9
 """Relative slack of the exact linear x90 against its limit (the search's own constraint is
 met to rounding)."""
 _SEATS = {"xp1": "xp1_acc_wk", "xp2": "xp2_acc_wk"}
+MIN_EVENT_TAIL = 10.0
+"""Shortest default tail after an event [s]."""
+MAX_EVENT_TAIL = 120.0
+"""Longest default tail [s]: a loop slower than 24 s is judged on two minutes."""
+
+
+def event_tail_for(time_constant: float) -> float:
+    """The default tail after an event [s]: five of the loop's slowest time constants
+    ``time_constant`` [s] (a mode has decayed to 0.7 % of its start), at least
+    :data:`MIN_EVENT_TAIL` and at most :data:`MAX_EVENT_TAIL`, plus the final window."""
+    if not math.isfinite(time_constant):
+        return MAX_EVENT_TAIL
+    return min(MAX_EVENT_TAIL, max(MIN_EVENT_TAIL, 5.0 * time_constant + FINAL_WINDOW))
+
+
+MODEL_DRAWS = 20
+"""Cars drawn within the tolerances by default, beside the six actuator-gain corners."""
+MAX_MODEL_DRAWS = 1000
+
+
+def _with_robustness(v: Verification, plant: Plant, m: RobustnessMeasures,
+                     check: ToleranceCheck | None) -> Verification:
+    """``v`` with the robustness measures judged against the scenario's ``[robustness]``
+    limits and the tolerance check's verdict joined to its own: one verdict, every reason."""
+    from dataclasses import replace
+
+    from halfcar_tune.study.verification.robust_verdict import robustness_reasons
+
+    extra = robustness_reasons(m, plant.scenario.robustness)
+    if check is not None:
+        extra += check.reasons()
+    return replace(v, robustness=m, tolerance=check, passes=v.passes and not extra,
+                   reasons=v.reasons + extra)
+
+
+def _draws(rng: np.random.Generator, n: int | None, n_sensors: int) -> tuple[Any, ...]:
+    """The actuator-gain corners and ``n`` seeded model draws (``rng`` is a child of the
+    verification's, spawned after the roads: they are unchanged by the check)."""
+    from halfcar_tune.compute.tolerance import gain_draws, model_draws
+
+    if n is None:
+        return ()
+    child = rng.spawn(1)[0]
+    return gain_draws() + (model_draws(child, n, n_sensors) if n else ())
 
 
 @dataclass(frozen=True)
@@ -219,6 +270,14 @@ class Verification:
     linear_loop: bool = False
     """The loop stayed linear on every realisation, and the limits were judged on the exact
     linear x90."""
+    robustness: RobustnessMeasures | None = None
+    """The loop's robustness measures (disk margin, slowest mode, static loads and offsets);
+    each ``[robustness]`` limit of the scenario is judged (a failure is among
+    :attr:`reasons`)."""
+    tolerance: ToleranceCheck | None = None
+    """The design on cars within their tolerances (actuator-gain corners and seeded model
+    draws, :mod:`~halfcar_tune.compute.tolerance`); None when not checked. A failing car
+    fails the design (its sentence is among :attr:`reasons`)."""
 
     @property
     def unsettled(self) -> tuple[str, ...]:
@@ -264,6 +323,9 @@ class Verification:
             "judged": dict(self.judged),
             "undecided": list(self.undecided),
             "linear_loop": self.linear_loop,
+            "robustness": (self.robustness.to_dict() if self.robustness is not None
+                           else None),
+            "tolerance": self.tolerance.to_dict() if self.tolerance is not None else None,
             "units": dict(self.units),
         })
 
@@ -335,9 +397,11 @@ def verify_design(
     plant: Plant, K: Any, *, rng: np.random.Generator, label: str = "design",
     realisations: int = 12, duration: float = 600.0, settle: float = 10.0,
     events: Sequence[RoadEvent] = DEFAULT_EVENTS, dt: float = DEFAULT_DT,
-    switches: Nonlinearities | None = None, event_tail: float = 10.0, record_every: int = 4,
+    switches: Nonlinearities | None = None, event_tail: float | None = None,
+    record_every: int = 4, model_draws: int | None = MODEL_DRAWS,
 ) -> Verification:
-    """Verify a gain in time domain with the car's nonlinearities.
+    """Verify a gain in time domain with the car's nonlinearities, and on cars within their
+    tolerances.
 
     Parameters
     ----------
@@ -361,10 +425,16 @@ def verify_design(
         Largest time step [s].
     switches : Nonlinearities, optional
         Which nonlinearities are on (all, by default).
-    event_tail : float
-        Time simulated after the rear wheel leaves an event [s].
+    event_tail : float, optional
+        Time simulated after the rear wheel leaves an event [s]; by default
+        :func:`event_tail_for` the loop's slowest mode (five time constants, at least 10 s).
     record_every : int
         Steps between the samples the quantiles are taken from on the random road.
+    model_draws : int or None
+        Cars drawn within :data:`~halfcar_tune.compute.tolerance.TOLERANCES` (seeded from
+        ``rng``), checked with the six actuator-gain corners on the exact linear loop
+        (stability and every Table 3 x90); None: no tolerance check. A state gain on a
+        scenario with an actuator lag is not checked (its loop is not the continuous one).
 
     Raises
     ------
@@ -373,9 +443,15 @@ def verify_design(
     ParameterError
         A bad option (the message names it).
     """
-    _check_options(realisations, duration, event_tail, dt)
-    sw = switches if switches is not None else Nonlinearities()
     K = np.asarray(K, dtype=float)
+    if event_tail is None:
+        n = plant.aug.n_plant
+        lam = np.linalg.eigvals(plant.aug.A[:n, :n] - plant.aug.B[:n] @ K)
+        decay = -float(lam.real.max())
+        event_tail = event_tail_for(1.0 / decay if decay > 0 else math.inf)
+    _check_options(realisations, duration, event_tail, dt)
+    _check_draws(model_draws)
+    sw = switches if switches is not None else Nonlinearities()
     hw = hardware_of(plant)
     linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
     sim = _Simulator(
@@ -384,19 +460,28 @@ def verify_design(
             plant, K, prof, switches=sw, hardware=hw, settle=settle_, record_every=every),
         event=lambda prof: simulate_nonlinear(plant, K, prof, switches=sw),
         linear_exact=hw.bandwidth is None or not sw.lag)
-    return _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
-                   duration=duration, settle=settle, events=events, dt=dt,
-                   event_tail=event_tail, record_every=record_every)
+    v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
+                duration=duration, settle=settle, events=events, dt=dt,
+                event_tail=event_tail, record_every=record_every)
+    from halfcar_tune.compute.robustness import state_feedback_robustness
+    from halfcar_tune.compute.tolerance import check_tolerances
+
+    m = state_feedback_robustness(plant.car, K, actuator_bandwidth=hw.bandwidth)
+    draws = _draws(rng, model_draws, 0) if hw.bandwidth is None else ()
+    return _with_robustness(v, plant, m, check_tolerances(plant, draws, K=K) if draws else None)
 
 
 def verify_controller(
     plant: Plant, ctrl: LqgController, sp: SampledPlant, *, rng: np.random.Generator,
     label: str = "controller", realisations: int = 12, duration: float = 600.0,
     settle: float = 10.0, events: Sequence[RoadEvent] = DEFAULT_EVENTS,
-    dt: float = DEFAULT_DT, switches: Nonlinearities | None = None, event_tail: float = 10.0,
+    dt: float = DEFAULT_DT, switches: Nonlinearities | None = None,
+    event_tail: float | None = None, model_draws: int | None = MODEL_DRAWS,
+    schedule: Callable[[float], LqgController] | None = None,
 ) -> Verification:
     """Verify a sampled controller in time domain with the car's nonlinearities (the pass
-    rule of :func:`verify_design`; the linear x90 are the sampled loop's exact ones).
+    rule of :func:`verify_design`; the linear x90 are the sampled loop's exact ones), and on
+    cars within their tolerances (each draw's sensors scaled too).
 
     The controller runs as on the car (:func:`~halfcar_tune.compute.nonlinear_sampled.
     simulate_sampled`: its sensors with their noise, its rate and delay, its command held
@@ -414,6 +499,11 @@ def verify_controller(
         Its sampled plant.
     rng : numpy.random.Generator
         Source of the road realisations and of the sensor noise.
+    schedule : callable, optional
+        ``schedule(speed)``: the controller of the same weights designed for ``speed`` [m/s];
+        a car within the tolerances at another speed runs it (the filter's road model and
+        rear-wheel delay are that speed's; every car measures its speed). Without it the
+        nominal controller meets every speed.
 
     The other parameters are those of :func:`verify_design`.
 
@@ -427,10 +517,15 @@ def verify_controller(
     from halfcar_tune.compute.lqg import evaluate_lqg
     from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
 
+    ev = evaluate_lqg(sp, ctrl)
+    if event_tail is None:
+        r = ev.spectral_radius
+        event_tail = event_tail_for(-ctrl.sample_time / math.log(r) if 0 < r < 1
+                                    else math.inf)
     _check_options(realisations, duration, event_tail, dt)
+    _check_draws(model_draws)
     sw = switches if switches is not None else Nonlinearities()
     hw = hardware_of(plant)
-    ev = evaluate_lqg(sp, ctrl)
     linear = {k: float(v) for k, v in ev.x90.items()}
     T = ctrl.sample_time
     m = max(1, math.ceil(T / dt - 1e-9))
@@ -445,9 +540,26 @@ def verify_controller(
                                 noise=False)
 
     sim = _Simulator(grid=lambda prof: resample_profile(prof, step), run=run, event=event)
-    return _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
-                   duration=duration, settle=settle, events=events, dt=step / 4,
-                   event_tail=event_tail, record_every=m)
+    v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
+                duration=duration, settle=settle, events=events, dt=step / 4,
+                event_tail=event_tail, record_every=m)
+    from halfcar_tune.compute.robustness import lqg_robustness
+    from halfcar_tune.compute.tolerance import check_tolerances
+
+    draws = _draws(rng, model_draws, ctrl.B.shape[1])
+    return _with_robustness(
+        v, plant, lqg_robustness(sp, ctrl),
+        check_tolerances(plant, draws, controller=(sp, ctrl), schedule=schedule)
+        if draws else None)
+
+
+def _check_draws(model_draws: Any) -> None:
+    if model_draws is None:
+        return
+    if (isinstance(model_draws, bool) or not isinstance(model_draws, int)
+            or not 0 <= model_draws <= MAX_MODEL_DRAWS):
+        raise ParameterError(f"model_draws must be a whole number 0-{MAX_MODEL_DRAWS} (or "
+                             f"None: no tolerance check), got {model_draws!r}")
 
 
 def _check_options(realisations: Any, duration: Any, event_tail: Any, dt: Any) -> None:
