@@ -54,16 +54,16 @@ def test_bad_input_is_one_line_exit_2() -> None:
 
 def test_verify_on_a_sensors_scenario_runs_the_lqg_controller(tmp_path) -> None:
     """On paper-sensors `verify` runs the sampled LQG controller (the default there): the
-    plain LQG controller of Table 5 rings after the step (exit 1); with paper-sensors' [lqg]
+    plain LQG controller of Table 5 fails (exit 1: its 7.98 s mode); with paper-sensors' [lqg]
     structure (recovery, washout, travel stiffness: issue 28 item 4) it settles, with a
-    steady force of a few N; `--controller lqg` on a scenario without sensors is one line,
+    steady force of a few N, and fails only its disk margin; `--controller lqg` on a scenario without sensors is one line,
     exit 2."""
     import re
     from pathlib import Path
 
     text = (Path(__file__).parents[1] / "halfcar_tune" / "scenarios"
             / "paper-sensors.toml").read_text()
-    plain = re.sub(r"^\[lqg\].*?(?=^\[weights\])", "", text, flags=re.M | re.S)
+    plain = re.sub(r"^\[lqg\].*?(?=^\[robustness\])", "", text, flags=re.M | re.S)
     assert "recovery_force" not in plain
     (tmp_path / "plain.toml").write_text(plain)
     args = ("--realisations", "2", "--duration", "20", "--event", "step", "--json")
@@ -71,10 +71,16 @@ def test_verify_on_a_sensors_scenario_runs_the_lqg_controller(tmp_path) -> None:
     assert p.returncode == 1, p.stderr
     data = json.loads(p.stdout)
     assert data["design"].endswith("the sampled LQG controller of its 7 sensors")
-    assert data["reasons"][0].startswith("step 0.05 m x 0 m at 20 m/s: limit cycle")
+    assert any(r.startswith("robustness: the slowest mode's time constant 7.98 s")
+               for r in data["reasons"]), data["reasons"]
     p = cli("verify", "--scenario", "paper-sensors", *args)
-    assert p.returncode == 0, p.stdout
-    step = json.loads(p.stdout)["events"][0]
+    robust = json.loads(p.stdout)
+    # Table 5's weights are not a design the search offers: their disk margin, 0.621, is
+    # below paper-sensors' 0.67, and that is the only reason
+    assert p.returncode == 1
+    assert [r.split(" (")[0] for r in robust["reasons"]] == ["robustness: disk margin alpha "
+                                                             "0.621"]
+    step = robust["events"][0]
     assert step["settling_time"] is not None
     assert max(abs(f) for f in step["steady_force"].values()) < 10.0  # N: -1.4 / -1.9 measured
     bad = cli("verify", "--scenario", "paper", "--controller", "lqg", "--no-events")

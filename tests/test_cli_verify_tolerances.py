@@ -67,7 +67,8 @@ def test_the_plain_lqg_controller_fails_on_a_car_with_stronger_actuators(tmp_pat
 def test_the_event_tail_sees_the_slowest_mode(tmp_path: Path) -> None:
     """Issue 28 item 5: the tail after an event is five slowest time constants (plus the
     final window), not a fixed 10 s: the plain LQG controller's 7.98 s filter mode is watched
-    for 40.9 s, and its step response is still swinging then."""
+    for 40.9 s, and its step response, which a 10 s tail called a limit cycle, settles after
+    some 30 s (test_verify_lqg shows the short tail's reading)."""
     from halfcar_tune.study.verification.verify import event_tail_for
 
     assert event_tail_for(0.5) == 10.0
@@ -79,8 +80,7 @@ def test_the_event_tail_sees_the_slowest_mode(tmp_path: Path) -> None:
     (tmp_path / "plain.toml").write_text(plain)
     p = cli("verify", "--scenario", str(tmp_path / "plain.toml"), "--realisations", "2",
             "--duration", "5", "--event", "step", "--no-tolerances", "--json")
-    assert p.returncode == 1
-    cycle = [r for r in json.loads(p.stdout)["reasons"] if "limit cycle" in r]
-    assert cycle, p.stdout
-    after = float(re.search(r"N ([0-9.]+) s after it", cycle[0])[1])
-    assert after == pytest.approx(5 * 7.98, abs=0.2)
+    assert p.returncode == 1  # its slow mode, against the scenario's 4 s
+    step = json.loads(p.stdout)["events"][0]
+    assert not step["limit_cycle"]
+    assert step["settling_time"] == pytest.approx(30.3, abs=3.0)

@@ -9,6 +9,7 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.model.events import RoadEvent
 from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.results import trials_frame
@@ -19,23 +20,33 @@ SCENARIO = "paper-sensors"
 
 
 def test_table5_lqg_rings_after_a_road_step() -> None:
-    """Table 5's weights as the LQG controller of paper-sensors: the random road is within
-    every limit, but after a 5 cm step (and a ramp) the force still swings 9 s later, a slow
-    oscillation of the estimated absolute heights; the verdict says so. The linear x90 it
-    compares against are the sampled loop's exact ones."""
+    """Table 5's weights as the plain LQG controller of paper-sensors: the random road is
+    within every limit, but after a 5 cm step the force swings for 30 s, the slow mode of
+    the estimated absolute heights (7.98 s). A 10 s tail read it as a limit cycle; the
+    default tail (five time constants) sees it settle, and the verdict fails the design for
+    what it is: a mode slower than the scenario's 4 s, instability at 1.4 x actuator gain.
+    The linear x90 it compares against are the sampled loop's exact ones."""
     plant = prepare(SCENARIO)
     sp = sampled_plant(plant)
     ctrl = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
-    v = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), **FRONT_SETTINGS)
+    settings = {**FRONT_SETTINGS, "events": (RoadEvent("step"),)}
+    v = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), **settings)
     exact = evaluate_lqg(sp, ctrl).x90
     assert v.linear_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=1e-12)
     assert not v.passes
-    assert any(r.startswith("step 0.05 m x 0 m at 20 m/s: limit cycle") for r in v.reasons)
+    assert any(r.startswith("robustness: the slowest mode's time constant 7.98 s exceeds the "
+                            "limit 4 s") for r in v.reasons), v.reasons
+    assert any(r.startswith("tolerances: unstable on the car with actuator gain 1.4 / 1.4")
+               for r in v.reasons)
     assert not any(r.startswith(("xp1_acc", "f1:", "f2:")) for r in v.reasons)
-    step = next(e for e in v.events if e.event.kind == "step")
-    assert max(step.residual_swing) > 0.05 * 500.0
+    step = v.events[0]
+    assert not step.limit_cycle and step.settling_time is not None
+    assert step.settling_time > 20.0  # s: 30.3 measured
+    short = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), event_tail=10.0,
+                              **settings)
+    assert short.events[0].limit_cycle  # what a 10 s tail called it
     # the seat accelerations on the random road: simulated within 25 % of the exact x90
-    # (two 30 s roads)
+    # (four 30 s roads)
     assert v.simulated_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=0.25)
 
 
