@@ -56,8 +56,8 @@ def test_verify_on_a_sensors_scenario_runs_the_lqg_controller(tmp_path) -> None:
     """On paper-sensors `verify` runs the sampled LQG controller (the default there): the
     plain LQG controller of Table 5 fails (exit 1: its 7.98 s mode); with paper-sensors' [lqg]
     structure (recovery, washout, travel stiffness: issue 28 item 4) it settles, with a
-    steady force of a few N, and fails only its disk margin; `--controller lqg` on a scenario without sensors is one line,
-    exit 2."""
+    steady force of a few N, and fails only its disk margin; `--controller lqg` on a
+    scenario without sensors is one line, exit 2."""
     import re
     from pathlib import Path
 

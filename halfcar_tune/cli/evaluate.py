@@ -43,6 +43,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return _evaluate_lqg(args, plant, weights)
     ev = evaluate_design(plant, make_design(plant, args.method, weights))
     limits = s.limits.as_dict()
+    robust = None
+    if controller != "passive":
+        from halfcar_tune.compute.robustness import state_feedback_robustness
+
+        robust = state_feedback_robustness(plant.car, ev.design.K,
+                                           actuator_bandwidth=s.actuator.bandwidth)
     if args.json:
         print(json.dumps({
             "scenario": s.name,
@@ -56,7 +62,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             "gain": {"rows": list(INPUTS), "columns": list(STATES),
                      "units": [_gain_unit(c) for c in STATES],
                      "values": ev.design.K.tolist()},
-        }, indent=2))
+            **_robust_json(robust, s),
+        }, indent=2, allow_nan=False))
         return 0
     print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
           f"Gd(n0) {s.road.gd_n0:.4g} m^3, V {s.road.speed:g} m/s")
@@ -67,7 +74,36 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                 "sampled LQG controller of the scenario's [sensors]"))
     _x90_table(ev.x90, limits)
     print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
+    _robust_text(robust, s)
     return 0
+
+
+def _robust_json(m: Any, s: Any) -> dict[str, Any]:
+    """The ``robustness`` and ``robustness_reasons`` keys of ``evaluate --json`` (none for
+    the passive car)."""
+    if m is None:
+        return {}
+    from halfcar_tune.study.verification.robust_verdict import robustness_reasons
+
+    return {"robustness": m.to_dict(),
+            "robustness_reasons": list(robustness_reasons(m, s.robustness))}
+
+
+def _robust_text(m: Any, s: Any) -> None:
+    """The robustness line and the verdict on the scenario's ``[robustness]`` limits."""
+    if m is None:
+        return
+    from halfcar_tune.study.verification.robust_verdict import robustness_line, robustness_reasons
+
+    print(robustness_line(m))
+    reasons = robustness_reasons(m, s.robustness)
+    if not s.robustness.any:
+        print("(no [robustness] limits on this scenario; docs/robust-loop.md)")
+    elif reasons:
+        for r in reasons:
+            print(f"  - {r}")
+    else:
+        print("every [robustness] limit of the scenario holds")
 
 
 def _x90_table(x90: dict[str, float], limits: dict[str, float]) -> None:
@@ -94,6 +130,10 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
     assert s.sensors is not None
     m = measure(plant, args.method, weights, controller="lqg")
     sp = sampled_plant(plant)
+    from halfcar_tune.compute.robustness import lqg_robustness
+    from halfcar_tune.study.engine.objectives import lqg_controller
+
+    robust = lqg_robustness(sp, lqg_controller(plant, args.method, weights, sp))
     limits = s.limits.as_dict()
     x90 = {k: float(v) for k, v in m.x90.items()}
     if args.json:
@@ -110,7 +150,8 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
             "limits": limits,
             "ratios": {v: x90[v] / lim for v, lim in limits.items()},
             "spectral_abscissa": m.spectral_abscissa,
-        }, indent=2))
+            **_robust_json(robust, s),
+        }, indent=2, allow_nan=False))
         return 0
     print(f"scenario {s.name}, method {args.method}, road sigma {s.road.std * 1e3:.3g} mm, "
           f"Gd(n0) {s.road.gd_n0:.4g} m^3, V {s.road.speed:g} m/s")
@@ -121,6 +162,7 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
     _x90_table(x90, limits)
     print(f"spectral abscissa {m.spectral_abscissa:.4g} 1/s (of the sampled loop: ln(spectral "
           "radius) / sample time)")
+    _robust_text(robust, s)
     return 0
 
 
