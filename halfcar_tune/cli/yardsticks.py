@@ -127,9 +127,16 @@ def _cmd_bound(args: argparse.Namespace) -> int:
             value = "value not computed" if math.isnan(v) else f"to {v:.4g}"
             print(f"  relaxing the {k} limit alone makes it feasible ({value})")
         return 0
-    print(f"scenario {b.scenario}: the best comfort any linear state feedback of the "
-          f"augmented state can reach is {b.comfort:.5g} (x90 / acceleration limit; "
-          f"status {b.status}, relative tolerance {b.tolerance:g})")
+    if checked.notes:  # read from the cache: reached, a bound only by the solve that wrote it
+        print(f"scenario {b.scenario}: the cache says the best comfort any linear state "
+              f"feedback of the augmented state can reach is {b.comfort:.5g} (x90 / "
+              f"acceleration limit; status {b.status}, relative tolerance {b.tolerance:g}); "
+              "that it is a bound is the SDP solve's word, not checked here (--no-cache "
+              "solves it again)")
+    else:
+        print(f"scenario {b.scenario}: the best comfort any linear state feedback of the "
+              f"augmented state can reach is {b.comfort:.5g} (x90 / acceleration limit; "
+              f"status {b.status}, relative tolerance {b.tolerance:g}; solved now)")
     print(f"its gain, recomputed with the Lyapunov equation, reaches {b.achieved_comfort:.5g}"
           " and meets every limit:")
     from halfcar_tune.compute.augmented import UNITS

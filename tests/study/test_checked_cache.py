@@ -218,3 +218,21 @@ def test_the_ladder_never_prints_a_false_order() -> None:
     assert "> (out of order!) best weight design 0.033943" in ladder
     assert "<= direct-gain" in ladder
     assert math.isclose(0.046458 / 0.032786, 1.417, rel_tol=1e-3)
+
+
+def test_bound_does_not_state_a_cached_value_as_the_best(plant: Plant, tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    """Issue 26 item 5: `bound` on a planted, self-consistent cache entry (the Table 5 design
+    as a bound, comfort 0.461) printed "the best comfort any linear state feedback ... can
+    reach is" that value; it now says the cache says so, and that it is not checked."""
+    from tests.helpers import cli
+
+    cache = tmp_path / "c.json"
+    yardstick._write_cache(yardstick.fingerprint(plant), _design_as_bound(plant).to_dict(),
+                           cache)
+    p = cli("bound", env={**__import__("os").environ, "HALFCAR_BOUND_CACHE": str(cache)})
+    assert p.returncode == 0, p.stderr
+    line = next(x for x in p.stdout.splitlines() if "can reach is" in x)
+    assert line.startswith("scenario paper: the cache says the best comfort")
+    assert "not checked here (--no-cache solves it again)" in line
