@@ -27,6 +27,9 @@ machines are noisy. Sections:
    fronts of every run of the section). Needs pymoo (the dev extras).
 10. Designs that survive the car: the nonlinear simulator's speed, ``run`` with and without
     the front's time-domain verification, and the best comfort that passes over the bound.
+12. The robustness measures (issue 28): one trial's evaluation with the scenario's
+    ``[robustness]`` limits over the same without them (paper, paper-sensors), and the
+    refinement's Jacobian likewise; ``run --trials 200`` wall times are section 10's and 11's.
 11. One sampled LQG evaluation on ``paper-sensors`` (issue 19: design, cached filter,
     covariance by blocks) as a ratio to one state-feedback evaluation, interleaved (target
     4), with and without the Wk filters, and the block solve against the full one.
@@ -1006,10 +1009,41 @@ def bench_lqg() -> None:
                   f"{best / sb.sensors.comfort:.3f} x the bound")
 
 
+def bench_robustness() -> None:
+    """The robustness measures' cost (issue 28): one trial's design and measures with the
+    scenario's [robustness] limits against the same without them, state feedback on paper
+    and the LQG controller on paper-sensors, measured interleaved; and the refinement step's
+    Jacobian (measure_sensitivity) on paper, whose robustness rows are screened."""
+    import dataclasses
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.model.robustness import Robustness
+    from halfcar_tune.study.engine.objectives import measure, measure_sensitivity
+
+    print("12. robustness measures (issue 28): the cost per design evaluation")
+    for name, controller in (("paper", "state"), ("paper-sensors", "lqg")):
+        on = prepare(name)
+        off = prepare(dataclasses.replace(on.scenario, robustness=Robustness(),
+                                          calibration=None))
+        w = on.scenario.weights
+        t_off, t_on = paired_medians(
+            lambda p=off, w=w, c=controller: measure(p, "adm", w, controller=c),
+            lambda p=on, w=w, c=controller: measure(p, "adm", w, controller=c), calls=60)
+        print(f"   {name} ({controller}): one trial {t_off * 1e3:.2f} ms without the limits, "
+              f"{t_on * 1e3:.2f} ms with them: ratio {t_on / t_off:.2f}")
+    on = prepare("paper")
+    off = prepare(dataclasses.replace(on.scenario, robustness=Robustness(), calibration=None))
+    w = on.scenario.weights
+    t_off, t_on = paired_medians(lambda: measure_sensitivity(off, "adm", w),
+                                 lambda: measure_sensitivity(on, "adm", w), calls=60)
+    print(f"   paper: one refinement Jacobian {t_off * 1e3:.2f} ms without, {t_on * 1e3:.2f} ms "
+          f"with the limits (rows screened a quarter inside them): ratio {t_on / t_off:.2f}")
+
+
 SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": bench_report,
             "bound": bench_bound, "quality": bench_quality, "robust": bench_robust,
             "storage": bench_storage, "samplers": bench_samplers, "peers": bench_peers,
-            "lqg": bench_lqg, "verify": bench_verify}
+            "lqg": bench_lqg, "verify": bench_verify, "robustness": bench_robustness}
 
 
 def main() -> None:

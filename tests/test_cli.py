@@ -37,7 +37,7 @@ def test_evaluate_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate", "--json", "--method", "cm", "--weights", "x=2,f2=4"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["scenario", "method", "controller", "weights", "units", "x90",
-                         "limits", "ratios", "gain"]
+                         "limits", "ratios", "gain", "robustness", "robustness_reasons"]
     assert out["method"] == "cm" and out["controller"] == "state" and out["scenario"] == "paper"
     assert out["weights"]["x"] == 2 and out["weights"]["f2"] == 4 and out["weights"]["xp2"] == 6
     assert list(out["x90"]) == list(VARIABLES)

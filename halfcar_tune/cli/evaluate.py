@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -136,6 +137,7 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
     robust = lqg_robustness(sp, lqg_controller(plant, args.method, weights, sp))
     limits = s.limits.as_dict()
     x90 = {k: float(v) for k, v in m.x90.items()}
+    finite = {k: (v if math.isfinite(v) else None) for k, v in x90.items()}  # JSON: null
     if args.json:
         print(json.dumps({
             "scenario": s.name,
@@ -146,7 +148,7 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
             "delay_samples": s.sensors.delay_samples,
             "weights": weights.as_dict(),
             "units": {k: UNITS[k] for k in x90 if k in UNITS},
-            "x90": x90,
+            "x90": finite,
             "limits": limits,
             "ratios": {v: x90[v] / lim for v, lim in limits.items()},
             "spectral_abscissa": m.spectral_abscissa,

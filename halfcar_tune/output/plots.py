@@ -380,6 +380,25 @@ def frequency_response_figure(f, responses: Mapping[str, Mapping[str, Any]], pat
     return _save(fig, path)
 
 
+def disk_margin_figure(curves: Mapping[str, Any], path: Path, *, limit: float | None,
+                       title: str) -> Path:
+    """The balanced multi-loop disk margin ``1 / mu((S - T) / 2)`` over frequency, per design
+    (``curves``: label -> (frequencies [Hz], margin [-])), with the scenario's limit."""
+    fig, ax = plt.subplots(figsize=(8, 4.4))
+    for label, (f, curve) in curves.items():
+        ax.semilogx(f, curve, lw=1.2, label=label)
+    if limit is not None:
+        ax.axhline(limit, color="k", ls="--", lw=1, label=f"limit {limit:g}")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("disk margin [-]")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.suptitle(title, parse_math=False)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def conditions_figure(designs: Mapping[str, Any], conditions: Sequence[str],
                       variables: Sequence[str], path: Path, *, title: str) -> Path:
     """Heat maps of x90 / limit, one panel per design: a row per operating condition, a

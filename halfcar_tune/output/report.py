@@ -73,7 +73,8 @@ FIGURES = {"conditions.png": "x90 / limit on every operating condition",
            "hypervolume.png": "Hypervolume history",
            "importance.png": "Weight importances", "time_histories.png": "Time histories",
            "event.png": "A road event with the car's nonlinearities",
-           "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response"}
+           "road_psd.png": "Road PSD", "frequency_response.png": "Frequency response",
+           "disk_margin.png": "Disk margin over frequency"}
 """The report's plots, by file name, with their alternative text."""
 TIME_HISTORY_VARIABLES = ("x", "theta", "xp1_acc", "xp2_acc", "tyre1", "tyre2", "travel1",
                           "travel2", "f1", "f2")
@@ -193,6 +194,15 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
             ev.runs, EVENT_VARIABLES, out / "event.png", window=EVENT_WINDOW,
             title=f"{ev.event.label()} at {ev.speed:g} m/s: passive (dotted), Table 5 ADM "
                   "(solid), best comfort (dashed)", saturation=saturation))
+    if data.verification is not None:
+        from halfcar_tune.output.report_robust_loop import disk_margin_curves
+
+        curves = disk_margin_curves(data.verification.results)
+        if curves:
+            files.append(plots.disk_margin_figure(
+                curves, out / "disk_margin.png",
+                limit=data.scenario.robustness.min_disk_margin,
+                title="Balanced multi-loop disk margin at the actuator inputs"))
     files.append(plots.road_psd_figure(data.road_spectrum, ISO8608_CLASSES,
                                        out / "road_psd.png", title="Generated road"))
     files.append(plots.frequency_response_figure(
@@ -543,6 +553,8 @@ def verification_events_table(v: Verification) -> Table:
 
 
 def _verification_blocks(data: ReportData) -> list[Block]:
+    from halfcar_tune.output.report_robust_loop import robustness_blocks
+
     view = data.verification
     if view is None:
         return []
@@ -583,6 +595,7 @@ def _verification_blocks(data: ReportData) -> list[Block]:
         out.append(verification_x90_table(v))
         out.append(verification_hardware_table(v))
         out.append(verification_events_table(v))
+        out += robustness_blocks(v)
         if v.passes:
             events = v.event_verdict()
             out.append(Paragraph((Text(f"{name} passes: every limit holds in simulation"

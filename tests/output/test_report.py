@@ -27,7 +27,7 @@ from halfcar_tune.study.tables.results import GAIN_COLUMNS
 pytestmark = pytest.mark.xdist_group("report")
 
 PNGS = ["pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
-        "event.png", "road_psd.png",
+        "event.png", "disk_margin.png", "road_psd.png",
         "frequency_response.png"]
 
 
@@ -115,7 +115,8 @@ def test_html_renders_in_headless_chromium(report: Path, tmp_path: Path) -> None
     cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
-           "--window-size=1400,6000", f"--screenshot={shot}",
+           # tall enough for every table above the plots (the robustness ones included)
+           "--window-size=1400,12000", f"--screenshot={shot}",
            (report / "report.html").as_uri()]
     subprocess.run(cmd, capture_output=True, timeout=120)
     assert shot.is_file(), "Chromium wrote no screenshot"

@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EVIL = "![x](/etc/passwd)"
 PASSWD = Path("/etc/passwd").read_bytes()
 PNGS = {"pareto.png", "history.png", "hypervolume.png", "importance.png", "time_histories.png",
-        "event.png", "road_psd.png",
+        "event.png", "disk_margin.png", "road_psd.png",
         "frequency_response.png"}
 
 
@@ -211,7 +211,8 @@ def test_study_without_complete_trial_is_one_line(tmp_path: Path) -> None:
 # -------------------------------------------------------------------------- a full disk
 WRITTEN = ["trials.csv", "trials.units.csv", "pareto.csv", "pareto.units.csv", "gains.csv",
            "gains.units.csv", "pareto.png", "history.png", "hypervolume.png", "importance.png",
-           "time_histories.png", "event.png", "road_psd.png", "frequency_response.png",
+           "time_histories.png", "event.png", "disk_margin.png", "road_psd.png",
+           "frequency_response.png",
            "report.md",
            "report.html"]
 """The files of a report in the order it writes them."""

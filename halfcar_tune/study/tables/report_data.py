@@ -490,12 +490,18 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
 
     def check(d: ReportDesign) -> Verification:
         if controller == "lqg" and d.weights is not None:
-            from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+            from halfcar_tune.study.engine.objectives import (
+                lqg_controller,
+                sampled_plant,
+                speed_schedule,
+            )
 
             sp = sampled_plant(plant)
             ctrl = lqg_controller(plant, d.method, d.weights, sp)
             return verify_controller(plant, ctrl, sp, rng=verification_rng(seed),
-                                     label=d.name, **settings)
+                                     label=d.name,
+                                     schedule=speed_schedule(plant, d.method, d.weights),
+                                     **settings)
         return verify_design(plant, d.gain, rng=verification_rng(seed), label=d.name,
                              **settings)
 
