@@ -73,13 +73,13 @@ static const double {prefix}_sample_time = {ctrl.sample_time:.17g};
 {arrays}
 typedef struct {{ double xc[{max(n, 1)}]; }} {prefix}_state;
 
-static void {prefix}_init({prefix}_state *s)
+static inline void {prefix}_init({prefix}_state *s)
 {{
     int i;
     for (i = 0; i < {max(n, 1)}; ++i) s->xc[i] = 0.0;
 }}
 
-static void {prefix}_step({prefix}_state *s, const double *y, double *u)
+static inline void {prefix}_step({prefix}_state *s, const double *y, double *u)
 {{
     double next[{max(n, 1)}];
     int i, j;

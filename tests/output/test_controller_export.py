@@ -107,3 +107,21 @@ def test_cli_controller_is_the_searched_one_with_the_actuator_lag(tmp_path) -> N
     stored = measure(plant, "adm", plant.scenario.weights, controller="lqg").x90
     for v in ("xp1_acc", "f1", "x"):
         assert data["x90"][v] == pytest.approx(stored[v], rel=1e-12)
+
+
+def test_a_unit_that_uses_only_the_step_function_compiles_cleanly(exported, tmp_path) -> None:
+    """Issue 30, header hygiene: a translation unit that includes the header and calls only
+    ``lqg_step`` compiles with ``-Wall -Wextra -Werror -pedantic`` (failed on 0fb6274: the
+    unused ``static void lqg_init``)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("gcc is not on PATH: the C header cannot be compiled here")
+    out, _ = exported
+    (tmp_path / "step.c").write_text(f"""#include "{out / 'controller.h'}"
+void control(lqg_state *s, const double *y, double *u);
+void control(lqg_state *s, const double *y, double *u) {{ lqg_step(s, y, u); }}
+""")
+    r = subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c",
+                        "-o", str(tmp_path / "step.o"), str(tmp_path / "step.c")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
