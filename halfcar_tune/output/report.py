@@ -341,20 +341,22 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
 
 def _rungs(data: ReportData) -> str:
     """What limits each rung of the state-feedback ladder holds, and so what its gaps
-    measure (the LMI bound and the direct-gain optimum hold the Table 3 limits only)."""
+    measure (:func:`~halfcar_tune.study.engine.runner.ladder_limits_note`)."""
     b = data.scenario.buildable
     if not b.any:
         return ("Every rung holds the same limits (Table 3): the first gap is what seeing the "
                 "road would add; the second what the weight parametrisation (and the search) "
                 "cost.")
+    from halfcar_tune.study.engine.runner import ladder_limits_note
+
     held = [f"{k} {v:g}" for k, v in b.as_dict().items()
             if v is not None and k not in ("position_noise", "rate_noise")]
-    return ("The rungs do not hold the same limits: the LMI bound and the direct-gain optimum "
-            "hold the Table 3 limits only; the best weight design holds them and the "
-            f"scenario's travel, tyre and buildability limits ({', '.join(held)}). So the "
-            "first gap is at most what seeing the road would add, and the second is, for the "
-            "most part, what those further limits cost (then the weight parametrisation and "
-            "the search): the bound stays a valid lower bound (docs/buildable.md).")
+    note = ladder_limits_note(data.scenario)
+    return (f"The rungs do not hold the same limits: {note}; the scenario's limits are "
+            f"{', '.join(held)}. So the first gap is at most what seeing the road would add, "
+            "and the second is, for the most part, what the limits the direct rung does not "
+            "hold cost (then the weight parametrisation and the search): the bound stays a "
+            "valid lower bound (docs/buildable.md).")
 
 
 def _road_note(data: ReportData) -> Paragraph:

@@ -22,9 +22,10 @@ def _text(scenario) -> str:
 def test_rungs_with_buildability_limits_say_what_each_holds() -> None:
     text = _text(load_scenario("paper"))
     assert "The first gap is what seeing the road would add" not in text
-    assert ("the LMI bound and the direct-gain optimum hold the Table 3 limits only; the best "
-            "weight design holds them and the scenario's travel, tyre and buildability "
-            "limits") in text
+    # issue 29: the direct rung holds more than Table 3 (its x90 caps and a margin)
+    assert ("the LMI bound holds the Table 3 limits only; the direct-gain optimum holds them, "
+            "the x90 caps (travel1, travel2, tyre1, tyre2, saturation) and a stability "
+            "margin; the best weight design holds all of those and the gain's limits") in text
     assert "min_damping" in text and "step_height" in text
 
 

@@ -110,3 +110,16 @@ def test_a_front_not_verified_is_said(plant: Plant) -> None:
         "not verified in time domain: HALFCAR_NO_VERIFY is set; the front, the best designs "
         "above and pareto.csv are feasible in the linear model only (docs/verification.md)",
         "2 complete (0 feasible), 1 failed")
+
+
+def test_the_ladder_note_says_what_the_direct_rung_holds() -> None:
+    """Issue 29: "the LMI bound and the direct-gain optimum hold the Table 3 limits only" was
+    false for the direct rung, which holds the x90 caps (travel, tyre, saturation) too."""
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.study.engine.runner import ladder_limits_note
+
+    note = ladder_limits_note(prepare("paper").scenario)
+    assert "the direct-gain optimum holds them, the x90 caps (travel1, travel2, tyre1, " \
+           "tyre2, saturation) and a stability margin" in note
+    assert "hold the Table 3 limits only" not in note
+    assert "min_damping" in note and "[robustness]" in note

@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from halfcar_tune.compute.evaluate import Plant
+    from halfcar_tune.model.scenario import Scenario
     from halfcar_tune.study.engine.config import SearchConfig
     from halfcar_tune.study.engine.search import Progress, TuneResult
     from halfcar_tune.study.store.storage import StorageSpec
@@ -198,10 +199,9 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
                      "structural limits (damping, step force): all stay valid lower bounds; "
                      "docs/sensors.md)")
     elif ladder is not None and plant.scenario.buildable.any:
-        tally.append("(the LMI bound and the direct-gain optimum hold the Table 3 limits only, "
-                     "not this scenario's buildability limits: the bound stays a valid lower "
-                     "bound, and most of the gap to the best design is what those limits cost; "
-                     "docs/buildable.md)")
+        tally.append(f"({ladder_limits_note(plant.scenario)}: the bound stays a valid lower "
+                     "bound, and most of the gap to the best design is what the limits the "
+                     "rungs below it do not hold cost; docs/buildable.md)")
     tally.append(robustness_line(plant))
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
@@ -254,6 +254,24 @@ def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | No
     except (DesignError, EvaluationError):
         same = math.nan
     return Ladder(best, bound, None, comfort, sensors=sb, same_weights_state=same)
+
+
+def ladder_limits_note(scenario: Scenario) -> str:
+    """Which limits each rung of the state-feedback ladder holds on ``scenario``: the LMI
+    bound Table 3's; the direct-gain optimum those, the x90 caps and its stability margin;
+    the best weight design every limit of the search."""
+    b = scenario.buildable
+    caps = [v for v, _ in b.response_limits]
+    if b.saturation_probability is not None:
+        caps.append("saturation")
+    gain = [k for k in ("min_damping", "step_height", "noise_force")
+            if getattr(b, k) is not None]
+    robust = " and [robustness]" if scenario.robustness.any else ""
+    direct = (f"them, the x90 caps ({', '.join(caps)}) and a stability margin" if caps
+              else "them and a stability margin")
+    return (f"the LMI bound holds the Table 3 limits only; the direct-gain optimum holds "
+            f"{direct}; the best weight design holds all of those and the gain's limits "
+            f"({', '.join(gain) or 'none set'}){robust}")
 
 
 def robustness_line(plant: Plant) -> str:
