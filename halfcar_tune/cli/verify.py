@@ -61,26 +61,26 @@ def _duration(text: str) -> float:
     return _number_within(*DURATION_RANGE, "s")(text)
 
 
-def _realisations(text: str) -> int:
-    """``--realisations``: from 2 to
-    :data:`~halfcar_tune.study.verification.verify.MAX_REALISATIONS`."""
-    from halfcar_tune.study.verification.verify import MAX_REALISATIONS
+def _whole_within(least: int, most_name: str) -> Callable[[str], int]:
+    """An option's parser: a whole number from ``least`` to the constant ``most_name`` of
+    :mod:`~halfcar_tune.study.verification.verify` (read when the option is parsed: the
+    module is not imported at start-up)."""
+    def parse(text: str) -> int:
+        from halfcar_tune.study.verification import verify
 
-    v = whole_number(2)(text)
-    if v > MAX_REALISATIONS:
-        raise argparse.ArgumentTypeError(f"must be from 2 to {MAX_REALISATIONS}, got {v}")
-    return v
+        most = getattr(verify, most_name)
+        v = whole_number(least)(text)
+        if v > most:
+            raise argparse.ArgumentTypeError(f"must be from {least} to {most}, got {v}")
+        return v
+
+    return parse
 
 
-def _model_draws(text: str) -> int:
-    """``--model-draws``: from 0 to
-    :data:`~halfcar_tune.study.verification.verify.MAX_MODEL_DRAWS`."""
-    from halfcar_tune.study.verification.verify import MAX_MODEL_DRAWS
-
-    v = whole_number(0)(text)
-    if v > MAX_MODEL_DRAWS:
-        raise argparse.ArgumentTypeError(f"must be from 0 to {MAX_MODEL_DRAWS}, got {v}")
-    return v
+_realisations = _whole_within(2, "MAX_REALISATIONS")
+"""``--realisations``: from 2 to ``verify.MAX_REALISATIONS``."""
+_model_draws = _whole_within(0, "MAX_MODEL_DRAWS")
+"""``--model-draws``: from 0 to ``verify.MAX_MODEL_DRAWS``."""
 
 
 def _event_option(name: str) -> Callable[[str], float]:

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES, build_augmented
 from halfcar_tune.compute.evaluate import Plant, covariance_x90
-from halfcar_tune.compute.lqg import LqgController, evaluate_lqg
+from halfcar_tune.compute.lqg import LqgController, closed_loop, evaluate_lqg
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.errors import EvaluationError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
@@ -200,7 +200,7 @@ class ToleranceCheck:
                 out.append(f"tolerances: unstable on the car with {r.draw.describe()} "
                            f"(slowest mode decay {r.decay:.3g} 1/s)")
             else:
-                worst = max(r.x90, key=lambda v: r.x90[v] / _limit(r, v))
+                worst = max(r.x90, key=lambda v: r.x90[v] / r.limits[v])
                 out.append(f"tolerances: on the car with {r.draw.describe()}, {worst} x90 is "
                            f"{r.ratio:.3g} x its limit")
         if len(self.failures) > most:
@@ -228,10 +228,6 @@ class ToleranceCheck:
              "speed": r.draw.speed, "stable": r.stable, "decay_per_s": num(r.decay),
              "ratio": num(r.ratio), "passes": r.passes,
              "x90": {k: num(v) for k, v in r.x90.items()}} for r in self.results]}
-
-
-def _limit(r: DrawResult, v: str) -> float:
-    return r.limits[v]
 
 
 def _judge(draw: ModelDraw, x90: Array | dict[str, float], limits: dict[str, float],
@@ -291,7 +287,6 @@ def _lqg_draw(nominal_sp: SampledPlant, ctrl: LqgController, draw: ModelDraw,
     try:
         ev = evaluate_lqg(sp, c)
     except EvaluationError:
-        from halfcar_tune.compute.lqg import closed_loop
         r = float(np.abs(np.linalg.eigvals(closed_loop(sp, c)[0])).max())
         decay = -math.log(r) / sp.sample_time if r > 0 else math.inf
         return _unstable(draw, decay, limits)

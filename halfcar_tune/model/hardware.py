@@ -34,7 +34,7 @@ from typing import Any
 from halfcar_tune.errors import ParameterError
 
 __all__ = ["MAX_BANDWIDTH", "MIN_BANDWIDTH", "STOP_STIFFNESS_FACTOR", "Actuator", "Stops",
-           "parse_actuator", "parse_stops"]
+           "parse_actuator", "parse_stops", "parse_table"]
 
 STOP_STIFFNESS_FACTOR = 10.0
 MIN_BANDWIDTH = 0.1
@@ -120,7 +120,10 @@ class Stops:
         return float(self.stiffness), float(self.stiffness)
 
 
-def _table(cls: type, table: Any, where: str) -> Any:
+def parse_table(cls: type, table: Any, where: str) -> Any:
+    """``cls(**table)`` for a scenario's ``[where]`` table: a table that is not a mapping, or
+    holds a key ``cls`` has no field of, is a one-line error naming it; a bad value's error
+    from ``cls`` is prefixed with ``where.`` (unless it already names it)."""
     if not isinstance(table, Mapping):
         raise ParameterError(f"{where} must be a table (got {table!r})")
     names = {f.name for f in dataclasses.fields(cls)}
@@ -128,14 +131,18 @@ def _table(cls: type, table: Any, where: str) -> Any:
     if unknown:
         raise ParameterError(f"unknown key {where}.{unknown[0]} (known: "
                              f"{', '.join(sorted(names))})")
-    return cls(**dict(table))
+    try:
+        return cls(**dict(table))
+    except ParameterError as exc:
+        msg = str(exc)
+        raise ParameterError(msg if msg.startswith(f"{where}.") else f"{where}.{msg}") from None
 
 
 def parse_actuator(table: Any) -> Actuator:
     """An :class:`Actuator` from a scenario's ``[actuator]`` table (unknown keys are errors)."""
-    return _table(Actuator, table, "actuator")
+    return parse_table(Actuator, table, "actuator")
 
 
 def parse_stops(table: Any) -> Stops:
     """A :class:`Stops` from a scenario's ``[stops]`` table (unknown keys are errors)."""
-    return _table(Stops, table, "stops")
+    return parse_table(Stops, table, "stops")

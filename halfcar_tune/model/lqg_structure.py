@@ -36,6 +36,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from halfcar_tune.errors import ParameterError
+from halfcar_tune.model.hardware import parse_table
 
 __all__ = ["LqgStructure", "parse_lqg_structure"]
 
@@ -89,15 +90,4 @@ def parse_lqg_structure(table: Any) -> LqgStructure:
     ParameterError
         An unknown key or a bad value, naming it (``lqg.washout must be ...``).
     """
-    if table is None:
-        return LqgStructure()
-    if not isinstance(table, dict):
-        raise ParameterError(f"lqg must be a table (got {table!r})")
-    known = [f.name for f in fields(LqgStructure)]
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ParameterError(f"unknown key lqg.{unknown[0]} (known: {', '.join(known)})")
-    try:
-        return LqgStructure(**table)
-    except ParameterError as exc:
-        raise ParameterError(f"lqg.{exc}") from None
+    return LqgStructure() if table is None else parse_table(LqgStructure, table, "lqg")

@@ -24,6 +24,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from halfcar_tune.errors import ParameterError
+from halfcar_tune.model.hardware import parse_table
 
 __all__ = ["RECOMMENDED", "Robustness", "parse_robustness", "relaxed_limits"]
 
@@ -107,15 +108,4 @@ def parse_robustness(table: Any) -> Robustness:
     ParameterError
         An unknown key or a bad value, naming it (``robustness.min_disk_margin must be ...``).
     """
-    if table is None:
-        return Robustness()
-    if not isinstance(table, dict):
-        raise ParameterError(f"robustness must be a table (got {table!r})")
-    known = [f.name for f in fields(Robustness)]
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ParameterError(f"unknown key robustness.{unknown[0]} (known: {', '.join(known)})")
-    try:
-        return Robustness(**table)
-    except ParameterError as exc:
-        raise ParameterError(f"robustness.{exc}") from None
+    return Robustness() if table is None else parse_table(Robustness, table, "robustness")

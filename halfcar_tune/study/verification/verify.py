@@ -444,15 +444,16 @@ def verify_design(
         A bad option (the message names it).
     """
     K = np.asarray(K, dtype=float)
+    from halfcar_tune.compute.robustness import state_feedback_robustness
+    from halfcar_tune.compute.tolerance import check_tolerances
+
+    hw = hardware_of(plant)
+    m = state_feedback_robustness(plant.car, K, actuator_bandwidth=hw.bandwidth)
     if event_tail is None:
-        n = plant.aug.n_plant
-        lam = np.linalg.eigvals(plant.aug.A[:n, :n] - plant.aug.B[:n] @ K)
-        decay = -float(lam.real.max())
-        event_tail = event_tail_for(1.0 / decay if decay > 0 else math.inf)
+        event_tail = event_tail_for(m.time_constant)
     _check_options(realisations, duration, event_tail, dt)
     _check_draws(model_draws)
     sw = switches if switches is not None else Nonlinearities()
-    hw = hardware_of(plant)
     linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
     sim = _Simulator(
         grid=lambda prof: prof,
@@ -463,10 +464,6 @@ def verify_design(
     v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
                 duration=duration, settle=settle, events=events, dt=dt,
                 event_tail=event_tail, record_every=record_every)
-    from halfcar_tune.compute.robustness import state_feedback_robustness
-    from halfcar_tune.compute.tolerance import check_tolerances
-
-    m = state_feedback_robustness(plant.car, K, actuator_bandwidth=hw.bandwidth)
     draws = _draws(rng, model_draws, 0) if hw.bandwidth is None else ()
     return _with_robustness(v, plant, m, check_tolerances(plant, draws, K=K) if draws else None)
 
@@ -518,10 +515,12 @@ def verify_controller(
     from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
 
     ev = evaluate_lqg(sp, ctrl)
+    from halfcar_tune.compute.robustness import lqg_robustness
+    from halfcar_tune.compute.tolerance import check_tolerances
+
+    measures = lqg_robustness(sp, ctrl)
     if event_tail is None:
-        r = ev.spectral_radius
-        event_tail = event_tail_for(-ctrl.sample_time / math.log(r) if 0 < r < 1
-                                    else math.inf)
+        event_tail = event_tail_for(measures.time_constant)
     _check_options(realisations, duration, event_tail, dt)
     _check_draws(model_draws)
     sw = switches if switches is not None else Nonlinearities()
@@ -543,12 +542,9 @@ def verify_controller(
     v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
                 duration=duration, settle=settle, events=events, dt=step / 4,
                 event_tail=event_tail, record_every=m)
-    from halfcar_tune.compute.robustness import lqg_robustness
-    from halfcar_tune.compute.tolerance import check_tolerances
-
     draws = _draws(rng, model_draws, ctrl.B.shape[1])
     return _with_robustness(
-        v, plant, lqg_robustness(sp, ctrl),
+        v, plant, measures,
         check_tolerances(plant, draws, controller=(sp, ctrl), schedule=schedule)
         if draws else None)
 
