@@ -20,13 +20,15 @@ __all__ = ["register"]
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.augmented import UNITS
-    from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
+    from halfcar_tune.compute.evaluate import evaluate_design, prepare
     from halfcar_tune.model.scenario import Weights
     from halfcar_tune.model.vehicle import INPUTS, STATES
 
     plant = prepare(scenario_arg(args.scenario, notices=sys.stderr if args.json else sys.stdout))
     s = plant.scenario
-    weights = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
+    weights: Any = Weights.from_mapping(parse_weights(args.weights or ""), base=s.weights)
+    if args.weights_file is not None:
+        weights = _weights_file(args, plant)
     if args.method == "passive" and args.weights:
         sys.stderr.write(f"{PROG}: warning: --method passive has no controller and ignores "
                          "--weights\n")
@@ -42,7 +44,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return _evaluate_conditions(args, plant, weights)
     if controller == "lqg":
         return _evaluate_lqg(args, plant, weights)
-    ev = evaluate_design(plant, make_design(plant, args.method, weights))
+    ev = evaluate_design(plant, _design(plant, args.method, weights))
     limits = s.limits.as_dict()
     robust = None
     if controller != "passive":
@@ -55,7 +57,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             "scenario": s.name,
             "method": args.method,
             "controller": controller,
-            "weights": weights.as_dict(),
+            **_weights_json(args, weights),
             "units": dict(UNITS),
             "x90": ev.x90,
             "limits": limits,
@@ -77,6 +79,34 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     print(f"spectral abscissa {ev.spectral_abscissa:.4g} 1/s")
     _robust_text(robust, s)
     return 0
+
+
+def _weights_file(args: argparse.Namespace, plant: Any) -> Any:
+    """The gain design of ``--weights-file`` (with the options it cannot go with refused)."""
+    from halfcar_tune.output.weights_file import read_weights_file
+
+    if args.weights:
+        raise ParameterError("give either --weights or --weights-file, not both")
+    if args.method == "passive":
+        raise ParameterError("--weights-file: --method passive has no controller")
+    if args.controller == "lqg":
+        raise ParameterError("--weights-file: a file's weighting is a state feedback; "
+                             "--controller lqg designs from the ten weights only")
+    return read_weights_file(args.weights_file, plant.car)
+
+
+def _design(plant: Any, method: str, weights: Any) -> Any:
+    """The design of ``method`` and ``weights`` (ten weights, or a weights file's gain)."""
+    from halfcar_tune.study.engine.objectives import design
+
+    return design(plant, method, weights)
+
+
+def _weights_json(args: argparse.Namespace, weights: Any) -> dict[str, Any]:
+    """The ``weights`` key of ``--json`` (and ``weights_file`` for a file's weighting)."""
+    if args.weights_file is not None:
+        return {"weights": None, "weights_file": str(args.weights_file)}
+    return {"weights": weights.as_dict()}
 
 
 def _robust_json(m: Any, s: Any) -> dict[str, Any]:
@@ -173,7 +203,6 @@ def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -
     """``evaluate`` on a scenario with operating conditions: the nominal design on every
     condition, one row per condition, the worst condition of each variable marked."""
     from halfcar_tune.compute.augmented import UNITS
-    from halfcar_tune.compute.evaluate import make_design
     from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
     from halfcar_tune.model.scenario import TABLE3_VARIABLES
     from halfcar_tune.model.vehicle import INPUTS, STATES
@@ -182,7 +211,7 @@ def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -
     s = plant.scenario
     assert s.conditions is not None
     rp = prepare_robust(plant)
-    ev = evaluate_robust_design(rp, make_design(plant, args.method, weights))
+    ev = evaluate_robust_design(rp, _design(plant, args.method, weights))
     m = robust_measures(rp, ev)
     limits = s.limits.as_dict()
     if args.json:
@@ -204,7 +233,7 @@ def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -
         print(json.dumps({
             "scenario": s.name,
             "method": args.method,
-            "weights": weights.as_dict(),
+            **_weights_json(args, weights),
             "nominal": rp.names[0],
             "units": dict(UNITS),
             "limits": limits,
@@ -263,6 +292,10 @@ def register(c: Commands) -> None:
                    help="passive (no actuator; ignores --weights), cm (states and forces "
                    "weighted) or adm (passenger accelerations weighted too) (default adm)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--weights-file", metavar="FILE", default=None,
+                   help="a weights file (a gain design's weights/trial-<n>.json beside a "
+                        "run's trials.csv, or a full Q, R, N weighting of your own: "
+                        "docs/search.md) instead of --weights")
     p.add_argument("--controller", choices=["state", "lqg"], default=None,
                    help="state: the weights' continuous state-feedback gain; lqg: their "
                    "sampled LQG controller of the scenario's [sensors] (default lqg on a "

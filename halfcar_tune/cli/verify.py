@@ -99,11 +99,15 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
     """The plant, the method, a label, the controller kind and the weights of the design
     ``verify`` was given."""
     from halfcar_tune.compute.evaluate import make_design, prepare
-    from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+    from halfcar_tune.compute.weighting import GainSpec
+    from halfcar_tune.errors import StudyError
+    from halfcar_tune.model.scenario import Weights
+    from halfcar_tune.study.engine.design_spec import trial_spec
 
     if args.study_name is not None:
-        if args.weights:
-            raise ParameterError("give either --weights or --study-name with --trial, not both")
+        if args.weights or args.weights_file:
+            raise ParameterError("give either --weights (or --weights-file) or --study-name "
+                                 "with --trial, not both")
         if args.trial is None:
             raise ParameterError("--study-name needs --trial N (the trial number to verify)")
         from halfcar_tune.study.store.opening import (
@@ -118,12 +122,16 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
         study = load_existing_study(args.study_name, args.storage)
         stored_controller: str | None = study_controller(study)
         trials = [t for t in study.get_trials(deepcopy=False) if t.number == args.trial]
-        if not trials or any(f"w_{n}" not in trials[0].params for n in TABLE3_VARIABLES):
+        if not trials:
             raise ParameterError(f"--trial: study {args.study_name!r} has no trial {args.trial} "
                                  "with weights")
+        try:
+            weights = trial_spec(trials[0])
+        except StudyError:
+            raise ParameterError(f"--trial: study {args.study_name!r} has no trial "
+                                 f"{args.trial} with weights") from None
         # the study's own [actuator] and [stops], recorded in its identity (or a refusal)
         plant = prepare(study_hardware_scenario(study))
-        weights = Weights(**{n: float(trials[0].params[f"w_{n}"]) for n in TABLE3_VARIABLES})
         method = str(study.user_attrs.get("method", args.method or "adm"))
         label = f"{args.study_name} trial {args.trial} ({method})"
     else:
@@ -131,9 +139,17 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
             raise ParameterError("--trial needs --study-name")
         plant = prepare(scenario_arg(args.scenario or "paper"))
         method = args.method or "adm"
-        weights = Weights.from_mapping(parse_weights(args.weights or ""),
-                                       base=plant.scenario.weights)
-        label = f"{method} " + ("given weights" if args.weights else "scenario weights")
+        if args.weights_file is not None:
+            from halfcar_tune.output.weights_file import read_weights_file
+
+            if args.weights:
+                raise ParameterError("give either --weights or --weights-file, not both")
+            weights = read_weights_file(args.weights_file, plant.car)
+            label = f"gain of {args.weights_file}"
+        else:
+            weights = Weights.from_mapping(parse_weights(args.weights or ""),
+                                           base=plant.scenario.weights)
+            label = f"{method} " + ("given weights" if args.weights else "scenario weights")
         stored_controller = None
     if plant.scenario.conditions is not None:
         raise ParameterError("verify: a scenario with [[conditions]] is not supported yet; "
@@ -143,7 +159,12 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
     from halfcar_tune.study.engine.config import resolve_controller
 
     controller = resolve_controller(args.controller or stored_controller, plant.scenario)
-    make_design(plant, method, weights)  # a design that cannot be made is refused here
+    if isinstance(weights, GainSpec):
+        if controller == "lqg":
+            raise ParameterError("verify: a gain design is a state feedback; it has no LQG "
+                                 "controller (--controller state)")
+    else:
+        make_design(plant, method, weights)  # a design that cannot be made is refused here
     return plant, method, label, controller, weights
 
 
@@ -152,6 +173,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     from halfcar_tune.compute.evaluate import make_design
     from halfcar_tune.compute.tolerance import TOLERANCES
+    from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.verification.verify import (
         DEFAULT_EVENTS,
@@ -184,7 +206,9 @@ def _cmd_verify(args: argparse.Namespace) -> int:
                               events=events, model_draws=draws,
                               schedule=speed_schedule(plant, method, weights))
     else:
-        v = verify_design(plant, make_design(plant, method, weights).K, rng=rng, label=label,
+        K = weights.K if isinstance(weights, GainSpec) else make_design(plant, method,
+                                                                         weights).K
+        v = verify_design(plant, K, rng=rng, label=label,
                           realisations=args.realisations, duration=args.duration,
                           events=events, model_draws=draws)
     if args.json:  # NaN (a diverged simulation's figures) is null: JSON has no NaN
@@ -264,6 +288,10 @@ def register(c: Commands) -> None:
     p.add_argument("--method", choices=["cm", "adm"],
                    help="the design (default adm; with --study-name, the study's own)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
+    p.add_argument("--weights-file", metavar="FILE", default=None,
+                   help="a weights file (a gain design's weights/trial-<n>.json beside a "
+                        "run's trials.csv, or a full Q, R, N weighting: docs/search.md) "
+                        "instead of --weights")
     p.add_argument("--controller", choices=["state", "lqg"], default=None,
                    help="state: the weights' continuous state-feedback gain; lqg: their "
                         "sampled LQG controller of the scenario's [sensors], run as on the car "

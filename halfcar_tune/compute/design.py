@@ -187,7 +187,9 @@ def _check(prob: LqrProblem) -> NDArray[np.float64]:
     Rinv = np.diag(1.0 / d) if diagonal else np.linalg.inv(R)
     Qs = Q - N @ Rinv @ N.T if N.any() else Q
     # positive semidefinite to a relative tolerance: Cholesky of a slightly shifted matrix
-    shift = 1e-10 * max(1.0, float(np.abs(np.diag(Qs)).max()))
+    # (relative to Q's scale: the Schur complement of a weighting matched to a gain,
+    # compute/weighting.py, is zero up to the rounding of Q)
+    shift = 1e-10 * max(1.0, float(np.abs(np.diag(Q)).max()), float(np.abs(np.diag(Qs)).max()))
     try:
         np.linalg.cholesky(0.5 * (Qs + Qs.T) + shift * np.eye(Qs.shape[0]))
     except np.linalg.LinAlgError:

@@ -29,7 +29,7 @@ error of the actuators enters everywhere it acts.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +44,7 @@ __all__ = [
     "LoopResponse",
     "disk_gain_range",
     "disk_margin",
+    "disk_margin_at",
     "lqg_loop",
     "mu_diagonal",
     "sampled_loop",
@@ -82,6 +83,10 @@ class DiskMargin:
     """``1 / mu((S - T) / 2)`` at each of :attr:`frequencies` [-]."""
     stable: bool
     """The nominal closed loop is stable (otherwise :attr:`alpha` is 0)."""
+    dips: tuple[float, ...] = ()
+    """The refined least point of every dip of the curve near the least one [Hz] (the
+    frequencies where a small change of the loop moves :attr:`alpha`:
+    :func:`disk_margin_at`)."""
 
     @property
     def gain_db(self) -> float:
@@ -138,15 +143,23 @@ def _balanced_inverse_mu(L: CArray) -> Array:
     return 1.0 / np.maximum(mu_diagonal(S - 0.5 * eye), 1e-300)
 
 
+DIP_TOLERANCE = 0.05
+"""Every local minimum of the grid within this fraction of the least grid value is refined
+(the curve of a tuned loop often has two dips of near-equal depth)."""
+
+
 def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
                 points: int = 150, rounds: int = 3) -> DiskMargin:
     """The balanced disk margin of ``loop`` over ``[f_min, f_max]`` [Hz].
 
-    A log grid of ``points`` frequencies, then ``rounds`` finer grids of 17 points (in log
-    frequency) over the two grid intervals beside the least margin, each round's interval
-    an eighth of the last, and a parabola through the last three points: the curve is
-    smooth, so the grid only has to bracket its minimum. ``stable`` is the nominal closed
-    loop's stability (a margin means nothing otherwise: the margin is then 0).
+    A log grid of ``points`` frequencies, then, around every local minimum of the grid within
+    :data:`DIP_TOLERANCE` of the least grid value, ``rounds`` finer grids of 17 points (in log
+    frequency) over the two grid intervals beside it, each round's interval an eighth of the
+    last, and a parabola through the last three points: the curve is smooth, so the grid
+    only has to bracket its minima. Refining the least grid point alone overstated the margin
+    where two dips of near-equal depth lie on the curve (the other one stood at its coarse
+    grid value) and made it jump as the grid's choice flipped. ``stable`` is the nominal
+    closed loop's stability (a margin means nothing otherwise: the margin is then 0).
     """
     f = np.geomspace(f_min, f_max, points)
     curve = _balanced_inverse_mu(loop(f))
@@ -155,6 +168,35 @@ def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
                           stable=False)
     i = int(np.argmin(curve))
     best_f, best = float(f[i]), float(curve[i])
+    inner = (curve[1:-1] <= curve[:-2]) & (curve[1:-1] <= curve[2:])
+    dips = [i] + [int(k) + 1 for k in np.flatnonzero(inner)
+                  if int(k) + 1 != i and curve[int(k) + 1] <= best * (1 + DIP_TOLERANCE)]
+    refined = []
+    for i in dips:
+        fi, vi = _refine_dip(loop, f, i, rounds, f_min, f_max)
+        refined.append(fi)
+        if vi < best:
+            best_f, best = fi, vi
+    return DiskMargin(alpha=best, frequency=best_f, frequencies=f, curve=curve, stable=True,
+                      dips=tuple(refined))
+
+
+def disk_margin_at(loops: Sequence[LoopResponse], dips: Sequence[float]) -> Array:
+    """The least ``1 / mu((S - T) / 2)`` of each loop of ``loops`` over the frequencies
+    ``dips`` [Hz] alone: for loops near one whose :class:`DiskMargin` has these
+    :attr:`~DiskMargin.dips`, their disk margins to first order in the change (the least
+    point moves, but the value at a minimum is stationary in the frequency), at the cost of
+    a few frequencies instead of the whole grid. Used for the margin's derivatives."""
+    f = np.asarray(dips, dtype=float)
+    return np.array([float(_balanced_inverse_mu(loop(f)).min()) for loop in loops])
+
+
+def _refine_dip(loop: LoopResponse, f: Array, i: int, rounds: int, f_min: float,
+                f_max: float) -> tuple[float, float]:
+    """The least point [Hz] and value of ``1/mu`` near grid point ``i`` of ``f``
+    (:func:`disk_margin`'s finer grids and parabola)."""
+    points = f.size
+    best_f, best = float(f[i]), float(_balanced_inverse_mu(loop(f[i:i + 1]))[0])
     lo, hi = math.log(f[max(i - 1, 0)]), math.log(f[min(i + 1, points - 1)])
     for _ in range(rounds):
         lf = np.linspace(lo, hi, 17)
@@ -173,7 +215,7 @@ def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
                     best_f, best = math.exp(x), v
         lo, hi = float(lf[j]) - step, float(lf[j]) + step
         lo, hi = max(lo, math.log(f_min)), min(hi, math.log(f_max))
-    return DiskMargin(alpha=best, frequency=best_f, frequencies=f, curve=curve, stable=True)
+    return best_f, best
 
 
 _MODAL: dict[bytes, tuple[CArray, CArray, CArray]] = {}

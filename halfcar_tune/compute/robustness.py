@@ -17,6 +17,7 @@ scenario's ``[robustness]`` limits (:class:`~halfcar_tune.model.robustness.Robus
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -27,6 +28,7 @@ from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.margins import (
     DiskMargin,
     disk_margin,
+    disk_margin_at,
     sampled_loop,
     slowest_time_constant,
     slowest_time_constant_discrete,
@@ -145,16 +147,25 @@ def _lag_loop(car: HalfCar, K: Array, bw: float | None, gains: tuple[float, floa
 
 
 def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
-                              points: int = 150, static: bool = True) -> RobustnessMeasures:
+                              points: int = 150, static: bool = True,
+                              dips: Sequence[float] | None = None) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of ``u = -K x`` (``K`` (2, 12) [N per state unit]) on
     ``car``, through a first-order actuator lag of ``actuator_bandwidth`` [Hz] if given;
     ``points``: the disk margin's frequency grid; ``static=False`` leaves the static loads
-    and offsets out (no case: for a caller that limits neither)."""
+    and offsets out (no case: for a caller that limits neither); ``dips``: the disk margin
+    at these frequencies [Hz] alone (:func:`~halfcar_tune.compute.margins.disk_margin_at`:
+    for a gain near one whose margin has these dips, the derivatives' points)."""
     lam = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, (1.0, 1.0))).astype(complex)
     stable = bool(lam.real.max() < 0)
-    dm = disk_margin(state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth),
-                     stable=stable, f_min=CONTINUOUS_BAND[0], f_max=CONTINUOUS_BAND[1],
-                     points=points)
+    loop = state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth)
+    if dips:
+        f = np.asarray(dips, dtype=float)
+        alpha = float(disk_margin_at([loop], tuple(dips))[0]) if stable else 0.0
+        dm = DiskMargin(alpha=alpha, frequency=math.nan, frequencies=f,
+                        curve=np.full(f.size, math.nan), stable=stable, dips=tuple(f))
+    else:
+        dm = disk_margin(loop, stable=stable, f_min=CONTINUOUS_BAND[0],
+                         f_max=CONTINUOUS_BAND[1], points=points)
     cases = []
     for name, g in ACTUATOR_GAINS:
         lg = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, g))

@@ -63,7 +63,8 @@ from halfcar_tune.errors import DesignError, EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import HalfCar
 
-__all__ = ["X90Sensitivity", "gain_sensitivity", "weight_directions", "x90_sensitivity"]
+__all__ = ["X90Sensitivity", "gain_sensitivity", "weight_directions", "x90_gain_sensitivity",
+           "x90_sensitivity"]
 
 LN10 = math.log(10.0)
 _COND_LIMIT = 1e7
@@ -415,12 +416,48 @@ def x90_sensitivity(plant: Plant | RobustPlant, method: str, weights: Weights, *
     d = design if design is not None else make_design(nominal, method, weights)
     if d.problem is None:
         raise DesignError("the design has no weighted problem")
-    K = d.K
-    car = nominal.car
-    dQ, dR, dN = weight_directions(car, method, weights, nominal.scenario.limits)
+    dQ, dR, dN = weight_directions(nominal.car, method, weights, nominal.scenario.limits)
     V0_inv = _inverse(d.eigvecs, d.eigvecs_inv)
-    dK = gain_sensitivity(d.problem, K, (d.eigvals, d.eigvecs), dQ, dR, dN,
+    dK = gain_sensitivity(d.problem, d.K, (d.eigvals, d.eigvecs), dQ, dR, dN,
                           eigvecs_inv=V0_inv)
+    return _along(plants, names, d, dK, V0_inv, wk)
+
+
+def x90_gain_sensitivity(plant: Plant | RobustPlant, design: Design,
+                         directions: NDArray[np.float64], *, wk: bool = True
+                         ) -> X90Sensitivity:
+    """x90 of every response of ``u = -K x`` (``design.K``) and their exact derivatives
+    along the gain directions ``directions`` (d, 2, 12) [N per state unit per unit of each
+    direction's coordinate]: the covariance half of :func:`x90_sensitivity`, for a gain
+    searched directly (no Riccati equation between the coordinates and the gain).
+
+    Returns
+    -------
+    X90Sensitivity
+        As :func:`x90_sensitivity`, the last axis of the Jacobian along ``directions``;
+        ``gain_jacobian`` is ``directions``.
+
+    Raises
+    ------
+    EvaluationError
+        As :func:`x90_sensitivity`.
+    """
+    if isinstance(plant, RobustPlant):
+        plants, names = plant.plants, plant.names
+    else:
+        plants, names = (plant,), ("nominal",)
+    dK = np.asarray(directions, dtype=float)
+    if dK.ndim != 3 or dK.shape[1:] != design.K.shape:
+        raise EvaluationError(f"gain directions of shape {dK.shape}, not (d, "
+                              f"{design.K.shape[0]}, {design.K.shape[1]})")
+    return _along(plants, names, design, dK, _inverse(design.eigvecs, design.eigvecs_inv), wk)
+
+
+def _along(plants: tuple[Plant, ...], names: tuple[str, ...], d: Design,
+           dK: NDArray[np.float64], V0_inv: CArray, wk: bool) -> X90Sensitivity:
+    """The covariance sensitivity of ``d``'s gain along ``dK`` on every plant of
+    ``plants`` (the first the design's own)."""
+    K = d.K
     s = _plant_stack(tuple(plants))
     if not d.eigvals.real.max() < 0:
         raise EvaluationError(f"condition {names[0]!r}: the closed loop is unstable")

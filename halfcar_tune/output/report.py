@@ -23,8 +23,9 @@ import numpy as np
 import optuna
 
 from halfcar_tune.compute.augmented import UNITS, VARIABLES
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.model.road import ISO8608_CLASSES, PAPER_TABLE1_CLASSES
-from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES
 from halfcar_tune.output.document import (
     Block,
@@ -254,8 +255,9 @@ def _step_height(data: ReportData) -> float:
 
 
 def weights_table(designs: Sequence[ReportDesign]) -> Table:
-    """The ten Table 5 weights of every design that has them (4 significant digits)."""
-    shown = [d for d in designs if d.weights is not None]
+    """The ten Table 5 weights of every design that has them (4 significant digits; a gain
+    design has its matched weighting instead, in its weights file)."""
+    shown = [d for d in designs if isinstance(d.weights, Weights)]
     rows = [("weight", *[d.name for d in shown])]
     for n in TABLE3_VARIABLES:
         rows.append((n, *[f"{getattr(d.weights, n):.4g}" for d in shown]))
@@ -664,8 +666,14 @@ def report_blocks(data: ReportData, figures: Sequence[Path]) -> list[Block]:
         Paragraph((Text("Each design again, in full precision, as the options of "),
                    Code("halfcar-tune evaluate"), Text(" (or "), Code("crosscheck"),
                    Text(") that rebuild it on this scenario:"))),
-        BulletList(tuple((Text(f"{d.name}: "), Code(design_options(d.method, d.weights)))
+        BulletList(tuple((Text(f"{d.name}: "),
+                          Code(design_options(d.method, d.weights, d.trial)))
                          for d in with_weights)),
+        *([Paragraph((Text("A design whose options name a weights file is a gain of the "
+                           "search's gain refinement: its weights are the matched weighting "
+                           "Q = K'RK, N = K'R of its gain (docs/search.md), written in that "
+                           "file beside trials.csv."),))]
+          if any(isinstance(d.weights, GainSpec) for d in designs) else []),
         Heading(2, (Text("Gains"),)),
         Paragraph((Text("The state feedback u = -K x of each design: a row per actuator "
                         "force (f1 front, f2 rear), a column per state. Full precision in "),

@@ -20,13 +20,14 @@ import pandas as pd
 
 from halfcar_tune.compute.augmented import DESCRIPTIONS, UNITS, VARIABLES
 from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.study.engine.limits import LimitInForce, limits_in_force
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
 from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
-from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
+from halfcar_tune.study.tables.results import pareto_frame, row_design, trials_frame
 
 if TYPE_CHECKING:
     from halfcar_tune.study.tables.report_data import ReportDesign
@@ -40,7 +41,9 @@ __all__ = [
     "summary_text",
     "variable_legend",
     "weights_argument",
+    "weights_file_name",
     "write_csv_with_units",
+    "write_gain_weights",
     "write_gains_csv",
     "write_study_csvs",
     "write_trial_csvs",
@@ -117,6 +120,13 @@ def column_units(columns: Iterable[str],
                           "empty (not simulated)"),
         "verify_reasons": ("-", "what failed in time domain (verified = fail)"),
         "fail_reason": ("-", "why the design could not be computed (FAIL trials)"),
+        "weighting": ("-", "the design's weights: bryson (the ten w_ columns, Bryson's "
+                           "rule) or gain (a 2 x 12 gain searched directly, weighted by its "
+                           "matched Q = K'RK, N = K'R: docs/search.md)"),
+        "design_gain": ("-", "a gain design's K [N per state unit, rows f1, f2, columns the "
+                             "12 plant states] and R [1/N^2] as JSON (empty: bryson)"),
+        "weights_file": ("-", "a gain design's weights file, relative to this folder "
+                              "(evaluate, verify, controller --weights-file)"),
         "refined_from": ("-", "trial number a local refinement started from (empty: sampled)"),
         "refine_kind": ("-", "objective a local refinement minimised (empty: sampled)"),
         "evaluations": ("-", "design evaluations the trial cost (a refinement: its solver's)"),
@@ -189,8 +199,55 @@ def write_trial_csvs(trials: pd.DataFrame, front: pd.DataFrame, out: Path,
     OutputError
         A file cannot be written (the message names it).
     """
+    files = write_gain_weights(trials, out)
+    trials, front = (_with_weights_file(f, files) for f in (trials, front))
     return [*write_csv_with_units(trials, out / "trials.csv", limits),
             *write_csv_with_units(front, out / "pareto.csv", limits)]
+
+
+WEIGHTS_FOLDER = "weights"
+"""The folder of the gain designs' weights files, beside ``trials.csv``."""
+
+
+def weights_file_name(trial: int) -> str:
+    """The weights file of gain trial ``trial``, relative to the output folder."""
+    return f"{WEIGHTS_FOLDER}/trial-{int(trial):04d}.json"
+
+
+def write_gain_weights(trials: pd.DataFrame, out: Path) -> dict[int, str]:
+    """Write the weights file (:mod:`~halfcar_tune.output.weights_file`) of every gain
+    design of ``trials`` (:func:`~halfcar_tune.study.tables.results.trials_frame`) into
+    ``out/weights``; return trial number -> its path relative to ``out``.
+
+    Raises
+    ------
+    OutputError
+        A file cannot be written; StudyError, a stored gain is not valid.
+    """
+    from halfcar_tune.output.weights_file import write_weights_file
+    from halfcar_tune.study.tables.results import row_design
+
+    files: dict[int, str] = {}
+    if "weighting" not in trials:
+        return files
+    for _, row in trials[trials["weighting"] == "gain"].iterrows():
+        spec = row_design(row)
+        assert isinstance(spec, GainSpec)
+        name = weights_file_name(int(row["number"]))
+        write_weights_file(out / name, spec, {"trial": int(row["number"])})
+        files[int(row["number"])] = name
+    return files
+
+
+def _with_weights_file(frame: pd.DataFrame, files: Mapping[int, str]) -> pd.DataFrame:
+    """``frame`` with the column ``weights_file`` after ``design_gain`` (empty for a
+    Bryson design)."""
+    if "design_gain" not in frame:
+        return frame
+    out = frame.copy()
+    out.insert(int(out.columns.get_loc("design_gain")) + 1, "weights_file",
+               [files.get(int(n), "") for n in out["number"]])
+    return out
 
 
 def write_study_csvs(study: optuna.Study, out: Path) -> tuple[Path, Path, pd.DataFrame]:
@@ -226,11 +283,16 @@ def weights_argument(weights: Weights) -> str:
     return ",".join(f"{k}={v!r}" for k, v in weights.as_dict().items())
 
 
-def design_options(method: str, weights: Weights | None) -> str:
+def design_options(method: str, weights: Weights | GainSpec | None,
+                   trial: int | None = None) -> str:
     """``--method M --weights ...``: the options of ``halfcar-tune evaluate`` (or
-    ``crosscheck``) that rebuild a design; ``--method passive`` for the passive design."""
+    ``crosscheck``) that rebuild a design; ``--method passive`` for the passive design;
+    ``--weights-file weights/trial-<n>.json`` for a gain design of trial ``trial``."""
     if weights is None:
         return f"--method {method}"
+    if isinstance(weights, GainSpec):
+        return (f"--weights-file {weights_file_name(trial)}" if trial is not None
+                else "--weights-file FILE")
     return f"--method {method} --weights {weights_argument(weights)}"
 
 
@@ -264,10 +326,10 @@ def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
                   ) -> pd.DataFrame:
     """The paper's Table 5 design beside the best feasible trial of each objective.
 
-    Columns: ``design, trial``, the objectives, ``x90 / limit`` per Table 3 variable, and
-    ``w_<name>`` the ten weights. ``attrs["static_tyre_deflection"]`` holds the static tyre
-    deflections ``tyre1, tyre2`` [m] that ``handling`` divides by, and ``attrs["method"]``
-    the method.
+    Columns: ``design, trial``, the objectives, ``x90 / limit`` per Table 3 variable,
+    ``w_<name>`` the ten weights, ``weighting`` and ``design_gain`` (a gain design's).
+    ``attrs["static_tyre_deflection"]`` holds the static tyre deflections ``tyre1, tyre2``
+    [m] that ``handling`` divides by, and ``attrs["method"]`` the method.
     """
     limits = plant.scenario.limits.as_dict()
     w0 = plant.scenario.weights
@@ -275,7 +337,8 @@ def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
     rows = [{"design": f"Table 5 {method.upper()}", "trial": "",
              **{k: getattr(base, k) for k in OBJECTIVES},
              **{v: base.x90[v] / limits[v] for v in TABLE3_VARIABLES},
-             **{f"w_{n}": getattr(w0, n) for n in TABLE3_VARIABLES}}]
+             **{f"w_{n}": getattr(w0, n) for n in TABLE3_VARIABLES},
+             "weighting": "bryson", "design_gain": ""}]
     feas = trials[trials["feasible"]]
     for k in OBJECTIVES:
         if feas.empty:
@@ -284,7 +347,8 @@ def summary_frame(trials: pd.DataFrame, plant: Plant, method: str, comfort: str
         rows.append({"design": f"best {k}", "trial": int(best["number"]),
                      **{o: best[o] for o in OBJECTIVES},
                      **{v: best[f"x90_{v}"] / limits[v] for v in TABLE3_VARIABLES},
-                     **{f"w_{n}": float(best[f"w_{n}"]) for n in TABLE3_VARIABLES}})
+                     **{f"w_{n}": float(best[f"w_{n}"]) for n in TABLE3_VARIABLES},
+                     **{c: best.get(c, "") for c in ("weighting", "design_gain")}})
     frame = pd.DataFrame(rows)
     static = static_deflection(plant.car)
     frame.attrs["static_tyre_deflection"] = {"tyre1": static["tyre1"],
@@ -318,7 +382,8 @@ def summary_text(df: pd.DataFrame) -> str:
     lines.append("weights (options of halfcar-tune evaluate or crosscheck):")
     method = df.attrs["method"]
     for _, r in df.iterrows():
-        w = row_weights(r)
+        w = row_design(r)
         name = r["design"] + (f" #{r['trial']}" if r["trial"] != "" else "")
-        lines.append(f"  {name:<20}{design_options(method, w)}")
+        trial = int(r["trial"]) if r["trial"] != "" else None
+        lines.append(f"  {name:<20}{design_options(method, w, trial)}")
     return "\n".join(lines)

@@ -3,6 +3,7 @@ eigenvalues of the loop perturbed by the gains the margin guarantees."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -149,3 +150,28 @@ def test_slowest_time_constants(lqg) -> None:
     Acl, *_ = closed_loop(sp, ctrl)
     tau = mg.slowest_time_constant_discrete(np.linalg.eigvals(Acl), sp.sample_time)
     assert tau == pytest.approx(7.98, abs=0.02)  # issue 28: the filter's height estimate
+
+
+def test_disk_margin_finds_the_lower_of_two_near_equal_dips() -> None:
+    """A gain whose curve 1/mu has two dips within 0.4 % of each other (4.2 and 6.1 Hz):
+    the margin is the lower dip's, to a dense grid's accuracy. Before the fix only the grid's
+    least point was refined, so the other dip stood at its coarse grid value and the margin
+    was overstated (0.67141 against a true 0.67133), and jumped by 1.4e-3 in the constraint
+    under a gain change of 1e-6 (which dip the grid favoured flipped)."""
+    from pathlib import Path
+
+    data = json.loads((Path(__file__).parent.parent / "data" / "two_dip_gain.json").read_text())
+    K = np.array(data["K"])
+    car = prepare("paper").car
+    loop = mg.state_feedback_loop(car.A, car.B, K)
+    dm = mg.disk_margin(loop, stable=True, f_min=1e-3, f_max=1e3)
+    f = np.geomspace(1e-3, 1e3, 400_000)
+    dense = float(mg._balanced_inverse_mu(loop(f)).min())
+    assert dm.alpha <= dense * (1 + 1e-6)
+    assert dm.alpha >= dense * (1 - 1e-4)  # a true minimum, not below the curve
+    # and continuous in the gain: a change of 1e-6 of one entry moves it by less than 1e-5
+    K2 = K.copy()
+    K2[0, 0] *= 1 + 1e-6
+    moved = mg.disk_margin(mg.state_feedback_loop(car.A, car.B, K2), stable=True,
+                        f_min=1e-3, f_max=1e3).alpha
+    assert abs(moved - dm.alpha) < 1e-5

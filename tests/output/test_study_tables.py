@@ -49,8 +49,18 @@ def test_units_of_every_written_column(study, tmp_path: Path) -> None:
         units = pd.read_csv(path.with_name(path.stem + ".units.csv"), keep_default_na=False)
         assert units["column"].tolist() == list(table.columns)
         assert (units["unit"] != "").all()
+    gains = sorted(int(n) for n, w in zip(trials_frame(study)["number"],
+                                           trials_frame(study)["weighting"], strict=True)
+                   if w == "gain")
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "pareto.csv", "pareto.units.csv", "trials.csv", "trials.units.csv"]
+        "pareto.csv", "pareto.units.csv", "trials.csv", "trials.units.csv",
+        *(["weights"] if gains else [])]
+    # one weights file per gain design, named in the weights_file column
+    written = pd.read_csv(trials_csv, keep_default_na=False)
+    assert sorted(int(n) for n, f in zip(written["number"], written["weights_file"],
+                                         strict=True) if f) == gains
+    assert sorted(p.name for p in (tmp_path / "weights").glob("*.json")) == [
+        f"trial-{n:04d}.json" for n in gains]
     with pytest.raises(KeyError):
         column_units(["no such column"])
 
@@ -75,6 +85,10 @@ def test_summary_shows_weights_legend_and_static_deflections(study, plant) -> No
     by_number = trials.set_index("number")
     for ln, (_, row) in zip(options[1:], df.iloc[1:].iterrows(), strict=True):
         assert ln.split()[:3] == [*row["design"].split(), f"#{row['trial']}"]
+        if row["weighting"] == "gain":  # its weights file, by trial number
+            assert ln.split()[-2:] == ["--weights-file",
+                                       f"weights/trial-{int(row['trial']):04d}.json"]
+            continue
         w = Weights.from_mapping(parse_weights(ln.split("--weights ")[1]))
         assert w.as_dict() == {n: by_number.loc[row["trial"], f"w_{n}"]
                                for n in TABLE3_VARIABLES}

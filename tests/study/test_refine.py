@@ -16,7 +16,13 @@ from optuna.trial import TrialState
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study.engine.front import hypervolume
 from halfcar_tune.study.engine.objectives import OBJECTIVES, TrialMeasures
-from halfcar_tune.study.engine.refine import HYPERVOLUME, local_solve, plan_tasks, refine_budget
+from halfcar_tune.study.engine.refine import (
+    GAIN,
+    HYPERVOLUME,
+    local_solve,
+    plan_tasks,
+    refine_budget,
+)
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.store.opening import load_existing_study
 from tests.helpers import ROOT, cli, paper_without_buildable, states, wait_for_trials
@@ -103,11 +109,14 @@ def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None
     refined = [t for t in study.trials if "refine_key" in t.user_attrs]
     assert len(refined) >= refine_budget(120) - 3  # a task may find nothing better
     assert refined[0].user_attrs["refine_kind"] == "comfort"
-    assert {t.user_attrs["refine_kind"] for t in refined[1:]} == {HYPERVOLUME}
+    # then the gain solve from the comfort solve's result, then the hypervolume solves
+    assert refined[1].user_attrs["refine_kind"] == GAIN
+    assert refined[1].user_attrs["refined_from"] == refined[0].number
+    assert {t.user_attrs["refine_kind"] for t in refined[2:]} == {HYPERVOLUME}
     for t in refined:
         start = by_number[t.user_attrs["refined_from"]]
         assert all(v <= 0 for v in t.constraints.values()), t.number
-        if t.user_attrs["refine_kind"] == "comfort":
+        if t.user_attrs["refine_kind"] in ("comfort", GAIN):
             assert t.values[0] < start.values[0]
             assert t.user_attrs["evaluations"] > 11
     # the best comfort is a refinement, and well below the global phase's
@@ -159,7 +168,9 @@ def test_tasks_are_planned_from_the_front(refined_study) -> None:
     # the study ran the first tasks of this plan
     keys = [t.user_attrs["refine_key"] for t in refined_study.trials
             if "refine_key" in t.user_attrs]
-    assert keys[:3] == [t.key for t in tasks[:3]]
+    assert [keys[0], *keys[2:4]] == [t.key for t in tasks[:3]]
+    assert keys[1].startswith(f"{GAIN}@")  # planned once the comfort solve had its result
+    assert not any(t.kind == GAIN for t in tasks)  # the plan of the unrefined trials: none
 
 
 def test_no_refine_and_penalty_mode(tmp_path: Path) -> None:

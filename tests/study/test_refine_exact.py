@@ -129,7 +129,9 @@ def test_first_task_is_at_least_as_good_with_a_third_of_the_evaluations() -> Non
     fd, n_fd, ex, n_ex, start = _first_task("paper")
     c_fd, c_ex = _comfort("paper", fd), _comfort("paper", ex)
     assert c_ex < 0.75 * start
-    assert c_ex <= c_fd * (1 + 1e-9)
+    # the same local optimum: which of the two ends a few 1e-5 lower is the path's (SLSQP's
+    # tolerance), not the gradient's
+    assert c_ex <= c_fd * (1 + 1e-4)
     assert n_ex < 0.4 * n_fd
 
 

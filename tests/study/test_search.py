@@ -227,7 +227,8 @@ def test_csv_columns_and_pareto_front(tmp_path: Path, monkeypatch: pytest.Monkey
     r = cli("export", "--study-name", "e", "--storage", url, "--out", str(tmp_path / "x"))
     assert r.returncode == 0, r.stderr
     trials = pd.read_csv(tmp_path / "x" / "trials.csv")
-    expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
+    expected = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], "weighting",
+                "design_gain", "weights_file", *OBJECTIVES,
                 "feasible", *[f"x90_{v}" for v in VARIABLES], "fail_reason", "refined_from",
                 "refine_kind", "evaluations", *GAIN_COLUMNS, *ROBUST_COLUMNS,
                 *VERIFY_COLUMNS]

@@ -85,8 +85,13 @@ from halfcar_tune.compute.robustness import (
     robustness_constraints,
 )
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
-from halfcar_tune.compute.sensitivity import x90_sensitivity
+from halfcar_tune.compute.sensitivity import (
+    X90Sensitivity,
+    x90_gain_sensitivity,
+    x90_sensitivity,
+)
 from halfcar_tune.compute.static import controller_dc_gain, lqg_step_force
+from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import DesignError, EvaluationError, HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
@@ -110,6 +115,7 @@ __all__ = [
     "lqg_problem",
     "measure",
     "measure_design",
+    "measure_gain_sensitivity",
     "measure_lqg",
     "measure_many",
     "measure_sensitivity",
@@ -464,14 +470,17 @@ def robust_measures(rp: RobustPlant, ev: RobustEvaluation, *, comfort: str = "ra
     )
 
 
-def measure(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw",
+def measure(plant: Plant, method: str, weights: Weights | GainSpec, *, comfort: str = "raw",
             controller: str = "state") -> TrialMeasures:
-    """Design, evaluate and measure one weight set (raises DesignError/EvaluationError;
-    a linear-algebra failure on extreme numbers, such as a mass of 1e-308 kg, is an
-    EvaluationError too). On a scenario with operating conditions the design is made on
-    ``plant`` (the nominal) and measured on every condition (:func:`robust_measures`).
-    ``controller``: :data:`CONTROLLERS` (``lqg``: :func:`measure_lqg`)."""
+    """Design, evaluate and measure one weight set, or one gain (:func:`design`; raises
+    DesignError/EvaluationError; a linear-algebra failure on extreme numbers, such as a mass
+    of 1e-308 kg, is an EvaluationError too). On a scenario with operating conditions the
+    design is made on ``plant`` (the nominal) and measured on every condition
+    (:func:`robust_measures`). ``controller``: :data:`CONTROLLERS` (``lqg``:
+    :func:`measure_lqg`, of Bryson weights only)."""
     if controller == "lqg":
+        if isinstance(weights, GainSpec):
+            raise ParameterError("a gain design is a state feedback: it has no LQG controller")
         return measure_lqg(plant, method, weights, comfort=comfort)
     if controller != "state":
         raise ParameterError(f"unknown controller {controller!r} "
@@ -583,10 +592,14 @@ def speed_schedule(plant: Plant, method: str, weights: Weights
     return at
 
 
-def design(plant: Plant, method: str, weights: Weights) -> Design:
-    """The design :func:`measure` measures (raises DesignError, or EvaluationError for a
-    linear-algebra failure)."""
+def design(plant: Plant, method: str, weights: Weights | GainSpec) -> Design:
+    """The design :func:`measure` measures: of ``method``'s Bryson weights, or of a gain
+    (:class:`~halfcar_tune.compute.weighting.GainSpec`: ``method`` is then the method of the
+    weights it was refined from, and not used). Raises DesignError, or EvaluationError for a
+    linear-algebra failure."""
     try:
+        if isinstance(weights, GainSpec):
+            return gain_design(plant.car, weights.K, weights.R)
         return make_design(plant, method, weights)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
@@ -609,7 +622,7 @@ def measure_design(plant: Plant, d: Design, *, comfort: str = "raw") -> TrialMea
                              spectral_abscissa=ev.spectral_abscissa, design=d)
 
 
-def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
+def measure_many(plant: Plant, method: str, weights: Sequence[Weights | GainSpec], *,
                  comfort: str = "raw", controller: str = "state"
                  ) -> list[TrialMeasures | None]:
     """:func:`measure` of several weight sets, designed and evaluated together where the
@@ -625,9 +638,11 @@ def measure_many(plant: Plant, method: str, weights: Sequence[Weights], *,
             except HalfcarError:
                 out_lqg.append(None)
         return out_lqg
-    batched = method in ("cm", "adm") and plant.scenario.conditions is None
-    evs = (evaluate_many(plant, make_designs(plant, method, weights)) if batched
-           else [None] * len(weights))
+    batched = (method in ("cm", "adm") and plant.scenario.conditions is None
+               and not any(isinstance(w, GainSpec) for w in weights))
+    evs = (evaluate_many(plant, make_designs(plant, method,
+                                             [w for w in weights if isinstance(w, Weights)]))
+           if batched else [None] * len(weights))
     out: list[TrialMeasures | None] = []
     for w, ev in zip(weights, evs, strict=True):
         if ev is None:
@@ -708,6 +723,39 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
         s = x90_sensitivity(target, method, weights, design=design, wk=comfort == "wk")
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
+    return _sensitivity_of(plant, target, s, design, comfort)
+
+
+def measure_gain_sensitivity(plant: Plant, design: Design, directions: NDArray[np.float64],
+                             *, comfort: str = "raw") -> MeasureSensitivity:
+    """:func:`measure_design`'s parts and constraints of a gain searched directly
+    (``design``, such as :func:`~halfcar_tune.compute.design.gain_design`'s) with their
+    exact Jacobians along the gain ``directions`` (d, 2, 12) [N per state unit per unit of
+    each coordinate]
+    (:func:`~halfcar_tune.compute.sensitivity.x90_gain_sensitivity`): the columns of the
+    Jacobians are the directions.
+
+    Raises
+    ------
+    EvaluationError
+        A closed loop is unstable, its eigenvectors are too ill-conditioned for the modal
+        sensitivity, or a covariance is not finite (the caller falls back to finite
+        differences).
+    """
+    robust = plant.scenario.conditions is not None
+    try:
+        target: Plant | RobustPlant = prepare_robust(plant) if robust else plant
+        s = x90_gain_sensitivity(target, design, directions, wk=comfort == "wk")
+    except np.linalg.LinAlgError as exc:
+        raise EvaluationError(f"linear algebra failed: {exc}") from None
+    return _sensitivity_of(plant, target, s, design, comfort)
+
+
+def _sensitivity_of(plant: Plant, target: Plant | RobustPlant, s: X90Sensitivity,
+                    design: Design, comfort: str) -> MeasureSensitivity:
+    """The parts and constraints of :func:`measure_design` and their Jacobians from the x90
+    sensitivity ``s`` of ``design`` (along ``s.gain_jacobian``'s directions)."""
+    robust = isinstance(target, RobustPlant)
     plants = target.plants if isinstance(target, RobustPlant) else (plant,)
     index = {v: j for j, v in enumerate(VARIABLES)}
     parts: dict[str, list[float]] = {k: [] for k in OBJECTIVES}

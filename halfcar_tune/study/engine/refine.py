@@ -124,6 +124,9 @@ PENALTY_FULL_STARTS = 3
 """In penalty mode, the best feasible designs solved with :data:`MAX_ITERATIONS`."""
 HYPERVOLUME = "hypervolume"
 """The kind of a task that maximises the hypervolume its design adds to the front."""
+GAIN = "gain"
+"""The kind of a task that minimises comfort over the gain itself
+(:mod:`~halfcar_tune.study.engine.gain_refine`), and of its trials."""
 REFINE_SHARE = 2
 """One trial in this many (at most :data:`REFINE_MAX`) is a refinement. Measured on the
 default scenario, 200 trials, seeds 0 to 4 (hypervolume over the 20,000-evaluation NSGA-II
@@ -223,29 +226,45 @@ def _spread(points: NDArray[np.float64], first: list[int]) -> list[int]:
 
 
 def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
-               feasible: Callable[[FrozenTrial], bool] = is_feasible) -> list[RefineTask]:
+               feasible: Callable[[FrozenTrial], bool] = is_feasible,
+               gain: bool = False) -> list[RefineTask]:
     """The refinement tasks of a study, in priority order (see the module docstring).
 
     ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
     :func:`~halfcar_tune.study.engine.front.is_feasible`: Optuna parses a trial's constraints
-    anew on every read)."""
+    anew on every read). ``gain``: plan the :data:`GAIN` task too (state feedback only):
+    once the weights' comfort solve has a result, from the best such result, while the study
+    holds no gain design (a gain design is the start of no task: its parameters are its
+    start's weights)."""
     feas, pts = _objective_vectors(trials, mode, feasible)
     if not feas:
         return []
     tasks: list[RefineTask] = []
 
+    def add_gain() -> None:
+        if not gain or any("design_gain" in t.user_attrs for t in trials):
+            return  # one gain design per study
+        starts = [i for i, t in enumerate(feas) if t.user_attrs.get("refine_kind") == "comfort"]
+        if not starts:
+            return  # after the weights' comfort solve: from its result
+        t = feas[min(starts, key=lambda i: (pts[i, 0], i))]
+        tasks.append(RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
+                                params=dict(t.params)))
+
     def add_comfort(i: int, iterations: int) -> None:
         t = feas[i]
-        if t.user_attrs.get("refine_kind") == "comfort":
+        if t.user_attrs.get("refine_kind") == "comfort" or "design_gain" in t.user_attrs:
             return  # a local optimum of comfort already: another solve would only creep
         tasks.append(RefineTask(key=f"comfort@{t.number}", kind="comfort", start=t.number,
                                 params=dict(t.params), iterations=iterations))
 
     if mode != "pareto":
         # the multi-start: its best three starts get the full iterations
-        for i in np.argsort(pts[:, 0], kind="stable"):
+        for k, i in enumerate(np.argsort(pts[:, 0], kind="stable")):
             add_comfort(int(i), MAX_ITERATIONS if len(tasks) < PENALTY_FULL_STARTS
                         else CAPPED_ITERATIONS)
+            if k == 0:
+                add_gain()
         return tasks
     front = np.flatnonzero(pareto_mask(pts))
     fp = pts[front]
@@ -254,6 +273,8 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
 
     def add_hv(j: int, again: bool = False) -> None:
         t = feas[int(front[j])]
+        if "design_gain" in t.user_attrs:
+            return  # its parameters are its start's, not its own
         if t.user_attrs.get("refine_kind") == HYPERVOLUME and not again:
             return
         tasks.append(RefineTask(key=f"{HYPERVOLUME}@{t.number}", kind=HYPERVOLUME,
@@ -261,6 +282,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
                                 start_index=j, iterations=HV_ITERATIONS))
 
     add_comfort(int(front[best[0]]), MAX_ITERATIONS)  # the figure against the bound
+    add_gain()
     for j in best[:0:-1]:  # the best force and the best handling designs
         add_hv(j)
     # then starts far from the extremes and from every refined design so far: each solve
@@ -302,6 +324,31 @@ def _gain(front: NDArray[np.float64]) -> Callable[[NDArray[np.float64]], float]:
     return gain
 
 
+BISECTIONS = 6
+"""Points measured on the segment back from SLSQP's last iterate (see :func:`_back_inside`)."""
+
+
+def _back_inside(terms: Callable[[NDArray[np.float64]], NDArray[np.float64] | None],
+                 n_obj: int, inside: NDArray[np.float64], last: NDArray[np.float64]) -> None:
+    """When SLSQP's last iterate ``last`` violates a cap or a limit (it converges from
+    outside, and a limit that is a maximum over modes or frequencies, such as the least
+    damping or the disk margin, is not smooth), measure the segment from the best feasible
+    point ``inside`` towards it by bisection (:data:`BISECTIONS` points): the feasible
+    points nearest ``last`` are candidates for the best feasible point, as every point
+    :func:`local_solve` measures."""
+    v = terms(last)
+    if v is None or np.all(v[n_obj:] <= 0) or np.array_equal(inside, last):
+        return
+    lo, hi = 0.0, 1.0
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        v = terms(inside + mid * (last - inside))
+        if v is not None and np.all(v[n_obj:] <= 0):
+            lo = mid
+        else:
+            hi = mid
+
+
 def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 x0: NDArray[np.float64], bounds: Sequence[tuple[float, float]], kind: str,
                 caps: dict[str, float], *, max_iterations: int = MAX_ITERATIONS,
@@ -310,7 +357,8 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                                        list[TrialMeasures | None]] | None = None,
                 jacobian: Callable[[NDArray[np.float64]], MeasureSensitivity | None]
                 | None = None,
-                front: NDArray[np.float64] | None = None) -> LocalResult:
+                front: NDArray[np.float64] | None = None,
+                margin: float = MARGIN) -> LocalResult:
     """Minimise objective ``kind`` from ``x0`` under ``caps`` and the Table 3 limits, or
     maximise the hypervolume a design adds to ``front``.
 
@@ -337,6 +385,10 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         same values (to :data:`EXACT_VALUE_TOL`).
     front : array, optional
         Of a ``hypervolume`` solve: objective vectors (rows; comfort, handling, force).
+    margin : float
+        How far inside its cap or limit the solver keeps every capped term and constraint
+        (:data:`MARGIN` by default; a larger one for a solve whose iterates would otherwise
+        end just outside a limit that is not smooth, see :func:`run_gain_task`).
 
     Every entry of the measures' ``constraints`` is kept <= 0 (the Table 3 limits, and
     whatever else the caller adds, such as a stability margin).
@@ -388,7 +440,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
         v = terms(z[:n_x])
         if v is None:
             return np.full(n_con, -1e3)
-        return np.concatenate([z[n_x:][owner] - v[:n_obj], -MARGIN - v[n_obj:]])
+        return np.concatenate([z[n_x:][owner] - v[:n_obj], -margin - v[n_obj:]])
 
     def exact(x: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """The exact Jacobian of :func:`terms` at ``x``, or None (then: forward differences)."""
@@ -416,14 +468,14 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     def restore(x: NDArray[np.float64], g: NDArray[np.float64], G: NDArray[np.float64]
                 ) -> None:
         """At an iterate that violates a cap or a limit, measure the Gauss-Newton step back
-        onto them: the least-norm ``dx`` with ``g_A + G_A dx = -2 MARGIN`` over the terms
-        ``A`` at or beyond ``-MARGIN`` (a candidate for the best feasible point, which SLSQP,
+        onto them: the least-norm ``dx`` with ``g_A + G_A dx = -2 margin`` over the terms
+        ``A`` at or beyond ``-margin`` (a candidate for the best feasible point, which SLSQP,
         walking along the boundary from outside, often never evaluates; forward differences
         had such points among their probes)."""
         if not np.any(g > 0):
             return
-        active = g > -MARGIN
-        dx = np.linalg.lstsq(G[active], -(g[active] + 2 * MARGIN), rcond=None)[0]
+        active = g > -margin
+        dx = np.linalg.lstsq(G[active], -(g[active] + 2 * margin), rcond=None)[0]
         if np.all(np.isfinite(dx)):
             terms(np.clip(x + dx, lower, upper))
 
@@ -492,10 +544,12 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
     # adds (on a dense front a start adds 1e-6 of the volume, and 1e-9 would end the solve
     # at its first step)
     ftol = min(1e-9, 1e-6 * -start) if kind == HYPERVOLUME else 1e-9
-    minimize(objective, np.append(x0, t0), jac=objective_grad, method="SLSQP",
-             bounds=[*bounds, *[(0.0, None if kind != HYPERVOLUME else 1.0)] * len(objs)],
-             constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
-             options={"maxiter": max_iterations, "ftol": ftol})
+    res = minimize(objective, np.append(x0, t0), jac=objective_grad, method="SLSQP",
+                   bounds=[*bounds, *[(0.0, None if kind != HYPERVOLUME else 1.0)] * len(objs)],
+                   constraints=[{"type": "ineq", "fun": con, "jac": con_jac}],
+                   options={"maxiter": max_iterations, "ftol": ftol})
+    _back_inside(terms, n_obj, x0 if best.x is None else best.x,
+                 np.clip(np.asarray(res.x[:n_x], dtype=float), lower, upper))
     return LocalResult(best.x, start, best.value, len(cache) + EXACT_GRADIENT_COST * gradients,
                        gradients)
 

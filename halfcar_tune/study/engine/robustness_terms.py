@@ -123,19 +123,24 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
                           ) -> tuple[dict[str, float], list[Array]]:
     """:func:`state_robust_constraints`' constraints and their Jacobian rows along ``dK``
     (p, 2, 12) [per decade of each weight], by forward differences in the gain
-    (``K + FD_STEP dK_j``: exact to first order, no design made again)."""
-    base, _ = state_robust_constraints(plant, K)
+    (``K + FD_STEP dK_j``: exact to first order, no design made again), the disk margin's at
+    the frequencies of its dips alone (its least point is stationary in the frequency, so
+    to first order the change of the margin is the change of the curve there)."""
+    limits = plant.scenario.robustness
+    m0 = state_robust_measures(plant, K)
+    base = robustness_constraints(m0, limits)
     if not base:
         return {}, []
     if max(base.values()) <= -SCREEN:
         return base, [np.zeros(dK.shape[0]) for _ in base]
-    limits = plant.scenario.robustness
     static = limits.load_travel_ratio is not None or limits.load_force is not None or (
         limits.offset_force is not None)
+    dips = m0.disk_margin.dips or None
     cols = []
     for j in range(dK.shape[0]):
         m = state_feedback_robustness(plant.car, K + FD_STEP * dK[j], static=static,
-                                      actuator_bandwidth=plant.scenario.actuator.bandwidth)
+                                      actuator_bandwidth=plant.scenario.actuator.bandwidth,
+                                      dips=dips)
         c = robustness_constraints(m, limits)
         cols.append([(c[k] - base[k]) / FD_STEP for k in base])
     J = np.array(cols).T  # (constraints, p)

@@ -51,12 +51,21 @@ import sqlalchemy.exc
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.config import SearchConfig, make_sampler, warm_start, worker_seed
+from halfcar_tune.study.engine.design_spec import DESIGN_GAIN
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
-from halfcar_tune.study.engine.refine import RefineTask, plan_tasks, refine_budget, run_task
+from halfcar_tune.study.engine.gain_refine import run_gain_task
+from halfcar_tune.study.engine.refine import (
+    GAIN,
+    RefineTask,
+    plan_tasks,
+    refine_budget,
+    run_task,
+)
 from halfcar_tune.study.store.opening import open_or_create_study
 from halfcar_tune.study.store.optuna_adapter import (
     TrialCursor,
@@ -286,14 +295,17 @@ class Worker:
         trial = self.mirror.ask(self.dists)
         trial.set_user_attr("worker", self.worker_id)
         params = trial.params  # a deep copy on every read
-        w = Weights(**{name: params[f"w_{name}"] for name in TABLE3_VARIABLES})
+        w: Weights | GainSpec = Weights(**{name: params[f"w_{name}"]
+                                           for name in TABLE3_VARIABLES})
         try:
+            if fixed is not None and DESIGN_GAIN in fixed[1]:
+                w = GainSpec.from_record(fixed[1][DESIGN_GAIN])
             m = objectives.measure(self.plant, config.method, w, comfort=config.comfort,
                                    controller=config.controller_kind)
             values = m.values(config.mode)
             if not all(math.isfinite(v) for v in values):
                 raise HalfcarError("objective is not finite")
-        except HalfcarError as exc:
+        except (HalfcarError, ValueError) as exc:  # ValueError: a gain record not valid
             trial.set_user_attr("fail_reason", " ".join(str(exc).split()))
             return self.mirror.tell(trial, state=TrialState.FAIL)
         for name, c in m.constraints.items():
@@ -434,7 +446,8 @@ class Worker:
             attrs = self.study.user_attrs
             now = time.time()
             for task in plan_tasks(self._planning(trials), self.config.mode,
-                                   feasible=self._is_feasible):
+                                   feasible=self._is_feasible,
+                                   gain=self.config.controller_kind == "state"):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))
@@ -443,9 +456,18 @@ class Worker:
 
     def _refine(self, task: RefineTask) -> tuple[dict[str, float], dict[str, Any]] | None:
         """Solve ``task``: the improved params and their attributes, or None (recorded)."""
-        params, evaluations = run_task(self.plant, self.config.method, self.config.comfort,
-                                       task, self.dists,
-                                       controller=self.config.controller_kind)
+        extra: dict[str, Any] = {}
+        params: dict[str, float] | None
+        if task.kind == GAIN:
+            spec, evaluations = run_gain_task(self.plant, self.config.method,
+                                              self.config.comfort, task.params)
+            params = None if spec is None else dict(task.params)
+            if spec is not None:
+                extra[DESIGN_GAIN] = spec.to_record()
+        else:
+            params, evaluations = run_task(self.plant, self.config.method,
+                                           self.config.comfort, task, self.dists,
+                                           controller=self.config.controller_kind)
         if params is None:
             with self.lock:
                 self.study.set_user_attr(f"refine:{task.key}", {
@@ -453,7 +475,7 @@ class Worker:
                     "result": "no improvement", "evaluations": evaluations})
             return None
         return params, {"refine_key": task.key, "refine_kind": task.kind,
-                        "refined_from": task.start, "evaluations": evaluations}
+                        "refined_from": task.start, "evaluations": evaluations, **extra}
 
     # ------------------------------------------------------------------ the loop
     def run(self, on_trial: Callable[[FrozenTrial, int], None] | None = None

@@ -24,16 +24,18 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
 from halfcar_tune.compute.lmi_result import BoundResult
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
 from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
+from halfcar_tune.study.engine.objectives import design as objectives_design
 from halfcar_tune.study.store.opening import study_controller, study_hardware_scenario
 from halfcar_tune.study.tables.results import (
     best_feasible_weights,
     pareto_frame,
-    row_weights,
+    row_design,
     trials_frame,
 )
 from halfcar_tune.study.yardsticks.direct import DirectGain
@@ -102,8 +104,9 @@ class ReportDesign:
     """Trial number in the study (None for the paper's designs)."""
     method: str
     """``passive``, ``cm`` or ``adm``."""
-    weights: Weights | None
-    """The ten Table 5 weights [-] (None for passive, which has none)."""
+    weights: Weights | GainSpec | None
+    """The ten Table 5 weights [-], or the gain of a gain design (None for passive, which
+    has none)."""
     gain: NDArray[np.float64]
     """``K`` of ``u = -K x``, 2 x 12: rows ``f1, f2``, columns
     :data:`~halfcar_tune.model.vehicle.STATES` [N/m, N/rad, N s/m, N s/rad]; zero for
@@ -313,8 +316,8 @@ def design_gain_measures(plant: Plant, design: Design) -> dict[str, float]:
 
 
 def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
-    weights = row_weights(row)
-    design = make_design(plant, method, weights)
+    weights = row_design(row)
+    design = objectives_design(plant, method, weights)
     return ReportDesign(
         label=label, trial=int(row["number"]), method=method, weights=weights,
         gain=design.K,
@@ -402,7 +405,7 @@ def _shown(references: tuple[ReportDesign, ...], chosen: tuple[ReportDesign, ...
 
 def _design(plant: Plant, d: ReportDesign) -> Design:
     return (make_design(plant, "passive") if d.weights is None
-            else make_design(plant, d.method, d.weights))
+            else objectives_design(plant, d.method, d.weights))
 
 
 def time_histories(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
@@ -489,7 +492,7 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
     from halfcar_tune.study.verification.verify import verify_controller, verify_design
 
     def check(d: ReportDesign) -> Verification:
-        if controller == "lqg" and d.weights is not None:
+        if controller == "lqg" and isinstance(d.weights, Weights):
             from halfcar_tune.study.engine.objectives import (
                 lqg_controller,
                 sampled_plant,

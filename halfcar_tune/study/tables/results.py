@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -10,16 +11,21 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.weighting import GainSpec
+from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study.engine.design_spec import DESIGN_GAIN, DesignSpec
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
 from halfcar_tune.study.verification.front import read_verdicts
 
 __all__ = [
+    "best_feasible_designs",
     "best_feasible_weights",
     "condition_columns",
     "pareto_frame",
+    "row_design",
     "row_weights",
     "study_conditions",
     "trial_objectives",
@@ -39,6 +45,10 @@ def trial_objectives(t: FrozenTrial, mode: str) -> dict[str, float]:
     return out
 
 
+WEIGHTING_COLUMNS = ("weighting", DESIGN_GAIN)
+"""Columns of :func:`trials_frame` on the kind of design: ``bryson`` (the ten weights
+``w_<name>``) or ``gain`` (a gain and its matched weighting, the ``w_<name>`` empty;
+``design_gain``: ``{"K": rows, "R": rows}`` as JSON text, SI units)."""
 REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 """Columns of :func:`trials_frame` on local refinement."""
 GAIN_COLUMNS = ("min_damping", "gain_position", "gain_rate", "step_force_f1", "step_force_f2",
@@ -53,24 +63,28 @@ VERIFY_COLUMNS = ("linear_feasible", "verified", "verify_reasons")
 
 
 def trials_frame(study: optuna.Study) -> pd.DataFrame:
-    """One row per trial: ``number, state, w_<name>, comfort, handling, force, [score],
-    feasible, x90_<name>, fail_reason, refined_from, refine_kind, evaluations, linear_feasible,
-    verified, verify_reasons`` (``refined_from ... evaluations``: the trial a refinement
-    started from and the objective it minimised, empty for a sampled trial, and the design
-    evaluations the trial cost; ``linear_feasible``: every limit met by the covariance;
-    ``verified``: ``pass``, ``fail`` or empty, the time-domain verdict
-    (:mod:`halfcar_tune.study.verification.front`), with its ``verify_reasons``; a design
-    that failed it is not ``feasible``). On a study with operating
-    conditions the objectives and ``x90_<name>`` are the worst case over the conditions, and
-    :func:`condition_columns` follow."""
+    """One row per trial: ``number, state, w_<name>, weighting, design_gain, comfort,
+    handling, force, [score], feasible, x90_<name>, fail_reason, refined_from, refine_kind,
+    evaluations, linear_feasible, verified, verify_reasons`` (``refined_from ...
+    evaluations``: the trial a refinement started from and the objective it minimised, empty
+    for a sampled trial, and the design evaluations the trial cost; ``linear_feasible``:
+    every limit met by the covariance; ``verified``: ``pass``, ``fail`` or empty, the
+    time-domain verdict (:mod:`halfcar_tune.study.verification.front`), with its
+    ``verify_reasons``; a design that failed it is not ``feasible``). On a study with
+    operating conditions the objectives and ``x90_<name>`` are the worst case over the
+    conditions, and :func:`condition_columns` follow."""
     mode = study.user_attrs.get("mode", "pareto" if len(study.directions) == 3 else "penalty")
     conditions = study_conditions(study)
     verdicts = read_verdicts(study.user_attrs)
     rows: list[dict[str, Any]] = []
     for t in study.get_trials(deepcopy=False):
         row: dict[str, Any] = {"number": t.number, "state": t.state.name}
-        for name in TABLE3_VARIABLES:
-            row[f"w_{name}"] = t.params.get(f"w_{name}", math.nan)
+        gain_record = t.user_attrs.get(DESIGN_GAIN)
+        for name in TABLE3_VARIABLES:  # a gain design's parameters are its start's weights
+            row[f"w_{name}"] = (math.nan if gain_record is not None
+                                else t.params.get(f"w_{name}", math.nan))
+        row["weighting"] = "gain" if gain_record is not None else "bryson"
+        row[DESIGN_GAIN] = "" if gain_record is None else json.dumps(gain_record)
         obj = trial_objectives(t, mode)
         for k in OBJECTIVES:
             row[k] = obj.get(k, math.nan)
@@ -99,7 +113,8 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
         if conditions:
             _condition_cells(row, t, conditions)
         rows.append(row)
-    columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *OBJECTIVES,
+    columns = ["number", "state", *[f"w_{n}" for n in TABLE3_VARIABLES], *WEIGHTING_COLUMNS,
+               *OBJECTIVES,
                *(["score"] if mode == "penalty" else []), "feasible",
                *[f"x90_{v}" for v in VARIABLES], "fail_reason", *REFINE_COLUMNS,
                *GAIN_COLUMNS, *ROBUST_COLUMNS, *VERIFY_COLUMNS, *condition_columns(conditions)]
@@ -137,14 +152,49 @@ def _condition_cells(row: dict[str, Any], t: FrozenTrial, conditions: tuple[str,
 
 
 def row_weights(row: pd.Series) -> Weights:
-    """The ten weights of a row of :func:`trials_frame` (columns ``w_<name>``)."""
+    """The ten weights of a row of :func:`trials_frame` (columns ``w_<name>``).
+
+    Raises
+    ------
+    StudyError
+        The row is a gain design (:func:`row_design` gives it).
+    """
+    if row.get("weighting", "bryson") == "gain":
+        raise StudyError(f"trial {row['number']} is a gain design: it has no ten weights")
     return Weights(**{n: float(row[f"w_{n}"]) for n in TABLE3_VARIABLES})
 
 
+def row_design(row: pd.Series) -> DesignSpec:
+    """The design of a row of :func:`trials_frame`: its ten weights, or its gain (columns
+    ``weighting`` and ``design_gain``).
+
+    Raises
+    ------
+    StudyError
+        A gain row whose record is not valid.
+    """
+    if row.get("weighting", "bryson") != "gain":
+        return row_weights(row)
+    try:
+        return GainSpec.from_record(json.loads(str(row[DESIGN_GAIN])))
+    except ValueError as exc:  # json.JSONDecodeError is a ValueError
+        raise StudyError(f"trial {row['number']}: its design_gain is not valid ({exc})"
+                         ) from None
+
+
 def best_feasible_weights(trials: pd.DataFrame, n: int) -> list[Weights]:
-    """The weights of the ``n`` feasible rows of least comfort, best first."""
-    best = trials[trials["feasible"]].nsmallest(n, "comfort")
-    return [row_weights(r) for _, r in best.iterrows()]
+    """The weights of the ``n`` feasible rows of least comfort that are Bryson designs,
+    best first."""
+    feas = trials[trials["feasible"]]
+    if "weighting" in feas:
+        feas = feas[feas["weighting"] != "gain"]
+    return [row_weights(r) for _, r in feas.nsmallest(n, "comfort").iterrows()]
+
+
+def best_feasible_designs(trials: pd.DataFrame, n: int) -> list[DesignSpec]:
+    """The designs of the ``n`` feasible rows of least comfort, best first."""
+    return [row_design(r) for _, r in trials[trials["feasible"]].nsmallest(
+        n, "comfort").iterrows()]
 
 
 def pareto_frame(trials: pd.DataFrame) -> pd.DataFrame:

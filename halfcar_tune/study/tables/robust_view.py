@@ -28,16 +28,18 @@ import pandas as pd
 from numpy.typing import NDArray
 from optuna.distributions import BaseDistribution, FloatDistribution
 
-from halfcar_tune.compute.evaluate import Plant, make_design, prepare
+from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.config import DEFAULT_BOUNDS
+from halfcar_tune.study.engine.design_spec import DesignSpec
 from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
+from halfcar_tune.study.engine.objectives import design as objectives_design
 from halfcar_tune.study.engine.refine import MAX_ITERATIONS, local_solve
 from halfcar_tune.study.store.fingerprint import first_difference, model_identity
-from halfcar_tune.study.tables.results import row_weights, trials_frame
+from halfcar_tune.study.tables.results import row_design, trials_frame
 from halfcar_tune.study.yardsticks.direct import DirectGain
 from halfcar_tune.study.yardsticks.yardstick import (
     RobustBound,
@@ -57,8 +59,8 @@ class RobustDesignView:
     source: str
     """Where the design comes from (``the scenario's weights``, ``study S, trial N``,
     ``computed: ...``)."""
-    weights: Weights
-    """The ten Table 5 weights [-]."""
+    weights: DesignSpec
+    """The ten Table 5 weights [-], or a gain design's gain."""
     ratios: NDArray[np.float64]
     """x90 / limit [-], one row per condition (in :attr:`RobustView.conditions` order), one
     column per Table 3 variable (in :data:`~halfcar_tune.model.scenario.TABLE3_VARIABLES`
@@ -99,9 +101,9 @@ class RobustView:
 
 
 def _view(rp_plant: Plant, method: str, comfort: str, label: str, source: str,
-          weights: Weights) -> RobustDesignView:
+          weights: DesignSpec) -> RobustDesignView:
     rp = prepare_robust(rp_plant)
-    ev = evaluate_robust_design(rp, make_design(rp.nominal, method, weights))
+    ev = evaluate_robust_design(rp, objectives_design(rp.nominal, method, weights))
     m = robust_measures(rp, ev, comfort=comfort)
     limits = rp.nominal.scenario.limits.as_dict()
     ratios = np.array([[x90[v] / limits[v] for v in TABLE3_VARIABLES] for x90 in ev.x90])
@@ -114,12 +116,12 @@ def _view(rp_plant: Plant, method: str, comfort: str, label: str, source: str,
 
 
 def _nominal_study_best(storage: optuna.storages.BaseStorage, nominal: Plant, method: str,
-                        comfort: str) -> tuple[str, Weights] | None:
+                        comfort: str) -> tuple[str, DesignSpec] | None:
     """The best feasible comfort of a nominal study of this nominal model in ``storage``."""
     dists: dict[str, BaseDistribution] = {
         f"w_{n}": FloatDistribution(*DEFAULT_BOUNDS, log=True) for n in TABLE3_VARIABLES}
     want = model_identity(nominal, dists)
-    best: tuple[float, str, Weights] | None = None
+    best: tuple[float, str, DesignSpec] | None = None
     for summary in optuna.get_all_study_summaries(storage=storage):
         attrs = summary.user_attrs
         model = attrs.get("model")
@@ -136,12 +138,12 @@ def _nominal_study_best(storage: optuna.storages.BaseStorage, nominal: Plant, me
         if best is None or float(row["comfort"]) < best[0]:
             best = (float(row["comfort"]),
                     f"nominal study {summary.study_name!r}, trial {int(row['number'])}",
-                    row_weights(row))
+                    row_design(row))
     return None if best is None else (best[1], best[2])
 
 
 def nominal_best(nominal: Plant, method: str, comfort: str,
-                 storage: optuna.storages.BaseStorage | None = None) -> tuple[str, Weights]:
+                 storage: optuna.storages.BaseStorage | None = None) -> tuple[str, DesignSpec]:
     """The nominally tuned design: from a nominal study in ``storage`` if there is one, else
     computed (the comfort solve from the scenario's weights on the nominal plant alone).
     Returns its source and weights."""
@@ -185,7 +187,7 @@ def collect_robust_view(study: optuna.Study, plant: Plant, method: str, comfort:
     if not feas.empty:
         row = feas.loc[feas["comfort"].idxmin()]
         designs.append(_view(plant, method, comfort, "robust best",
-                             f"this study, trial {int(row['number'])}", row_weights(row)))
+                             f"this study, trial {int(row['number'])}", row_design(row)))
     rb = cached_robust_bound(plant)
     top = rb.largest
     direct = robust_direct_after_run(plant, trials, method=method, comfort=comfort,

@@ -24,8 +24,9 @@ import numpy as np
 import optuna
 
 from halfcar_tune.compute.evaluate import Plant, make_design
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError
-from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
+from halfcar_tune.study.engine.design_spec import DesignSpec, trial_spec
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.fingerprint import digest, records_hardware
 
@@ -149,8 +150,10 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
     """
     from halfcar_tune.study.verification.verify import verify_controller, verify_design
 
-    def once(w: Weights, rng: np.random.Generator, label: str, settings: Mapping[str, Any]
-             ) -> Any:
+    def once(w: DesignSpec, rng: np.random.Generator, label: str,
+             settings: Mapping[str, Any]) -> Any:
+        if isinstance(w, GainSpec):
+            return verify_design(plant, w.K, rng=rng, label=label, **settings)
         if controller == "lqg":
             from halfcar_tune.study.engine.objectives import (
                 lqg_controller,
@@ -165,7 +168,7 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
         return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
                              **settings)
 
-    def check(w: Weights, number: int, label: str) -> Verdict:
+    def check(w: DesignSpec, number: int, label: str) -> Verdict:
         r = once(w, np.random.default_rng([seed, number]), label, FRONT_SETTINGS)
         undecided = tuple(getattr(r, "undecided", ()))
         if not r.passes and undecided and len(undecided) == len(r.reasons):
@@ -188,9 +191,8 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
         if not todo:
             break
         for t in todo:
-            w = Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
             try:
-                verdict = check(w, t.number, f"trial {t.number}")
+                verdict = check(trial_spec(t), t.number, f"trial {t.number}")
             except HalfcarError as exc:
                 verdict = Verdict(passes=False, reasons=(" ".join(str(exc).split()),))
             verdicts[t.number] = verdict

@@ -1,0 +1,70 @@
+"""A run's gain design: planned once after the weights' comfort solve, stored with its gain,
+read back and checked, better than its start, meeting every limit, and the same design for
+every command that takes it back (the tables, the weights file, ``verify --trial``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from halfcar_tune.compute.evaluate import prepare
+from halfcar_tune.compute.weighting import GainSpec
+from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.design_spec import trial_spec
+from halfcar_tune.study.engine.refine import GAIN
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.tables.results import row_design, trials_frame
+from tests.helpers import cli
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('gain') / 's.db'}"
+    return url, tune(40, storage=url, study_name="g").study
+
+
+def test_one_gain_design_beats_its_start_and_meets_every_limit(run) -> None:
+    _, study = run
+    gains = [t for t in study.trials if t.user_attrs.get("refine_kind") == GAIN]
+    assert len(gains) == 1
+    t = gains[0]
+    start = study.trials[t.user_attrs["refined_from"]]
+    assert start.user_attrs["refine_kind"] == "comfort"  # the weights' comfort solve
+    assert t.values[0] < 0.75 * start.values[0]
+    assert all(v <= 0 for v in t.constraints.values())
+    spec = trial_spec(t)
+    assert isinstance(spec, GainSpec)
+    # measured again from what the study stores: the stored x90 and constraints
+    m = objectives.measure(prepare("paper"), "adm", spec)
+    for k, v in t.user_attrs["x90"].items():
+        assert m.x90[k] == pytest.approx(v, rel=1e-9), k
+    assert m.comfort == pytest.approx(t.values[0], rel=1e-12)
+
+
+def test_the_tables_the_weights_file_and_verify_take_the_same_design(run, tmp_path: Path
+                                                                     ) -> None:
+    url, study = run
+    frame = trials_frame(study)
+    row = frame[frame["weighting"] == "gain"].iloc[0]
+    assert row[[c for c in frame.columns if c.startswith("w_")]].isna().all()
+    spec = row_design(row)
+    assert isinstance(spec, GainSpec)
+    r = cli("export", "--study-name", "g", "--storage", url, "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    written = pd.read_csv(tmp_path / "trials.csv", keep_default_na=False)
+    name = written.loc[written["number"] == row["number"], "weights_file"].item()
+    data = json.loads((tmp_path / name).read_text())
+    np.testing.assert_array_equal(np.array(data["K"]), spec.K)
+    v = cli("verify", "--study-name", "g", "--storage", url, "--trial", str(row["number"]),
+            "--json", "--realisations", "2", "--duration", "10", "--no-events",
+            "--no-tolerances")
+    assert v.returncode in (0, 1), v.stderr
+    out = json.loads(v.stdout)
+    for k, x in out["linear_x90"].items():
+        assert x == pytest.approx(row[f"x90_{k}"], rel=1e-9), k
+    assert out["robustness"]["disk_margin"]["alpha"] == pytest.approx(row["disk_margin"],
+                                                                        rel=1e-9)
