@@ -255,9 +255,10 @@ def test_sigterm_outside_the_search_exits_130_and_says_so() -> None:
     import signal
     import time
 
-    p = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", "verify", "--no-events"],
+    p = subprocess.Popen([sys.executable, "-m", "halfcar_tune.cli", "verify", "--no-events",
+                          "--realisations", "60"],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # past the imports, inside the simulation (12 x 600 s take about 40 s)
+    time.sleep(4.0)  # past the imports, inside the simulation (60 x 600 s: some 20 s)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, (p.returncode, err)

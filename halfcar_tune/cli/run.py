@@ -114,7 +114,8 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
         lad = outcome.ladder
         lines = (sensor_ladder_lines(lad.best, lad.bound, lad.sensors, lad.same_weights_state)
                  if config.controller_kind == "lqg"
-                 else ladder_lines(lad.best, lad.bound, lad.direct, comfort=lad.comfort))
+                 else ladder_lines(lad.best, lad.bound, lad.direct, comfort=lad.comfort,
+                                   table3_bound=lad.table3_bound))
         for line in lines:
             print(line)
     for line in outcome.tally:

@@ -7,7 +7,7 @@ import argparse
 import json
 import math
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.cli._options import PROG, Commands, parse_weights, scenario_arg
 from halfcar_tune.errors import ParameterError
@@ -26,10 +26,14 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
 
     if args.study_name and args.weights:
         raise ParameterError("give either --weights or --study-name, not both")
+    left_out: list[int] = []
     if args.study_name:
         from halfcar_tune.study.store.opening import load_existing_study
+        from halfcar_tune.study.yardsticks.crosscheck import gain_designs_left_out
 
-        method, rows = crosscheck_study(load_existing_study(args.study_name, args.storage))
+        study = load_existing_study(args.study_name, args.storage)
+        method, rows = crosscheck_study(study)
+        left_out = gain_designs_left_out(study)
     else:
         plant = prepare(scenario_arg(args.scenario))
         method = args.method
@@ -37,9 +41,12 @@ def _cmd_crosscheck(args: argparse.Namespace) -> int:
         rows = crosscheck_designs(plant, method, {
             "given weights" if args.weights else f"Table 5 {method.upper()}": w})
     if args.json:
-        print(json.dumps({"method": method, "designs": [r.as_json() for r in rows]}, indent=2))
+        print(json.dumps({"method": method, "designs": [r.as_json() for r in rows],
+                          "gain_designs_left_out": left_out}, indent=2))
     else:
-        print(f"H2 SDP (cvxpy, Clarabel) against the Riccati design, method {method}")
+        skipped = (f" (the gain designs, whose weighting is matched to their gain, are not "
+                   f"cross-checked: trial {', '.join(map(str, left_out))})" if left_out else "")
+        print(f"H2 SDP (cvxpy, Clarabel) against the Riccati design, method {method}{skipped}")
         print(f"{'design':<16}{'status':<16}{'gain rel diff':>15}{'cost rel diff':>15}  result")
         for r in rows:
             diffs = (f"{r.gain_rel_diff:15.3e}{r.cost_rel_diff:15.3e}" if r.status == "optimal"
@@ -61,12 +68,18 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
     if args.from_study:
         from halfcar_tune.study.store.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.tables.results import best_feasible_weights, trials_frame
+        from halfcar_tune.study.tables.results import (
+            best_feasible_designs,
+            best_feasible_weights,
+            trials_frame,
+        )
 
         study = load_existing_study(args.from_study, args.storage)
         plant = prepare(study_scenario(study))
         method = str(study.user_attrs.get("method", args.method))
-        starts = best_feasible_weights(trials_frame(study), 3)
+        starts: list[Any] = (best_feasible_weights(trials_frame(study), 3)
+                             if plant.scenario.conditions is not None
+                             else best_feasible_designs(trials_frame(study), 3))
     else:
         plant = prepare(args.scenario)
         method = args.method
@@ -90,10 +103,12 @@ def _cmd_direct(args: argparse.Namespace) -> int:
         return 0
     where = "" if conds is None else f" on all {len(conds)} conditions (worst case)"
     source = " (the cache's entry)" if checked.from_cache else ""
+    holds = ("every Table 3 limit and a stability margin on every condition"
+             if conds is not None else "every limit the search holds")
     print(f"scenario {r.scenario}: the best 2 x 12 gain on the plant states found{source} "
           "reaches comfort "
-          f"{r.comfort:.5g}{where} (spectral abscissa {r.spectral_abscissa:.3g} 1/s; {r.starts} "
-          f"starts, {r.evaluations} evaluations)")
+          f"{r.comfort:.5g}{where} under {holds} (spectral abscissa "
+          f"{r.spectral_abscissa:.3g} 1/s; {r.starts} starts, {r.evaluations} evaluations)")
     from halfcar_tune.compute.augmented import UNITS
 
     for k in TABLE3_VARIABLES:
@@ -103,7 +118,12 @@ def _cmd_direct(args: argparse.Namespace) -> int:
 
 def _cmd_bound(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.study.yardsticks.yardstick import check_cache, checked_bound
+    from halfcar_tune.study.yardsticks.yardstick import (
+        bound_limits_note,
+        check_cache,
+        checked_bound,
+        scenario_caps,
+    )
 
     check_cache()
     plant = prepare(scenario_arg(args.scenario))
@@ -114,9 +134,14 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     checked = checked_bound(plant, use_cache=not args.no_cache, compute_missing=True)
     b = checked.result
     assert b is not None
+    capped = (checked_bound(plant, use_cache=not args.no_cache, compute_missing=True,
+                            caps=True) if scenario_caps(plant.scenario) else None)
     sb = sensor_bounds(plant)
     if args.json:
-        extra = {"sensor_bounds": sb.to_dict()} if sb is not None else {}
+        extra: dict[str, Any] = {"sensor_bounds": sb.to_dict()} if sb is not None else {}
+        if capped is not None and capped.result is not None:
+            extra["with_caps"] = {**capped.result.to_dict(), "notes": list(capped.notes),
+                                  "caps": scenario_caps(plant.scenario)}
         print(json.dumps({**b.to_dict(), "notes": list(checked.notes), **extra}, indent=2))
         return 0
     for line in checked.notes:
@@ -138,11 +163,21 @@ def _cmd_bound(args: argparse.Namespace) -> int:
               f"augmented state can reach is {b.comfort:.5g} (x90 / acceleration limit; "
               f"status {b.status}, relative tolerance {b.tolerance:g}; solved now)")
     print(f"its gain, recomputed with the Lyapunov equation, reaches {b.achieved_comfort:.5g}"
-          " and meets every limit:")
+          " and meets every limit (the bound holds the Table 3 limits alone):")
     from halfcar_tune.compute.augmented import UNITS
 
     for k, v in b.x90.items():
         print(f"  {k:<8} x90 {v:.4g} {UNITS.get(k, '')}".rstrip())
+    if capped is not None:
+        for line in capped.notes:
+            print(line)
+        c = capped.result
+        if c is not None and c.feasible:
+            print(f"with the x90 caps as well: {c.comfort:.5g} {bound_limits_note(plant.scenario)}"
+                  f"; its gain reaches {c.achieved_comfort:.5g}")
+        elif c is not None:
+            print(f"with the x90 caps as well: infeasible ({c.status}) "
+                  f"{bound_limits_note(plant.scenario)}")
     if sb is not None:
         _print_sensor_bounds(sb)
     return 0

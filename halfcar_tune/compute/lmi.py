@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -47,7 +48,8 @@ from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
 
-__all__ = ["BOUND_TOLERANCE", "BoundResult", "CrossCheck", "comfort_bound", "h2_crosscheck"]
+__all__ = ["BOUND_OUTPUTS", "BOUND_TOLERANCE", "CAP_OUTPUTS", "BoundResult", "CrossCheck",
+           "bound_caps", "comfort_bound", "h2_crosscheck"]
 
 SOLVER_OPTIONS = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-8, "tol_feas": 1e-9,
                   "tol_ktratio": 1e-7, "max_iter": 400, "max_threads": 1}
@@ -184,9 +186,9 @@ class BoundModel:
     E: NDArray[np.float64]
     W: float
     C: NDArray[np.float64]
-    """Rows of the Table 3 variables over the states (force rows zero)."""
+    """Rows of :data:`BOUND_OUTPUTS` over the states (force rows zero)."""
     D: NDArray[np.float64]
-    """Rows of the Table 3 variables over the forces."""
+    """Rows of :data:`BOUND_OUTPUTS` over the forces."""
     n_inputs: int
     """States kept of the road-and-delay block."""
     to_inputs: NDArray[np.float64]
@@ -225,7 +227,7 @@ def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
     aug = plant.aug
     b = aug.blocks
     ip, ii = b["plant"], b["inputs"]
-    rows = [VARIABLES.index(v) for v in TABLE3_VARIABLES]
+    rows = [VARIABLES.index(v) for v in BOUND_OUTPUTS]
     Ai = aug.A[ii, ii]
     Ei = aug.E[ii]
     Gi = aug.A[ip, ii]
@@ -258,7 +260,7 @@ def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
 
 
 def bound_model_x90(model: BoundModel, K: NDArray[np.float64]) -> NDArray[np.float64]:
-    """x90 of the Table 3 variables under ``u = K z`` on the bound model (Lyapunov)."""
+    """x90 of :data:`BOUND_OUTPUTS` under ``u = K z`` on the bound model (Lyapunov)."""
     Acl = model.A + model.B @ K
     if np.max(np.linalg.eigvals(Acl).real) >= 0:
         raise SolverError("the gain does not stabilise the bound model")
@@ -277,6 +279,31 @@ def _state_scales(plant: Plant) -> NDArray[np.float64]:
 
 _ACCELERATIONS = ("xp1_acc", "xp2_acc")
 """The comfort variables: the objective of the comfort programme."""
+CAP_OUTPUTS: tuple[str, ...] = ("travel1", "travel2", "tyre1", "tyre2")
+"""Responses beyond Table 3 that an x90 cap may hold in the bound (the buildability limits'
+travel and tyre caps)."""
+BOUND_OUTPUTS: tuple[str, ...] = (*TABLE3_VARIABLES, *CAP_OUTPUTS)
+"""The outputs of the bound model, in its rows' order."""
+
+
+def bound_caps(limits: Limits, caps: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The x90 cap [SI units] of every capped output: each Table 3 limit, then ``caps``
+    (the smaller where both cap one output).
+
+    Raises
+    ------
+    SolverError
+        A cap on an output the bound model does not have, or not a positive number.
+    """
+    out = dict(limits.as_dict())
+    for v, c in (caps or {}).items():
+        if v not in BOUND_OUTPUTS:
+            raise SolverError(f"no x90 cap on {v!r} in the bound (known: "
+                              f"{', '.join(BOUND_OUTPUTS)})")
+        if not (isinstance(c, int | float) and math.isfinite(c) and c > 0):
+            raise SolverError(f"the x90 cap of {v} must be a positive number, got {c!r}")
+        out[v] = min(out.get(v, math.inf), float(c))
+    return out
 
 
 @dataclass(frozen=True)
@@ -293,8 +320,9 @@ class _Lmi:
     constraints: tuple[cp.Constraint, ...]
     """``As X + X As' + Bs Y + Y' Bs' + W Es Es' <= 0`` and ``X >= margin I``."""
     rows: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
-    """Per Table 3 variable, its output ``c z + d u`` over the scaled state and forces,
-    divided by its cap ``limit / LAMBDA90`` (so that the limit reads "variance <= 1")."""
+    """Per capped variable (Table 3's and :func:`bound_caps`'), its output ``c z + d u`` over
+    the scaled state and forces, divided by its cap ``limit / LAMBDA90`` (so that the limit
+    reads "variance <= 1")."""
     scales: NDArray[np.float64]
     """``[t, f1_limit, f2_limit]``."""
 
@@ -311,10 +339,11 @@ class _Lmi:
         return cp.bmat([[corner, row], [row.T, self.X]]) >> 0
 
 
-def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool = True
-         ) -> _Lmi:
+def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool = True,
+         caps: Mapping[str, float] | None = None) -> _Lmi:
     """The bound model's covariance inequality with ``X >= margin I``, states scaled by their
-    passive standard deviation (``scale``) or not."""
+    passive standard deviation (``scale``) or not; the variance caps of the Table 3 limits
+    and of ``caps`` (:func:`bound_caps`)."""
     n = model.A.shape[0]
     if scale:  # each state by its passive standard deviation
         X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
@@ -325,7 +354,7 @@ def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool 
     As = model.A * (1 / t)[:, None] * t[None, :]
     Bs = model.B * (1 / t)[:, None] * f[None, :]
     Es = model.E / t
-    lim = limits.as_dict()
+    lim = bound_caps(limits, caps)
     X = cp.Variable((n, n), symmetric=True)
     Y = cp.Variable((2, n))
     # Scaled states have unit passive variance, and each output is divided by its cap
@@ -333,45 +362,48 @@ def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool 
     constraints = (As @ X + X @ As.T + Bs @ Y + Y.T @ Bs.T + model.W * np.outer(Es, Es) << 0,
                    X >> margin * np.eye(n))
     rows = {v: (model.C[i] * t / (lim[v] / LAMBDA90), model.D[i] * f / (lim[v] / LAMBDA90))
-            for i, v in enumerate(TABLE3_VARIABLES)}
+            for i, v in enumerate(BOUND_OUTPUTS) if v in lim}
     return _Lmi(X, Y, constraints, rows, np.r_[t, f])
 
 
-def _feasibility_programme(model: BoundModel, limits: Limits, *, drop: str | None = None
+def _feasibility_programme(model: BoundModel, limits: Limits, *, drop: str | None = None,
+                           caps: Mapping[str, float] | None = None
                            ) -> tuple[cp.Problem, _Lmi]:
-    """Minimise the common relaxation ``s`` of the caps: every Table 3 variance but the
+    """Minimise the common relaxation ``s`` of the caps: every capped variance but the
     accelerations (and ``drop``) at most ``1 + s``. Always feasible; ``s <= 0`` when some
     linear feedback meets those limits."""
-    lmi = _lmi(model, limits)
+    lmi = _lmi(model, limits, caps=caps)
     s = cp.Variable()
     cons = list(lmi.constraints)
-    cons += [lmi.variance_at_most(v, 1.0 + s) for v in TABLE3_VARIABLES
+    cons += [lmi.variance_at_most(v, 1.0 + s) for v in lmi.rows
              if v not in _ACCELERATIONS and v != drop]
     return cp.Problem(cp.Minimize(s), cons), lmi
 
 
 def _comfort_programme(model: BoundModel, limits: Limits, *, margin: float = 0.0,
-                       scale: bool = True, tighten: float = 0.0) -> tuple[cp.Problem, _Lmi]:
+                       scale: bool = True, tighten: float = 0.0,
+                       caps: Mapping[str, float] | None = None) -> tuple[cp.Problem, _Lmi]:
     """Minimise ``g``, the larger scaled variance of the two accelerations, with every other
-    Table 3 variance at most ``1 - tighten``: ``g = (comfort)^2`` (equal acceleration
+    capped variance at most ``1 - tighten``: ``g = (comfort)^2`` (equal acceleration
     limits)."""
-    lmi = _lmi(model, limits, margin=margin, scale=scale)
+    lmi = _lmi(model, limits, margin=margin, scale=scale, caps=caps)
     g = cp.Variable()
     cons = list(lmi.constraints)
     cons += [lmi.variance_at_most(v, g if v in _ACCELERATIONS else 1.0 - tighten)
-             for v in TABLE3_VARIABLES]
+             for v in lmi.rows]
     return cp.Problem(cp.Minimize(g), cons), lmi
 
 
-def _least_value_programme(model: BoundModel, limits: Limits, variable: str
+def _least_value_programme(model: BoundModel, limits: Limits, variable: str,
+                           caps: Mapping[str, float] | None = None
                            ) -> tuple[cp.Problem, _Lmi]:
-    """Minimise the scaled variance ``g`` of ``variable`` with every other Table 3 variance,
-    the accelerations included, at most 1: ``limit sqrt(g)`` is the least x90 of
+    """Minimise the scaled variance ``g`` of ``variable`` with every other capped variance,
+    the accelerations included, at most 1: ``cap sqrt(g)`` is the least x90 of
     ``variable`` that the other limits allow."""
-    lmi = _lmi(model, limits)
+    lmi = _lmi(model, limits, caps=caps)
     g = cp.Variable()
     cons = list(lmi.constraints)
-    cons += [lmi.variance_at_most(v, g if v == variable else 1.0) for v in TABLE3_VARIABLES]
+    cons += [lmi.variance_at_most(v, g if v == variable else 1.0) for v in lmi.rows]
     return cp.Problem(cp.Minimize(g), cons), lmi
 
 
@@ -401,17 +433,18 @@ FEASIBILITY_TOLERANCE = 1e-6
 """Relative excess of the variance caps below which the limits count as met."""
 
 
-def _infeasible(plant: Plant, model: BoundModel, limits: Limits, slack: float) -> BoundResult:
+def _infeasible(plant: Plant, model: BoundModel, limits: Limits, slack: float,
+                caps: Mapping[str, float] | None = None) -> BoundResult:
     """Which single limit, relaxed, makes the limits achievable, and to what value."""
-    lim = limits.as_dict()
+    lim = bound_caps(limits, caps)
     relax: dict[str, float] = {}
-    for v in TABLE3_VARIABLES:
+    for v in lim:
         if v in ("xp1_acc", "xp2_acc"):
             continue
-        p1, _ = _feasibility_programme(model, limits, drop=v)
+        p1, _ = _feasibility_programme(model, limits, drop=v, caps=caps)
         if _solve_optimal(p1) != cp.OPTIMAL or float(p1.value) > FEASIBILITY_TOLERANCE:
             continue
-        p2, _ = _least_value_programme(model, limits, v)
+        p2, _ = _least_value_programme(model, limits, v, caps=caps)
         try:
             ok = _solve_optimal(p2) == cp.OPTIMAL
         except SolverError:
@@ -441,7 +474,7 @@ RESCALED_TOLERANCE = 1e-3
 it is looser than :data:`BOUND_TOLERANCE`."""
 
 
-def comfort_bound(plant: Plant) -> BoundResult:
+def comfort_bound(plant: Plant, caps: Mapping[str, float] | None = None) -> BoundResult:
     """The least comfort any linear static feedback of the augmented state can reach (see
     :func:`_comfort_bound`).
 
@@ -454,6 +487,11 @@ def comfort_bound(plant: Plant) -> BoundResult:
     ``paper``'s limit, so a comfort of about 0.3 / 0.0196 x 0.196) needs it: Clarabel fails
     on its preconditioning programme at the literal limit.
 
+    ``caps``: x90 caps [SI units] on responses beyond the Table 3 limits (any of
+    :data:`BOUND_OUTPUTS`; on the forces the smaller of the cap and the Table 3 limit holds),
+    every one convex in this programme: the scenario's x90 caps and saturation rule
+    (:func:`~halfcar_tune.study.yardsticks.yardstick.scenario_caps`).
+
     Raises
     ------
     SolverError
@@ -462,11 +500,11 @@ def comfort_bound(plant: Plant) -> BoundResult:
     """
     limits = plant.scenario.limits
     try:
-        return _comfort_bound(plant, limits)
+        return _comfort_bound(plant, limits, caps)
     except SolverError as first:
         model = bound_model(plant)
         X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
-        rows = [TABLE3_VARIABLES.index(v) for v in _ACCELERATIONS]
+        rows = [BOUND_OUTPUTS.index(v) for v in _ACCELERATIONS]
         passive = max(LAMBDA90 * math.sqrt(max(float(model.C[i] @ X0 @ model.C[i]), 0.0))
                       for i in rows)
         k = passive / limits.xp1_acc
@@ -474,7 +512,7 @@ def comfort_bound(plant: Plant) -> BoundResult:
             raise
         scaled = replace(limits, xp1_acc=limits.xp1_acc * k, xp2_acc=limits.xp2_acc * k)
         try:
-            r = _comfort_bound(plant, scaled)
+            r = _comfort_bound(plant, scaled, caps)
         except SolverError as second:
             raise SolverError(f"{first} (and again with the acceleration limits rescaled "
                               f"by {k:.4g}: {second})") from None
@@ -495,7 +533,8 @@ def comfort_bound(plant: Plant) -> BoundResult:
                           f"{k:.4g}, the same optimum)")
 
 
-def _comfort_bound(plant: Plant, limits: Limits) -> BoundResult:
+def _comfort_bound(plant: Plant, limits: Limits, caps: Mapping[str, float] | None = None
+                   ) -> BoundResult:
     """The least comfort any linear static feedback of the augmented state can reach.
 
     The optimum is degenerate: the best feedback makes the seat deflections almost
@@ -516,22 +555,24 @@ def _comfort_bound(plant: Plant, limits: Limits) -> BoundResult:
     SolverError
         The solver fails, or ends with a status other than optimal or infeasible.
     """
-    lim = limits.as_dict()
-    caps = np.array([lim[v] for v in TABLE3_VARIABLES])
+    lim = bound_caps(limits, caps)
+    capped = [BOUND_OUTPUTS.index(v) for v in lim]
+    cap_values = np.array([lim[v] for v in lim])
     model = bound_model(plant)
     # phase 1: the least common relaxation s of the caps (always feasible); s > 0: infeasible
-    phase1, _ = _feasibility_programme(model, limits)
+    phase1, _ = _feasibility_programme(model, limits, caps=caps)
     if _solve_optimal(phase1) != cp.OPTIMAL:
         raise SolverError(f"the feasibility SDP ended with status {phase1.status!r}")
     if float(phase1.value) > FEASIBILITY_TOLERANCE:
-        return _infeasible(plant, model, limits, float(phase1.value))
-    pre, pre_lmi = _comfort_programme(model, limits, margin=PRECONDITION_MARGIN)
+        return _infeasible(plant, model, limits, float(phase1.value), caps)
+    pre, pre_lmi = _comfort_programme(model, limits, margin=PRECONDITION_MARGIN, caps=caps)
     status0 = _solve_optimal(pre)
     if pre_lmi.X.value is None or pre_lmi.Y.value is None:
         raise SolverError(f"the preconditioning SDP ended with status {status0!r}")
     wmodel, L = _whitened(model, _gain(pre_lmi))
     for tighten in (0.0, 1e-6, 1e-4):
-        problem, lmi = _comfort_programme(wmodel, limits, scale=False, tighten=tighten)
+        problem, lmi = _comfort_programme(wmodel, limits, scale=False, tighten=tighten,
+                                          caps=caps)
         status = _solve_optimal(problem)
         if status != cp.OPTIMAL:
             raise SolverError(f"the bound SDP ended with status {status!r}, not optimal")
@@ -539,14 +580,16 @@ def _comfort_bound(plant: Plant, limits: Limits) -> BoundResult:
             # g bounds (x90 / limit)^2 of both accelerations (equal limits): comfort = sqrt(g)
             comfort = math.sqrt(max(float(problem.value), 0.0))
         Kw = _gain(lmi)
-        ratios = bound_model_x90(wmodel, Kw) / caps
-        others = np.delete(ratios, [TABLE3_VARIABLES.index("xp1_acc"),
-                                    TABLE3_VARIABLES.index("xp2_acc")])
+        x90_all = bound_model_x90(wmodel, Kw)
+        ratios = x90_all[capped] / cap_values
+        others = np.array([r for v, r in zip(lim, ratios, strict=True)
+                           if v not in _ACCELERATIONS])
         if others.max() <= 1.0 + 1e-9:
             break
     else:
         raise SolverError("the bound's gain does not meet the limits when recomputed")
-    x90 = dict(zip(TABLE3_VARIABLES, map(float, ratios * caps), strict=True))
+    x90 = {v: float(x) for v, x in zip(BOUND_OUTPUTS, x90_all, strict=True)
+           if v in TABLE3_VARIABLES or v in lim}
     achieved = max(x90["xp1_acc"] / limits.xp1_acc, x90["xp2_acc"] / limits.xp2_acc)
     K = Kw @ np.linalg.inv(L)  # back to the bound model's coordinates
     return BoundResult(scenario=plant.scenario.name, status=status, feasible=True,

@@ -1,4 +1,4 @@
-"""The yardstick ladder as text: LMI bound <= direct-gain optimum <= best weight design, and
+"""The yardstick ladder as text: LMI bound <= direct-gain optimum <= best design of the search, and
 for an LQG run LMI bound <= sampled state feedback <= output feedback <= best LQG design."""
 
 from __future__ import annotations
@@ -23,11 +23,13 @@ def _order(low: float, high: float) -> str:
 
 
 def ladder_lines(best: float, bound: float | None, direct: DirectGain | None, *,
-                 comfort: str = "raw") -> list[str]:
-    """Lines placing the best feasible weight design's comfort ``best`` [-] against the LMI
-    bound (any linear feedback, road states included) and the direct-gain optimum (plant
-    states only), each as a ratio to the bound. Each ``<=`` is checked, never assumed; with
-    ``comfort="wk"`` there is no bound (the LMI bound is on the raw accelerations)."""
+                 comfort: str = "raw", table3_bound: float | None = None) -> list[str]:
+    """Lines placing the best feasible design's comfort ``best`` [-] against the LMI bound
+    (any linear feedback, road states included: with ``table3_bound`` given, ``bound`` is
+    the one that holds the x90 caps too) and the direct-gain optimum (plant states only),
+    each as a ratio to the bound; then, labelled, the Table 3 bound alone. Each ``<=`` is
+    checked, never assumed; with ``comfort="wk"`` there is no bound (the LMI bound is on
+    the raw accelerations)."""
     if not math.isfinite(best):
         return []
     if bound is None or not bound > 0:
@@ -36,17 +38,22 @@ def ladder_lines(best: float, bound: float | None, direct: DirectGain | None, *,
         lines = [f"best feasible comfort {best:.4g} ({why})"]
         if direct is not None and direct.status == "feasible":
             lines.append(f"direct-gain optimum {direct.comfort:.5g} {_order(direct.comfort, best)} "
-                         f"best weight design {best:.5g}")
+                         f"best design of the search {best:.5g}")
         return lines
-    lines = [f"best feasible comfort {best:.4g} is {best / bound:.3f} x the LMI bound "
+    name = "LMI bound with the x90 caps" if table3_bound is not None else "LMI bound"
+    lines = [f"best feasible comfort {best:.4g} is {best / bound:.3f} x the {name} "
              f"{bound:.4g} (any linear feedback, road states included)"]
     if direct is not None and direct.status == "feasible":
         lines.append(
-            f"the ladder: LMI bound {bound:.5g} (1) {_order(bound, direct.comfort)} direct-gain "
+            f"the ladder: {name} {bound:.5g} (1) {_order(bound, direct.comfort)} direct-gain "
             f"optimum {direct.comfort:.5g} ({direct.comfort / bound:.3f} x; a 2 x 12 gain on "
             f"the plant states, spectral abscissa {direct.spectral_abscissa:.3g} 1/s) "
-            f"{_order(direct.comfort, best)} best weight design {best:.5g} "
-            f"({best / bound:.3f} x)")
+            f"{_order(direct.comfort, best)} best design of the search {best:.5g} "
+            f"({best / bound:.3f} x; {best / direct.comfort:.3f} x the direct rung)")
+    if table3_bound is not None and table3_bound > 0:
+        lines.append(f"(the Table 3 bound alone, which relaxes the x90 caps too: "
+                     f"{table3_bound:.5g} {_order(table3_bound, bound)} {bound:.5g}; the best "
+                     f"design is {best / table3_bound:.3f} x it)")
     return lines
 
 

@@ -324,8 +324,8 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
                 f" direct-gain optimum "
                 f"{direct.comfort:.5g} ({direct.comfort / bound.comfort:.3f} x the bound: "
                 "the 2 x 12 gain on the plant states optimised directly, as systune tunes a "
-                f"fixed-structure controller, stability margin {-direct.spectral_abscissa:.3g}"
-                f" 1/s) {order(direct.comfort, best)} best weight design {best:.5g} "
+                f"fixed-structure controller, slowest decay {-direct.spectral_abscissa:.3g}"
+                f" 1/s) {order(direct.comfort, best)} best design of the search {best:.5g} "
                 f"({best / bound.comfort:.3f} x). " + _rungs(data))
         return (Text(
             notes + f"No linear state feedback, even one that also sees the road, reaches a "
@@ -354,11 +354,11 @@ def _rungs(data: ReportData) -> str:
     held = [f"{k} {v:g}" for k, v in b.as_dict().items()
             if v is not None and k not in ("position_noise", "rate_noise")]
     note = ladder_limits_note(data.scenario)
-    return (f"The rungs do not hold the same limits: {note}; the scenario's limits are "
-            f"{', '.join(held)}. So the first gap is at most what seeing the road would add, "
-            "and the second is, for the most part, what the limits the direct rung does not "
-            "hold cost (then the weight parametrisation and the search): the bound stays a "
-            "valid lower bound (docs/buildable.md).")
+    return (f"Which limits each rung holds: {note}; the scenario's limits are "
+            f"{', '.join(held)}. So the first gap is at most what seeing the road and the "
+            "limits the bound relaxes are worth (the bound stays a valid lower bound), and "
+            "the second, between two rungs on the same limits, what the search's "
+            "parametrisation and its single gain solve cost (docs/search.md).")
 
 
 def _road_note(data: ReportData) -> Paragraph:

@@ -54,8 +54,10 @@ def test_bound_model_is_the_evaluation_model(plant) -> None:
     d = make_design(plant, "adm")
     K = np.zeros((2, m.A.shape[0]))
     K[:, :12] = -d.K
-    full = covariance_x90(plant.aug, d.K)[: len(TABLE3_VARIABLES)]
-    np.testing.assert_allclose(lmi.bound_model_x90(m, K), full, rtol=1e-6)
+    full = covariance_x90(plant.aug, d.K)
+    # every output of the bound model (Table 3's, then the travel and tyre caps' outputs)
+    want = full[[VARIABLES.index(v) for v in lmi.BOUND_OUTPUTS]]
+    np.testing.assert_allclose(lmi.bound_model_x90(m, K), want, rtol=1e-6)
 
 
 @pytest.mark.slow
@@ -133,7 +135,7 @@ def test_paper_table2_is_infeasible_and_names_a_limit() -> None:
 def test_cli_json_shapes(capsys: pytest.CaptureFixture[str], bound) -> None:
     assert main(["crosscheck", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["method", "designs"]
+    assert list(out) == ["method", "designs", "gain_designs_left_out"]
     d = out["designs"][0]
     assert set(d) == {"name", "trial", "status", "gain_rel_diff", "cost_rel_diff", "reason",
                       "passed"}
@@ -176,8 +178,14 @@ def test_run_prints_the_ratio_to_a_cached_bound(bound, tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     line = next(ln for ln in r.stdout.splitlines() if "x the LMI bound" in ln)
     best, ratio = float(line.split()[3]), float(line.split()[5])
-    assert ratio == pytest.approx(best / bound["result"].comfort, rel=2e-3)
     assert ratio >= 1 - lmi.BOUND_TOLERANCE
+    # the first rung is the bound with paper's x90 caps (solved by the run), and the cached
+    # Table 3 bound, which relaxes them, is its labelled second line
+    assert "x the LMI bound with the x90 caps" in line
+    table3 = next(ln for ln in r.stdout.splitlines() if ln.startswith("(the Table 3 bound"))
+    t3_ratio = float(table3.split("the best design is ")[1].split()[0])
+    assert t3_ratio == pytest.approx(best / bound["result"].comfort, rel=2e-3)
+    assert t3_ratio >= ratio
 
 
 @pytest.mark.slow

@@ -49,8 +49,8 @@ def test_the_caps_read_x90_over_the_limit_squared(plant) -> None:
     Ks = K * t[None, :] / f[:, None]
     prog.X.value = 0.5 * (Xs + Xs.T)
     prog.Y.value = Ks @ Xs
-    ratio = lmi.bound_model_x90(model, K) / np.array([getattr(limits, v)
-                                                       for v in TABLE3_VARIABLES])
+    ratio = lmi.bound_model_x90(model, K)[:len(TABLE3_VARIABLES)] / np.array(
+        [getattr(limits, v) for v in TABLE3_VARIABLES])
     for i, v in enumerate(TABLE3_VARIABLES):
         c, d = prog.rows[v]
         if v in FORCES:

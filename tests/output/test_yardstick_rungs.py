@@ -22,11 +22,12 @@ def _text(scenario) -> str:
 def test_rungs_with_buildability_limits_say_what_each_holds() -> None:
     text = _text(load_scenario("paper"))
     assert "The first gap is what seeing the road would add" not in text
-    # issue 29: the direct rung holds more than Table 3 (its x90 caps and a margin)
-    assert ("the LMI bound holds the Table 3 limits only; the direct-gain optimum holds them, "
-            "the x90 caps (travel1, travel2, tyre1, tyre2, saturation) and a stability "
-            "margin; the best weight design holds all of those and the gain's limits") in text
-    assert "min_damping" in text and "step_height" in text
+    # issue 29: the bound holds Table 3 and the x90 caps and says what it relaxes; the
+    # direct rung and the search's best hold the same limits, every one of the search
+    assert ("the LMI bound holds the Table 3 limits and the x90 caps (travel1, travel2, "
+            "tyre1, tyre2, saturation); it relaxes min_damping, step_height, noise_force, "
+            "[robustness], which are not convex in its programme; the direct-gain optimum "
+            "and the best design of the search hold every limit of the search") in text
 
 
 def test_rungs_on_one_set_of_limits_keep_the_gap_reading(tmp_path) -> None:

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute import lmi_result
-from halfcar_tune.compute.evaluate import Plant, make_design
+from halfcar_tune.compute.augmented import VARIABLES
+from halfcar_tune.compute.evaluate import Plant, covariance_x90, make_design
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.output.ladder import ladder_lines
 from halfcar_tune.study.yardsticks import direct as direct_mod
@@ -22,22 +23,31 @@ from halfcar_tune.study.yardsticks.direct import DirectGain, measure_gain
 
 def _design_as_bound(plant: Plant, weights: Weights | None = None) -> lmi_result.BoundResult:
     """A self-consistent bound entry whose gain is a weight design's (``u = -K x``, nothing
-    on the road states): cheap, and it passes every check that does not need a study."""
+    on the road states): cheap, and it passes every check that does not need a study (the
+    Table 3 bound's: its limits alone)."""
     K = make_design(plant, "adm", weights or Weights()).K
     n_in = plant.aug.blocks["inputs"].stop - plant.aug.blocks["inputs"].start
     Kz = np.hstack([-K, np.zeros((2, n_in))])
-    m = measure_gain(plant, K)
-    assert m is not None and m.feasible
+    x90 = dict(zip(VARIABLES, map(float, covariance_x90(plant.aug, K)), strict=True))
+    lim = plant.scenario.limits.as_dict()
+    assert all(x90[k] <= v for k, v in lim.items())
+    comfort = max(x90["xp1_acc"] / lim["xp1_acc"], x90["xp2_acc"] / lim["xp2_acc"])
     return lmi_result.BoundResult(
-        scenario="paper", status="optimal", feasible=True, comfort=m.comfort,
-        x90={k: m.x90[k] for k in plant.scenario.limits.as_dict()},
-        achieved_comfort=m.comfort, relax={}, augmented_gain=Kz)
+        scenario="paper", status="optimal", feasible=True, comfort=comfort,
+        x90={k: x90[k] for k in lim}, achieved_comfort=comfort, relax={}, augmented_gain=Kz)
+
+
+FEASIBLE = Weights(x=0.001, theta=1.1021304355298653, xp1=110.78327422426818,
+                   xp2=21.50327379297848, xt1=0.002605410049749997, xt2=0.001,
+                   xp1_acc=136.07298527155586, xp2_acc=44.143505380240946,
+                   f1=63.9211120686228, f2=43.778562303434946)
+"""Weights whose ADM design meets every limit of paper (a run's best weight design)."""
 
 
 def _direct_entry(plant: Plant) -> DirectGain:
-    K = make_design(plant, "adm").K
+    K = make_design(plant, "adm", FEASIBLE).K
     m = measure_gain(plant, K)
-    assert m is not None
+    assert m is not None and m.feasible  # the direct rung holds every limit of the search
     return DirectGain("paper", "feasible", m.comfort, m.x90, K.tolist(), m.spectral_abscissa,
                       1, 1)
 
@@ -139,7 +149,7 @@ def test_an_edited_direct_entry_is_replaced(plant: Plant, tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     """The issue's edit: comfort 0.001 with a gain of 1e6 entries; `direct` replaced it never."""
     cache = tmp_path / "c.json"
-    key = f"{yardstick.fingerprint(plant)}:direct:adm:raw"
+    key = yardstick._direct_key(plant, "adm", "raw")
     good = _direct_entry(plant)
     forged = {**good.to_dict(), "comfort": 0.001, "gain": (1e6 * np.ones((2, 12))).tolist()}
     _write(cache, key, forged)
@@ -165,7 +175,7 @@ def test_a_better_study_design_gets_its_chance(plant: Plant, tmp_path: Path,
     """The cached optimum (from Table 5 alone) is worse than the study's best design: the
     direct solve is re-run from the study's designs."""
     cache = tmp_path / "c.json"
-    key = f"{yardstick.fingerprint(plant)}:direct:adm:raw"
+    key = yardstick._direct_key(plant, "adm", "raw")
     cached = _direct_entry(plant)
     _write(cache, key, cached.to_dict())
     better = DirectGain(**{**vars(cached), "comfort": 0.8 * cached.comfort, "starts": 2})
@@ -200,7 +210,7 @@ def test_direct_command_says_when_it_answers_from_the_cache(
     monkeypatch.setattr(yardstick.checked_direct, "__kwdefaults__",
                         {**yardstick.checked_direct.__kwdefaults__, "path": cache})
     good = _direct_entry(plant)
-    yardstick._write_cache(f"{yardstick.fingerprint(plant)}:direct:adm:raw", good.to_dict(),
+    yardstick._write_cache(yardstick._direct_key(plant, "adm", "raw"), good.to_dict(),
                            cache)
     worse = DirectGain(**{**vars(good), "comfort": 2 * good.comfort})
     monkeypatch.setattr(direct_mod, "direct_gain", lambda *a, **k: worse)
@@ -215,7 +225,7 @@ def test_the_ladder_never_prints_a_false_order() -> None:
     d = DirectGain("paper", "feasible", 0.046458, {}, [], -0.1, 1, 1)
     (_, ladder) = ladder_lines(0.033943, 0.032786, d)
     assert "direct-gain optimum 0.046458 (1.417 x;" in ladder
-    assert "> (out of order!) best weight design 0.033943" in ladder
+    assert "> (out of order!) best design of the search 0.033943" in ladder
     assert "<= direct-gain" in ladder
     assert math.isclose(0.046458 / 0.032786, 1.417, rel_tol=1e-3)
 

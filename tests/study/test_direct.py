@@ -13,7 +13,7 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import exact_delay_x90, make_design, prepare
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.engine.objectives import measure
-from halfcar_tune.study.yardsticks.direct import STABILITY_MARGIN, direct_gain, measure_gain
+from halfcar_tune.study.yardsticks.direct import direct_gain, measure_gain
 from halfcar_tune.study.yardsticks.yardstick import cached_direct, direct_certificate
 from tests.helpers import cli
 
@@ -22,14 +22,17 @@ pytestmark = pytest.mark.xdist_group("paper_bound")
 
 
 def test_measure_gain_matches_the_weight_design(plant) -> None:
+    """The direct rung measures a gain as the search measures a trial: the same objectives,
+    and the same constraints by name and value (every limit of the search, issue 29)."""
     d = make_design(plant, "adm")
     m = measure_gain(plant, d.K)
     ref = measure(plant, "adm", Weights())
     assert m is not None
     assert m.comfort == pytest.approx(ref.comfort, rel=1e-12)
     assert m.x90 == pytest.approx(ref.x90, rel=1e-12)
-    assert m.constraints["stability"] == pytest.approx(d.spectral_abscissa / STABILITY_MARGIN
-                                                       + 1, rel=1e-9)
+    assert list(m.constraints) == list(ref.constraints)
+    for k, v in ref.constraints.items():
+        assert m.constraints[k] == pytest.approx(v, rel=1e-9, abs=1e-9), k
 
 
 def test_an_unstable_gain_is_refused(plant) -> None:
@@ -47,8 +50,11 @@ def test_the_ladder_on_the_default_scenario(plant, paper_bound, tmp_path: Path) 
     r = direct_gain(plant, starts)
     assert r.status == "feasible" and r.starts == 2 and r.evaluations > 100
     K = np.array(r.gain)
-    assert np.max(np.linalg.eigvals(plant.car.A - plant.car.B @ K).real) <= -STABILITY_MARGIN
-    assert r.spectral_abscissa <= -STABILITY_MARGIN
+    # every limit of the search, its slowest mode (4 s) among them
+    m = measure_gain(plant, K)
+    assert m is not None and m.feasible
+    decay = 1 / plant.scenario.robustness.max_time_constant
+    assert np.max(np.linalg.eigvals(plant.car.A - plant.car.B @ K).real) <= -decay * (1 - 1e-6)
     lim = plant.scenario.limits.as_dict()
     assert all(r.x90[k] <= v for k, v in lim.items())
     start = min(measure(plant, "adm", w).comfort for w in starts)

@@ -205,8 +205,14 @@ def test_concurrent_identical_runs_share_one_warm_start(tmp_path: Path) -> None:
     assert states(study) == {"COMPLETE": 60}
     labels = [t.user_attrs["warm_start"] for t in study.trials if "warm_start" in t.user_attrs]
     assert len(labels) == 21 and len(set(labels)) == 21
-    params = [tuple(t.params[f"w_{k}"] for k in TABLE3_VARIABLES) for t in study.trials]
+    # a gain design keeps its start's weights as parameters (the sampler's space): every
+    # other trial has parameters of its own
+    gains = [t for t in study.trials if "design_gain" in t.user_attrs]
+    params = [tuple(t.params[f"w_{k}"] for k in TABLE3_VARIABLES) for t in study.trials
+              if "design_gain" not in t.user_attrs]
     assert len(set(params)) == len(params), "duplicate parameter sets"
+    for t in gains:
+        assert t.params == study.trials[t.user_attrs["refined_from"]].params
 
 
 # ------------------------------------------------------------------ 8. no foreign code

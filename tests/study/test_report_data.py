@@ -11,6 +11,7 @@ import pytest
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import covariance_x90, make_design, prepare
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.report_data import ReportData, collect_report_data
@@ -44,6 +45,10 @@ def test_designs_carry_weights_gains_and_x90(data: ReportData) -> None:
         if d.trial is not None:
             assert d.name == f"{d.label} #{d.trial}"
             assert d.weights is not None
+            if isinstance(d.weights, GainSpec):  # a gain design: its gain is its record's
+                assert trials.loc[d.trial, "weighting"] == "gain"
+                np.testing.assert_array_equal(d.gain, d.weights.K)
+                continue
             assert d.weights.as_dict() == {n: trials.loc[d.trial, f"w_{n}"]
                                            for n in d.weights.as_dict()}
             np.testing.assert_array_equal(d.gain, make_design(plant, "adm", d.weights).K)

@@ -102,7 +102,7 @@ def test_direct_gain_round_trips_and_old_nan_entries_load() -> None:
 ])
 def test_a_damaged_direct_entry_reads_as_missing(plant, tmp_path: Path, damage) -> None:
     cache = tmp_path / "c.json"
-    key = f"{yardstick.fingerprint(plant)}:direct:adm:raw"
+    key = yardstick._direct_key(plant, "adm", "raw")
     cache.write_text(json.dumps({key: damage}))
     assert yardstick.cached_direct(plant, path=cache) is None
     cache.write_text(json.dumps({key: DIRECT.to_dict()}))

@@ -154,7 +154,7 @@ def test_verify_a_trial_on_the_studys_own_hardware(lagged) -> None:
     study, storage = lagged
     n = next(t.number for t in study.get_trials() if vf.is_feasible(t))
     args = argparse.Namespace(study_name="lag", storage=storage, trial=n, weights=None,
-                              scenario=None, method=None, controller=None)
+                              weights_file=None, scenario=None, method=None, controller=None)
     plant = _verify_design_of(args)[0]
     assert plant.scenario.actuator.bandwidth == 0.5
     assert plant.scenario.stops == SCENARIO.stops

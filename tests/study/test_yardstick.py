@@ -77,6 +77,7 @@ def test_study_rows_name_their_trials(small_study: str,
     from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 
     front = pareto_frame(trials_frame(load_existing_study("cc", small_study)))
+    front = front[front["weighting"] != "gain"]  # left out, and said so in the header
     assert len(front) >= 3
     assert [ln.split()[1] for ln in lines] == [str(n) for n in front["number"]]
     failed = lines[1]
@@ -99,6 +100,13 @@ def test_study_json_rows(small_study: str, monkeypatch: pytest.MonkeyPatch,
     assert rows[1]["passed"] is False and rows[1]["gain_rel_diff"] is None
     assert rows[1]["name"] == f"trial {rows[1]['trial']}"
     assert all(r["passed"] for i, r in enumerate(rows) if i != 1)
+    from halfcar_tune.study.store.opening import load_existing_study
+    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
+
+    front = pareto_frame(trials_frame(load_existing_study("cc", small_study)))
+    assert out["gain_designs_left_out"] == [int(n) for n in front.loc[
+        front["weighting"] == "gain", "number"]]
+    assert not {r["trial"] for r in rows} & set(out["gain_designs_left_out"])
 
 
 @pytest.mark.slow

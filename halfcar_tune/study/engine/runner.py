@@ -70,6 +70,9 @@ class Ladder:
     same_weights_state: float = float("nan")
     """With the LQG controller: the comfort of the best LQG design's weights as the
     continuous state-feedback design (every state measured) [-]."""
+    table3_bound: float | None = None
+    """When :attr:`bound` is the bound with the scenario's x90 caps: the Table 3 bound
+    alone [-] (the ladder's labelled second line)."""
 
 
 @dataclass(frozen=True)
@@ -160,7 +163,11 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
             yardstick += robust_yardstick_lines(plant, feas, trials, method=config.method,
                                                 comfort=config.comfort)
     else:
-        from halfcar_tune.study.yardsticks.yardstick import checked_bound, direct_after_run
+        from halfcar_tune.study.yardsticks.yardstick import (
+            checked_bound,
+            direct_after_run,
+            scenario_caps,
+        )
 
         proc = run.bound_process  # started because the cache had no bound that passed
         ours = proc is not None and proc.poll() == 0
@@ -176,10 +183,17 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
                                  config.method, config.comfort)
         elif not feas.empty:
             bound_value = bound.comfort if bound is not None else None
+            table3 = None
+            if bound is not None and scenario_caps(plant.scenario):
+                capped = checked_bound(plant, best, solved_by_this_run=ours, caps=True)
+                yardstick += capped.notes
+                if capped.result is not None and capped.result.feasible:
+                    table3, bound_value = bound_value, capped.result.comfort
             direct = direct_after_run(plant, trials, method=config.method,
                                       comfort=config.comfort, bound=bound_value or math.nan)
             yardstick += direct.notes
-            ladder = Ladder(best, bound_value, direct.result, config.comfort)
+            ladder = Ladder(best, bound_value, direct.result, config.comfort,
+                            table3_bound=table3)
     n_complete = int((trials["state"] == "COMPLETE").sum())
     n_feasible = int(trials["feasible"].sum())
     n_fail = int((trials["state"] == "FAIL").sum())
@@ -199,9 +213,12 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
                      "structural limits (damping, step force): all stay valid lower bounds; "
                      "docs/sensors.md)")
     elif ladder is not None and plant.scenario.buildable.any:
-        tally.append(f"({ladder_limits_note(plant.scenario)}: the bound stays a valid lower "
-                     "bound, and most of the gap to the best design is what the limits the "
-                     "rungs below it do not hold cost; docs/buildable.md)")
+        from halfcar_tune.study.yardsticks.yardstick import scenario_caps as caps_of
+
+        caps_held = ladder.table3_bound is not None or not caps_of(plant.scenario)
+        tally.append(f"({ladder_limits_note(plant.scenario, caps_held)}: the bound stays a "
+                     "valid lower bound; the last gap is between two rungs on the same "
+                     "limits; docs/search.md)")
     tally.append(robustness_line(plant))
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
@@ -256,22 +273,18 @@ def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | No
     return Ladder(best, bound, None, comfort, sensors=sb, same_weights_state=same)
 
 
-def ladder_limits_note(scenario: Scenario) -> str:
+def ladder_limits_note(scenario: Scenario, with_caps: bool = True) -> str:
     """Which limits each rung of the state-feedback ladder holds on ``scenario``: the LMI
-    bound Table 3's; the direct-gain optimum those, the x90 caps and its stability margin;
-    the best weight design every limit of the search."""
-    b = scenario.buildable
-    caps = [v for v, _ in b.response_limits]
-    if b.saturation_probability is not None:
-        caps.append("saturation")
-    gain = [k for k in ("min_damping", "step_height", "noise_force")
-            if getattr(b, k) is not None]
-    robust = " and [robustness]" if scenario.robustness.any else ""
-    direct = (f"them, the x90 caps ({', '.join(caps)}) and a stability margin" if caps
-              else "them and a stability margin")
-    return (f"the LMI bound holds the Table 3 limits only; the direct-gain optimum holds "
-            f"{direct}; the best weight design holds all of those and the gain's limits "
-            f"({', '.join(gain) or 'none set'}){robust}")
+    bound Table 3's and the x90 caps, the search's limits that are convex in its programme
+    (it relaxes the others); the direct-gain optimum and the best design of the search every
+    limit of the search."""
+    from halfcar_tune.study.yardsticks.yardstick import bound_limits_note
+
+    bound = bound_limits_note(scenario).removeprefix("(the bound holds ").removesuffix(")")
+    if not with_caps:
+        bound = "the Table 3 limits only (its x90-caps version was not available)"
+    return (f"the LMI bound holds {bound}; the direct-gain optimum and the best design of the "
+            "search hold every limit of the search")
 
 
 def robustness_line(plant: Plant) -> str:
@@ -356,8 +369,8 @@ def robust_yardstick_lines(plant: Plant, feasible: Any, trials: Any = None, *,
     if direct is not None and direct.status == "feasible":
         lines.append(f"the ladder: largest per-condition LMI bound {top.comfort:.5g} (1) <= "
                      f"direct-gain optimum on every condition {direct.comfort:.5g} "
-                     f"({direct.comfort / top.comfort:.3f} x) <= best weight design {best:.5g} "
-                     f"({best / top.comfort:.3f} x)")
+                     f"({direct.comfort / top.comfort:.3f} x) <= best design of the search "
+                     f"{best:.5g} ({best / top.comfort:.3f} x)")
     else:
         lines.append(f"(for the middle rung: halfcar-tune direct --from-study <this study>, "
                      f"about 20 s a start on {n} conditions)")

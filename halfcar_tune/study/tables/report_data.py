@@ -33,7 +33,7 @@ from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_f
 from halfcar_tune.study.engine.objectives import design as objectives_design
 from halfcar_tune.study.store.opening import study_controller, study_hardware_scenario
 from halfcar_tune.study.tables.results import (
-    best_feasible_weights,
+    best_feasible_designs,
     pareto_frame,
     row_design,
     trials_frame,
@@ -617,7 +617,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     elif robust is None:
         bound = checked.result if checked is not None else None
         direct = checked_direct(
-            plant, best_feasible_weights(trials, 3), method=method, comfort=comfort,
+            plant, best_feasible_designs(trials, 3), method=method, comfort=comfort,
             solve="if-failed", best_design=best,
             bound=bound.comfort if bound is not None and bound.feasible else math.nan)
     return ReportData(

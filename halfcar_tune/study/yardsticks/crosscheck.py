@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     import optuna
 
 __all__ = ["COST_TOLERANCE", "GAIN_TOLERANCE", "CrosscheckRow", "crosscheck_design",
-           "crosscheck_designs", "crosscheck_study"]
+           "crosscheck_designs", "crosscheck_study", "gain_designs_left_out"]
 
 GAIN_TOLERANCE = 1e-3
 """Largest relative difference ``||K_sdp - K||_F / ||K||_F`` of a passing cross-check."""
@@ -98,8 +98,10 @@ def crosscheck_designs(plant: Plant, method: str, designs: Mapping[str, Weights]
 
 
 def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
-    """The study's method and the cross-check of each design of its feasible Pareto front
-    (in order of comfort), one row each, named ``trial N``."""
+    """The study's method and the cross-check of each Bryson design of its feasible Pareto
+    front (in order of comfort), one row each, named ``trial N`` (a gain design is left out:
+    its weighting is matched to its gain, ``Q - N R^-1 N' = 0``, and its H2 cost is zero,
+    so there is no SDP optimum to compare; :func:`gain_designs_left_out` names them)."""
     from halfcar_tune.study.store.opening import study_scenario
     from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
 
@@ -109,9 +111,22 @@ def crosscheck_study(study: optuna.Study) -> tuple[str, list[CrosscheckRow]]:
     rows = []
     for _, r in front.iterrows():
         number = int(r["number"])
+        if r.get("weighting") == "gain":
+            continue
         w = row_weights(r)
         rows.append(crosscheck_design(plant, method, w, name=f"trial {number}", trial=number))
     return method, rows
+
+
+def gain_designs_left_out(study: optuna.Study) -> list[int]:
+    """The trial numbers of the gain designs on the study's front, which
+    :func:`crosscheck_study` leaves out."""
+    from halfcar_tune.study.tables.results import pareto_frame, trials_frame
+
+    front = pareto_frame(trials_frame(study))
+    if "weighting" not in front:
+        return []
+    return [int(n) for n in front.loc[front["weighting"] == "gain", "number"]]
 
 
 # ----------------------------------------------------------------------------- robust yardstick

@@ -4,20 +4,23 @@ fixed-structure controller.
 The LMI bound may use the road states, which the paper's controller cannot see, so it is not
 tight for the paper's information structure. Here the feedback is ``u = -K x`` on the twelve
 plant states only (the information every weight design has), and the 24 entries of ``K`` are
-searched directly: minimise comfort subject to every Table 3 limit and a stability margin
-(every closed-loop eigenvalue of the plant with real part <= -:data:`STABILITY_MARGIN`,
-checked explicitly: a Lyapunov solve of an unstable loop is meaningless), by SLSQP with
-forward-difference gradients, from several starts (the best weight designs). So
+searched directly under **every limit the search holds** (:func:`measure_gain`: exactly the
+constraints of a search trial, Table 3, the x90 caps, damping, step and noise force,
+saturation and the ``[robustness]`` limits), by the search's own gain solve
+(:func:`~halfcar_tune.study.engine.gain_refine.solve_gain`: SLSQP with exact gradients in
+staged margins), from several starts (Table 5 and the best designs of a study). So
 
-    LMI bound <= direct-gain optimum <= best weight design,
+    LMI bound <= direct-gain optimum <= best design of the search,
 
-the first gap being what road information would add and the second what the weight
-parametrisation costs (the optimum found is local, so the middle rung is an upper estimate
-of the best fixed gain, and a lower one of nothing).
+the first gap being what road information (and the limits the bound relaxes) would add and
+the second what the search's parametrisation and its single gain solve cost (the optimum
+found is local, so the middle rung is an upper estimate of the best fixed gain, and a lower
+one of nothing).
 
 On a scenario with operating conditions (:func:`direct_gain_robust`) the one gain is measured
-on every condition: worst-case comfort, every condition's limits and the margin on every
-condition; the largest per-condition LMI bound is then the lowest rung.
+on every condition: worst-case comfort, every condition's Table 3 limits and a stability
+margin on every condition (:data:`STABILITY_MARGIN`), by SLSQP with forward differences; the
+largest per-condition LMI bound is then the lowest rung.
 """
 
 from __future__ import annotations
@@ -30,21 +33,29 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import Plant, covariance_x90, make_design
+from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.compute.robust import RobustPlant, evaluate_gain_robust, prepare_robust
+from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.engine.objectives import TrialMeasures, measures_from_x90, robust_measures
+from halfcar_tune.study.engine.gain_refine import plant_solver, solve_gain
+from halfcar_tune.study.engine.objectives import (
+    TrialMeasures,
+    design,
+    measure_design,
+    robust_measures,
+)
 from halfcar_tune.study.engine.refine import local_solve
 
 __all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "direct_gain_robust",
            "measure_gain", "measure_gain_robust"]
 
 STABILITY_MARGIN = 0.1
-"""Required decay rate of every closed-loop plant mode [1/s]."""
+"""Required decay rate of every closed-loop plant mode on every condition of the robust
+variant [1/s] (the nominal rung holds the search's limits instead)."""
 MAX_ITERATIONS = 60
-"""SLSQP iterations per start (each: one gradient of 25 evaluations)."""
+"""SLSQP iterations per start of the robust variant (each: one gradient of 25
+evaluations)."""
 
 
 @dataclass(frozen=True)
@@ -124,19 +135,14 @@ def _number(value: Any) -> float:
 
 def measure_gain(plant: Plant, K: NDArray[np.float64], comfort: str = "raw"
                  ) -> TrialMeasures | None:
-    """Objectives and constraints of ``u = -K x``, plus ``stability``: the spectral abscissa
-    over the margin, plus one (<= 0 when the margin holds). None if the loop is unstable."""
-    car = plant.car
-    sa = float(np.max(np.linalg.eigvals(car.A - car.B @ K).real))
-    if not sa < 0:
-        return None
+    """Objectives and every constraint a search trial holds (:func:`~halfcar_tune.study.
+    engine.objectives.measure_design` of the gain's design), of ``u = -K x``. None if the
+    loop is unstable or cannot be evaluated."""
     try:
-        x90 = covariance_x90(plant.aug, K)
+        d = gain_design(plant.car, np.asarray(K, dtype=float), np.eye(K.shape[0]))
+        return measure_design(plant, d, comfort=comfort)
     except HalfcarError:
         return None
-    m = measures_from_x90(plant, dict(zip(VARIABLES, map(float, x90), strict=True)),
-                          comfort=comfort, spectral_abscissa=sa)
-    return replace(m, constraints={**m.constraints, "stability": sa / STABILITY_MARGIN + 1.0})
 
 
 def measure_gain_robust(rp: RobustPlant, K: NDArray[np.float64], comfort: str = "raw"
@@ -163,14 +169,40 @@ def direct_gain_robust(plant: Plant, start_weights: Sequence[Weights], *, method
                    lambda K: measure_gain_robust(rp, K, comfort))
 
 
-def direct_gain(plant: Plant, start_weights: Sequence[Weights], *, method: str = "adm",
-                comfort: str = "raw") -> DirectGain:
-    """Optimise ``K`` from the designs of ``start_weights``; keep the best feasible gain."""
-    return _direct(plant, start_weights, method, lambda K: measure_gain(plant, K, comfort))
+def direct_gain(plant: Plant, start_weights: Sequence[Weights | GainSpec], *,
+                method: str = "adm", comfort: str = "raw") -> DirectGain:
+    """Optimise ``K`` under every limit of the search from the designs of ``start_weights``
+    (weights, or gain designs); keep the best feasible gain (a feasible start counts)."""
+    best: tuple[float, NDArray[np.float64]] | None = None
+    evaluations = 0
+    solver = plant_solver(plant, comfort)
+    for w in start_weights:
+        try:
+            d0 = design(plant, method, w)
+        except HalfcarError:
+            continue
+        assert d0.problem is not None
+        m0 = solver[0](d0)
+        evaluations += 1
+        if m0 is not None and m0.feasible and (best is None or m0.comfort < best[0]):
+            best = (m0.comfort, d0.K)
+        r = solve_gain(d0.K, d0.problem.R, *solver)
+        evaluations += r.evaluations
+        if r.K is not None and (best is None or r.value < best[0]):
+            best = (r.value, r.K)
+    if best is None:
+        return DirectGain(plant.scenario.name, "infeasible", math.nan, {}, [], math.nan,
+                          evaluations, len(start_weights))
+    m = measure_gain(plant, best[1], comfort)
+    assert m is not None
+    return DirectGain(plant.scenario.name, "feasible", m.comfort, m.x90, best[1].tolist(),
+                      m.spectral_abscissa, evaluations, len(start_weights))
 
 
 def _direct(plant: Plant, start_weights: Sequence[Weights], method: str,
             measure_k: Callable[[NDArray[np.float64]], TrialMeasures | None]) -> DirectGain:
+    """The robust variant's solve (:func:`direct_gain_robust`): SLSQP with forward
+    differences over ``K`` scaled by each start's entries."""
     best: tuple[float, NDArray[np.float64]] | None = None
     evaluations = 0
     for w in start_weights:

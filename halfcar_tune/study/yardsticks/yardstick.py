@@ -23,7 +23,7 @@ import stat
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,7 +35,8 @@ from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import SolverError, StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
-from halfcar_tune.study.tables.results import best_feasible_weights
+from halfcar_tune.study.engine.design_spec import DesignSpec
+from halfcar_tune.study.tables.results import best_feasible_designs, best_feasible_weights
 from halfcar_tune.study.yardsticks.direct import DirectGain
 
 if TYPE_CHECKING:
@@ -75,6 +76,47 @@ __all__ = [
 CACHE = Path(os.environ.get("HALFCAR_BOUND_CACHE", "studies/bound-cache.json"))
 """The bound cache, relative to the working directory (``HALFCAR_BOUND_CACHE`` moves it; the
 tests use a temporary file)."""
+
+
+def scenario_caps(scenario: Scenario) -> dict[str, float]:
+    """The x90 caps [SI units] beyond Table 3 that the LMI bound holds for ``scenario``: its
+    buildability limits' travel and tyre caps and, with a saturation rule, the force x90 at
+    which the actuator saturates with the rule's probability. These are the search's limits
+    that are convex in the bound's programme (a variance cap); the others (least damping,
+    steady force after the step, noise force, the ``[robustness]`` limits) are not, and the
+    bound relaxes them."""
+    from halfcar_tune.study.engine.objectives import saturation_x90
+
+    b = scenario.buildable
+    caps = {v: float(limit) for v, limit in b.response_limits}
+    if b.saturation_probability is not None:
+        fmax = scenario.actuator.force_limits(scenario.limits.f1, scenario.limits.f2)
+        for v, f in zip(("f1", "f2"), fmax, strict=True):
+            caps[v] = min(caps.get(v, math.inf),
+                          saturation_x90(f, b.saturation_probability))
+    return caps
+
+
+def relaxed_by_bound(scenario: Scenario) -> tuple[str, ...]:
+    """The search's limits the LMI bound does not hold on ``scenario`` (see
+    :func:`scenario_caps`)."""
+    b = scenario.buildable
+    out = [k for k in ("min_damping", "step_height", "noise_force") if getattr(b, k) is not None]
+    if scenario.robustness.any:
+        out.append("[robustness]")
+    return tuple(out)
+
+
+def bound_limits_note(scenario: Scenario) -> str:
+    """``(the bound holds ...; it relaxes ...)``: the limits of the search the LMI bound of
+    ``scenario`` holds and those it relaxes."""
+    caps = list(scenario_caps(scenario))
+    if scenario.buildable.saturation_probability is not None:
+        caps = [c for c in caps if c not in ("f1", "f2")] + ["saturation"]
+    held = "the Table 3 limits" + (f" and the x90 caps ({', '.join(caps)})" if caps else "")
+    relaxed = relaxed_by_bound(scenario)
+    return (f"(the bound holds {held}" + (f"; it relaxes {', '.join(relaxed)}, which are not "
+                                          "convex in its programme)" if relaxed else ")"))
 
 
 def fingerprint(plant: Plant) -> str:
@@ -143,10 +185,21 @@ def check_cache(path: Path = CACHE) -> None:
     read_cache(path)
 
 
-def cached_bound(plant: Plant, path: Path = CACHE) -> BoundResult | None:
-    """The cached bound of this scenario as stored, unchecked, or None (also for an entry that
-    does not read as a bound). Print only what :func:`checked_bound` returns."""
-    hit = _read_cache(path).get(fingerprint(plant))
+def bound_key(plant: Plant, caps: bool = False) -> str:
+    """The cache key of the scenario's bound: under the Table 3 limits, or (``caps``) with
+    the x90 caps of :func:`scenario_caps` as well."""
+    if not caps:
+        return fingerprint(plant)
+    text = json.dumps(scenario_caps(plant.scenario), sort_keys=True)
+    return f"{fingerprint(plant)}:caps:{hashlib.sha256(text.encode()).hexdigest()[:16]}"
+
+
+def cached_bound(plant: Plant, path: Path = CACHE, *, caps: bool = False
+                 ) -> BoundResult | None:
+    """The cached bound of this scenario as stored (with ``caps``: the bound that holds the
+    x90 caps too), unchecked, or None (also for an entry that does not read as a bound).
+    Print only what :func:`checked_bound` returns."""
+    hit = _read_cache(path).get(bound_key(plant, caps))
     try:
         return BoundResult.from_dict(hit) if hit is not None else None
     except ValueError:
@@ -208,11 +261,13 @@ def _bound_gain_x90(plant: Plant, K: NDArray[np.float64]) -> dict[str, float] | 
                     strict=True))
 
 
-def bound_problem(plant: Plant, b: BoundResult, best_design: float = math.nan) -> str:
+def bound_problem(plant: Plant, b: BoundResult, best_design: float = math.nan, *,
+                  caps: bool = False) -> str:
     """Why a cached bound must not be printed (empty if it passes its check).
 
     A feasible bound's gain is re-evaluated with the Lyapunov equation on the augmented
-    system: it must stabilise it, meet every limit but the accelerations, reach the comfort
+    system: it must stabilise it, meet every limit but the accelerations (and with ``caps``
+    every x90 cap of :func:`scenario_caps`), reach the comfort
     the entry records (to :data:`REEVALUATION_TOLERANCE`) and that comfort must lie within
     ``[bound (1 - BOUND_TOLERANCE), bound (1 + ACHIEVED_GAP)]``. Against the study's best
     feasible comfort ``best_design`` [-] (NaN: none): the bound may not exceed it (beyond
@@ -230,8 +285,10 @@ def bound_problem(plant: Plant, b: BoundResult, best_design: float = math.nan) -
     if x90 is None:
         return "its gain does not stabilise the closed loop"
     lim = plant.scenario.limits.as_dict()
-    over = [v for v in TABLE3_VARIABLES if v not in ("xp1_acc", "xp2_acc")
-            and not x90[v] <= lim[v] * (1 + CHECK_TOLERANCE)]
+    extra = scenario_caps(plant.scenario) if caps else {}
+    held = {**lim, **{v: min(c, lim.get(v, math.inf)) for v, c in extra.items()}}
+    over = [v for v in (*TABLE3_VARIABLES, *(c for c in held if c not in TABLE3_VARIABLES))
+            if v not in ("xp1_acc", "xp2_acc") and not x90[v] <= held[v] * (1 + CHECK_TOLERANCE)]
     if over:
         return f"its gain, re-evaluated, breaks the {', '.join(over)} limit"
     achieved = max(x90["xp1_acc"] / lim["xp1_acc"], x90["xp2_acc"] / lim["xp2_acc"])
@@ -258,17 +315,17 @@ class CheckedBound:
     """One line each: where the bound came from, what was checked, what failed."""
 
 
-def _compute_bound(plant: Plant, path: Path) -> BoundResult:
+def _compute_bound(plant: Plant, path: Path, caps: bool = False) -> BoundResult:
     from halfcar_tune.compute.lmi import comfort_bound
 
-    r = comfort_bound(plant)
-    _write_cache(fingerprint(plant), r.to_dict(), path)
+    r = comfort_bound(plant, scenario_caps(plant.scenario)) if caps else comfort_bound(plant)
+    _write_cache(bound_key(plant, caps), r.to_dict(), path)
     return r
 
 
 def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: bool = True,
                   use_cache: bool = True, compute_missing: bool = False, path: Path = CACHE,
-                  solved_by_this_run: bool = False) -> CheckedBound:
+                  solved_by_this_run: bool = False, caps: bool = False) -> CheckedBound:
     """The cached bound after :func:`bound_problem`; one that fails is recomputed (with
     ``recompute``) and the notes say so.
 
@@ -281,6 +338,9 @@ def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: boo
     solved_by_this_run : bool
         The entry was written by this run's own bound process (``run`` started it because
         the cache had none): the note says so instead of "from the cache".
+    caps : bool
+        The bound that holds the scenario's x90 caps as well (:func:`scenario_caps`), not
+        the Table 3 limits alone.
 
     Notes
     -----
@@ -295,17 +355,18 @@ def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: boo
     SolverError
         Only when a bound missing from the cache (``compute_missing``) cannot be computed.
     """
-    hit = cached_bound(plant, path) if use_cache else None
+    hit = cached_bound(plant, path, caps=caps) if use_cache else None
     if hit is None:
         if not compute_missing:
             return CheckedBound(None, ())
-        return CheckedBound(_compute_bound(plant, path), ())
-    when = computed_at(plant, path)
-    reason = bound_problem(plant, hit, best_design)
+        return CheckedBound(_compute_bound(plant, path, caps), ())
+    when = computed_at(plant, path, key=bound_key(plant, caps))
+    reason = bound_problem(plant, hit, best_design, caps=caps)
+    name = "LMI bound with the x90 caps" if caps else "LMI bound"
     if not reason:
-        source = (f"LMI bound solved by this run (in a second process during its search, "
+        source = (f"{name} solved by this run (in a second process during its search, "
                   f"written {when})" if solved_by_this_run
-                  else f"LMI bound from the cache (computed {when})")
+                  else f"{name} from the cache (computed {when})")
         if hit.feasible:
             what = (f"its gain, re-evaluated with the Lyapunov equation, reaches "
                     f"{hit.achieved_comfort:.5g} and meets every limit, so that comfort is "
@@ -317,19 +378,19 @@ def checked_bound(plant: Plant, best_design: float = math.nan, *, recompute: boo
                     "rests on the SDP solve that wrote it)")
         return CheckedBound(hit, (f"{source}: {what}",))
     value = f"{hit.comfort:.5g}" if hit.feasible else "infeasible"
-    note = f"the cached LMI bound ({value}, computed {when}) failed its check: {reason}"
+    note = f"the cached {name} ({value}, computed {when}) failed its check: {reason}"
     if not recompute:
         return CheckedBound(None, (f"{note}; not used (halfcar-tune bound --no-cache "
                                    "recomputes it)",))
     try:
-        fresh = _compute_bound(plant, path)
+        fresh = _compute_bound(plant, path, caps)
     except SolverError as exc:
         return CheckedBound(None, (f"{note}; recomputing it failed: {exc}",))
     value = f"{fresh.comfort:.5g}" if fresh.feasible else "infeasible"
-    again = bound_problem(plant, fresh, best_design)
+    again = bound_problem(plant, fresh, best_design, caps=caps)
     notes = [f"{note}; recomputed: {value}"]
     if again:
-        notes.append(f"the recomputed LMI bound contradicts the study too: {again}")
+        notes.append(f"the recomputed {name} contradicts the study too: {again}")
     return CheckedBound(fresh, tuple(notes))
 
 
@@ -362,8 +423,13 @@ def _write_cache(key: str, value: dict[str, Any], path: Path) -> None:
         pass
 
 
+DIRECT_PROBLEM = "all-limits"
+"""The nominal direct-gain rung's problem in its cache key: every limit of the search (an
+entry written under the x90 caps and a stability margin alone, before, is not read)."""
+
+
 def _direct_key(plant: Plant, method: str, comfort: str) -> str:
-    return f"{fingerprint(plant)}:direct:{method}:{comfort}"
+    return f"{fingerprint(plant)}:direct:{DIRECT_PROBLEM}:{method}:{comfort}"
 
 
 def _cached_direct_at(key: str, path: Path) -> DirectGain | None:
@@ -427,7 +493,7 @@ class CheckedDirect:
     """One line each: where it came from, what was checked, what failed."""
 
 
-def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
+def checked_direct(plant: Plant, starts: Sequence[DesignSpec], *, method: str = "adm",
                    comfort: str = "raw", robust: bool = False, solve: str = "if-needed",
                    best_design: float = math.nan, bound: float = math.nan,
                    path: Path = CACHE) -> CheckedDirect:
@@ -453,8 +519,10 @@ def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
                   and best_design < hit.comfort * (1 - CHECK_TOLERANCE))
         what = "robust direct-gain" if robust else "direct-gain"
         on = " on every condition" if robust else ""
+        holds = ("is stable with the margin, meets every limit" if robust
+                 else "meets every limit of the search")
         checked = (f"{what} optimum from the cache (computed {when}), checked: its gain, "
-                   f"re-evaluated{on}, is stable with the margin, meets every limit and "
+                   f"re-evaluated{on}, {holds} and "
                    f"reaches {hit.comfort:.5g}" if hit.status == "feasible" else
                    f"{what} search from the cache (computed {when}): no feasible gain")
         if reason:
@@ -470,8 +538,9 @@ def checked_direct(plant: Plant, starts: list[Weights], *, method: str = "adm",
             return CheckedDirect(hit, True, (checked,))
     elif solve == "if-failed":
         return CheckedDirect(None, False, ())
-    all_starts = [plant.scenario.weights, *starts]
-    r = (direct_gain_robust(plant, all_starts, method=method, comfort=comfort) if robust
+    all_starts: list[DesignSpec] = [plant.scenario.weights, *starts]
+    r = (direct_gain_robust(plant, [w for w in all_starts if isinstance(w, Weights)],
+                            method=method, comfort=comfort) if robust
          else direct_gain(plant, all_starts, method=method, comfort=comfort))
     value = f"{r.comfort:.5g}" if r.status == "feasible" else "no feasible gain"
     if hit is not None and hit.status == "feasible" and not (
@@ -499,7 +568,7 @@ def direct_after_run(plant: Plant, trials: pd.DataFrame, *, method: str = "adm",
     feas = trials[trials["feasible"]]
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     solve = "if-failed" if os.environ.get("HALFCAR_NO_BOUND") else "if-needed"
-    return checked_direct(plant, best_feasible_weights(trials, 3), method=method,
+    return checked_direct(plant, best_feasible_designs(trials, 3), method=method,
                           comfort=comfort, solve=solve, best_design=best, bound=bound,
                           path=path)
 
@@ -538,17 +607,23 @@ _BOUND_MAIN = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
 
 
 def start_bound(scenario: Scenario) -> subprocess.Popen[bytes] | None:
-    """Start computing a missing bound in another process (None if cached or unavailable).
+    """Start computing a missing bound (the Table 3 one, or the one with the x90 caps where
+    the scenario has caps: ``halfcar-tune bound`` computes both) in another process (None
+    if cached or unavailable).
 
     The process runs in isolated mode (``python -I``: no current folder, user site or
     ``PYTHON*`` variables on its path) and imports halfcar-tune from the folder this process
     imported it from, so a ``halfcar_tune/`` folder in the working directory is never run.
     """
     plant = prepare(scenario)
-    hit = None if os.environ.get("HALFCAR_NO_BOUND") else cached_bound(plant)
-    if os.environ.get("HALFCAR_NO_BOUND") or (hit is not None and not bound_problem(plant, hit)):
+    if os.environ.get("HALFCAR_NO_BOUND"):
         return None
-    return _start_bound_process(scenario)
+    hit = cached_bound(plant)
+    missing = hit is None or bool(bound_problem(plant, hit))
+    if not missing and scenario_caps(scenario):  # the bound on the search's convex limits
+        capped = cached_bound(plant, caps=True)
+        missing = missing or capped is None or bool(bound_problem(plant, capped, caps=True))
+    return _start_bound_process(scenario) if missing else None
 
 
 @dataclass(frozen=True)
