@@ -91,7 +91,7 @@ def test_bound_on_conditions_from_the_cache(capsys: pytest.CaptureFixture[str],
     import halfcar_tune.study.yardsticks.yardstick as ys
     from halfcar_tune.compute.robust import prepare_robust
 
-    monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"): "")
+    monkeypatch.setattr(ys, "bound_problem", lambda plant, b, best_design=float("nan"), **kw: "")
 
     rp = prepare_robust("paper-robust")
     saved = ys.CACHE.read_text() if ys.CACHE.exists() else None

@@ -55,7 +55,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                           comfort=args.comfort, study_name=name, storage=args.storage,
                           seed=args.seed, jobs=args.jobs, sampler=args.sampler,
                           timeout=args.timeout, trials=args.trials, refine=args.refine,
-                          verify=args.verify, controller=controller)
+                          verify=args.verify, controller=controller,
+                          gain_refine=args.gain_refine)
     out = report_folder(name, args.out)
     check_writable(out)
     opened = open_or_create_study(config)  # the storage answers, the study matches, or an error
@@ -101,7 +102,9 @@ def _run_and_report(args: argparse.Namespace, config: SearchConfig,
         bar.close()
     trials_csv, pareto_csv, trials = write_study_csvs(run.result.study, out)
     plant = prepare(scenario)
-    print(summary_text(summary_frame(trials, plant, args.method, args.comfort)))
+    summary = summary_frame(trials, plant, args.method, args.comfort)
+    summary.attrs["out"] = str(out)  # where a gain design's weights file is
+    print(summary_text(summary))
     if scenario.conditions is not None:
         print(f"(on {scenario.name} every objective and x90 / limit above is the worst case over "
               f"its {len(scenario.conditions)} conditions, each design made on the nominal "
@@ -166,6 +169,11 @@ def register(c: Commands) -> None:
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
                    help="spend the last half of the trials (at most 100) on local SLSQP "
                         "refinement of the front (default: on)")
+    p.add_argument("--gain-refine", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --refine and state feedback: one refinement moves the best "
+                        "design's gain itself and hands it back as weights in a weights file "
+                        "(docs/search.md); --no-gain-refine keeps every design to the ten "
+                        "weights (default: on)")
     p.add_argument("--out", metavar="DIR", help=c.out_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true",

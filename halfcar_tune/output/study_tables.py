@@ -284,15 +284,18 @@ def weights_argument(weights: Weights) -> str:
 
 
 def design_options(method: str, weights: Weights | GainSpec | None,
-                   trial: int | None = None) -> str:
+                   trial: int | None = None, folder: str | None = None) -> str:
     """``--method M --weights ...``: the options of ``halfcar-tune evaluate`` (or
     ``crosscheck``) that rebuild a design; ``--method passive`` for the passive design;
-    ``--weights-file weights/trial-<n>.json`` for a gain design of trial ``trial``."""
+    ``--weights-file [folder/]weights/trial-<n>.json`` for a gain design of trial
+    ``trial`` (``folder``: the output folder the CSVs are in)."""
     if weights is None:
         return f"--method {method}"
     if isinstance(weights, GainSpec):
-        return (f"--weights-file {weights_file_name(trial)}" if trial is not None
-                else "--weights-file FILE")
+        if trial is None:
+            return "--weights-file FILE"
+        name = weights_file_name(trial)
+        return f"--weights-file {Path(folder) / name if folder else name}"
     return f"--method {method} --weights {weights_argument(weights)}"
 
 
@@ -385,5 +388,5 @@ def summary_text(df: pd.DataFrame) -> str:
         w = row_design(r)
         name = r["design"] + (f" #{r['trial']}" if r["trial"] != "" else "")
         trial = int(r["trial"]) if r["trial"] != "" else None
-        lines.append(f"  {name:<20}{design_options(method, w, trial)}")
+        lines.append(f"  {name:<20}{design_options(method, w, trial, df.attrs.get('out'))}")
     return "\n".join(lines)

@@ -68,3 +68,12 @@ def test_the_tables_the_weights_file_and_verify_take_the_same_design(run, tmp_pa
         assert x == pytest.approx(row[f"x90_{k}"], rel=1e-9), k
     assert out["robustness"]["disk_margin"]["alpha"] == pytest.approx(row["disk_margin"],
                                                                         rel=1e-9)
+
+
+def test_no_gain_refine_keeps_every_design_to_the_ten_weights(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    study = tune(40, storage=url, study_name="n", gain_refine=False).study
+    kinds = {t.user_attrs.get("refine_kind") for t in study.trials}
+    assert "comfort" in kinds and GAIN not in kinds
+    assert not any("design_gain" in t.user_attrs for t in study.trials)
+    assert set(trials_frame(study)["weighting"]) == {"bryson"}

@@ -114,12 +114,18 @@ def test_a_front_not_verified_is_said(plant: Plant) -> None:
 
 def test_the_ladder_note_says_what_the_direct_rung_holds() -> None:
     """Issue 29: "the LMI bound and the direct-gain optimum hold the Table 3 limits only" was
-    false for the direct rung, which holds the x90 caps (travel, tyre, saturation) too."""
+    false for the direct rung; now the rungs that certify the search hold its limits: the
+    bound those convex in its programme (and it names the ones it relaxes), the direct rung
+    every one."""
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.study.engine.runner import ladder_limits_note
 
     note = ladder_limits_note(prepare("paper").scenario)
-    assert "the direct-gain optimum holds them, the x90 caps (travel1, travel2, tyre1, " \
-           "tyre2, saturation) and a stability margin" in note
+    assert "the LMI bound holds the Table 3 limits and the x90 caps (travel1, travel2, " \
+           "tyre1, tyre2, saturation)" in note
+    assert "it relaxes min_damping, step_height, noise_force, [robustness]" in note
+    assert "the direct-gain optimum and the best design of the search hold every limit of " \
+           "the search" in note
     assert "hold the Table 3 limits only" not in note
-    assert "min_damping" in note and "[robustness]" in note
+    fallback = ladder_limits_note(prepare("paper").scenario, with_caps=False)
+    assert "the Table 3 limits only (its x90-caps version was not available)" in fallback

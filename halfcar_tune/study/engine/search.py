@@ -287,6 +287,7 @@ def tune(
     verify: bool = True,
     controller: str | None = None,
     progress: Callable[[Progress], None] | None = None,
+    gain_refine: bool = True,
 ) -> TuneResult:
     """Search the Q, R, S weights on a stored study; the CLI's ``run`` with its defaults.
 
@@ -317,6 +318,10 @@ def tune(
     refine : bool
         Spend the last half of the trials (at most 100) on local refinement of the front
         (:mod:`halfcar_tune.study.engine.refine`).
+    gain_refine : bool
+        With ``refine`` and state feedback, one of those refinements moves the best design's
+        gain itself and hands it back as its matched weighting
+        (:mod:`halfcar_tune.study.engine.gain_refine`); off, every design is ten weights.
     verify : bool
         Verify the front in time domain after the search (state feedback only; see
         :func:`search`).
@@ -348,6 +353,7 @@ def tune(
         study_name=study_name or default_study_name(s.name, method, mode, comfort, kind),
         storage=storage, seed=seed, jobs=jobs, sampler=sampler, timeout=timeout,
         trials=trials, bounds=bounds, refine=refine, verify=verify, controller=kind,
+        gain_refine=gain_refine,
     )
     return search(config, progress=progress)
 

@@ -447,7 +447,8 @@ class Worker:
             now = time.time()
             for task in plan_tasks(self._planning(trials), self.config.mode,
                                    feasible=self._is_feasible,
-                                   gain=self.config.controller_kind == "state"):
+                                   gain=(self.config.controller_kind == "state"
+                                         and self.config.gain_refine)):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))
