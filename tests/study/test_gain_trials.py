@@ -77,3 +77,35 @@ def test_no_gain_refine_keeps_every_design_to_the_ten_weights(tmp_path: Path) ->
     assert "comfort" in kinds and GAIN not in kinds
     assert not any("design_gain" in t.user_attrs for t in study.trials)
     assert set(trials_frame(study)["weighting"]) == {"bryson"}
+
+
+@pytest.mark.slow
+def test_limits_no_weights_meet_get_gain_designs_from_the_nearest_starts(tmp_path: Path
+                                                                        ) -> None:
+    """paper with the whole recommended [robustness] set (load and offset limits no ten
+    weights meet: 0 feasible weight designs): the refinement's gain tasks start from the
+    Bryson trials nearest feasibility, at most three, and their designs meet every limit in
+    the linear model (the time-domain check is what decides whether they are offered)."""
+    from halfcar_tune.model.scenario import load_scenario
+    from halfcar_tune.study.engine.refine import GAIN_RESCUES
+
+    text = Path(load_scenario("paper").source).read_text()
+    text = text.replace('name = "paper"', 'name = "paper-recommended"').replace(
+        "max_time_constant = 4.0", "max_time_constant = 4.0\nload_travel_ratio = 1.0\n"
+        "load_force = 450.0\noffset_force = 100.0", 1)
+    path = tmp_path / "rec.toml"
+    path.write_text(text)
+    study = tune(40, scenario=str(path), storage=f"sqlite:///{tmp_path / 's.db'}",
+                 study_name="rec").study
+    gains = [t for t in study.trials if "design_gain" in t.user_attrs]
+    assert 1 <= len(gains) <= GAIN_RESCUES
+    bryson = [t for t in study.trials if "design_gain" not in t.user_attrs]
+    assert not any(all(c <= 0 for c in t.constraints.values()) for t in bryson
+                   if t.state.name == "COMPLETE")
+    plant = prepare(str(path))
+    for t in gains:
+        assert study.trials[t.user_attrs["refined_from"]] in bryson
+        m = objectives.measure(plant, "adm", trial_spec(t))
+        assert m.feasible  # the load and offset limits too, in the linear model
+        assert m.robust["load_force"] <= 450 * (1 + 1e-6)
+        assert m.robust["offset_force"] <= 100 * (1 + 1e-6)

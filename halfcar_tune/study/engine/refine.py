@@ -75,7 +75,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from optuna.distributions import BaseDistribution, FloatDistribution
-from optuna.trial import FrozenTrial
+from optuna.trial import FrozenTrial, TrialState
 from scipy.optimize import minimize
 
 from halfcar_tune.compute.design import Design
@@ -235,8 +235,12 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     anew on every read). ``gain``: plan the :data:`GAIN` task too (state feedback only):
     once the weights' comfort solve has a result, from the best such result, while the study
     holds no gain design (a gain design is the start of no task: its parameters are its
-    start's weights)."""
+    start's weights). Where no design is feasible (limits that no ten weights meet, such as
+    the recommended static-load limits on ``paper``), the gain task starts from the design
+    nearest feasibility instead (:func:`_rescue`), whatever ``trials`` holds."""
     feas, pts = _objective_vectors(trials, mode, feasible)
+    if gain and all("design_gain" in t.user_attrs for t in feas):
+        return _rescue(trials)
     if not feas:
         return []
     tasks: list[RefineTask] = []
@@ -297,6 +301,35 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     for j in done:
         add_hv(j, again=True)
     return tasks
+
+
+GAIN_RESCUES = 3
+"""Where no ten weights meet the limits, at most this many gain tasks, from as many starts
+(:func:`_rescue`)."""
+
+
+def _rescue(trials: Sequence[FrozenTrial]) -> list[RefineTask]:
+    """The gain tasks of a study whose feasible designs, if any, are all gain designs (the
+    limits no ten weights meet, such as the recommended static-load limits on ``paper``):
+    from the complete Bryson trials nearest feasibility, at most :data:`GAIN_RESCUES` gain
+    designs in all. Nearest: the least squared violation of the limits other than the
+    ``[robustness]`` ones (those that the weights cannot meet and the gain solve can), then
+    the least comfort."""
+    from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
+
+    if sum("design_gain" in t.user_attrs for t in trials) >= GAIN_RESCUES:
+        return []
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
+            and t.values and "design_gain" not in t.user_attrs]
+
+    def nearest(t: FrozenTrial) -> tuple[float, float, int]:
+        other = sum(max(0.0, float(c)) ** 2 for name, c in t.constraints.items()
+                    if not is_robust_constraint(name))
+        return other, float(t.values[0]), t.number
+
+    return [RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
+                       params=dict(t.params))
+            for t in sorted(done, key=nearest)[:GAIN_RESCUES]]
 
 
 @dataclass

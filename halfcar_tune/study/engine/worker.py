@@ -445,10 +445,13 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            for task in plan_tasks(self._planning(trials), self.config.mode,
-                                   feasible=self._is_feasible,
-                                   gain=(self.config.controller_kind == "state"
-                                         and self.config.gain_refine)):
+            gain = self.config.controller_kind == "state" and self.config.gain_refine
+            planned = self._planning(trials)
+            if gain and self.config.mode == "pareto" and all(
+                    "design_gain" in t.user_attrs for t in planned):
+                planned = trials  # no feasible weights: gain tasks from the nearest ones
+            for task in plan_tasks(planned, self.config.mode, feasible=self._is_feasible,
+                                   gain=gain):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))

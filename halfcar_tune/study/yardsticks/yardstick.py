@@ -429,7 +429,13 @@ entry written under the x90 caps and a stability margin alone, before, is not re
 
 
 def _direct_key(plant: Plant, method: str, comfort: str) -> str:
-    return f"{fingerprint(plant)}:direct:{DIRECT_PROBLEM}:{method}:{comfort}"
+    """The direct rung's cache key: the bound's fingerprint and the search's other limits
+    (buildability, robustness, the actuator), which the rung holds too."""
+    s = plant.scenario
+    limits = json.dumps({"buildable": asdict(s.buildable), "robustness": asdict(s.robustness),
+                         "actuator": asdict(s.actuator)}, sort_keys=True, default=str)
+    digest = hashlib.sha256(limits.encode()).hexdigest()[:12]
+    return f"{fingerprint(plant)}:direct:{DIRECT_PROBLEM}-{digest}:{method}:{comfort}"
 
 
 def _cached_direct_at(key: str, path: Path) -> DirectGain | None:
