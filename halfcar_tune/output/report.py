@@ -327,10 +327,18 @@ def _yardstick(data: ReportData) -> tuple[Span, ...]:
                 f"fixed-structure controller, slowest decay {-direct.spectral_abscissa:.3g}"
                 f" 1/s) {order(direct.comfort, best)} best design of the search {best:.5g} "
                 f"({best / bound.comfort:.3f} x). " + _rungs(data))
+        caps = ""
+        t3 = data.table3_bound
+        if t3 is not None and t3.feasible:
+            caps = (" (This bound holds the Table 3 limits and the scenario's x90 caps; with "
+                    f"the Table 3 limits alone it is {t3.comfort:.5g}"
+                    + (f"; the best design is {best / t3.comfort:.3f} times it" if
+                       math.isfinite(best) else "") + ".)")
+        name = "LMI bound with the x90 caps" if caps else "LMI bound"
         return (Text(
             notes + f"No linear state feedback, even one that also sees the road, reaches a "
-            f"comfort below {bound.comfort:.4g} (LMI bound, status {bound.status}). " + ratio
-            + ladder),)
+            f"comfort below {bound.comfort:.4g} ({name}, status {bound.status}). " + ratio
+            + caps + ladder),)
     if bound is not None:
         return (Text(notes + "The LMI programme is infeasible: no linear state feedback meets "
                      "every limit of this scenario."),)

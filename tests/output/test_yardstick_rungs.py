@@ -15,7 +15,8 @@ def _text(scenario) -> str:
     data = SimpleNamespace(
         yardstick_notes=(), best_feasible_comfort=0.3196, comfort="raw", scenario=scenario,
         bound=SimpleNamespace(feasible=True, comfort=0.032786, status="optimal"),
-        direct=SimpleNamespace(status="feasible", comfort=0.0329, spectral_abscissa=-1.2))
+        direct=SimpleNamespace(status="feasible", comfort=0.0329, spectral_abscissa=-1.2),
+        table3_bound=None)
     return "".join(span.text for span in _yardstick(data))
 
 
@@ -36,3 +37,17 @@ def test_rungs_on_one_set_of_limits_keep_the_gap_reading(tmp_path) -> None:
     text = _text(load_scenario(path))
     assert "Every rung holds the same limits (Table 3)" in text
     assert "the first gap is what seeing the road would add" in text
+
+
+def test_the_bound_with_the_caps_names_the_table3_bound_beside_it() -> None:
+    data = SimpleNamespace(
+        yardstick_notes=(), best_feasible_comfort=0.1716, comfort="raw",
+        scenario=load_scenario("paper"),
+        bound=SimpleNamespace(feasible=True, comfort=0.1124, status="optimal"),
+        direct=SimpleNamespace(status="feasible", comfort=0.17107, spectral_abscissa=-0.743),
+        table3_bound=SimpleNamespace(feasible=True, comfort=0.032786))
+    text = "".join(span.text for span in _yardstick(data))
+    assert "reaches a comfort below 0.1124 (LMI bound with the x90 caps, status optimal)" in text
+    assert f"with the Table 3 limits alone it is 0.032786; the best design is " \
+           f"{0.1716 / 0.032786:.3f} times it" in text
+    assert "1.527 times the bound" in text

@@ -39,7 +39,12 @@ from halfcar_tune.study.tables.results import (
     trials_frame,
 )
 from halfcar_tune.study.yardsticks.direct import DirectGain
-from halfcar_tune.study.yardsticks.yardstick import checked_bound, checked_direct
+from halfcar_tune.study.yardsticks.yardstick import (
+    CheckedBound,
+    checked_bound,
+    checked_direct,
+    scenario_caps,
+)
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.design import Design
@@ -269,6 +274,9 @@ class ReportData:
     sensors: SensorView | None = None
     """An LQG study's sensors, its ladder of information and its designs' sensor cost
     (None for a state-feedback study)."""
+    table3_bound: BoundResult | None = None
+    """When :attr:`bound` is the bound that holds the scenario's x90 caps as well: the
+    Table 3 bound alone (None otherwise)."""
 
     @property
     def designs(self) -> tuple[ReportDesign, ...]:
@@ -604,6 +612,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     feas = trials[trials["feasible"]]
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     checked = checked_bound(plant, best) if comfort == "raw" and robust is None else None
+    table3: BoundResult | None = None
     direct = None
     sensors = None
     if study_controller(study) == "lqg":  # the direct gain is a continuous state gain
@@ -616,6 +625,12 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
             lmi_bound=b.comfort if b is not None and b.feasible else None, best=best)
     elif robust is None:
         bound = checked.result if checked is not None else None
+        if (checked is not None and bound is not None and bound.feasible
+                and scenario_caps(plant.scenario)):
+            capped = checked_bound(plant, best, caps=True)  # cached by the run, if any
+            if capped.result is not None and capped.result.feasible:
+                table3, bound = bound, capped.result
+                checked = CheckedBound(bound, (*checked.notes, *capped.notes))
         direct = checked_direct(
             plant, best_feasible_designs(trials, 3), method=method, comfort=comfort,
             solve="if-failed", best_design=best,
@@ -633,6 +648,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
         road_spectrum=road_spectrum(plant, seed=seed),
         responses=frequency_responses(plant, shown),
         bound=checked.result if checked is not None else None,
+        table3_bound=table3,
         direct=direct.result if direct is not None else None,
         yardstick_notes=(*(checked.notes if checked is not None else ()),
                          *(direct.notes if direct is not None else ())),
