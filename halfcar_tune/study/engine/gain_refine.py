@@ -22,10 +22,11 @@ so that a solve kept ``1e-7`` inside found no feasible point better than its sta
 solve therefore runs in :data:`STAGES`, each keeping every constraint a margin inside (2 %,
 then 0.5 %, 0.2 %, 0.05 % and 0.01 %), each starting from the best feasible point of the one
 before, and each ending with a bisection back from its last iterate
-(:func:`~halfcar_tune.study.engine.refine.local_solve`). Measured on ``paper`` (200 trials,
-seed 0; the trial's full constraint set, disk margin 0.67 and time constant 4 s included):
-from the weights' best comfort 0.3196 to 0.1702 in about 2,600 evaluations, 7 s; from each
-of the eight best designs of that study, 0.171 to 0.180 (a landscape of local optima).
+(:func:`~halfcar_tune.study.engine.refine.local_solve`). Measured on ``paper`` (the trial's
+full constraint set, disk margin 0.67 and time constant 4 s included): from the weights'
+best comfort 0.3196 to 0.1716 in the main job (seeds 0 to 2; 0.1702 from another run's best
+weight design), in about 2,600 evaluations, 7 s; from each of the eight best designs of a
+200-trial study, 0.171 to 0.180 (a landscape of local optima).
 
 The trial it writes has the start's weights as its parameters (the sampler's space stays
 the weights) and the gain in its attribute ``design_gain`` (``K`` [N per state unit] and the
