@@ -1056,10 +1056,10 @@ def _cma_gain(plant: object, K0: np.ndarray, R: np.ndarray, cpu: float, seed: in
     evaluations."""
     import cma
 
-    from halfcar_tune.study.engine.gain_refine import plant_solver
+    from halfcar_tune.study.engine.gain_refine import gain_scale, plant_solver
 
     measure_design, _, design_gain = plant_solver(plant, "raw")  # type: ignore[arg-type]
-    scale = np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
+    scale = gain_scale(K0)
     best = [float("inf")]
     count = [0]
 

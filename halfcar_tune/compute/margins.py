@@ -173,7 +173,7 @@ def disk_margin(loop: LoopResponse, *, stable: bool, f_min: float, f_max: float,
                   if int(k) + 1 != i and curve[int(k) + 1] <= best * (1 + DIP_TOLERANCE)]
     refined = []
     for i in dips:
-        fi, vi = _refine_dip(loop, f, i, rounds, f_min, f_max)
+        fi, vi = _refine_dip(loop, f, float(curve[i]), i, rounds, f_min, f_max)
         refined.append(fi)
         if vi < best:
             best_f, best = fi, vi
@@ -191,12 +191,12 @@ def disk_margin_at(loops: Sequence[LoopResponse], dips: Sequence[float]) -> Arra
     return np.array([float(_balanced_inverse_mu(loop(f)).min()) for loop in loops])
 
 
-def _refine_dip(loop: LoopResponse, f: Array, i: int, rounds: int, f_min: float,
-                f_max: float) -> tuple[float, float]:
-    """The least point [Hz] and value of ``1/mu`` near grid point ``i`` of ``f``
-    (:func:`disk_margin`'s finer grids and parabola)."""
+def _refine_dip(loop: LoopResponse, f: Array, value: float, i: int, rounds: int,
+                f_min: float, f_max: float) -> tuple[float, float]:
+    """The least point [Hz] and value of ``1/mu`` near grid point ``i`` of ``f``, whose value
+    is ``value`` (:func:`disk_margin`'s finer grids and parabola)."""
     points = f.size
-    best_f, best = float(f[i]), float(_balanced_inverse_mu(loop(f[i:i + 1]))[0])
+    best_f, best = float(f[i]), value
     lo, hi = math.log(f[max(i - 1, 0)]), math.log(f[min(i + 1, points - 1)])
     for _ in range(rounds):
         lf = np.linspace(lo, hi, 17)

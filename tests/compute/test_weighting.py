@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from halfcar_tune.compute.evaluate import make_design, prepare
+from halfcar_tune.compute.evaluate import make_design
 from halfcar_tune.compute.weighting import (
     GainSpec,
     MatrixWeights,
@@ -17,11 +17,6 @@ from halfcar_tune.compute.weighting import (
 )
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import Weights
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return prepare("paper")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

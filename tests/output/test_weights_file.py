@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
+from halfcar_tune.compute.evaluate import evaluate_design, make_design
 from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.output.weights_file import (
@@ -20,11 +20,6 @@ from halfcar_tune.output.weights_file import (
     write_weights_file,
 )
 from tests.helpers import cli
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return prepare("paper")
 
 
 @pytest.fixture(scope="module")

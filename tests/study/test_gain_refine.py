@@ -9,16 +9,11 @@ import pytest
 
 from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import exact_delay_x90, prepare
+from halfcar_tune.compute.evaluate import exact_delay_x90
 from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.gain_refine import plant_solver, run_gain_task, solve_gain
 from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return prepare("paper")
 
 
 @pytest.mark.parametrize("seed", [0, 3])

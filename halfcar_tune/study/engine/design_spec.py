@@ -18,7 +18,8 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 
-__all__ = ["DESIGN_GAIN", "DesignSpec", "is_gain_trial", "trial_spec", "weighting_name"]
+__all__ = ["DESIGN_GAIN", "DesignSpec", "gain_record_spec", "is_gain_trial", "trial_spec",
+           "weighting_name"]
 
 DesignSpec = Weights | GainSpec
 """A design as the search stores it."""
@@ -42,15 +43,25 @@ def trial_spec(t: FrozenTrial) -> DesignSpec:
     """
     record: Any = t.user_attrs.get(DESIGN_GAIN)
     if record is not None:
-        try:
-            return GainSpec.from_record(record)
-        except ValueError as exc:
-            raise StudyError(f"trial {t.number}: its design_gain is not valid ({exc})"
-                             ) from None
+        return gain_record_spec(record, f"trial {t.number}")
     try:
         return Weights(**{n: float(t.params[f"w_{n}"]) for n in TABLE3_VARIABLES})
     except (KeyError, TypeError, ValueError):
         raise StudyError(f"trial {t.number} has no weights") from None
+
+
+def gain_record_spec(record: Any, where: str) -> GainSpec:
+    """The gain design of a ``design_gain`` record, checked (:meth:`GainSpec.from_record`).
+
+    Raises
+    ------
+    StudyError
+        The record is not valid (the message names ``where`` it comes from).
+    """
+    try:
+        return GainSpec.from_record(record)
+    except ValueError as exc:
+        raise StudyError(f"{where}: its design_gain is not valid ({exc})") from None
 
 
 def weighting_name(spec: DesignSpec) -> str:

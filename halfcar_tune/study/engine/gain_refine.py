@@ -39,7 +39,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,7 +52,8 @@ from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.objectives import MeasureSensitivity, TrialMeasures
 from halfcar_tune.study.engine.refine import GAIN, local_solve
 
-__all__ = ["GAIN", "GAIN_BOX", "STAGES", "GainSolve", "run_gain_task", "solve_gain"]
+__all__ = ["GAIN", "GAIN_BOX", "STAGES", "GainSolve", "gain_scale", "plant_solver",
+           "run_gain_task", "solve_gain"]
 
 STAGES: tuple[tuple[float, int], ...] = ((0.02, 150), (0.005, 60), (0.002, 40), (5e-4, 40),
                                          (1e-4, 30))
@@ -61,6 +61,12 @@ STAGES: tuple[tuple[float, int], ...] = ((0.02, 150), (0.005, 60), (0.002, 40), 
 GAIN_BOX = 5.0
 """Each coordinate stays within +- this many times its start entry's scale (the box of the
 solve)."""
+
+
+def gain_scale(K0: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The scale of each gain coordinate, ``K = K0 + x * gain_scale(K0)``: each entry's own
+    magnitude, at least 1e-3 of its row's largest (so that a zero entry can move)."""
+    return np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
 
 
 @dataclass(frozen=True)
@@ -102,7 +108,7 @@ def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
         ``(margin, iterations)`` per stage.
     """
     K0 = np.asarray(K0, dtype=float)
-    scale = np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
+    scale = gain_scale(K0)
     directions = np.zeros((K0.size, *K0.shape))
     for j in range(K0.size):
         directions[j].flat[j] = scale.flat[j]
@@ -163,20 +169,15 @@ def plant_solver(plant: Plant, comfort: str
     return measure_design, sensitivity, design_gain
 
 
-def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float],
-                  stored_gain: Any = None) -> tuple[GainSpec | None, int]:
-    """Solve the gain task from the design of ``params`` (``w_<name>``), or of
-    ``stored_gain`` (a trial's ``design_gain`` attribute) where the start is a gain design
-    already: the improved gain and its weighting's ``R`` (None if none beat the start) and
-    the evaluations spent."""
+def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float]
+                  ) -> tuple[GainSpec | None, int]:
+    """Solve the gain task from the design of ``params`` (``w_<name>``, a Bryson trial's: a
+    gain design is the start of no task): the improved gain and its weighting's ``R`` (None
+    if none beat the start) and the evaluations spent."""
+    w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
     try:
-        if stored_gain is not None:
-            spec = GainSpec.from_record(stored_gain)
-            d0 = gain_design(plant.car, spec.K, spec.R)
-        else:
-            w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
-            d0 = objectives.design(plant, method, w)
-    except (HalfcarError, ValueError, KeyError):
+        d0 = objectives.design(plant, method, w)
+    except HalfcarError:
         return None, 0
     assert d0.problem is not None
     R = np.asarray(d0.problem.R, dtype=float)

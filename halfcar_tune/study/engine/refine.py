@@ -83,6 +83,7 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine import objectives
+from halfcar_tune.study.engine.design_spec import is_gain_trial
 from halfcar_tune.study.engine.front import hypervolume, is_feasible, pareto_mask
 from halfcar_tune.study.engine.objectives import OBJECTIVES, MeasureSensitivity, TrialMeasures
 
@@ -239,14 +240,14 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     the recommended static-load limits on ``paper``), the gain task starts from the design
     nearest feasibility instead (:func:`_rescue`), whatever ``trials`` holds."""
     feas, pts = _objective_vectors(trials, mode, feasible)
-    if gain and all("design_gain" in t.user_attrs for t in feas):
+    if gain and all(is_gain_trial(t) for t in feas):
         return _rescue(trials)
     if not feas:
         return []
     tasks: list[RefineTask] = []
 
     def add_gain() -> None:
-        if not gain or any("design_gain" in t.user_attrs for t in trials):
+        if not gain or any(is_gain_trial(t) for t in trials):
             return  # one gain design per study
         starts = [i for i, t in enumerate(feas) if t.user_attrs.get("refine_kind") == "comfort"]
         if not starts:
@@ -257,7 +258,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
 
     def add_comfort(i: int, iterations: int) -> None:
         t = feas[i]
-        if t.user_attrs.get("refine_kind") == "comfort" or "design_gain" in t.user_attrs:
+        if t.user_attrs.get("refine_kind") == "comfort" or is_gain_trial(t):
             return  # a local optimum of comfort already: another solve would only creep
         tasks.append(RefineTask(key=f"comfort@{t.number}", kind="comfort", start=t.number,
                                 params=dict(t.params), iterations=iterations))
@@ -277,7 +278,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
 
     def add_hv(j: int, again: bool = False) -> None:
         t = feas[int(front[j])]
-        if "design_gain" in t.user_attrs:
+        if is_gain_trial(t):
             return  # its parameters are its start's, not its own
         if t.user_attrs.get("refine_kind") == HYPERVOLUME and not again:
             return
@@ -317,10 +318,10 @@ def _rescue(trials: Sequence[FrozenTrial]) -> list[RefineTask]:
     the least comfort."""
     from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
 
-    if sum("design_gain" in t.user_attrs for t in trials) >= GAIN_RESCUES:
+    if sum(is_gain_trial(t) for t in trials) >= GAIN_RESCUES:
         return []
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
-            and t.values and "design_gain" not in t.user_attrs]
+            and t.values and not is_gain_trial(t)]
 
     def nearest(t: FrozenTrial) -> tuple[float, float, int]:
         other = sum(max(0.0, float(c)) ** 2 for name, c in t.constraints.items()

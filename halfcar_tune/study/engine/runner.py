@@ -278,9 +278,9 @@ def ladder_limits_note(scenario: Scenario, with_caps: bool = True) -> str:
     bound Table 3's and the x90 caps, the search's limits that are convex in its programme
     (it relaxes the others); the direct-gain optimum and the best design of the search every
     limit of the search."""
-    from halfcar_tune.study.yardsticks.yardstick import bound_limits_note
+    from halfcar_tune.study.yardsticks.yardstick import bound_holds
 
-    bound = bound_limits_note(scenario).removeprefix("(the bound holds ").removesuffix(")")
+    bound = bound_holds(scenario)
     if not with_caps:
         bound = "the Table 3 limits only (its x90-caps version was not available)"
     return (f"the LMI bound holds {bound}; the direct-gain optimum and the best design of the "

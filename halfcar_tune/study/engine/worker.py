@@ -56,7 +56,7 @@ from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.config import SearchConfig, make_sampler, warm_start, worker_seed
-from halfcar_tune.study.engine.design_spec import DESIGN_GAIN
+from halfcar_tune.study.engine.design_spec import DESIGN_GAIN, gain_record_spec, is_gain_trial
 from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.engine.gain_refine import run_gain_task
 from halfcar_tune.study.engine.refine import (
@@ -299,13 +299,13 @@ class Worker:
                                            for name in TABLE3_VARIABLES})
         try:
             if fixed is not None and DESIGN_GAIN in fixed[1]:
-                w = GainSpec.from_record(fixed[1][DESIGN_GAIN])
+                w = gain_record_spec(fixed[1][DESIGN_GAIN], f"trial {trial.number}")
             m = objectives.measure(self.plant, config.method, w, comfort=config.comfort,
                                    controller=config.controller_kind)
             values = m.values(config.mode)
             if not all(math.isfinite(v) for v in values):
                 raise HalfcarError("objective is not finite")
-        except (HalfcarError, ValueError) as exc:  # ValueError: a gain record not valid
+        except HalfcarError as exc:
             trial.set_user_attr("fail_reason", " ".join(str(exc).split()))
             return self.mirror.tell(trial, state=TrialState.FAIL)
         for name, c in m.constraints.items():
@@ -448,7 +448,7 @@ class Worker:
             gain = self.config.controller_kind == "state" and self.config.gain_refine
             planned = self._planning(trials)
             if gain and self.config.mode == "pareto" and all(
-                    "design_gain" in t.user_attrs for t in planned):
+                    is_gain_trial(t) for t in planned):
                 planned = trials  # no feasible weights: gain tasks from the nearest ones
             for task in plan_tasks(planned, self.config.mode, feasible=self._is_feasible,
                                    gain=gain):

@@ -38,7 +38,7 @@ from halfcar_tune.compute.robust import RobustPlant, evaluate_gain_robust, prepa
 from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.engine.gain_refine import plant_solver, solve_gain
+from halfcar_tune.study.engine.gain_refine import gain_scale, plant_solver, solve_gain
 from halfcar_tune.study.engine.objectives import (
     TrialMeasures,
     design,
@@ -210,7 +210,7 @@ def _direct(plant: Plant, start_weights: Sequence[Weights], method: str,
             K0 = make_design(plant, method, w).K
         except HalfcarError:
             continue
-        scale = np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
+        scale = gain_scale(K0)
 
         def gain(x: NDArray[np.float64], K0: NDArray[np.float64] = K0,
                  scale: NDArray[np.float64] = scale) -> NDArray[np.float64]:

@@ -107,16 +107,21 @@ def relaxed_by_bound(scenario: Scenario) -> tuple[str, ...]:
     return tuple(out)
 
 
-def bound_limits_note(scenario: Scenario) -> str:
-    """``(the bound holds ...; it relaxes ...)``: the limits of the search the LMI bound of
-    ``scenario`` holds and those it relaxes."""
+def bound_holds(scenario: Scenario) -> str:
+    """``the Table 3 limits and the x90 caps (...); it relaxes ...``: the limits of the search
+    the LMI bound of ``scenario`` holds and those it relaxes."""
     caps = list(scenario_caps(scenario))
     if scenario.buildable.saturation_probability is not None:
         caps = [c for c in caps if c not in ("f1", "f2")] + ["saturation"]
     held = "the Table 3 limits" + (f" and the x90 caps ({', '.join(caps)})" if caps else "")
     relaxed = relaxed_by_bound(scenario)
-    return (f"(the bound holds {held}" + (f"; it relaxes {', '.join(relaxed)}, which are not "
-                                          "convex in its programme)" if relaxed else ")"))
+    return held + (f"; it relaxes {', '.join(relaxed)}, which are not convex in its "
+                   "programme" if relaxed else "")
+
+
+def bound_limits_note(scenario: Scenario) -> str:
+    """``(the bound holds ...)``: :func:`bound_holds` as a parenthesis."""
+    return f"(the bound holds {bound_holds(scenario)})"
 
 
 def fingerprint(plant: Plant) -> str:
