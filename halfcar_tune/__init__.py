@@ -5,7 +5,8 @@ The public API: :func:`evaluate` (x90 of every response of one design),
 ``[[conditions]]``), :func:`verify` (a design in time domain with the car's nonlinearities)
 and, for the search, :func:`tune` and :func:`problem` (the search problem as a black box
 for other optimisers; both imported on first use, so that
-``import halfcar_tune`` stays light). Layers,
+``import halfcar_tune`` stays light); for an exported controller, :func:`load_controller`
+and :func:`control_systems` (python-control's systems of plant, controller and loop). Layers,
 bottom up: :mod:`halfcar_tune.model` (vehicle, road, scenarios), :mod:`halfcar_tune.compute`
 (designs, covariance, simulation), :mod:`halfcar_tune.study` (orchestration),
 :mod:`halfcar_tune.output` (reports) and :mod:`halfcar_tune.cli`.
@@ -45,9 +46,11 @@ __all__ = [
     "SolverError",
     "StudyError",
     "TuneResult",
+    "control_systems",
     "evaluate",
     "evaluate_lqg",
     "evaluate_robust",
+    "load_controller",
     "lqg_design",
     "problem",
     "sample_plant",
@@ -59,6 +62,8 @@ __version__ = "0.1.0"
 if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
     from halfcar_tune.compute.sampled import sample_plant
+    from halfcar_tune.output.control_systems import control_systems
+    from halfcar_tune.output.controller_read import load_controller
     from halfcar_tune.study.engine.problem import SearchProblem, problem
     from halfcar_tune.study.engine.search import TuneResult, tune
     from halfcar_tune.study.verification.verify import verify
@@ -81,6 +86,14 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study.verification.verify import verify
 
         return verify
+    if name == "control_systems":  # python-control's systems of an export
+        from halfcar_tune.output.control_systems import control_systems
+
+        return control_systems
+    if name == "load_controller":
+        from halfcar_tune.output.controller_read import load_controller
+
+        return load_controller
     if name in ("problem", "SearchProblem"):
         from halfcar_tune.study.engine import problem as _problem
 

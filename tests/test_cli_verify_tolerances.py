@@ -67,8 +67,9 @@ def test_the_plain_lqg_controller_fails_on_a_car_with_stronger_actuators(tmp_pat
 def test_the_event_tail_sees_the_slowest_mode(tmp_path: Path) -> None:
     """Issue 28 item 5: the tail after an event is five slowest time constants (plus the
     final window), not a fixed 10 s: the plain LQG controller's 7.98 s filter mode is watched
-    for 40.9 s, and its step response, which a 10 s tail called a limit cycle, settles after
-    some 30 s (test_verify_lqg shows the short tail's reading)."""
+    for 40.9 s, and its step response, which a 10 s tail misreads, settles after some 25 s
+    (30 s before the filter was fed the clipped command; test_verify_lqg shows the short
+    tail's reading)."""
     from halfcar_tune.study.verification.verify import event_tail_for
 
     assert event_tail_for(0.5) == 10.0
@@ -83,4 +84,4 @@ def test_the_event_tail_sees_the_slowest_mode(tmp_path: Path) -> None:
     assert p.returncode == 1  # its slow mode, against the scenario's 4 s
     step = json.loads(p.stdout)["events"][0]
     assert not step["limit_cycle"]
-    assert step["settling_time"] == pytest.approx(30.3, abs=3.0)
+    assert step["settling_time"] == pytest.approx(24.5, abs=3.0)  # 30.3 without anti-windup

@@ -1,12 +1,13 @@
-"""``controller``: the sampled LQG controller of one design, exported as JSON and a C
-header."""
+"""``controller``: the sampled controller of one design (LQG on a scenario's sensors, or a
+state feedback at a rate of the user's), exported for an ECU team and a simulation team
+(:mod:`halfcar_tune.output.controller`, docs/export.md)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from halfcar_tune.cli._options import PROG, Commands, parse_weights, scenario_arg
 from halfcar_tune.errors import ParameterError
@@ -14,26 +15,35 @@ from halfcar_tune.errors import ParameterError
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["register"]
+__all__ = ["DEFAULT_RATE", "register"]
+
+DEFAULT_RATE = 1000.0
+"""[Hz]: the rate a state feedback is exported at on a scenario without ``[sensors]`` and
+without ``--sample-rate``."""
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
-    """``controller``: the sampled LQG controller of one design, exported."""
-    from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
-    from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg
+    """``controller``: the sampled controller of one design, exported."""
+    import numpy as np
+
+    from halfcar_tune.compute.evaluate import evaluate_design, prepare
+    from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
-    from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+    from halfcar_tune.output.export import build_export
+    from halfcar_tune.study.engine.objectives import design
 
     method = args.method
     comfort = "raw"
     source: dict[str, object] | None = None
+    spec: Weights | GainSpec
     if args.study_name is not None:
         from halfcar_tune.study.store.opening import load_existing_study, study_scenario
-        from halfcar_tune.study.tables.results import row_weights, trials_frame
+        from halfcar_tune.study.tables.results import row_design, trials_frame
 
-        if args.trial is None or args.weights:
-            raise ParameterError("--study-name needs --trial N (and no --weights)")
+        if args.trial is None or args.weights or args.weights_file:
+            raise ParameterError("--study-name needs --trial N (and no --weights or "
+                                 "--weights-file)")
         study = load_existing_study(args.study_name, args.storage)
         frame = trials_frame(study)
         rows = frame[frame["number"] == args.trial]
@@ -45,7 +55,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         scenario = study_scenario(study)
         if args.scenario is not None:
             scenario = scenario_arg(args.scenario)
-        weights = row_weights(row)
+        spec = row_design(row)
         method = str(study.user_attrs.get("method", method))
         comfort = "wk" if study.user_attrs.get("comfort") == "wk" else "raw"
     else:
@@ -54,16 +64,72 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         if args.allow_infeasible:
             raise ParameterError("--allow-infeasible needs --study-name and --trial")
         scenario = scenario_arg(args.scenario or "paper-sensors")
-        weights = Weights.from_mapping(parse_weights(args.weights or ""),
-                                       base=scenario.weights)
+        if args.weights_file is not None:
+            from halfcar_tune.output.weights_file import read_weights_file
+
+            if args.weights:
+                raise ParameterError("give either --weights or --weights-file, not both")
+            spec = read_weights_file(args.weights_file, prepare(scenario).car)
+        else:
+            spec = Weights.from_mapping(parse_weights(args.weights or ""),
+                                        base=scenario.weights)
     plant = prepare(scenario)
     s = plant.scenario
-    if s.sensors is None:
-        raise ParameterError(f"scenario {s.name} has no [sensors] block: the controller needs "
-                             "sensors, a sample rate and a delay (see docs/sensors.md)")
+    lqg = s.sensors is not None and isinstance(spec, Weights)
+    if lqg:
+        sp, ctrl, x90, radius = _lqg(args, plant, method, spec, comfort)
+    else:
+        sp, ctrl, x90, radius = _state_feedback(args, plant, method, spec)
+    sf = evaluate_design(plant, design(plant, method, spec)).x90
+    about: dict[str, object] = {"method": method, "comfort": comfort}
+    if isinstance(spec, GainSpec):
+        about.update(spec.to_record(), weighting="gain")
+    else:
+        about.update(weighting="bryson", weights=spec.as_dict())
+    ex = build_export(plant, sp, ctrl, kind="lqg" if lqg else "state_feedback", design=about,
+                      source=source, x90=x90, spectral_radius=radius,
+                      rng=np.random.default_rng(args.seed))
+    files = write_controller(Path(args.out), ex, precision=args.precision,
+                             prefix="lqg" if lqg else "sf", fmu=not args.no_fmu)
+    law = ex.law
+    what = (f"LQG on {len(law.inputs)} sensors ({', '.join(law.inputs)})" if lqg else
+            f"state feedback on the {len(law.inputs)} states")
+    states = (f"{law.states} controller states ({law.realisation} realisation)" if law.states
+              else "no controller state")
+    print(f"scenario {s.name}, method {method}: {what} at {1 / law.sample_time:g} Hz, delay "
+          f"{law.delay_samples} samples, {states}, spectral radius {radius:.6f}")
+    head = "LQG/limit" if lqg else "sampled/limit"
+    print(f"{'variable':<10}{head:>14}{'state/limit':>13}{'cost':>8}")
+    limits = s.limits.as_dict()
+    for v in TABLE3_VARIABLES:
+        print(f"{v:<10}{x90[v] / limits[v]:14.3f}{sf[v] / limits[v]:13.3f}"
+              f"{x90[v] / sf[v]:8.3f}")
+    p = ex.precision
+    fed = ", the state fed the command applied (anti-windup)" if law.states else ""
+    print(f"clip at {law.max_force[0]:g} / {law.max_force[1]:g} N{fed}; on the verification "
+          f"roads ({p.samples} samples, demand "
+          f"above the clip {100 * p.saturated:.2f} %) the exported form errs by at most "
+          f"{max(p.float32):.2g} N in float32 and {max(p.float64):.2g} N in float64 "
+          f"(the design's form: {max(p.design_float32):.2g} N in float32)")
+    if files.replaced:
+        print(f"replaced the existing {', '.join(files.replaced)} in {args.out}")
+    for why in files.skipped:
+        sys.stderr.write(f"{PROG}: warning: not written: {why}\n")
+    print(f"wrote {', '.join(str(f) for f in files.written)}")
+    return 0
+
+
+def _lqg(args: argparse.Namespace, plant: Any, method: str, weights: Any, comfort: str
+         ) -> tuple[Any, Any, dict[str, float], float]:
+    """The sampled plant, LQG controller, x90 and spectral radius of ``weights``."""
+    from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg
+    from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+
+    s = plant.scenario
+    if args.sample_rate is not None or args.delay_samples is not None:
+        raise ParameterError(f"--sample-rate and --delay-samples are for a state feedback; "
+                             f"the LQG controller of {s.name} runs at its [sensors] rate")
     check_sample_rate(plant, s.sensors.sample_rate, method)
-    d = make_design(plant, method, weights)
-    sf = evaluate_design(plant, d).x90
     # the controller the search designs and stores: the weights' problem on the search's
     # sampled plant (the scenario's actuator lag; the Wk filters with the Wk comfort only,
     # whose x90 are otherwise not computed: the Kalman filter's Riccati equation is so
@@ -71,21 +137,38 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     sp = sampled_plant(plant, comfort == "wk")
     ctrl = lqg_controller(plant, method, weights, sp)
     ev = evaluate_lqg(sp, ctrl)
-    files = write_controller(Path(args.out), ctrl, scenario=s.name,
-                             weights=weights.as_dict(), x90=ev.x90, source=source)
-    print(f"scenario {s.name}, method {method}: LQG on {len(ctrl.inputs)} sensors "
-          f"({', '.join(ctrl.inputs)}) at {s.sensors.sample_rate:g} Hz, delay "
-          f"{s.sensors.delay_samples} samples, {ctrl.A.shape[0]} controller states, "
-          f"spectral radius {ev.spectral_radius:.6f}")
-    print(f"{'variable':<10}{'LQG/limit':>11}{'state/limit':>13}{'cost':>8}")
-    limits = s.limits.as_dict()
-    for v in TABLE3_VARIABLES:
-        print(f"{v:<10}{ev.x90[v] / limits[v]:11.3f}{sf[v] / limits[v]:13.3f}"
-              f"{ev.x90[v] / sf[v]:8.3f}")
-    if files.replaced:
-        print(f"replaced the existing {' and '.join(files.replaced)} in {args.out}")
-    print(f"wrote {files.json} and {files.header}")
-    return 0
+    return sp, ctrl, ev.x90, ev.spectral_radius
+
+
+def _state_feedback(args: argparse.Namespace, plant: Any, method: str, spec: Any
+                    ) -> tuple[Any, Any, dict[str, float], float]:
+    """The sampled plant (the states measured), the sampled state feedback of ``spec``'s
+    gain, its x90 and spectral radius, at ``--sample-rate`` with ``--delay-samples``."""
+    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.sampled import sample_plant
+    from halfcar_tune.compute.sampled_gain import state_feedback_controller, state_measurements
+    from halfcar_tune.model.sensors import MAX_DELAY_SAMPLES
+    from halfcar_tune.study.engine.objectives import design
+
+    s = plant.scenario
+    if method == "passive":
+        raise ParameterError("--method passive has no controller to export")
+    fs = args.sample_rate
+    if fs is None:
+        fs = s.sensors.sample_rate if s.sensors is not None else DEFAULT_RATE
+    if not (0 < fs <= 1e5):  # NaN fails too
+        raise ParameterError(f"--sample-rate must be within (0, 100000] Hz, got {fs:g}")
+    d = args.delay_samples
+    if d is None:
+        d = s.sensors.delay_samples if s.sensors is not None else 0
+    if not 0 <= d <= MAX_DELAY_SAMPLES:
+        raise ParameterError(f"--delay-samples must be within 0..{MAX_DELAY_SAMPLES}, got {d}")
+    K = design(plant, method, spec).K
+    sp = sample_plant(plant, state_measurements(plant), sample_rate=fs, delay_samples=d,
+                      actuator_bandwidth=s.actuator.bandwidth, wk=False)
+    ctrl = state_feedback_controller(sp, K)
+    ev = evaluate_lqg(sp, ctrl)
+    return sp, ctrl, ev.x90, ev.spectral_radius
 
 
 def _trial_source(study: str, trial: int, row: pd.Series, allow_infeasible: bool
@@ -122,20 +205,34 @@ def _trial_source(study: str, trial: int, row: pd.Series, allow_infeasible: bool
 
 def register(c: Commands) -> None:
     """Add ``controller``."""
-    p = c.add("controller", "the sampled LQG controller of one design (sensors, rate and "
-                "delay from the scenario's [sensors]) as controller.json and controller.h")
+    p = c.add("controller", "the sampled controller of one design (LQG on the scenario's "
+                "[sensors], or a state feedback at --sample-rate) as controller.json, "
+                "controller.h, test vectors, controller.mat and controller.fmu")
     p.add_argument("--scenario", metavar="NAME|PATH",
                    help=c.scenario_help.replace("(default paper)", "(default paper-sensors; "
                                               "with --study-name, the study's own)"))
     p.add_argument("--method", default="adm", choices=["cm", "adm"],
                    help="cm or adm (default adm; with --study-name, the study's own)")
     p.add_argument("--weights", metavar="NAME=VALUE,...", help=c.weights_help)
-    p.add_argument("--study-name", metavar="NAME", help="take the weights of a study's trial")
+    p.add_argument("--weights-file", metavar="PATH", help="a gain design's weights file "
+                   "(weights/trial-<n>.json of a run): exported as a state feedback")
+    p.add_argument("--study-name", metavar="NAME", help="take the design of a study's trial")
     p.add_argument("--trial", type=int, metavar="N", help="the trial's number (with "
                    "--study-name)")
     p.add_argument("--allow-infeasible", action="store_true",
                    help="with --study-name: export a complete trial that breaks a limit or "
                    "failed its verification (with a warning; refused otherwise)")
+    p.add_argument("--sample-rate", type=float, metavar="HZ", help="state feedback: the "
+                   "rate it runs at (default the scenario's [sensors] rate, or 1000 Hz)")
+    p.add_argument("--delay-samples", type=int, metavar="N", help="state feedback: whole "
+                   "samples from reading the state to the command acting (default the "
+                   "scenario's [sensors] delay, 0 without)")
+    p.add_argument("--precision", default="float64", choices=["float64", "float32"],
+                   help="the C header's arithmetic: double (default) or float")
+    p.add_argument("--no-fmu", action="store_true", help="do not build controller.fmu "
+                   "(it needs a C compiler)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random "
+                   "road and sensor noise of the export's checks (default 0)")
     p.add_argument("--storage", default=c.default_storage, metavar="URL", help=c.storage_help)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=_cmd_controller)

@@ -87,6 +87,11 @@ class LqgController:
     """The command acting now as rows over ``xc`` (with a delay), empty without one."""
     held_row: Array = field(default_factory=lambda: np.zeros((2, 0)))
     """The force acting at the sample as rows over ``xc`` (used by ``Dy``)."""
+    command_input: Array = field(default_factory=lambda: np.zeros((0, 2)))
+    """``G`` (nc, 2): where the controller's own command enters its state, ``A = A0 + G C``,
+    ``B = B0 + G D`` (its command buffer, and with no delay its one-step prediction). The
+    law that runs on the car (:mod:`halfcar_tune.compute.controller_law`) feeds the state
+    the command actually applied, clipped at the actuator's maximum, through ``G``."""
     plain: bool = True
     """The controller is :func:`lqg_design`'s on the true noise model: its filter is the
     optimal one, so the loop separates into regulator and filter error. False for the
@@ -452,10 +457,15 @@ def _controller(sp: SampledPlant, K: Array) -> LqgController:
         B[ns:ns + 2] = Dc
         for j in range(1, L):
             A[ns + 2 * j:ns + 2 * j + 2, ns + 2 * (j - 1):ns + 2 * j] = np.eye(2)
+    G = np.zeros((nc, 2))
+    if d == 0:
+        G[:ns] = Gam
+    if L:
+        G[ns:ns + 2] = np.eye(2)
     pad = np.zeros((2, ns))
     return LqgController(
         A=A, B=B, C=Cc, D=Dc, sample_time=sp.sample_time, delay_samples=d,
-        inputs=sp.meas.names, input_units=sp.meas.units, K=K, buffer=L,
+        inputs=sp.meas.names, input_units=sp.meas.units, K=K, buffer=L, command_input=G,
         apply_row=np.hstack([pad, Sa]) if d >= 1 else np.zeros((2, 0)),
         held_row=np.hstack([pad, Sh]),
     )

@@ -166,6 +166,9 @@ class NonlinearResult:
     """The state left ``+-1e3`` (SI units) and the simulation stopped; the outputs after
     that are NaN."""
     units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
+    sensor_samples: NDArray[np.float64] | None = None
+    """A sampled controller's sensor samples ``y[k]`` (samples, ny) as it read them (noise
+    included), in the order of its inputs; None for a continuous feedback."""
 
     def kept(self) -> slice:
         """The recorded samples after ``settle``."""
@@ -302,7 +305,8 @@ def _cached_system(plant: Plant, k_bytes: bytes, k_shape: tuple[int, ...], hw: H
 
 _KERNEL: Any = None
 _NO_CONTROLLER = (np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((2, 0)), np.zeros((2, 0)),
-                  np.zeros((0, 1)), np.zeros((0, 6)), np.zeros((1, 0)), 0)
+                  np.zeros((0, 2)), np.full(2, np.inf), np.zeros((0, 1)), np.zeros((0, 6)),
+                  np.zeros((1, 0)), 0, np.zeros((0, 0)))
 """The sampled controller's arguments of the step loop for a continuous feedback."""
 
 
@@ -319,8 +323,8 @@ def _kernel() -> Any:
 
 def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
           lag, sat_on, fmax, lift_on, load, kt, ct, stop_on, lim, ks, b1, b2, k_settle,
-          record_every, out, counts, m_steps, Acont, Bcont, cA, cB, cC, cD, Ps, Qa, noise,
-          delay):
+          record_every, out, counts, m_steps, Acont, Bcont, cA, cB, cC, cD, cG, cmax, Ps, Qa,
+          noise, delay, ysave):
     """The step loop (plain Python; compiled by numba in :func:`_kernel`).
 
     ``out`` (22, T_rec) receives :data:`NONLINEAR_OUTPUTS`; ``counts`` (8,) the steps after
@@ -328,10 +332,13 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
     Returns the number of steps done (less than the road's when the state diverged).
 
     ``m_steps = 0``: the continuous feedback ``-Kc s``. ``m_steps > 0``: a sampled
-    controller ``xc+ = cA xc + cB y``, ``u = cC xc + cD y`` run every ``m_steps`` steps on
-    the sensors ``y = Ps s + Qa q'' + noise[j]`` (``q''`` from the continuous matrices of the
-    step's pattern, with the force held over the last interval), its command acting
-    ``delay`` samples later and held (a held command is a "saturated" pattern's constant).
+    controller run every ``m_steps`` steps on the sensors ``y = Ps s + Qa q'' + noise[j]``
+    (``q''`` from the continuous matrices of the step's pattern, with the force held over
+    the last interval): the law of :mod:`halfcar_tune.compute.controller_law`, ``u = cC xc +
+    cD y``, ``xc+ = cA xc + cB y + cG clip(u, cmax)``, its command acting ``delay`` samples
+    later and held (a held command is a "saturated" pattern's constant). The recorded and
+    counted command is the demand ``u``; the actuator clips it at ``fmax``. ``ysave``
+    (samples, ny) receives the sensor samples (or is empty: nothing kept).
     """
     T = y1.shape[0]
     ns = s0.shape[0]
@@ -354,6 +361,7 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
     ny = Ps.shape[0]
     yk = np.zeros(ny)
     buf = np.zeros((delay + 1, 2))
+    ua = np.zeros(2)
     act = np.zeros(2)
     held = np.zeros(2)
     a1 = 0.0
@@ -428,6 +436,8 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
                                 d_ += Acont[q, 6 + a, i] * s[i]
                             v += qa * d_
                     yk[r] = v
+                    if ysave.shape[0] > 0:
+                        ysave[k // m_steps, r] = v
                 for j in range(2):
                     u = 0.0
                     for i in range(nc):
@@ -435,12 +445,15 @@ def _loop(Phi, Hu, Hc, Hy, Hs, Kc, V, Wphi, Wa, Wb, Wc, Wd, y1, y2, dt, s0,
                     for r in range(ny):
                         u += cD[j, r] * yk[r]
                     buf[0, j] = u
+                    ua[j] = min(max(u, -cmax[j]), cmax[j])
                 for i in range(nc):
                     v = 0.0
                     for jj in range(nc):
                         v += cA[i, jj] * xc[jj]
                     for r in range(ny):
                         v += cB[i, r] * yk[r]
+                    for j in range(2):
+                        v += cG[i, j] * ua[j]
                     xcn[i] = v
                 for i in range(nc):
                     xc[i] = xcn[i]
@@ -619,7 +632,7 @@ def run_loop(plant: Plant, sysm: _System, hw: Hardware, sw: Nonlinearities,
     """Run the compiled step loop of ``sysm`` on ``road`` from ``s0`` and collect its result.
 
     ``sampled``: the sampled controller's arguments of the loop (``m_steps, cA, cB, cC, cD,
-    Ps, Qa, noise, delay``), None for the continuous feedback of ``sysm``."""
+    cG, cmax, Ps, Qa, noise, delay, ysave``), None for the continuous feedback of ``sysm``."""
     dt = float(road.dt)
     T = road.y1.size
     nrec = (T - 1) // record_every + 1
@@ -650,4 +663,5 @@ def run_loop(plant: Plant, sysm: _System, hw: Hardware, sw: Nonlinearities,
         stop_fraction=(float(frac[4]), float(frac[5])),
         stop_hits=(int(counts[6]), int(counts[7])),
         diverged=bool(done < T),
+        sensor_samples=(ctrl[-1] if sampled is not None and ctrl[-1].shape[0] else None),
     )

@@ -6,9 +6,11 @@ the car (:class:`~halfcar_tune.compute.lqg.LqgController`): every ``T = m dt`` i
 sensors, each the exact physical quantity of the simulated car (a travel, a rate, or an
 acceleration from the equations of motion of the step's pattern, so a bump-stop or an
 airborne wheel shows in the accelerometers) plus its white noise sampled at the rate
-(variance ``d^2 fs / 2``, as the design assumes), updates its state, and its command acts
-``delay_samples`` samples later, held over the sample and clipped at the actuator's maximum
-(the controller is not told of the clip: a real controller without anti-windup).
+(variance ``d^2 fs / 2``, as the design assumes), runs the law of
+:mod:`~halfcar_tune.compute.controller_law` (its command clipped at the actuator's maximum
+and its state fed the clipped command: the anti-windup of the exported controller), and its
+command acts ``delay_samples`` samples later, held over the sample and clipped by the
+actuator.
 
 The road must be sampled on a grid that divides the sample time
 (:func:`~halfcar_tune.model.road.resample_profile`).
@@ -19,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from halfcar_tune.compute.controller_law import ControllerLaw, law_of
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.nonlinear import (
@@ -34,6 +37,7 @@ from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.road import RoadProfile
 from halfcar_tune.model.sensors import SENSORS, sensor_coefficients
+from halfcar_tune.model.vehicle import STATES
 
 __all__ = ["sample_steps", "simulate_sampled"]
 
@@ -59,6 +63,9 @@ def _sensor_rows(plant: Plant, names: tuple[str, ...], ns: int
     Ps = np.zeros((len(names), ns))
     Qa = np.zeros((len(names), 6))
     for r, name in enumerate(names):
+        if name in STATES:  # a state read directly (a sampled state feedback)
+            Ps[r, STATES.index(name)] = 1.0
+            continue
         c = np.array(sensor_coefficients(name, plant.scenario.vehicle))
         q = SENSORS[name].quantity
         if q == "displacement":
@@ -74,7 +81,7 @@ def simulate_sampled(
     plant: Plant, ctrl: LqgController, sp: SampledPlant, road: RoadProfile, *,
     rng: np.random.Generator, switches: Nonlinearities | None = None,
     hardware: Hardware | None = None, settle: float = 0.0, record_every: int = 1,
-    noise: bool = True,
+    noise: bool = True, law: ControllerLaw | None = None,
 ) -> NonlinearResult:
     """Simulate the sampled controller ``ctrl`` with the car's nonlinearities on ``road``.
 
@@ -92,6 +99,10 @@ def simulate_sampled(
         Source of the sensor noise.
     noise : bool
         Add the sensors' noise (on by default).
+    law : ControllerLaw, optional
+        The law run (:func:`~halfcar_tune.compute.controller_law.law_of` of ``ctrl`` clipped
+        at the nominal hardware's maximum force by default; with ``switches.saturation`` off,
+        no clip); another realisation of the same controller, or a law of one's own.
 
     The recorded ``f1_cmd, f2_cmd`` are the commands acting (before the clip); the other
     outputs are those of :func:`~halfcar_tune.compute.nonlinear.simulate_nonlinear`.
@@ -122,8 +133,15 @@ def simulate_sampled(
     sd = np.sqrt(sp.meas.densities**2 / (2.0 * ctrl.sample_time))
     vk = (rng.standard_normal((n_samples, sd.size)) * sd if noise
           else np.zeros((n_samples, sd.size)))
-    controller = (m, np.ascontiguousarray(ctrl.A), np.ascontiguousarray(ctrl.B),
-                  np.ascontiguousarray(ctrl.C), np.ascontiguousarray(ctrl.D), Ps, Qa, vk,
-                  int(ctrl.delay_samples))
+    if law is None:
+        law = law_of(ctrl, hardware_of(plant).max_force)
+    cmax = np.asarray(law.max_force, dtype=float) if sw.saturation else np.full(2, np.inf)
+    if law.inputs != ctrl.inputs or law.delay_samples != ctrl.delay_samples:
+        raise ParameterError("the law's sensors or delay are not the controller's")
+    ysave = np.zeros((n_samples, len(ctrl.inputs)))
+    controller = (m, np.ascontiguousarray(law.A0), np.ascontiguousarray(law.B0),
+                  np.ascontiguousarray(law.C), np.ascontiguousarray(law.D),
+                  np.ascontiguousarray(law.G), cmax, Ps, Qa, vk, int(law.delay_samples),
+                  ysave)
     return run_loop(plant, sysm, hw, sw, road, np.zeros(ns), settle=settle,
                     record_every=record_every, sampled=controller)

@@ -97,7 +97,8 @@ def washed_controller(sp: SampledPlant, ctrl: LqgController, *, washout: float |
         A[:ns] += Gam @ (C - np.hstack([ctrl.C, np.zeros((2, nw))]))
         B[:ns] += Gam @ Dk
     pad = np.zeros((2, nw))
-    return replace(ctrl, A=A, B=B, C=C, D=D, plain=False,
+    G = np.vstack([ctrl.command_input, np.zeros((nw, 2))])
+    return replace(ctrl, A=A, B=B, C=C, D=D, plain=False, command_input=G,
                    apply_row=(np.hstack([ctrl.apply_row, pad]) if ctrl.apply_row.size
                               else ctrl.apply_row),
                    held_row=np.hstack([ctrl.held_row, pad]))

@@ -1,10 +1,12 @@
-"""Export of a sampled LQG controller: ``controller.json`` and a dependency-free C header.
+"""Writing an export: ``controller.json``, the C header, the test vectors, a MATLAB file and
+an FMU, as one set.
 
-The controller is ``xc[k+1] = A xc[k] + B y[k]``, ``u[k] = C xc[k] + D y[k]``
-(:class:`~halfcar_tune.compute.lqg.LqgController`): ``y`` the sensors in the order of
-``inputs`` (SI units), ``u`` the two force commands [N], each acting from the sample
-``delay_samples`` after the one its inputs were read at. Numbers are written with 17
-significant digits, so that the C header computes what Python does to rounding.
+The content comes from :func:`~halfcar_tune.output.export.build_export` (checked there); this
+module lays it out: :func:`controller_dict` is ``controller.json`` (the law in its balanced
+realisation, the metadata, the conventions, the float32 check), :func:`vectors_dict` the test
+vectors, :mod:`~halfcar_tune.output.controller_c` the header,
+:mod:`~halfcar_tune.output.controller_mat` the ``.mat`` file and
+:mod:`~halfcar_tune.output.fmu` the FMU. Numbers are written with 17 significant digits.
 """
 
 from __future__ import annotations
@@ -18,106 +20,106 @@ from typing import Any
 
 import numpy as np
 
-from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.errors import OutputError
+from halfcar_tune.output.export import CONVENTIONS, ControllerExport, finite, sensor_description
 
-__all__ = ["ControllerFiles", "controller_dict", "controller_header", "write_controller"]
+__all__ = ["FORMAT", "ControllerFiles", "controller_dict", "vectors_dict", "write_controller"]
+
+FORMAT = "halfcar-tune-controller/2"
+"""The layout of ``controller.json`` (2: the law with its clip and anti-windup, balanced)."""
+
+EQUATIONS = (
+    "v[k] = C x[k] + D y[k]  (demand, N)",
+    "u[k] = clip(v[k], -max_force, +max_force)  (command sent, N)",
+    "x[k+1] = A0 x[k] + B0 y[k] + G u[k]  (the state is fed the command applied)",
+    "u[k] acts from sample k + delay_samples, held over the sample",
+)
 
 
-def controller_dict(ctrl: LqgController, *, scenario: str, weights: dict[str, float],
-                    x90: dict[str, float], source: dict[str, Any] | None = None
-                    ) -> dict[str, Any]:
-    """The content of ``controller.json``; ``source`` (the study, trial, its state and
-    feasibility, or None for weights given directly) is written as ``source``."""
+def _matrix(M: np.ndarray) -> list[list[float]]:
+    out: list[list[float]] = np.asarray(M, dtype=float).tolist()
+    return out
+
+
+def controller_dict(ex: ControllerExport, *, files: dict[str, str | None]) -> dict[str, Any]:
+    """The content of ``controller.json``; ``files`` names the other files of the set."""
+    from halfcar_tune import __version__
+
+    law = ex.law
+    p = ex.precision
     return {
-        "sample_time": ctrl.sample_time, "delay_samples": ctrl.delay_samples,
-        "A": ctrl.A.tolist(), "B": ctrl.B.tolist(), "C": ctrl.C.tolist(), "D": ctrl.D.tolist(),
-        "inputs": list(ctrl.inputs), "outputs": list(ctrl.outputs),
-        "units": {**dict(zip(ctrl.inputs, ctrl.input_units, strict=True)),
-                  **dict(zip(ctrl.outputs, ctrl.output_units, strict=True))},
-        "scenario": scenario, "weights": dict(weights),
-        "x90": {k: (v if np.isfinite(v) else None) for k, v in x90.items()},
-        "source": None if source is None else dict(source),
+        "format": FORMAT,
+        "generator": {"name": "halfcar-tune", "version": __version__},
+        "kind": ex.kind, "scenario": ex.scenario, "model_digest": ex.digest,
+        "design": ex.design, "source": ex.source,
+        "sample_time": law.sample_time, "delay_samples": law.delay_samples,
+        "max_force": [float(v) for v in law.max_force],
+        "inputs": [{"name": n, "unit": u, "noise_density": ex.noise.get(n, 0.0),
+                    "measures": sensor_description(n)}
+                   for n, u in zip(law.inputs, law.input_units, strict=True)],
+        "outputs": [{"name": n, "unit": u, "acts": f"actuator force {n}, "
+                     + CONVENTIONS["force"].split(":")[1].strip()}
+                    for n, u in zip(law.outputs, law.output_units, strict=True)],
+        "conventions": dict(CONVENTIONS),
+        "law": {"equations": list(EQUATIONS), "realisation": law.realisation,
+                "states": law.states,
+                "hankel_singular_values": [float(v) for v in ex.hankel],
+                "A0": _matrix(law.A0), "B0": _matrix(law.B0), "C": _matrix(law.C),
+                "D": _matrix(law.D), "G": _matrix(law.G)},
+        "precision": {
+            "check": "the exported realisation replayed on the sensor records of the "
+                     "verification roads, against the design's realisation in float64",
+            "roads": list(p.roads), "samples": p.samples,
+            "float64_error_N": list(p.float64), "float32_error_N": list(p.float32),
+            "design_realisation_float32_error_N": list(p.design_float32),
+            "saturated_fraction": p.saturated},
+        "x90": {k: finite(v) for k, v in ex.x90.items()},
+        "spectral_radius": ex.spectral_radius,
+        "files": dict(files),
     }
 
 
-def _array(name: str, M: np.ndarray) -> str:
-    vals = ", ".join(f"{v:.17g}" for v in np.asarray(M, dtype=float).ravel())
-    return f"static const double {name}[{max(M.size, 1)}] = {{{vals or '0'}}};\n"
-
-
-def controller_header(ctrl: LqgController, *, prefix: str = "lqg") -> str:
-    """A C99 header with the matrices (row-major), a state struct and ``init`` and ``step``
-    functions: ``step(&s, y, u)`` writes ``u[k]`` and advances ``s`` to ``xc[k+1]``."""
-    n, ny = ctrl.B.shape
-    nu = ctrl.C.shape[0]
-    P = prefix.upper()
-    ins = ", ".join(f"{i} [{u}]" for i, u in zip(ctrl.inputs, ctrl.input_units, strict=True))
-    outs = ", ".join(f"{o} [{u}]" for o, u in zip(ctrl.outputs, ctrl.output_units, strict=True))
-    arrays = "".join(_array(f"{prefix}_{k}", M) for k, M in
-                     (("A", ctrl.A), ("B", ctrl.B), ("C", ctrl.C), ("D", ctrl.D)))
-    return f"""/* Sampled LQG controller generated by halfcar-tune. Dependency-free C99.
- * xc[k+1] = A xc[k] + B y[k],  u[k] = C xc[k] + D y[k]
- * sample time {ctrl.sample_time:.17g} s, delay {ctrl.delay_samples} samples (u[k] acts from
- * sample k + delay).
- * inputs y: {ins}
- * outputs u: {outs}
- */
-#ifndef {P}_CONTROLLER_H
-#define {P}_CONTROLLER_H
-
-#define {P}_NX {n}
-#define {P}_NY {ny}
-#define {P}_NU {nu}
-static const double {prefix}_sample_time = {ctrl.sample_time:.17g};
-{arrays}
-typedef struct {{ double xc[{max(n, 1)}]; }} {prefix}_state;
-
-static inline void {prefix}_init({prefix}_state *s)
-{{
-    int i;
-    for (i = 0; i < {max(n, 1)}; ++i) s->xc[i] = 0.0;
-}}
-
-static inline void {prefix}_step({prefix}_state *s, const double *y, double *u)
-{{
-    double next[{max(n, 1)}];
-    int i, j;
-    for (i = 0; i < {P}_NU; ++i) {{
-        double acc = 0.0;
-        for (j = 0; j < {P}_NX; ++j) acc += {prefix}_C[i * {P}_NX + j] * s->xc[j];
-        for (j = 0; j < {P}_NY; ++j) acc += {prefix}_D[i * {P}_NY + j] * y[j];
-        u[i] = acc;
-    }}
-    for (i = 0; i < {P}_NX; ++i) {{
-        double acc = 0.0;
-        for (j = 0; j < {P}_NX; ++j) acc += {prefix}_A[i * {P}_NX + j] * s->xc[j];
-        for (j = 0; j < {P}_NY; ++j) acc += {prefix}_B[i * {P}_NY + j] * y[j];
-        next[i] = acc;
-    }}
-    for (i = 0; i < {P}_NX; ++i) s->xc[i] = next[i];
-}}
-
-#endif
-"""
+def vectors_dict(ex: ControllerExport) -> dict[str, Any]:
+    """The content of ``controller_vectors.json``: for each road, the sensor samples from
+    rest and the commands of each precision, with the tolerance an implementation meets."""
+    v = ex.vectors
+    return {
+        "format": FORMAT, "inputs": list(ex.law.inputs), "outputs": list(ex.law.outputs),
+        "start": "init() (zero state), then one step() per row",
+        "compare": "a double implementation with u_float64 within tolerance_float64_N; a "
+                   "float one with u_float64 within tolerance_float32_N (u_float32 is "
+                   "halfcar-tune's own float run, for reference)",
+        "tolerance_float64_N": v.tolerance_float64,
+        "tolerance_float32_N": v.tolerance_float32,
+        "sequences": [{"road": name, "y": _matrix(y), "u_float64": _matrix(u64),
+                       "u_float32": _matrix(u32)}
+                      for name, y, u64, u32 in zip(v.segments, v.y, v.u_float64, v.u_float32,
+                                                   strict=True)],
+    }
 
 
 @dataclass(frozen=True)
 class ControllerFiles:
-    """The pair :func:`write_controller` wrote.
+    """The files :func:`write_controller` wrote.
 
     Attributes
     ----------
-    json, header : Path
-        ``controller.json`` and ``controller.h``.
+    written : tuple of Path
+        Every file of the set, ``controller.json`` first.
     replaced : tuple of str
-        The names of the files of an earlier export that this one replaced (empty when the
-        folder held neither).
+        The names of the files of an earlier export that this one replaced.
+    skipped : tuple of str
+        Files of the set not written, each with the reason (the FMU without a C compiler).
     """
 
-    json: Path
-    header: Path
+    written: tuple[Path, ...]
     replaced: tuple[str, ...]
+    skipped: tuple[str, ...] = ()
+
+    @property
+    def json(self) -> Path:
+        """``controller.json``."""
+        return self.written[0]
 
 
 def _check_target(path: Path) -> None:
@@ -129,13 +131,20 @@ def _check_target(path: Path) -> None:
                           "regular file")
 
 
-def _temporary(folder: Path, name: str, text: str) -> Path:
-    """``text`` in a new temporary file of ``folder`` (flushed to disk); removed again if the
-    write fails."""
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _temporary(folder: Path, name: str, content: str | bytes) -> Path:
+    """``content`` in a new temporary file of ``folder`` (flushed to disk); removed again if
+    the write fails."""
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        os.fchmod(fd, 0o666 & ~_umask())  # a file of the folder's team, not mkstemp's 0600
+        with os.fdopen(fd, "wb") as f:
+            f.write(content.encode("utf-8") if isinstance(content, str) else content)
             f.flush()
             os.fsync(f.fileno())
     except BaseException:
@@ -144,10 +153,11 @@ def _temporary(folder: Path, name: str, text: str) -> Path:
     return Path(tmp)
 
 
-def _write_pair(folder: Path, texts: tuple[tuple[Path, str], ...]) -> None:
-    """Write each ``(path, text)`` as a pair: every text to a temporary file of ``folder``
-    first, then the renames in order; if a rename fails, the files already renamed are put
-    back as they were (the old file restored from a hard link, or a new one removed).
+def _write_set(folder: Path, contents: tuple[tuple[Path, str | bytes], ...]) -> None:
+    """Write each ``(path, content)`` as one set: every content to a temporary file of
+    ``folder`` first, then the renames in order; if a rename fails, the files already
+    renamed are put back as they were (the old file restored from a hard link, or a new one
+    removed).
 
     Raises
     ------
@@ -157,8 +167,8 @@ def _write_pair(folder: Path, texts: tuple[tuple[Path, str], ...]) -> None:
     temps: list[tuple[Path, Path]] = []
     backups: list[tuple[Path, Path | None]] = []
     try:
-        for path, text in texts:
-            temps.append((_temporary(folder, path.name, text), path))
+        for path, content in contents:
+            temps.append((_temporary(folder, path.name, content), path))
         for tmp, path in temps:
             backup: Path | None = None
             if path.exists():
@@ -190,48 +200,74 @@ def _write_pair(folder: Path, texts: tuple[tuple[Path, str], ...]) -> None:
                 old.unlink(missing_ok=True)
 
 
-def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
-                     weights: dict[str, float], x90: dict[str, float],
-                     source: dict[str, Any] | None = None) -> ControllerFiles:
-    """Write ``controller.json`` and ``controller.h`` into ``folder`` (created), as a pair.
+NAMES = ("controller.json", "controller.h", "controller_vectors.json", "controller.mat",
+         "controller.fmu")
+"""The files of an export, in the order they are written (the JSON, which names the
+others, last)."""
 
-    Both files are first written in full to temporary files in ``folder``, then renamed over
-    the old ones, header first (:func:`_write_pair`): a failed or cut-short write (a full
-    disk, ``ulimit -f``) or a failed rename leaves the old pair as it was, no temporary
-    file, and no folder this call made. Neither file is ever written through a symbolic
-    link.
 
-    Parameters
-    ----------
-    source : dict, optional
-        Where the design comes from (``study``, ``trial``, ``state``, ``feasible``), written
-        as the JSON's ``source``; None for weights given directly.
+def write_controller(folder: Path, ex: ControllerExport, *, precision: str = "float64",
+                     prefix: str = "lqg", fmu: bool = True) -> ControllerFiles:
+    """Write the export ``ex`` into ``folder`` (created), as one set: ``controller.json``,
+    ``controller.h`` (in ``precision``, C names starting ``prefix``),
+    ``controller_vectors.json``, ``controller.mat`` and, with ``fmu`` and a C compiler,
+    ``controller.fmu``.
+
+    Every file is first written in full to a temporary file in ``folder``, then renamed over
+    the old one (:func:`_write_set`): a failed or cut-short write (a full disk, ``ulimit
+    -f``) or a failed rename leaves the old set as it was, no temporary file, and no folder
+    this call made. No file is ever written through a symbolic link.
 
     Raises
     ------
     OutputError
-        The folder or a file cannot be written, ``folder`` is a dangling symbolic link, or
-        either file is a symbolic link or not a regular file (nothing is written).
+        The folder or a file cannot be written, ``folder`` is a dangling symbolic link, or a
+        file is a symbolic link or not a regular file (nothing is written).
+    ParameterError
+        An unknown ``precision`` or a bad ``prefix``.
     """
-    js, h = folder / "controller.json", folder / "controller.h"
+    from halfcar_tune.output.controller_c import controller_header
+    from halfcar_tune.output.controller_mat import controller_mat
+
+    paths = {n: folder / n for n in NAMES}
     if folder.is_symlink() and not folder.exists():
         raise OutputError(f"--out {folder} is a symbolic link to {os.readlink(folder)}, "
                           "which does not exist")
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"--out {folder} exists and is not a folder")
+    for path in paths.values():
+        _check_target(path)
+    header = controller_header(ex.law, prefix=prefix, precision=precision,
+                               comment=header_comment(ex))
+    skipped: list[str] = []
+    fmu_bytes: bytes | None = None
+    if fmu:
+        from halfcar_tune.output.fmu import FmuUnavailable, controller_fmu
+
+        try:
+            fmu_bytes = controller_fmu(ex, prefix=prefix, precision=precision)
+        except FmuUnavailable as exc:
+            skipped.append(f"controller.fmu ({exc})")
+    files = {"header": "controller.h", "header_precision": precision,
+             "vectors": "controller_vectors.json", "mat": "controller.mat",
+             "fmu": "controller.fmu" if fmu_bytes is not None else None}
+    content = controller_dict(ex, files=files)
+    contents: list[tuple[Path, str | bytes]] = [
+        (paths["controller.h"], header),
+        (paths["controller_vectors.json"], json.dumps(vectors_dict(ex)) + "\n"),
+        (paths["controller.mat"], controller_mat(ex, content)),
+    ]
+    if fmu_bytes is not None:
+        contents.append((paths["controller.fmu"], fmu_bytes))
+    contents.append((paths["controller.json"], json.dumps(content, indent=1) + "\n"))
     created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create the folder {folder}: {exc.strerror or exc}") from None
     try:
-        for path in (js, h):
-            _check_target(path)
-        replaced = tuple(p.name for p in (js, h) if p.exists())
-        _write_pair(folder, ((h, controller_header(ctrl)),
-                             (js, json.dumps(controller_dict(
-                                 ctrl, scenario=scenario, weights=weights, x90=x90,
-                                 source=source), indent=1) + "\n")))
+        replaced = tuple(p.name for p, _ in contents if p.exists())
+        _write_set(folder, tuple(contents))
     except BaseException:
         if created:
             try:
@@ -239,5 +275,24 @@ def write_controller(folder: Path, ctrl: LqgController, *, scenario: str,
             except OSError:
                 pass
         raise
-    return ControllerFiles(json=js, header=h, replaced=tuple(
-        n for n in ("controller.json", "controller.h") if n in replaced))
+    order = [paths["controller.json"]] + [p for p, _ in contents[:-1]]
+    return ControllerFiles(written=tuple(order), replaced=replaced, skipped=tuple(skipped))
+
+
+def header_comment(ex: ControllerExport) -> str:
+    """The metadata lines of the header's opening comment."""
+    from halfcar_tune import __version__
+
+    src = ex.source or {}
+    lines = [
+        f"halfcar-tune {__version__}, {FORMAT}; kind {ex.kind}; scenario {ex.scenario}; "
+        f"model digest {ex.digest}",
+        f"source: study {src.get('study')!s}, trial {src.get('trial')!s}" if src else
+        "source: weights given directly",
+        f"max_force {ex.law.max_force[0]:g} N, {ex.law.max_force[1]:g} N",
+        f"float32 error on the verification roads: {max(ex.precision.float32):.3g} N "
+        f"(design realisation: {max(ex.precision.design_float32):.3g} N)",
+        *(f"{k}: {v}" for k, v in CONVENTIONS.items()),
+        "See controller.json for the sensors' noise, the design and the checks.",
+    ]
+    return "\n".join(lines)

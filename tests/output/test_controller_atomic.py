@@ -1,6 +1,7 @@
-"""Issue 26 item 11: ``controller --out DIR`` writes its pair atomically, never through a
-symbolic link, says when it replaces an existing pair, and refuses a dangling ``--out`` with a
-clear line. Each test failed on 0fb6274."""
+"""Issue 26 item 11: ``controller --out DIR`` writes its files atomically, as one set, never
+through a symbolic link, says when it replaces an existing set, and refuses a dangling
+``--out`` with a clear line. Each test failed on 0fb6274 (then with a pair of files; the set
+is five since issue 30)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,15 @@ import os
 import resource
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import make_design, prepare
 from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.errors import OutputError
-from halfcar_tune.output.controller import write_controller
+from halfcar_tune.output.controller import NAMES, write_controller
+from halfcar_tune.output.export import build_export
 from tests.helpers import cli
 
 
@@ -24,17 +27,18 @@ def design():
     plant = prepare("paper-sensors")
     sp = sample_plant(plant, plant.scenario.sensors, wk=False)
     ctrl = lqg_design(sp, make_design(plant, "adm"))
-    return ctrl, evaluate_lqg(sp, ctrl).x90, plant.scenario.weights.as_dict()
+    ev = evaluate_lqg(sp, ctrl)
+    return build_export(plant, sp, ctrl, kind="lqg", design={"method": "adm"}, source=None,
+                        x90=ev.x90, spectral_radius=ev.spectral_radius,
+                        rng=np.random.default_rng(0))
 
 
-def _write(folder: Path, design):
-    ctrl, x90, weights = design
-    return write_controller(folder, ctrl, scenario="paper-sensors", weights=weights, x90=x90)
+def _write(folder: Path, design, fmu: bool = False):
+    return write_controller(folder, design, fmu=fmu)
 
 
 def _no_temporaries(folder: Path) -> None:
-    assert sorted(p.name for p in folder.iterdir()
-                  if p.name not in ("controller.json", "controller.h")) == []
+    assert sorted(p.name for p in folder.iterdir() if p.name not in NAMES) == []
 
 
 def test_a_linked_json_is_refused_and_its_target_untouched(tmp_path, design) -> None:
@@ -61,6 +65,7 @@ def test_an_unwritable_header_leaves_the_old_pair(tmp_path, design) -> None:
     assert (out / "controller.json").read_text() == "old json\n"
     assert (out / "controller.h").is_dir()
     assert sorted(p.name for p in out.iterdir()) == ["controller.h", "controller.json"]
+    _no_temporaries(out)
 
 
 def test_a_write_cut_short_leaves_the_old_pair(tmp_path, design) -> None:
@@ -80,17 +85,30 @@ def test_a_write_cut_short_leaves_the_old_pair(tmp_path, design) -> None:
     _no_temporaries(out)
 
 
-def test_the_pair_is_written_and_a_replacement_is_reported(tmp_path, design) -> None:
+def test_the_set_is_written_and_a_replacement_is_reported(tmp_path, design) -> None:
     out = tmp_path / "out"
-    first = _write(out, design)
+    first = _write(out, design, fmu=True)
     assert first.replaced == ()
+    assert {p.name for p in first.written} == set(NAMES)
     data = json.loads(first.json.read_text())
     assert data["delay_samples"] == 1
-    assert "lqg_step" in first.header.read_text()
-    again = _write(out, design)
-    assert again.replaced == ("controller.json", "controller.h")
+    assert "lqg_step" in (out / "controller.h").read_text()
+    again = _write(out, design, fmu=True)
+    assert set(again.replaced) == set(NAMES)
     assert json.loads(again.json.read_text()) == data
     _no_temporaries(out)
+
+
+def test_the_files_follow_the_umask(tmp_path, design) -> None:
+    """The files are readable by the team the umask lets read them (0644 under 022), not
+    only by their writer (the temporary file's 0600; failed before issue 30's set)."""
+    old = os.umask(0o022)
+    try:
+        files = _write(tmp_path / "out", design)
+    finally:
+        os.umask(old)
+    for p in files.written:
+        assert p.stat().st_mode & 0o777 == 0o644, p.name
 
 
 def test_cli_dangling_out_and_replacement_lines(tmp_path) -> None:
@@ -106,7 +124,7 @@ def test_cli_dangling_out_and_replacement_lines(tmp_path) -> None:
     assert cli("controller", "--out", str(out)).returncode == 0
     p = cli("controller", "--out", str(out))
     assert p.returncode == 0, p.stderr
-    assert "replaced the existing controller.json and controller.h" in p.stdout
+    assert "replaced the existing controller.h, controller_vectors.json" in p.stdout
     assert os.path.isfile(out / "controller.json")
 
 

@@ -21,8 +21,9 @@ SCENARIO = "paper-sensors"
 
 def test_table5_lqg_rings_after_a_road_step() -> None:
     """Table 5's weights as the plain LQG controller of paper-sensors: the random road is
-    within every limit, but after a 5 cm step the force swings for 30 s, the slow mode of
-    the estimated absolute heights (7.98 s). A 10 s tail read it as a limit cycle; the
+    within every limit, but after a 5 cm step the force swings for 25 s (30 s without the
+    anti-windup), the slow mode of the estimated absolute heights (7.98 s). A 10 s tail
+    misreads it (a limit cycle without the anti-windup, a settling within 8 s with it); the
     default tail (five time constants) sees it settle, and the verdict fails the design for
     what it is: a mode slower than the scenario's 4 s, instability at 1.4 x actuator gain.
     The linear x90 it compares against are the sampled loop's exact ones."""
@@ -41,10 +42,11 @@ def test_table5_lqg_rings_after_a_road_step() -> None:
     assert not any(r.startswith(("xp1_acc", "f1:", "f2:")) for r in v.reasons)
     step = v.events[0]
     assert not step.limit_cycle and step.settling_time is not None
-    assert step.settling_time > 20.0  # s: 30.3 measured
+    assert step.settling_time > 20.0  # s: 24.5 measured (30.3 without the anti-windup)
     short = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), event_tail=10.0,
                               **settings)
-    assert short.events[0].limit_cycle  # what a 10 s tail called it
+    s10 = short.events[0]  # what a 10 s tail calls it
+    assert s10.limit_cycle or s10.settling_time < 0.5 * step.settling_time
     # the seat accelerations on the random road: simulated within 25 % of the exact x90
     # (four 30 s roads)
     assert v.simulated_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=0.25)
