@@ -1202,6 +1202,7 @@ def bench_export() -> None:
     nd = done[pareto_mask(done[list(OBJECTIVES)].to_numpy())]
     for label, rows in (("feasible front", front), ("non-dominated, any feasibility", nd)):
         worst32, worst64, design32, t_ex, t_ev, n, failed = 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
+        loop32, unstable, stable_loop32 = 0.0, 0, 0.0
         for _, row in rows.iterrows():
             w = row_weights(row)
             t0 = time.perf_counter()
@@ -1219,12 +1220,20 @@ def bench_export() -> None:
             t_ev += t1 - t0
             t_ex += t2 - t1
             n += 1
-            worst32 = max(worst32, max(ex.precision.float32))
-            worst64 = max(worst64, max(ex.precision.float64))
-            design32 = max(design32, max(ex.precision.design_float32))
-        print(f"   {label}: {n} designs exported ({failed} not designable): float32 error at "
-              f"most {worst32:.3g} N (target {FLOAT32_TARGET:g}: "
-              f"{'met' if worst32 <= FLOAT32_TARGET else 'missed'}), float64 {worst64:.2g} N; "
+            pr = ex.precision
+            worst32 = max(worst32, max(pr.float32))
+            worst64 = max(worst64, max(pr.float64))
+            design32 = max(design32, max(pr.design_float32))
+            loop32 = max(loop32, max(pr.loop_float32))
+            if pr.controller_stable:
+                stable_loop32 = max(stable_loop32, max(pr.loop_float32))
+            else:
+                unstable += 1
+        print(f"   {label}: {n} designs exported ({failed} not designable, {unstable} whose "
+              f"controller is unstable on its own): float32 error in closed loop at most "
+              f"{loop32:.3g} N, {stable_loop32:.3g} N for the stable controllers (target "
+              f"{FLOAT32_TARGET:g}: {'met' if stable_loop32 <= FLOAT32_TARGET else 'missed'}); "
+              f"replaying the verification roads {worst32:.3g} N; float64 {worst64:.2g} N; "
               f"the design realisation in float32 up to {design32:.3g} N; one export "
               f"{t_ex / max(n, 1):.2f} s = {t_ex / max(t_ev, 1e-9):.0f} x one evaluation")
 

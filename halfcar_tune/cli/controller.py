@@ -15,7 +15,11 @@ from halfcar_tune.errors import ParameterError
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["DEFAULT_RATE", "register"]
+__all__ = ["DEFAULT_RATE", "MAX_RATE", "register"]
+
+MAX_RATE = 20000.0
+"""[Hz]: the fastest state feedback exported (its checks simulate the car at 4 steps per
+sample: 20 kHz is 80,000 steps per second of road)."""
 
 DEFAULT_RATE = 1000.0
 """[Hz]: the rate a state feedback is exported at on a scenario without ``[sensors]`` and
@@ -30,7 +34,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
-    from halfcar_tune.output.export import build_export
+    from halfcar_tune.output.export import FLOAT32_TARGET, build_export
     from halfcar_tune.study.engine.objectives import design
 
     method = args.method
@@ -106,11 +110,22 @@ def _cmd_controller(args: argparse.Namespace) -> int:
               f"{x90[v] / sf[v]:8.3f}")
     p = ex.precision
     fed = ", the state fed the command applied (anti-windup)" if law.states else ""
-    print(f"clip at {law.max_force[0]:g} / {law.max_force[1]:g} N{fed}; on the verification "
-          f"roads ({p.samples} samples, demand "
-          f"above the clip {100 * p.saturated:.2f} %) the exported form errs by at most "
-          f"{max(p.float32):.2g} N in float32 and {max(p.float64):.2g} N in float64 "
-          f"(the design's form: {max(p.design_float32):.2g} N in float32)")
+    print(f"clip at {law.max_force[0]:g} / {law.max_force[1]:g} N{fed}; demand above the clip "
+          f"on the verification roads {100 * p.saturated:.2f} % of {p.samples} samples")
+    print(f"word length: in float32 the exported form errs by {max(p.loop_float32):.2g} N in "
+          f"closed loop (20 s of random road) and {max(p.float32):.2g} N replaying the "
+          f"verification roads' sensors (float64: {max(p.loop_float64):.2g} N, "
+          f"{max(p.float64):.2g} N; the design's own form in float32: "
+          f"{max(p.design_float32):.2g} N)")
+    if not p.controller_stable:
+        sys.stderr.write(f"{PROG}: warning: the controller on its own is unstable (spectral "
+                         f"radius {p.controller_radius:.4g}): it has no balanced form, a "
+                         "replay of it drifts without bound, and a sensor that drops out "
+                         "leaves its command growing; use it in double precision only\n")
+    elif max(p.loop_float32) > FLOAT32_TARGET and args.precision == "float32":
+        sys.stderr.write(f"{PROG}: warning: in float32 this controller errs by "
+                         f"{max(p.loop_float32):.2g} N in closed loop, above "
+                         f"{FLOAT32_TARGET:g} N\n")
     if files.replaced:
         print(f"replaced the existing {', '.join(files.replaced)} in {args.out}")
     for why in files.skipped:
@@ -156,8 +171,8 @@ def _state_feedback(args: argparse.Namespace, plant: Any, method: str, spec: Any
     fs = args.sample_rate
     if fs is None:
         fs = s.sensors.sample_rate if s.sensors is not None else DEFAULT_RATE
-    if not (0 < fs <= 1e5):  # NaN fails too
-        raise ParameterError(f"--sample-rate must be within (0, 100000] Hz, got {fs:g}")
+    if not (0 < fs <= MAX_RATE):  # NaN fails too
+        raise ParameterError(f"--sample-rate must be within (0, {MAX_RATE:g}] Hz, got {fs:g}")
     d = args.delay_samples
     if d is None:
         d = s.sensors.delay_samples if s.sensors is not None else 0

@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.errors import ParameterError
 
-__all__ = ["BALANCED", "DESIGN", "ControllerLaw", "LawRun", "balanced_law", "law_of",
-           "precision_error", "run_law"]
+__all__ = ["BALANCED", "DESIGN", "ControllerLaw", "LawRun", "TypedLaw", "balanced_law",
+           "law_of", "precision_error", "run_law", "step_law", "typed_law"]
 
 Array = NDArray[np.float64]
 
@@ -129,6 +129,45 @@ class LawRun:
     state: Array
 
 
+@dataclass(frozen=True)
+class TypedLaw:
+    """A law's matrices in one floating type, ready to step (:func:`typed_law`)."""
+
+    A0: NDArray[Any]
+    B0: NDArray[Any]
+    C: NDArray[Any]
+    D: NDArray[Any]
+    G: NDArray[Any]
+    max_force: NDArray[Any]
+    dtype: type[np.floating[Any]]
+
+
+def typed_law(law: ControllerLaw, precision: str = "float64") -> TypedLaw:
+    """``law``'s matrices in ``precision`` (``float64`` or ``float32``).
+
+    Raises
+    ------
+    ParameterError
+        An unknown precision.
+    """
+    if precision not in ("float64", "float32"):
+        raise ParameterError(f"unknown precision {precision!r} (known: float64, float32)")
+    t: type[np.floating[Any]] = np.float32 if precision == "float32" else np.float64
+    A0, B0, C, D, G, hi = (np.asarray(M, dtype=t) for M in (law.A0, law.B0, law.C, law.D,
+                                                             law.G, law.max_force))
+    return TypedLaw(A0=A0, B0=B0, C=C, D=D, G=G, max_force=hi, dtype=t)
+
+
+def step_law(t: TypedLaw, x: NDArray[Any], y: NDArray[Any]
+             ) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any]]:
+    """One sample of the law in ``t``'s type: ``(demand, command, next state)`` from the
+    state ``x`` and the sensors ``y`` (both in that type). The one Python implementation of
+    the law: :func:`run_law` and :mod:`~halfcar_tune.compute.law_loop` step it."""
+    u = t.C @ x + t.D @ y
+    ua = np.minimum(np.maximum(u, -t.max_force), t.max_force)
+    return u, ua, t.A0 @ x + t.B0 @ y + t.G @ ua
+
+
 def run_law(law: ControllerLaw, y: Array, x0: Array | None = None, *,
             precision: str = "float64") -> LawRun:
     """Run ``law`` on the sensor samples ``y`` (N, ny) from ``x0`` (zero by default), in
@@ -140,26 +179,18 @@ def run_law(law: ControllerLaw, y: Array, x0: Array | None = None, *,
     ParameterError
         ``y`` of the wrong width, or an unknown precision.
     """
-    if precision not in ("float64", "float32"):
-        raise ParameterError(f"unknown precision {precision!r} (known: float64, float32)")
-    t: type[np.floating[Any]] = np.float32 if precision == "float32" else np.float64
+    t = typed_law(law, precision)
     Y = np.asarray(y, dtype=float)
     if Y.ndim != 2 or Y.shape[1] != law.D.shape[1]:
         raise ParameterError(f"the sensor samples must be (N, {law.D.shape[1]}), got "
                              f"{Y.shape}")
-    A0, B0, C, D, G = (np.asarray(M, dtype=t) for M in (law.A0, law.B0, law.C, law.D, law.G))
-    hi: NDArray[Any] = np.asarray(law.max_force, dtype=t)
-    x: NDArray[Any] = (np.zeros(law.states, dtype=t) if x0 is None
-                       else np.array(x0, dtype=t))
-    Yt: NDArray[Any] = Y.astype(t)
+    x: NDArray[Any] = (np.zeros(law.states, dtype=t.dtype) if x0 is None
+                       else np.array(x0, dtype=t.dtype))
+    Yt: NDArray[Any] = Y.astype(t.dtype)
     demand = np.empty((Y.shape[0], 2))
     command = np.empty((Y.shape[0], 2))
     for k in range(Y.shape[0]):
-        u = C @ x + D @ Yt[k]
-        ua = np.minimum(np.maximum(u, -hi), hi)
-        x = A0 @ x + B0 @ Yt[k] + G @ ua
-        demand[k] = u
-        command[k] = ua
+        demand[k], command[k], x = step_law(t, x, Yt[k])
     return LawRun(demand=demand, command=command, state=x.astype(float))
 
 

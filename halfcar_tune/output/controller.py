@@ -72,7 +72,14 @@ def controller_dict(ex: ControllerExport, *, files: dict[str, str | None]) -> di
             "roads": list(p.roads), "samples": p.samples,
             "float64_error_N": list(p.float64), "float32_error_N": list(p.float32),
             "design_realisation_float32_error_N": list(p.design_float32),
-            "saturated_fraction": p.saturated},
+            "saturated_fraction": p.saturated,
+            "closed_loop_check": "the exported realisation with the sampled linear car in "
+                                 "closed loop, 20 s of the random road, the clip acting, "
+                                 "against the design's realisation in float64",
+            "closed_loop_float32_error_N": list(p.loop_float32),
+            "closed_loop_float64_error_N": list(p.loop_float64),
+            "controller_spectral_radius": p.controller_radius,
+            "controller_stable": p.controller_stable},
         "x90": {k: finite(v) for k, v in ex.x90.items()},
         "spectral_radius": ex.spectral_radius,
         "files": dict(files),
@@ -290,8 +297,9 @@ def header_comment(ex: ControllerExport) -> str:
         f"source: study {src.get('study')!s}, trial {src.get('trial')!s}" if src else
         "source: weights given directly",
         f"max_force {ex.law.max_force[0]:g} N, {ex.law.max_force[1]:g} N",
-        f"float32 error on the verification roads: {max(ex.precision.float32):.3g} N "
-        f"(design realisation: {max(ex.precision.design_float32):.3g} N)",
+        f"float32 error: {max(ex.precision.loop_float32):.3g} N in closed loop, "
+        f"{max(ex.precision.float32):.3g} N replaying the verification roads (design "
+        f"realisation: {max(ex.precision.design_float32):.3g} N)",
         *(f"{k}: {v}" for k, v in CONVENTIONS.items()),
         "See controller.json for the sensors' noise, the design and the checks.",
     ]

@@ -28,6 +28,7 @@ from halfcar_tune.compute.controller_law import (
     run_law,
 )
 from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.law_loop import closed_loop_precision_error
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.nonlinear import hardware_of
 from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
@@ -94,6 +95,13 @@ class PrecisionCheck:
         The design's realisation in float32 (what the export avoids).
     saturated : float
         Fraction of the samples whose demand exceeds the clip (the anti-windup's share).
+    loop_float32, loop_float64 : tuple of float
+        The exported realisation in closed loop with the sampled linear car on 20 s of the
+        random road (:func:`~halfcar_tune.compute.law_loop.closed_loop_precision_error`),
+        against the design's realisation in float64 [N]: the error the car sees.
+    controller_radius : float
+        Spectral radius of the controller on its own (> 1: the controller is unstable, it
+        has no balanced realisation and a float replay of it drifts without bound).
     """
 
     roads: tuple[str, ...]
@@ -102,6 +110,14 @@ class PrecisionCheck:
     float32: tuple[float, float]
     design_float32: tuple[float, float]
     saturated: float
+    loop_float32: tuple[float, float]
+    loop_float64: tuple[float, float]
+    controller_radius: float
+
+    @property
+    def controller_stable(self) -> bool:
+        """The controller on its own is stable."""
+        return self.controller_radius < 1.0
 
 
 @dataclass(frozen=True)
@@ -239,10 +255,18 @@ def build_export(plant: Plant, sp: SampledPlant, ctrl: LqgController, *, kind: s
         u64s.append(run_law(law, head).command)
         u32s.append(run_law(law, head, precision="float32").command)
     scale = max((float(np.abs(u).max()) for u in u64s), default=1.0)
+    l32 = closed_loop_precision_error(sp, law, reference=design_law, rng=rng)
+    l64 = closed_loop_precision_error(sp, law, reference=design_law, precision="float64",
+                                      rng=np.random.default_rng(rng.integers(2**63)))
+    A = design_law.linear()[0]
+    radius = float(np.abs(np.linalg.eigvals(A)).max()) if A.size else 0.0
     check = PrecisionCheck(
         roads=tuple(name for name, _ in records), samples=n,
         float64=(float(e64[0]), float(e64[1])), float32=(float(e32[0]), float(e32[1])),
-        design_float32=(float(d32[0]), float(d32[1])), saturated=sat / max(n, 1))
+        design_float32=(float(d32[0]), float(d32[1])), saturated=sat / max(n, 1),
+        loop_float32=(float(l32[0]), float(l32[1])), loop_float64=(float(l64[0]),
+                                                                   float(l64[1])),
+        controller_radius=radius)
     vectors = TestVectors(
         segments=tuple(segs), y=tuple(ys), u_float64=tuple(u64s), u_float32=tuple(u32s),
         tolerance_float64=1e-9 * max(scale, 1.0),

@@ -154,3 +154,35 @@ def test_a_step_road_with_the_clip_stays_within_the_clip(loop) -> None:
                          rng=np.random.default_rng(0), noise=False)
     run = run_law(law_of(ctrl, (500.0, 500.0)), r.sensor_samples)
     assert np.abs(run.command).max() <= 500.0
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_closed_loop_of_the_law_has_the_exact_statistics(loop, seed) -> None:
+    """The closed loop of :mod:`~halfcar_tune.compute.law_loop` (the sampled car, its delay,
+    the held force the accelerometers see, the law without a clip) over 120 s after 5 s of
+    start: the force's
+    sample standard deviation is the exact covariance's (evaluate_lqg) within 4 standard
+    errors of 6 blocks plus 2 %; and the balanced law in float32 follows the design's law in
+    float64 within 0.1 N in closed loop."""
+    from halfcar_tune.compute.evaluate import LAMBDA90
+    from halfcar_tune.compute.law_loop import (
+        closed_loop_commands,
+        closed_loop_precision_error,
+        loop_noise,
+    )
+    from halfcar_tune.compute.lqg import evaluate_lqg
+
+    _, sp, ctrl = loop
+    exact = evaluate_lqg(sp, ctrl).x90
+    law = law_of(ctrl, (1e9, 1e9))
+    u = closed_loop_commands(sp, law, loop_noise(sp, 125.0, np.random.default_rng(seed)))
+    blocks = u[2500:].reshape(6, -1, 2).std(axis=1)  # after 5 s of start
+    for j, name in enumerate(("f1", "f2")):
+        want = exact[name] / LAMBDA90
+        se = blocks[:, j].std(ddof=1) / np.sqrt(6)
+        assert abs(blocks[:, j].mean() - want) <= 4 * se + 0.02 * want, name
+    design = law_of(ctrl, (500.0, 500.0))
+    bal, _ = balanced_law(design)
+    err = closed_loop_precision_error(sp, bal, reference=design,
+                                      rng=np.random.default_rng(seed))
+    assert err.max() <= 0.1

@@ -92,6 +92,9 @@ def test_lqg_metadata_and_float32_target(lqg_export) -> None:
     assert max(p["float32_error_N"]) <= 0.1
     assert max(p["float64_error_N"]) <= 1e-3
     assert max(p["design_realisation_float32_error_N"]) > 1.0
+    assert max(p["closed_loop_float32_error_N"]) <= 0.1
+    assert max(p["closed_loop_float64_error_N"]) <= 1e-3
+    assert p["controller_stable"] and p["controller_spectral_radius"] < 1.0
     assert "anti-windup" in stdout
 
 
@@ -358,3 +361,22 @@ def test_a_bad_export_is_refused_with_its_entry_named(lqg_export, tmp_path) -> N
         load_controller(tmp_path / "b.json")
     with pytest.raises(ParameterError, match="cannot read"):
         load_controller(tmp_path / "missing.json")
+
+
+def test_an_unstable_controller_is_named_and_its_word_length_measured(tmp_path) -> None:
+    """A design whose controller is unstable on its own (a non-dominated trial of a
+    paper-sensors run, seed 0: these weights) is exported with a warning: no balanced form,
+    its spectral radius (checked against the JSON's matrices) and its float32 error in
+    closed loop, which is far above 0.1 N."""
+    w = ("x=8.41496,theta=25.4447,xp1=0.537746,xp2=0.00125836,xt1=0.0324409,xt2=0.0151685,"
+         "xp1_acc=361.488,xp2_acc=486.376,f1=1.83366,f2=0.00407053")
+    p = cli("controller", "--weights", w, "--no-fmu", "--out", str(tmp_path / "u"))
+    assert p.returncode == 0, p.stderr
+    assert "warning: the controller on its own is unstable" in p.stderr
+    data = json.loads((tmp_path / "u" / "controller.json").read_text())
+    prec = data["precision"]
+    A = load_controller(tmp_path / "u" / "controller.json").linear()[0]
+    radius = float(np.abs(np.linalg.eigvals(A)).max())
+    assert radius > 1.0 and prec["controller_spectral_radius"] == pytest.approx(radius)
+    assert not prec["controller_stable"] and data["law"]["realisation"] == "design"
+    assert max(prec["closed_loop_float32_error_N"]) > 0.1
