@@ -11,7 +11,8 @@ export UV_PROJECT_ENVIRONMENT := $(abspath $(VENV))
 export UV_PYTHON_DOWNLOADS := never
 SYNC := $(UV) sync --locked --inexact --quiet
 
-.PHONY: run test baseline bench lint lock newest clean
+TARGETS := run test baseline bench lint lock newest clean
+.PHONY: $(TARGETS)
 
 $(UV): requirements/bootstrap.txt
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -31,7 +32,7 @@ run: $(STAMP)
 	$(VENV)/bin/halfcar-tune run --trials 200
 
 test: $(DEVSTAMP)
-	$(VENV)/bin/ruff check halfcar_tune tests scripts
+	$(VENV)/bin/ruff check halfcar_tune tests scripts bench
 	$(VENV)/bin/mypy halfcar_tune
 	$(PY) -m pytest
 
@@ -39,11 +40,20 @@ baseline: $(STAMP)
 	$(VENV)/bin/halfcar-tune baseline --scenario paper --out reports/baseline/paper
 	$(VENV)/bin/halfcar-tune baseline --scenario paper-table2 --out reports/baseline/paper-table2
 
+# `make bench` runs every section; `make bench gain export` only those named: the goals
+# beside `bench` that are no target of this file are its sections, and do nothing of their own
+BENCH_SECTIONS := $(filter-out $(TARGETS),$(MAKECMDGOALS))
 bench: $(DEVSTAMP)
-	$(PY) scripts/bench.py
+	$(PY) -m bench $(BENCH_SECTIONS)
+
+ifneq ($(filter bench,$(MAKECMDGOALS)),)
+.PHONY: $(BENCH_SECTIONS)
+$(BENCH_SECTIONS):
+	@:
+endif
 
 lint: $(DEVSTAMP)
-	$(VENV)/bin/ruff check halfcar_tune tests scripts
+	$(VENV)/bin/ruff check halfcar_tune tests scripts bench
 	$(VENV)/bin/mypy halfcar_tune
 
 # refresh uv.lock to the newest releases pyproject.toml admits; a refresh lands only with a

@@ -64,8 +64,8 @@ if TYPE_CHECKING:
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.output.control_systems import control_systems
     from halfcar_tune.output.controller_read import load_controller
-    from halfcar_tune.study.engine.problem import SearchProblem, problem
     from halfcar_tune.study.engine.search import TuneResult, tune
+    from halfcar_tune.study.problem.search_problem import SearchProblem, problem
     from halfcar_tune.study.verification.verify import verify
 
 
@@ -95,7 +95,7 @@ def __getattr__(name: str) -> Any:
 
         return load_controller
     if name in ("problem", "SearchProblem"):
-        from halfcar_tune.study.engine import problem as _problem
+        from halfcar_tune.study.problem import search_problem as _problem
 
         return getattr(_problem, name)
     raise AttributeError(f"module 'halfcar_tune' has no attribute {name!r}")

@@ -16,7 +16,7 @@ fi
     | grep -Ei '^(numpy|scipy|mypy|ruff|optuna|pandas|cvxpy|control|numba)==' | tr '\n' ' '
 echo
 status=0
-"$dir/venv/bin/ruff" check halfcar_tune tests scripts || status=1
+"$dir/venv/bin/ruff" check halfcar_tune tests scripts bench || status=1
 "$dir/venv/bin/mypy" --cache-dir "$dir/mypy-cache" halfcar_tune || status=1
 if [ "$status" -eq 0 ]; then
     echo "newest: ruff and mypy clean on the newest releases"

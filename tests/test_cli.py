@@ -297,7 +297,7 @@ def test_baseline_prints_the_table_of_the_papers_designs(tmp_path: Path,
 def test_controller_command(tmp_path, capsys) -> None:
     assert main(["controller", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "at 500 Hz, delay 1 samples" in out and "cost" in out
+    assert "at 500 Hz, delay 1 sample," in out and "cost" in out
     assert (tmp_path / "controller.json").is_file() and (tmp_path / "controller.h").is_file()
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from halfcar_tune.cli.app import main
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.problem.objectives import measure
 
 
 @pytest.fixture(scope="module")

@@ -15,19 +15,25 @@ def _layer(path: Path) -> int | None:
     return LAYERS.get(part)
 
 
-def _imported_layers(path: Path) -> set[str]:
+def _imported(path: Path, prefix: tuple[str, ...], names: dict[str, int]) -> set[str]:
+    """The parts after ``prefix`` of the modules ``path`` imports that are in ``names``."""
     found = set()
+    n = len(prefix)
     for node in ast.walk(ast.parse(path.read_text())):
-        names = []
+        modules = []
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module]
+            modules = [node.module]
         elif isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        for name in names:
-            parts = name.split(".")
-            if parts[0] == "halfcar_tune" and len(parts) > 1 and parts[1] in LAYERS:
-                found.add(parts[1])
+            modules = [a.name for a in node.names]
+        for name in modules:
+            parts = tuple(name.split("."))
+            if parts[:n] == prefix and len(parts) > n and parts[n] in names:
+                found.add(parts[n])
     return found
+
+
+def _imported_layers(path: Path) -> set[str]:
+    return _imported(path, ("halfcar_tune",), LAYERS)
 
 
 def test_no_module_imports_upward() -> None:
@@ -45,3 +51,36 @@ def test_the_checker_sees_an_upward_import(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text("def f():\n    from halfcar_tune.compute.augmented import VARIABLES\n")
     assert _imported_layers(probe) == {"compute"}
+
+
+ROOMS = {"problem": 0, "store": 1, "verification": 2, "tables": 3, "yardsticks": 4,
+         "engine": 5, "views": 6}
+"""Inside ``study``, bottom up: the problem, where studies live, the time-domain check, the
+tables, the yardsticks, the search engine, the views the output layer reads."""
+STUDY = PACKAGE / "study"
+
+
+def _imported_rooms(path: Path) -> set[str]:
+    return _imported(path, ("halfcar_tune", "study"), ROOMS)
+
+
+def test_no_room_of_study_imports_upward() -> None:
+    """Issue 27: every sub-package of ``study`` imports only the rooms below it (lazily
+    neither), so that each can be read and changed with the ones below alone."""
+    assert {p.name for p in STUDY.iterdir() if p.is_dir() and p.name != "__pycache__"} \
+        == set(ROOMS)
+    upward = []
+    for path in sorted(STUDY.rglob("*.py")):
+        rel = path.relative_to(STUDY).parts
+        if len(rel) < 2:
+            continue
+        own = ROOMS[rel[0]]
+        upward += [f"study/{'/'.join(rel)} imports {name}"
+                   for name in _imported_rooms(path) if ROOMS[name] > own]
+    assert upward == []
+
+
+def test_the_room_checker_sees_an_upward_import(tmp_path: Path) -> None:
+    probe = tmp_path / "probe.py"
+    probe.write_text("def f():\n    from halfcar_tune.study.engine.search import tune\n")
+    assert _imported_rooms(probe) == {"engine"}

@@ -15,8 +15,11 @@ from halfcar_tune.errors import ParameterError
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["DEFAULT_RATE", "MAX_RATE", "register"]
+__all__ = ["DEFAULT_RATE", "MAX_RATE", "MIN_RATE", "register"]
 
+MIN_RATE = 10.0
+"""[Hz]: the slowest state feedback exported (the car's wheel-hop modes are near 10 Hz: a
+slower loop is no suspension controller, and its sampled cost would take unbounded work)."""
 MAX_RATE = 20000.0
 """[Hz]: the fastest state feedback exported (its checks simulate the car at 4 steps per
 sample: 20 kHz is 80,000 steps per second of road)."""
@@ -35,8 +38,12 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
     from halfcar_tune.output.export import FLOAT32_TARGET, build_export
-    from halfcar_tune.study.engine.objectives import design
+    from halfcar_tune.study.problem.objectives import design
 
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be a whole number >= 0, got {args.seed}")
+    if not str(args.out).strip():
+        raise ParameterError("--out must name a folder, got an empty name")
     method = args.method
     comfort = "raw"
     source: dict[str, object] | None = None
@@ -86,6 +93,10 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         sp, ctrl, x90, radius = _state_feedback(args, plant, method, spec)
     sf = evaluate_design(plant, design(plant, method, spec)).x90
     about: dict[str, object] = {"method": method, "comfort": comfort}
+    violated: list[str] = []
+    if source is None:  # a design given directly: its standing against the scenario's limits
+        violated = _violated(plant, method, spec, comfort, lqg)
+        about.update(feasible=not violated, violated=violated)
     if isinstance(spec, GainSpec):
         about.update(spec.to_record(), weighting="gain")
     else:
@@ -100,8 +111,9 @@ def _cmd_controller(args: argparse.Namespace) -> int:
             f"state feedback on the {len(law.inputs)} states")
     states = (f"{law.states} controller states ({law.realisation} realisation)" if law.states
               else "no controller state")
+    d = law.delay_samples
     print(f"scenario {s.name}, method {method}: {what} at {1 / law.sample_time:g} Hz, delay "
-          f"{law.delay_samples} samples, {states}, spectral radius {radius:.6f}")
+          f"{d} sample{'' if d == 1 else 's'}, {states}, spectral radius {radius:.6f}")
     head = "LQG/limit" if lqg else "sampled/limit"
     print(f"{'variable':<10}{head:>14}{'state/limit':>13}{'cost':>8}")
     limits = s.limits.as_dict()
@@ -126,19 +138,39 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{PROG}: warning: in float32 this controller errs by "
                          f"{max(p.loop_float32):.2g} N in closed loop, above "
                          f"{FLOAT32_TARGET:g} N\n")
+    if violated:
+        sys.stderr.write(f"{PROG}: warning: this design breaks limits of scenario {s.name} "
+                         f"({', '.join(violated)}): exported as asked, recorded in "
+                         "controller.json's design\n")
     if files.replaced:
         print(f"replaced the existing {', '.join(files.replaced)} in {args.out}")
+    if files.removed:
+        print(f"removed the earlier export's {', '.join(files.removed)} from {args.out}: not "
+              "this design's")
     for why in files.skipped:
         sys.stderr.write(f"{PROG}: warning: not written: {why}\n")
     print(f"wrote {', '.join(str(f) for f in files.written)}")
     return 0
 
 
+def _violated(plant: Any, method: str, spec: Any, comfort: str, lqg: bool) -> list[str]:
+    """The constraints above zero of a design given directly, measured as a trial of the
+    scenario would be (empty: it meets every limit)."""
+    from halfcar_tune.errors import HalfcarError
+    from halfcar_tune.study.problem.objectives import measure
+
+    try:
+        m = measure(plant, method, spec, comfort=comfort, controller="lqg" if lqg else "state")
+    except HalfcarError as exc:
+        return [f"not measurable: {exc}"]
+    return sorted(k for k, v in m.constraints.items() if v > 0)
+
+
 def _lqg(args: argparse.Namespace, plant: Any, method: str, weights: Any, comfort: str
          ) -> tuple[Any, Any, dict[str, float], float]:
     """The sampled plant, LQG controller, x90 and spectral radius of ``weights``."""
     from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg
-    from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+    from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
 
     s = plant.scenario
     if args.sample_rate is not None or args.delay_samples is not None:
@@ -163,7 +195,7 @@ def _state_feedback(args: argparse.Namespace, plant: Any, method: str, spec: Any
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.compute.sampled_gain import state_feedback_controller, state_measurements
     from halfcar_tune.model.sensors import MAX_DELAY_SAMPLES
-    from halfcar_tune.study.engine.objectives import design
+    from halfcar_tune.study.problem.objectives import design
 
     s = plant.scenario
     if method == "passive":
@@ -171,8 +203,9 @@ def _state_feedback(args: argparse.Namespace, plant: Any, method: str, spec: Any
     fs = args.sample_rate
     if fs is None:
         fs = s.sensors.sample_rate if s.sensors is not None else DEFAULT_RATE
-    if not (0 < fs <= MAX_RATE):  # NaN fails too
-        raise ParameterError(f"--sample-rate must be within (0, {MAX_RATE:g}] Hz, got {fs:g}")
+    if not (MIN_RATE <= fs <= MAX_RATE):  # NaN fails too
+        raise ParameterError(f"--sample-rate must be within {MIN_RATE:g} to {MAX_RATE:g} Hz, "
+                             f"got {fs:g}")
     d = args.delay_samples
     if d is None:
         d = s.sensors.delay_samples if s.sensors is not None else 0

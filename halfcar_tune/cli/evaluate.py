@@ -37,7 +37,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise ParameterError("--controller: --method passive has no controller")
         controller = "passive"
     else:
-        from halfcar_tune.study.engine.config import resolve_controller
+        from halfcar_tune.study.problem.config import resolve_controller
 
         controller = resolve_controller(args.controller, s)
     if s.conditions is not None:
@@ -97,7 +97,7 @@ def _weights_file(args: argparse.Namespace, plant: Any) -> Any:
 
 def _design(plant: Any, method: str, weights: Any) -> Any:
     """The design of ``method`` and ``weights`` (ten weights, or a weights file's gain)."""
-    from halfcar_tune.study.engine.objectives import design
+    from halfcar_tune.study.problem.objectives import design
 
     return design(plant, method, weights)
 
@@ -155,14 +155,14 @@ def _evaluate_lqg(args: argparse.Namespace, plant: Plant, weights: Any) -> int:
     """``evaluate`` of the sampled LQG controller of the scenario's ``[sensors]``: the x90 a
     search's trial of the same weights stores (the sampled loop at the sample instants)."""
     from halfcar_tune.compute.augmented import UNITS
-    from halfcar_tune.study.engine.objectives import measure, sampled_plant
+    from halfcar_tune.study.problem.objectives import measure, sampled_plant
 
     s = plant.scenario
     assert s.sensors is not None
     m = measure(plant, args.method, weights, controller="lqg")
     sp = sampled_plant(plant)
     from halfcar_tune.compute.robustness import lqg_robustness
-    from halfcar_tune.study.engine.objectives import lqg_controller
+    from halfcar_tune.study.problem.objectives import lqg_controller
 
     robust = lqg_robustness(sp, lqg_controller(plant, args.method, weights, sp))
     limits = s.limits.as_dict()
@@ -206,7 +206,7 @@ def _evaluate_conditions(args: argparse.Namespace, plant: Plant, weights: Any) -
     from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
     from halfcar_tune.model.scenario import TABLE3_VARIABLES
     from halfcar_tune.model.vehicle import INPUTS, STATES
-    from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
+    from halfcar_tune.study.problem.objectives import OBJECTIVES, robust_measures
 
     s = plant.scenario
     assert s.conditions is not None

@@ -25,7 +25,7 @@ from halfcar_tune.study.engine.runner import TIMEOUT_STATUS  # a light module
 if TYPE_CHECKING:
     import optuna
 
-    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.problem.config import SearchConfig
     from halfcar_tune.study.store.storage import StorageSpec
 
 __all__ = ["register"]
@@ -34,7 +34,7 @@ __all__ = ["register"]
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from halfcar_tune.output.folders import report_folder
-    from halfcar_tune.study.engine.config import (
+    from halfcar_tune.study.problem.config import (
         SearchConfig,
         default_study_name,
         resolve_controller,

@@ -102,7 +102,7 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
     from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.errors import StudyError
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.engine.design_spec import trial_spec
+    from halfcar_tune.study.problem.design_spec import trial_spec
 
     if args.study_name is not None:
         if args.weights or args.weights_file:
@@ -156,7 +156,7 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
                              "verify the design on one condition's scenario")
     if method not in ("cm", "adm"):
         raise ParameterError(f"--method must be cm or adm, got {method!r}")
-    from halfcar_tune.study.engine.config import resolve_controller
+    from halfcar_tune.study.problem.config import resolve_controller
 
     controller = resolve_controller(args.controller or stored_controller, plant.scenario)
     if isinstance(weights, GainSpec):
@@ -192,7 +192,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     draws = None if args.no_tolerances else args.model_draws
     if controller == "lqg":
-        from halfcar_tune.study.engine.objectives import (
+        from halfcar_tune.study.problem.objectives import (
             lqg_controller,
             sampled_plant,
             speed_schedule,

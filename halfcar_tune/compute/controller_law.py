@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.errors import ParameterError
 
-__all__ = ["BALANCED", "DESIGN", "ControllerLaw", "LawRun", "TypedLaw", "balanced_law",
+__all__ = ["BALANCED", "DESIGN", "STATIC", "ControllerLaw", "LawRun", "TypedLaw", "balanced_law",
            "law_of", "precision_error", "run_law", "step_law", "typed_law"]
 
 Array = NDArray[np.float64]
@@ -41,6 +41,8 @@ DESIGN = "design"
 forces), then the command buffer."""
 BALANCED = "balanced"
 """The balanced realisation of the linear controller (equal, diagonal Gramians)."""
+STATIC = "static"
+"""A law without states (a state feedback: ``u = clip(D y)``)."""
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,7 @@ class TypedLaw:
 
 
 def typed_law(law: ControllerLaw, precision: str = "float64") -> TypedLaw:
-    """``law``'s matrices in ``precision`` (``float64`` or ``float32``).
+    """``law``'s matrices in ``precision`` (``float64`` or ``float32``), C-contiguous.
 
     Raises
     ------
@@ -153,26 +155,81 @@ def typed_law(law: ControllerLaw, precision: str = "float64") -> TypedLaw:
     if precision not in ("float64", "float32"):
         raise ParameterError(f"unknown precision {precision!r} (known: float64, float32)")
     t: type[np.floating[Any]] = np.float32 if precision == "float32" else np.float64
-    A0, B0, C, D, G, hi = (np.asarray(M, dtype=t) for M in (law.A0, law.B0, law.C, law.D,
-                                                             law.G, law.max_force))
+    A0, B0, C, D, G, hi = (np.ascontiguousarray(M, dtype=t)
+                           for M in (law.A0, law.B0, law.C, law.D, law.G, law.max_force))
     return TypedLaw(A0=A0, B0=B0, C=C, D=D, G=G, max_force=hi, dtype=t)
 
 
-def step_law(t: TypedLaw, x: NDArray[Any], y: NDArray[Any]
+def _steps(A0, B0, C, D, G, hi, x, Y, demand, command):
+    """The law over the rows of ``Y`` from ``x`` (updated in place), every sum in the type
+    of the arrays and in the order of the exported C code: ``acc = 0``, then ``C x`` by
+    column, then ``D y``, then (for the state) ``A0 x``, ``B0 y``, ``G u`` (plain Python;
+    compiled by numba without fast-math, so that the order is kept)."""
+    n = A0.shape[0]
+    ny = D.shape[1]
+    nu = C.shape[0]
+    u = np.zeros(nu, dtype=x.dtype)
+    nxt = np.zeros(n, dtype=x.dtype)
+    zero = u[0]  # zero in the arrays' type
+    for k in range(Y.shape[0]):
+        for i in range(nu):
+            acc = zero
+            for j in range(n):
+                acc += C[i, j] * x[j]
+            for j in range(ny):
+                acc += D[i, j] * Y[k, j]
+            demand[k, i] = acc
+            if acc > hi[i]:
+                acc = hi[i]
+            if acc < -hi[i]:
+                acc = -hi[i]
+            u[i] = acc
+            command[k, i] = acc
+        for i in range(n):
+            acc = zero
+            for j in range(n):
+                acc += A0[i, j] * x[j]
+            for j in range(ny):
+                acc += B0[i, j] * Y[k, j]
+            for j in range(nu):
+                acc += G[i, j] * u[j]
+            nxt[i] = acc
+        for i in range(n):
+            x[i] = nxt[i]
+
+
+_KERNEL: Any = None
+
+
+def _kernel() -> Any:
+    """:func:`_steps` compiled (numba imported on first use, cached on disk)."""
+    global _KERNEL
+    if _KERNEL is None:
+        import numba
+
+        _KERNEL = numba.njit(cache=True, nogil=True)(_steps)
+    return _KERNEL
+
+
+def step_law(t: TypedLaw, x: NDArray[Any], Y: NDArray[Any]
              ) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any]]:
-    """One sample of the law in ``t``'s type: ``(demand, command, next state)`` from the
-    state ``x`` and the sensors ``y`` (both in that type). The one Python implementation of
-    the law: :func:`run_law` and :mod:`~halfcar_tune.compute.law_loop` step it."""
-    u = t.C @ x + t.D @ y
-    ua = np.minimum(np.maximum(u, -t.max_force), t.max_force)
-    return u, ua, t.A0 @ x + t.B0 @ y + t.G @ ua
+    """The law in ``t``'s type over the sensor rows ``Y`` (N, ny) from the state ``x``:
+    ``(demands (N, 2), commands (N, 2), state after)``, each sum in the order of the
+    exported C code. The one Python implementation of the law: :func:`run_law` and
+    :mod:`~halfcar_tune.compute.law_loop` step it."""
+    xs = np.array(x, dtype=t.dtype)
+    Yt = np.ascontiguousarray(Y, dtype=t.dtype).reshape(-1, t.D.shape[1])
+    demand = np.empty((Yt.shape[0], t.C.shape[0]), dtype=t.dtype)
+    command = np.empty_like(demand)
+    _kernel()(t.A0, t.B0, t.C, t.D, t.G, t.max_force, xs, Yt, demand, command)
+    return demand, command, xs
 
 
 def run_law(law: ControllerLaw, y: Array, x0: Array | None = None, *,
             precision: str = "float64") -> LawRun:
     """Run ``law`` on the sensor samples ``y`` (N, ny) from ``x0`` (zero by default), in
-    ``precision`` (``float64`` or ``float32``: every matrix, state and sum in that type, as
-    the exported C code of that precision computes).
+    ``precision`` (``float64`` or ``float32``: every matrix, state and sum in that type, in
+    the order the exported C code of that precision sums).
 
     Raises
     ------
@@ -184,14 +241,10 @@ def run_law(law: ControllerLaw, y: Array, x0: Array | None = None, *,
     if Y.ndim != 2 or Y.shape[1] != law.D.shape[1]:
         raise ParameterError(f"the sensor samples must be (N, {law.D.shape[1]}), got "
                              f"{Y.shape}")
-    x: NDArray[Any] = (np.zeros(law.states, dtype=t.dtype) if x0 is None
-                       else np.array(x0, dtype=t.dtype))
-    Yt: NDArray[Any] = Y.astype(t.dtype)
-    demand = np.empty((Y.shape[0], 2))
-    command = np.empty((Y.shape[0], 2))
-    for k in range(Y.shape[0]):
-        demand[k], command[k], x = step_law(t, x, Yt[k])
-    return LawRun(demand=demand, command=command, state=x.astype(float))
+    x0 = np.zeros(law.states) if x0 is None else np.asarray(x0, dtype=float)
+    demand, command, x = step_law(t, x0, Y)
+    return LawRun(demand=demand.astype(float), command=command.astype(float),
+                  state=x.astype(float))
 
 
 def _psd_factor(W: Array) -> Array:
@@ -224,7 +277,7 @@ def balanced_law(law: ControllerLaw) -> tuple[ControllerLaw, Array]:
     if law.states == 0 or not np.any(C):
         ny = law.D.shape[1]
         return replace(law, A0=np.zeros((0, 0)), B0=np.zeros((0, ny)), C=np.zeros((2, 0)),
-                       G=np.zeros((0, 2)), realisation=BALANCED), np.zeros(law.states)
+                       G=np.zeros((0, 2)), realisation=STATIC), np.zeros(0)
     if not float(np.abs(np.linalg.eigvals(A)).max()) < 1.0:
         return law, np.zeros(0)
     _, (sc, _) = sla.matrix_balance(A, permute=False, separate=True)

@@ -38,8 +38,8 @@ def _run(sp: SampledPlant, law: ControllerLaw, precision: str, w: Array, v: Arra
     out = np.empty((w.shape[0], 2))
     for k in range(w.shape[0]):
         y = sp.Cy @ z + sp.Dy @ held + v[k]
-        _, ua, x = step_law(t, x, y.astype(t.dtype))
-        u = ua.astype(float)
+        _, ua, x = step_law(t, x, y)
+        u = ua[0].astype(float)
         out[k] = u
         if d == 0:
             a = u

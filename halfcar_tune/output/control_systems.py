@@ -113,7 +113,9 @@ def control_systems(sp: SampledPlant, law: ControllerLaw) -> ControlSystems:
     Ac, Bc, Cc, Dc = law.linear()
     controller = control.ss(Ac, Bc, Cc, Dc, law.sample_time, inputs=measured,
                             outputs=list(COMMANDS), name="controller")
-    closed = control.interconnect([plant, controller], inplist=noise,
-                                  outlist=list(names) + list(COMMANDS), name="closed_loop")
+    outs = [f"plant.{n}" for n in names] + [f"controller.{c}" for c in COMMANDS]
+    closed = control.interconnect([plant, controller], inplist=[f"plant.{n}" for n in noise],
+                                  outlist=outs, inputs=noise,
+                                  outputs=list(names) + list(COMMANDS), name="closed_loop")
     return ControlSystems(plant=plant, controller=controller, closed_loop=closed,
                           responses=names)

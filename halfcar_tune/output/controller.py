@@ -117,11 +117,15 @@ class ControllerFiles:
         The names of the files of an earlier export that this one replaced.
     skipped : tuple of str
         Files of the set not written, each with the reason (the FMU without a C compiler).
+    removed : tuple of str
+        Files of an earlier export that this set has not, removed (an FMU that would
+        otherwise stand beside another design's files).
     """
 
     written: tuple[Path, ...]
     replaced: tuple[str, ...]
     skipped: tuple[str, ...] = ()
+    removed: tuple[str, ...] = ()
 
     @property
     def json(self) -> Path:
@@ -267,23 +271,37 @@ def write_controller(folder: Path, ex: ControllerExport, *, precision: str = "fl
     if fmu_bytes is not None:
         contents.append((paths["controller.fmu"], fmu_bytes))
     contents.append((paths["controller.json"], json.dumps(content, indent=1) + "\n"))
-    created = not folder.exists()
+    created = [p for p in (folder, *folder.parents) if not p.exists()]  # deepest first
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        _remove_empty(created)
         raise OutputError(f"cannot create the folder {folder}: {exc.strerror or exc}") from None
+    stale = [p for p in paths.values() if p.exists() and all(p != q for q, _ in contents)]
     try:
         replaced = tuple(p.name for p, _ in contents if p.exists())
         _write_set(folder, tuple(contents))
     except BaseException:
-        if created:
-            try:
-                folder.rmdir()  # the folder this call made, empty again
-            except OSError:
-                pass
+        _remove_empty(created)  # the folders this call made, empty again
         raise
+    for p in stale:  # an earlier export's file this set has not (its FMU): not this design's
+        try:
+            p.unlink()
+        except OSError as exc:
+            raise OutputError(f"cannot remove the earlier export's {p}: "
+                              f"{exc.strerror or exc}") from None
     order = [paths["controller.json"]] + [p for p, _ in contents[:-1]]
-    return ControllerFiles(written=tuple(order), replaced=replaced, skipped=tuple(skipped))
+    return ControllerFiles(written=tuple(order), replaced=replaced, skipped=tuple(skipped),
+                           removed=tuple(p.name for p in stale))
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove each of ``folders`` (deepest first) that is empty."""
+    for f in folders:
+        try:
+            f.rmdir()
+        except OSError:
+            return
 
 
 def header_comment(ex: ControllerExport) -> str:

@@ -41,19 +41,24 @@ def load_controller(path: str | Path) -> ControllerLaw:
         message names the file and the entry).
     """
     from halfcar_tune.output.controller import FORMAT
+    from halfcar_tune.output.files import read_small_text
 
     source = str(path)
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        text = read_small_text(path, source)
     except OSError as exc:
         raise ParameterError(f"cannot read {source}: {exc.strerror or exc}") from None
-    except (ValueError, UnicodeDecodeError) as exc:
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
         raise ParameterError(f"{source} is not JSON ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ParameterError(f"{source} is not a halfcar-tune controller export ({FORMAT})")
     try:
         law = data["law"]
-        n = int(law["states"])
+        n = law["states"]
         names = tuple(str(i["name"]) for i in data["inputs"])
         units = tuple(str(i["unit"]) for i in data["inputs"])
         outputs = tuple(str(o["name"]) for o in data["outputs"])
@@ -63,10 +68,19 @@ def load_controller(path: str | Path) -> ControllerLaw:
     except (KeyError, TypeError, ValueError):
         raise ParameterError(f"{source}: an entry of the export is missing or malformed"
                              ) from None
-    if not (math.isfinite(T) and T > 0) or not isinstance(d, int) or d < 0 or n < 0:
-        raise ParameterError(f"{source}: sample_time, delay_samples or law.states is not "
-                             "valid")
-    if mf.shape != (2,) or not np.all(np.isfinite(mf) & (mf > 0)) or len(outputs) != 2:
+    def whole(v: object) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+    if (not isinstance(data["sample_time"], float | int) or isinstance(data["sample_time"], bool)
+            or not (math.isfinite(T) and T > 0)):
+        raise ParameterError(f"{source}: sample_time must be a positive number of seconds")
+    if not whole(d) or not whole(n):
+        raise ParameterError(f"{source}: delay_samples and law.states must be whole numbers "
+                             ">= 0")
+    if len(outputs) != 2:
+        raise ParameterError(f"{source}: the controller must have two outputs (f1, f2), got "
+                             f"{len(outputs)}")
+    if mf.shape != (2,) or not np.all(np.isfinite(mf) & (mf > 0)):
         raise ParameterError(f"{source}: max_force must be two positive forces [N]")
     ny = len(names)
     return ControllerLaw(

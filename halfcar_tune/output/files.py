@@ -10,7 +10,37 @@ from pathlib import Path
 
 from halfcar_tune.errors import OutputError
 
-__all__ = ["write_atomic"]
+__all__ = ["MAX_READ_BYTES", "read_small_text", "write_atomic"]
+
+MAX_READ_BYTES = 16 * 1024 * 1024
+"""The largest file a command reads back as text (a weights file, a controller export)."""
+
+
+def read_small_text(path: str | Path, what: str) -> str:
+    """The UTF-8 text of the regular file ``path``, at most :data:`MAX_READ_BYTES`.
+
+    Raises
+    ------
+    OSError
+        It cannot be opened or read.
+    ValueError
+        It is not a regular file, is larger than the limit, or is not UTF-8 (the message
+        says which, naming ``what``).
+    """
+    import os
+    import stat
+
+    with open(path, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{what} is not a regular file")
+        data = f.read(MAX_READ_BYTES + 1)
+    if len(data) > MAX_READ_BYTES:
+        raise ValueError(f"{what} is larger than {MAX_READ_BYTES // (1024 * 1024)} MiB")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{what} is not UTF-8 text") from None
 
 
 def write_atomic(path: Path, write: Callable[[Path], object]) -> Path:

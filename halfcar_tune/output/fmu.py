@@ -49,9 +49,8 @@ def _platform() -> str:
     machine = platform.machine().lower()
     system = platform.system().lower()
     bits = "64" if machine in ("x86_64", "amd64", "aarch64", "arm64") else "32"
-    if system == "linux":
-        return f"linux{bits}" if machine in ("x86_64", "amd64", "i686", "i386") else (
-            f"{machine}-linux")
+    if system == "linux":  # FMI 2.0 names only linux32 / linux64
+        return f"linux{bits}"
     if system == "darwin":
         return "darwin64"
     return f"win{bits}"
@@ -67,6 +66,21 @@ def _guid(header: str) -> str:
     return "{" + str(uuid.UUID(hashlib.sha256(header.encode()).hexdigest()[:32])) + "}"
 
 
+def xml_text(text: str) -> str:
+    """``text`` safe in XML 1.0: control characters (illegal there) replaced by ``?``."""
+    return "".join(c if c in "\t\n\r" or (ord(c) >= 0x20 and c != "\x7f"
+                                           and not 0xD800 <= ord(c) <= 0xDFFF
+                                           and c not in "\ufffe\uffff") else "?"
+                   for c in text)
+
+
+def _xml_comment(text: str) -> str:
+    out = xml_text(text)
+    while "--" in out:
+        out = out.replace("--", "- -")
+    return out.rstrip("-")
+
+
 def model_description(ex: ControllerExport, guid: str) -> str:
     """``modelDescription.xml``: inputs ``y.<sensor>`` (value references 0..ny-1), outputs
     ``u.<force>`` (ny, ny + 1), a co-simulation of identifier :data:`FMU_IDENTIFIER`."""
@@ -75,7 +89,7 @@ def model_description(ex: ControllerExport, guid: str) -> str:
     law = ex.law
     ny = len(law.inputs)
     late = max(law.delay_samples, 1)
-    desc = (f"halfcar-tune sampled controller ({ex.kind}) of scenario {ex.scenario}; "
+    desc = xml_text(f"halfcar-tune sampled controller ({ex.kind}) of scenario {ex.scenario}; "
             f"sample time {law.sample_time:.17g} s; commands delivered {late} sample(s) "
             f"after their inputs (the scenario declares {law.delay_samples}); clip at "
             f"{law.max_force[0]:g} / {law.max_force[1]:g} N with anti-windup")
@@ -97,7 +111,9 @@ def model_description(ex: ControllerExport, guid: str) -> str:
   generationTool={quoteattr("halfcar-tune " + __version__)} variableNamingConvention="structured"
   numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="{FMU_IDENTIFIER}" canHandleVariableCommunicationStepSize="true"
-    canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true"/>
+    canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true">
+    <SourceFiles><File name="fmu.c"/></SourceFiles>
+  </CoSimulation>
   <DefaultExperiment startTime="0" stepSize="{law.sample_time:.17g}"/>
   <ModelVariables>
 {chr(10).join(rows)}
@@ -106,7 +122,7 @@ def model_description(ex: ControllerExport, guid: str) -> str:
     <Outputs>{outs}</Outputs>
   </ModelStructure>
 </fmiModelDescription>
-<!-- {escape("scenario " + ex.scenario + ", model digest " + ex.digest).replace("--", "- -")} -->
+<!-- {escape(_xml_comment("scenario " + ex.scenario + ", model digest " + ex.digest))} -->
 """
 
 
@@ -127,6 +143,7 @@ def wrapper_source(ex: ControllerExport, *, prefix: str, guid: str) -> str:
 #define NU {P}_NU
 #define LATE {late}
 #define GUID "{guid}"
+#define SAMPLE_TIME {law.sample_time:.17g} /* [s], in double whatever the header's type */
 
 typedef struct {{
     {prefix}_state s;
@@ -134,7 +151,7 @@ typedef struct {{
     double out[LATE][NU];   /* out[0]: delivered now; out[LATE - 1]: the newest command */
     double time;
     fmi2CallbackFunctions cb;
-    fmi2String name;
+    char name[64];
 }} Instance;
 
 static void logmsg(Instance *c, fmi2Status st, const char *msg)
@@ -167,7 +184,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     c = (Instance *)calloc(1, sizeof(Instance));
     if (c == NULL) return NULL;
     if (cb) c->cb = *cb;
-    c->name = name;
+    if (name) {{ strncpy(c->name, name, sizeof c->name - 1); c->name[sizeof c->name - 1] = 0; }}
     reset(c);
     return c;
 }}
@@ -214,7 +231,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {{
     Instance *x = (Instance *)c;
-    double ratio = h / {prefix}_sample_time;
+    double ratio = h / SAMPLE_TIME;
     long n = lround(ratio), k;
     int i, j;
     (void)noSetPrior;
@@ -289,11 +306,21 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2Stri
 """
 
 
-def _compiler() -> str:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+def _compiler() -> list[str]:
+    """The C compiler's command: ``$CC`` (split as a shell would: ``ccache gcc``), or
+    ``cc``, or ``gcc``."""
+    import shlex
+
+    env = os.environ.get("CC", "").strip()
+    if env:
+        try:
+            return shlex.split(env)
+        except ValueError:
+            raise FmuUnavailable(f"$CC is not a command line ({env!r})") from None
+    cc = shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise FmuUnavailable("no C compiler (cc, gcc or $CC) on this machine")
-    return cc
+    return [cc]
 
 
 def controller_fmu(ex: ControllerExport, *, prefix: str = "lqg",
@@ -321,12 +348,12 @@ def controller_fmu(ex: ControllerExport, *, prefix: str = "lqg",
         (d / "controller.h").write_text(header, encoding="utf-8")
         (d / "fmu.c").write_text(wrapper, encoding="utf-8")
         lib = d / f"{FMU_IDENTIFIER}{_library_suffix()}"
-        cmd = [cc, "-std=c99", "-O2", "-shared", "-fPIC", "-I", str(fmi), "-I", str(d),
+        cmd = [*cc, "-std=c99", "-O2", "-shared", "-fPIC", "-I", str(fmi), "-I", str(d),
                "-o", str(lib), str(d / "fmu.c"), "-lm"]
         try:
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
         except (OSError, subprocess.TimeoutExpired) as exc:
-            raise FmuUnavailable(f"the C compiler {cc} did not run ({exc})") from None
+            raise FmuUnavailable(f"the C compiler {cc[0]} did not run ({exc})") from None
         if r.returncode != 0:
             first = (r.stderr.strip().splitlines() or ["no message"])[0]
             raise FmuUnavailable(f"the C compiler failed: {first}")

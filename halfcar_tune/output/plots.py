@@ -18,7 +18,7 @@ from halfcar_tune.output.files import write_atomic
 
 if TYPE_CHECKING:
     from halfcar_tune.model.road import RoughnessClass
-    from halfcar_tune.study.tables.report_data import RoadSpectrum
+    from halfcar_tune.study.views.report_data import RoadSpectrum
 
 __all__ = [
     "TimeHistory",
@@ -149,7 +149,7 @@ def objective_axes(comfort: str = "raw") -> tuple[dict[str, str], dict[str, floa
     comfort : {"raw", "wk"}
         The study's comfort measure. With ``wk`` the comfort axis is the ISO 2631-1
         Wk-weighted acceleration x90 / limit, while feasibility is judged on the raw
-        accelerations (:mod:`halfcar_tune.study.engine.objectives`): a design is feasible or not
+        accelerations (:mod:`halfcar_tune.study.problem.objectives`): a design is feasible or not
         at any Wk comfort, so that axis carries no limit line.
 
     Returns

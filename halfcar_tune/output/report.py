@@ -1,15 +1,15 @@
 """The study report: ``report.md``, a self-contained ``report.html``, PNG plots and the CSVs.
 
 :func:`build_report` is the recipe:
-:func:`~halfcar_tune.study.tables.report_data.collect_report_data`
+:func:`~halfcar_tune.study.views.report_data.collect_report_data`
 computes everything the report shows (in the study layer), then :func:`write_report` renders
 it: the CSVs (:func:`write_tables`), the plots (:func:`draw_figures`) and the document, built
 once as typed blocks (:func:`report_blocks`, :mod:`halfcar_tune.output.document`) and rendered
 to Markdown and to HTML from them. Each renderer works on a
-:class:`~halfcar_tune.study.tables.report_data.ReportData` alone.
+:class:`~halfcar_tune.study.views.report_data.ReportData` alone.
 
 Longer than 600 lines because every section of the report is rendered here from the one
-:class:`~halfcar_tune.study.tables.report_data.ReportData`; the figures are in ``plots.py``.
+:class:`~halfcar_tune.study.views.report_data.ReportData`; the figures are in ``plots.py``.
 """
 
 from __future__ import annotations
@@ -50,9 +50,10 @@ from halfcar_tune.output.study_tables import (
     write_gains_csv,
     write_trial_csvs,
 )
-from halfcar_tune.study.engine.limits import LimitInForce, limits_in_force
-from halfcar_tune.study.engine.objectives import OBJECTIVES
-from halfcar_tune.study.tables.report_data import (
+from halfcar_tune.study.problem.limits import LimitInForce, limits_in_force
+from halfcar_tune.study.problem.objectives import OBJECTIVES
+from halfcar_tune.study.verification.verify import FINAL_WINDOW, SETTLING_BAND, Verification
+from halfcar_tune.study.views.report_data import (
     HISTORY_SETTLE,
     ReportData,
     ReportDesign,
@@ -60,8 +61,7 @@ from halfcar_tune.study.tables.report_data import (
     collect_report_data,
     require_complete_trial,
 )
-from halfcar_tune.study.tables.robust_view import RobustDesignView, RobustView
-from halfcar_tune.study.verification.verify import FINAL_WINDOW, SETTLING_BAND, Verification
+from halfcar_tune.study.views.robust_view import RobustDesignView, RobustView
 
 __all__ = ["FIGURES", "TIME_HISTORY_VARIABLES", "build_report", "draw_figures",
            "report_blocks", "report_numbers", "require_complete_trial",
@@ -231,7 +231,7 @@ def x90_table(designs: Sequence[ReportDesign], limits: Mapping[str, LimitInForce
     """Every response of every design: x90 (ratio to its limit) pass/FAIL, then the
     objectives, then the gain measures (:data:`GAIN_ROWS`, as in ``trials.csv``); every row
     with a limit in force (``limits``,
-    :func:`~halfcar_tune.study.engine.limits.limits_in_force`: Table 3, travel, tyre, the
+    :func:`~halfcar_tune.study.problem.limits.limits_in_force`: Table 3, travel, tyre, the
     saturation cap on a force, damping, step force, noise force) shows it and a verdict."""
     rows = [("variable", "unit", "limit", *[d.name for d in designs])]
     for v in VARIABLES:
@@ -249,7 +249,7 @@ def x90_table(designs: Sequence[ReportDesign], limits: Mapping[str, LimitInForce
 
 
 def _step_height(data: ReportData) -> float:
-    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN
+    from halfcar_tune.study.problem.objectives import STEP_HEIGHT_SHOWN
 
     return data.scenario.buildable.step_height or STEP_HEIGHT_SHOWN
 

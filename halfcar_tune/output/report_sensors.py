@@ -1,6 +1,6 @@
 """The report's section on an LQG study's sensors: the set, the ladder of information and
 what the sensors cost the front's designs (rendered from a
-:class:`~halfcar_tune.study.tables.sensors_view.SensorView`)."""
+:class:`~halfcar_tune.study.views.sensors_view.SensorView`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import statistics
 
 from halfcar_tune.output.document import Block, BulletList, Heading, Paragraph, Table, Text
 from halfcar_tune.output.ladder import sensor_ladder_lines
-from halfcar_tune.study.tables.sensors_view import SensorView
+from halfcar_tune.study.views.sensors_view import SensorView
 
 __all__ = ["sensor_blocks"]
 

@@ -24,13 +24,13 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.model.vehicle import STATES, static_deflection
 from halfcar_tune.output.files import write_atomic
-from halfcar_tune.study.engine.limits import LimitInForce, limits_in_force
-from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
-from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
+from halfcar_tune.study.problem.limits import LimitInForce, limits_in_force
+from halfcar_tune.study.problem.objectives import OBJECTIVES, measure
+from halfcar_tune.study.problem.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
 from halfcar_tune.study.tables.results import pareto_frame, row_design, trials_frame
 
 if TYPE_CHECKING:
-    from halfcar_tune.study.tables.report_data import ReportDesign
+    from halfcar_tune.study.views.report_data import ReportDesign
 
 __all__ = [
     "column_units",
@@ -84,7 +84,7 @@ def gain_unit(state: str) -> str:
 def column_units(columns: Iterable[str],
                  limits: Mapping[str, LimitInForce] | None = None) -> pd.DataFrame:
     """The units companion of a table with these columns: ``column, unit, description``,
-    and with ``limits`` (:func:`~halfcar_tune.study.engine.limits.limits_in_force`) ``limit,
+    and with ``limits`` (:func:`~halfcar_tune.study.problem.limits.limits_in_force`) ``limit,
     limit_source``: the limit in force on the column's value (``0.2`` a maximum, ``min
     0.05`` a least value, ``±450`` a bound on the magnitude; empty where none) and where the
     scenario sets it.
@@ -150,7 +150,7 @@ def column_units(columns: Iterable[str],
 
 
 def _limited_value(column: str) -> str:
-    """The name :func:`~halfcar_tune.study.engine.limits.limits_in_force` gives the value of
+    """The name :func:`~halfcar_tune.study.problem.limits.limits_in_force` gives the value of
     a column: ``x90_<v>`` and ``<condition>:x90_<v>`` are ``<v>``; a gain column its name."""
     if ":x90_" in column:
         return column.partition(":x90_")[2]

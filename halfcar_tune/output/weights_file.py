@@ -94,10 +94,14 @@ def read_weights_file(path: str | Path, car: HalfCar) -> GainSpec:
         not consistent (the message names the file and the entry).
     """
     source = f"--weights-file {path}"
+    from halfcar_tune.output.files import read_small_text
+
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_small_text(path, "it")
+    except OSError as exc:
         raise ParameterError(f"{source}: cannot read it ({exc.__class__.__name__})") from None
+    except ValueError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
     try:
         data = json.loads(text)
     except ValueError:

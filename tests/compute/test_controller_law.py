@@ -20,7 +20,7 @@ from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.events import RoadEvent, event_profile
 from halfcar_tune.model.road import generate_profile, resample_profile
-from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
 
 pytestmark = pytest.mark.xdist_group("controller_law")
 
@@ -52,8 +52,10 @@ def test_without_a_clip_the_law_is_the_linear_controller(loop) -> None:
     ctrl = loop[2]
     y = np.random.default_rng(0).standard_normal((400, len(ctrl.inputs))) * 1e-2
     law = law_of(ctrl, (1e12, 1e12))
+    # (the design's coordinates sum terms of 1e6 N to a few N: the order of the sums, C's
+    # here and BLAS's in simulate, moves the command by 1e-8 N)
     np.testing.assert_allclose(run_law(law, y).command, ctrl.simulate(y), rtol=1e-9,
-                               atol=1e-9)
+                               atol=1e-7)
     A, B, _, _ = law.linear()
     np.testing.assert_allclose(A, ctrl.A, rtol=0, atol=1e-12 * np.abs(ctrl.A).max())
     np.testing.assert_allclose(B, ctrl.B, rtol=0, atol=1e-12 * np.abs(ctrl.B).max())

@@ -101,7 +101,7 @@ def test_batched_designs_and_evaluations_equal_single_ones(plant) -> None:
     gradient together) against ``measure`` one by one: x90 to 1e-8 (measured 1.4e-10), and
     a weight set with no design (a zero force weight) is None in its place, not an error."""
     from halfcar_tune.errors import HalfcarError
-    from halfcar_tune.study.engine.objectives import measure, measure_many
+    from halfcar_tune.study.problem.objectives import measure, measure_many
 
     rng = np.random.default_rng(6)
     for method in ("adm", "cm"):

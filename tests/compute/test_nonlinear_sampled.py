@@ -15,7 +15,7 @@ from halfcar_tune.compute.nonlinear_sampled import sample_steps, simulate_sample
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.events import RoadEvent, event_profile
 from halfcar_tune.model.road import RoadProfile, generate_profile, resample_profile
-from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 
 SCENARIO = "paper-sensors"
 

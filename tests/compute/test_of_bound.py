@@ -20,7 +20,7 @@ from halfcar_tune.compute.of_bound import (
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.model.sensors import SensorSet
-from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 
 LAMBDA90 = 1.6448536269514722
 

@@ -20,7 +20,7 @@ from halfcar_tune.compute.of_bound import output_feedback_bound
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.model.hardware import Actuator
 from halfcar_tune.model.scenario import load_scenario
-from halfcar_tune.study.engine.objectives import sampled_plant
+from halfcar_tune.study.problem.objectives import sampled_plant
 from halfcar_tune.study.yardsticks.sensor_bounds import bound_caps
 
 

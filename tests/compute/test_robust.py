@@ -19,7 +19,7 @@ from halfcar_tune.compute.robust import (
 )
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import Weights, load_scenario
-from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.problem.objectives import measure
 from tests.helpers import paper_text_without_buildable, paper_without_buildable
 
 PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits

@@ -15,7 +15,7 @@ from halfcar_tune.compute.static import controller_dc_gain
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.lqg_structure import LqgStructure, parse_lqg_structure
 from halfcar_tune.model.robustness import Robustness
-from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 
 ROBUST = LqgStructure(recovery_force=316.0, washout=0.3, travel_stiffness=1e4)
 LIMITS = Robustness(min_disk_margin=0.67, max_time_constant=4.0, load_travel_ratio=1.0,

@@ -32,8 +32,8 @@ from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, p
 from halfcar_tune.compute.robust import RobustPlant, evaluate_robust_design, prepare_robust
 from halfcar_tune.compute.sensitivity import gain_sensitivity, x90_sensitivity
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measure_sensitivity
-from halfcar_tune.study.engine.robustness_terms import SCREEN, is_robust_constraint
+from halfcar_tune.study.problem.objectives import OBJECTIVES, measure, measure_sensitivity
+from halfcar_tune.study.problem.robustness_terms import SCREEN, is_robust_constraint
 
 H = 1e-5
 """Central-difference step in ``log10`` weight."""
@@ -226,7 +226,7 @@ def test_robustness_rows_near_their_limits_equal_central_differences() -> None:
 
 def robust_measures_alpha(plant: Plant, x: NDArray[np.float64]) -> float:
     from halfcar_tune.compute.evaluate import make_design
-    from halfcar_tune.study.engine.robustness_terms import state_robust_measures
+    from halfcar_tune.study.problem.robustness_terms import state_robust_measures
 
     return state_robust_measures(plant, make_design(plant, "adm", _weights(x)).K
                                  ).disk_margin.alpha

@@ -16,7 +16,7 @@ from halfcar_tune.compute.lqg import lqg_design
 from halfcar_tune.compute.sampled import _continuous_truth, zoh
 from halfcar_tune.model.loads import LOAD_CASES, StaticLoad
 from halfcar_tune.model.sensors import SENSORS, sensor_coefficients
-from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from halfcar_tune.compute.tolerance import (
 )
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
 
 BODY = [v for v in TABLE3_VARIABLES if v not in ("f1", "f2")]
 
@@ -129,7 +129,7 @@ def test_plain_lqg_fails_a_gain_corner_the_structured_one_survives(sensors) -> N
     actuator gain; paper-sensors' [lqg] structure keeps it stable there."""
     plant, sp, ctrl = sensors
     from halfcar_tune.compute.lqg import lqg_design
-    from halfcar_tune.study.engine.objectives import lqg_problem
+    from halfcar_tune.study.problem.objectives import lqg_problem
 
     plain = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
     both = [ModelDraw("both x1.4", (1.4, 1.4))]
@@ -163,7 +163,7 @@ def test_a_speed_scheduled_controller_is_the_design_at_that_speed(sensors) -> No
     """The schedule at the design speed gives back the nominal controller; at 15 m/s the
     scheduled controller (its filter's road model and rear-wheel delay that speed's) does
     better on that car than the nominal one, whose road model is wrong there."""
-    from halfcar_tune.study.engine.objectives import speed_schedule
+    from halfcar_tune.study.problem.objectives import speed_schedule
 
     plant, sp, ctrl = sensors
     sched = speed_schedule(plant, "adm", plant.scenario.weights)

@@ -22,8 +22,8 @@ from halfcar_tune.output.export import build_export
 from tests.helpers import cli
 
 
-@pytest.fixture(scope="module")
-def design():
+def table5_export():
+    """Table 5's LQG design on paper-sensors, built for export."""
     plant = prepare("paper-sensors")
     sp = sample_plant(plant, plant.scenario.sensors, wk=False)
     ctrl = lqg_design(sp, make_design(plant, "adm"))
@@ -31,6 +31,11 @@ def design():
     return build_export(plant, sp, ctrl, kind="lqg", design={"method": "adm"}, source=None,
                         x90=ev.x90, spectral_radius=ev.spectral_radius,
                         rng=np.random.default_rng(0))
+
+
+@pytest.fixture(scope="module")
+def design():
+    return table5_export()
 
 
 def _write(folder: Path, design, fmu: bool = False):

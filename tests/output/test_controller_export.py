@@ -73,7 +73,7 @@ def test_the_set_and_its_metadata(export) -> None:
         assert i["unit"] in ("m", "rad", "m/s", "rad/s", "m/s^2") and i["measures"]
         assert i["noise_density"] >= 0
     assert [o["name"] for o in data["outputs"]] == ["f1", "f2"]
-    assert data["law"]["realisation"] == "balanced"
+    assert data["law"]["realisation"] == ("balanced" if data["kind"] == "lqg" else "static")
     header = (out / "controller.h").read_text()
     assert data["model_digest"] in header and "anti-windup" in header
 
@@ -174,6 +174,10 @@ def test_the_c_header_replays_the_vectors(export, precision, tmp_path) -> None:
     tol = vec[f"tolerance_{precision}_N"]
     assert got.shape == want.shape
     assert np.abs(got - want).max() <= tol
+    # and the header sums as halfcar-tune's own run of that precision does, in the same
+    # order: the float header gives the vectors' u_float32 to 1e-4 N (not merely 0.1 N)
+    own = np.vstack([np.array(seq[f"u_{precision}"]) for seq in vec["sequences"]])
+    assert np.abs(got - own).max() <= (1e-4 if precision == "float32" else tol)
 
 
 @needs_gcc
@@ -218,7 +222,7 @@ def test_python_control_recomputes_the_loop(lqg_export) -> None:
     import scipy.linalg as sla
 
     from halfcar_tune import control_systems
-    from halfcar_tune.study.engine.objectives import lqg_controller, sampled_plant
+    from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
 
     out, data, _ = lqg_export
     plant = prepare("paper-sensors")
@@ -321,7 +325,7 @@ def test_cli_controller_is_the_searched_one_with_the_actuator_lag(tmp_path) -> N
     from halfcar_tune.compute.controller_law import law_of
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.engine.objectives import lqg_controller, measure, sampled_plant
+    from halfcar_tune.study.problem.objectives import lqg_controller, measure, sampled_plant
 
     text = (Path(__file__).parents[2] / "halfcar_tune" / "scenarios"
             / "paper-sensors.toml").read_text()

@@ -13,9 +13,9 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.output.report import x90_table
 from halfcar_tune.output.study_tables import write_study_csvs
-from halfcar_tune.study.engine.limits import limits_in_force
 from halfcar_tune.study.engine.search import tune
-from halfcar_tune.study.tables.report_data import reference_designs
+from halfcar_tune.study.problem.limits import limits_in_force
+from halfcar_tune.study.views.report_data import reference_designs
 
 
 @pytest.fixture(scope="module")

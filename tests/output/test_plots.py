@@ -12,7 +12,7 @@ import pytest
 
 from halfcar_tune.model.road import ISO8608_CLASSES, RoadParams
 from halfcar_tune.output import plots
-from halfcar_tune.study.tables.report_data import RoadSpectrum
+from halfcar_tune.study.views.report_data import RoadSpectrum
 
 
 @pytest.fixture

@@ -19,8 +19,8 @@ import pytest
 
 from halfcar_tune.cli import main
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.study.engine.objectives import OBJECTIVES
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import OBJECTIVES
 from halfcar_tune.study.tables.results import GAIN_COLUMNS
 
 # one pytest-xdist worker: the report fixture is made once
@@ -287,7 +287,7 @@ def test_the_document_renders_from_report_data_alone(report: Path) -> None:
     from halfcar_tune.output.document import render_markdown
     from halfcar_tune.output.report import report_blocks
     from halfcar_tune.study.store.opening import load_existing_study
-    from halfcar_tune.study.tables.report_data import collect_report_data
+    from halfcar_tune.study.views.report_data import collect_report_data
 
     data = collect_report_data(
         load_existing_study("small", f"sqlite:///{report.parent / 's.db'}"), duration=5.0)

@@ -33,8 +33,8 @@ from halfcar_tune.output.document import (
 )
 from halfcar_tune.output.files import write_atomic
 from halfcar_tune.output.report import build_report
-from halfcar_tune.study.engine.config import SearchConfig
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.config import SearchConfig
 from halfcar_tune.study.store.opening import load_existing_study
 
 ROOT = Path(__file__).resolve().parents[2]

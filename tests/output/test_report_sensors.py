@@ -10,8 +10,8 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.model.sensors import SENSORS
 from halfcar_tune.output.report import build_report
-from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.tables.results import pareto_frame, row_weights, trials_frame
 from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 
@@ -60,6 +60,6 @@ def test_sensors_section_holds_the_set_the_ladder_and_the_costs(lqg_report) -> N
 def test_a_state_study_has_no_sensors_section(tmp_path: Path) -> None:
     r = tune(trials=6, scenario="paper", refine=False, verify=False,
              storage=f"sqlite:///{tmp_path / 's.db'}")
-    from halfcar_tune.study.tables.report_data import collect_report_data
+    from halfcar_tune.study.views.report_data import collect_report_data
 
     assert collect_report_data(r.study, duration=2.0).sensors is None

@@ -14,13 +14,13 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.output.document import render_html, render_markdown
 from halfcar_tune.output.report import report_blocks
 from halfcar_tune.study.engine.search import tune
-from halfcar_tune.study.tables.report_data import (
+from halfcar_tune.study.verification.verify import verify_design
+from halfcar_tune.study.views.report_data import (
     VERIFY_SETTINGS,
     ReportData,
     collect_report_data,
     verification_rng,
 )
-from halfcar_tune.study.verification.verify import verify_design
 
 SEED = 3
 
@@ -161,7 +161,7 @@ def test_design_table_gives_each_designs_damping_gains_and_forces(data: ReportDa
 def test_time_history_is_simulate_nonlinear_on_the_seeded_road(data: ReportData) -> None:
     from halfcar_tune.compute.nonlinear import DEFAULT_DT, simulate_nonlinear
     from halfcar_tune.model.road import generate_profile
-    from halfcar_tune.study.tables.report_data import HISTORY_SETTLE, _road_seed
+    from halfcar_tune.study.views.report_data import HISTORY_SETTLE, _road_seed
 
     plant = prepare("paper")
     best = data.chosen[0]

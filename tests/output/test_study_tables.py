@@ -105,7 +105,7 @@ def _front_as_written(trials: pd.DataFrame, out: Path) -> pd.DataFrame:
 
 
 def _dominated_rows(front: pd.DataFrame) -> int:
-    from halfcar_tune.study.engine.front import pareto_mask
+    from halfcar_tune.study.problem.front import pareto_mask
 
     return int((~pareto_mask(front[["comfort", "handling", "force"]].to_numpy())).sum())
 

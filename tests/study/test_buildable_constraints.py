@@ -10,8 +10,8 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import ScenarioError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
-from halfcar_tune.study.engine import objectives as o
-from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
+from halfcar_tune.study.problem import objectives as o
+from halfcar_tune.study.problem.robustness_terms import is_robust_constraint
 
 
 def _scenario(tmp_path, text: str):

@@ -12,7 +12,7 @@ import pytest
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import exact_delay_x90, make_design, prepare
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.yardsticks.direct import direct_gain, measure_gain
 from halfcar_tune.study.yardsticks.yardstick import cached_direct, direct_certificate
 from tests.helpers import cli

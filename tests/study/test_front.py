@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from halfcar_tune.study.engine.front import FrontQuality, hypervolume, hypervolume_history
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.front import FrontQuality, hypervolume, hypervolume_history
 
 
 def test_single_points_and_unions_of_boxes() -> None:

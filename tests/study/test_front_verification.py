@@ -13,7 +13,7 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.model.buildable import Buildable
 from halfcar_tune.model.scenario import load_scenario
-from halfcar_tune.study.engine.front import pareto_mask
+from halfcar_tune.study.problem.front import pareto_mask
 from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 from halfcar_tune.study.verification import front as vf
 from halfcar_tune.study.verification import verify as verify_mod

@@ -11,9 +11,10 @@ from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import exact_delay_x90
 from halfcar_tune.compute.weighting import GainSpec, gain_design
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.gain_refine import plant_solver, run_gain_task, solve_gain
-from halfcar_tune.study.engine.robustness_terms import is_robust_constraint
+from halfcar_tune.study.engine.gain_refine import run_gain_task
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.gain_solve import plant_solver, solve_gain
+from halfcar_tune.study.problem.robustness_terms import is_robust_constraint
 
 
 @pytest.mark.parametrize("seed", [0, 3])

@@ -13,10 +13,10 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.design_spec import trial_spec
-from halfcar_tune.study.engine.refine import GAIN
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.design_spec import trial_spec
+from halfcar_tune.study.problem.local_solve import GAIN
 from halfcar_tune.study.tables.results import row_design, trials_frame
 from tests.helpers import cli
 

@@ -14,8 +14,8 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.lmi import comfort_bound
-from halfcar_tune.study.engine import objectives
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.tables.results import best_feasible_designs, trials_frame
 from halfcar_tune.study.yardsticks import yardstick
 from halfcar_tune.study.yardsticks.direct import direct_gain, measure_gain

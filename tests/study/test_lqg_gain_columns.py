@@ -16,13 +16,13 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robustness import lqg_loop_damping
 from halfcar_tune.compute.static import controller_dc_gain, lqg_step_force
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.objectives import (
+from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import (
     STEP_FORCE_MARGIN,
     force_limits,
     lqg_controller,
     sampled_plant,
 )
-from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.tables.results import GAIN_COLUMNS, trials_frame
 
 

@@ -18,10 +18,10 @@ from halfcar_tune.compute.robust_lqg import structured_lqg_design
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.errors import EvaluationError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.config import SearchConfig, default_study_name
 from halfcar_tune.study.engine.refine import LQG_REFINE_MAX, refine_budget
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.config import SearchConfig, default_study_name
 from halfcar_tune.study.store.fingerprint import model_identity
 from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 from tests.helpers import cli
@@ -41,7 +41,7 @@ def _reference_x90(params: dict[str, float], *, via_design: bool = False) -> dic
     """``evaluate_lqg`` of the weights' LQG controller, built here from the public pieces:
     the scenario's sampled plant (no Wk filters, raw comfort), its ``[lqg]`` structure and
     the weights' problem
-    (Bryson's rule, :func:`~halfcar_tune.study.engine.objectives.lqg_problem`), or with
+    (Bryson's rule, :func:`~halfcar_tune.study.problem.objectives.lqg_problem`), or with
     ``via_design`` the continuous design's problem (equal to rounding)."""
     plant = prepare(load_scenario(SCENARIO))
     s = plant.scenario

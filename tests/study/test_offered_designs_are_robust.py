@@ -23,8 +23,8 @@ from halfcar_tune.compute.tolerance import ModelDraw, draw_plant
 from halfcar_tune.model.events import RoadEvent, event_profile
 from halfcar_tune.model.road import resample_profile
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.objectives import lqg_controller, lqg_problem, sampled_plant
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import lqg_controller, lqg_problem, sampled_plant
 from halfcar_tune.study.tables.results import pareto_frame, trials_frame
 
 pytestmark = pytest.mark.slow

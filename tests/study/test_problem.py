@@ -14,8 +14,8 @@ from optuna.trial import TrialState
 import halfcar_tune
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study.engine.problem import SearchProblem
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.search_problem import SearchProblem
 
 REL = 1e-12
 """``evaluate_weights`` with ``batched=False`` against the stored trials (the same call:

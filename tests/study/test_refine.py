@@ -14,16 +14,11 @@ import pytest
 from optuna.trial import TrialState
 
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
-from halfcar_tune.study.engine.front import hypervolume
-from halfcar_tune.study.engine.objectives import OBJECTIVES, TrialMeasures
-from halfcar_tune.study.engine.refine import (
-    GAIN,
-    HYPERVOLUME,
-    local_solve,
-    plan_tasks,
-    refine_budget,
-)
+from halfcar_tune.study.engine.refine import plan_tasks, refine_budget
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.front import hypervolume
+from halfcar_tune.study.problem.local_solve import GAIN, HYPERVOLUME, local_solve
+from halfcar_tune.study.problem.objectives import OBJECTIVES, TrialMeasures
 from halfcar_tune.study.store.opening import load_existing_study
 from tests.helpers import ROOT, cli, paper_without_buildable, states, wait_for_trials
 
@@ -222,7 +217,7 @@ def test_kill_9_during_refinement_resumes_exactly(tmp_path: Path, delay: float) 
 def test_penalty_multistart_gives_its_best_starts_full_iterations(refined_study) -> None:
     """Planning a penalty study's tasks: the three best feasible designs first, each with the
     full iterations, the rest with the capped count (the study's own trials stand in)."""
-    from halfcar_tune.study.engine.refine import CAPPED_ITERATIONS, MAX_ITERATIONS
+    from halfcar_tune.study.problem.local_solve import CAPPED_ITERATIONS, MAX_ITERATIONS
 
     trials = [t for t in refined_study.trials if "refine_key" not in t.user_attrs]
     for t in trials:  # read them as penalty trials: objectives in the attributes
@@ -256,7 +251,7 @@ def test_hypervolume_solve_moves_on_a_dense_front() -> None:
 def test_the_front_alone_gives_the_whole_plan(refined_study) -> None:
     """A worker plans from the feasible front only (it keeps the front between claims):
     the same tasks, in the same order, as from every trial."""
-    from halfcar_tune.study.engine.front import pareto_mask
+    from halfcar_tune.study.problem.front import pareto_mask
 
     trials = refined_study.trials
     feas = [t for t in trials if all(v <= 0 for v in t.constraints.values())]

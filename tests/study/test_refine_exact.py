@@ -12,15 +12,14 @@ from optuna.distributions import FloatDistribution
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.objectives import MeasureSensitivity, TrialMeasures
-from halfcar_tune.study.engine.refine import (
+from halfcar_tune.study.engine.refine import RefineTask, run_task
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.local_solve import (
     EXACT_GRADIENT_COST,
     MAX_ITERATIONS,
-    RefineTask,
     local_solve,
-    run_task,
 )
+from halfcar_tune.study.problem.objectives import MeasureSensitivity, TrialMeasures
 from tests.study.test_refine import _toy
 
 BOUNDS = [(-3.0, 3.0)] * 10

@@ -108,7 +108,7 @@ def test_study_killed_during_creation_resumes(tmp_path: Path) -> None:
 
 def _create(args: tuple[str, ...]) -> str:
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.problem.config import SearchConfig
     from halfcar_tune.study.store.opening import open_or_create_study
 
     url, name, start, *options = args
@@ -378,7 +378,7 @@ def test_a_linear_algebra_failure_is_an_evaluation_error(monkeypatch: pytest.Mon
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.errors import EvaluationError
     from halfcar_tune.model.scenario import Weights
-    from halfcar_tune.study.engine import objectives
+    from halfcar_tune.study.problem import objectives
 
     def broken(*args: object, **kw: object) -> None:
         raise np.linalg.LinAlgError("Array must not contain infs or NaNs")

@@ -14,7 +14,7 @@ from halfcar_tune.compute.evaluate import covariance_x90, make_design, prepare
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.study.engine.search import tune
-from halfcar_tune.study.tables.report_data import ReportData, collect_report_data
+from halfcar_tune.study.views.report_data import ReportData, collect_report_data
 
 
 @pytest.fixture(scope="module")

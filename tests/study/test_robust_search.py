@@ -12,9 +12,9 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import evaluate_robust, prepare_robust
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
-from halfcar_tune.study.engine.config import DEFAULT_BOUNDS, SearchConfig
-from halfcar_tune.study.engine.objectives import OBJECTIVES, measure
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.config import DEFAULT_BOUNDS, SearchConfig
+from halfcar_tune.study.problem.objectives import OBJECTIVES, measure
 from halfcar_tune.study.store.fingerprint import model_identity
 from halfcar_tune.study.store.opening import study_scenario
 from halfcar_tune.study.tables.results import condition_columns, trials_frame

@@ -14,10 +14,10 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import evaluate_robust
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.output.report import robust_design_table
-from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.tables.results import row_weights, trials_frame
-from halfcar_tune.study.tables.robust_view import collect_robust_view
+from halfcar_tune.study.views.robust_view import collect_robust_view
 from tests.helpers import paper_text_without_buildable, paper_without_buildable
 
 PAPER = paper_text_without_buildable()  # the mechanics, without the buildability limits

@@ -14,8 +14,8 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.robust import prepare_robust
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.objectives import measure
 from halfcar_tune.study.engine.runner import robust_yardstick_lines
+from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.yardsticks.yardstick import cached_robust_bound, fingerprint, robust_bound
 from tests.helpers import paper_text_without_buildable, restored_bound_cache
 
@@ -131,7 +131,7 @@ def test_direct_gain_on_every_condition(tmp_path: Path) -> None:
     stability margin on both, no worse than its start, and measured like any robust gain."""
     from halfcar_tune.compute.evaluate import make_design
     from halfcar_tune.compute.robust import evaluate_gain_robust
-    from halfcar_tune.study.engine.objectives import robust_measures
+    from halfcar_tune.study.problem.objectives import robust_measures
     from halfcar_tune.study.yardsticks.direct import (
         STABILITY_MARGIN,
         direct_gain_robust,

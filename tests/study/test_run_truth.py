@@ -158,7 +158,7 @@ def test_every_study_holds_the_21_warm_start_trials_whatever_jobs(tmp_path: Path
 
 def _config(tmp_path: Path, trials: int, **kw: object) -> object:
     from halfcar_tune.model.scenario import load_scenario
-    from halfcar_tune.study.engine.config import SearchConfig
+    from halfcar_tune.study.problem.config import SearchConfig
 
     s = load_scenario("paper")
     return SearchConfig(scenario=s, method="adm", mode="pareto", comfort="raw",
@@ -342,7 +342,7 @@ def test_the_dashboard_refuses_a_missing_database(tmp_path: Path) -> None:
 
 
 def test_jobs_has_an_upper_bound(tmp_path: Path) -> None:
-    from halfcar_tune.study.engine.config import MAX_JOBS
+    from halfcar_tune.study.problem.config import MAX_JOBS
 
     assert 4 <= MAX_JOBS <= 64
     r = cli("run", "--jobs", str(MAX_JOBS + 1), "--trials", "5", "--storage",

@@ -21,10 +21,11 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import DesignError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine import objectives, worker
-from halfcar_tune.study.engine.front import pareto_mask
-from halfcar_tune.study.engine.objectives import INFEASIBLE_OFFSET, OBJECTIVES, measure
+from halfcar_tune.study.engine import worker
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.front import pareto_mask
+from halfcar_tune.study.problem.objectives import INFEASIBLE_OFFSET, OBJECTIVES, measure
 from halfcar_tune.study.store.opening import load_existing_study
 from halfcar_tune.study.tables.results import (
     GAIN_COLUMNS,
@@ -355,7 +356,7 @@ def test_the_cli_offers_every_sampler() -> None:
     import argparse
 
     from halfcar_tune.cli.app import build_parser
-    from halfcar_tune.study.engine.config import SAMPLERS
+    from halfcar_tune.study.problem.config import SAMPLERS
 
     run = next(a for a in build_parser()._actions
                if isinstance(a, argparse._SubParsersAction))

@@ -108,13 +108,13 @@ def test_the_report_simulates_what_verify_scenario_does(lagged) -> None:
     verification of a design gives exactly the numbers ``verify`` gives on the scenario the
     study was made on (same seed, same settings)."""
     from halfcar_tune.compute.evaluate import make_design, prepare
-    from halfcar_tune.study.tables.report_data import (
+    from halfcar_tune.study.verification.verify import verify_design
+    from halfcar_tune.study.views.report_data import (
         ReportDesign,
         report_plant,
         verification_rng,
         verifications,
     )
-    from halfcar_tune.study.verification.verify import verify_design
 
     study, _ = lagged
     plant = report_plant(study)
@@ -136,7 +136,7 @@ def test_the_report_simulates_what_verify_scenario_does(lagged) -> None:
 
 def test_an_older_study_without_hardware_is_refused_by_the_report(study) -> None:
     from halfcar_tune.study.store.fingerprint import HARDWARE_KEYS
-    from halfcar_tune.study.tables.report_data import report_plant
+    from halfcar_tune.study.views.report_data import report_plant
 
     study.set_user_attr("model", {k: v for k, v in study.user_attrs["model"].items()
                                   if k not in HARDWARE_KEYS})

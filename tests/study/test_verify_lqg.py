@@ -10,8 +10,8 @@ import pytest
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
 from halfcar_tune.model.events import RoadEvent
-from halfcar_tune.study.engine.objectives import lqg_problem, sampled_plant
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 from halfcar_tune.study.tables.results import trials_frame
 from halfcar_tune.study.verification.front import FRONT_SETTINGS, VERIFY_PREFIX
 from halfcar_tune.study.verification.verify import verify_controller

@@ -1,172 +1,21 @@
-"""Refinement in the gain: the best-comfort design's 2 x 12 gain moved directly, under every
-limit the search holds, and handed back as weights.
-
-The ten diagonal weights of Bryson's rule cannot express the best buildable gains: on
-``paper`` their refinement ends at comfort 0.3196 (a local optimum of the weights, every
-start ending there), while the same limits admit gains of about half that comfort
-(docs/search.md). Every stabilising gain is the LQR gain of a full weighting
-(:func:`~halfcar_tune.compute.weighting.matched_weights`), so the search may move ``K``
-itself and still hand the user weights. One task of the refinement (:data:`GAIN`, planned by
-:func:`~halfcar_tune.study.engine.refine.plan_tasks` after the weights' comfort solve) does:
-
-    minimise  t   over  x (24 coordinates: K = K0 + x * scale, scale = |K0| entrywise)
-    subject to  both comfort terms <= t, every constraint of the trial's measures <= 0
-
-(the Table 3 limits, the x90 caps, damping, step and noise force, saturation and the
-``[robustness]`` limits: exactly the constraints of a weight trial) by SLSQP with exact
-gradients along the 24 coordinates
-(:func:`~halfcar_tune.study.engine.objectives.measure_gain_sensitivity`). Two of those
-limits are not smooth (the least damping is a minimum over modes, the disk margin a maximum
-over frequency), and SLSQP converges from outside: its iterates end up to 1e-2 beyond them,
-so that a solve kept ``1e-7`` inside found no feasible point better than its start. The
-solve therefore runs in :data:`STAGES`, each keeping every constraint a margin inside (2 %,
-then 0.5 %, 0.2 %, 0.05 % and 0.01 %), each starting from the best feasible point of the one
-before, and each ending with a bisection back from its last iterate
-(:func:`~halfcar_tune.study.engine.refine.local_solve`). Measured on ``paper`` (the trial's
-full constraint set, disk margin 0.67 and time constant 4 s included): from the weights'
-best comfort 0.3196 to 0.1716 in the main job (seeds 0 to 2; 0.1702 from another run's best
-weight design), in about 2,600 evaluations, 7 s; from each of the eight best designs of a
-200-trial study, 0.171 to 0.180 (a landscape of local optima).
-
-The trial it writes has the start's weights as its parameters (the sampler's space stays
-the weights) and the gain in its attribute ``design_gain`` (``K`` [N per state unit] and the
-start's force weight ``R`` [1/N^2]); every reader designs it with
-:func:`~halfcar_tune.compute.weighting.gain_design`.
-"""
+"""The search's gain task: from a Bryson trial's design, the gain solve
+(:mod:`halfcar_tune.study.problem.gain_solve`, whose docstring gives the formulation and the
+figures), handed back as a gain design."""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 
 import numpy as np
-from numpy.typing import NDArray
 
-from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import Plant
-from halfcar_tune.compute.weighting import GainSpec, gain_design
+from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.objectives import MeasureSensitivity, TrialMeasures
-from halfcar_tune.study.engine.refine import GAIN, local_solve
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.gain_solve import plant_solver, solve_gain
 
-__all__ = ["GAIN", "GAIN_BOX", "STAGES", "GainSolve", "gain_scale", "plant_solver",
-           "run_gain_task", "solve_gain"]
-
-STAGES: tuple[tuple[float, int], ...] = ((0.02, 150), (0.005, 60), (0.002, 40), (5e-4, 40),
-                                         (1e-4, 30))
-"""``(margin, SLSQP iterations)`` of each stage of a gain solve (see the module docstring)."""
-GAIN_BOX = 5.0
-"""Each coordinate stays within +- this many times its start entry's scale (the box of the
-solve)."""
-
-
-def gain_scale(K0: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The scale of each gain coordinate, ``K = K0 + x * gain_scale(K0)``: each entry's own
-    magnitude, at least 1e-3 of its row's largest (so that a zero entry can move)."""
-    return np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max(axis=1, keepdims=True))
-
-
-@dataclass(frozen=True)
-class GainSolve:
-    """The outcome of a gain solve."""
-
-    K: NDArray[np.float64] | None
-    """The best feasible gain found [N per state unit], or None if none beat the start."""
-    start_value: float
-    """Comfort of the start [-]."""
-    value: float
-    """Comfort of :attr:`K` (the start's if None) [-]."""
-    evaluations: int
-    """Design evaluations, counted as :func:`local_solve` counts them."""
-
-
-def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
-               measure_design: Callable[[Design], TrialMeasures | None],
-               sensitivity: Callable[[Design, NDArray[np.float64]], MeasureSensitivity] | None,
-               design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], Design],
-               *, stages: tuple[tuple[float, int], ...] = STAGES) -> GainSolve:
-    """Minimise comfort over the gain from ``K0`` (see the module docstring).
-
-    Parameters
-    ----------
-    K0 : ndarray (2, 12)
-        Start gain [N per state unit] (its design feasible).
-    R : ndarray (2, 2)
-        Force weight of the matched weighting [1/N^2].
-    measure_design : callable
-        Design -> its measures, or None where there are none.
-    sensitivity : callable, optional
-        ``(design, directions)`` -> the exact Jacobians along ``directions`` (d, 2, 12); None:
-        forward differences.
-    design_gain : callable
-        ``(K, R)`` -> the design of the gain (raising :class:`HalfcarError` where there is
-        none, such as an unstable loop).
-    stages : tuple
-        ``(margin, iterations)`` per stage.
-    """
-    K0 = np.asarray(K0, dtype=float)
-    scale = gain_scale(K0)
-    directions = np.zeros((K0.size, *K0.shape))
-    for j in range(K0.size):
-        directions[j].flat[j] = scale.flat[j]
-    designs: dict[bytes, Design] = {}
-
-    def gain(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        return K0 + x.reshape(K0.shape) * scale
-
-    def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
-        try:
-            d = designs[x.tobytes()] = design_gain(gain(x), R)
-        except HalfcarError:
-            return None
-        return measure_design(d)
-
-    def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
-        assert sensitivity is not None
-        d = designs.get(x.tobytes())
-        return sensitivity(d if d is not None else design_gain(gain(x), R), directions)
-
-    x = np.zeros(K0.size)
-    evaluations = 0
-    start = math.nan
-    value = math.nan
-    improved = False
-    for margin, iterations in stages:
-        r = local_solve(measure, x, [(-GAIN_BOX, GAIN_BOX)] * K0.size, "comfort", {},
-                        max_iterations=iterations, margin=margin,
-                        jacobian=jacobian if sensitivity is not None else None)
-        evaluations += r.evaluations
-        if math.isnan(start):
-            start = value = r.start_value
-        if r.x is not None and r.value < value:
-            x, value, improved = r.x, r.value, True
-        designs.clear()  # each stage measures anew from its start
-    return GainSolve(gain(x) if improved else None, start, value, evaluations)
-
-
-def plant_solver(plant: Plant, comfort: str
-                 ) -> tuple[Callable[[Design], TrialMeasures | None],
-                            Callable[[Design, NDArray[np.float64]], MeasureSensitivity],
-                            Callable[[NDArray[np.float64], NDArray[np.float64]], Design]]:
-    """The three callables of :func:`solve_gain` on ``plant``: the trial's measures, their
-    exact Jacobians, the gain's design."""
-
-    def measure_design(d: Design) -> TrialMeasures | None:
-        try:
-            return objectives.measure_design(plant, d, comfort=comfort)
-        except HalfcarError:
-            return None
-
-    def sensitivity(d: Design, directions: NDArray[np.float64]) -> MeasureSensitivity:
-        return objectives.measure_gain_sensitivity(plant, d, directions, comfort=comfort)
-
-    def design_gain(K: NDArray[np.float64], R: NDArray[np.float64]) -> Design:
-        return gain_design(plant.car, K, R)
-
-    return measure_design, sensitivity, design_gain
+__all__ = ["run_gain_task"]
 
 
 def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float]

@@ -27,8 +27,8 @@ if TYPE_CHECKING:
 
     from halfcar_tune.compute.evaluate import Plant
     from halfcar_tune.model.scenario import Scenario
-    from halfcar_tune.study.engine.config import SearchConfig
     from halfcar_tune.study.engine.search import Progress, TuneResult
+    from halfcar_tune.study.problem.config import SearchConfig
     from halfcar_tune.study.store.storage import StorageSpec
     from halfcar_tune.study.yardsticks.direct import DirectGain
     from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds
@@ -259,7 +259,7 @@ def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | No
     """The ladder of an LQG run: the sensor bounds (raw comfort) and the best design's
     weights measured as continuous state feedback."""
     from halfcar_tune.errors import DesignError, EvaluationError
-    from halfcar_tune.study.engine.objectives import measure
+    from halfcar_tune.study.problem.objectives import measure
     from halfcar_tune.study.tables.results import row_weights
     from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 

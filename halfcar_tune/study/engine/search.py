@@ -33,12 +33,6 @@ from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, load_scenario
-from halfcar_tune.study.engine.config import (
-    SearchConfig,
-    default_study_name,
-    resolve_controller,
-)
-from halfcar_tune.study.engine.front import FrontQuality
 from halfcar_tune.study.engine.worker import (
     FAIL_RATIO,
     FAIL_STREAK,
@@ -46,6 +40,12 @@ from halfcar_tune.study.engine.worker import (
     Worker,
     commonest_fail_reason,
 )
+from halfcar_tune.study.problem.config import (
+    SearchConfig,
+    default_study_name,
+    resolve_controller,
+)
+from halfcar_tune.study.problem.front import FrontQuality
 from halfcar_tune.study.store.opening import open_or_create_study
 from halfcar_tune.study.store.optuna_adapter import TrialCursor
 from halfcar_tune.study.store.storage import DEFAULT_STORAGE, StorageSpec
@@ -304,7 +304,7 @@ def tune(
     comfort : {"raw", "wk"}
         Passenger-acceleration measure: plain or ISO 2631-1 Wk-weighted.
     study_name : str, optional
-        Default: :func:`~halfcar_tune.study.engine.config.default_study_name`.
+        Default: :func:`~halfcar_tune.study.problem.config.default_study_name`.
     storage : str
         Optuna storage URL (``sqlite:///...``, ``postgresql://...``, ``journal:...``).
     seed : int
@@ -328,7 +328,7 @@ def tune(
     controller : {"state", "lqg"}, optional
         The design of the weights: the continuous state-feedback gain, or the sampled LQG
         controller on the scenario's ``[sensors]``
-        (:mod:`~halfcar_tune.study.engine.objectives`); default ``lqg`` on a scenario with
+        (:mod:`~halfcar_tune.study.problem.objectives`); default ``lqg`` on a scenario with
         ``[sensors]``, else ``state``.
     progress : callable, optional
         Called with a :class:`Progress` after each trial (one job) or every 0.2 s (several).

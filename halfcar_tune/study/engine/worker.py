@@ -54,10 +54,6 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.config import SearchConfig, make_sampler, warm_start, worker_seed
-from halfcar_tune.study.engine.design_spec import DESIGN_GAIN, gain_record_spec, is_gain_trial
-from halfcar_tune.study.engine.front import is_feasible, pareto_mask
 from halfcar_tune.study.engine.gain_refine import run_gain_task
 from halfcar_tune.study.engine.refine import (
     GAIN,
@@ -66,6 +62,10 @@ from halfcar_tune.study.engine.refine import (
     refine_budget,
     run_task,
 )
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.config import SearchConfig, make_sampler, warm_start, worker_seed
+from halfcar_tune.study.problem.design_spec import DESIGN_GAIN, gain_record_spec, is_gain_trial
+from halfcar_tune.study.problem.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.opening import open_or_create_study
 from halfcar_tune.study.store.optuna_adapter import (
     TrialCursor,

@@ -21,7 +21,7 @@ from halfcar_tune import __version__
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import Scenario, list_scenarios, load_scenario
-from halfcar_tune.study.engine.config import SearchConfig
+from halfcar_tune.study.problem.config import SearchConfig
 from halfcar_tune.study.store.fingerprint import (
     HARDWARE_KEYS,
     digest,

@@ -44,11 +44,10 @@ from typing import Any
 from urllib.parse import quote
 
 from halfcar_tune.errors import ParameterError, StudyError
+from halfcar_tune.study.problem import DEFAULT_STORAGE
 
 __all__ = ["DEFAULT_STORAGE", "BudgetLock", "StorageSpec", "first_line", "parse_storage",
            "root_cause"]
-
-DEFAULT_STORAGE = "sqlite:///studies/halfcar.db"
 
 
 @dataclass(frozen=True)

@@ -1,1 +1,2 @@
-"""Typed tables for the output layer: trials and front, report data, robust view, baseline."""
+"""Typed tables of a study's trials for every producer: the trials and the front, and the
+paper's baseline."""

@@ -14,10 +14,10 @@ from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.design_spec import DESIGN_GAIN, DesignSpec
-from halfcar_tune.study.engine.front import is_feasible, pareto_mask
-from halfcar_tune.study.engine.objectives import OBJECTIVES
-from halfcar_tune.study.engine.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
+from halfcar_tune.study.problem.design_spec import DESIGN_GAIN, DesignSpec
+from halfcar_tune.study.problem.front import is_feasible, pareto_mask
+from halfcar_tune.study.problem.objectives import OBJECTIVES
+from halfcar_tune.study.problem.robustness_terms import ROBUST_COLUMNS as ROBUST_COLUMN_DOCS
 from halfcar_tune.study.verification.front import read_verdicts
 
 __all__ = [
@@ -54,10 +54,10 @@ REFINE_COLUMNS = ("refined_from", "refine_kind", "evaluations")
 GAIN_COLUMNS = ("min_damping", "gain_position", "gain_rate", "step_force_f1", "step_force_f2",
                 "noise_force_f1", "noise_force_f2")
 """Columns of :func:`trials_frame` on the design's gain
-(:func:`~halfcar_tune.study.engine.objectives.gain_summary`)."""
+(:func:`~halfcar_tune.study.problem.objectives.gain_summary`)."""
 ROBUST_COLUMNS: tuple[str, ...] = tuple(ROBUST_COLUMN_DOCS)
 """Columns of :func:`trials_frame` on the design's robustness, filled where the scenario sets
-``[robustness]`` limits (:data:`~halfcar_tune.study.engine.robustness_terms.ROBUST_COLUMNS`)."""
+``[robustness]`` limits (:data:`~halfcar_tune.study.problem.robustness_terms.ROBUST_COLUMNS`)."""
 VERIFY_COLUMNS = ("linear_feasible", "verified", "verify_reasons")
 """Columns of :func:`trials_frame` on the time-domain verification."""
 

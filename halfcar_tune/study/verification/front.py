@@ -26,8 +26,8 @@ import optuna
 from halfcar_tune.compute.evaluate import Plant, make_design
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError
-from halfcar_tune.study.engine.design_spec import DesignSpec, trial_spec
-from halfcar_tune.study.engine.front import is_feasible, pareto_mask
+from halfcar_tune.study.problem.design_spec import DesignSpec, trial_spec
+from halfcar_tune.study.problem.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.fingerprint import digest, records_hardware
 
 __all__ = [
@@ -155,7 +155,7 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
         if isinstance(w, GainSpec):
             return verify_design(plant, w.K, rng=rng, label=label, **settings)
         if controller == "lqg":
-            from halfcar_tune.study.engine.objectives import (
+            from halfcar_tune.study.problem.objectives import (
                 lqg_controller,
                 sampled_plant,
                 speed_schedule,

@@ -7,7 +7,7 @@ plant states only (the information every weight design has), and the 24 entries 
 searched directly under **every limit the search holds** (:func:`measure_gain`: exactly the
 constraints of a search trial, Table 3, the x90 caps, damping, step and noise force,
 saturation and the ``[robustness]`` limits), by the search's own gain solve
-(:func:`~halfcar_tune.study.engine.gain_refine.solve_gain`: SLSQP with exact gradients in
+(:func:`~halfcar_tune.study.problem.gain_solve.solve_gain`: SLSQP with exact gradients in
 staged margins), from several starts (Table 5 and the best designs of a study). So
 
     LMI bound <= direct-gain optimum <= best design of the search,
@@ -38,14 +38,14 @@ from halfcar_tune.compute.robust import RobustPlant, evaluate_gain_robust, prepa
 from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import Weights
-from halfcar_tune.study.engine.gain_refine import gain_scale, plant_solver, solve_gain
-from halfcar_tune.study.engine.objectives import (
+from halfcar_tune.study.problem.gain_solve import gain_scale, plant_solver, solve_gain
+from halfcar_tune.study.problem.local_solve import local_solve
+from halfcar_tune.study.problem.objectives import (
     TrialMeasures,
     design,
     measure_design,
     robust_measures,
 )
-from halfcar_tune.study.engine.refine import local_solve
 
 __all__ = ["STABILITY_MARGIN", "DirectGain", "direct_gain", "direct_gain_robust",
            "measure_gain", "measure_gain_robust"]
@@ -136,7 +136,7 @@ def _number(value: Any) -> float:
 def measure_gain(plant: Plant, K: NDArray[np.float64], comfort: str = "raw"
                  ) -> TrialMeasures | None:
     """Objectives and every constraint a search trial holds (:func:`~halfcar_tune.study.
-    engine.objectives.measure_design` of the gain's design), of ``u = -K x``. None if the
+    problem.objectives.measure_design` of the gain's design), of ``u = -K x``. None if the
     loop is unstable or cannot be evaluated."""
     try:
         d = gain_design(plant.car, np.asarray(K, dtype=float), np.eye(K.shape[0]))

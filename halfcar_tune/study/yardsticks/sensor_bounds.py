@@ -25,7 +25,7 @@ from typing import Any
 
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.compute.of_bound import OutputFeedbackBound, output_feedback_bound
-from halfcar_tune.study.engine.objectives import force_limits, sampled_plant, saturation_x90
+from halfcar_tune.study.problem.objectives import force_limits, sampled_plant, saturation_x90
 
 __all__ = ["SensorBounds", "bound_caps", "sensor_bounds"]
 

@@ -35,7 +35,7 @@ from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import SolverError, StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
-from halfcar_tune.study.engine.design_spec import DesignSpec
+from halfcar_tune.study.problem.design_spec import DesignSpec
 from halfcar_tune.study.tables.results import best_feasible_designs, best_feasible_weights
 from halfcar_tune.study.yardsticks.direct import DirectGain
 
@@ -85,7 +85,7 @@ def scenario_caps(scenario: Scenario) -> dict[str, float]:
     that are convex in the bound's programme (a variance cap); the others (least damping,
     steady force after the step, noise force, the ``[robustness]`` limits) are not, and the
     bound relaxes them."""
-    from halfcar_tune.study.engine.objectives import saturation_x90
+    from halfcar_tune.study.problem.objectives import saturation_x90
 
     b = scenario.buildable
     caps = {v: float(limit) for v, limit in b.response_limits}

@@ -14,8 +14,8 @@ from optuna.study import StudyDirection
 
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights
-from halfcar_tune.study.engine.objectives import CONTROLLERS
-from halfcar_tune.study.store.storage import DEFAULT_STORAGE
+from halfcar_tune.study.problem import DEFAULT_STORAGE
+from halfcar_tune.study.problem.objectives import CONTROLLERS
 
 __all__ = [
     "COMFORTS",
@@ -132,7 +132,7 @@ class SearchConfig:
             from halfcar_tune.compute.evaluate import prepare
             from halfcar_tune.compute.lqg import check_sample_rate, kalman_filter
             from halfcar_tune.errors import EvaluationError
-            from halfcar_tune.study.engine.objectives import sampled_plant
+            from halfcar_tune.study.problem.objectives import sampled_plant
 
             sensors = self.scenario.sensors
             assert sensors is not None

@@ -3,7 +3,7 @@ information, and what the sensors cost each front design.
 
 A design's *sensor cost* is its comfort as the sampled LQG controller (what the study
 stored) over the comfort of the same weights as the continuous state-feedback design, every
-state measured exactly (:func:`~halfcar_tune.study.engine.objectives.measure` with
+state measured exactly (:func:`~halfcar_tune.study.problem.objectives.measure` with
 ``controller="state"``).
 """
 
@@ -19,7 +19,7 @@ import pandas as pd
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import DesignError, EvaluationError
 from halfcar_tune.model.sensors import SENSORS
-from halfcar_tune.study.engine.objectives import measure
+from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.tables.results import row_weights
 from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds, sensor_bounds
 

@@ -1,6 +1,6 @@
 """Every limit a scenario holds its designs to, by the name of the table row it bounds.
 
-The constraints of :mod:`~halfcar_tune.study.engine.objectives` as limits on the values the
+The constraints of :mod:`~halfcar_tune.study.problem.objectives` as limits on the values the
 tables show: an x90 of :data:`~halfcar_tune.compute.augmented.VARIABLES` (the Table 3
 limits, the travel and tyre limits of ``[limits]``, and the force x90 at which an actuator
 saturates ``[buildable] saturation_probability`` of the time), and a gain measure of
@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario
-from halfcar_tune.study.engine.objectives import STEP_FORCE_MARGIN, saturation_x90
+from halfcar_tune.study.problem.objectives import STEP_FORCE_MARGIN, saturation_x90
 
 __all__ = ["LimitInForce", "limits_in_force"]
 

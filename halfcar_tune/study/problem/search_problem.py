@@ -6,11 +6,11 @@ samples (a scenario's ``[search.bounds]`` included), three objectives to minimis
 (``comfort, handling, force``) and the constraints ``run`` stores (``x90 / limit - 1`` per
 Table 3 variable, on every condition of a robust scenario; feasible when <= 0). Every design
 is measured with the code that measures a trial of ``run``: by default the batched path
-:func:`~halfcar_tune.study.engine.objectives.measure_many` (one design and evaluation for a whole
+:func:`~halfcar_tune.study.problem.objectives.measure_many` (one design and evaluation for a whole
 population, about 0.6 of the time per design), which agrees with the stored values to about
 1e-10 relative (its Riccati and modal sums are rounded in another order: measured 7e-11 at
 most over 500 random designs); with ``batched=False``, ``run``'s own per-trial call
-:func:`~halfcar_tune.study.engine.objectives.measure`, whose values are the stored ones to the last
+:func:`~halfcar_tune.study.problem.objectives.measure`, whose values are the stored ones to the last
 bit.
 
 A design that cannot be computed (a failed Riccati, an unstable loop, a non-finite
@@ -31,8 +31,8 @@ from optuna.distributions import FloatDistribution
 from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.errors import HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Scenario, Weights, load_scenario
-from halfcar_tune.study.engine.config import COMFORTS, METHODS, SearchConfig, default_study_name
-from halfcar_tune.study.engine.objectives import OBJECTIVES, TrialMeasures, measure, measure_many
+from halfcar_tune.study.problem.config import COMFORTS, METHODS, SearchConfig, default_study_name
+from halfcar_tune.study.problem.objectives import OBJECTIVES, TrialMeasures, measure, measure_many
 
 __all__ = ["SearchProblem", "problem"]
 
@@ -50,9 +50,9 @@ class SearchProblem:
         Passenger-acceleration measure: plain or ISO 2631-1 Wk-weighted.
     batched : bool
         Measure the designs of one :meth:`evaluate` call together
-        (:func:`~halfcar_tune.study.engine.objectives.measure_many`: the stored values to about
+        (:func:`~halfcar_tune.study.problem.objectives.measure_many`: the stored values to about
         1e-10 relative) or one by one as ``run`` does
-        (:func:`~halfcar_tune.study.engine.objectives.measure`: the stored values exactly).
+        (:func:`~halfcar_tune.study.problem.objectives.measure`: the stored values exactly).
 
     Attributes
     ----------

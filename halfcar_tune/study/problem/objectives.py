@@ -95,7 +95,7 @@ from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import DesignError, EvaluationError, HalfcarError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights
 from halfcar_tune.model.vehicle import static_deflection
-from halfcar_tune.study.engine.robustness_terms import (
+from halfcar_tune.study.problem.robustness_terms import (
     lqg_robust_measures,
     robust_summary,
     state_robust_constraints,
@@ -165,7 +165,7 @@ class TrialMeasures:
     """Per objective (``comfort, handling, force``) and per response, the condition where it
     is worst (empty for a nominal scenario)."""
     robust: dict[str, float] = field(default_factory=dict)
-    """The design's robustness summary (:data:`~halfcar_tune.study.engine.robustness_terms.
+    """The design's robustness summary (:data:`~halfcar_tune.study.problem.robustness_terms.
     ROBUST_COLUMNS`) when the scenario sets ``[robustness]`` limits (empty otherwise)."""
 
     @property

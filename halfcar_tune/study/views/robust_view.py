@@ -32,12 +32,12 @@ from halfcar_tune.compute.evaluate import Plant, prepare
 from halfcar_tune.compute.robust import evaluate_robust_design, prepare_robust
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine import objectives
-from halfcar_tune.study.engine.config import DEFAULT_BOUNDS
-from halfcar_tune.study.engine.design_spec import DesignSpec
-from halfcar_tune.study.engine.objectives import OBJECTIVES, robust_measures
-from halfcar_tune.study.engine.objectives import design as objectives_design
-from halfcar_tune.study.engine.refine import MAX_ITERATIONS, local_solve
+from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.config import DEFAULT_BOUNDS
+from halfcar_tune.study.problem.design_spec import DesignSpec
+from halfcar_tune.study.problem.local_solve import MAX_ITERATIONS, local_solve
+from halfcar_tune.study.problem.objectives import OBJECTIVES, robust_measures
+from halfcar_tune.study.problem.objectives import design as objectives_design
 from halfcar_tune.study.store.fingerprint import first_difference, model_identity
 from halfcar_tune.study.tables.results import row_design, trials_frame
 from halfcar_tune.study.yardsticks.direct import DirectGain

@@ -28,9 +28,9 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
-from halfcar_tune.study.engine.front import FrontQuality, hypervolume_history
-from halfcar_tune.study.engine.objectives import OBJECTIVES, measure, measures_from_x90
-from halfcar_tune.study.engine.objectives import design as objectives_design
+from halfcar_tune.study.problem.front import FrontQuality, hypervolume_history
+from halfcar_tune.study.problem.objectives import OBJECTIVES, measure, measures_from_x90
+from halfcar_tune.study.problem.objectives import design as objectives_design
 from halfcar_tune.study.store.opening import study_controller, study_hardware_scenario
 from halfcar_tune.study.tables.results import (
     best_feasible_designs,
@@ -50,9 +50,9 @@ if TYPE_CHECKING:
     from halfcar_tune.compute.design import Design
     from halfcar_tune.compute.nonlinear import NonlinearResult
     from halfcar_tune.model.events import RoadEvent
-    from halfcar_tune.study.tables.robust_view import RobustView
-    from halfcar_tune.study.tables.sensors_view import SensorView
     from halfcar_tune.study.verification.verify import Verification
+    from halfcar_tune.study.views.robust_view import RobustView
+    from halfcar_tune.study.views.sensors_view import SensorView
 
 __all__ = [
     "VERIFY_SETTINGS",
@@ -308,13 +308,13 @@ def knee_point(front: pd.DataFrame) -> int:
 
 def design_gain_measures(plant: Plant, design: Design) -> dict[str, float]:
     """What the tables show of a design's gain, as ``trials.csv`` does
-    (:func:`~halfcar_tune.study.engine.objectives.gain_summary`): the least closed-loop
+    (:func:`~halfcar_tune.study.problem.objectives.gain_summary`): the least closed-loop
     damping ratio [-], the largest position and rate gains [N/m, N s/m], the steady forces
     after a road step under both wheels (the scenario's ``[buildable] step_height``, else
-    :data:`~halfcar_tune.study.engine.objectives.STEP_HEIGHT_SHOWN`) and the force s.d.
+    :data:`~halfcar_tune.study.problem.objectives.STEP_HEIGHT_SHOWN`) and the force s.d.
     from sensor noise [N]."""
     from halfcar_tune.compute.buildable import gain_measures
-    from halfcar_tune.study.engine.objectives import STEP_HEIGHT_SHOWN, gain_summary
+    from halfcar_tune.study.problem.objectives import STEP_HEIGHT_SHOWN, gain_summary
 
     b = plant.scenario.buildable
     g = gain_measures(plant.car, design.K, design.eigvals,
@@ -501,7 +501,7 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
 
     def check(d: ReportDesign) -> Verification:
         if controller == "lqg" and isinstance(d.weights, Weights):
-            from halfcar_tune.study.engine.objectives import (
+            from halfcar_tune.study.problem.objectives import (
                 lqg_controller,
                 sampled_plant,
                 speed_schedule,
@@ -606,7 +606,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     static = static_deflection(plant.car)
     robust = None
     if plant.scenario.conditions is not None:
-        from halfcar_tune.study.tables.robust_view import collect_robust_view
+        from halfcar_tune.study.views.robust_view import collect_robust_view
 
         robust = collect_robust_view(study, plant, method, comfort, trials)
     feas = trials[trials["feasible"]]
@@ -616,7 +616,7 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     direct = None
     sensors = None
     if study_controller(study) == "lqg":  # the direct gain is a continuous state gain
-        from halfcar_tune.study.tables.sensors_view import collect_sensor_view
+        from halfcar_tune.study.views.sensors_view import collect_sensor_view
 
         b = checked.result if checked is not None else None
         picked = {d.label: d.trial for d in chosen if d.trial is not None}
