@@ -169,14 +169,14 @@ def test_a_diverged_event_is_json_null_and_said_so() -> None:
     import numpy as np
 
     from halfcar_tune.compute.evaluate import make_design, prepare
-    from halfcar_tune.study.verification.verify import verify_design
+    from halfcar_tune.study.verification.verify import VerifySettings, verify_design
 
     plant = prepare("paper")
     ev = RoadEvent("step")
     object.__setattr__(ev, "height", 1e300)
     v = verify_design(plant, make_design(plant, "adm", plant.scenario.weights).K,
-                      rng=np.random.default_rng(0), label="adm", realisations=2,
-                      duration=10.0, events=(ev,))
+                      rng=np.random.default_rng(0), label="adm",
+                      settings=VerifySettings(realisations=2, duration=10.0, events=(ev,)))
     text = json.dumps(v.to_dict(), allow_nan=False)  # raises on NaN or infinity
     (e,) = json.loads(text)["events"]
     assert e["diverged"] is True

@@ -177,6 +177,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from halfcar_tune.model.events import RoadEvent
     from halfcar_tune.study.verification.verify import (
         DEFAULT_EVENTS,
+        VerifySettings,
         verify_controller,
         verify_design,
     )
@@ -190,7 +191,9 @@ def _cmd_verify(args: argparse.Namespace) -> int:
                                  speed=args.event_speed) for k in args.event)
     plant, method, label, controller, weights = _verify_design_of(args)
     rng = np.random.default_rng(args.seed)
-    draws = None if args.no_tolerances else args.model_draws
+    settings = VerifySettings(realisations=args.realisations, duration=args.duration,
+                              events=events,
+                              model_draws=None if args.no_tolerances else args.model_draws)
     if controller == "lqg":
         from halfcar_tune.study.problem.objectives import (
             lqg_controller,
@@ -201,16 +204,12 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         sp = sampled_plant(plant)
         ctrl = lqg_controller(plant, method, weights, sp)
         label += f", the sampled LQG controller of its {len(sp.meas.names)} sensors"
-        v = verify_controller(plant, ctrl, sp, rng=rng, label=label,
-                              realisations=args.realisations, duration=args.duration,
-                              events=events, model_draws=draws,
+        v = verify_controller(plant, ctrl, sp, rng=rng, label=label, settings=settings,
                               schedule=speed_schedule(plant, method, weights))
     else:
         K = weights.K if isinstance(weights, GainSpec) else make_design(plant, method,
                                                                          weights).K
-        v = verify_design(plant, K, rng=rng, label=label,
-                          realisations=args.realisations, duration=args.duration,
-                          events=events, model_draws=draws)
+        v = verify_design(plant, K, rng=rng, label=label, settings=settings)
     if args.json:  # NaN (a diverged simulation's figures) is null: JSON has no NaN
         print(json.dumps(v.to_dict(), indent=2, allow_nan=False))
         return 0 if v.passes else VERIFY_FAILED_STATUS
@@ -253,11 +252,12 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         sched = ("; the LQG controller scheduled on the car's speed" if v.tolerance.scheduled
                  else "")
         print(f"tolerances (actuator gain {TOLERANCES.actuator_gain[0]:g}-"
-              f"{TOLERANCES.actuator_gain[1]:g} at the six corners and {draws} cars drawn "
-              f"with seed {args.seed}: gains, sensor scale +-5 %, masses +-10 %, springs "
+              f"{TOLERANCES.actuator_gain[1]:g} at the six corners and "
+              f"{settings.model_draws} cars drawn with seed {args.seed}: gains, sensor scale "
+              f"+-5 %, masses +-10 %, springs "
               f"+-15 %, speed {TOLERANCES.speed[0]:g}-{TOLERANCES.speed[1]:g} m/s; the "
               f"exact linear loop{sched}): {v.tolerance.summary()}")
-    elif draws is not None:
+    elif settings.model_draws is not None:
         print("tolerances not checked: a state gain with an actuator lag (its loop is not "
               "the continuous one the check runs; docs/robust-loop.md)")
     said = v.event_verdict()

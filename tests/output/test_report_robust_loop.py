@@ -12,15 +12,16 @@ from halfcar_tune.output.report_robust_loop import (
     robustness_table,
     tolerance_paragraph,
 )
-from halfcar_tune.study.verification.verify import verify_design
+from halfcar_tune.study.verification.verify import VerifySettings, verify_design
 
 
 @pytest.fixture(scope="module")
 def verified():
     plant = prepare("paper")
     K = make_design(plant, "adm").K
-    return verify_design(plant, K, rng=np.random.default_rng(0), realisations=2,
-                         duration=2.0, events=(), model_draws=4)
+    return verify_design(plant, K, rng=np.random.default_rng(0),
+                         settings=VerifySettings(realisations=2, duration=2.0, events=(),
+                                                 model_draws=4))
 
 
 def test_the_table_holds_the_loops_figures(verified) -> None:

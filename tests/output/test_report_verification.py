@@ -55,7 +55,7 @@ def test_simulated_x90_is_verify_designs_on_the_same_seed(data: ReportData) -> N
     best = data.chosen[0]
     assert best.label == "best comfort"
     again = verify_design(plant, best.gain, rng=verification_rng(SEED), label=best.name,
-                          **VERIFY_SETTINGS)
+                          settings=VERIFY_SETTINGS)
     got = data.verification.results[best.name]  # type: ignore[union-attr]
     assert got.simulated_x90 == again.simulated_x90  # the same roads, bit for bit
     assert got.ci == again.ci and got.passes == again.passes

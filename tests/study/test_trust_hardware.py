@@ -123,10 +123,12 @@ def test_the_report_simulates_what_verify_scenario_does(lagged) -> None:
     d = make_design(plant, "adm", SCENARIO.weights)
     rd = ReportDesign(label="Table 5 ADM", trial=None, method="adm", weights=SCENARIO.weights,
                       gain=d.K, x90={}, objectives={})
-    settings = {"realisations": 2, "duration": 5.0, "events": ()}
+    from halfcar_tune.study.verification.verify import VerifySettings
+
+    settings = VerifySettings(realisations=2, duration=5.0, events=())
     got = verifications(plant, (rd,), seed=3, settings=settings).results["Table 5 ADM"]
     want = verify_design(prepare(LAGGED), d.K, rng=verification_rng(3), label="Table 5 ADM",
-                         **settings)
+                         settings=settings)
     for k, v in want.simulated_x90.items():
         assert got.simulated_x90[k] == pytest.approx(v, rel=1e-12), k
     assert got.saturated_fraction == want.saturated_fraction

@@ -11,13 +11,13 @@ from halfcar_tune.compute.evaluate import make_design
 from halfcar_tune.compute.nonlinear import Nonlinearities
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.events import RoadEvent
-from halfcar_tune.study.verification.verify import verify_design
+from halfcar_tune.study.verification.verify import VerifySettings, verify_design
 
 
 def _linear_agreement(plant, seed: int, factor: float, **kw):
     d = make_design(plant, "adm")
-    v = verify_design(plant, d.K, rng=np.random.default_rng(seed), events=(),
-                      switches=Nonlinearities.none(), **kw)
+    v = verify_design(plant, d.K, rng=np.random.default_rng(seed),
+                      settings=VerifySettings(events=(), switches=Nonlinearities.none(), **kw))
     for name, lin in v.linear_x90.items():
         if lin == 0:
             continue
@@ -49,9 +49,9 @@ def test_linear_agreement_at_the_default_length(plant, seed: int) -> None:
 
 def test_table5_adm_passes_the_random_road_and_bump(plant) -> None:
     d = make_design(plant, "adm")
-    v = verify_design(plant, d.K, rng=np.random.default_rng(0), realisations=3,
-                      duration=60.0, events=(RoadEvent("bump"), RoadEvent("pothole")),
-                      label="Table 5 ADM")
+    v = verify_design(plant, d.K, rng=np.random.default_rng(0), label="Table 5 ADM",
+                      settings=VerifySettings(realisations=3, duration=60.0,
+                                              events=(RoadEvent("bump"), RoadEvent("pothole"))))
     assert v.passes, v.reasons
     assert v.saturated_fraction["f1"] < 0.01
     bump = v.events[0]
@@ -70,11 +70,13 @@ def test_a_permanent_step_needs_a_steady_force(plant) -> None:
     5 cm step Table 5 ADM holds 515 N at the front, above the 500 N actuator (the rule
     fails it), and after a 4 cm step 410 N (it passes)."""
     d = make_design(plant, "adm")
-    kw = dict(rng=np.random.default_rng(0), realisations=2, duration=20.0)
-    big = verify_design(plant, d.K, events=(RoadEvent("step", height=0.05),), **kw)
+    rng = np.random.default_rng(0)
+    big = verify_design(plant, d.K, rng=rng, settings=VerifySettings(
+        realisations=2, duration=20.0, events=(RoadEvent("step", height=0.05),)))
     assert big.events[0].steady_force[0] == pytest.approx(-515.4, rel=2e-3)
     assert not big.passes and "steady force f1" in big.reasons[-1]
-    small = verify_design(plant, d.K, events=(RoadEvent("step", height=0.04),), **kw)
+    small = verify_design(plant, d.K, rng=rng, settings=VerifySettings(
+        realisations=2, duration=20.0, events=(RoadEvent("step", height=0.04),)))
     assert small.events[0].steady_force[0] == pytest.approx(-410.2, rel=2e-3)
     assert small.passes, small.reasons
 
@@ -82,6 +84,8 @@ def test_a_permanent_step_needs_a_steady_force(plant) -> None:
 def test_bad_options(plant) -> None:
     d = make_design(plant, "adm")
     with pytest.raises(ParameterError, match="realisations"):
-        verify_design(plant, d.K, rng=np.random.default_rng(0), realisations=1)
+        verify_design(plant, d.K, rng=np.random.default_rng(0),
+                      settings=VerifySettings(realisations=1))
     with pytest.raises(ParameterError, match="duration"):
-        verify_design(plant, d.K, rng=np.random.default_rng(0), duration=-1.0)
+        verify_design(plant, d.K, rng=np.random.default_rng(0),
+                      settings=VerifySettings(duration=-1.0))

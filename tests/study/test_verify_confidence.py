@@ -11,10 +11,10 @@ import pytest
 from halfcar_tune.compute.evaluate import make_design, prepare
 from halfcar_tune.model.hardware import Actuator
 from halfcar_tune.model.scenario import load_scenario
-from halfcar_tune.study.verification.verify import verify_design
+from halfcar_tune.study.verification.verify import VerifySettings, verify_design
 
 PAPER = load_scenario("paper")
-SHORT = {"realisations": 4, "duration": 10.0, "events": ()}
+SHORT = VerifySettings(realisations=4, duration=10.0, events=())
 
 
 def _with_limit(scenario, var: str, value: float):
@@ -33,16 +33,16 @@ def test_a_design_within_the_ci_above_its_limit_does_not_pass() -> None:
     lagged = replace(PAPER, actuator=Actuator(max_force=500.0, bandwidth=5.0))
     plant = prepare(lagged)
     K = make_design(plant, "adm").K
-    v = verify_design(plant, K, rng=np.random.default_rng(1), **SHORT)
+    v = verify_design(plant, K, rng=np.random.default_rng(1), settings=SHORT)
     sim, ci = v.simulated_x90["x"], v.ci["x"]
     assert 0 < ci < sim
     inside = verify_design(prepare(_with_limit(lagged, "x", sim - 0.5 * ci)), K,
-                           rng=np.random.default_rng(1), **SHORT)
+                           rng=np.random.default_rng(1), settings=SHORT)
     assert inside.simulated_x90["x"] == pytest.approx(sim, rel=1e-12)
     assert not inside.passes
     assert len(_x_reasons(inside)) == 1 and "95 % confidence" in _x_reasons(inside)[0]
     above = verify_design(prepare(_with_limit(lagged, "x", sim + 1.01 * ci)), K,
-                          rng=np.random.default_rng(1), **SHORT)
+                          rng=np.random.default_rng(1), settings=SHORT)
     assert _x_reasons(above) == []
 
 
@@ -52,15 +52,15 @@ def test_a_linear_loop_is_judged_on_its_exact_linear_x90() -> None:
     realisations' spread: 0.1 % below it fails, 0.1 % above it holds."""
     plant = prepare(PAPER)
     K = make_design(plant, "adm").K
-    v = verify_design(plant, K, rng=np.random.default_rng(2), **SHORT)
+    v = verify_design(plant, K, rng=np.random.default_rng(2), settings=SHORT)
     assert v.saturated_fraction == {"f1": 0.0, "f2": 0.0}
     assert v.stop_hits == {"stop1": 0, "stop2": 0}
     lin = v.linear_x90["x"]
     low = verify_design(prepare(_with_limit(PAPER, "x", 0.999 * lin)), K,
-                        rng=np.random.default_rng(2), **SHORT)
+                        rng=np.random.default_rng(2), settings=SHORT)
     assert len(_x_reasons(low)) == 1 and "linear" in _x_reasons(low)[0]
     high = verify_design(prepare(_with_limit(PAPER, "x", 1.001 * lin)), K,
-                         rng=np.random.default_rng(2), **SHORT)
+                         rng=np.random.default_rng(2), settings=SHORT)
     assert _x_reasons(high) == []
 
 
@@ -80,15 +80,15 @@ def test_the_front_decides_an_undecided_design_on_more_roads(tmp_path, monkeypat
                  storage=f"sqlite:///{tmp_path / 's.db'}", study_name="u").study
     seen: list[int] = []
 
-    def fake(plant, K, *, rng, label, realisations, **kw):
-        seen.append(realisations)
-        if realisations < vf.FRONT_RETRY_REALISATIONS:
+    def fake(plant, K, *, rng, label, settings):
+        seen.append(settings.realisations)
+        if settings.realisations < vf.FRONT_RETRY_REALISATIONS:
             return SimpleNamespace(passes=False, undecided=("x",), reasons=("x: undecided",))
         return SimpleNamespace(passes=True, undecided=(), reasons=())
 
     monkeypatch.setattr(verify_mod, "verify_design", fake)
     r = vf.verify_front(study, prepare(scenario), "adm", seed=0)
-    assert vf.FRONT_SETTINGS["realisations"] >= 4
+    assert vf.FRONT_SETTINGS.realisations >= 4
     assert r.verified > 0 and r.passed == r.verified
-    assert seen == [vf.FRONT_SETTINGS["realisations"], vf.FRONT_RETRY_REALISATIONS] * r.verified
+    assert seen == [vf.FRONT_SETTINGS.realisations, vf.FRONT_RETRY_REALISATIONS] * r.verified
     assert set(trials_frame(study).query("verified != ''")["verified"]) == {"pass"}

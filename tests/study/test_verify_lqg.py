@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +31,8 @@ def test_table5_lqg_rings_after_a_road_step() -> None:
     plant = prepare(SCENARIO)
     sp = sampled_plant(plant)
     ctrl = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
-    settings = {**FRONT_SETTINGS, "events": (RoadEvent("step"),)}
-    v = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), **settings)
+    settings = replace(FRONT_SETTINGS, events=(RoadEvent("step"),))
+    v = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), settings=settings)
     exact = evaluate_lqg(sp, ctrl).x90
     assert v.linear_x90["xp1_acc"] == pytest.approx(exact["xp1_acc"], rel=1e-12)
     assert not v.passes
@@ -43,8 +44,8 @@ def test_table5_lqg_rings_after_a_road_step() -> None:
     step = v.events[0]
     assert not step.limit_cycle and step.settling_time is not None
     assert step.settling_time > 20.0  # s: 24.5 measured (30.3 without the anti-windup)
-    short = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0), event_tail=10.0,
-                              **settings)
+    short = verify_controller(plant, ctrl, sp, rng=np.random.default_rng(0),
+                              settings=replace(settings, event_tail=10.0))
     s10 = short.events[0]  # what a 10 s tail calls it
     assert s10.limit_cycle or s10.settling_time < 0.5 * step.settling_time
     # the seat accelerations on the random road: simulated within 25 % of the exact x90

@@ -17,7 +17,7 @@ feasible and say why, so the summary's best designs and ``pareto.csv`` are desig
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -29,6 +29,7 @@ from halfcar_tune.errors import HalfcarError
 from halfcar_tune.study.problem.design_spec import DesignSpec, trial_spec
 from halfcar_tune.study.problem.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.fingerprint import digest, records_hardware
+from halfcar_tune.study.verification.verify import VerifySettings
 
 __all__ = [
     "FRONT_RETRY_REALISATIONS",
@@ -45,7 +46,7 @@ __all__ = [
 VERIFY_PREFIX = "verify:"
 """Study attribute prefix of a trial's verdict (``verify:<trial number>``)."""
 
-FRONT_SETTINGS: Mapping[str, Any] = {"realisations": 4, "duration": 30.0, "model_draws": 20}
+FRONT_SETTINGS = VerifySettings(realisations=4, duration=30.0, model_draws=20)
 """The verification of each front design: four seeded roads of 30 s after the start-up,
 every default road event (docs/verification.md), and the cars within the tolerances (the six
 actuator-gain corners and 20 seeded model draws on the exact linear loop;
@@ -73,7 +74,7 @@ def verdict_basis(identity: Any) -> str | None:
     such a study is read)."""
     if not records_hardware(identity):
         return None
-    return digest({"model": identity, "rule": VERDICT_RULE, "settings": dict(FRONT_SETTINGS),
+    return digest({"model": identity, "rule": VERDICT_RULE, "settings": FRONT_SETTINGS.changed(),
                    "retry": FRONT_RETRY_REALISATIONS})
 
 
@@ -151,9 +152,9 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
     from halfcar_tune.study.verification.verify import verify_controller, verify_design
 
     def once(w: DesignSpec, rng: np.random.Generator, label: str,
-             settings: Mapping[str, Any]) -> Any:
+             settings: VerifySettings) -> Any:
         if isinstance(w, GainSpec):
-            return verify_design(plant, w.K, rng=rng, label=label, **settings)
+            return verify_design(plant, w.K, rng=rng, label=label, settings=settings)
         if controller == "lqg":
             from halfcar_tune.study.problem.objectives import (
                 lqg_controller,
@@ -164,16 +165,17 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
             sp = sampled_plant(plant)
             ctrl = lqg_controller(plant, method, w, sp)
             return verify_controller(plant, ctrl, sp, rng=rng, label=label,
-                                     schedule=speed_schedule(plant, method, w), **settings)
+                                     schedule=speed_schedule(plant, method, w),
+                                     settings=settings)
         return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
-                             **settings)
+                             settings=settings)
 
     def check(w: DesignSpec, number: int, label: str) -> Verdict:
         r = once(w, np.random.default_rng([seed, number]), label, FRONT_SETTINGS)
         undecided = tuple(getattr(r, "undecided", ()))
         if not r.passes and undecided and len(undecided) == len(r.reasons):
             # only undecided limits: a second look on more, fresh roads decides
-            more = {**FRONT_SETTINGS, "realisations": FRONT_RETRY_REALISATIONS}
+            more = replace(FRONT_SETTINGS, realisations=FRONT_RETRY_REALISATIONS)
             r = once(w, np.random.default_rng([seed, number, 1]), label, more)
         return Verdict(passes=r.passes, reasons=tuple(r.reasons))
 

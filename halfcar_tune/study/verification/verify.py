@@ -35,8 +35,8 @@ spread.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -77,6 +77,7 @@ __all__ = [
     "EventResult",
     "SeatMeasures",
     "Verification",
+    "VerifySettings",
     "event_tail_for",
     "verify",
     "verify_controller",
@@ -393,13 +394,71 @@ def _event(plant: Plant, sim: _Simulator, ev: RoadEvent, *, dt: float, tail: flo
     )
 
 
-def verify_design(
-    plant: Plant, K: Any, *, rng: np.random.Generator, label: str = "design",
-    realisations: int = 12, duration: float = 600.0, settle: float = 10.0,
-    events: Sequence[RoadEvent] = DEFAULT_EVENTS, dt: float = DEFAULT_DT,
-    switches: Nonlinearities | None = None, event_tail: float | None = None,
-    record_every: int = 4, model_draws: int | None = MODEL_DRAWS,
-) -> Verification:
+@dataclass(frozen=True)
+class VerifySettings:
+    """How a design is verified: built once (from the command line, or
+    :data:`~halfcar_tune.study.verification.front.FRONT_SETTINGS` for a run's front) and
+    passed whole.
+
+    Attributes
+    ----------
+    realisations : int
+        Independent road realisations (2 to :data:`MAX_REALISATIONS`, for the confidence
+        interval).
+    duration : float
+        Length of each realisation after the start-up transient [s] (within
+        :data:`DURATION_RANGE`).
+    settle : float
+        Start-up transient simulated first and left out [s].
+    events : tuple of RoadEvent
+        Road events, each on an otherwise flat road from rest.
+    dt : float
+        Largest time step [s].
+    switches : Nonlinearities or None
+        Which nonlinearities are on (None: all).
+    event_tail : float or None
+        Time simulated after the rear wheel leaves an event [s]; None: :func:`event_tail_for`
+        the loop's slowest mode (five time constants, at least 10 s).
+    record_every : int
+        Steps between the samples the quantiles are taken from on the random road.
+    model_draws : int or None
+        Cars drawn within :data:`~halfcar_tune.compute.tolerance.TOLERANCES` (seeded from the
+        verification's generator), checked with the six actuator-gain corners on the exact
+        linear loop (stability and every Table 3 x90); None: no tolerance check.
+    """
+
+    realisations: int = 12
+    duration: float = 600.0
+    settle: float = 10.0
+    events: tuple[RoadEvent, ...] = DEFAULT_EVENTS
+    dt: float = DEFAULT_DT
+    switches: Nonlinearities | None = None
+    event_tail: float | None = None
+    record_every: int = 4
+    model_draws: int | None = MODEL_DRAWS
+
+    def changed(self) -> dict[str, Any]:
+        """The settings that differ from the defaults, by name (what a verdict's basis
+        digests)."""
+        base = VerifySettings()
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if getattr(self, f.name) != getattr(base, f.name)}
+
+    def check(self, event_tail: float) -> None:
+        """Refuse a bad setting (the message names it); ``event_tail`` is the tail the
+        verification will use (this one's, or the loop's own).
+
+        Raises
+        ------
+        ParameterError
+            A setting out of its range.
+        """
+        _check_options(self.realisations, self.duration, event_tail, self.dt)
+        _check_draws(self.model_draws)
+
+
+def verify_design(plant: Plant, K: Any, *, rng: np.random.Generator, label: str = "design",
+                  settings: VerifySettings = VerifySettings()) -> Verification:
     """Verify a gain in time domain with the car's nonlinearities, and on cars within their
     tolerances.
 
@@ -413,28 +472,10 @@ def verify_design(
         Source of the road realisations.
     label : str
         Name of the design in the result.
-    realisations : int
-        Independent road realisations (at least 2, for the confidence interval).
-    duration : float
-        Length of each realisation after the start-up transient [s].
-    settle : float
-        Start-up transient simulated first and left out [s].
-    events : sequence of RoadEvent
-        Road events, each on an otherwise flat road from rest.
-    dt : float
-        Largest time step [s].
-    switches : Nonlinearities, optional
-        Which nonlinearities are on (all, by default).
-    event_tail : float, optional
-        Time simulated after the rear wheel leaves an event [s]; by default
-        :func:`event_tail_for` the loop's slowest mode (five time constants, at least 10 s).
-    record_every : int
-        Steps between the samples the quantiles are taken from on the random road.
-    model_draws : int or None
-        Cars drawn within :data:`~halfcar_tune.compute.tolerance.TOLERANCES` (seeded from
-        ``rng``), checked with the six actuator-gain corners on the exact linear loop
-        (stability and every Table 3 x90); None: no tolerance check. A state gain on a
-        scenario with an actuator lag is not checked (its loop is not the continuous one).
+    settings : VerifySettings
+        The roads, events, steps, nonlinearities and tolerance draws (a state gain on a
+        scenario with an actuator lag has no tolerance check: its loop is not the
+        continuous one).
 
     Raises
     ------
@@ -449,11 +490,10 @@ def verify_design(
 
     hw = hardware_of(plant)
     m = state_feedback_robustness(plant.car, K, actuator_bandwidth=hw.bandwidth)
-    if event_tail is None:
-        event_tail = event_tail_for(m.time_constant)
-    _check_options(realisations, duration, event_tail, dt)
-    _check_draws(model_draws)
-    sw = switches if switches is not None else Nonlinearities()
+    tail = (settings.event_tail if settings.event_tail is not None
+            else event_tail_for(m.time_constant))
+    settings.check(tail)
+    sw = settings.switches if settings.switches is not None else Nonlinearities()
     linear = dict(zip(VARIABLES, covariance_x90(plant.aug, K).tolist(), strict=True))
     sim = _Simulator(
         grid=lambda prof: prof,
@@ -461,19 +501,15 @@ def verify_design(
             plant, K, prof, switches=sw, hardware=hw, settle=settle_, record_every=every),
         event=lambda prof: simulate_nonlinear(plant, K, prof, switches=sw),
         linear_exact=hw.bandwidth is None or not sw.lag)
-    v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
-                duration=duration, settle=settle, events=events, dt=dt,
-                event_tail=event_tail, record_every=record_every)
-    draws = _draws(rng, model_draws, 0) if hw.bandwidth is None else ()
+    v = _verify(plant, sim, linear, rng=rng, label=label, settings=settings, dt=settings.dt,
+                event_tail=tail, record_every=settings.record_every)
+    draws = _draws(rng, settings.model_draws, 0) if hw.bandwidth is None else ()
     return _with_robustness(v, plant, m, check_tolerances(plant, draws, K=K) if draws else None)
 
 
 def verify_controller(
     plant: Plant, ctrl: LqgController, sp: SampledPlant, *, rng: np.random.Generator,
-    label: str = "controller", realisations: int = 12, duration: float = 600.0,
-    settle: float = 10.0, events: Sequence[RoadEvent] = DEFAULT_EVENTS,
-    dt: float = DEFAULT_DT, switches: Nonlinearities | None = None,
-    event_tail: float | None = None, model_draws: int | None = MODEL_DRAWS,
+    label: str = "controller", settings: VerifySettings = VerifySettings(),
     schedule: Callable[[float], LqgController] | None = None,
 ) -> Verification:
     """Verify a sampled controller in time domain with the car's nonlinearities (the pass
@@ -502,7 +538,8 @@ def verify_controller(
         rear-wheel delay are that speed's; every car measures its speed). Without it the
         nominal controller meets every speed.
 
-    The other parameters are those of :func:`verify_design`.
+    The other parameters are those of :func:`verify_design` (``settings.record_every`` is
+    one sample: the random roads are recorded at the sample instants).
 
     Raises
     ------
@@ -519,15 +556,14 @@ def verify_controller(
     from halfcar_tune.compute.tolerance import check_tolerances
 
     measures = lqg_robustness(sp, ctrl)
-    if event_tail is None:
-        event_tail = event_tail_for(measures.time_constant)
-    _check_options(realisations, duration, event_tail, dt)
-    _check_draws(model_draws)
-    sw = switches if switches is not None else Nonlinearities()
+    tail = (settings.event_tail if settings.event_tail is not None
+            else event_tail_for(measures.time_constant))
+    settings.check(tail)
+    sw = settings.switches if settings.switches is not None else Nonlinearities()
     hw = hardware_of(plant)
     linear = {k: float(v) for k, v in ev.x90.items()}
     T = ctrl.sample_time
-    m = max(1, math.ceil(T / dt - 1e-9))
+    m = max(1, math.ceil(T / settings.dt - 1e-9))
     step = T / m
 
     def run(prof: RoadProfile, settle_: float, every: int) -> NonlinearResult:
@@ -539,10 +575,9 @@ def verify_controller(
                                 noise=False)
 
     sim = _Simulator(grid=lambda prof: resample_profile(prof, step), run=run, event=event)
-    v = _verify(plant, sim, linear, rng=rng, label=label, realisations=realisations,
-                duration=duration, settle=settle, events=events, dt=step / 4,
-                event_tail=event_tail, record_every=m)
-    draws = _draws(rng, model_draws, ctrl.B.shape[1])
+    v = _verify(plant, sim, linear, rng=rng, label=label, settings=settings, dt=step / 4,
+                event_tail=tail, record_every=m)
+    draws = _draws(rng, settings.model_draws, ctrl.B.shape[1])
     return _with_robustness(
         v, plant, measures,
         check_tolerances(plant, draws, controller=(sp, ctrl), schedule=schedule)
@@ -576,10 +611,12 @@ def _check_options(realisations: Any, duration: Any, event_tail: Any, dt: Any) -
 
 
 def _verify(plant: Plant, simulator: _Simulator, linear: dict[str, float], *,
-            rng: np.random.Generator, label: str, realisations: int, duration: float,
-            settle: float, events: Sequence[RoadEvent], dt: float, event_tail: float,
-            record_every: int) -> Verification:
-    """The simulations and the pass rule, for any controller ``sim`` runs."""
+            rng: np.random.Generator, label: str, settings: VerifySettings, dt: float,
+            event_tail: float, record_every: int) -> Verification:
+    """The simulations and the pass rule, for any controller ``sim`` runs (``dt``,
+    ``event_tail`` and ``record_every`` as the controller needs them)."""
+    realisations, duration, settle = settings.realisations, settings.duration, settings.settle
+    events = settings.events
     s = plant.scenario
     hw = hardware_of(plant)
     q90: dict[str, list[float]] = {n: [] for n in NONLINEAR_OUTPUTS}
@@ -697,7 +734,13 @@ def verify(weights: Any = None, method: str = "adm", scenario: Any = "paper", *,
     seed : int
         Seed of the road realisations (``numpy.random.default_rng(seed)``).
     **options
-        Passed to :func:`verify_design` (``realisations``, ``duration``, ``events``, ...).
+        ``label``, and the fields of :class:`VerifySettings` (``realisations``,
+        ``duration``, ``events``, ...), gathered into one settings object.
+
+    Raises
+    ------
+    ParameterError
+        An option that is no setting, or a bad value.
     """
     from halfcar_tune.compute.evaluate import make_design, prepare
     from halfcar_tune.model.scenario import Weights
@@ -708,5 +751,13 @@ def verify(weights: Any = None, method: str = "adm", scenario: Any = "paper", *,
     else:
         w = Weights.from_mapping(dict(weights), base=plant.scenario.weights)
     d = make_design(plant, method, w)
-    options.setdefault("label", f"{method} design")
-    return verify_design(plant, d.K, rng=np.random.default_rng(seed), **options)
+    label = str(options.pop("label", f"{method} design"))
+    names = {f.name for f in fields(VerifySettings)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise ParameterError(f"verify: unknown option {unknown[0]!r} (known: label, "
+                             f"{', '.join(sorted(names))})")
+    if "events" in options:
+        options["events"] = tuple(options["events"])
+    return verify_design(plant, d.K, rng=np.random.default_rng(seed), label=label,
+                         settings=VerifySettings(**options))

@@ -14,7 +14,7 @@ import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import optuna
@@ -38,6 +38,7 @@ from halfcar_tune.study.tables.results import (
     row_design,
     trials_frame,
 )
+from halfcar_tune.study.verification.verify import VerifySettings
 from halfcar_tune.study.yardsticks.direct import DirectGain
 from halfcar_tune.study.yardsticks.yardstick import (
     CheckedBound,
@@ -88,8 +89,8 @@ ROAD_PSD_SEGMENT = 2**14
 """Welch segment length [samples] (655 m at 0.04 m spacing: resolution 1.5e-3 cycle/m)."""
 RESPONSE_FREQUENCIES = (0.1, 50.0, 600)
 """Frequency grid of the responses: from, to [Hz] and number of points (log-spaced)."""
-VERIFY_SETTINGS: Mapping[str, Any] = {"realisations": 8, "duration": 60.0}
-"""Options of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
+VERIFY_SETTINGS = VerifySettings(realisations=8, duration=60.0)
+"""Settings of :func:`~halfcar_tune.study.verification.verify.verify_design` for the report's
 designs: eight road realisations of 60 s after the start-up and the default road events. A
 design passes only when each Table 3 x90 is below its limit with 95 % confidence (or, where
 the loop stayed linear, its exact linear x90 is); the report states the widest interval it
@@ -476,7 +477,7 @@ def verification_rng(seed: int) -> np.random.Generator:
 
 
 def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
-                  settings: Mapping[str, Any] = VERIFY_SETTINGS,
+                  settings: VerifySettings = VERIFY_SETTINGS,
                   controller: str = "state") -> VerificationView:
     """:func:`~halfcar_tune.study.verification.verify.verify_design` of each design whose
     label is in :data:`VERIFIED_LABELS`, with ``settings``, on the realisations of
@@ -490,8 +491,8 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
         The report's designs (the others are left out).
     seed : int
         The report's seed.
-    settings : mapping
-        Options of ``verify_design`` (``realisations``, ``duration``, ``events``, ...).
+    settings : VerifySettings
+        How each design is verified.
     controller : {"state", "lqg"}
         ``lqg``: each design's sampled LQG controller, run as on the car
         (:func:`~halfcar_tune.study.verification.verify.verify_controller`).
@@ -512,9 +513,9 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
             return verify_controller(plant, ctrl, sp, rng=verification_rng(seed),
                                      label=d.name,
                                      schedule=speed_schedule(plant, d.method, d.weights),
-                                     **settings)
+                                     settings=settings)
         return verify_design(plant, d.gain, rng=verification_rng(seed), label=d.name,
-                             **settings)
+                             settings=settings)
 
     results: dict[str, Verification] = {}
     errors: dict[str, str] = {}
@@ -525,10 +526,9 @@ def verifications(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,
             results[d.name] = check(d)
         except (DesignError, EvaluationError) as exc:
             errors[d.name] = " ".join(str(exc).split())
-    realisations = int(settings.get("realisations", 12))
-    duration = float(settings.get("duration", 600.0))
-    return VerificationView(results=results, errors=errors, realisations=realisations,
-                            duration=duration, seed=seed)
+    return VerificationView(results=results, errors=errors,
+                            realisations=settings.realisations,
+                            duration=float(settings.duration), seed=seed)
 
 
 def road_spectrum(plant: Plant, *, seed: int) -> RoadSpectrum:
