@@ -17,7 +17,7 @@ def bench_export() -> None:
     import tempfile
 
     from halfcar_tune.compute.evaluate import prepare
-    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.errors import HalfcarError
     from halfcar_tune.output.export import FLOAT32_TARGET, build_export
     from halfcar_tune.study.engine.search import tune

@@ -18,7 +18,8 @@ def bench_lqg() -> None:
     import itertools
 
     from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
-    from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+    from halfcar_tune.compute.lqg import lqg_design
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.errors import HalfcarError
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights

@@ -60,7 +60,8 @@ __all__ = [
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+    from halfcar_tune.compute.lqg import lqg_design
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.output.control_systems import control_systems
     from halfcar_tune.output.controller_read import load_controller
@@ -74,10 +75,14 @@ def __getattr__(name: str) -> Any:
         from halfcar_tune.study.engine import search
 
         return getattr(search, name)
-    if name in ("evaluate_lqg", "lqg_design"):
-        from halfcar_tune.compute import lqg
+    if name == "lqg_design":
+        from halfcar_tune.compute.lqg import lqg_design
 
-        return getattr(lqg, name)
+        return lqg_design
+    if name == "evaluate_lqg":
+        from halfcar_tune.compute.lqg_statistics import evaluate_lqg
+
+        return evaluate_lqg
     if name == "sample_plant":
         from halfcar_tune.compute import sampled
 

@@ -169,7 +169,8 @@ def _violated(plant: Any, method: str, spec: Any, comfort: str, lqg: bool) -> li
 def _lqg(args: argparse.Namespace, plant: Any, method: str, weights: Any, comfort: str
          ) -> tuple[Any, Any, dict[str, float], float]:
     """The sampled plant, LQG controller, x90 and spectral radius of ``weights``."""
-    from halfcar_tune.compute.lqg import check_sample_rate, evaluate_lqg
+    from halfcar_tune.compute.lqg import check_sample_rate
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
 
     s = plant.scenario
@@ -191,7 +192,7 @@ def _state_feedback(args: argparse.Namespace, plant: Any, method: str, spec: Any
                     ) -> tuple[Any, Any, dict[str, float], float]:
     """The sampled plant (the states measured), the sampled state feedback of ``spec``'s
     gain, its x90 and spectral radius, at ``--sample-rate`` with ``--delay-samples``."""
-    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.sampled import sample_plant
     from halfcar_tune.compute.sampled_gain import state_feedback_controller, state_measurements
     from halfcar_tune.model.sensors import MAX_DELAY_SAMPLES

@@ -8,8 +8,8 @@ commands, acting over ``[t_{k+d}, t_{k+d+1})``. The bound is the least comfort
 ``max(v_acc1, v_acc2)^(1/2)`` such a controller can reach in the stationary regime while every
 other Table 3 variance is at most its cap, ``v_j <= 1``, where ``v_i = var_i / cap_i^2`` with
 ``cap_i = limit_i / 1.6449`` and the variances **at the sample instants**, as
-:func:`~halfcar_tune.compute.lqg.evaluate_lqg` measures them. The buildability limits that
-are x90 caps can be added (``caps``: the suspension travels, the tyre deflections, a force's
+:func:`~halfcar_tune.compute.lqg_statistics.evaluate_lqg` measures them. The buildability limits
+that are x90 caps can be added (``caps``: the suspension travels, the tyre deflections, a force's
 saturation cap); the structural ones (damping, step force, gain) are not imposed, so the
 bound stays below every LQG design of a search that meets them. ``information="state"``
 gives the same bound for a controller that reads the whole design state (plant, road
@@ -67,7 +67,8 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import LAMBDA90
-from halfcar_tune.compute.lqg import _dare_symplectic, _dlyap, _filter
+from halfcar_tune.compute.lqg import _dare_symplectic, _filter
+from halfcar_tune.compute.lqg_statistics import _dlyap
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import DesignError, EvaluationError, ParameterError, SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits

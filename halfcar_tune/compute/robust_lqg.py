@@ -16,8 +16,8 @@
 
 The result is an :class:`~halfcar_tune.compute.lqg.LqgController` like any other (two more
 states with a washout), marked ``plain=False``: its filter is not the optimal one of the true
-noise, so :func:`~halfcar_tune.compute.lqg.evaluate_lqg` solves its covariance from the whole
-loop's Lyapunov equation and its stability from the whole loop's eigenvalues.
+noise, so :func:`~halfcar_tune.compute.lqg_statistics.evaluate_lqg` solves its covariance from
+the whole loop's Lyapunov equation and its stability from the whole loop's eigenvalues.
 """
 
 from __future__ import annotations

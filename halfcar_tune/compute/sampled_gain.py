@@ -7,8 +7,8 @@ controller (the 12 states of the model, read exactly, without noise) and
 :func:`state_feedback_controller` the controller, an
 :class:`~halfcar_tune.compute.lqg.LqgController` without an estimator whose state is the
 commands sent and not yet acting, so that the sampled loop's statistics
-(:func:`~halfcar_tune.compute.lqg.evaluate_lqg`), its time-domain simulation and its export
-are those of every sampled controller.
+(:func:`~halfcar_tune.compute.lqg_statistics.evaluate_lqg`), its time-domain simulation and its
+export are those of every sampled controller.
 """
 
 from __future__ import annotations

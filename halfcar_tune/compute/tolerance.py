@@ -8,8 +8,8 @@ deliver ``gain`` times the force commanded (seen as such by the accelerometers) 
 sampled controller, sensors that read ``scale`` times the truth. The draw's loop is the
 nominal controller on that car, and its exact linear x90 is the stationary covariance of
 that loop (:func:`~halfcar_tune.compute.evaluate.covariance_x90` for a state-feedback gain,
-:func:`~halfcar_tune.compute.lqg.evaluate_lqg` on the whole sampled loop for a controller),
-the same computation as a nominal evaluation but on another plant.
+:func:`~halfcar_tune.compute.lqg_statistics.evaluate_lqg` on the whole sampled loop for a
+controller), the same computation as a nominal evaluation but on another plant.
 
 :data:`TOLERANCES` are the ranges a design is checked over: actuator gain 0.7-1.4 (each
 channel), sensor scale factors +-5 % (each sensor), body and seat masses +-10 %, suspension
@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES, build_augmented
 from halfcar_tune.compute.evaluate import Plant, covariance_x90
-from halfcar_tune.compute.lqg import LqgController, closed_loop, evaluate_lqg
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.lqg_statistics import closed_loop, evaluate_lqg
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.errors import EvaluationError, ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES

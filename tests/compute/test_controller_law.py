@@ -172,7 +172,7 @@ def test_the_closed_loop_of_the_law_has_the_exact_statistics(loop, seed) -> None
         closed_loop_precision_error,
         loop_noise,
     )
-    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 
     _, sp, ctrl = loop
     exact = evaluate_lqg(sp, ctrl).x90

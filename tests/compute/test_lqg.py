@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
-from halfcar_tune.compute.lqg import closed_loop, evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import closed_loop, evaluate_lqg
 from halfcar_tune.compute.sampled import (
     Measurements,
     cost_quadrature,

@@ -11,7 +11,8 @@ import pytest
 
 from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.evaluate import make_design, prepare
-from halfcar_tune.compute.lqg import closed_loop, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import closed_loop
 from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant
 
 control = pytest.importorskip("control")

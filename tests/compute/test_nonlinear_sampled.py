@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.nonlinear import Nonlinearities, hardware_of
 from halfcar_tune.compute.nonlinear_sampled import sample_steps, simulate_sampled
 from halfcar_tune.errors import ParameterError

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.compute.lqg import controller_of_gain, evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import controller_of_gain, lqg_design
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.of_bound import (
     ACCELERATIONS,
     CONSTRAINED,

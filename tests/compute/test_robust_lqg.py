@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.compute.lqg import closed_loop, evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import closed_loop, evaluate_lqg
 from halfcar_tune.compute.robust_lqg import recovered_plant, structured_lqg_design
 from halfcar_tune.compute.robustness import lqg_robustness, robustness_constraints
 from halfcar_tune.compute.static import controller_dc_gain

@@ -10,7 +10,7 @@ import pytest
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import covariance_x90, make_design, prepare
-from halfcar_tune.compute.lqg import evaluate_lqg
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.tolerance import (
     TOLERANCES,
     ModelDraw,

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import make_design, prepare
-from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.errors import OutputError
 from halfcar_tune.output.controller import NAMES, write_controller

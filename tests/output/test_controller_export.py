@@ -18,7 +18,7 @@ import pytest
 from halfcar_tune import load_controller
 from halfcar_tune.compute.controller_law import ControllerLaw, run_law
 from halfcar_tune.compute.evaluate import LAMBDA90, evaluate_design, make_design, prepare
-from halfcar_tune.compute.lqg import evaluate_lqg
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.output.controller import FORMAT
 from tests.helpers import cli

@@ -175,9 +175,13 @@ def test_dashboard_serves_on_loopback(tmp_path: Path) -> None:
             except OSError:
                 time.sleep(0.5)
         assert "live" in body
-    finally:
+    finally:  # stopped whatever the machine's load (no timing is asserted here)
         proc.terminate()
-        proc.wait(timeout=30)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ from optuna.trial import TrialState
 
 from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import evaluate_design, make_design, prepare
-from halfcar_tune.compute.lqg import evaluate_lqg
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.robust_lqg import structured_lqg_design
 from halfcar_tune.compute.sampled import sample_plant
 from halfcar_tune.errors import EvaluationError, ParameterError

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.compute.lqg import evaluate_lqg, lqg_design
+from halfcar_tune.compute.lqg import lqg_design
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.model.events import RoadEvent
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem.objectives import lqg_problem, sampled_plant

@@ -32,8 +32,8 @@ With ``controller="lqg"`` (a scenario with ``[sensors]``) the design of the weig
 sampled LQG controller (:func:`~halfcar_tune.compute.lqg.lqg_design` on the scenario's
 sampled plant: its sensors, rate and delay, and the ``[actuator] bandwidth`` lag if set) and
 the x90 are the exact statistics of the sampled loop at the sample instants
-(:func:`~halfcar_tune.compute.lqg.evaluate_lqg`), through the same objectives and limits; a
-loop that cannot be designed or is unstable raises (a failed trial). Its
+(:func:`~halfcar_tune.compute.lqg_statistics.evaluate_lqg`), through the same objectives and
+limits; a loop that cannot be designed or is unstable raises (a failed trial). Its
 ``spectral_abscissa`` is the continuous equivalent ``ln(rho) / T`` [1/s] of the loop's
 spectral radius ``rho``. With the raw comfort the Wk filters are not sampled (a fifth fewer
 states) and the Wk x90 are NaN. The scenario's ``[lqg]`` structure (recovery, washout, travel
@@ -72,7 +72,8 @@ from halfcar_tune.compute.evaluate import (
     make_design,
     make_designs,
 )
-from halfcar_tune.compute.lqg import LqgController, evaluate_lqg
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.lqg_statistics import evaluate_lqg
 from halfcar_tune.compute.robust import (
     RobustEvaluation,
     RobustPlant,

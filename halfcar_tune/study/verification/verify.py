@@ -548,7 +548,7 @@ def verify_controller(
     ParameterError
         A bad option.
     """
-    from halfcar_tune.compute.lqg import evaluate_lqg
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
 
     ev = evaluate_lqg(sp, ctrl)
