@@ -14,7 +14,8 @@ def bench_bound() -> None:
     print("4. the LMI yardstick (default scenario)")
     t0 = time.perf_counter()
     from halfcar_tune.compute.evaluate import make_design, prepare
-    from halfcar_tune.compute.lmi import comfort_bound, h2_crosscheck
+    from halfcar_tune.compute.h2_crosscheck import h2_crosscheck
+    from halfcar_tune.compute.lmi import comfort_bound
 
     plant = prepare("paper")
     for m in ("cm", "adm"):

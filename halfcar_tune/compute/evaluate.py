@@ -3,19 +3,20 @@
 The road is zero-mean, so ``x90 = lambda90 * sigma`` with ``lambda90 = sqrt(2) erfinv(0.9)
 = 1.6449`` (docs/paper-notes.md §11): the bound that ``|x(t)|`` stays below with 90 % probability.
 ``sigma^2`` is a diagonal entry of ``C X C'`` where ``X`` solves the Lyapunov equation of the
-augmented closed loop (:mod:`halfcar_tune.compute.augmented`). A second, independent method
-integrates the exact frequency response (true delay ``e^{-j w tau}``, no Pade) against the
-road PSD, and a third, :func:`exact_delay_x90`, computes the covariance of the true delay
-exactly from one larger Lyapunov equation and a matrix exponential.
+augmented closed loop (:mod:`halfcar_tune.compute.augmented`). Two independent methods
+(:mod:`halfcar_tune.compute.independent_x90`) check it: the exact frequency response (true
+delay ``e^{-j w tau}``, no Pade) integrated against the road PSD, and the covariance of the
+true delay computed exactly from one larger Lyapunov equation and a matrix exponential.
 
 The Pade-10 delay is the one approximation of the fast method. Measured against
-:func:`exact_delay_x90` on every corner of the search box ``[1e-3, 1e3]^10`` and 1000 random
-points, for the ADM and CM designs of the default scenario: every response but the actuator
-forces within 3.3e-4; the forces within 2.3e-3 at the random points and 1.05e-2 at the worst
-corner (f2 of the ADM design with ``w_f2 = 1e-3``: a cheap force makes a wide-band actuator,
-and the Pade phase is wrong above about 20 Hz, where the rear wheel's road then matters). A
-higher order does not help as realised here: the partial-fraction residues grow about 15-fold
-per order and the modal covariance loses more than the approximant gains from order 12 on.
+:func:`~halfcar_tune.compute.independent_x90.exact_delay_x90` on every corner of the search
+box ``[1e-3, 1e3]^10`` and 1000 random points, for the ADM and CM designs of the default
+scenario: every response but the actuator forces within 3.3e-4; the forces within 2.3e-3 at
+the random points and 1.05e-2 at the worst corner (f2 of the ADM design with ``w_f2 =
+1e-3``: a cheap force makes a wide-band actuator, and the Pade phase is wrong above about
+20 Hz, where the rear wheel's road then matters). A higher order does not help as realised
+here: the partial-fraction residues grow about 15-fold per order and the modal covariance
+loses more than the approximant gains from order 12 on.
 """
 
 from __future__ import annotations
@@ -35,12 +36,9 @@ from halfcar_tune.compute.augmented import (
     VARIABLES,
     Augmented,
     build_augmented,
-    plant_outputs,
 )
 from halfcar_tune.compute.design import CArray, Design, design, design_many
 from halfcar_tune.errors import EvaluationError, ParameterError, ScenarioError
-from halfcar_tune.model.iso2631 import wk_filter
-from halfcar_tune.model.road import RoadParams
 from halfcar_tune.model.scenario import REFERENCE_SPEED, Scenario, Weights, load_scenario
 from halfcar_tune.model.vehicle import HalfCar, VehicleParams, build_half_car
 
@@ -53,9 +51,6 @@ __all__ = [
     "evaluate",
     "evaluate_design",
     "evaluate_many",
-    "exact_delay_x90",
-    "frequency_domain_x90",
-    "frequency_response",
     "make_design",
     "make_designs",
     "prepare",
@@ -303,145 +298,6 @@ def _x90_of_variances(values: list[float]) -> list[float]:
     if not math.isfinite(sum(values)) or min(values) < -1e-9 * max(map(abs, values)):
         raise EvaluationError("covariance is not finite and non-negative")
     return [LAMBDA90 * math.sqrt(v) if v > 0.0 else 0.0 for v in values]
-
-
-def frequency_response(
-    car: HalfCar, road: RoadParams, K: NDArray[np.float64], f: NDArray[np.float64]
-) -> dict[str, NDArray[np.complex128]]:
-    """Response of every variable per unit front-wheel road height, at frequencies ``f`` [Hz].
-
-    The rear wheel sees ``e^{-j 2 pi f tau}`` of the front road (exact delay) and the road
-    rates enter as ``j w y``; units are those of each variable per metre of road.
-    """
-    w = 2 * math.pi * np.asarray(f, dtype=float)
-    tau = road.delay(car.params.wheelbase)
-    delay = np.exp(-1j * w * tau)
-    Acl = car.A - car.B @ K
-    n = Acl.shape[0]
-    wvec = np.stack([np.ones_like(delay), delay, 1j * w, 1j * w * delay], axis=1)  # (F, 4)
-    rhs = wvec @ car.G.T  # (F, n)
-    M = (1j * w)[:, None, None] * np.eye(n) - Acl
-    X = np.linalg.solve(M, rhs[..., None])[..., 0]  # (F, n)
-    Cx, Dy = plant_outputs(car)
-    H = X @ Cx.T + np.stack([np.ones_like(delay), delay], axis=1) @ Dy.T  # (F, 16)
-    r1, r2 = (VARIABLES.index(v) for v in ("f1", "f2"))
-    H[:, [r1, r2]] = -X @ K.T
-    wk = wk_filter().frequency_response(f)
-    for acc, weighted in (("xp1_acc", "xp1_acc_wk"), ("xp2_acc", "xp2_acc_wk")):
-        H[:, VARIABLES.index(weighted)] = wk * H[:, VARIABLES.index(acc)]
-    return {name: H[:, i] for i, name in enumerate(VARIABLES)}
-
-
-def frequency_domain_x90(
-    car: HalfCar,
-    road: RoadParams,
-    K: NDArray[np.float64],
-    *,
-    f_min: float = 1e-5,
-    f_max: float = 1e4,
-    points: int = 60_000,
-) -> NDArray[np.float64]:
-    """x90 of every variable by integrating the exact frequency response against the road PSD.
-
-    ``sigma^2 = int_0^inf |H(f)|^2 G(f) df`` with ``G`` the one-sided temporal PSD of the front
-    road height and ``H`` from :func:`frequency_response`. Trapezoidal rule in ``log f`` on
-    ``points`` nodes, plus the ``1/f^2`` tail above ``f_max``. A response with a resonance
-    near or above ``f_max`` (a tyre of 1e12 N/m hops at 13 to 17 kHz, with a damping ratio of
-    7e-5) is not resolved: use :func:`exact_delay_x90` there.
-    """
-    f = np.geomspace(f_min, f_max, points)
-    cols = frequency_response(car, road, K, f)
-    G = road.temporal_psd(f)
-    out = np.empty(len(VARIABLES))
-    lnf = np.log(f)
-    for i, name in enumerate(VARIABLES):
-        integrand = np.abs(cols[name]) ** 2 * G * f  # d sigma^2 / d ln f
-        var = np.trapezoid(integrand, lnf) + integrand[-1]  # tail: |H|^2 G ~ f^-2 above f_max
-        out[i] = LAMBDA90 * math.sqrt(var)
-    return out
-
-
-def exact_delay_x90(car: HalfCar, road: RoadParams, K: NDArray[np.float64]) -> NDArray[np.float64]:
-    """x90 of every variable for the true wheelbase delay, without a Pade approximation.
-
-    The closed loop is linear, so the response is ``z(t) = c1 s(t) + c2 s(t - tau)`` where
-    ``s = [r, x_f, x_r, wk(x_f), wk(x_r)]`` is driven by the road noise alone: ``r`` the
-    front road height, ``x_f`` the plant (``A - B K``) driven by the front road through
-    ``G[:, 0]`` and ``G[:, 2]``, ``x_r`` another copy driven by the same (undelayed) road
-    through the rear columns ``G[:, 1]``, ``G[:, 3]``, and a Wk filter on each copy's
-    passenger accelerations; ``c1`` reads the front part, ``c2`` the rear part, delayed by
-    ``tau``. With ``S`` the stationary covariance of ``s`` (a Lyapunov equation of 57 states),
-    ``E[s(t) s(t - tau)'] = expm(F tau) S``, so that
-
-    ``var z = c1 S c1' + c2 S c2' + 2 c1 expm(F tau) S c2'``
-
-    exactly. A reference for tests: about 2 ms a design, against 0.3 ms for the design and
-    :func:`covariance_x90` together.
-
-    Parameters
-    ----------
-    car : HalfCar
-        Plant matrices.
-    road : RoadParams
-        Road spectrum and speed (its delay ``tau = (b1 + b2) / V`` [s]).
-    K : ndarray (2, 12)
-        State-feedback gain, ``u = -K x`` [N per unit of state].
-
-    Returns
-    -------
-    ndarray (16,)
-        x90 of :data:`~halfcar_tune.compute.augmented.VARIABLES` in SI units.
-
-    Raises
-    ------
-    EvaluationError
-        The closed loop is unstable or the covariance equation fails.
-    """
-    tau = road.delay(car.params.wheelbase)
-    a, W = road.pole, road.noise_intensity
-    wk = wk_filter()
-    Acl = car.A - car.B @ K
-    if np.max(np.linalg.eigvals(Acl).real) >= 0:
-        raise EvaluationError("the closed loop is unstable")
-    n, nw = Acl.shape[0], wk.A.shape[0]
-    g1, g2, g3, g4 = (car.G[:, j] for j in range(4))
-    V = car.passenger_acceleration_rows
-    jf, jr = slice(1, 1 + n), slice(1 + n, 1 + 2 * n)
-    wks = [slice(1 + 2 * n + k * nw, 1 + 2 * n + (k + 1) * nw) for k in range(4)]
-    N = 1 + 2 * n + 4 * nw
-    F = np.zeros((N, N))
-    e = np.zeros(N)
-    F[0, 0], e[0] = -a, 1.0  # r' = -a r + xi, so y' = -a r + xi enters through g3, g4
-    for blk, gy, gv in ((jf, g1, g3), (jr, g2, g4)):
-        F[blk, blk] = Acl
-        F[blk, 0] = gy - a * gv
-        e[blk] = gv
-    for blk, src, v in ((wks[0], jf, V[0]), (wks[1], jf, V[1]), (wks[2], jr, V[0]),
-                        (wks[3], jr, V[1])):
-        F[blk, blk] = wk.A
-        F[blk, src] = np.outer(wk.B, v)
-    Cx, Dy = plant_outputs(car)
-    row = {name: i for i, name in enumerate(VARIABLES)}
-    c1 = np.zeros((len(VARIABLES), N))
-    c2 = np.zeros_like(c1)
-    for c, blk, k, w1, w2 in ((c1, jf, 0, wks[0], wks[1]), (c2, jr, 1, wks[2], wks[3])):
-        c[:, blk] = Cx
-        c[:, 0] = Dy[:, k]
-        c[row["f1"], blk], c[row["f2"], blk] = -K[0], -K[1]
-        c[row["xp1_acc_wk"], w1] = wk.C
-        c[row["xp2_acc_wk"], w2] = wk.C
-    _, (t, _) = sla.matrix_balance(F, permute=False, separate=True)
-    try:
-        Ss = sla.solve_continuous_lyapunov(F / t[:, None] * t[None, :],
-                                           -W * np.outer(e / t, e / t))
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise EvaluationError(f"covariance equation failed: {exc}") from None
-    S = Ss * t[:, None] * t[None, :]
-    S = (S + S.T) / 2
-    var = (np.einsum("ij,jk,ik->i", c1, S, c1) + np.einsum("ij,jk,ik->i", c2, S, c2)
-           + 2 * np.einsum("ij,jk,ik->i", c1, sla.expm(F * tau) @ S, c2))
-    return np.array(_x90_of_variances(var.tolist()))
-
 
 
 def _calibrated(scenario: Scenario, car: HalfCar) -> tuple[Scenario, Rescaling | None]:

@@ -1,17 +1,7 @@
-"""Semidefinite programmes (cvxpy + Clarabel): the H2 = LQR cross-check and the comfort bound.
+"""Semidefinite programmes (cvxpy + Clarabel): the comfort bound, and the solver settings the
+H2 = LQR cross-check (:mod:`halfcar_tune.compute.h2_crosscheck`) shares.
 
 Only the ``crosscheck`` and ``bound`` commands import this module.
-
-**Cross-check.** For ``x' = A x + B u + Bw w`` with performance output ``z = Cz x + Dz u``
-(``[Cz Dz]' [Cz Dz] = [[Q, N], [N', R]]``, so ADM's acceleration weighting is folded in), the
-state-feedback H2 problem is the SDP
-
-.. math:: \\min \\operatorname{tr} W \\;\\text{s.t.}\\;
-          A X + X A' + B Y + Y' B' + B_w B_w' \\preceq 0,\\;
-          \\begin{bmatrix} W & C_z X + D_z Y \\\\ (C_z X + D_z Y)' & X \\end{bmatrix} \\succeq 0
-
-with ``u = Y X^-1 x``. With full state feedback and ``Bw`` of full rank its optimum is the LQR
-gain (whatever ``Bw``) and ``tr W = tr(Bw' P Bw)`` with ``P`` the Riccati solution.
 
 **Bound.** On the augmented state ``z = [x, road, delay]`` (the plant, the road shaping filter
 and the Pade states of the rear-wheel delay, as the evaluation uses them), the covariance of
@@ -42,14 +32,14 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.design import Design, LqrProblem
 from halfcar_tune.compute.evaluate import LAMBDA90, Plant
 from halfcar_tune.compute.lmi_result import BOUND_TOLERANCE, BoundResult
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits
 
-__all__ = ["BOUND_OUTPUTS", "BOUND_TOLERANCE", "CAP_OUTPUTS", "BoundResult", "CrossCheck",
-           "bound_caps", "comfort_bound", "h2_crosscheck"]
+__all__ = ["BOUND_OUTPUTS", "BOUND_TOLERANCE", "CAP_OUTPUTS", "BoundResult", "bound_caps",
+           "comfort_bound", "lyap_balanced", "solve_programme", "state_scales",
+           "variable_values"]
 
 SOLVER_OPTIONS = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-8, "tol_feas": 1e-9,
                   "tol_ktratio": 1e-7, "max_iter": 400, "max_threads": 1}
@@ -59,19 +49,7 @@ RETRY_OPTIONS = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "ma
                  "max_threads": 1}
 
 
-@dataclass(frozen=True)
-class CrossCheck:
-    """Agreement of the H2 SDP with the Riccati design."""
-
-    status: str
-    gain_rel_diff: float
-    """``||K_sdp - K_lqr||_F / ||K_lqr||_F`` (original units)."""
-    cost_rel_diff: float
-    """``|tr W - tr(Bw' P Bw)| / tr(Bw' P Bw)``."""
-    K_sdp: NDArray[np.float64]
-
-
-def _solve(problem: cp.Problem, options: dict[str, Any] | None = None) -> str:
+def solve_programme(problem: cp.Problem, options: dict[str, Any] | None = None) -> str:
     """Solve with Clarabel at ``options`` (:data:`SOLVER_OPTIONS`); the status."""
     try:
         with warnings.catch_warnings():
@@ -82,96 +60,10 @@ def _solve(problem: cp.Problem, options: dict[str, Any] | None = None) -> str:
     return str(problem.status)
 
 
-def _values(v: cp.Variable) -> NDArray[np.float64]:
+def variable_values(v: cp.Variable) -> NDArray[np.float64]:
     if v.value is None:
         raise SolverError("the SDP returned no solution")
     return np.asarray(v.value, dtype=float)
-
-
-def _psd_factor(M: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``F`` with ``F' F = M`` for a positive semidefinite ``M`` (rank-revealing)."""
-    lam, V = np.linalg.eigh(0.5 * (M + M.T))
-    keep = lam > 1e-14 * max(lam.max(), 1e-300)
-    return np.sqrt(lam[keep])[:, None] * V[:, keep].T
-
-
-def _closed_loop_whitening(A: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``L`` with ``L L' = X``, the covariance of ``x' = A x + w`` under unit white noise.
-
-    Eigenvalues of ``X`` below ``1e-14`` of the largest are raised to it, so that ``L`` is
-    invertible.
-    """
-    X = _lyap(A, np.eye(A.shape[0]))
-    lam, V = np.linalg.eigh(0.5 * (X + X.T))
-    if lam[-1] <= 0:
-        raise SolverError("the design's closed-loop covariance is not positive definite")
-    return V * np.sqrt(np.maximum(lam, lam[-1] * 1e-14))[None, :]
-
-
-def h2_crosscheck(plant: Plant, design: Design) -> CrossCheck:
-    """Solve the H2 state-feedback SDP for a design's weights and compare with its Riccati K.
-
-    The states are scaled by their passive standard deviation and the forces by their limits;
-    ``Bw`` is the identity in these scaled coordinates, so the LQR cost is
-    ``tr P_s``. The SDP is then posed in the coordinates ``x_s = L x_w`` that whiten the
-    design's own closed-loop covariance (``L L' = X_K``, the solution of
-    ``(A_s - B_s K_s) X_K + X_K (A_s - B_s K_s)' + I = 0``), with the weight matrix divided by
-    ``tr P_s / n`` so that the optimal ``tr W`` is ``n``.
-
-    Passive scaling alone leaves the programme badly scaled for some designs of the search:
-    for trial 185 of the default study the optimal ``X`` has eigenvalues from 3.3e-3 to 333
-    (condition number 1.0e5) while ``tr W`` is 314, and Clarabel stops with a numerical error
-    (of 71 designs of that study, 4 failed so; whether one does changes with the last bit of
-    the data). In the whitened coordinates the optimal ``X`` is ``I`` and every one of them
-    solves, the gains agreeing to 4.4e-5 and the costs to 8.8e-9. The optimum of the SDP does
-    not depend on the coordinates, so this choice cannot make a wrong gain agree: a gain that
-    is not the H2 optimum still differs from the SDP's by its own error.
-
-    Raises
-    ------
-    SolverError
-        The design is passive, the solver fails, or it returns no solution.
-    """
-    prob: LqrProblem | None = design.problem
-    if prob is None or design.P is None:
-        raise SolverError("the passive design has no weights to cross-check")
-    n, m = prob.B.shape
-    t = _state_scales(plant)[:n]  # plant states come first in the augmented state
-    f = np.array([plant.scenario.limits.f1, plant.scenario.limits.f2])
-    # x = T xs, u = F us
-    As = prob.A * (1 / t)[:, None] * t[None, :]
-    Bs = prob.B * (1 / t)[:, None] * f[None, :]
-    Qs = prob.Q * t[:, None] * t[None, :]
-    Ns = prob.N * t[:, None] * f[None, :]
-    Rs = prob.R * f[:, None] * f[None, :]
-    Ps = design.P * t[:, None] * t[None, :]
-    cost_lqr = float(np.trace(Ps))
-    # xs = L xw: the design's closed-loop covariance is I in xw
-    L = _closed_loop_whitening(As - Bs @ (design.K * t[None, :] / f[:, None]))
-    Li = np.linalg.inv(L)
-    Aw, Bw, Ew = Li @ As @ L, Li @ Bs, Li
-    scale = cost_lqr / n
-    F = _psd_factor(np.block([[L.T @ Qs @ L, L.T @ Ns], [Ns.T @ L, Rs]]) / scale)
-    Cz, Dz = F[:, :n], F[:, n:]
-    p = F.shape[0]
-    X = cp.Variable((n, n), symmetric=True)
-    Y = cp.Variable((m, n))
-    Wv = cp.Variable((p, p), symmetric=True)
-    lyap = Aw @ X + X @ Aw.T + Bw @ Y + Y.T @ Bw.T + Ew @ Ew.T
-    CX = Cz @ X + Dz @ Y
-    cons = [lyap << 0, cp.bmat([[Wv, CX], [CX.T, X]]) >> 0]
-    problem = cp.Problem(cp.Minimize(cp.trace(Wv)), cons)
-    status = _solve(problem)
-    if status != cp.OPTIMAL:
-        return CrossCheck(status, math.nan, math.nan, np.full((m, n), np.nan))
-    Ks = _values(Y) @ np.linalg.inv(_values(X)) @ Li  # u_s = Kw xw = Kw L^-1 xs
-    K_sdp = -(f[:, None] * Ks / t[None, :])  # our convention u = -K x
-    return CrossCheck(
-        status=status,
-        gain_rel_diff=float(np.linalg.norm(K_sdp - design.K) / np.linalg.norm(design.K)),
-        cost_rel_diff=abs(float(problem.value) * scale - cost_lqr) / cost_lqr,
-        K_sdp=K_sdp,
-    )
 
 
 @dataclass(frozen=True)
@@ -207,7 +99,7 @@ def _sqrtm_psd(M: NDArray[np.float64]) -> NDArray[np.float64]:
     return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
 
 
-def _lyap(A: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArray[np.float64]:
+def lyap_balanced(A: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Solve ``A X + X A' + Q = 0`` after diagonal balancing of A."""
     _, (tb, _) = sla.matrix_balance(A, permute=False, separate=True)
     As = A / tb[:, None] * tb[None, :]
@@ -233,8 +125,8 @@ def bound_model(plant: Plant, *, hsv_tol: float = 0.0) -> BoundModel:
     Gi = aug.A[ip, ii]
     Ci_out = aug.C[:, ii][rows]
     Ci = np.vstack([Gi, aug.C[:, ii]])  # every output row, the Table 3 ones included
-    Wc = _lyap(Ai, aug.W * np.outer(Ei, Ei))
-    Wo = _lyap(Ai.T, Ci.T @ Ci)
+    Wc = lyap_balanced(Ai, aug.W * np.outer(Ei, Ei))
+    Wo = lyap_balanced(Ai.T, Ci.T @ Ci)
     Lc, Lo = _sqrtm_psd(Wc), _sqrtm_psd(Wo)
     U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
     r = int(np.sum(hsv > hsv_tol * hsv[0]))
@@ -264,15 +156,15 @@ def bound_model_x90(model: BoundModel, K: NDArray[np.float64]) -> NDArray[np.flo
     Acl = model.A + model.B @ K
     if np.max(np.linalg.eigvals(Acl).real) >= 0:
         raise SolverError("the gain does not stabilise the bound model")
-    X = _lyap(Acl, model.W * np.outer(model.E, model.E))
+    X = lyap_balanced(Acl, model.W * np.outer(model.E, model.E))
     Cf = model.C + model.D @ K
     return LAMBDA90 * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Cf, X, Cf), 0.0))
 
 
-def _state_scales(plant: Plant) -> NDArray[np.float64]:
+def state_scales(plant: Plant) -> NDArray[np.float64]:
     """Passive standard deviation of each plant state (the scaling of the cross-check)."""
     aug = plant.aug
-    X = _lyap(aug.A, aug.W * np.outer(aug.E, aug.E))
+    X = lyap_balanced(aug.A, aug.W * np.outer(aug.E, aug.E))
     sd = np.sqrt(np.maximum(np.diag(X), 0.0))
     return np.where(sd > 0, sd, 1.0)
 
@@ -346,7 +238,7 @@ def _lmi(model: BoundModel, limits: Limits, *, margin: float = 0.0, scale: bool 
     and of ``caps`` (:func:`bound_caps`)."""
     n = model.A.shape[0]
     if scale:  # each state by its passive standard deviation
-        X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
+        X0 = lyap_balanced(model.A, model.W * np.outer(model.E, model.E))
         t = np.sqrt(np.maximum(np.diag(X0), 1e-300))
     else:
         t = np.ones(n)
@@ -411,7 +303,7 @@ def _gain(lmi: _Lmi) -> NDArray[np.float64]:
     """The solved programme's gain ``K = Y X^-1``, ``u = K z`` in original units."""
     n = lmi.X.shape[0]
     t, f = lmi.scales[:n], lmi.scales[n:]
-    Ks = _values(lmi.Y) @ np.linalg.inv(_values(lmi.X))
+    Ks = variable_values(lmi.Y) @ np.linalg.inv(variable_values(lmi.X))
     return f[:, None] * Ks / t[None, :]
 
 
@@ -421,11 +313,11 @@ def _solve_optimal(problem: cp.Problem) -> str:
     numerical error at the strict tolerances on the whitened comfort programme of
     ``paper-robust``'s condition ``v10-base-2x``, which the retry solves to optimal.)"""
     try:
-        status = _solve(problem)
+        status = solve_programme(problem)
     except SolverError:
         status = cp.OPTIMAL_INACCURATE
     if status == cp.OPTIMAL_INACCURATE:
-        status = _solve(problem, RETRY_OPTIONS)
+        status = solve_programme(problem, RETRY_OPTIONS)
     return status
 
 
@@ -462,7 +354,7 @@ PRECONDITION_MARGIN = 1e-8
 
 def _whitened(model: BoundModel, K: NDArray[np.float64]) -> tuple[BoundModel, NDArray[np.float64]]:
     """The model in coordinates where the closed-loop covariance under ``u = K z`` is I."""
-    Xk = _lyap(model.A + model.B @ K, model.W * np.outer(model.E, model.E))
+    Xk = lyap_balanced(model.A + model.B @ K, model.W * np.outer(model.E, model.E))
     lam, V = np.linalg.eigh(0.5 * (Xk + Xk.T))
     L = V * np.sqrt(np.maximum(lam, lam[-1] * 1e-14))[None, :]
     Li = np.linalg.inv(L)
@@ -503,7 +395,7 @@ def comfort_bound(plant: Plant, caps: Mapping[str, float] | None = None) -> Boun
         return _comfort_bound(plant, limits, caps)
     except SolverError as first:
         model = bound_model(plant)
-        X0 = _lyap(model.A, model.W * np.outer(model.E, model.E))
+        X0 = lyap_balanced(model.A, model.W * np.outer(model.E, model.E))
         rows = [BOUND_OUTPUTS.index(v) for v in _ACCELERATIONS]
         passive = max(LAMBDA90 * math.sqrt(max(float(model.C[i] @ X0 @ model.C[i]), 0.0))
                       for i in rows)

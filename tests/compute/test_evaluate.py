@@ -15,11 +15,10 @@ from halfcar_tune.compute.evaluate import (
     LAMBDA90,
     covariance_x90,
     evaluate_design,
-    exact_delay_x90,
-    frequency_domain_x90,
     make_design,
     prepare,
 )
+from halfcar_tune.compute.independent_x90 import exact_delay_x90, frequency_domain_x90
 from halfcar_tune.errors import HalfcarError, ParameterError, ScenarioError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights, load_scenario
 from tests.conftest import random_weights

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from halfcar_tune.compute import lmi
+from halfcar_tune.compute import h2_crosscheck as h2
 from halfcar_tune.compute.evaluate import make_design
 from halfcar_tune.model.scenario import Weights
 
@@ -36,7 +36,7 @@ FAILED_BEFORE = {
 @pytest.mark.parametrize("trial", sorted(FAILED_BEFORE))
 def test_designs_that_failed_to_solve_agree_with_riccati(plant, trial: int) -> None:
     d = make_design(plant, "adm", Weights(**FAILED_BEFORE[trial]))
-    r = lmi.h2_crosscheck(plant, d)
+    r = h2.h2_crosscheck(plant, d)
     assert r.status == "optimal"
     assert r.gain_rel_diff < 1e-4
     assert r.cost_rel_diff < 1e-7
@@ -48,7 +48,7 @@ def test_preconditioning_by_the_design_cannot_pass_a_wrong_gain(plant) -> None:
     H2 optimum still shows as a gain difference of its own size."""
     d = make_design(plant, "adm")
     wrong = replace(d, K=d.K * 1.05)
-    r = lmi.h2_crosscheck(plant, wrong)
+    r = h2.h2_crosscheck(plant, wrong)
     assert r.status == "optimal"
     assert r.gain_rel_diff == pytest.approx(0.05 / 1.05, rel=1e-2)
     np.testing.assert_allclose(r.K_sdp, d.K, rtol=0, atol=1e-3 * np.abs(d.K).max())

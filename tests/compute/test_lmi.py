@@ -11,6 +11,7 @@ import pytest
 import scipy.linalg as sla
 
 from halfcar_tune.cli import main
+from halfcar_tune.compute import h2_crosscheck as h2
 from halfcar_tune.compute import lmi
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.evaluate import LAMBDA90, covariance_x90, make_design, prepare
@@ -35,7 +36,7 @@ def _designs():
 @pytest.mark.parametrize(("method", "w"), _designs())
 def test_h2_sdp_equals_lqr(plant, method: str, w) -> None:
     d = make_design(plant, method, None if w is None else Weights(**w))
-    r = lmi.h2_crosscheck(plant, d)
+    r = h2.h2_crosscheck(plant, d)
     assert r.status == "optimal"
     assert r.gain_rel_diff < 1e-3
     assert r.cost_rel_diff < 1e-5
@@ -157,7 +158,7 @@ def test_solver_failure_is_a_clear_error(monkeypatch: pytest.MonkeyPatch,
     def broken(problem, options=None):
         raise SolverError("the SDP solver failed: injected")
 
-    monkeypatch.setattr(lmi, "_solve", broken)
+    monkeypatch.setattr(lmi, "solve_programme", broken)
     assert main(["bound", "--no-cache", "--json"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "injected" in err

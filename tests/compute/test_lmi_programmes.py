@@ -43,7 +43,7 @@ def test_the_caps_read_x90_over_the_limit_squared(plant) -> None:
     n = model.A.shape[0]
     K = np.zeros((2, n))
     K[:, :12] = -make_design(plant, "adm").K  # u = K z
-    X = lmi._lyap(model.A + model.B @ K, model.W * np.outer(model.E, model.E))
+    X = lmi.lyap_balanced(model.A + model.B @ K, model.W * np.outer(model.E, model.E))
     t, f = prog.scales[:n], prog.scales[n:]
     Xs = X / t[:, None] / t[None, :]
     Ks = K * t[None, :] / f[:, None]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import evaluate, exact_delay_x90, make_design, prepare
+from halfcar_tune.compute.evaluate import evaluate, make_design, prepare
+from halfcar_tune.compute.independent_x90 import exact_delay_x90
 from halfcar_tune.compute.robust import (
     evaluate_gain_robust,
     evaluate_robust,

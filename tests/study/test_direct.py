@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import exact_delay_x90, make_design, prepare
+from halfcar_tune.compute.evaluate import make_design, prepare
+from halfcar_tune.compute.independent_x90 import exact_delay_x90
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.problem.objectives import measure
 from halfcar_tune.study.yardsticks.direct import direct_gain, measure_gain

@@ -9,7 +9,7 @@ import pytest
 
 from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.evaluate import exact_delay_x90
+from halfcar_tune.compute.independent_x90 import exact_delay_x90
 from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.study.engine.gain_refine import run_gain_task
 from halfcar_tune.study.problem import objectives

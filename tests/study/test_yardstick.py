@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from halfcar_tune.cli import main
-from halfcar_tune.compute import lmi
+from halfcar_tune.compute import h2_crosscheck as h2
 from halfcar_tune.errors import SolverError
 from halfcar_tune.model.scenario import Weights
 from halfcar_tune.study.engine.search import tune
@@ -26,7 +26,7 @@ def small_study(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 def _fail_second(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make the second design's SDP fail as Clarabel did on trial 185."""
-    real = lmi.h2_crosscheck
+    real = h2.h2_crosscheck
     calls = []
 
     def flaky(plant, design):
@@ -35,7 +35,7 @@ def _fail_second(monkeypatch: pytest.MonkeyPatch) -> None:
             raise SolverError("the SDP solver failed: Solver 'CLARABEL' failed")
         return real(plant, design)
 
-    monkeypatch.setattr(lmi, "h2_crosscheck", flaky)
+    monkeypatch.setattr(h2, "h2_crosscheck", flaky)
 
 
 def test_one_failure_never_hides_the_others(plant, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -54,13 +54,13 @@ def test_one_failure_never_hides_the_others(plant, monkeypatch: pytest.MonkeyPat
 
 def test_a_gain_outside_the_tolerance_does_not_pass(plant, monkeypatch: pytest.MonkeyPatch
                                                      ) -> None:
-    real = lmi.h2_crosscheck
+    real = h2.h2_crosscheck
 
     def off(plant, design):
         r = real(plant, design)
-        return lmi.CrossCheck(r.status, 2e-3, r.cost_rel_diff, r.K_sdp)
+        return h2.CrossCheck(r.status, 2e-3, r.cost_rel_diff, r.K_sdp)
 
-    monkeypatch.setattr(lmi, "h2_crosscheck", off)
+    monkeypatch.setattr(h2, "h2_crosscheck", off)
     (row,) = crosscheck.crosscheck_designs(plant, "cm", {"Table 5 CM": plant.scenario.weights})
     assert row.status == "optimal" and not row.passed
     assert row.reason == "gain differs by 0.002 (tolerance 0.001)"

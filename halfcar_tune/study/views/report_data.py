@@ -551,7 +551,7 @@ def road_spectrum(plant: Plant, *, seed: int) -> RoadSpectrum:
 
 def frequency_responses(plant: Plant, designs: list[ReportDesign]) -> FrequencyResponses:
     """Every response per unit front-wheel road height on :data:`RESPONSE_FREQUENCIES`."""
-    from halfcar_tune.compute.evaluate import frequency_response
+    from halfcar_tune.compute.independent_x90 import frequency_response
 
     lo, hi, num = RESPONSE_FREQUENCIES
     f = np.geomspace(lo, hi, int(num))

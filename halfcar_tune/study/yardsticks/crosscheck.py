@@ -3,7 +3,7 @@ Riccati design, for given weights or a study's feasible Pareto front.
 
 A row passes when the SDP is optimal, its gain agrees with the Riccati gain to
 :data:`GAIN_TOLERANCE` and its cost with ``tr(Bw' P Bw)`` to :data:`COST_TOLERANCE`
-(:func:`halfcar_tune.compute.lmi.h2_crosscheck`; cvxpy is imported only when a design is
+(:func:`halfcar_tune.compute.h2_crosscheck.h2_crosscheck`; cvxpy is imported only when a design is
 checked). A design or solver failure is the row's status and reason, never an exception.
 """
 
@@ -68,7 +68,7 @@ def crosscheck_design(plant: Plant, method: str, weights: Weights, *, name: str,
                       trial: int | None = None) -> CrosscheckRow:
     """Cross-check one design; a design or solver failure becomes the row's status and
     reason (never an exception), so that a list of designs is checked whole."""
-    from halfcar_tune.compute.lmi import h2_crosscheck
+    from halfcar_tune.compute.h2_crosscheck import h2_crosscheck
 
     nan = math.nan
     try:
