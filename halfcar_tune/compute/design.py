@@ -25,8 +25,8 @@ and prove the loop stable by the Bauer-Fike bound), and otherwise the next solve
 Schur form, then scipy. :func:`design_many` runs the fast path on a stack of weight sets (the
 points of a finite-difference gradient).
 
-Longer than 600 lines because the general Riccati solver and the batched fast path of the search
-share the car's factorisations and their checks; split, each would need the other's privates.
+The general Riccati solver, the problem's checks and the scaling the fast path shares with it
+are :mod:`halfcar_tune.compute.riccati`'s.
 """
 
 from __future__ import annotations
@@ -39,31 +39,25 @@ from operator import attrgetter
 from typing import Literal
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from halfcar_tune.compute.riccati import (
+    LqrProblem,
+    lqr,
+    safe_norm,
+    stabilisable,
+    state_scales,
+)
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, VelocityWeights, Weights
 from halfcar_tune.model.vehicle import COORDINATES, HalfCar
 
-__all__ = ["METHODS", "Design", "LqrProblem", "bryson", "design", "design_many", "lqr",
-           "lqr_problem"]
+__all__ = ["METHODS", "Design", "bryson", "design", "design_many", "lqr_problem"]
 
 Method = Literal["passive", "cm", "adm"]
 CArray = NDArray[np.complex128]
 METHODS: tuple[str, ...] = ("passive", "cm", "adm")
-
-
-@dataclass(frozen=True)
-class LqrProblem:
-    """``min integral x'Qx + 2x'Nu + u'Ru dt`` subject to ``x' = Ax + Bu``."""
-
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
-    Q: NDArray[np.float64]
-    R: NDArray[np.float64]
-    N: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -158,198 +152,6 @@ def lqr_problem(
     return LqrProblem(car.A, car.B, 0.5 * (Qn + Qn.T), 0.5 * (Rn + Rn.T), Cz.T @ S @ Dz)
 
 
-@lru_cache(maxsize=32)
-def _stabilisable(A_bytes: bytes, B_bytes: bytes, n: int, m: int) -> bool:
-    A = np.frombuffer(A_bytes).reshape(n, n)
-    B = np.frombuffer(B_bytes).reshape(n, m)
-    for lam in np.linalg.eigvals(A):
-        if lam.real >= -1e-12:
-            M = np.hstack([A - lam * np.eye(n), B.astype(complex)])
-            if np.linalg.matrix_rank(M) < n:
-                return False
-    return True
-
-
-def _check(prob: LqrProblem) -> NDArray[np.float64]:
-    """Check the problem's assumptions (R > 0, Q - N R^-1 N' >= 0, stabilisable); return R^-1."""
-    R, Q, N = prob.R, prob.Q, prob.N
-    if not np.isfinite(Q.sum() + R.sum() + N.sum()):
-        raise DesignError("weights are not finite")
-    d = np.diag(R)
-    diagonal = np.count_nonzero(R) == np.count_nonzero(d)
-    r_min = d.min() if diagonal else np.linalg.eigvalsh(R)[0]
-    # relative to R's own scale: tiny but positive force weights (R = 4e-15 N^-2) are valid
-    if not r_min > 1e-14 * float(np.abs(R).max()):
-        raise DesignError(
-            f"R must be positive definite (smallest eigenvalue {r_min:.3g}): "
-            "give both force weights f1 and f2 a positive value"
-        )
-    Rinv = np.diag(1.0 / d) if diagonal else np.linalg.inv(R)
-    Qs = Q - N @ Rinv @ N.T if N.any() else Q
-    # positive semidefinite to a relative tolerance: Cholesky of a slightly shifted matrix
-    # (relative to Q's scale: the Schur complement of a weighting matched to a gain,
-    # compute/weighting.py, is zero up to the rounding of Q)
-    shift = 1e-10 * max(1.0, float(np.abs(np.diag(Q)).max()), float(np.abs(np.diag(Qs)).max()))
-    try:
-        np.linalg.cholesky(0.5 * (Qs + Qs.T) + shift * np.eye(Qs.shape[0]))
-    except np.linalg.LinAlgError:
-        q_min = np.linalg.eigvalsh(0.5 * (Qs + Qs.T))[0]
-        raise DesignError(
-            f"Q - N R^-1 N' must be positive semidefinite (min eig {q_min:.3g})"
-        ) from None
-    n, m = prob.B.shape
-    if not _stabilisable(prob.A.tobytes(), prob.B.tobytes(), n, m):
-        raise DesignError("the plant is not stabilisable by the actuator forces")
-    return np.asarray(Rinv, dtype=float)
-
-
-_SCALES: dict[bytes, NDArray[np.float64]] = {}
-
-
-def _scales(prob: LqrProblem) -> NDArray[np.float64]:
-    """Diagonal state scaling: the balancing of A, so that all states weigh alike (cached)."""
-    key = prob.A.tobytes()
-    scale = _SCALES.get(key)
-    if scale is None:
-        _, (scale, _) = sla.matrix_balance(prob.A, permute=False, separate=True)
-        if len(_SCALES) > 64:
-            _SCALES.clear()
-        _SCALES[key] = scale
-    return scale
-
-
-def _stable(re: float, im: float) -> bool:
-    return re < 0.0
-
-
-def _stable_schur(H: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Orthogonal Schur vectors of ``H`` with the ``n`` stable eigenvalues first, or None.
-
-    ``dgees`` unsorted and then ``dtrsen`` with the stable eigenvalues selected: the same
-    reordering that ``dgees`` does when it sorts, without a Python call per eigenvalue (those
-    callbacks cost about as much as the decomposition).
-    """
-    n = H.shape[0] // 2
-    T, _, wr, _, U, _, info = lapack.dgees(_stable, H, sort_t=0, overwrite_a=1)
-    if info != 0:
-        return None
-    select = (wr < 0.0).astype(np.int32)
-    if int(select.sum()) != n:
-        return None
-    _, U, _, _, m, _, _, info = lapack.dtrsen(select, T, U, job="N", overwrite_t=1,
-                                              overwrite_q=1)
-    if info != 0 or m != n:
-        return None
-    return np.asarray(U)
-
-
-def _schur_care(prob: LqrProblem, Rinv: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Riccati solution from the ordered Schur form of the scaled Hamiltonian, or None."""
-    A, B, Q, N = prob.A, prob.B, prob.Q, prob.N
-    n = A.shape[0]
-    t = _scales(prob)
-    # x = T xs with T = diag(t): well-scaled states (the input scaling cancels in B R^-1 B').
-    As = A * (1 / t)[:, None] * t[None, :]
-    Bs = B * (1 / t)[:, None]
-    Qs = Q * t[:, None] * t[None, :]
-    if N.any():
-        Ns = N * t[:, None]
-        Rinv_NT = Rinv @ Ns.T
-        Ah = As - Bs @ Rinv_NT
-        Qh = Qs - Ns @ Rinv_NT
-    else:
-        Ah, Qh = As, Qs
-    BRB = Bs @ Rinv @ Bs.T
-    H = np.empty((2 * n, 2 * n), order="F")
-    H[:n, :n] = Ah
-    H[:n, n:] = -BRB
-    H[n:, :n] = -Qh
-    H[n:, n:] = -Ah.T
-    if not np.isfinite(H.sum()):
-        return None
-    U = _stable_schur(H)
-    if U is None:
-        return None
-    U11, U21 = U[:n, :n], U[n:, :n]
-    try:
-        Ps = np.linalg.solve(U11.T, U21.T).T
-    except np.linalg.LinAlgError:
-        return None
-    Ps = 0.5 * (Ps + Ps.T)
-    P = Ps / t[:, None] / t[None, :]
-    return P
-
-
-def _norm(M: NDArray[np.float64]) -> float:
-    """Frobenius norm of ``M`` that does not overflow while the norm itself is finite
-    (``M`` scaled by its largest entry first); inf or NaN for a non-finite ``M``."""
-    m = float(np.abs(M).max()) if M.size else 0.0
-    if not 0.0 < m < math.inf:
-        return m
-    return m * float(np.linalg.norm(M / m))
-
-
-def _residual(prob: LqrProblem, P: NDArray[np.float64], Rinv: NDArray[np.float64]) -> float:
-    A, B, Q, N = prob.A, prob.B, prob.Q, prob.N
-    PBN = P @ B + N
-    AP = A.T @ P
-    res = AP + AP.T - PBN @ Rinv @ PBN.T + Q
-    scale = max(_norm(Q), _norm(AP), 1e-300)
-    return _norm(res) / scale
-
-
-def lqr(
-    prob: LqrProblem, *, fast: bool = True
-) -> tuple[
-    NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]
-]:
-    """Solve the LQR problem.
-
-    Parameters
-    ----------
-    prob : LqrProblem
-        The weighted problem.
-    fast : bool
-        Try the scaled Hamiltonian Schur solver first (default); otherwise, or when it fails
-        its checks, use :func:`scipy.linalg.solve_continuous_are`.
-
-    Returns
-    -------
-    K : ndarray (m, n)
-        ``K = R^-1 (B' P + N')``, Eq. (7) with the cross term.
-    P : ndarray (n, n)
-        Stabilising solution of the Riccati equation.
-    eigvals, eigvecs : ndarray
-        Eigen-decomposition of the closed loop ``A - B K``.
-
-    Raises
-    ------
-    DesignError
-        R not positive definite, Q not positive semidefinite, an unstabilisable plant, or no
-        stabilising solution.
-    """
-    Rinv = _check(prob)
-    # extreme weights (Q = 1e304) over- or underflow inside the solvers: every result below
-    # is checked (finite, small residual, stable), so the floating-point warnings say nothing
-    with np.errstate(all="ignore"):
-        P = _schur_care(prob, Rinv) if fast else None
-        if P is None or not np.isfinite(P.sum()) or not _residual(prob, P, Rinv) <= 1e-9:
-            try:
-                P = sla.solve_continuous_are(prob.A, prob.B, prob.Q, prob.R, s=prob.N)
-            except (np.linalg.LinAlgError, ValueError) as exc:
-                raise DesignError(
-                    f"the Riccati equation has no stabilising solution: {exc}") from None
-        K = Rinv @ (prob.B.T @ P + prob.N.T)
-        if not np.isfinite(K.sum()):
-            raise DesignError("the Riccati solution is not finite")
-        eig, vec = np.linalg.eig(prob.A - prob.B @ K)
-    if np.max(eig.real) >= 0:
-        raise DesignError(
-            f"the design does not stabilise the plant (spectral abscissa {np.max(eig.real):.3g})"
-        )
-    return K, P, eig, vec
-
-
 @dataclass(frozen=True, eq=False)
 class _CarFactors:
     """What every design of one half-car shares, whatever the weights."""
@@ -398,7 +200,7 @@ def _car_factors(car: HalfCar) -> _CarFactors:
     N0 = np.zeros((n, m))
     N0.flags.writeable = False
     with np.errstate(all="ignore"):  # an extreme plant (a mass of 1e308 kg) under/overflows
-        t = _scales(LqrProblem(A, B, np.zeros((n, n)), np.eye(m), N0))
+        t = state_scales(LqrProblem(A, B, np.zeros((n, n)), np.eye(m), N0))
         tt = np.outer(t, t)
         As = A * (1 / t)[:, None] * t[None, :]
         Bs = B * (1 / t)[:, None]
@@ -412,7 +214,7 @@ def _car_factors(car: HalfCar) -> _CarFactors:
     finite = all(np.isfinite(a).all() for a in (t, tt, half_inv_tt, H0, basis, neg_BB))
     f = _CarFactors(
         car=car, structured=not Dz.any(),
-        usable=finite and _stabilisable(A.tobytes(), B.tobytes(), n, m), t=t,
+        usable=finite and stabilisable(A.tobytes(), B.tobytes(), n, m), t=t,
         t_col=t[:, None], neg_tt=-tt, half_inv_tt=half_inv_tt, Q_basis=basis,
         BsT=np.ascontiguousarray(Bs.T), neg_BB=neg_BB, H0=H0, N0=N0,
     )
@@ -508,8 +310,8 @@ def _fast_lqr(
     PB = P @ B
     AP = A.T @ P
     res = AP + AP.T - (PB * rinv) @ PB.T + Q
-    scale = max(_norm(Q), _norm(AP), 1e-300)
-    if not _norm(res) <= _RESIDUAL_TOL * scale:  # also catches NaN
+    scale = max(safe_norm(Q), safe_norm(AP), 1e-300)
+    if not safe_norm(res) <= _RESIDUAL_TOL * scale:  # also catches NaN
         return None
     K = (f.BsT @ Ps) * (rinv[:, None] / f.t)
     # the closed loop's eigenpairs in the original states, of unit norm, and the inverse

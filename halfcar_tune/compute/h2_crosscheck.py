@@ -23,7 +23,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.design import Design, LqrProblem
+from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.compute.lmi import (
     lyap_balanced,
@@ -31,6 +31,7 @@ from halfcar_tune.compute.lmi import (
     state_scales,
     variable_values,
 )
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.errors import SolverError
 
 __all__ = ["CrossCheck", "h2_crosscheck"]

@@ -1,7 +1,7 @@
 """The sampled LQG controller of a design, and the exact statistics of the loop that runs.
 
 **Regulator.** The weights keep their meaning: the design's continuous problem
-(:class:`~halfcar_tune.compute.design.LqrProblem`, ``int x'Qx + 2x'Nu + u'Ru dt`` on the 12
+(:class:`~halfcar_tune.compute.riccati.LqrProblem`, ``int x'Qx + 2x'Nu + u'Ru dt`` on the 12
 plant states) is sampled exactly over one interval with the command held
 (:func:`~halfcar_tune.compute.sampled.sampled_cost`, Van Loan) and solved as a discrete
 Riccati equation with the cross term. With an actuator lag the regulated state is the plant
@@ -45,8 +45,9 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.design import Design, LqrProblem
+from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import DesignError, EvaluationError, ParameterError
 

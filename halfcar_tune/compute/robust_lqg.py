@@ -28,8 +28,8 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.design import LqrProblem
 from halfcar_tune.compute.lqg import LqgController, lqg_design
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.lqg_structure import LqgStructure

@@ -56,8 +56,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES, Augmented
-from halfcar_tune.compute.design import CArray, Design, LqrProblem
+from halfcar_tune.compute.design import CArray, Design
 from halfcar_tune.compute.evaluate import LAMBDA90, Plant, make_design
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.robust import RobustPlant
 from halfcar_tune.errors import DesignError, EvaluationError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Limits, Weights

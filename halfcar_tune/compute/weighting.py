@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.design import Design, LqrProblem, lqr
+from halfcar_tune.compute.design import Design
+from halfcar_tune.compute.riccati import LqrProblem, lqr
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.vehicle import HalfCar
 
@@ -162,12 +163,12 @@ def gain_design(car: HalfCar, K: Array, R: Array) -> Design:
 
 def weights_design(car: HalfCar, weights: MatrixWeights) -> Design:
     """The LQR design of a full weighting (the general Riccati solver,
-    :func:`~halfcar_tune.compute.design.lqr`).
+    :func:`~halfcar_tune.compute.riccati.lqr`).
 
     Raises
     ------
     DesignError
-        As :func:`~halfcar_tune.compute.design.lqr` and :meth:`MatrixWeights.problem`.
+        As :func:`~halfcar_tune.compute.riccati.lqr` and :meth:`MatrixWeights.problem`.
     """
     prob = weights.problem(car)
     K, P, lam, V = lqr(prob)

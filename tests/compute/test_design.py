@@ -7,7 +7,8 @@ import pytest
 import scipy.linalg as sla
 from numpy.testing import assert_allclose
 
-from halfcar_tune.compute.design import LqrProblem, bryson, design, lqr, lqr_problem
+from halfcar_tune.compute.design import bryson, design, lqr_problem
+from halfcar_tune.compute.riccati import LqrProblem, lqr
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.scenario import Limits, Weights
 from halfcar_tune.model.vehicle import VehicleParams, build_half_car

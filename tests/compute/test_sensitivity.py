@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute import sensitivity
 from halfcar_tune.compute.augmented import VARIABLES
-from halfcar_tune.compute.design import LqrProblem
 from halfcar_tune.compute.evaluate import Plant, evaluate_design, make_design, prepare
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.robust import RobustPlant, evaluate_robust_design, prepare_robust
 from halfcar_tune.compute.sensitivity import gain_sensitivity, x90_sensitivity
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights

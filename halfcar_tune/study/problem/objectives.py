@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.buildable import GainMeasures, gain_measures, gain_measures_jacobian
-from halfcar_tune.compute.design import Design, LqrProblem, bryson, lqr_problem
+from halfcar_tune.compute.design import Design, bryson, lqr_problem
 from halfcar_tune.compute.evaluate import (
     LAMBDA90,
     Plant,
@@ -74,6 +74,7 @@ from halfcar_tune.compute.evaluate import (
 )
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.lqg_statistics import evaluate_lqg
+from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.robust import (
     RobustEvaluation,
     RobustPlant,
