@@ -384,3 +384,31 @@ def test_an_unstable_controller_is_named_and_its_word_length_measured(tmp_path) 
     assert radius > 1.0 and prec["controller_spectral_radius"] == pytest.approx(radius)
     assert not prec["controller_stable"] and data["law"]["realisation"] == "design"
     assert max(prec["closed_loop_float32_error_N"]) > 0.1
+
+
+def test_the_exported_loop_gives_the_projects_disk_margin(lqg_export) -> None:
+    """Issue 28's margin, checked on the exported matrices: the loop at the actuator inputs
+    formed from python-control's frequency responses of the exported controller and plant,
+    ``L = -K(z) P(z)``, has at the margin's dips the balanced disk margin the robustness
+    measures report (1e-9), and nowhere on a 400-point grid a smaller one."""
+    from halfcar_tune import control_systems
+    from halfcar_tune.compute.margins import _balanced_inverse_mu
+    from halfcar_tune.compute.robustness import lqg_robustness
+    from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
+
+    out = lqg_export[0]
+    plant = prepare("paper-sensors")
+    sp = sampled_plant(plant)
+    m = lqg_robustness(sp, lqg_controller(plant, "adm", plant.scenario.weights, sp))
+    cs = control_systems(sp, _law(out))
+    P = cs.plant[[f"y_{n}" for n in sp.meas.names], ["f1_cmd", "f2_cmd"]]
+    T = sp.sample_time
+
+    def alpha(f):
+        z = np.exp(2j * np.pi * np.asarray(f) * T)
+        L = np.stack([-(cs.controller(zz) @ P(zz)) for zz in z])
+        return _balanced_inverse_mu(L)
+
+    assert alpha(m.disk_margin.dips).min() == pytest.approx(m.disk_margin.alpha, rel=1e-9)
+    grid = np.geomspace(0.05, 0.49 / T, 400)
+    assert alpha(grid).min() >= m.disk_margin.alpha * (1 - 1e-9)
