@@ -163,7 +163,8 @@ class NonlinearResult:
     units: dict[str, str] = field(default_factory=lambda: dict(NONLINEAR_UNITS))
     sensor_samples: NDArray[np.float64] | None = None
     """A sampled controller's sensor samples ``y[k]`` (samples, ny) as it read them (noise
-    included), in the order of its inputs; None for a continuous feedback."""
+    included), in the order of its inputs, when they were asked for
+    (``simulate_sampled(keep_sensors=True)``); None otherwise."""
 
     def kept(self) -> slice:
         """The recorded samples after ``settle``."""

@@ -81,7 +81,7 @@ def simulate_sampled(
     plant: Plant, ctrl: LqgController, sp: SampledPlant, road: RoadProfile, *,
     rng: np.random.Generator, switches: Nonlinearities | None = None,
     hardware: Hardware | None = None, settle: float = 0.0, record_every: int = 1,
-    noise: bool = True, law: ControllerLaw | None = None,
+    noise: bool = True, law: ControllerLaw | None = None, keep_sensors: bool = False,
 ) -> NonlinearResult:
     """Simulate the sampled controller ``ctrl`` with the car's nonlinearities on ``road``.
 
@@ -103,6 +103,8 @@ def simulate_sampled(
         The law run (:func:`~halfcar_tune.compute.controller_law.law_of` of ``ctrl`` clipped
         at the nominal hardware's maximum force by default; with ``switches.saturation`` off,
         no clip); another realisation of the same controller, or a law of one's own.
+    keep_sensors : bool
+        Keep the sensor samples the controller read (``sensor_samples`` of the result).
 
     The recorded ``f1_cmd, f2_cmd`` are the commands acting (before the clip); the other
     outputs are those of :func:`~halfcar_tune.compute.nonlinear.simulate_nonlinear`.
@@ -138,7 +140,7 @@ def simulate_sampled(
     cmax = np.asarray(law.max_force, dtype=float) if sw.saturation else np.full(2, np.inf)
     if law.inputs != ctrl.inputs or law.delay_samples != ctrl.delay_samples:
         raise ParameterError("the law's sensors or delay are not the controller's")
-    ysave = np.zeros((n_samples, len(ctrl.inputs)))
+    ysave = np.zeros((n_samples if keep_sensors else 0, len(ctrl.inputs)))
     controller = (m, np.ascontiguousarray(law.A0), np.ascontiguousarray(law.B0),
                   np.ascontiguousarray(law.C), np.ascontiguousarray(law.D),
                   np.ascontiguousarray(law.G), cmax, Ps, Qa, vk, int(law.delay_samples),

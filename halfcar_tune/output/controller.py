@@ -57,8 +57,8 @@ def controller_dict(ex: ControllerExport, *, files: dict[str, str | None]) -> di
         "inputs": [{"name": n, "unit": u, "noise_density": ex.noise.get(n, 0.0),
                     "measures": sensor_description(n)}
                    for n, u in zip(law.inputs, law.input_units, strict=True)],
-        "outputs": [{"name": n, "unit": u, "acts": f"actuator force {n}, "
-                     + CONVENTIONS["force"].split(":")[1].strip()}
+        "outputs": [{"name": n, "unit": u, "acts": f"the force command of actuator {n} "
+                     "(conventions.force)"}
                     for n, u in zip(law.outputs, law.output_units, strict=True)],
         "conventions": dict(CONVENTIONS),
         "law": {"equations": list(EQUATIONS), "realisation": law.realisation,
@@ -248,15 +248,15 @@ def write_controller(folder: Path, ex: ControllerExport, *, precision: str = "fl
         raise OutputError(f"--out {folder} exists and is not a folder")
     for path in paths.values():
         _check_target(path)
-    header = controller_header(ex.law, prefix=prefix, precision=precision,
-                               comment=header_comment(ex))
+    comment = header_comment(ex)
+    header = controller_header(ex.law, prefix=prefix, precision=precision, comment=comment)
     skipped: list[str] = []
     fmu_bytes: bytes | None = None
     if fmu:
         from halfcar_tune.output.fmu import FmuUnavailable, controller_fmu
 
         try:
-            fmu_bytes = controller_fmu(ex, prefix=prefix, precision=precision)
+            fmu_bytes = controller_fmu(ex, header, prefix=prefix, comment=comment)
         except FmuUnavailable as exc:
             skipped.append(f"controller.fmu ({exc})")
     files = {"header": "controller.h", "header_precision": precision,

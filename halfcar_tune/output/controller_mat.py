@@ -26,19 +26,15 @@ def _cells(names: tuple[str, ...]) -> np.ndarray:
     return out
 
 
-def controller_mat(ex: ControllerExport, metadata: dict[str, object] | None = None) -> bytes:
-    """The bytes of ``controller.mat`` for ``ex``; ``metadata`` (the JSON's content, or a
-    summary of it) is stored as the text variable ``metadata``."""
+def controller_mat(ex: ControllerExport, metadata: dict[str, object]) -> bytes:
+    """The bytes of ``controller.mat`` for ``ex``; ``metadata`` (the content of
+    ``controller.json``) is stored as the text variable ``metadata``."""
     from scipy.io import savemat
 
     from halfcar_tune import __version__
 
     law = ex.law
     A, B, _, _ = law.linear()
-    meta = metadata if metadata is not None else {
-        "scenario": ex.scenario, "kind": ex.kind, "design": ex.design, "source": ex.source,
-        "model_digest": ex.digest, "sample_time": law.sample_time,
-        "delay_samples": law.delay_samples, "x90": ex.x90}
     buf = io.BytesIO()
     savemat(buf, {
         "A0": law.A0, "B0": law.B0, "C": law.C, "D": law.D, "G": law.G, "A": A, "B": B,
@@ -48,6 +44,6 @@ def controller_mat(ex: ControllerExport, metadata: dict[str, object] | None = No
         "outputs": _cells(law.outputs), "hankel": np.asarray(ex.hankel, dtype=float),
         "scenario": ex.scenario, "kind": ex.kind, "model_digest": ex.digest,
         "version": __version__, "realisation": law.realisation,
-        "metadata": json.dumps(meta, default=str),
+        "metadata": json.dumps(metadata),
     }, do_compression=True, oned_as="column")
     return buf.getvalue()

@@ -20,15 +20,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.controller_law import (
-    ControllerLaw,
-    balanced_law,
-    law_of,
-    precision_error,
-    run_law,
-)
+from halfcar_tune.compute.controller_law import ControllerLaw, balanced_law, law_of, run_law
 from halfcar_tune.compute.evaluate import Plant
-from halfcar_tune.compute.law_loop import closed_loop_precision_error
+from halfcar_tune.compute.law_loop import closed_loop_commands, loop_noise
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.nonlinear import hardware_of
 from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
@@ -97,7 +91,7 @@ class PrecisionCheck:
         Fraction of the samples whose demand exceeds the clip (the anti-windup's share).
     loop_float32, loop_float64 : tuple of float
         The exported realisation in closed loop with the sampled linear car on 20 s of the
-        random road (:func:`~halfcar_tune.compute.law_loop.closed_loop_precision_error`),
+        random road (:func:`~halfcar_tune.compute.law_loop.closed_loop_commands`),
         against the design's realisation in float64 [N]: the error the car sees.
     controller_radius : float
         Spectral radius of the controller on its own (> 1: the controller is unstable, it
@@ -202,6 +196,9 @@ class ControllerExport:
 FLOAT32_TARGET = 0.1
 """The float32 error an export is built to stay within [N] (issue 30's target)."""
 
+LOOP_SECONDS = 20.0
+"""[s] of the random road the closed-loop word-length check runs."""
+
 VECTOR_SAMPLES = 250
 """Samples of each test-vector sequence (the start of each road's record)."""
 
@@ -219,7 +216,7 @@ def _records(plant: Plant, sp: SampledPlant, ctrl: LqgController, law: Controlle
                                                 dt=T / 16, rng=rng)))
     for name, prof in profiles:
         r = simulate_sampled(plant, ctrl, sp, resample_profile(prof, T / 4), rng=rng,
-                             law=law)
+                             law=law, keep_sensors=True)
         if r.sensor_samples is None or r.diverged:
             continue
         out.append((name, r.sensor_samples))
@@ -242,22 +239,25 @@ def build_export(plant: Plant, sp: SampledPlant, ctrl: LqgController, *, kind: s
     n = 0
     segs, ys, u64s, u32s = [], [], [], []
     for name, y in records:
-        e64 = np.maximum(e64, precision_error(law, y, precision="float64",
-                                              reference=design_law))
-        e32 = np.maximum(e32, precision_error(law, y, reference=design_law))
-        d32 = np.maximum(d32, precision_error(design_law, y))
-        run = run_law(design_law, y)
-        sat += int(np.sum(np.any(np.abs(run.demand) > law.max_force, axis=1)))
+        ref = run_law(design_law, y)  # the design's realisation in float64: the reference
+        b64 = run_law(law, y).command
+        b32 = run_law(law, y, precision="float32").command
+        e64 = np.maximum(e64, np.abs(b64 - ref.command).max(axis=0))
+        e32 = np.maximum(e32, np.abs(b32 - ref.command).max(axis=0))
+        d32 = np.maximum(d32, np.abs(run_law(design_law, y, precision="float32").command
+                                     - ref.command).max(axis=0))
+        sat += int(np.sum(np.any(np.abs(ref.demand) > law.max_force, axis=1)))
         n += y.shape[0]
-        head = y[:VECTOR_SAMPLES]
-        segs.append(name)
-        ys.append(head)
-        u64s.append(run_law(law, head).command)
-        u32s.append(run_law(law, head, precision="float32").command)
+        segs.append(name)  # the vectors: each record's start (the law is causal, from rest)
+        ys.append(y[:VECTOR_SAMPLES])
+        u64s.append(b64[:VECTOR_SAMPLES])
+        u32s.append(b32[:VECTOR_SAMPLES])
     scale = max((float(np.abs(u).max()) for u in u64s), default=1.0)
-    l32 = closed_loop_precision_error(sp, law, reference=design_law, rng=rng)
-    l64 = closed_loop_precision_error(sp, law, reference=design_law, precision="float64",
-                                      rng=np.random.default_rng(rng.integers(2**63)))
+    noise_run = loop_noise(sp, LOOP_SECONDS, rng)
+    loop_ref = closed_loop_commands(sp, design_law, noise_run)
+    l32 = np.abs(closed_loop_commands(sp, law, noise_run, precision="float32")
+                 - loop_ref).max(axis=0)
+    l64 = np.abs(closed_loop_commands(sp, law, noise_run) - loop_ref).max(axis=0)
     A = design_law.linear()[0]
     radius = float(np.abs(np.linalg.eigvals(A)).max()) if A.size else 0.0
     check = PrecisionCheck(

@@ -323,21 +323,17 @@ def _compiler() -> list[str]:
     return [cc]
 
 
-def controller_fmu(ex: ControllerExport, *, prefix: str = "lqg",
-                   precision: str = "float64") -> bytes:
-    """The bytes of ``controller.fmu`` for ``ex`` (module docstring), its C header of
-    ``precision``.
+def controller_fmu(ex: ControllerExport, header: str, *, prefix: str = "lqg",
+                   comment: str = "") -> bytes:
+    """The bytes of ``controller.fmu`` for ``ex`` (module docstring), around ``header`` (the
+    exported ``controller.h``, whose C names start ``prefix``); ``comment`` (the header's
+    metadata text) is its documentation page.
 
     Raises
     ------
     FmuUnavailable
         No C compiler, or it failed (its first error line is in the message).
     """
-    from halfcar_tune.output.controller import header_comment
-    from halfcar_tune.output.controller_c import controller_header
-
-    header = controller_header(ex.law, prefix=prefix, precision=precision,
-                               comment=header_comment(ex))
     guid = _guid(header)
     wrapper = wrapper_source(ex, prefix=prefix, guid=guid)
     fmi = Path(__file__).with_name("fmi2")
@@ -366,5 +362,5 @@ def controller_fmu(ex: ControllerExport, *, prefix: str = "lqg",
             for h in _HEADERS:
                 z.write(fmi / h, f"sources/{h}")
             z.writestr("documentation/index.html",
-                       "<html><body><pre>" + escape(header_comment(ex)) + "</pre></body></html>")
+                       "<html><body><pre>" + escape(comment) + "</pre></body></html>")
     return buf.getvalue()

@@ -44,7 +44,7 @@ def _sensor_record(plant, sp, ctrl, seed: int, max_force: float = 500.0):
     fine = generate_profile(plant.scenario.road, wheelbase=plant.car.params.wheelbase,
                             duration=20.0, dt=T / 16, rng=rng)
     r = simulate_sampled(plant, ctrl, sp, resample_profile(fine, T / 4), rng=rng,
-                         hardware=hw, law=law_of(ctrl, hw.max_force))
+                         hardware=hw, law=law_of(ctrl, hw.max_force), keep_sensors=True)
     return r
 
 
@@ -153,7 +153,7 @@ def test_a_step_road_with_the_clip_stays_within_the_clip(loop) -> None:
     prof = event_profile(RoadEvent("step"), wheelbase=plant.car.params.wheelbase, speed=20.0,
                          dt=sp.sample_time / 16, lead=0.1, tail=2.0)
     r = simulate_sampled(plant, ctrl, sp, resample_profile(prof, sp.sample_time / 4),
-                         rng=np.random.default_rng(0), noise=False)
+                         rng=np.random.default_rng(0), noise=False, keep_sensors=True)
     run = run_law(law_of(ctrl, (500.0, 500.0)), r.sensor_samples)
     assert np.abs(run.command).max() <= 500.0
 

@@ -68,7 +68,7 @@ def test_extreme_options_are_one_line_and_exit_2(tmp_path, args) -> None:
     cmd = ["controller", "--scenario", "paper", "--no-fmu", *args]
     if "--out" not in args:
         cmd += ["--out", str(tmp_path / "x")]
-    p = cli(*cmd, cwd=tmp_path, timeout=120)
+    p = cli(*cmd, cwd=tmp_path)
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
     assert sorted(q.name for q in tmp_path.iterdir()) == []
@@ -158,7 +158,7 @@ def test_a_read_of_a_device_or_a_huge_file_is_refused(tmp_path, reader) -> None:
     for path, word in (("/dev/zero", "not a regular file"), (str(big), "larger than")):
         if reader == "weights":
             p = cli("controller", "--scenario", "paper", "--weights-file", path, "--no-fmu",
-                    "--out", str(tmp_path / "o"), timeout=60)
+                    "--out", str(tmp_path / "o"))
             assert p.returncode == 2 and word in p.stderr, p.stderr
         else:
             with pytest.raises(ParameterError, match=word):
