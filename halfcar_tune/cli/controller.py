@@ -37,7 +37,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
-    from halfcar_tune.output.export import FLOAT32_TARGET, build_export
+    from halfcar_tune.output.export import FLOAT32_TARGET, LOOP_SECONDS, build_export
     from halfcar_tune.study.problem.objectives import design
 
     if args.seed < 0:
@@ -125,7 +125,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     print(f"clip at {law.max_force[0]:g} / {law.max_force[1]:g} N{fed}; demand above the clip "
           f"on the verification roads {100 * p.saturated:.2f} % of {p.samples} samples")
     print(f"word length: in float32 the exported form errs by {max(p.loop_float32):.2g} N in "
-          f"closed loop (20 s of random road) and {max(p.float32):.2g} N replaying the "
+          f"closed loop ({LOOP_SECONDS:g} s of random road) and {max(p.float32):.2g} N "
+          "replaying the "
           f"verification roads' sensors (float64: {max(p.loop_float64):.2g} N, "
           f"{max(p.float64):.2g} N; the design's own form in float32: "
           f"{max(p.design_float32):.2g} N)")

@@ -96,15 +96,17 @@ def law_of(ctrl: LqgController, max_force: tuple[float, float] | Array) -> Contr
     Raises
     ------
     ParameterError
-        A ``max_force`` that is not two positive values.
+        A ``max_force`` that is not two positive values, or a controller without its
+        ``command_input``.
     """
     mf = np.asarray(max_force, dtype=float).reshape(-1)
     if mf.shape != (2,) or not np.all(mf > 0) or np.any(np.isnan(mf)):
         raise ParameterError(f"max_force must be two positive forces [N], got {max_force!r}")
     G = np.asarray(ctrl.command_input, dtype=float)
     nc = ctrl.A.shape[0]
-    if G.shape != (nc, 2):
-        G = np.zeros((nc, 2))  # a controller that does not say where its command goes
+    if G.shape != (nc, 2):  # without it the clip could not reach the estimator
+        raise ParameterError(f"the controller's command_input is {G.shape}, not ({nc}, 2): "
+                             "where its command enters its state is not known")
     return ControllerLaw(
         A0=ctrl.A - G @ ctrl.C, B0=ctrl.B - G @ ctrl.D, C=np.array(ctrl.C, dtype=float),
         D=np.array(ctrl.D, dtype=float), G=G, max_force=mf, sample_time=ctrl.sample_time,

@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from halfcar_tune.errors import OutputError
-from halfcar_tune.output.export import CONVENTIONS, ControllerExport, finite, sensor_description
+from halfcar_tune.output.export import (
+    CONVENTIONS,
+    LOOP_SECONDS,
+    ControllerExport,
+    finite,
+    sensor_description,
+)
 
 __all__ = ["FORMAT", "ControllerFiles", "controller_dict", "vectors_dict", "write_controller"]
 
@@ -74,8 +80,8 @@ def controller_dict(ex: ControllerExport, *, files: dict[str, str | None]) -> di
             "design_realisation_float32_error_N": list(p.design_float32),
             "saturated_fraction": p.saturated,
             "closed_loop_check": "the exported realisation with the sampled linear car in "
-                                 "closed loop, 20 s of the random road, the clip acting, "
-                                 "against the design's realisation in float64",
+                                 f"closed loop, {LOOP_SECONDS:g} s of the random road, the "
+                                 "clip acting, against the design's realisation in float64",
             "closed_loop_float32_error_N": list(p.loop_float32),
             "closed_loop_float64_error_N": list(p.loop_float64),
             "controller_spectral_radius": p.controller_radius,

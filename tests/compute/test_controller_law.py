@@ -139,6 +139,10 @@ def test_bad_arguments_are_refused(loop) -> None:
     _, _, ctrl = loop
     with pytest.raises(ParameterError, match="max_force"):
         law_of(ctrl, (500.0, -1.0))
+    from dataclasses import replace
+
+    with pytest.raises(ParameterError, match="command_input"):
+        law_of(replace(ctrl, command_input=np.zeros((0, 2))), (500.0, 500.0))
     law = law_of(ctrl, (500.0, 500.0))
     with pytest.raises(ParameterError, match="precision"):
         run_law(law, np.zeros((2, len(ctrl.inputs))), precision="float16")
