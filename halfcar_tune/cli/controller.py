@@ -5,6 +5,7 @@ state feedback at a rate of the user's), exported for an ECU team and a simulati
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,12 +34,11 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     """``controller``: the sampled controller of one design, exported."""
     import numpy as np
 
-    from halfcar_tune.compute.evaluate import evaluate_design, prepare
+    from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
     from halfcar_tune.output.controller import write_controller
     from halfcar_tune.output.export import FLOAT32_TARGET, LOOP_SECONDS, build_export
-    from halfcar_tune.study.problem.objectives import design
 
     if args.seed < 0:
         raise ParameterError(f"--seed must be a whole number >= 0, got {args.seed}")
@@ -86,12 +86,15 @@ def _cmd_controller(args: argparse.Namespace) -> int:
                                         base=scenario.weights)
     plant = prepare(scenario)
     s = plant.scenario
-    lqg = s.sensors is not None and isinstance(spec, Weights)
+    lqg = s.sensors is not None and (isinstance(spec, Weights) or spec.controller == "lqg")
+    if isinstance(spec, GainSpec) and spec.controller == "lqg" and s.sensors is None:
+        raise ParameterError(f"the design is an LQG regulator gain; scenario {s.name} has no "
+                             "[sensors] to run it on")
     if lqg:
         sp, ctrl, x90, radius = _lqg(args, plant, method, spec, comfort)
     else:
         sp, ctrl, x90, radius = _state_feedback(args, plant, method, spec)
-    sf = evaluate_design(plant, design(plant, method, spec)).x90
+    sf = _continuous_x90(plant, method, spec)
     about: dict[str, object] = {"method": method, "comfort": comfort}
     violated: list[str] = []
     if source is None:  # a design given directly: its standing against the scenario's limits
@@ -165,6 +168,21 @@ def _violated(plant: Any, method: str, spec: Any, comfort: str, lqg: bool) -> li
     except HalfcarError as exc:
         return [f"not measurable: {exc}"]
     return sorted(k for k, v in m.constraints.items() if v > 0)
+
+
+def _continuous_x90(plant: Any, method: str, spec: Any) -> dict[str, float]:
+    """The x90 of the design as a continuous state feedback (the table's ``state``
+    column): of the weights, or of the gain (an LQG regulator gain applied to the whole
+    state, NaN where that loop is not stable)."""
+    from halfcar_tune.compute.evaluate import evaluate_design
+    from halfcar_tune.errors import HalfcarError
+    from halfcar_tune.study.problem.design_spec import as_state_feedback
+    from halfcar_tune.study.problem.objectives import design
+
+    try:
+        return dict(evaluate_design(plant, design(plant, method, as_state_feedback(spec))).x90)
+    except HalfcarError:
+        return {v: math.nan for v in plant.scenario.limits.as_dict()}
 
 
 def _lqg(args: argparse.Namespace, plant: Any, method: str, weights: Any, comfort: str

@@ -39,7 +39,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         from halfcar_tune.study.problem.config import resolve_controller
 
-        controller = resolve_controller(args.controller, s)
+        # a weights file's gain is the controller it was found for
+        given = args.controller or getattr(weights, "controller", None)
+        controller = resolve_controller(given, s)
     if s.conditions is not None:
         return _evaluate_conditions(args, plant, weights)
     if controller == "lqg":
@@ -89,10 +91,11 @@ def _weights_file(args: argparse.Namespace, plant: Any) -> Any:
         raise ParameterError("give either --weights or --weights-file, not both")
     if args.method == "passive":
         raise ParameterError("--weights-file: --method passive has no controller")
-    if args.controller == "lqg":
-        raise ParameterError("--weights-file: a file's weighting is a state feedback; "
-                             "--controller lqg designs from the ten weights only")
-    return read_weights_file(args.weights_file, plant.car)
+    spec = read_weights_file(args.weights_file, plant.car)
+    if args.controller is not None and args.controller != spec.controller:
+        raise ParameterError(f"--weights-file: the file's gain is a {spec.controller} "
+                             f"design; --controller {args.controller} cannot run it")
+    return spec
 
 
 def _design(plant: Any, method: str, weights: Any) -> Any:

@@ -158,11 +158,14 @@ def _verify_design_of(args: argparse.Namespace) -> tuple[Plant, Any, str, str, A
         raise ParameterError(f"--method must be cm or adm, got {method!r}")
     from halfcar_tune.study.problem.config import resolve_controller
 
-    controller = resolve_controller(args.controller or stored_controller, plant.scenario)
+    given = args.controller or stored_controller
+    if given is None and isinstance(weights, GainSpec):
+        given = weights.controller  # a gain is the controller it was found for
+    controller = resolve_controller(given, plant.scenario)
     if isinstance(weights, GainSpec):
-        if controller == "lqg":
-            raise ParameterError("verify: a gain design is a state feedback; it has no LQG "
-                                 "controller (--controller state)")
+        if (controller == "lqg") != (weights.controller == "lqg"):
+            raise ParameterError(f"verify: the design is a {weights.controller} gain; give "
+                                 f"--controller {weights.controller}")
     else:
         make_design(plant, method, weights)  # a design that cannot be made is refused here
     return plant, method, label, controller, weights

@@ -28,13 +28,14 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from halfcar_tune.compute.lqg import LqgController, lqg_design
+from halfcar_tune.compute.lqg import LqgController, controller_of_gain, lqg_design
 from halfcar_tune.compute.riccati import LqrProblem
 from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.lqg_structure import LqgStructure
 
-__all__ = ["recovered_plant", "structured_lqg_design", "washed_controller"]
+__all__ = ["recovered_plant", "structured_lqg_design", "structured_lqg_of_gain",
+           "washed_controller"]
 
 Array = NDArray[np.float64]
 
@@ -120,7 +121,37 @@ def structured_lqg_design(sp: SampledPlant, problem: LqrProblem, structure: LqgS
     if not structure.any:
         return lqg_design(sp, problem)
     model = recovered_plant(sp, structure.recovery_force) if structure.recovery_force else sp
-    ctrl = lqg_design(model, problem)
+    return _structured(sp, lqg_design(model, problem), structure)
+
+
+def structured_lqg_of_gain(sp: SampledPlant, K: Array, structure: LqgStructure
+                           ) -> LqgController:
+    """The controller of ``structure`` (its recovered filter, washout and travel stiffness)
+    that applies the regulator gain ``K`` (2, nx) [N per state unit] to the prediction of the
+    filtered regulated state, ``u = -K E[x[k+d] | y]`` (:func:`~halfcar_tune.compute.lqg.
+    controller_of_gain`): a regulator searched directly instead of solved from weights (the
+    LQG gain task, :mod:`halfcar_tune.study.problem.gain_solve`).
+
+    Raises
+    ------
+    ParameterError
+        ``K`` is not over the regulated state (2, nx), or a travel stiffness without the
+        travel sensors.
+    EvaluationError
+        The Kalman filter cannot be computed.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (2, sp.i_x.size):
+        raise ParameterError(f"an LQG regulator gain must be 2 x {sp.i_x.size} (the regulated "
+                             f"state), not {K.shape[0]} x {K.shape[1]}")
+    model = recovered_plant(sp, structure.recovery_force) if structure.recovery_force else sp
+    return _structured(sp, controller_of_gain(model, K), structure)
+
+
+def _structured(sp: SampledPlant, ctrl: LqgController, structure: LqgStructure
+                ) -> LqgController:
+    """``ctrl``, designed on ``structure``'s model of ``sp``, with its washout and travel
+    stiffness (marked not plain where its filter is the recovered one)."""
     if structure.recovery_force:
         ctrl = replace(ctrl, plain=False)
     return washed_controller(sp, ctrl, washout=structure.washout,

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from halfcar_tune.compute.lqg import LqgController
 from halfcar_tune.compute.margins import (
     DiskMargin,
+    LoopResponse,
     disk_margin,
     disk_margin_at,
     sampled_loop,
@@ -146,6 +147,16 @@ def _lag_loop(car: HalfCar, K: Array, bw: float | None, gains: tuple[float, floa
     return Acl
 
 
+def _margin_at(loop: LoopResponse, dips: Sequence[float], stable: bool) -> DiskMargin:
+    """The disk margin of ``loop`` at the frequencies ``dips`` [Hz] alone
+    (:func:`~halfcar_tune.compute.margins.disk_margin_at`: for a loop near one whose margin
+    has these dips, the derivatives' points); 0 where the loop is unstable."""
+    f = np.asarray(dips, dtype=float)
+    alpha = float(disk_margin_at([loop], tuple(dips))[0]) if stable else 0.0
+    return DiskMargin(alpha=alpha, frequency=math.nan, frequencies=f,
+                      curve=np.full(f.size, math.nan), stable=stable, dips=tuple(f))
+
+
 def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
                               points: int = 150, static: bool = True,
                               dips: Sequence[float] | None = None) -> RobustnessMeasures:
@@ -159,10 +170,7 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
     stable = bool(lam.real.max() < 0)
     loop = state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth)
     if dips:
-        f = np.asarray(dips, dtype=float)
-        alpha = float(disk_margin_at([loop], tuple(dips))[0]) if stable else 0.0
-        dm = DiskMargin(alpha=alpha, frequency=math.nan, frequencies=f,
-                        curve=np.full(f.size, math.nan), stable=stable, dips=tuple(f))
+        dm = _margin_at(loop, dips, stable)
     else:
         dm = disk_margin(loop, stable=stable, f_min=CONTINUOUS_BAND[0],
                          f_max=CONTINUOUS_BAND[1], points=points)
@@ -194,14 +202,20 @@ def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float
     return np.block([[Ap + Bp @ G @ Dc @ Cp, Bp @ G @ Cc], [ctrl.B @ Cp, ctrl.A]])
 
 
-def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150
-                   ) -> RobustnessMeasures:
-    """The :class:`RobustnessMeasures` of the sampled controller ``ctrl`` on ``sp``."""
+def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
+                   dips: Sequence[float] | None = None) -> RobustnessMeasures:
+    """The :class:`RobustnessMeasures` of the sampled controller ``ctrl`` on ``sp``;
+    ``dips``: the disk margin at these frequencies [Hz] alone, as
+    :func:`state_feedback_robustness`'s."""
     T = sp.sample_time
     lam = np.linalg.eigvals(_split_loop(sp, ctrl, (1.0, 1.0))).astype(complex)
     stable = bool(np.abs(lam).max() < 1)
-    dm = disk_margin(sampled_loop(sp, ctrl), stable=stable, f_min=SAMPLED_LOW,
-                     f_max=0.499 / T, points=points)
+    loop = sampled_loop(sp, ctrl)
+    if dips:
+        dm = _margin_at(loop, dips, stable)
+    else:
+        dm = disk_margin(loop, stable=stable, f_min=SAMPLED_LOW, f_max=0.499 / T,
+                         points=points)
     cases = []
     for name, g in ACTUATOR_GAINS:
         r = float(np.abs(np.linalg.eigvals(_split_loop(sp, ctrl, g))).max())

@@ -33,8 +33,8 @@ from halfcar_tune.compute.riccati import LqrProblem, lqr
 from halfcar_tune.errors import DesignError
 from halfcar_tune.model.vehicle import HalfCar
 
-__all__ = ["GAIN_METHOD", "GainSpec", "MatrixWeights", "gain_design", "matched_weights",
-           "weights_design"]
+__all__ = ["GAIN_CONTROLLERS", "GAIN_METHOD", "GainSpec", "MatrixWeights", "gain_design",
+           "matched_weights", "weights_design"]
 
 GAIN_METHOD = "gain"
 """The :attr:`~halfcar_tune.compute.design.Design.method` of a design made from a gain."""
@@ -75,27 +75,41 @@ class MatrixWeights:
                           np.asarray(self.N, dtype=float))
 
 
+GAIN_CONTROLLERS: tuple[str, ...] = ("state", "lqg")
+"""What a :class:`GainSpec`'s gain is: ``state``, a continuous state feedback ``u = -K x``;
+``lqg``, the regulator gain of a study's sampled LQG controller, ``u[k] = -K E[x[k+d] | y]``
+over the regulated state (the scenario's filter and ``[lqg]`` structure around it)."""
+
+
 @dataclass(frozen=True, eq=False)
 class GainSpec:
     """A design given by its gain: ``u = -K x``, weighted by :func:`matched_weights`."""
 
     K: Array
-    """(2, 12) gain [N per state unit], rows f1, f2, columns the plant states."""
+    """(2, 12) gain [N per state unit], rows f1, f2, columns the plant states (an ``lqg``
+    gain: the sampled regulated state, with an actuator lag 2 x 14)."""
     R: Array
     """(2, 2) force weight of the matched weighting [1/N^2]."""
+    controller: str = "state"
+    """:data:`GAIN_CONTROLLERS`: ``state`` (continuous) or ``lqg`` (a sampled regulator)."""
 
     def weights(self) -> MatrixWeights:
         """The matched weighting (its LQR gain is :attr:`K`)."""
         return matched_weights(self.K, self.R)
 
-    def to_record(self) -> dict[str, list[list[float]]]:
-        """Plain data (a trial's ``design_gain`` attribute): ``{"K": rows, "R": rows}``."""
-        return {"K": np.asarray(self.K, dtype=float).tolist(),
-                "R": np.asarray(self.R, dtype=float).tolist()}
+    def to_record(self) -> dict[str, Any]:
+        """Plain data (a trial's ``design_gain`` attribute): ``{"K": rows, "R": rows}``, and
+        ``"controller": "lqg"`` for a sampled regulator."""
+        out: dict[str, Any] = {"K": np.asarray(self.K, dtype=float).tolist(),
+                               "R": np.asarray(self.R, dtype=float).tolist()}
+        if self.controller != "state":
+            out["controller"] = self.controller
+        return out
 
     @classmethod
-    def from_record(cls, data: Any, shape: tuple[int, int] = (2, 12)) -> GainSpec:
-        """The spec of :meth:`to_record`'s data, checked: ``K`` of ``shape`` and ``R`` square
+    def from_record(cls, data: Any, shape: tuple[int, int] | None = None) -> GainSpec:
+        """The spec of :meth:`to_record`'s data, checked: ``K`` of ``shape`` (default 2 x 12
+        for a state feedback, 2 x 12 or 2 x 14 for an ``lqg`` regulator) and ``R`` square
         of ``shape[0]``, finite, ``R`` symmetric positive definite.
 
         Raises
@@ -105,11 +119,18 @@ class GainSpec:
         """
         if not isinstance(data, Mapping) or "K" not in data or "R" not in data:
             raise ValueError("a gain record needs K and R")
+        controller = data.get("controller", "state")
+        if controller not in GAIN_CONTROLLERS:
+            raise ValueError(f"a gain record's controller must be one of "
+                             f"{', '.join(GAIN_CONTROLLERS)}")
         try:
             K = np.array(data["K"], dtype=float)
             R = np.array(data["R"], dtype=float)
         except (TypeError, ValueError):
             raise ValueError("a gain record's K and R must be tables of numbers") from None
+        if shape is None:
+            n = K.shape[-1] if K.ndim == 2 else 12
+            shape = (2, n if controller == "lqg" and n in (12, 14) else 12)
         if K.shape != shape or R.shape != (shape[0], shape[0]):
             raise ValueError(f"a gain record's K must be {shape[0]} x {shape[1]} and R "
                              f"{shape[0]} x {shape[0]} (got {K.shape} and {R.shape})")
@@ -118,7 +139,7 @@ class GainSpec:
         if not np.allclose(R, R.T, rtol=1e-9, atol=0.0) or not np.linalg.eigvalsh(
                 0.5 * (R + R.T))[0] > 0:
             raise ValueError("a gain record's R must be symmetric positive definite")
-        return cls(K, R)
+        return cls(K, R, controller)
 
 
 def matched_weights(K: Array, R: Array) -> MatrixWeights:

@@ -37,17 +37,30 @@ GAIN_TOLERANCE = 1e-6
 FORCES = ("f1", "f2")
 
 
+LQG_ABOUT = ("the regulator gain K of a sampled LQG controller, u[k] = -K E[x[k+d] | y[0..k]] "
+             "over the regulated state (the plant's states, then the actuator forces where "
+             "the scenario has an actuator lag), at the scenario's [sensors] rate and delay, "
+             "with its Kalman filter and [lqg] structure (recovery, washout, travel "
+             "stiffness) around it; Q = K'RK and N = K'R are the matched weighting of the "
+             "sampled problem sum x'Qx + 2x'Nu + u'Ru, whose gain is K")
+"""The ``about`` of an LQG regulator's weights file (``"controller": "lqg"``)."""
+
+
 def weights_record(spec: GainSpec, about: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON data of a weights file for ``spec`` (``about``: where it comes from: study,
     trial, scenario, method)."""
     w = spec.weights()
+    lqg = spec.controller == "lqg"
+    states = list(STATES) + (["force1", "force2"] if spec.K.shape[1] > len(STATES) else [])
     return {
         "format": FORMAT,
-        "about": ("the LQR weighting min integral x'Qx + 2x'Nu + u'Ru dt whose gain is K "
+        "about": (LQG_ABOUT if lqg else
+                  "the LQR weighting min integral x'Qx + 2x'Nu + u'Ru dt whose gain is K "
                   "(u = -K x); for a gain found by the search, Q = K'RK and N = K'R with R "
                   "the force weight of the design it started from"),
+        **({"controller": "lqg"} if lqg else {}),
         **(about or {}),
-        "states": list(STATES), "forces": list(FORCES),
+        "states": states, "forces": list(FORCES),
         "units": {"K": "N per state unit (N/m, N/rad, N s/m, N s/rad)",
                   "Q": "1 / (state unit)^2", "R": "1/N^2", "N": "1 / (state unit N)"},
         "K": np.asarray(spec.K, dtype=float).tolist(),
@@ -108,6 +121,10 @@ def read_weights_file(path: str | Path, car: HalfCar) -> GainSpec:
         raise ParameterError(f"{source}: not JSON") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ParameterError(f"{source}: not a weights file (format {FORMAT!r} expected)")
+    if data.get("controller", "state") == "lqg":
+        return _lqg_regulator(data, car, source)
+    if data.get("controller", "state") != "state":
+        raise ParameterError(f"{source}: its controller must be state or lqg")
     if data.get("states", list(STATES)) != list(STATES):
         raise ParameterError(f"{source}: its states are not this model's "
                              f"({', '.join(STATES)})")
@@ -132,6 +149,36 @@ def read_weights_file(path: str | Path, car: HalfCar) -> GainSpec:
                                  f"difference {err:.2g})")
         return GainSpec(K, R)
     return GainSpec(d.K, R)
+
+
+def _lqg_regulator(data: dict[str, Any], car: HalfCar, source: str) -> GainSpec:
+    """The LQG regulator gain of a file with ``"controller": "lqg"``: ``K`` over the
+    regulated state (the plant's states, with ``force1, force2`` after them for an actuator
+    lag), ``R``, and, where given, ``Q`` and ``N`` equal to the matched ``K'RK`` and ``K'R``
+    (to :data:`GAIN_TOLERANCE`). Whether it fits the scenario's sampled plant is checked
+    where its controller is made."""
+    m = car.B.shape[1]
+    states = data.get("states")
+    shapes = {len(STATES): list(STATES), len(STATES) + 2: [*STATES, "force1", "force2"]}
+    if not isinstance(states, list) or states not in shapes.values():
+        raise ParameterError(f"{source}: an LQG regulator's states must be "
+                             f"{', '.join(STATES)} (and force1, force2 with an actuator lag)")
+    nx = len(states)
+    R = _matrix(data, "R", (m, m), source)
+    if not np.allclose(R, R.T, rtol=1e-9, atol=0.0) or not np.linalg.eigvalsh(R)[0] > 0:
+        raise ParameterError(f"{source}: R must be symmetric positive definite")
+    K = _matrix(data, "K", (m, nx), source)
+    spec = GainSpec(K, R, "lqg")
+    w = spec.weights()
+    for name, want in (("Q", w.Q), ("N", w.N)):
+        if name in data:
+            got = _matrix(data, name, want.shape, source)
+            err = float(np.abs(got - want).max()) / max(float(np.abs(want).max()),
+                                                        math.ulp(1.0))
+            if not err <= GAIN_TOLERANCE:
+                raise ParameterError(f"{source}: {name} is not the matched weighting of K "
+                                     f"and R (relative difference {err:.2g})")
+    return spec
 
 
 def _stabilising(spec: GainSpec, car: HalfCar, source: str) -> GainSpec:

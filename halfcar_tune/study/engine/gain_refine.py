@@ -1,6 +1,8 @@
 """The search's gain task: from a Bryson trial's design, the gain solve
 (:mod:`halfcar_tune.study.problem.gain_solve`, whose docstring gives the formulation and the
-figures), handed back as a gain design."""
+figures), handed back as a gain design: of a state feedback, its 2 x 12 gain; of an LQG
+study, its controller's regulator gain (the scenario's filter and ``[lqg]`` structure
+kept)."""
 
 from __future__ import annotations
 
@@ -13,24 +15,36 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.problem import objectives
-from halfcar_tune.study.problem.gain_solve import plant_solver, solve_gain
+from halfcar_tune.study.problem.gain_solve import (
+    LQG_STAGES,
+    lqg_plant_solver,
+    plant_solver,
+    solve_gain,
+)
 
 __all__ = ["run_gain_task"]
 
 
-def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float]
-                  ) -> tuple[GainSpec | None, int]:
+def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float],
+                  controller: str = "state") -> tuple[GainSpec | None, int]:
     """Solve the gain task from the design of ``params`` (``w_<name>``, a Bryson trial's: a
     gain design is the start of no task): the improved gain and its weighting's ``R`` (None
-    if none beat the start) and the evaluations spent."""
+    if none beat the start) and the evaluations spent. ``controller``: ``state`` (the
+    continuous gain) or ``lqg`` (the sampled controller's regulator gain, in
+    :data:`~halfcar_tune.study.problem.gain_solve.LQG_STAGES`)."""
     w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
     try:
         d0 = objectives.design(plant, method, w)
+        K0 = (objectives.lqg_controller(plant, method, w).K if controller == "lqg"
+              else d0.K)
     except HalfcarError:
         return None, 0
     assert d0.problem is not None
     R = np.asarray(d0.problem.R, dtype=float)
-    r = solve_gain(d0.K, R, *plant_solver(plant, comfort))
+    if controller == "lqg":
+        r = solve_gain(K0, R, *lqg_plant_solver(plant, comfort), stages=LQG_STAGES)
+    else:
+        r = solve_gain(K0, R, *plant_solver(plant, comfort))
     if r.K is None:
         return None, r.evaluations
-    return GainSpec(r.K, R), r.evaluations
+    return GainSpec(r.K, R, controller), r.evaluations

@@ -259,14 +259,15 @@ def _lqg_ladder(plant: Plant, feas: pd.DataFrame, best: float, bound: float | No
     """The ladder of an LQG run: the sensor bounds (raw comfort) and the best design's
     weights measured as continuous state feedback."""
     from halfcar_tune.errors import DesignError, EvaluationError
+    from halfcar_tune.study.problem.design_spec import as_state_feedback
     from halfcar_tune.study.problem.objectives import measure
-    from halfcar_tune.study.tables.results import row_weights
+    from halfcar_tune.study.tables.results import row_design
     from halfcar_tune.study.yardsticks.sensor_bounds import sensor_bounds
 
     sb = sensor_bounds(plant) if comfort == "raw" else None
     row = feas.loc[feas["comfort"].idxmin()]
     try:
-        same = measure(plant, method, row_weights(row), comfort=comfort,
+        same = measure(plant, method, as_state_feedback(row_design(row)), comfort=comfort,
                        controller="state").comfort
     except (DesignError, EvaluationError):
         same = math.nan

@@ -445,7 +445,7 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            gain = self.config.controller_kind == "state" and self.config.gain_refine
+            gain = self.config.gain_refine
             planned = self._planning(trials)
             if gain and self.config.mode == "pareto" and all(
                     is_gain_trial(t) for t in planned):
@@ -464,7 +464,8 @@ class Worker:
         params: dict[str, float] | None
         if task.kind == GAIN:
             spec, evaluations = run_gain_task(self.plant, self.config.method,
-                                              self.config.comfort, task.params)
+                                              self.config.comfort, task.params,
+                                              controller=self.config.controller_kind)
             params = None if spec is None else dict(task.params)
             if spec is not None:
                 extra[DESIGN_GAIN] = spec.to_record()

@@ -18,8 +18,8 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 
-__all__ = ["DESIGN_GAIN", "DesignSpec", "gain_record_spec", "is_gain_trial", "trial_spec",
-           "weighting_name"]
+__all__ = ["DESIGN_GAIN", "DesignSpec", "as_state_feedback", "gain_record_spec",
+           "is_gain_trial", "trial_spec", "weighting_name"]
 
 DesignSpec = Weights | GainSpec
 """A design as the search stores it."""
@@ -62,6 +62,16 @@ def gain_record_spec(record: Any, where: str) -> GainSpec:
         return GainSpec.from_record(record)
     except ValueError as exc:
         raise StudyError(f"{where}: its design_gain is not valid ({exc})") from None
+
+
+def as_state_feedback(spec: DesignSpec) -> DesignSpec:
+    """The design as a continuous state feedback, for the tables' "the same weights as state
+    feedback" (the cost of the sensors and the sampling): ten weights stay as they are; an
+    LQG regulator gain is applied to the whole plant state (its columns over the plant's
+    states: the regulated state's actuator forces, with a lag, get no gain)."""
+    if isinstance(spec, GainSpec) and spec.controller == "lqg":
+        return GainSpec(spec.K[:, :12], spec.R)
+    return spec
 
 
 def weighting_name(spec: DesignSpec) -> str:

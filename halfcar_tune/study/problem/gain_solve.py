@@ -41,19 +41,25 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from halfcar_tune.compute.design import Design
 from halfcar_tune.compute.evaluate import Plant
-from halfcar_tune.compute.weighting import gain_design
+from halfcar_tune.compute.lqg import LqgController
+from halfcar_tune.compute.weighting import GainSpec, gain_design
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.problem.local_solve import local_solve
 from halfcar_tune.study.problem.objectives import MeasureSensitivity, TrialMeasures
 
-__all__ = ["GAIN_BOX", "STAGES", "GainSolve", "gain_scale", "plant_solver", "solve_gain"]
+__all__ = ["GAIN_BOX", "LQG_FD_STEP", "LQG_STAGES", "STAGES", "GainSolve", "gain_scale",
+           "lqg_plant_solver", "plant_solver", "solve_gain"]
+
+D = TypeVar("D")
+"""The design type of a gain solve (a state-feedback Design, or an LQG controller)."""
 
 STAGES: tuple[tuple[float, int], ...] = ((0.02, 150), (0.005, 60), (0.002, 40), (5e-4, 40),
                                          (1e-4, 30))
@@ -84,23 +90,24 @@ class GainSolve:
 
 
 def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
-               measure_design: Callable[[Design], TrialMeasures | None],
-               sensitivity: Callable[[Design, NDArray[np.float64]], MeasureSensitivity] | None,
-               design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], Design],
+               measure_design: Callable[[D], TrialMeasures | None],
+               sensitivity: Callable[[D, NDArray[np.float64]], MeasureSensitivity] | None,
+               design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], D],
                *, stages: tuple[tuple[float, int], ...] = STAGES) -> GainSolve:
     """Minimise comfort over the gain from ``K0`` (see the module docstring).
 
     Parameters
     ----------
-    K0 : ndarray (2, 12)
-        Start gain [N per state unit] (its design feasible).
+    K0 : ndarray (2, n)
+        Start gain [N per state unit] (its design feasible): a state feedback's (2, 12), or
+        an LQG controller's regulator gain over the regulated state.
     R : ndarray (2, 2)
         Force weight of the matched weighting [1/N^2].
     measure_design : callable
         Design -> its measures, or None where there are none.
     sensitivity : callable, optional
-        ``(design, directions)`` -> the exact Jacobians along ``directions`` (d, 2, 12); None:
-        forward differences.
+        ``(design, directions)`` -> the Jacobians along ``directions`` (d, 2, n); None:
+        forward differences (of :func:`local_solve`).
     design_gain : callable
         ``(K, R)`` -> the design of the gain (raising :class:`HalfcarError` where there is
         none, such as an unstable loop).
@@ -112,7 +119,7 @@ def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
     directions = np.zeros((K0.size, *K0.shape))
     for j in range(K0.size):
         directions[j].flat[j] = scale.flat[j]
-    designs: dict[bytes, Design] = {}
+    designs: dict[bytes, D] = {}
 
     def gain(x: NDArray[np.float64]) -> NDArray[np.float64]:
         return K0 + x.reshape(K0.shape) * scale
@@ -167,3 +174,73 @@ def plant_solver(plant: Plant, comfort: str
         return gain_design(plant.car, K, R)
 
     return measure_design, sensitivity, design_gain
+
+
+LQG_STAGES: tuple[tuple[float, int], ...] = ((0.02, 100), (0.005, 40), (0.001, 25),
+                                             (2e-4, 20))
+"""``(margin, SLSQP iterations)`` of each stage of an LQG regulator's gain solve: fewer
+iterations than :data:`STAGES` (a gradient costs 24 forward differences of the sampled loop,
+some 0.25 s, where the state feedback's is exact)."""
+LQG_FD_STEP = 5e-4
+"""Forward-difference step of an LQG regulator's gain coordinates (a relative change of the
+gain entry's scale). The sampled loop's covariance carries a relative rounding noise of some
+1e-6 (its whole-loop Lyapunov equation spans metres to newtons): measured on ``paper-sensors``,
+steps of 1e-5 and below give derivatives off by 50 % or of the wrong sign, 1e-4 off by 30 %
+on the rear seat, 3e-4 to 1e-3 within 2-7 % of the central difference."""
+
+
+def lqg_plant_solver(plant: Plant, comfort: str
+                     ) -> tuple[Callable[[LqgController], TrialMeasures | None],
+                                Callable[[LqgController, NDArray[np.float64]],
+                                         MeasureSensitivity],
+                                Callable[[NDArray[np.float64], NDArray[np.float64]],
+                                         LqgController]]:
+    """The three callables of :func:`solve_gain` for the regulator gain of ``plant``'s
+    sampled LQG controller (its scenario's ``[lqg]`` structure and filter kept: the regulator
+    alone is searched, :func:`~halfcar_tune.compute.robust_lqg.structured_lqg_of_gain`).
+
+    The Jacobians are forward differences along the directions (step :data:`LQG_FD_STEP`),
+    each perturbed loop measured with its disk margin at the frequencies of the start's dips
+    alone (the least point of the margin's curve is stationary in frequency, so this is the
+    margin to first order, at a few frequencies instead of the whole grid: 10 ms a point
+    instead of 27 ms on ``paper-sensors``). The values are the full measure's."""
+    sp = objectives.sampled_plant(plant, comfort == "wk")
+    last: list[tuple[LqgController, TrialMeasures]] = []
+    """The last controller measured and its measures (its gradient follows)."""
+
+    def measure_design(c: LqgController) -> TrialMeasures | None:
+        try:
+            m = objectives.measure_lqg_controller(plant, sp, c, comfort=comfort)
+        except HalfcarError:
+            return None
+        last[:] = [(c, m)]
+        return m
+
+    def sensitivity(c: LqgController, directions: NDArray[np.float64]
+                    ) -> MeasureSensitivity:
+        m1 = (last[0][1] if last and last[0][0] is c
+              else objectives.measure_lqg_controller(plant, sp, c, comfort=comfort))
+        at = m1.margin_dips or None
+        base = objectives.measure_lqg_controller(plant, sp, c, comfort=comfort, dips=at)
+        names = list(base.constraints)
+        c0 = np.array([base.constraints[n] for n in names])
+        p0 = {k: np.array(v) for k, v in base.parts.items()}
+        cols_p: dict[str, list[NDArray[np.float64]]] = {k: [] for k in p0}
+        cols_c: list[NDArray[np.float64]] = []
+        h = LQG_FD_STEP
+        for d in directions:
+            m = objectives.measure_lqg_controller(
+                plant, sp, design_gain(c.K + h * d, np.eye(2)), comfort=comfort, dips=at)
+            for k in p0:
+                cols_p[k].append((np.array(m.parts[k]) - p0[k]) / h)
+            cols_c.append((np.array([m.constraints[n] for n in names]) - c0) / h)
+        return MeasureSensitivity(
+            parts=m1.parts, parts_jacobian={k: np.array(v).T for k, v in cols_p.items()},
+            constraints={n: m1.constraints[n] for n in names},
+            constraints_jacobian=np.array(cols_c).T)
+
+    def design_gain(K: NDArray[np.float64], R: NDArray[np.float64]) -> LqgController:
+        return objectives.lqg_controller(plant, "adm", GainSpec(K, R, "lqg"), sp)
+
+    return measure_design, sensitivity, design_gain
+

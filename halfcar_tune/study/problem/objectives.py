@@ -81,7 +81,7 @@ from halfcar_tune.compute.robust import (
     evaluate_robust_design,
     prepare_robust,
 )
-from halfcar_tune.compute.robust_lqg import structured_lqg_design
+from halfcar_tune.compute.robust_lqg import structured_lqg_design, structured_lqg_of_gain
 from halfcar_tune.compute.robustness import (
     lqg_loop_damping,
     robustness_constraints,
@@ -169,6 +169,10 @@ class TrialMeasures:
     robust: dict[str, float] = field(default_factory=dict)
     """The design's robustness summary (:data:`~halfcar_tune.study.problem.robustness_terms.
     ROBUST_COLUMNS`) when the scenario sets ``[robustness]`` limits (empty otherwise)."""
+    margin_dips: tuple[float, ...] = ()
+    """The frequencies [Hz] of the disk margin's refined dips (of an LQG controller measured
+    with ``[robustness]`` limits; empty otherwise): where a gain solve's forward differences
+    evaluate the margin."""
 
     @property
     def feasible(self) -> bool:
@@ -479,10 +483,8 @@ def measure(plant: Plant, method: str, weights: Weights | GainSpec, *, comfort: 
     of 1e-308 kg, is an EvaluationError too). On a scenario with operating conditions the
     design is made on ``plant`` (the nominal) and measured on every condition
     (:func:`robust_measures`). ``controller``: :data:`CONTROLLERS` (``lqg``:
-    :func:`measure_lqg`, of Bryson weights only)."""
+    :func:`measure_lqg`: of a gain, the regulator gain of an LQG gain design)."""
     if controller == "lqg":
-        if isinstance(weights, GainSpec):
-            raise ParameterError("a gain design is a state feedback: it has no LQG controller")
         return measure_lqg(plant, method, weights, comfort=comfort)
     if controller != "state":
         raise ParameterError(f"unknown controller {controller!r} "
@@ -529,15 +531,16 @@ def lqg_problem(plant: Plant, method: str, weights: Weights) -> LqrProblem:
     return lqr_problem(plant.car, Q, R, S if method == "adm" else None)
 
 
-def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw"
-                ) -> TrialMeasures:
+def measure_lqg(plant: Plant, method: str, weights: Weights | GainSpec, *,
+                comfort: str = "raw") -> TrialMeasures:
     """:func:`measure` of the sampled LQG controller of ``weights`` (see the module
-    docstring).
+    docstring), or of a regulator gain searched directly (a :class:`GainSpec` over the
+    regulated state: :func:`lqg_controller`).
 
     Raises
     ------
     ParameterError
-        The scenario has no ``[sensors]`` (:func:`sampled_plant`).
+        The scenario has no ``[sensors]`` (:func:`sampled_plant`), or the gain does not fit.
     DesignError, EvaluationError
         No design, or the sampled loop is unstable or its covariance not finite (the
         message says which).
@@ -545,8 +548,28 @@ def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "
     sp = sampled_plant(plant, comfort == "wk")
     try:
         ctrl = lqg_controller(plant, method, weights, sp)
+    except np.linalg.LinAlgError as exc:
+        raise EvaluationError(f"linear algebra failed: {exc}") from None
+    return measure_lqg_controller(plant, sp, ctrl, comfort=comfort)
+
+
+def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, *,
+                           comfort: str = "raw", dips: Sequence[float] | None = None
+                           ) -> TrialMeasures:
+    """:func:`measure` of the sampled controller ``ctrl`` on ``sp`` (``plant``'s
+    :func:`sampled_plant`), whatever made it: its exact x90, the loop's buildability
+    constraints and the scenario's ``[robustness]`` limits. ``dips``: the disk margin at
+    these frequencies [Hz] alone (for the forward differences of a gain solve, at the dips of
+    the point they start from).
+
+    Raises
+    ------
+    DesignError, EvaluationError
+        The sampled loop is unstable or its covariance not finite.
+    """
+    try:
         ev = evaluate_lqg(sp, ctrl)
-        rob = lqg_robust_measures(sp, ctrl)
+        rob = lqg_robust_measures(sp, ctrl, dips=dips)
         gain, summary = _lqg_loop_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
@@ -557,15 +580,19 @@ def measure_lqg(plant: Plant, method: str, weights: Weights, *, comfort: str = "
     if plant.scenario.robustness.any:
         m.constraints.update(robustness_constraints(rob, plant.scenario.robustness))
         robust = robust_summary(rob)
-    return replace(m, gain=summary, robust=robust)
+    return replace(m, gain=summary, robust=robust,
+                   margin_dips=tuple(float(f) for f in rob.disk_margin.dips))
 
 
-def lqg_controller(plant: Plant, method: str, weights: Weights,
+def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,
                    sp: SampledPlant | None = None) -> LqgController:
     """The sampled controller of ``weights`` that ``plant``'s scenario runs: the LQG design
     of :func:`lqg_problem` on :func:`sampled_plant` (or ``sp``) with the scenario's ``[lqg]``
     structure (:func:`~halfcar_tune.compute.robust_lqg.structured_lqg_design`; the plain
-    LQG controller without one). Every command that designs a study's controller uses it.
+    LQG controller without one). Of a :class:`GainSpec` (a regulator gain searched directly,
+    over the regulated state, an LQG study's gain design): the same structure and filter
+    with that regulator (:func:`~halfcar_tune.compute.robust_lqg.structured_lqg_of_gain`).
+    Every command that designs a study's controller uses it.
 
     Raises
     ------
@@ -574,10 +601,15 @@ def lqg_controller(plant: Plant, method: str, weights: Weights,
     """
     if sp is None:
         sp = sampled_plant(plant)
+    if isinstance(weights, GainSpec):
+        if weights.controller != "lqg":
+            raise ParameterError("a state-feedback gain design has no LQG controller "
+                                 "(--controller state)")
+        return structured_lqg_of_gain(sp, weights.K, plant.scenario.lqg)
     return structured_lqg_design(sp, lqg_problem(plant, method, weights), plant.scenario.lqg)
 
 
-def speed_schedule(plant: Plant, method: str, weights: Weights
+def speed_schedule(plant: Plant, method: str, weights: Weights | GainSpec
                    ) -> Callable[[float], LqgController]:
     """``schedule(speed)``: the sampled controller of ``weights`` (:func:`lqg_controller`)
     designed on ``plant``'s car and road surface (its calibrated roughness kept) at ``speed``
@@ -601,6 +633,9 @@ def design(plant: Plant, method: str, weights: Weights | GainSpec) -> Design:
     linear-algebra failure."""
     try:
         if isinstance(weights, GainSpec):
+            if weights.controller != "state":
+                raise ParameterError("an LQG regulator gain is not a state feedback: it is "
+                                     "measured as its sampled controller (--controller lqg)")
             return gain_design(plant.car, weights.K, weights.R)
         return make_design(plant, method, weights)
     except np.linalg.LinAlgError as exc:

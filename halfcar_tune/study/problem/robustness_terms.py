@@ -10,6 +10,7 @@ one (the search's x90 do not, the verification does); the sampled controller's l
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,9 +86,11 @@ def state_robust_measures(plant: Plant, K: Array) -> RobustnessMeasures:
                                      actuator_bandwidth=plant.scenario.actuator.bandwidth)
 
 
-def lqg_robust_measures(sp: SampledPlant, ctrl: LqgController) -> RobustnessMeasures:
-    """The measures of the sampled controller ``ctrl`` on ``sp``."""
-    return lqg_robustness(sp, ctrl)
+def lqg_robust_measures(sp: SampledPlant, ctrl: LqgController, *,
+                        dips: Sequence[float] | None = None) -> RobustnessMeasures:
+    """The measures of the sampled controller ``ctrl`` on ``sp`` (``dips``: the disk margin
+    at these frequencies [Hz] alone, :func:`~halfcar_tune.compute.robustness.lqg_robustness`)."""
+    return lqg_robustness(sp, ctrl, dips=dips)
 
 
 def robust_summary(m: RobustnessMeasures) -> dict[str, float]:

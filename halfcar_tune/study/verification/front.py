@@ -153,9 +153,9 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
 
     def once(w: DesignSpec, rng: np.random.Generator, label: str,
              settings: VerifySettings) -> Any:
-        if isinstance(w, GainSpec):
+        if isinstance(w, GainSpec) and w.controller == "state":
             return verify_design(plant, w.K, rng=rng, label=label, settings=settings)
-        if controller == "lqg":
+        if controller == "lqg" or isinstance(w, GainSpec):
             from halfcar_tune.study.problem.objectives import (
                 lqg_controller,
                 sampled_plant,
@@ -167,6 +167,7 @@ def verify_front(study: optuna.Study, plant: Plant, method: str, *, seed: int,
             return verify_controller(plant, ctrl, sp, rng=rng, label=label,
                                      schedule=speed_schedule(plant, method, w),
                                      settings=settings)
+        assert not isinstance(w, GainSpec)
         return verify_design(plant, make_design(plant, method, w).K, rng=rng, label=label,
                              settings=settings)
 

@@ -28,6 +28,7 @@ from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import StudyError
 from halfcar_tune.model.scenario import Scenario, Weights
 from halfcar_tune.model.vehicle import static_deflection
+from halfcar_tune.study.problem.design_spec import as_state_feedback
 from halfcar_tune.study.problem.front import FrontQuality, hypervolume_history
 from halfcar_tune.study.problem.objectives import OBJECTIVES, measure, measures_from_x90
 from halfcar_tune.study.problem.objectives import design as objectives_design
@@ -326,7 +327,9 @@ def design_gain_measures(plant: Plant, design: Design) -> dict[str, float]:
 
 def _from_row(plant: Plant, method: str, label: str, row: pd.Series) -> ReportDesign:
     weights = row_design(row)
-    design = objectives_design(plant, method, weights)
+    # the continuous design of the weights (an LQG regulator gain's on the whole state): the
+    # gain columns, time histories and frequency responses of an LQG study show it
+    design = objectives_design(plant, method, as_state_feedback(weights))
     return ReportDesign(
         label=label, trial=int(row["number"]), method=method, weights=weights,
         gain=design.K,
@@ -414,7 +417,7 @@ def _shown(references: tuple[ReportDesign, ...], chosen: tuple[ReportDesign, ...
 
 def _design(plant: Plant, d: ReportDesign) -> Design:
     return (make_design(plant, "passive") if d.weights is None
-            else objectives_design(plant, d.method, d.weights))
+            else objectives_design(plant, d.method, as_state_feedback(d.weights)))
 
 
 def time_histories(plant: Plant, designs: Sequence[ReportDesign], *, seed: int,

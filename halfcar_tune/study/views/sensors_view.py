@@ -19,8 +19,9 @@ import pandas as pd
 from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import DesignError, EvaluationError
 from halfcar_tune.model.sensors import SENSORS
+from halfcar_tune.study.problem.design_spec import as_state_feedback
 from halfcar_tune.study.problem.objectives import measure
-from halfcar_tune.study.tables.results import row_weights
+from halfcar_tune.study.tables.results import row_design
 from halfcar_tune.study.yardsticks.sensor_bounds import SensorBounds, sensor_bounds
 
 __all__ = ["SensorCost", "SensorView", "collect_sensor_view"]
@@ -68,7 +69,7 @@ class SensorView:
 
 def _cost(plant: Plant, method: str, comfort: str, label: str, row: pd.Series) -> SensorCost:
     try:
-        state = measure(plant, method, row_weights(row), comfort=comfort,
+        state = measure(plant, method, as_state_feedback(row_design(row)), comfort=comfort,
                         controller="state").comfort
     except (DesignError, EvaluationError):
         state = math.nan
