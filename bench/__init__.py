@@ -42,6 +42,10 @@ machines are noisy. Sections:
     time of one run; and the gain solve under the whole recommended ``[robustness]`` set.
 14. The export (issue 30): every front design of a 200-trial ``paper-sensors`` run exported
     as ``controller`` does: its float32 error on the verification roads (target 0.1 N).
+15. The fixed-structure reference (issue 28): a skyhook-type output feedback of the
+    ``paper-sensors`` sensors (washed-out integrated accelerometers, filtered travel rates, a
+    travel stiffness), its 11 gains tuned for comfort under every limit of the LQG search;
+    its comfort, margins, tolerance check and time-domain verification.
 
 Where each section lives (``python -m bench NAME ...`` or ``make bench NAME ...`` runs only
 those named, in the order given):
@@ -58,6 +62,7 @@ those named, in the order given):
 - ``bench/lqg.py``: 11 and the output-feedback bound's 12 (``lqg``);
 - ``bench/gain.py``: 13 (``gain``);
 - ``bench/export.py``: 14 (``export``);
+- ``bench/fixed_structure.py``: 15 (``fixed``);
 - ``bench/common.py``: the timing helpers, the CLI's wall time and the 20,000-evaluation
   reference front of 5, 8 and 13; ``bench/__main__.py``: the runner.
 """

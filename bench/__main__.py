@@ -9,6 +9,7 @@ import bench
 
 from .evaluation import bench_evaluation
 from .export import bench_export
+from .fixed_structure import bench_fixed
 from .gain import bench_gain
 from .lqg import bench_lqg
 from .peers import bench_peers
@@ -22,7 +23,7 @@ SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": be
             "bound": bench_bound, "quality": bench_quality, "robust": bench_robust,
             "storage": bench_storage, "samplers": bench_samplers, "peers": bench_peers,
             "lqg": bench_lqg, "verify": bench_verify, "robustness": bench_robustness,
-            "gain": bench_gain, "export": bench_export}
+            "gain": bench_gain, "export": bench_export, "fixed": bench_fixed}
 
 
 def main() -> None:
