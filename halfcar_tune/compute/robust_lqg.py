@@ -127,23 +127,26 @@ def structured_lqg_design(sp: SampledPlant, problem: LqrProblem, structure: LqgS
 def structured_lqg_of_gain(sp: SampledPlant, K: Array, structure: LqgStructure
                            ) -> LqgController:
     """The controller of ``structure`` (its recovered filter, washout and travel stiffness)
-    that applies the regulator gain ``K`` (2, nx) [N per state unit] to the prediction of the
-    filtered regulated state, ``u = -K E[x[k+d] | y]`` (:func:`~halfcar_tune.compute.lqg.
-    controller_of_gain`): a regulator searched directly instead of solved from weights (the
-    LQG gain task, :mod:`halfcar_tune.study.problem.gain_solve`).
+    that applies the regulator gain ``K`` [N per state unit] to the prediction of the
+    filtered state, ``u = -K E[s[k+d] | y]`` (:func:`~halfcar_tune.compute.lqg.
+    controller_of_gain`), ``K`` (2, ns) over the whole design state (the plant, the road
+    filter and the rear wheel's delay states, the actuator forces with a lag: the
+    estimate's road states carry the front wheel's road to the rear's) or (2, nx) over the
+    regulated state: a regulator searched directly instead of solved from weights (the LQG
+    gain task, :mod:`halfcar_tune.study.problem.gain_solve`).
 
     Raises
     ------
     ParameterError
-        ``K`` is not over the regulated state (2, nx), or a travel stiffness without the
-        travel sensors.
+        ``K`` fits neither state, or a travel stiffness without the travel sensors.
     EvaluationError
         The Kalman filter cannot be computed.
     """
     K = np.asarray(K, dtype=float)
-    if K.shape != (2, sp.i_x.size):
-        raise ParameterError(f"an LQG regulator gain must be 2 x {sp.i_x.size} (the regulated "
-                             f"state), not {K.shape[0]} x {K.shape[1]}")
+    if K.shape not in ((2, sp.i_s.size), (2, sp.i_x.size)):
+        raise ParameterError(f"an LQG regulator gain must be 2 x {sp.i_s.size} (the design "
+                             f"state) or 2 x {sp.i_x.size} (the regulated state), not "
+                             f"{K.shape[0]} x {K.shape[1]}")
     model = recovered_plant(sp, structure.recovery_force) if structure.recovery_force else sp
     return _structured(sp, controller_of_gain(model, K), structure)
 

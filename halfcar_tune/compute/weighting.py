@@ -81,6 +81,11 @@ GAIN_CONTROLLERS: tuple[str, ...] = ("state", "lqg")
 over the regulated state (the scenario's filter and ``[lqg]`` structure around it)."""
 
 
+MAX_LQG_STATES = 64
+"""The most columns an ``lqg`` gain record may have (the design state: plant, road filter,
+delay, actuator forces; 23 on ``paper-sensors``)."""
+
+
 @dataclass(frozen=True, eq=False)
 class GainSpec:
     """A design given by its gain: ``u = -K x``, weighted by :func:`matched_weights`."""
@@ -92,6 +97,9 @@ class GainSpec:
     """(2, 2) force weight of the matched weighting [1/N^2]."""
     controller: str = "state"
     """:data:`GAIN_CONTROLLERS`: ``state`` (continuous) or ``lqg`` (a sampled regulator)."""
+    states: tuple[str, ...] = ()
+    """An ``lqg`` gain's column names (the sampled plant's design state, checked where its
+    controller is made); empty for a state feedback (the plant's 12 states)."""
 
     def weights(self) -> MatrixWeights:
         """The matched weighting (its LQR gain is :attr:`K`)."""
@@ -104,13 +112,16 @@ class GainSpec:
                                "R": np.asarray(self.R, dtype=float).tolist()}
         if self.controller != "state":
             out["controller"] = self.controller
+        if self.states:
+            out["states"] = list(self.states)
         return out
 
     @classmethod
     def from_record(cls, data: Any, shape: tuple[int, int] | None = None) -> GainSpec:
         """The spec of :meth:`to_record`'s data, checked: ``K`` of ``shape`` (default 2 x 12
-        for a state feedback, 2 x 12 or 2 x 14 for an ``lqg`` regulator) and ``R`` square
-        of ``shape[0]``, finite, ``R`` symmetric positive definite.
+        for a state feedback, 2 x n, 12 <= n <= :data:`MAX_LQG_STATES`, for an ``lqg``
+        regulator, with as many ``states`` named if any) and ``R`` square of ``shape[0]``,
+        finite, ``R`` symmetric positive definite.
 
         Raises
         ------
@@ -128,9 +139,15 @@ class GainSpec:
             R = np.array(data["R"], dtype=float)
         except (TypeError, ValueError):
             raise ValueError("a gain record's K and R must be tables of numbers") from None
+        states = data.get("states", [])
+        if not (isinstance(states, list) and all(isinstance(v, str) for v in states)):
+            raise ValueError("a gain record's states must be a list of names")
         if shape is None:
             n = K.shape[-1] if K.ndim == 2 else 12
-            shape = (2, n if controller == "lqg" and n in (12, 14) else 12)
+            shape = (2, n if controller == "lqg" and 12 <= n <= MAX_LQG_STATES else 12)
+        if states and len(states) != shape[1]:
+            raise ValueError(f"a gain record names {len(states)} states for {shape[1]} "
+                             "columns of K")
         if K.shape != shape or R.shape != (shape[0], shape[0]):
             raise ValueError(f"a gain record's K must be {shape[0]} x {shape[1]} and R "
                              f"{shape[0]} x {shape[0]} (got {K.shape} and {R.shape})")
@@ -139,7 +156,7 @@ class GainSpec:
         if not np.allclose(R, R.T, rtol=1e-9, atol=0.0) or not np.linalg.eigvalsh(
                 0.5 * (R + R.T))[0] > 0:
             raise ValueError("a gain record's R must be symmetric positive definite")
-        return cls(K, R, controller)
+        return cls(K, R, controller, tuple(states))
 
 
 def matched_weights(K: Array, R: Array) -> MatrixWeights:

@@ -51,7 +51,7 @@ def weights_record(spec: GainSpec, about: dict[str, Any] | None = None) -> dict[
     trial, scenario, method)."""
     w = spec.weights()
     lqg = spec.controller == "lqg"
-    states = list(STATES) + (["force1", "force2"] if spec.K.shape[1] > len(STATES) else [])
+    states = list(spec.states) if spec.states else list(STATES)
     return {
         "format": FORMAT,
         "about": (LQG_ABOUT if lqg else
@@ -152,23 +152,25 @@ def read_weights_file(path: str | Path, car: HalfCar) -> GainSpec:
 
 
 def _lqg_regulator(data: dict[str, Any], car: HalfCar, source: str) -> GainSpec:
-    """The LQG regulator gain of a file with ``"controller": "lqg"``: ``K`` over the
-    regulated state (the plant's states, with ``force1, force2`` after them for an actuator
-    lag), ``R``, and, where given, ``Q`` and ``N`` equal to the matched ``K'RK`` and ``K'R``
-    (to :data:`GAIN_TOLERANCE`). Whether it fits the scenario's sampled plant is checked
-    where its controller is made."""
+    """The LQG regulator gain of a file with ``"controller": "lqg"``: ``K`` over the design
+    state its ``states`` name (the plant's states first; the scenario's sampled plant is
+    checked to have the same design state where its controller is made), ``R``, and, where
+    given, ``Q`` and ``N`` equal to the matched ``K'RK`` and ``K'R`` (to
+    :data:`GAIN_TOLERANCE`)."""
+    from halfcar_tune.compute.weighting import MAX_LQG_STATES
+
     m = car.B.shape[1]
     states = data.get("states")
-    shapes = {len(STATES): list(STATES), len(STATES) + 2: [*STATES, "force1", "force2"]}
-    if not isinstance(states, list) or states not in shapes.values():
-        raise ParameterError(f"{source}: an LQG regulator's states must be "
-                             f"{', '.join(STATES)} (and force1, force2 with an actuator lag)")
-    nx = len(states)
+    if (not isinstance(states, list) or not all(isinstance(v, str) for v in states)
+            or not len(STATES) <= len(states) <= MAX_LQG_STATES
+            or states[:len(STATES)] != list(STATES)):
+        raise ParameterError(f"{source}: an LQG regulator's states must name its columns, "
+                             f"{', '.join(STATES)} first (at most {MAX_LQG_STATES})")
     R = _matrix(data, "R", (m, m), source)
     if not np.allclose(R, R.T, rtol=1e-9, atol=0.0) or not np.linalg.eigvalsh(R)[0] > 0:
         raise ParameterError(f"{source}: R must be symmetric positive definite")
-    K = _matrix(data, "K", (m, nx), source)
-    spec = GainSpec(K, R, "lqg")
+    K = _matrix(data, "K", (m, len(states)), source)
+    spec = GainSpec(K, R, "lqg", tuple(states))
     w = spec.weights()
     for name, want in (("Q", w.Q), ("N", w.N)):
         if name in data:

@@ -19,7 +19,9 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import Weights, load_scenario
+from halfcar_tune.model.vehicle import STATES
 from halfcar_tune.output.weights_file import read_weights_file, write_weights_file
+from halfcar_tune.study.engine.gain_refine import lqg_start
 from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.problem.design_spec import gain_record_spec
 from halfcar_tune.study.problem.gain_solve import lqg_plant_solver, solve_gain
@@ -37,19 +39,37 @@ def sensors_plant():
     return prepare(load_scenario("paper-sensors"))
 
 
-def test_the_weights_own_regulator_gives_the_weights_controller(sensors_plant) -> None:
-    """``lqg_controller`` of the regulator gain of the weights' controller (a GainSpec) is the
-    weights' controller: the same matrices to 1e-12 relative, so an LQG gain design is the
-    same filter and structure with another regulator."""
-    c0 = objectives.lqg_controller(sensors_plant, "adm", START)
-    c1 = objectives.lqg_controller(sensors_plant, "adm", GainSpec(c0.K, np.eye(2), "lqg"))
+@pytest.mark.parametrize("whole", [False, True])
+def test_the_weights_own_regulator_gives_the_weights_controller(sensors_plant,
+                                                                whole: bool) -> None:
+    """``lqg_controller`` of the regulator gain of the weights' controller (a GainSpec, over
+    the regulated state or embedded in the whole design state with zeros, as the gain task
+    starts) is the weights' controller: the same matrices to 1e-12 relative, so an LQG gain
+    design is the same filter and structure with another regulator."""
+    sp = objectives.sampled_plant(sensors_plant)
+    c0 = objectives.lqg_controller(sensors_plant, "adm", START, sp)
+    K = lqg_start(sp, c0.K) if whole else c0.K
+    names = objectives.design_state_names(sp) if whole else ()
+    assert len(names) in (0, 23) and names[:13] in ((), (*STATES, "road"))
+    spec = GainSpec(K, np.eye(2), "lqg", names)
+    c1 = objectives.lqg_controller(sensors_plant, "adm", spec, sp)
     for name in ("A", "B", "C", "D", "command_input"):
         a, b = getattr(c0, name), getattr(c1, name)
         assert np.abs(a - b).max() <= 1e-12 * max(np.abs(a).max(), 1.0), name
     m0 = objectives.measure_lqg(sensors_plant, "adm", START)
-    m1 = objectives.measure_lqg(sensors_plant, "adm", GainSpec(c0.K, np.eye(2), "lqg"))
+    m1 = objectives.measure_lqg(sensors_plant, "adm", spec)
     assert m1.comfort == pytest.approx(m0.comfort, rel=1e-10)
-    assert m1.constraints.keys() == m0.constraints.keys()
+    assert m1.constraints == pytest.approx(m0.constraints, rel=1e-8, abs=1e-10)
+
+
+def test_a_regulator_of_another_design_state_is_refused(sensors_plant) -> None:
+    sp = objectives.sampled_plant(sensors_plant)
+    K = lqg_start(sp, objectives.lqg_controller(sensors_plant, "adm", START, sp).K)
+    names = list(objectives.design_state_names(sp))
+    names[13] = "delay0"
+    with pytest.raises(ParameterError, match="not the design state"):
+        objectives.lqg_controller(sensors_plant, "adm",
+                                  GainSpec(K, np.eye(2), "lqg", tuple(names)), sp)
 
 
 def test_a_state_gain_is_not_an_lqg_regulator(sensors_plant) -> None:
@@ -58,7 +78,7 @@ def test_a_state_gain_is_not_an_lqg_regulator(sensors_plant) -> None:
         objectives.lqg_controller(sensors_plant, "adm", GainSpec(c0.K, np.eye(2)))
     with pytest.raises(ParameterError, match="not a state feedback"):
         objectives.measure(sensors_plant, "adm", GainSpec(c0.K, np.eye(2), "lqg"))
-    with pytest.raises(ParameterError, match="2 x 12"):
+    with pytest.raises(ParameterError, match="2 x 23 .* or 2 x 12"):
         objectives.lqg_controller(sensors_plant, "adm",
                                   GainSpec(np.zeros((2, 14)), np.eye(2), "lqg"))
 
@@ -76,7 +96,8 @@ def test_the_lqg_jacobian_is_the_full_measures_forward_difference(sensors_plant,
     from halfcar_tune.study.problem.gain_solve import LQG_FD_STEP
 
     measure, sensitivity, design_gain = lqg_plant_solver(sensors_plant, "raw")
-    K0 = objectives.lqg_controller(sensors_plant, "adm", START).K
+    sp = objectives.sampled_plant(sensors_plant)
+    K0 = lqg_start(sp, objectives.lqg_controller(sensors_plant, "adm", START, sp).K)
     rng = np.random.default_rng(seed)
     dirs = rng.normal(size=(3, *K0.shape)) * np.maximum(np.abs(K0), 1e-3 * np.abs(K0).max())
     c = design_gain(K0, np.eye(2))
@@ -122,13 +143,14 @@ def test_the_lqg_gain_solve_beats_its_start_and_meets_every_limit(sensors_plant,
     from halfcar_tune.model.road import generate_profile, resample_profile
 
     measure, sensitivity, design_gain = lqg_plant_solver(sensors_plant, "raw")
-    K0 = objectives.lqg_controller(sensors_plant, "adm", START).K
+    sp = objectives.sampled_plant(sensors_plant)
+    K0 = lqg_start(sp, objectives.lqg_controller(sensors_plant, "adm", START, sp).K)
     r = solve_gain(K0, np.eye(2), measure, sensitivity, design_gain,
                    stages=((0.02, 25), (0.002, 10)))
     assert r.K is not None
     assert r.value < 0.9 * r.start_value
-    spec = gain_record_spec(json.loads(json.dumps(GainSpec(r.K, np.eye(2), "lqg").to_record())),
-                            "test")
+    record = GainSpec(r.K, np.eye(2), "lqg", objectives.design_state_names(sp)).to_record()
+    spec = gain_record_spec(json.loads(json.dumps(record)), "test")
     assert spec.controller == "lqg"
     m = objectives.measure(sensors_plant, "adm", spec, controller="lqg")
     assert m.feasible
@@ -136,7 +158,7 @@ def test_the_lqg_gain_solve_beats_its_start_and_meets_every_limit(sensors_plant,
     path = write_weights_file(tmp_path / "w.json", spec, {"trial": 1})
     back = read_weights_file(path, sensors_plant.car)
     assert back.controller == "lqg" and np.array_equal(back.K, spec.K)
-    sp = objectives.sampled_plant(sensors_plant)
+    assert back.states == objectives.design_state_names(sp)
     ctrl = objectives.lqg_controller(sensors_plant, "adm", back, sp)
     exact = evaluate_lqg(sp, ctrl).x90
     assert exact["xp2_acc"] == pytest.approx(m.x90["xp2_acc"], rel=1e-12)
@@ -155,3 +177,34 @@ def test_the_lqg_gain_solve_beats_its_start_and_meets_every_limit(sensors_plant,
         values = np.array([x[v] for x in runs])
         se = values.std(ddof=1) / math.sqrt(values.size)
         assert abs(values.mean() - exact[v]) <= 3 * se + 0.015 * exact[v], v
+
+
+@pytest.mark.parametrize("record, message", [
+    ({"K": [[0.0] * 23] * 2, "R": [[1, 0], [0, 1]], "controller": "pid"}, "controller"),
+    ({"K": [[0.0] * 23] * 2, "R": [[1, 0], [0, 1]], "controller": "lqg",
+      "states": ["x"] * 22}, "22 states for 23"),
+    ({"K": [[0.0] * 23] * 2, "R": [[1, 0], [0, 1]], "controller": "lqg", "states": [1] * 23},
+     "list of names"),
+    ({"K": [[0.0] * 23] * 2, "R": [[1, 0], [0, 1]]}, "2 x 12"),
+])
+def test_a_bad_lqg_gain_record_is_refused(record, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        GainSpec.from_record(record)
+
+
+def test_a_weights_file_whose_q_is_not_the_matched_weighting_is_refused(sensors_plant,
+                                                                          tmp_path: Path
+                                                                          ) -> None:
+    sp = objectives.sampled_plant(sensors_plant)
+    K = lqg_start(sp, objectives.lqg_controller(sensors_plant, "adm", START, sp).K)
+    spec = GainSpec(K, np.eye(2) * 1e-6, "lqg", objectives.design_state_names(sp))
+    path = write_weights_file(tmp_path / "w.json", spec)
+    data = json.loads(path.read_text())
+    data["Q"][0][0] *= 1.01
+    path.write_text(json.dumps(data))
+    with pytest.raises(ParameterError, match="Q is not the matched weighting"):
+        read_weights_file(path, sensors_plant.car)
+    data["states"] = data["states"][1:] + ["x"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ParameterError, match="states must name its columns"):
+        read_weights_file(path, sensors_plant.car)

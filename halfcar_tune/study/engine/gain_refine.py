@@ -9,8 +9,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from numpy.typing import NDArray
 
 from halfcar_tune.compute.evaluate import Plant
+from halfcar_tune.compute.sampled import SampledPlant
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
@@ -22,7 +24,7 @@ from halfcar_tune.study.problem.gain_solve import (
     solve_gain,
 )
 
-__all__ = ["run_gain_task"]
+__all__ = ["lqg_start", "run_gain_task"]
 
 
 def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float],
@@ -35,16 +37,31 @@ def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, 
     w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
     try:
         d0 = objectives.design(plant, method, w)
-        K0 = (objectives.lqg_controller(plant, method, w).K if controller == "lqg"
-              else d0.K)
+        if controller == "lqg":
+            sp = objectives.sampled_plant(plant, comfort == "wk")
+            K0 = lqg_start(sp, objectives.lqg_controller(plant, method, w, sp).K)
     except HalfcarError:
         return None, 0
     assert d0.problem is not None
     R = np.asarray(d0.problem.R, dtype=float)
     if controller == "lqg":
         r = solve_gain(K0, R, *lqg_plant_solver(plant, comfort), stages=LQG_STAGES)
-    else:
-        r = solve_gain(K0, R, *plant_solver(plant, comfort))
+        if r.K is None:
+            return None, r.evaluations
+        return GainSpec(r.K, R, "lqg", objectives.design_state_names(sp)), r.evaluations
+    r = solve_gain(d0.K, R, *plant_solver(plant, comfort))
     if r.K is None:
         return None, r.evaluations
-    return GainSpec(r.K, R, controller), r.evaluations
+    return GainSpec(r.K, R), r.evaluations
+
+
+def lqg_start(sp: SampledPlant, K: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The start of an LQG regulator's gain solve: the weights' regulator gain ``K`` over
+    the regulated state, as a gain over the whole design state (zero on the road-filter and
+    delay states, which the solve may then use: their estimate carries the road the front
+    wheel met to the rear wheel). Measured on ``paper-sensors`` from a 200-trial run's best
+    design (0.6606): 0.4262 over the design state against 0.4428 over the regulated state,
+    in the same stages and about the same time."""
+    out = np.zeros((K.shape[0], sp.i_s.size))
+    out[:, np.searchsorted(sp.i_s, sp.i_x)] = K
+    return out

@@ -239,8 +239,10 @@ def lqg_plant_solver(plant: Plant, comfort: str
             constraints={n: m1.constraints[n] for n in names},
             constraints_jacobian=np.array(cols_c).T)
 
+    names = objectives.design_state_names(sp)
+
     def design_gain(K: NDArray[np.float64], R: NDArray[np.float64]) -> LqgController:
-        return objectives.lqg_controller(plant, "adm", GainSpec(K, R, "lqg"), sp)
+        return objectives.lqg_controller(plant, "adm", GainSpec(K, R, "lqg", names), sp)
 
     return measure_design, sensitivity, design_gain
 

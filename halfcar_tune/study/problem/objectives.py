@@ -113,15 +113,18 @@ __all__ = [
     "MeasureSensitivity",
     "TrialMeasures",
     "design",
+    "design_state_names",
     "lqg_controller",
     "lqg_problem",
     "measure",
     "measure_design",
     "measure_gain_sensitivity",
     "measure_lqg",
+    "measure_lqg_controller",
     "measure_many",
     "measure_sensitivity",
     "measures_from_x90",
+    "regulated_gain",
     "robust_measures",
     "sampled_plant",
 ]
@@ -327,15 +330,33 @@ def _lqg_gain_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
     b = plant.scenario.buildable
     ix = sp.i_x
     Phi = sp.Phi[np.ix_(ix, ix)]
-    z = np.linalg.eigvals(Phi - sp.Gam[ix] @ ctrl.K).astype(np.complex128)
+    Kx = regulated_gain(sp, ctrl.K)
+    z = np.linalg.eigvals(Phi - sp.Gam[ix] @ Kx).astype(np.complex128)
     r = np.abs(z)
     s = np.where(r > 0, np.log(np.where(r > 0, z, 1.0)) / sp.sample_time, -1.0 + 0.0j)
-    K = np.asarray(ctrl.K[:, :12], dtype=float)
-    if ctrl.K.shape[1] > 12:  # the actuator forces: at rest f = u = -K_x x - K_f f
-        K = np.asarray(np.linalg.solve(np.eye(2) + ctrl.K[:, 12:14], K), dtype=float)
+    K = np.asarray(Kx[:, :12], dtype=float)
+    if Kx.shape[1] > 12:  # the actuator forces: at rest f = u = -K_x x - K_f f
+        K = np.asarray(np.linalg.solve(np.eye(2) + Kx[:, 12:14], K), dtype=float)
     g = gain_measures(plant.car, K, s, step_height=b.step_height or STEP_HEIGHT_SHOWN,
                       position_noise=b.position_noise, rate_noise=b.rate_noise)
     return _gain_constraints(plant, g), _gain_summary(K, g)
+
+
+def regulated_gain(sp: SampledPlant, K: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The columns of a regulator gain ``K`` [N per state unit] over ``sp``'s regulated state
+    (the plant, then the actuator forces with a lag): ``K`` itself, or the regulated columns
+    of a gain over the whole design state (its road-filter and delay columns left out)."""
+    K = np.asarray(K, dtype=float)
+    if K.shape[1] == sp.i_s.size and sp.i_s.size != sp.i_x.size:
+        return np.asarray(K[:, np.searchsorted(sp.i_s, sp.i_x)], dtype=float)
+    return K
+
+
+def design_state_names(sp: SampledPlant) -> tuple[str, ...]:
+    """The names of ``sp``'s design state, the columns of an LQG regulator gain searched
+    directly: the plant's states, ``road`` and ``pade0 ...`` (the road filter and the
+    rear wheel's delay), then ``f1, f2`` with an actuator lag."""
+    return tuple(sp.states[int(i)] for i in sp.i_s)
 
 
 def _lqg_loop_constraints(plant: Plant, sp: SampledPlant, ctrl: LqgController
@@ -605,6 +626,11 @@ def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,
         if weights.controller != "lqg":
             raise ParameterError("a state-feedback gain design has no LQG controller "
                                  "(--controller state)")
+        names = design_state_names(sp)
+        if weights.states and tuple(weights.states) != names:
+            raise ParameterError(f"the LQG regulator gain's states ({', '.join(weights.states)}) "
+                                 f"are not the design state of {plant.scenario.name}'s "
+                                 f"sampled plant ({', '.join(names)})")
         return structured_lqg_of_gain(sp, weights.K, plant.scenario.lqg)
     return structured_lqg_design(sp, lqg_problem(plant, method, weights), plant.scenario.lqg)
 
