@@ -46,6 +46,10 @@ machines are noisy. Sections:
     ``paper-sensors`` sensors (washed-out integrated accelerometers, filtered travel rates, a
     travel stiffness), its 11 gains tuned for comfort under every limit of the LQG search;
     its comfort, margins, tolerance check and time-domain verification.
+16. The LQG gain task (issues 28, 29 item 4): a 200-trial ``paper-sensors`` run with and
+    without it (wall ratio, best comfort), the LQG direct rung (the regulator solve from four
+    starts in the full stages), and the run's best over it, over the output-feedback bound
+    and over section 15's reference.
 
 Where each section lives (``python -m bench NAME ...`` or ``make bench NAME ...`` runs only
 those named, in the order given):
@@ -63,6 +67,7 @@ those named, in the order given):
 - ``bench/gain.py``: 13 (``gain``);
 - ``bench/export.py``: 14 (``export``);
 - ``bench/fixed_structure.py``: 15 (``fixed``);
+- ``bench/lqg_gain.py``: 16 (``lqg-gain``);
 - ``bench/common.py``: the timing helpers, the CLI's wall time and the 20,000-evaluation
   reference front of 5, 8 and 13; ``bench/__main__.py``: the runner.
 """

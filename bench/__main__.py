@@ -12,6 +12,7 @@ from .export import bench_export
 from .fixed_structure import bench_fixed
 from .gain import bench_gain
 from .lqg import bench_lqg
+from .lqg_gain import bench_lqg_gain
 from .peers import bench_peers
 from .quality import bench_bound, bench_quality, bench_samplers
 from .robust import bench_robust, bench_robustness
@@ -23,7 +24,8 @@ SECTIONS = {"evaluation": bench_evaluation, "search": bench_search, "report": be
             "bound": bench_bound, "quality": bench_quality, "robust": bench_robust,
             "storage": bench_storage, "samplers": bench_samplers, "peers": bench_peers,
             "lqg": bench_lqg, "verify": bench_verify, "robustness": bench_robustness,
-            "gain": bench_gain, "export": bench_export, "fixed": bench_fixed}
+            "gain": bench_gain, "export": bench_export, "fixed": bench_fixed,
+            "lqg-gain": bench_lqg_gain}
 
 
 def main() -> None:

@@ -170,8 +170,9 @@ def register(c: Commands) -> None:
                    help="spend the last half of the trials (at most 100) on local SLSQP "
                         "refinement of the front (default: on)")
     p.add_argument("--gain-refine", action=argparse.BooleanOptionalAction, default=True,
-                   help="with --refine and state feedback: one refinement moves the best "
-                        "design's gain itself and hands it back as weights in a weights file "
+                   help="with --refine: one refinement moves the best design's gain itself "
+                        "(of an LQG study, its regulator's) and hands it back as weights in "
+                        "a weights file "
                         "(docs/search.md); --no-gain-refine keeps every design to the ten "
                         "weights (default: on)")
     p.add_argument("--out", metavar="DIR", help=c.out_help)

@@ -208,3 +208,47 @@ def test_a_weights_file_whose_q_is_not_the_matched_weighting_is_refused(sensors_
     path.write_text(json.dumps(data))
     with pytest.raises(ParameterError, match="states must name its columns"):
         read_weights_file(path, sensors_plant.car)
+
+
+@pytest.mark.slow
+def test_an_lqg_study_hands_back_its_regulator_gain(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 30-trial ``paper-sensors`` run (the gain task in two short stages): one gain trial,
+    planned after the weights' comfort solve, better than its start, meeting every limit,
+    stored as an LQG regulator over the design state; re-measured from its record to 1e-12;
+    ``verify --study-name --trial`` runs it as the sampled LQG controller and ``controller``
+    exports it (the exported law's x90 are the stored ones)."""
+    from halfcar_tune.study.engine import gain_refine
+    from halfcar_tune.study.engine.search import tune
+    from halfcar_tune.study.problem.design_spec import trial_spec
+    from halfcar_tune.study.problem.local_solve import GAIN
+    from tests.helpers import cli
+
+    monkeypatch.setattr(gain_refine, "LQG_STAGES", ((0.02, 20), (0.002, 6)))
+    monkeypatch.setenv("HALFCAR_NO_VERIFY", "1")
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    study = tune(30, scenario="paper-sensors", storage=url, study_name="lg").study
+    gains = [t for t in study.trials if t.user_attrs.get("refine_kind") == GAIN]
+    assert len(gains) == 1
+    t = gains[0]
+    start = study.trials[t.user_attrs["refined_from"]]
+    assert start.user_attrs["refine_kind"] == "comfort"
+    assert t.values[0] < 0.95 * start.values[0]
+    assert all(v <= 0 for v in t.constraints.values())
+    spec = trial_spec(t)
+    assert isinstance(spec, GainSpec) and spec.controller == "lqg"
+    assert spec.K.shape == (2, 23) and spec.states[12:14] == ("road", "pade0")
+    plant = prepare(load_scenario("paper-sensors"))
+    m = objectives.measure(plant, "adm", spec, controller="lqg")
+    assert m.comfort == pytest.approx(t.values[0], rel=1e-12)
+    r = cli("verify", "--study-name", "lg", "--storage", url, "--trial", str(t.number),
+            "--no-tolerances", "--no-events", "--realisations", "2", "--duration", "20")
+    assert r.returncode in (0, 1), r.stderr
+    assert "sampled LQG controller of its 7 sensors" in r.stdout
+    out = tmp_path / "ctrl"
+    r = cli("controller", "--study-name", "lg", "--storage", url, "--trial", str(t.number),
+            "--no-fmu", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "controller.json").read_text())
+    assert data["design"]["controller"] == "lqg"
+    assert data["x90"]["xp2_acc"] == pytest.approx(t.user_attrs["x90"]["xp2_acc"], rel=1e-9)

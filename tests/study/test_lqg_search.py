@@ -206,8 +206,9 @@ def test_unstable_sampled_loop_is_a_failed_trial(tmp_path: Path,
 def test_refinement_runs_on_lqg(tmp_path: Path) -> None:
     """Forward-difference refinement of LQG designs: every refined trial is feasible and
     improves on its start (the comfort task on comfort; a hypervolume task adds more to the
-    front than its start)."""
-    r = tune(trials=24, scenario=SCENARIO, refine=True, storage=_url(tmp_path))
+    front than its start). The gain task is off: tests/study/test_lqg_gain.py runs it."""
+    r = tune(trials=24, scenario=SCENARIO, refine=True, gain_refine=False,
+             storage=_url(tmp_path))
     trials = {t.number: t for t in r.study.get_trials()}
     refined = [t for t in trials.values() if "refine_kind" in t.user_attrs]
     assert 1 <= len(refined) <= refine_budget(24, "lqg")

@@ -79,3 +79,57 @@ def test_the_check_fails_the_plain_lqg_controller() -> None:
     sp = sampled_plant(plant)
     plain = lqg_design(sp, lqg_problem(plant, "adm", plant.scenario.weights))
     assert not _settles(_step_response(plant, plain, sp, 1.99))
+
+
+def _gain_design():
+    import json
+
+    from halfcar_tune.compute.weighting import GainSpec
+
+    data = json.loads((Path(__file__).parents[1] / "data" / "lqg_gain_design.json").read_text())
+    return GainSpec.from_record(data), float(data["comfort"])
+
+
+def test_the_offered_lqg_gain_design_keeps_its_margins() -> None:
+    """The best design a 200-trial ``paper-sensors`` run offers (the LQG gain task's, trial
+    193, comfort 0.4262, stored in tests/data), checked by code the search does not use: its
+    disk margin from python-control's frequency responses of the plant and the controller
+    (each evaluated by python-control and multiplied, mu from slycot's AB13MD) is at least
+    0.67 on a 300-point grid; it is stable on its own and in python-control's closed loop;
+    the time-domain simulator brings it to rest after a road step with actuators at 0.7, 1.4
+    (the tolerance range) and 0.51 x the command, and at 1.99 x its response decays: near
+    the end of the range the disk guarantees, [0.498, 2.008], this design has little more
+    (its slowest mode at 1.99 x has a time constant of some 45 s; unstable at 2.05 x),
+    where the ten weights' designs above come to rest there too."""
+    control = pytest.importorskip("control")
+    slycot = pytest.importorskip("slycot")
+    plant = prepare("paper-sensors")
+    sp = sampled_plant(plant)
+    spec, comfort = _gain_design()
+    ctrl = lqg_controller(plant, "adm", spec, sp)
+    T = sp.sample_time
+    nz, ny = sp.Phi.shape[0], sp.Cy.shape[0]
+    Ap = np.block([[sp.Phi, np.zeros((nz, 2))], [np.zeros((2, nz + 2))]])
+    Bp = np.vstack([sp.Gam, np.eye(2)])
+    P = control.ss(Ap, Bp, np.hstack([sp.Cy, sp.Dy]), np.zeros((ny, 2)), T)
+    K = control.ss(ctrl.A, ctrl.B, ctrl.apply_row, np.zeros((2, ny)), T)
+
+    def alpha(f: float) -> float:
+        z = np.exp(2j * np.pi * f * T)
+        L = -(K(z) @ P(z))
+        M = np.linalg.inv(np.eye(2) + L) - 0.5 * np.eye(2)
+        return float(1.0 / slycot.ab13md(M, np.array([1, 1]), np.array([2, 2]))[0])
+
+    grid = np.geomspace(0.05, 0.49 / T, 300)
+    assert min(alpha(f) for f in grid) >= 0.67 * (1 - 1e-4)
+    assert np.abs(np.linalg.eigvals(control.feedback(P, K, sign=1).A)).max() < 1.0
+    assert np.abs(np.linalg.eigvals(ctrl.A)).max() < 1.0
+    for g in (0.7, 1.4, 0.51):
+        assert _settles(_step_response(plant, ctrl, sp, g)), g
+    r = _step_response(plant, ctrl, sp, 1.99)
+    assert not r.diverged
+    f = np.abs(np.stack([r.outputs["f1"], r.outputs["f2"]]))
+    last = r.t >= r.t[-1] - 5.0
+    before = (r.t >= r.t[-1] - 10.0) & ~last
+    assert f[:, last].max() < 0.95 * f[:, before].max()
+    assert comfort == pytest.approx(0.4262, abs=1e-4)

@@ -105,9 +105,9 @@ class SearchConfig:
     refine: bool = True
     """Spend the last trials on local refinement (:mod:`halfcar_tune.study.engine.refine`)."""
     gain_refine: bool = True
-    """With :attr:`refine` and state feedback: one refinement moves the best design's gain
-    itself (:mod:`halfcar_tune.study.engine.gain_refine`); off, every design is one of the
-    ten Bryson weights."""
+    """With :attr:`refine`: one refinement moves the best design's gain itself (of an LQG
+    study, its regulator's gain; :mod:`halfcar_tune.study.engine.gain_refine`); off, every
+    design is one of the ten Bryson weights."""
     verify: bool = True
     """Verify the front in time domain after the search, so that only designs that pass are
     offered (:mod:`halfcar_tune.study.verification.front`; pareto mode, nominal scenarios,
