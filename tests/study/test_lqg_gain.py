@@ -78,7 +78,7 @@ def test_a_state_gain_is_not_an_lqg_regulator(sensors_plant) -> None:
         objectives.lqg_controller(sensors_plant, "adm", GainSpec(c0.K, np.eye(2)))
     with pytest.raises(ParameterError, match="not a state feedback"):
         objectives.measure(sensors_plant, "adm", GainSpec(c0.K, np.eye(2), "lqg"))
-    with pytest.raises(ParameterError, match="2 x 23 .* or 2 x 12"):
+    with pytest.raises(ParameterError, match=r"2 x 23 .* or 2 x 12"):
         objectives.lqg_controller(sensors_plant, "adm",
                                   GainSpec(np.zeros((2, 14)), np.eye(2), "lqg"))
 
@@ -204,7 +204,7 @@ def test_a_weights_file_whose_q_is_not_the_matched_weighting_is_refused(sensors_
     path.write_text(json.dumps(data))
     with pytest.raises(ParameterError, match="Q is not the matched weighting"):
         read_weights_file(path, sensors_plant.car)
-    data["states"] = data["states"][1:] + ["x"]
+    data["states"] = [*data["states"][1:], "x"]
     path.write_text(json.dumps(data))
     with pytest.raises(ParameterError, match="states must name its columns"):
         read_weights_file(path, sensors_plant.car)
