@@ -201,7 +201,8 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     the best such result, while the study holds no gain design (a gain design is the start
     of no task: its parameters are its start's weights). Where no design is feasible
     (limits that no ten weights meet, such as the recommended static-load limits on
-    ``paper``), the gain task starts from the design nearest feasibility instead (:func:`_rescue`), whatever ``trials`` holds."""
+    ``paper``), the gain task starts from the design nearest feasibility instead
+    (:func:`_rescue`), whatever ``trials`` holds."""
     feas, pts = _objective_vectors(trials, mode, feasible)
     if gain and all(is_gain_trial(t) for t in feas):
         return _rescue(trials)
