@@ -478,17 +478,24 @@ def _robust_yardstick(data: ReportData, view: RobustView) -> tuple[Span, ...]:
 def _robust_blocks(data: ReportData, view: RobustView, figures: Sequence[Path]
                    ) -> list[Block]:
     nominal = view.conditions[0]
+    lqg = not any(d.label == "nominal best" for d in view.designs)
+    made = (f"Every design's sampled LQG controller is made on the nominal car at each "
+            f"condition's speed (scheduled on the speed the car measures) and evaluated on "
+            f"each of the {len(view.conditions)} conditions' own plant (masses, speed, "
+            "rear-wheel delay, road)" if lqg else
+            f"Every design is made once, on the nominal condition {nominal}, and evaluated on "
+            f"each of the {len(view.conditions)} conditions' own plant (masses, speed, "
+            "rear-wheel delay, road)")
+    nominal_best = ("" if lqg else
+                    " The nominal best is the design tuned for the nominal condition alone: "
+                    "the first column below shows what robustness costs there, the last how "
+                    "far the nominal design falls outside its limits elsewhere.")
     out: list[Block] = [
         Heading(2, (Text("Across the operating conditions"),)),
         Paragraph((Text(
-            f"Every design is made once, on the nominal condition {nominal}, and evaluated on "
-            f"each of the {len(view.conditions)} conditions' own plant (masses, speed, "
-            "rear-wheel delay, road). The tables above give the worst case over the "
-            "conditions; here each design is shown condition by condition. The nominal best "
-            "is the design tuned for the nominal condition alone: the first column below "
-            "shows what robustness costs there, the last how far the nominal design falls "
-            "outside its limits elsewhere. The time histories, road spectrum and frequency "
-            "responses further down are of the nominal condition."),)),
+            f"{made}. The tables above give the worst case over the conditions; here each "
+            f"design is shown condition by condition.{nominal_best} The time histories, road "
+            "spectrum and frequency responses further down are of the nominal condition."),)),
         robust_summary_table(view),
     ]
     out += [Image(p, FIGURES[p.name]) for p in figures if p.name == "conditions.png"]

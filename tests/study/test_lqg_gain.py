@@ -252,3 +252,32 @@ def test_an_lqg_study_hands_back_its_regulator_gain(tmp_path: Path,
     data = json.loads((out / "controller.json").read_text())
     assert data["design"]["controller"] == "lqg"
     assert data["x90"]["xp2_acc"] == pytest.approx(t.user_attrs["x90"]["xp2_acc"], rel=1e-9)
+
+
+def test_the_lqg_weights_jacobian_is_the_full_measures_forward_difference(sensors_plant
+                                                                          ) -> None:
+    """:func:`objectives.measure_lqg_sensitivity` (the refinement's LQG gradient, the disk
+    margin at the point's dips alone) against forward differences of the full measure along
+    the ten log10 weights at the same step: every part and every constraint but the disk
+    margin to 1e-6 of the largest of its kind, the disk margin's to 2 % (its dip moves)."""
+    from halfcar_tune.model.scenario import TABLE3_VARIABLES
+
+    h = 1e-4
+    s = objectives.measure_lqg_sensitivity(sensors_plant, "adm", START, step=h)
+    m = objectives.measure_lqg(sensors_plant, "adm", START)
+    assert s.constraints == m.constraints and s.evaluations == 10
+    names = list(s.constraints)
+    dm = names.index("disk_margin")
+    values = START.as_dict()
+    for j, v in enumerate(TABLE3_VARIABLES):
+        up = objectives.measure_lqg(sensors_plant, "adm",
+                                    Weights(**{**values, v: values[v] * 10.0 ** h}))
+        for k in objectives.OBJECTIVES:
+            fw = (np.array(up.parts[k]) - np.array(m.parts[k])) / h
+            np.testing.assert_allclose(s.parts_jacobian[k][:, j], fw, rtol=0,
+                                       atol=1e-6 * np.abs(fw).max() + 1e-12)
+        fw_c = np.array([(up.constraints[n] - m.constraints[n]) / h for n in names])
+        keep = np.arange(len(names)) != dm
+        np.testing.assert_allclose(s.constraints_jacobian[keep, j], fw_c[keep], rtol=0,
+                                   atol=1e-6 * np.abs(fw_c[keep]).max())
+        assert s.constraints_jacobian[dm, j] == pytest.approx(fw_c[dm], rel=0.02, abs=1e-3), v

@@ -304,7 +304,9 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
     evaluations spent (counted as in the module docstring). ``exact``: exact gradients
     (default), else forward differences throughout. ``controller``: the design measured
     (:data:`~halfcar_tune.study.problem.objectives.CONTROLLERS`); ``lqg`` has no exact
-    gradients (forward differences throughout)."""
+    gradients: forward differences throughout, with ``exact`` those of
+    :func:`~halfcar_tune.study.problem.objectives.measure_lqg_sensitivity` (the perturbed
+    loops' disk margin at the point's dips alone), else of the full measure."""
     names = [f"w_{n}" for n in TABLE3_VARIABLES]
     bounds = []
     for name in names:
@@ -322,8 +324,12 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
     def measure(x: NDArray[np.float64]) -> TrialMeasures | None:
         try:
             if controller != "state":
-                return objectives.measure(plant, method, weights(x), comfort=comfort,
-                                          controller=controller)
+                m = objectives.measure(plant, method, weights(x), comfort=comfort,
+                                       controller=controller)
+                if len(measured) > 64:
+                    measured.clear()
+                measured[x.tobytes()] = m
+                return m
             d = designs[x.tobytes()] = objectives.design(plant, method, weights(x))
             return objectives.measure_design(plant, d, comfort=comfort)
         except HalfcarError:
@@ -333,14 +339,22 @@ def run_task(plant: Plant, method: str, comfort: str, task: RefineTask,
         return objectives.measure_many(plant, method, [weights(x) for x in xs],
                                        comfort=comfort, controller=controller)
 
+    measured: dict[bytes, TrialMeasures] = {}
+    """The LQG measures of the points measured one by one (their disk margin's dips start
+    the next gradient)."""
+
     def jacobian(x: NDArray[np.float64]) -> MeasureSensitivity:
+        if controller == "lqg":
+            return objectives.measure_lqg_sensitivity(plant, method, weights(x),
+                                                      comfort=comfort,
+                                                      base=measured.get(x.tobytes()))
         return objectives.measure_sensitivity(plant, method, weights(x), comfort=comfort,
                                               design=designs.get(x.tobytes()))
 
     x0 = np.array([math.log10(task.params[n]) for n in names])
     r = local_solve(measure, x0, bounds, task.kind, task.caps, max_iterations=task.iterations,
                     measure_many=measure_many,
-                    jacobian=jacobian if exact and controller == "state" else None,
+                    jacobian=jacobian if exact and controller in ("state", "lqg") else None,
                     front=np.array(task.front, dtype=float).reshape(-1, len(OBJECTIVES)))
     if r.x is None:
         return None, r.evaluations

@@ -445,7 +445,10 @@ class Worker:
             done = {t.user_attrs.get("refine_key") for t in trials}
             attrs = self.study.user_attrs
             now = time.time()
-            gain = self.config.gain_refine
+            # no LQG gain task on operating conditions: its solve measures the nominal loop
+            gain = self.config.gain_refine and not (
+                self.config.controller_kind == "lqg"
+                and self.config.scenario.conditions is not None)
             planned = self._planning(trials)
             if gain and self.config.mode == "pareto" and all(
                     is_gain_trial(t) for t in planned):

@@ -66,9 +66,6 @@ def resolve_controller(kind: str | None, scenario: Scenario) -> str:
     if kind == "lqg" and scenario.sensors is None:
         raise ParameterError(f"--controller lqg needs a scenario with a [sensors] block; "
                              f"{scenario.name} has none (see docs/sensors.md)")
-    if kind == "lqg" and scenario.conditions is not None:
-        raise ParameterError(f"--controller lqg is not available on a scenario with operating "
-                             f"conditions ({scenario.name}); use --controller state")
     return kind
 
 

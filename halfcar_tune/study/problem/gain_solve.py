@@ -237,7 +237,7 @@ def lqg_plant_solver(plant: Plant, comfort: str
         return MeasureSensitivity(
             parts=m1.parts, parts_jacobian={k: np.array(v).T for k, v in cols_p.items()},
             constraints={n: m1.constraints[n] for n in names},
-            constraints_jacobian=np.array(cols_c).T)
+            constraints_jacobian=np.array(cols_c).T, evaluations=len(directions))
 
     names = objectives.design_state_names(sp)
 

@@ -61,7 +61,8 @@ class LocalResult:
     start_value: float
     value: float
     evaluations: int
-    """Distinct points measured plus :data:`EXACT_GRADIENT_COST` per exact gradient."""
+    """Distinct points measured plus :data:`EXACT_GRADIENT_COST` per exact gradient, plus
+    the points a supplied Jacobian measured (:attr:`MeasureSensitivity.evaluations`)."""
     gradients: int = 0
     """Exact gradients used (the others were forward differences)."""
 
@@ -175,6 +176,8 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                             dtype=float).reshape(-1, len(OBJECTIVES)))
     best = _Best()
     gradients = 0
+    jacobian_points = 0
+    """Points a supplied Jacobian measured (its forward differences), counted as evaluations."""
 
     def meas(x: NDArray[np.float64]) -> TrialMeasures | None:
         key = np.asarray(x, dtype=float).tobytes()
@@ -211,7 +214,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
 
     def exact(x: NDArray[np.float64], v0: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """The exact Jacobian of :func:`terms` at ``x``, or None (then: forward differences)."""
-        nonlocal gradients
+        nonlocal gradients, jacobian_points
         assert jacobian is not None
         m = meas(x)
         try:
@@ -230,6 +233,7 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                 or not np.isfinite(J).all()):
             return None
         gradients += 1
+        jacobian_points += s.evaluations
         return J
 
     def restore(x: NDArray[np.float64], g: NDArray[np.float64], G: NDArray[np.float64]
@@ -317,5 +321,5 @@ def local_solve(measure: Callable[[NDArray[np.float64]], TrialMeasures | None],
                    options={"maxiter": max_iterations, "ftol": ftol})
     _back_inside(terms, n_obj, x0 if best.x is None else best.x,
                  np.clip(np.asarray(res.x[:n_x], dtype=float), lower, upper))
-    return LocalResult(best.x, start, best.value, len(cache) + EXACT_GRADIENT_COST * gradients,
-                       gradients)
+    return LocalResult(best.x, start, best.value,
+                       len(cache) + EXACT_GRADIENT_COST * gradients + jacobian_points, gradients)

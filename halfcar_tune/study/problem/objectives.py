@@ -121,6 +121,7 @@ __all__ = [
     "measure_gain_sensitivity",
     "measure_lqg",
     "measure_lqg_controller",
+    "measure_lqg_sensitivity",
     "measure_many",
     "measure_sensitivity",
     "measures_from_x90",
@@ -528,9 +529,6 @@ def sampled_plant(plant: Plant, wk: bool = False) -> SampledPlant:
     if s.sensors is None:
         raise ParameterError(f"the LQG controller needs a scenario with a [sensors] block; "
                              f"{s.name} has none (see docs/sensors.md)")
-    if s.conditions is not None:
-        raise ParameterError(f"the LQG controller is not measured on operating conditions "
-                             f"({s.name})")
     return sample_plant(plant, s.sensors, actuator_bandwidth=s.actuator.bandwidth, wk=wk)
 
 
@@ -566,12 +564,83 @@ def measure_lqg(plant: Plant, method: str, weights: Weights | GainSpec, *,
         No design, or the sampled loop is unstable or its covariance not finite (the
         message says which).
     """
+    if plant.scenario.conditions is not None:
+        return _measure_lqg_conditions(plant, method, weights, comfort)
     sp = sampled_plant(plant, comfort == "wk")
     try:
         ctrl = lqg_controller(plant, method, weights, sp)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return measure_lqg_controller(plant, sp, ctrl, comfort=comfort)
+
+
+def _measure_lqg_conditions(plant: Plant, method: str, weights: Weights | GainSpec,
+                            comfort: str) -> TrialMeasures:
+    """:func:`measure_lqg` on a scenario with operating conditions: on each condition's car
+    the controller the car runs there, the design of the nominal car at that condition's
+    speed (the controller is scheduled on the speed the car measures, :func:`speed_schedule`;
+    it does not know the masses, springs or roughness of the condition), measured on the
+    condition's sampled plant (the whole loop's covariance and every constraint, the
+    ``[robustness]`` limits included); then the worst case over the conditions as
+    :func:`robust_measures` forms it (constraints named ``<condition>:<name>``).
+
+    Raises
+    ------
+    DesignError, EvaluationError, ParameterError
+        As :func:`measure_lqg`; a message from a condition begins ``condition '<name>':``.
+    """
+    rp = prepare_robust(plant)
+    schedule = speed_schedule(plant, method, weights)
+    nominal_speed = plant.scenario.road.speed
+    per: dict[str, TrialMeasures] = {}
+    for name, p in zip(rp.names, rp.plants, strict=True):
+        sp = sampled_plant(p, comfort == "wk")
+        try:
+            speed = p.scenario.road.speed
+            ctrl = (lqg_controller(plant, method, weights, sampled_plant(plant, comfort == "wk"))
+                    if speed == nominal_speed else schedule(speed))
+            # another car than the one its filter was made for: the whole loop's statistics
+            per[name] = measure_lqg_controller(p, sp, replace(ctrl, plain=False)
+                                               if name != rp.names[0] else ctrl,
+                                               comfort=comfort)
+        except np.linalg.LinAlgError as exc:
+            raise EvaluationError(f"condition {name!r}: linear algebra failed: {exc}") from None
+        except (DesignError, EvaluationError) as exc:
+            raise type(exc)(f"condition {name!r}: {exc}") from None
+    return combine_conditions(rp.names, per)
+
+
+def combine_conditions(names: Sequence[str], per: Mapping[str, TrialMeasures]
+                       ) -> TrialMeasures:
+    """The worst case over operating conditions of per-condition measures (``names``: the
+    nominal first): each objective the worst condition's, each response's x90 its largest,
+    every condition's constraints named ``<condition>:<name>``, the nominal's gain and
+    robustness summaries; :attr:`TrialMeasures.worst_condition` says where each objective
+    and each response is worst."""
+    worst: dict[str, str] = {}
+    values: dict[str, float] = {}
+    for k in OBJECTIVES:
+        scores = [float(getattr(per[n], k)) for n in names]
+        name = names[int(np.argmax(scores))]  # the first of equal ones
+        worst[k], values[k] = name, getattr(per[name], k)
+    x90: dict[str, float] = {}
+    for v in per[names[0]].x90:
+        col = [float(per[n].x90.get(v, math.nan)) for n in names]
+        finite = [c for c in col if math.isfinite(c)]
+        if not finite:
+            x90[v] = math.nan
+            continue
+        i = int(np.nanargmax(np.array(col)))
+        x90[v], worst[v] = col[i], names[i]
+    first = per[names[0]]
+    return TrialMeasures(
+        x90=x90, comfort=values["comfort"], handling=values["handling"],
+        force=values["force"],
+        constraints={f"{c}:{k}": value for c in names for k, value in per[c].constraints.items()},
+        spectral_abscissa=max(float(per[n].spectral_abscissa) for n in names),
+        parts={k: tuple(t for n in names for t in per[n].parts[k]) for k in OBJECTIVES},
+        conditions={n: per[n] for n in names}, gain=first.gain, worst_condition=worst,
+        robust=first.robust, margin_dips=first.margin_dips)
 
 
 def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, *,
@@ -734,6 +803,9 @@ class MeasureSensitivity:
     constraints_jacobian: NDArray[np.float64]
     """(constraints, 10): ``d constraint / d log10 w`` [per decade], rows in the order of
     ``constraints``."""
+    evaluations: int = 0
+    """Design evaluations made for these derivatives beyond the point's own (forward
+    differences: one per direction; 0 for exact ones)."""
 
 
 def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw",
@@ -787,6 +859,53 @@ def measure_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort:
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
     return _sensitivity_of(plant, target, s, design, comfort)
+
+
+def measure_lqg_sensitivity(plant: Plant, method: str, weights: Weights, *, comfort: str = "raw",
+                            step: float = 1e-4, base: TrialMeasures | None = None
+                            ) -> MeasureSensitivity:
+    """:func:`measure_lqg`'s parts and constraints with their forward-difference Jacobian
+    along the ten ``log10`` weights (``step`` [decades]), each perturbed controller measured
+    with its disk margin at the frequencies of ``weights``' dips alone (the least point of
+    the margin's curve is stationary in frequency: its derivative to first order at a few
+    frequencies instead of the whole grid, 10 ms a point instead of 27 ms on
+    ``paper-sensors``). ``base``: :func:`measure_lqg` of ``weights`` if made already.
+
+    Raises
+    ------
+    DesignError, EvaluationError, ParameterError
+        As :func:`measure_lqg`, at the point or a perturbed one.
+    """
+    if plant.scenario.conditions is not None:
+        raise EvaluationError("the LQG gradient at the dips is of one condition: on operating "
+                              "conditions the refinement takes forward differences of the "
+                              "whole measure")
+    sp = sampled_plant(plant, comfort == "wk")
+    m1 = base if base is not None else measure_lqg(plant, method, weights, comfort=comfort)
+    at = m1.margin_dips or None
+
+    def at_dips(w: Weights) -> TrialMeasures:
+        try:
+            ctrl = lqg_controller(plant, method, w, sp)
+        except np.linalg.LinAlgError as exc:
+            raise EvaluationError(f"linear algebra failed: {exc}") from None
+        return measure_lqg_controller(plant, sp, ctrl, comfort=comfort, dips=at)
+
+    m0 = at_dips(weights)
+    names = list(m0.constraints)
+    c0 = np.array([m0.constraints[n] for n in names])
+    cols_p: dict[str, list[NDArray[np.float64]]] = {k: [] for k in m0.parts}
+    cols_c: list[NDArray[np.float64]] = []
+    values = weights.as_dict()
+    for v in TABLE3_VARIABLES:
+        m = at_dips(Weights(**{**values, v: values[v] * 10.0 ** step}))
+        for k in m0.parts:
+            cols_p[k].append((np.array(m.parts[k]) - np.array(m0.parts[k])) / step)
+        cols_c.append((np.array([m.constraints[n] for n in names]) - c0) / step)
+    return MeasureSensitivity(
+        parts=m1.parts, parts_jacobian={k: np.array(v).T for k, v in cols_p.items()},
+        constraints={n: m1.constraints[n] for n in names},
+        constraints_jacobian=np.array(cols_c).T, evaluations=len(TABLE3_VARIABLES))
 
 
 def measure_gain_sensitivity(plant: Plant, design: Design, directions: NDArray[np.float64],

@@ -611,7 +611,8 @@ def collect_report_data(study: optuna.Study, *, seed: int = 0, duration: float =
     if plant.scenario.conditions is not None:
         from halfcar_tune.study.views.robust_view import collect_robust_view
 
-        robust = collect_robust_view(study, plant, method, comfort, trials)
+        robust = collect_robust_view(study, plant, method, comfort, trials,
+                                     controller=study_controller(study))
     feas = trials[trials["feasible"]]
     best = float(feas["comfort"].min()) if not feas.empty else math.nan
     checked = checked_bound(plant, best) if comfort == "raw" and robust is None else None

@@ -101,12 +101,17 @@ class RobustView:
 
 
 def _view(rp_plant: Plant, method: str, comfort: str, label: str, source: str,
-          weights: DesignSpec) -> RobustDesignView:
+          weights: DesignSpec, controller: str = "state") -> RobustDesignView:
     rp = prepare_robust(rp_plant)
-    ev = evaluate_robust_design(rp, objectives_design(rp.nominal, method, weights))
-    m = robust_measures(rp, ev, comfort=comfort)
     limits = rp.nominal.scenario.limits.as_dict()
-    ratios = np.array([[x90[v] / limits[v] for v in TABLE3_VARIABLES] for x90 in ev.x90])
+    if controller == "lqg":  # the sampled controller on each condition (measure_lqg)
+        m = objectives.measure(rp_plant, method, weights, comfort=comfort, controller="lqg")
+        x90s: list[Mapping[str, float]] = [m.conditions[n].x90 for n in rp.names]
+    else:
+        ev = evaluate_robust_design(rp, objectives_design(rp.nominal, method, weights))
+        m = robust_measures(rp, ev, comfort=comfort)
+        x90s = list(ev.x90)
+    ratios = np.array([[x90[v] / limits[v] for v in TABLE3_VARIABLES] for x90 in x90s])
     nominal = m.conditions[rp.names[0]]
     return RobustDesignView(
         label=label, source=source, weights=weights, ratios=ratios,
@@ -173,21 +178,34 @@ def nominal_best(nominal: Plant, method: str, comfort: str,
 
 
 def collect_robust_view(study: optuna.Study, plant: Plant, method: str, comfort: str,
-                        trials: pd.DataFrame | None = None) -> RobustView:
+                        trials: pd.DataFrame | None = None, controller: str = "state"
+                        ) -> RobustView:
     """The report's view across the conditions of ``study`` (whose nominal plant is
-    ``plant``): Table 5, the nominally tuned design and the robust best on every condition."""
+    ``plant``): Table 5, the nominally tuned design and the robust best on every condition.
+    Of an LQG study (``controller="lqg"``) each design's sampled controller, scheduled on
+    each condition's speed; a design unstable on a condition is left out (its trial's
+    fail reason names the condition), and the nominally tuned design is a state feedback's,
+    so it is not shown."""
     rp = prepare_robust(plant)
     nominal_plant = prepare(replace(plant.scenario, conditions=None))
     trials = trials_frame(study) if trials is None else trials
-    designs = [_view(plant, method, comfort, f"Table 5 {method.upper()}",
-                     "the scenario's weights", plant.scenario.weights)]
-    source, w = nominal_best(nominal_plant, method, comfort, study._storage)
-    designs.append(_view(plant, method, comfort, "nominal best", source, w))
+    candidates: list[tuple[str, str, DesignSpec]] = [
+        (f"Table 5 {method.upper()}", "the scenario's weights", plant.scenario.weights)]
+    if controller != "lqg":
+        source, w = nominal_best(nominal_plant, method, comfort, study._storage)
+        candidates.append(("nominal best", source, w))
     feas = trials[trials["feasible"]]
     if not feas.empty:
         row = feas.loc[feas["comfort"].idxmin()]
-        designs.append(_view(plant, method, comfort, "robust best",
-                             f"this study, trial {int(row['number'])}", row_design(row)))
+        candidates.append(("robust best", f"this study, trial {int(row['number'])}",
+                           row_design(row)))
+    designs = []
+    for label, source, w in candidates:
+        try:
+            designs.append(_view(plant, method, comfort, label, source, w, controller))
+        except HalfcarError:
+            if controller != "lqg":
+                raise
     rb = cached_robust_bound(plant)
     top = rb.largest
     direct = robust_direct_after_run(plant, trials, method=method, comfort=comfort,
