@@ -52,6 +52,7 @@ __all__ = [
     "lqg_loop_damping",
     "lqg_robustness",
     "robustness_constraints",
+    "slowest_gain_case",
     "state_feedback_robustness",
 ]
 
@@ -203,10 +204,12 @@ def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float
 
 
 def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
-                   dips: Sequence[float] | None = None) -> RobustnessMeasures:
+                   dips: Sequence[float] | None = None,
+                   cases: Sequence[str] | None = None) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of the sampled controller ``ctrl`` on ``sp``;
     ``dips``: the disk margin at these frequencies [Hz] alone, as
-    :func:`state_feedback_robustness`'s."""
+    :func:`state_feedback_robustness`'s; ``cases``: only these of :data:`ACTUATOR_GAINS`
+    (for a loop near one whose slowest gain case is known: the derivatives' points)."""
     T = sp.sample_time
     lam = np.linalg.eigvals(_split_loop(sp, ctrl, (1.0, 1.0))).astype(complex)
     stable = bool(np.abs(lam).max() < 1)
@@ -216,11 +219,13 @@ def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
     else:
         dm = disk_margin(loop, stable=stable, f_min=SAMPLED_LOW, f_max=0.499 / T,
                          points=points)
-    cases = []
+    cases_out = []
     for name, g in ACTUATOR_GAINS:
+        if cases is not None and name not in cases:
+            continue
         r = float(np.abs(np.linalg.eigvals(_split_loop(sp, ctrl, g))).max())
         decay = -math.log(r) / T if r > 0 else math.inf
-        cases.append(GainCase(name, g, r < 1, decay))
+        cases_out.append(GainCase(name, g, r < 1, decay))
     if sp.delay_samples > 0:
         Cc, Dc = ctrl.apply_row, np.zeros((2, sp.Cy.shape[0]))
     else:
@@ -228,7 +233,14 @@ def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
     static = lqg_static(sp.plant.car, sp.meas.names, controller_dc_gain(ctrl.A, ctrl.B, Cc, Dc))
     return RobustnessMeasures(kind="lqg", disk_margin=dm,
                               time_constant=slowest_time_constant_discrete(lam, T),
-                              static=static, gain_cases=tuple(cases))
+                              static=static, gain_cases=tuple(cases_out))
+
+
+def slowest_gain_case(m: RobustnessMeasures) -> str:
+    """The name of the limited actuator-gain case of least decay (the one the
+    ``gain_stability`` constraint holds), or "" without one."""
+    limited = [c for c in m.gain_cases if c.name in LIMITED_GAIN_CASES]
+    return min(limited, key=lambda c: c.decay).name if limited else ""
 
 
 def lqg_loop_damping(sp: SampledPlant, ctrl: LqgController) -> Array:

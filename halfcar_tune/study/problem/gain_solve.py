@@ -201,9 +201,10 @@ def lqg_plant_solver(plant: Plant, comfort: str
 
     The Jacobians are forward differences along the directions (step :data:`LQG_FD_STEP`),
     each perturbed loop measured with its disk margin at the frequencies of the start's dips
-    alone (the least point of the margin's curve is stationary in frequency, so this is the
-    margin to first order, at a few frequencies instead of the whole grid: 10 ms a point
-    instead of 27 ms on ``paper-sensors``). The values are the full measure's."""
+    alone and its slowest actuator-gain case alone (the least point of the margin's curve is
+    stationary in frequency, and the gain stability is the slowest case's: both to first
+    order, at a fraction of the cost: 7 ms a point instead of 27 ms on ``paper-sensors``).
+    The values are the full measure's."""
     sp = objectives.sampled_plant(plant, comfort == "wk")
     last: list[tuple[LqgController, TrialMeasures]] = []
     """The last controller measured and its measures (its gradient follows)."""
@@ -220,8 +221,7 @@ def lqg_plant_solver(plant: Plant, comfort: str
                     ) -> MeasureSensitivity:
         m1 = (last[0][1] if last and last[0][0] is c
               else objectives.measure_lqg_controller(plant, sp, c, comfort=comfort))
-        at = m1.margin_dips or None
-        base = objectives.measure_lqg_controller(plant, sp, c, comfort=comfort, dips=at)
+        base = objectives.measure_lqg_controller(plant, sp, c, comfort=comfort, like=m1)
         names = list(base.constraints)
         c0 = np.array([base.constraints[n] for n in names])
         p0 = {k: np.array(v) for k, v in base.parts.items()}
@@ -230,7 +230,7 @@ def lqg_plant_solver(plant: Plant, comfort: str
         h = LQG_FD_STEP
         for d in directions:
             m = objectives.measure_lqg_controller(
-                plant, sp, design_gain(c.K + h * d, np.eye(2)), comfort=comfort, dips=at)
+                plant, sp, design_gain(c.K + h * d, np.eye(2)), comfort=comfort, like=m1)
             for k in p0:
                 cols_p[k].append((np.array(m.parts[k]) - p0[k]) / h)
             cols_c.append((np.array([m.constraints[n] for n in names]) - c0) / h)

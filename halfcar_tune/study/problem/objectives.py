@@ -85,6 +85,7 @@ from halfcar_tune.compute.robust_lqg import structured_lqg_design, structured_lq
 from halfcar_tune.compute.robustness import (
     lqg_loop_damping,
     robustness_constraints,
+    slowest_gain_case,
 )
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.compute.sensitivity import (
@@ -177,6 +178,9 @@ class TrialMeasures:
     """The frequencies [Hz] of the disk margin's refined dips (of an LQG controller measured
     with ``[robustness]`` limits; empty otherwise): where a gain solve's forward differences
     evaluate the margin."""
+    slowest_gain_case: str = ""
+    """The actuator-gain case the ``gain_stability`` constraint holds (of an LQG controller;
+    empty otherwise): the one a gain solve's forward differences evaluate."""
 
     @property
     def feasible(self) -> bool:
@@ -644,22 +648,28 @@ def combine_conditions(names: Sequence[str], per: Mapping[str, TrialMeasures]
 
 
 def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, *,
-                           comfort: str = "raw", dips: Sequence[float] | None = None
-                           ) -> TrialMeasures:
+                           comfort: str = "raw", dips: Sequence[float] | None = None,
+                           like: TrialMeasures | None = None) -> TrialMeasures:
     """:func:`measure` of the sampled controller ``ctrl`` on ``sp`` (``plant``'s
     :func:`sampled_plant`), whatever made it: its exact x90, the loop's buildability
     constraints and the scenario's ``[robustness]`` limits. ``dips``: the disk margin at
     these frequencies [Hz] alone (for the forward differences of a gain solve, at the dips of
-    the point they start from).
+    the point they start from); ``like``: the measures of the point forward differences
+    start from, whose dips and slowest actuator-gain case alone are then evaluated (the
+    margin and the gain stability to first order, at a third of the cost).
 
     Raises
     ------
     DesignError, EvaluationError
         The sampled loop is unstable or its covariance not finite.
     """
+    cases = None
+    if like is not None:
+        dips = like.margin_dips or dips
+        cases = (like.slowest_gain_case,) if like.slowest_gain_case else None
     try:
         ev = evaluate_lqg(sp, ctrl)
-        rob = lqg_robust_measures(sp, ctrl, dips=dips)
+        rob = lqg_robust_measures(sp, ctrl, dips=dips, cases=cases)
         gain, summary = _lqg_loop_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
@@ -671,7 +681,8 @@ def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, 
         m.constraints.update(robustness_constraints(rob, plant.scenario.robustness))
         robust = robust_summary(rob)
     return replace(m, gain=summary, robust=robust,
-                   margin_dips=tuple(float(f) for f in rob.disk_margin.dips))
+                   margin_dips=tuple(float(f) for f in rob.disk_margin.dips),
+                   slowest_gain_case=slowest_gain_case(rob))
 
 
 def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,
@@ -866,10 +877,11 @@ def measure_lqg_sensitivity(plant: Plant, method: str, weights: Weights, *, comf
                             ) -> MeasureSensitivity:
     """:func:`measure_lqg`'s parts and constraints with their forward-difference Jacobian
     along the ten ``log10`` weights (``step`` [decades]), each perturbed controller measured
-    with its disk margin at the frequencies of ``weights``' dips alone (the least point of
-    the margin's curve is stationary in frequency: its derivative to first order at a few
-    frequencies instead of the whole grid, 10 ms a point instead of 27 ms on
-    ``paper-sensors``). ``base``: :func:`measure_lqg` of ``weights`` if made already.
+    with its disk margin at the frequencies of ``weights``' dips alone and its slowest
+    actuator-gain case alone (the least point of the margin's curve is stationary in
+    frequency, and the gain stability is the slowest case's: their derivatives to first order
+    at a fraction of the cost, 7 ms a point instead of 27 ms on ``paper-sensors``).
+    ``base``: :func:`measure_lqg` of ``weights`` if made already.
 
     Raises
     ------
@@ -882,14 +894,13 @@ def measure_lqg_sensitivity(plant: Plant, method: str, weights: Weights, *, comf
                               "whole measure")
     sp = sampled_plant(plant, comfort == "wk")
     m1 = base if base is not None else measure_lqg(plant, method, weights, comfort=comfort)
-    at = m1.margin_dips or None
 
     def at_dips(w: Weights) -> TrialMeasures:
         try:
             ctrl = lqg_controller(plant, method, w, sp)
         except np.linalg.LinAlgError as exc:
             raise EvaluationError(f"linear algebra failed: {exc}") from None
-        return measure_lqg_controller(plant, sp, ctrl, comfort=comfort, dips=at)
+        return measure_lqg_controller(plant, sp, ctrl, comfort=comfort, like=m1)
 
     m0 = at_dips(weights)
     names = list(m0.constraints)

@@ -87,10 +87,12 @@ def state_robust_measures(plant: Plant, K: Array) -> RobustnessMeasures:
 
 
 def lqg_robust_measures(sp: SampledPlant, ctrl: LqgController, *,
-                        dips: Sequence[float] | None = None) -> RobustnessMeasures:
+                        dips: Sequence[float] | None = None,
+                        cases: Sequence[str] | None = None) -> RobustnessMeasures:
     """The measures of the sampled controller ``ctrl`` on ``sp`` (``dips``: the disk margin
-    at these frequencies [Hz] alone, :func:`~halfcar_tune.compute.robustness.lqg_robustness`)."""
-    return lqg_robustness(sp, ctrl, dips=dips)
+    at these frequencies [Hz] alone, ``cases`` these actuator-gain cases alone,
+    :func:`~halfcar_tune.compute.robustness.lqg_robustness`)."""
+    return lqg_robustness(sp, ctrl, dips=dips, cases=cases)
 
 
 def robust_summary(m: RobustnessMeasures) -> dict[str, float]:
