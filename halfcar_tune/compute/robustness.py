@@ -8,7 +8,15 @@ and its estimator (:mod:`halfcar_tune.compute.margins`, :mod:`halfcar_tune.compu
 - the slowest closed-loop time constant, every mode included (the estimator's too);
 - the static behaviour: travel and force under each static load, force from each sensor offset;
 - stability with each actuator's gain at 0.7 and 1.4 (each channel alone and both) and with
-  the rear actuator lost (gain 0; reported, not limited).
+  the rear actuator lost (gain 0; reported, not limited);
+- stability with the actuators saturated: each delivering any fraction from 0 to 1 of its
+  command (:data:`SATURATED_GAINS`). A saturation's describing gain is a real number in
+  ``(0, 1]``; a limit cycle of the describing-function analysis sits where the loop with such
+  a pair of gains has a mode on the imaginary axis, so a loop stable for every pair (the
+  passive car, both at 0, is) has none. Measured on ``paper`` under the whole recommended
+  set: gain designs that met every linear limit went unstable with the front actuator at 0
+  and the rear at 1 (growth rate up to 2.1 1/s), and their time-domain check settled into a
+  limit cycle after a 5 cm road step, forces swinging +-500 N (docs/robust-loop.md).
 
 :func:`robustness_constraints` turns them into the search's constraints (``<= 0`` holds) for a
 scenario's ``[robustness]`` limits (:class:`~halfcar_tune.model.robustness.Robustness`).
@@ -18,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -47,12 +55,15 @@ from halfcar_tune.model.vehicle import HalfCar
 
 __all__ = [
     "ACTUATOR_GAINS",
+    "SATURATED_GAINS",
     "GainCase",
     "RobustnessMeasures",
     "lqg_loop_damping",
     "lqg_robustness",
     "robustness_constraints",
+    "saturated_cases",
     "slowest_gain_case",
+    "slowest_saturated_case",
     "state_feedback_robustness",
 ]
 
@@ -69,6 +80,21 @@ actuator is reported, not limited."""
 
 LIMITED_GAIN_CASES: tuple[str, ...] = tuple(n for n, _ in ACTUATOR_GAINS if "lost" not in n)
 """The gain cases a design must stay stable in (issue: actuator gain 0.7 to 1.4)."""
+
+SATURATION_GRID: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+"""The fractions of its command [-] each saturated actuator delivers in the search's check."""
+
+
+def _gain_pairs(grid: Sequence[float]) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """Every pair of ``grid`` [-] but the nominal (1, 1) and the passive car (0, 0), named."""
+    return tuple((f"f1 x{a:g}, f2 x{b:g}", (float(a), float(b))) for a in grid for b in grid
+                 if (a, b) not in ((0.0, 0.0), (1.0, 1.0)))
+
+
+SATURATED_GAINS: tuple[tuple[str, tuple[float, float]], ...] = _gain_pairs(SATURATION_GRID)
+"""The saturated-actuator cases the search checks: name, (fraction of f1's command
+delivered, f2's) [-], 23 pairs of :data:`SATURATION_GRID` (the verification checks a grid
+of 21 x 21 as well, :func:`saturated_cases`)."""
 
 CONTINUOUS_BAND = (1e-3, 1e3)
 """Frequency range of the continuous loop's disk margin [Hz] (the loop has rolled off long
@@ -100,11 +126,23 @@ class RobustnessMeasures:
     """Slowest closed-loop time constant [s] (inf: not stable)."""
     static: StaticBehaviour
     gain_cases: tuple[GainCase, ...]
+    saturated: tuple[GainCase, ...] = ()
+    """The loop with the actuators saturated, each delivering a fraction 0-1 of its command
+    (:data:`SATURATED_GAINS`, or those asked for)."""
 
     @property
     def stable_gain_range(self) -> bool:
         """Stable in every limited gain case (0.7 and 1.4, each channel and both)."""
         return all(c.stable for c in self.gain_cases if c.name in LIMITED_GAIN_CASES)
+
+    @property
+    def saturated_time_constant(self) -> float:
+        """The slowest time constant over the saturated cases [s] (inf: one is not stable;
+        NaN: none computed)."""
+        if not self.saturated:
+            return math.nan
+        least = min(c.decay for c in self.saturated)
+        return 1.0 / least if least > 0 else math.inf
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (RFC 8259: a value that is not finite is null): SI units."""
@@ -130,6 +168,9 @@ class RobustnessMeasures:
             "actuator_gains": [
                 {"case": c.name, "gains": list(c.gains), "stable": c.stable,
                  "decay_per_s": num(c.decay)} for c in self.gain_cases],
+            "saturated_actuators": [
+                {"case": c.name, "fractions": list(c.gains), "stable": c.stable,
+                 "decay_per_s": num(c.decay)} for c in self.saturated],
         }
 
 
@@ -160,13 +201,16 @@ def _margin_at(loop: LoopResponse, dips: Sequence[float], stable: bool) -> DiskM
 
 def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
                               points: int = 150, static: bool = True,
-                              dips: Sequence[float] | None = None) -> RobustnessMeasures:
+                              dips: Sequence[float] | None = None,
+                              saturated: Sequence[str] | None = None) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of ``u = -K x`` (``K`` (2, 12) [N per state unit]) on
     ``car``, through a first-order actuator lag of ``actuator_bandwidth`` [Hz] if given;
     ``points``: the disk margin's frequency grid; ``static=False`` leaves the static loads
     and offsets out (no case: for a caller that limits neither); ``dips``: the disk margin
     at these frequencies [Hz] alone (:func:`~halfcar_tune.compute.margins.disk_margin_at`:
-    for a gain near one whose margin has these dips, the derivatives' points)."""
+    for a gain near one whose margin has these dips, the derivatives' points);
+    ``saturated``: only these of :data:`SATURATED_GAINS` (the derivatives' points, near a
+    gain whose slowest saturated case is known)."""
     lam = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, (1.0, 1.0))).astype(complex)
     stable = bool(lam.real.max() < 0)
     loop = state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth)
@@ -184,7 +228,34 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
                               time_constant=slowest_time_constant(lam),
                               static=(state_feedback_static(car, K) if static
                                       else StaticBehaviour(loads=(), offsets=())),
-                              gain_cases=tuple(cases))
+                              gain_cases=tuple(cases),
+                              saturated=state_saturated_cases(car, K, actuator_bandwidth,
+                                                              _chosen(saturated)))
+
+
+def _chosen(names: Sequence[str] | None) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """The cases of :data:`SATURATED_GAINS` named (all of them for None)."""
+    return SATURATED_GAINS if names is None else tuple(
+        c for c in SATURATED_GAINS if c[0] in names)
+
+
+def state_saturated_cases(car: HalfCar, K: Array, actuator_bandwidth: float | None,
+                          pairs: Sequence[tuple[str, tuple[float, float]]] = SATURATED_GAINS
+                          ) -> tuple[GainCase, ...]:
+    """The loop ``u = -diag(a) K x`` for each named pair ``a`` of fractions of the command
+    delivered [-] (through the lag, which commutes with a diagonal gain)."""
+    out = []
+    for name, g in pairs:
+        decay = float(-np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, g)).real.max())
+        out.append(GainCase(name, g, decay > 0, decay))
+    return tuple(out)
+
+
+def saturated_cases(points: int = 21) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """The pairs of a ``points`` x ``points`` grid of fractions over ``[0, 1]^2`` (but the
+    nominal and the passive car), named as :data:`SATURATED_GAINS`: the verification's
+    check between the search's points."""
+    return _gain_pairs(tuple(np.linspace(0.0, 1.0, points).tolist()))
 
 
 def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float]) -> Array:
@@ -203,13 +274,48 @@ def _split_loop(sp: SampledPlant, ctrl: LqgController, gains: tuple[float, float
     return np.block([[Ap + Bp @ G @ Dc @ Cp, Bp @ G @ Cc], [ctrl.B @ Cp, ctrl.A]])
 
 
+def _saturated_split_loop(sp: SampledPlant, ctrl: LqgController,
+                          fractions: tuple[float, float]) -> Array:
+    """The sampled loop of :func:`_split_loop` with each actuator delivering ``fractions``
+    [-] of the command, and the controller fed the force delivered (its anti-windup: the law
+    of :mod:`halfcar_tune.compute.controller_law` feeds its state the command applied through
+    ``G``, ``A = A0 + G C``, ``B = B0 + G D``): the controller's state moves by
+    ``A0 + G N C``, ``B0 + G N D``; with a delay the applied-command row reads the buffer,
+    which holds the delivered force already."""
+    G = ctrl.command_input
+    cut = G @ (np.eye(2) - np.diag(fractions))
+    shed = replace(ctrl, A=ctrl.A - cut @ ctrl.C, B=ctrl.B - cut @ ctrl.D)
+    if sp.delay_samples > 0:
+        return _split_loop(sp, shed, (1.0, 1.0))
+    return _split_loop(sp, shed, fractions)
+
+
+def lqg_saturated_cases(sp: SampledPlant, ctrl: LqgController,
+                        pairs: Sequence[tuple[str, tuple[float, float]]] = SATURATED_GAINS
+                        ) -> tuple[GainCase, ...]:
+    """The sampled loop with the actuators saturated for each named pair of fractions of
+    the command delivered [-] (:func:`_saturated_split_loop`); none for a controller
+    without a command input ``G`` (no law that feeds it the command applied)."""
+    if ctrl.command_input.shape != (ctrl.A.shape[0], 2):
+        return ()
+    T = sp.sample_time
+    out = []
+    for name, g in pairs:
+        r = float(np.abs(np.linalg.eigvals(_saturated_split_loop(sp, ctrl, g))).max())
+        decay = -math.log(r) / T if r > 0 else math.inf
+        out.append(GainCase(name, g, r < 1, decay))
+    return tuple(out)
+
+
 def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
                    dips: Sequence[float] | None = None,
-                   cases: Sequence[str] | None = None) -> RobustnessMeasures:
+                   cases: Sequence[str] | None = None,
+                   saturated: Sequence[str] | None = None) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of the sampled controller ``ctrl`` on ``sp``;
     ``dips``: the disk margin at these frequencies [Hz] alone, as
     :func:`state_feedback_robustness`'s; ``cases``: only these of :data:`ACTUATOR_GAINS`
-    (for a loop near one whose slowest gain case is known: the derivatives' points)."""
+    (for a loop near one whose slowest gain case is known: the derivatives' points);
+    ``saturated``: only these of :data:`SATURATED_GAINS`, likewise."""
     T = sp.sample_time
     lam = np.linalg.eigvals(_split_loop(sp, ctrl, (1.0, 1.0))).astype(complex)
     stable = bool(np.abs(lam).max() < 1)
@@ -233,7 +339,8 @@ def lqg_robustness(sp: SampledPlant, ctrl: LqgController, *, points: int = 150,
     static = lqg_static(sp.plant.car, sp.meas.names, controller_dc_gain(ctrl.A, ctrl.B, Cc, Dc))
     return RobustnessMeasures(kind="lqg", disk_margin=dm,
                               time_constant=slowest_time_constant_discrete(lam, T),
-                              static=static, gain_cases=tuple(cases_out))
+                              static=static, gain_cases=tuple(cases_out),
+                              saturated=lqg_saturated_cases(sp, ctrl, _chosen(saturated)))
 
 
 def slowest_gain_case(m: RobustnessMeasures) -> str:
@@ -241,6 +348,12 @@ def slowest_gain_case(m: RobustnessMeasures) -> str:
     ``gain_stability`` constraint holds), or "" without one."""
     limited = [c for c in m.gain_cases if c.name in LIMITED_GAIN_CASES]
     return min(limited, key=lambda c: c.decay).name if limited else ""
+
+
+def slowest_saturated_case(m: RobustnessMeasures) -> str:
+    """The name of the saturated case of least decay (the one the ``saturated_stability``
+    constraint holds), or "" without one."""
+    return min(m.saturated, key=lambda c: c.decay).name if m.saturated else ""
 
 
 def lqg_loop_damping(sp: SampledPlant, ctrl: LqgController) -> Array:
@@ -275,7 +388,9 @@ def robustness_constraints(m: RobustnessMeasures, limits: Robustness) -> dict[st
       ``ratio / load_travel_ratio - 1`` for each seat's passenger and axle;
     - ``load_force:<load>:f<i>``: ``(force / load_force)^2 - 1``;
     - ``offset_force:<sensor>:f<i>``: ``(force / offset_force)^2 - 1`` of the worst offset of
-      each sensor.
+      each sensor;
+    - ``saturated_stability``: ``1 - decay * max_saturated_time_constant`` of the slowest
+      saturated case.
 
     A loop that is not stable violates each by at least 1.
     """
@@ -312,4 +427,8 @@ def robustness_constraints(m: RobustnessMeasures, limits: Robustness) -> dict[st
             for i in range(2):
                 out[f"offset_force:{sensor}:f{i + 1}"] = (
                     (f[i] / limits.offset_force) ** 2 - 1.0 if not unstable else 1.0)
+    if limits.max_saturated_time_constant is not None and m.saturated:
+        least = min(c.decay for c in m.saturated)
+        out["saturated_stability"] = (1.0 - least * limits.max_saturated_time_constant
+                                      if math.isfinite(least) else -1.0)
     return out

@@ -15,6 +15,8 @@ limit is off unless set (docs/robust.md gives the values of the bundled scenario
                                  # travel change within [0, this] x the passive car's [-]
     load_force = 450.0           # ... and the steady force it asks within this [N]
     offset_force = 100.0         # steady force from each sensor offset or bias [N]
+    max_saturated_time_constant = 10.0   # slowest mode with each actuator delivering any
+                                 # fraction 0-1 of its command (saturated) [s]
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from halfcar_tune.model.hardware import parse_table
 __all__ = ["RECOMMENDED", "Robustness", "parse_robustness", "relaxed_limits"]
 
 _UNITS = {"min_disk_margin": "-", "max_time_constant": "s", "load_travel_ratio": "-",
-          "load_force": "N", "offset_force": "N"}
+          "load_force": "N", "offset_force": "N", "max_saturated_time_constant": "s"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +49,11 @@ class Robustness:
     """Largest steady actuator force under each seat's passenger [N]."""
     offset_force: float | None = None
     """Largest steady actuator force from each sensor offset or bias [N]."""
+    max_saturated_time_constant: float | None = None
+    """Largest time constant of any closed-loop mode with each actuator delivering any
+    fraction from 0 to 1 of its command, each channel and both (a saturated actuator's
+    describing gain: a loop that some such pair destabilises can settle into a limit cycle
+    against its stops of force) [s]."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -78,12 +85,15 @@ class Robustness:
 
 
 RECOMMENDED = Robustness(min_disk_margin=0.67, max_time_constant=4.0, load_travel_ratio=1.0,
-                         load_force=450.0, offset_force=100.0)
+                         load_force=450.0, offset_force=100.0,
+                         max_saturated_time_constant=10.0)
 """The limits an engineer holds a production controller to (docs/robust-loop.md): +-6 dB and
 +-37 deg at both actuator inputs at once; no mode slower than 4 s (the passive car's slowest
 is 4.7 s); a passenger sinks each axle between 0 and 1 x the passive car's travel, asking at
-most 450 N; each sensor offset or bias asks at most 100 N. A scenario may relax them; a run
-says which it relaxes (:func:`relaxed_limits`)."""
+most 450 N; each sensor offset or bias asks at most 100 N; with the actuators saturated
+(each delivering any fraction 0-1 of its command) no mode slower than 10 s (the passive car,
+both at 0, has 4.7 s). A scenario may relax them; a run says which it relaxes
+(:func:`relaxed_limits`)."""
 
 _LOWER = ("min_disk_margin",)
 """The limits that are lower bounds (a smaller value relaxes them)."""

@@ -40,6 +40,13 @@ def robustness_table(v: Verification) -> Table | None:
     for c in m.gain_cases:
         rows.append((f"actuator gain {c.name}: slowest decay [1/s]",
                      f"{c.decay:.3g}" + ("" if c.stable else " UNSTABLE"), ""))
+    if m.saturated:
+        slow = min(m.saturated, key=lambda c: c.decay)
+        tau = m.saturated_time_constant
+        rows.append(("actuators saturated (each delivering 0-1 x its command, "
+                     f"{len(m.saturated)} pairs): slowest time constant [s]",
+                     f"{tau:.3g}" if math.isfinite(tau) else "UNSTABLE",
+                     f"at {slow.name}"))
     return Table(tuple(rows), left=(0,))
 
 

@@ -30,12 +30,14 @@ def test_paper_sensors_holds_every_recommended_limit() -> None:
 def test_paper_relaxes_the_load_and_offset_limits_and_a_run_says_so() -> None:
     plant = prepare("paper")
     r = plant.scenario.robustness
-    assert (r.min_disk_margin, r.max_time_constant) == (0.67, 4.0)
+    assert (r.min_disk_margin, r.max_time_constant, r.max_saturated_time_constant) == (
+        0.67, 4.0, 10.0)
     assert relaxed_limits(r) == ("load_travel_ratio", "load_force", "offset_force")
     line = robustness_line(plant)
     assert line.startswith("robustness limits held: min_disk_margin 0.67, max_time_constant "
-                           "4 s; relaxed from the recommended (load_travel_ratio 1, "
-                           "load_force 450 N, offset_force 100 N) by paper")
+                           "4 s, max_saturated_time_constant 10 s; relaxed from the "
+                           "recommended (load_travel_ratio 1, load_force 450 N, offset_force "
+                           "100 N) by paper")
 
 
 def test_a_looser_or_missing_limit_is_relaxed_a_tighter_one_is_not() -> None:

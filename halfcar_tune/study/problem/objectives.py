@@ -86,6 +86,7 @@ from halfcar_tune.compute.robustness import (
     lqg_loop_damping,
     robustness_constraints,
     slowest_gain_case,
+    slowest_saturated_case,
 )
 from halfcar_tune.compute.sampled import SampledPlant, sample_plant
 from halfcar_tune.compute.sensitivity import (
@@ -181,6 +182,9 @@ class TrialMeasures:
     slowest_gain_case: str = ""
     """The actuator-gain case the ``gain_stability`` constraint holds (of an LQG controller;
     empty otherwise): the one a gain solve's forward differences evaluate."""
+    slowest_saturated_case: str = ""
+    """The saturated case the ``saturated_stability`` constraint holds (of an LQG
+    controller; empty otherwise), likewise."""
 
     @property
     def feasible(self) -> bool:
@@ -663,13 +667,14 @@ def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, 
     DesignError, EvaluationError
         The sampled loop is unstable or its covariance not finite.
     """
-    cases = None
+    cases = saturated = None
     if like is not None:
         dips = like.margin_dips or dips
         cases = (like.slowest_gain_case,) if like.slowest_gain_case else None
+        saturated = (like.slowest_saturated_case,) if like.slowest_saturated_case else None
     try:
         ev = evaluate_lqg(sp, ctrl)
-        rob = lqg_robust_measures(sp, ctrl, dips=dips, cases=cases)
+        rob = lqg_robust_measures(sp, ctrl, dips=dips, cases=cases, saturated=saturated)
         gain, summary = _lqg_loop_constraints(plant, sp, ctrl)
     except np.linalg.LinAlgError as exc:
         raise EvaluationError(f"linear algebra failed: {exc}") from None
@@ -682,7 +687,8 @@ def measure_lqg_controller(plant: Plant, sp: SampledPlant, ctrl: LqgController, 
         robust = robust_summary(rob)
     return replace(m, gain=summary, robust=robust,
                    margin_dips=tuple(float(f) for f in rob.disk_margin.dips),
-                   slowest_gain_case=slowest_gain_case(rob))
+                   slowest_gain_case=slowest_gain_case(rob),
+                   slowest_saturated_case=slowest_saturated_case(rob))
 
 
 def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,

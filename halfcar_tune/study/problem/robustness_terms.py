@@ -22,6 +22,7 @@ from halfcar_tune.compute.robustness import (
     RobustnessMeasures,
     lqg_robustness,
     robustness_constraints,
+    slowest_saturated_case,
     state_feedback_robustness,
 )
 from halfcar_tune.compute.sampled import SampledPlant
@@ -44,6 +45,8 @@ ROBUST_COLUMNS: dict[str, tuple[str, str]] = {
     "disk_phase_deg": ("deg", "the simultaneous phase margin it guarantees, +-"),
     "time_constant": ("s", "slowest closed-loop time constant, every mode included"),
     "gain_range_stable": ("-", "1: stable at actuator gain 0.7 and 1.4, each and both"),
+    "saturated_time_constant": ("s", "slowest time constant with the actuators saturated "
+                                     "(each delivering 0-1 x its command; inf: unstable)"),
     "load_force": ("N", "largest steady actuator force under a 75 kg passenger on a seat"),
     "load_travel_ratio_min": ("-", "least travel change under a seat's passenger over the "
                                    "passive car's (an axle, a seat)"),
@@ -69,7 +72,8 @@ was without the limits (50 ms per step to 7 ms)."""
 
 
 ROBUST_CONSTRAINT_KINDS = ("disk_margin", "time_constant", "gain_stability", "load_travel_low",
-                           "load_travel_high", "load_force", "offset_force")
+                           "load_travel_high", "load_force", "offset_force",
+                           "saturated_stability")
 """The kinds of the robustness constraints (a name's part before its first ``:``;
 :func:`~halfcar_tune.compute.robustness.robustness_constraints`)."""
 
@@ -88,11 +92,12 @@ def state_robust_measures(plant: Plant, K: Array) -> RobustnessMeasures:
 
 def lqg_robust_measures(sp: SampledPlant, ctrl: LqgController, *,
                         dips: Sequence[float] | None = None,
-                        cases: Sequence[str] | None = None) -> RobustnessMeasures:
+                        cases: Sequence[str] | None = None,
+                        saturated: Sequence[str] | None = None) -> RobustnessMeasures:
     """The measures of the sampled controller ``ctrl`` on ``sp`` (``dips``: the disk margin
-    at these frequencies [Hz] alone, ``cases`` these actuator-gain cases alone,
-    :func:`~halfcar_tune.compute.robustness.lqg_robustness`)."""
-    return lqg_robustness(sp, ctrl, dips=dips, cases=cases)
+    at these frequencies [Hz] alone, ``cases`` these actuator-gain cases alone, ``saturated``
+    these saturated cases alone, :func:`~halfcar_tune.compute.robustness.lqg_robustness`)."""
+    return lqg_robustness(sp, ctrl, dips=dips, cases=cases, saturated=saturated)
 
 
 def robust_summary(m: RobustnessMeasures) -> dict[str, float]:
@@ -107,6 +112,7 @@ def robust_summary(m: RobustnessMeasures) -> dict[str, float]:
         "disk_phase_deg": m.disk_margin.phase_deg,
         "time_constant": m.time_constant,
         "gain_range_stable": float(m.stable_gain_range),
+        "saturated_time_constant": m.saturated_time_constant,
         "load_force": max((float(np.abs(r.force).max()) for r in limited), default=math.nan),
         "load_travel_ratio_min": float(ratios.min()) if ratios.size else math.nan,
         "load_travel_ratio_max": float(ratios.max()) if ratios.size else math.nan,
@@ -130,7 +136,8 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
     (p, 2, 12) [per decade of each weight], by forward differences in the gain
     (``K + FD_STEP dK_j``: exact to first order, no design made again), the disk margin's at
     the frequencies of its dips alone (its least point is stationary in the frequency, so
-    to first order the change of the margin is the change of the curve there)."""
+    to first order the change of the margin is the change of the curve there), the
+    saturated stability's at the slowest saturated case alone (likewise, a minimum)."""
     limits = plant.scenario.robustness
     m0 = state_robust_measures(plant, K)
     base = robustness_constraints(m0, limits)
@@ -141,11 +148,12 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
     static = limits.load_travel_ratio is not None or limits.load_force is not None or (
         limits.offset_force is not None)
     dips = m0.disk_margin.dips or None
+    slowest = slowest_saturated_case(m0)
     cols = []
     for j in range(dK.shape[0]):
         m = state_feedback_robustness(plant.car, K + FD_STEP * dK[j], static=static,
                                       actuator_bandwidth=plant.scenario.actuator.bandwidth,
-                                      dips=dips)
+                                      dips=dips, saturated=(slowest,) if slowest else None)
         c = robustness_constraints(m, limits)
         cols.append([(c[k] - base[k]) / FD_STEP for k in base])
     J = np.array(cols).T  # (constraints, p)

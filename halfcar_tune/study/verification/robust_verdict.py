@@ -9,20 +9,39 @@ judged, and one that fails is a reason of the verdict, in words and figures.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from halfcar_tune.compute.robustness import RobustnessMeasures, robustness_constraints
+from halfcar_tune.compute.robustness import GainCase, RobustnessMeasures, robustness_constraints
 from halfcar_tune.model.robustness import Robustness
 
 __all__ = ["robustness_line", "robustness_reasons"]
 
 
-def robustness_reasons(m: RobustnessMeasures, limits: Robustness) -> tuple[str, ...]:
+def robustness_reasons(m: RobustnessMeasures, limits: Robustness,
+                       dense: Sequence[GainCase] = ()) -> tuple[str, ...]:
     """One sentence per ``[robustness]`` limit the loop of ``m`` fails (empty: every limit
-    set holds, or none is set)."""
+    set holds, or none is set). ``dense``: the saturated cases of the verification's finer
+    grid (:func:`~halfcar_tune.compute.robustness.saturated_cases`), each of which must be
+    stable where ``max_saturated_time_constant`` is set."""
     c = robustness_constraints(m, limits)
     out: list[str] = []
+    if c.get("saturated_stability", -1.0) > 0:
+        slow = min(m.saturated, key=lambda k: k.decay)
+        tau = m.saturated_time_constant
+        out.append(f"robustness: with the actuators saturated ({slow.name} of the command "
+                   "delivered) " + (f"the slowest mode's time constant {tau:.3g} s exceeds "
+                                    f"the limit {limits.max_saturated_time_constant:g} s"
+                                    if math.isfinite(tau) else
+                                    f"a mode grows ({-slow.decay:.3g} 1/s): the loop can "
+                                    "settle into a limit cycle at the actuators' limits"))
+    unstable = [k for k in dense if not k.stable]
+    if limits.max_saturated_time_constant is not None and unstable:
+        grows = min(unstable, key=lambda k: k.decay)
+        out.append(f"robustness: with the actuators saturated, {len(unstable)} of "
+                   f"{len(dense)} pairs of fractions of the command delivered on a finer "
+                   f"grid are unstable (worst {grows.name}, growth {-grows.decay:.3g} 1/s)")
     dm = m.disk_margin
     if c.get("disk_margin", -1.0) > 0:
         out.append(f"robustness: disk margin alpha {dm.alpha:.3g} (+-{dm.gain_db:.3g} dB, "
@@ -65,8 +84,12 @@ def robustness_line(m: RobustnessMeasures) -> str:
     span = f"{min(ratios):.3g}-{max(ratios):.3g}" if ratios else "n/a"
     offset = m.static.worst_offset_force() if m.static.offsets else math.nan
     stable = "stable" if m.stable_gain_range else "NOT stable"
+    tau = m.saturated_time_constant
+    saturated = ("" if math.isnan(tau) else
+                 "; with the actuators saturated (each delivering 0-1 x its command) "
+                 + (f"slowest mode {tau:.3g} s" if math.isfinite(tau) else "NOT stable"))
     return (f"robustness ({m.kind} loop): disk margin alpha {dm.alpha:.3g} (+-{dm.gain_db:.3g}"
             f" dB, +-{dm.phase_deg:.3g} deg) at {dm.frequency:.3g} Hz; slowest mode "
             f"{m.time_constant:.3g} s; a 75 kg passenger: travel {span} x the passive car's, "
             f"steady force up to {load:.4g} N; worst sensor offset {offset:.4g} N; {stable} "
-            "at actuator gain 0.7 and 1.4")
+            f"at actuator gain 0.7 and 1.4{saturated}")

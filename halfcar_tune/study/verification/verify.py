@@ -35,7 +35,7 @@ spread.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
@@ -59,7 +59,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES
 
 if TYPE_CHECKING:
     from halfcar_tune.compute.lqg import LqgController
-    from halfcar_tune.compute.robustness import RobustnessMeasures
+    from halfcar_tune.compute.robustness import GainCase, RobustnessMeasures
     from halfcar_tune.compute.sampled import SampledPlant
     from halfcar_tune.compute.tolerance import ToleranceCheck
 
@@ -119,20 +119,25 @@ def event_tail_for(time_constant: float) -> float:
     return min(MAX_EVENT_TAIL, max(MIN_EVENT_TAIL, 5.0 * time_constant + FINAL_WINDOW))
 
 
+DENSE_POINTS = 21
+"""Fractions of each actuator's command, 0 to 1, on the verification's grid of saturated
+cases (21 x 21 pairs: steps of 0.05, between the search's steps of 0.25)."""
 MODEL_DRAWS = 20
 """Cars drawn within the tolerances by default, beside the six actuator-gain corners."""
 MAX_MODEL_DRAWS = 1000
 
 
 def _with_robustness(v: Verification, plant: Plant, m: RobustnessMeasures,
-                     check: ToleranceCheck | None) -> Verification:
+                     check: ToleranceCheck | None, dense: Sequence[GainCase] = ()
+                     ) -> Verification:
     """``v`` with the robustness measures judged against the scenario's ``[robustness]``
-    limits and the tolerance check's verdict joined to its own: one verdict, every reason."""
+    limits and the tolerance check's verdict joined to its own: one verdict, every reason.
+    ``dense``: the saturated cases of the finer grid (each must be stable)."""
     from dataclasses import replace
 
     from halfcar_tune.study.verification.robust_verdict import robustness_reasons
 
-    extra = robustness_reasons(m, plant.scenario.robustness)
+    extra = robustness_reasons(m, plant.scenario.robustness, dense)
     if check is not None:
         extra += check.reasons()
     return replace(v, robustness=m, tolerance=check, passes=v.passes and not extra,
@@ -485,11 +490,17 @@ def verify_design(plant: Plant, K: Any, *, rng: np.random.Generator, label: str 
         A bad option (the message names it).
     """
     K = np.asarray(K, dtype=float)
-    from halfcar_tune.compute.robustness import state_feedback_robustness
+    from halfcar_tune.compute.robustness import (
+        saturated_cases,
+        state_feedback_robustness,
+        state_saturated_cases,
+    )
     from halfcar_tune.compute.tolerance import check_tolerances
 
     hw = hardware_of(plant)
     m = state_feedback_robustness(plant.car, K, actuator_bandwidth=hw.bandwidth)
+    dense = (state_saturated_cases(plant.car, K, hw.bandwidth, saturated_cases(DENSE_POINTS))
+             if plant.scenario.robustness.max_saturated_time_constant is not None else ())
     tail = (settings.event_tail if settings.event_tail is not None
             else event_tail_for(m.time_constant))
     settings.check(tail)
@@ -504,7 +515,8 @@ def verify_design(plant: Plant, K: Any, *, rng: np.random.Generator, label: str 
     v = _verify(plant, sim, linear, rng=rng, label=label, settings=settings, dt=settings.dt,
                 event_tail=tail, record_every=settings.record_every)
     draws = _draws(rng, settings.model_draws, 0) if hw.bandwidth is None else ()
-    return _with_robustness(v, plant, m, check_tolerances(plant, draws, K=K) if draws else None)
+    return _with_robustness(v, plant, m, check_tolerances(plant, draws, K=K) if draws else None,
+                            dense)
 
 
 def verify_controller(
@@ -552,10 +564,16 @@ def verify_controller(
     from halfcar_tune.compute.nonlinear_sampled import simulate_sampled
 
     ev = evaluate_lqg(sp, ctrl)
-    from halfcar_tune.compute.robustness import lqg_robustness
+    from halfcar_tune.compute.robustness import (
+        lqg_robustness,
+        lqg_saturated_cases,
+        saturated_cases,
+    )
     from halfcar_tune.compute.tolerance import check_tolerances
 
     measures = lqg_robustness(sp, ctrl)
+    dense = (lqg_saturated_cases(sp, ctrl, saturated_cases(DENSE_POINTS))
+             if plant.scenario.robustness.max_saturated_time_constant is not None else ())
     tail = (settings.event_tail if settings.event_tail is not None
             else event_tail_for(measures.time_constant))
     settings.check(tail)
@@ -581,7 +599,7 @@ def verify_controller(
     return _with_robustness(
         v, plant, measures,
         check_tolerances(plant, draws, controller=(sp, ctrl), schedule=schedule)
-        if draws else None)
+        if draws else None, dense)
 
 
 def _check_draws(model_draws: Any) -> None:
