@@ -27,10 +27,17 @@ OBJECTIVE_ATOL = 0.001  # a table entry (printed to 3 decimals): one unit of the
 HV_ATOL = 0.0005  # the hypervolume, printed to 4 decimals
 COUNT_ATOL = 5  # feasible, refined, verified and passing designs
 EVALUATIONS_RTOL = 0.06  # design evaluations of the refinement
+# the best comfort design is the gain refinement's, a local optimum among many: measured with
+# the same code and versions, 0.1716 on one machine and 0.17107 on another (an AMD EPYC),
+# its other columns moved by up to 0.004
+GAIN_COMFORT_ATOL = 0.002
+GAIN_COLUMNS_ATOL = 0.01
 # the rows compared: which columns of each (the best handling and best force designs may be
 # other trials, near ties that other rounding orders the other way, so only their objective)
 COMPARED = {"Table 5 ADM": slice(None), "best comfort": slice(None),
             "best handling": slice(1, 2), "best force": slice(2, 3)}
+ATOL = {"best comfort": (GAIN_COMFORT_ATOL, GAIN_COLUMNS_ATOL)}
+"""Per row, the tolerance of its first column and of the others (OBJECTIVE_ATOL elsewhere)."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +89,10 @@ def test_the_readme_main_job_is_what_a_run_prints(tmp_path: Path) -> None:
         (trial, values), (got_trial, got) = readme.rows[name], run.rows[name]
         if columns == slice(None):  # not a near tie: the same trial, every column
             assert got_trial == trial, (name, got_trial, trial)
-        assert got[columns] == pytest.approx(values[columns], abs=OBJECTIVE_ATOL), name
+        first, rest = ATOL.get(name, (OBJECTIVE_ATOL, OBJECTIVE_ATOL))
+        g, v = got[columns], values[columns]
+        assert g[0] == pytest.approx(v[0], abs=first), name
+        assert g[1:] == pytest.approx(v[1:], abs=rest), name
     assert run.hypervolume == pytest.approx(readme.hypervolume, abs=HV_ATOL)
     for field in ("verified", "passed", "feasible", "refined"):
         assert abs(getattr(run, field) - getattr(readme, field)) <= COUNT_ATOL, field

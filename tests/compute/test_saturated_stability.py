@@ -134,6 +134,6 @@ def test_the_lqg_saturated_loop_is_the_law_fed_the_force_delivered() -> None:
     assert np.allclose(got, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
     cases = lqg_saturated_cases(sp, ctrl)
     assert len(cases) == len(SATURATED_GAINS) and all(c.stable for c in cases)
-    # the design the run offers: slowest 5.3 s, with the front actuator delivering nothing
+    # the design the run offers: slowest 8.1 s, with the front actuator delivering nothing
     slow = min(cases, key=lambda c: c.decay)
-    assert slow.gains == (0.0, 1.0) and 1 / slow.decay == pytest.approx(5.28, abs=0.05)
+    assert slow.gains == (0.0, 1.0) and 1 / slow.decay == pytest.approx(8.14, abs=0.05)

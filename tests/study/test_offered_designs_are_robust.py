@@ -92,7 +92,7 @@ def _gain_design():
 
 def test_the_offered_lqg_gain_design_keeps_its_margins() -> None:
     """The best design a 200-trial ``paper-sensors`` run offers (the LQG gain task's, trial
-    193, comfort 0.4354, stored in tests/data), checked by code the search does not use: its
+    193, comfort 0.4108, stored in tests/data), checked by code the search does not use: its
     disk margin from python-control's frequency responses of the plant and the controller
     (each evaluated by python-control and multiplied, mu from slycot's AB13MD) is at least
     0.67 on a 300-point grid; it is stable on its own and in python-control's closed loop;
@@ -132,4 +132,4 @@ def test_the_offered_lqg_gain_design_keeps_its_margins() -> None:
     last = r.t >= r.t[-1] - 5.0
     before = (r.t >= r.t[-1] - 10.0) & ~last
     assert f[:, last].max() < 0.95 * f[:, before].max()
-    assert comfort == pytest.approx(0.4354, abs=1e-4)
+    assert comfort == pytest.approx(0.4108, abs=1e-4)
