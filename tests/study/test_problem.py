@@ -60,11 +60,12 @@ def nominal_study(tmp_path_factory: pytest.TempPathFactory) -> optuna.Study:
 def test_public_and_shape() -> None:
     p = halfcar_tune.problem()
     assert "problem" in halfcar_tune.__all__ and isinstance(p, halfcar_tune.SearchProblem)
-    # Table 3's ten limits, the default scenario's eleven buildability limits, then its three
-    # robustness constraints (disk margin, time constant, gain cases' decay)
-    assert (p.n_var, p.n_obj, p.n_constr) == (10, 3, 24)
+    # Table 3's ten limits, the default scenario's eleven buildability limits, then its four
+    # robustness constraints (disk margin, time constant, gain cases' decay, saturated cases')
+    assert (p.n_var, p.n_obj, p.n_constr) == (10, 3, 25)
     assert p.constraint_names[:10] == TABLE3_VARIABLES
-    assert p.constraint_names[21:] == ("disk_margin", "time_constant", "gain_stability")
+    assert p.constraint_names[21:] == ("disk_margin", "time_constant", "gain_stability",
+                                       "saturated_stability")
     assert p.names == TABLE3_VARIABLES and p.objectives == ("comfort", "handling", "force")
     assert p.xl.tolist() == [-3.0] * 10 and p.xu.tolist() == [3.0] * 10
     with pytest.raises(ParameterError, match="method"):
@@ -140,7 +141,7 @@ def test_to_pymoo(nominal_study: optuna.Study) -> None:
 
     p = halfcar_tune.problem()
     pp = p.to_pymoo()
-    assert (pp.n_var, pp.n_obj, pp.n_ieq_constr) == (10, 3, 24)
+    assert (pp.n_var, pp.n_obj, pp.n_ieq_constr) == (10, 3, 25)
     np.testing.assert_array_equal(pp.xl, p.xl)
     t = next(t for t in nominal_study.trials if t.state == TrialState.COMPLETE)
     out = pp.evaluate(np.array([_log10_params(t)]), return_as_dictionary=True)

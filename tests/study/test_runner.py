@@ -60,9 +60,10 @@ class FakeConfig:
     controller_kind: str = "state"
 
 
-ROBUSTNESS = ("robustness limits held: min_disk_margin 0.67, max_time_constant 4 s; relaxed "
-              "from the recommended (load_travel_ratio 1, load_force 450 N, offset_force 100 "
-              "N) by paper (docs/robust-loop.md)")
+ROBUSTNESS = ("robustness limits held: min_disk_margin 0.67, max_time_constant 4 s, "
+              "max_saturated_time_constant 10 s; relaxed from the recommended "
+              "(load_travel_ratio 1, load_force 450 N, offset_force 100 N) by paper "
+              "(docs/robust-loop.md)")
 """The tally's robustness line of a paper run (issue 28 item 2)."""
 
 
