@@ -96,6 +96,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         sp, ctrl, x90, radius = _state_feedback(args, plant, method, spec)
     sf = _continuous_x90(plant, method, spec)
     about: dict[str, object] = {"method": method, "comfort": comfort}
+    if lqg:
+        about["speed"] = s.road.speed  # [m/s]: the table speed of this set
     violated: list[str] = []
     if source is None:  # a design given directly: its standing against the scenario's limits
         violated = _violated(plant, method, spec, comfort, lqg)
@@ -107,8 +109,15 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     ex = build_export(plant, sp, ctrl, kind="lqg" if lqg else "state_feedback", design=about,
                       source=source, x90=x90, spectral_radius=radius,
                       rng=np.random.default_rng(args.seed))
+    from halfcar_tune.output.schedule_file import remove_schedule
+
+    # an earlier export's index names another design's folders: gone before any of them is
+    # written (a write that fails half way leaves no index that claims a table)
+    stale_index = remove_schedule(Path(args.out))
     files = write_controller(Path(args.out), ex, precision=args.precision,
                              prefix="lqg" if lqg else "sf", fmu=not args.no_fmu)
+    schedule = (_write_schedule(args, plant, method, spec, comfort, about, source)
+                if lqg and not args.no_schedule else [])
     law = ex.law
     what = (f"LQG on {len(law.inputs)} sensors ({', '.join(law.inputs)})" if lqg else
             f"state feedback on the {len(law.inputs)} states")
@@ -154,7 +163,62 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     for why in files.skipped:
         sys.stderr.write(f"{PROG}: warning: not written: {why}\n")
     print(f"wrote {', '.join(str(f) for f in files.written)}")
+    if schedule:
+        from halfcar_tune.model.schedule import SCHEDULE_STEP
+        from halfcar_tune.output.schedule_file import SCHEDULE_NAME
+
+        print(f"wrote the speed schedule: {len(schedule)} controllers, {schedule[0]:g} to "
+              f"{schedule[-1]:g} m/s in steps of {SCHEDULE_STEP:g} m/s (the car runs the "
+              f"one of the table speed nearest its own), {Path(args.out) / SCHEDULE_NAME} "
+              "and speed-<v>/ beside this set (docs/export.md)")
+    elif stale_index:
+        print(f"removed the earlier export's {stale_index.name} from {args.out}: not this "
+              "design's")
+    if lqg and not schedule:
+        sys.stderr.write(f"{PROG}: warning: --no-schedule: this controller is designed for "
+                         f"{s.road.speed:g} m/s; its verification ran the car at 15-25 m/s "
+                         "with the controller of each speed (docs/export.md)\n")
     return 0
+
+
+def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any,
+                    comfort: str, about: dict[str, object], source: dict[str, object] | None
+                    ) -> list[float]:
+    """Write each other table speed's set into ``speed-<v>/`` of ``--out`` and the index
+    ``schedule.json`` (:mod:`halfcar_tune.model.schedule`); return the table's speeds."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.compute.lqg_statistics import evaluate_lqg
+    from halfcar_tune.compute.tolerance import TOLERANCES
+    from halfcar_tune.model.schedule import schedule_speeds
+    from halfcar_tune.output.controller import write_controller
+    from halfcar_tune.output.export import build_export
+    from halfcar_tune.output.schedule_file import speed_folder, write_schedule
+    from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
+
+    s = plant.scenario
+    nominal = s.road.speed
+    span = [*TOLERANCES.speed, nominal]
+    if s.conditions is not None:  # the operating conditions' speeds too
+        span += [v for c in s.conditions.conditions for k, v in c.road if k == "speed"]
+    speeds = sorted(set(schedule_speeds(nominal, min(span), max(span))) | {nominal})
+    for v in speeds:
+        if v == nominal:
+            continue
+        p = prepare(replace(s, road=replace(s.road, speed=v), calibration=None))
+        sp = sampled_plant(p, comfort == "wk")
+        ctrl = lqg_controller(p, method, spec, sp)
+        ev = evaluate_lqg(sp, ctrl)
+        ex = build_export(p, sp, ctrl, kind="lqg", design={**about, "speed": v},
+                          source=source, x90=ev.x90, spectral_radius=ev.spectral_radius,
+                          rng=np.random.default_rng(args.seed))
+        write_controller(Path(args.out) / speed_folder(v), ex, precision=args.precision,
+                         prefix="lqg", fmu=not args.no_fmu)
+    write_schedule(Path(args.out), nominal, speeds)
+    return speeds
 
 
 def _violated(plant: Any, method: str, spec: Any, comfort: str, lqg: bool) -> list[str]:
@@ -299,6 +363,9 @@ def register(c: Commands) -> None:
                    help="the C header's arithmetic: double (default) or float")
     p.add_argument("--no-fmu", action="store_true", help="do not build controller.fmu "
                    "(it needs a C compiler)")
+    p.add_argument("--no-schedule", action="store_true", help="LQG: write the nominal "
+                   "speed's controller alone, not the speed schedule (speed-<v>/ and "
+                   "schedule.json)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random "
                    "road and sensor noise of the export's checks (default 0)")
     p.add_argument("--storage", default=c.default_storage, metavar="URL", help=c.storage_help)

@@ -252,8 +252,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
         print(robustness_line(v.robustness))
     if v.tolerance is not None:
-        sched = ("; the LQG controller scheduled on the car's speed" if v.tolerance.scheduled
-                 else "")
+        sched = ("; the LQG controller of the table speed nearest the car's (steps of 1 m/s, "
+                 "as `controller` exports it)" if v.tolerance.scheduled else "")
         print(f"tolerances (actuator gain {TOLERANCES.actuator_gain[0]:g}-"
               f"{TOLERANCES.actuator_gain[1]:g} at the six corners and "
               f"{settings.model_draws} cars drawn with seed {args.seed}: gains, sensor scale "

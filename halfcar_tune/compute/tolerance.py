@@ -176,7 +176,8 @@ class ToleranceCheck:
 
     results: tuple[DrawResult, ...]
     scheduled: bool = False
-    """The sampled controller was scheduled on each car's speed."""
+    """The sampled controller was scheduled on each car's speed (the controller of its table
+    speed, :mod:`halfcar_tune.model.schedule`)."""
 
     @property
     def passed(self) -> int:
@@ -221,8 +222,11 @@ class ToleranceCheck:
         def num(v: float) -> float | None:
             return float(v) if math.isfinite(v) else None
 
+        from halfcar_tune.model.schedule import SCHEDULE_STEP
+
         return {"passed": self.passed, "cars": len(self.results),
-                "speed_scheduled": self.scheduled, "results": [
+                "speed_scheduled": self.scheduled,
+                "schedule_step_m_s": SCHEDULE_STEP if self.scheduled else None, "results": [
             {"car": r.draw.name, "describe": r.draw.describe(),
              "actuator_gain": list(r.draw.actuator_gain),
              "sensor_scale": list(r.draw.sensor_scale), "vehicle": dict(r.draw.vehicle),

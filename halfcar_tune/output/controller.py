@@ -29,7 +29,8 @@ from halfcar_tune.output.export import (
     sensor_description,
 )
 
-__all__ = ["FORMAT", "ControllerFiles", "controller_dict", "vectors_dict", "write_controller"]
+__all__ = ["FORMAT", "ControllerFiles", "check_target", "controller_dict", "vectors_dict",
+           "write_controller"]
 
 FORMAT = "halfcar-tune-controller/2"
 """The layout of ``controller.json`` (2: the law with its clip and anti-windup, balanced)."""
@@ -139,7 +140,9 @@ class ControllerFiles:
         return self.written[0]
 
 
-def _check_target(path: Path) -> None:
+def check_target(path: Path) -> None:
+    """Refuse to write ``path`` if it is a symbolic link or exists and is not a regular file
+    (:class:`OutputError`)."""
     if path.is_symlink():
         raise OutputError(f"{path} is a symbolic link: the controller is never written "
                           "through one (remove it, or choose another --out)")
@@ -253,7 +256,7 @@ def write_controller(folder: Path, ex: ControllerExport, *, precision: str = "fl
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"--out {folder} exists and is not a folder")
     for path in paths.values():
-        _check_target(path)
+        check_target(path)
     comment = header_comment(ex)
     header = controller_header(ex.law, prefix=prefix, precision=precision, comment=comment)
     skipped: list[str] = []

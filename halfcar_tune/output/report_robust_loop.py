@@ -61,7 +61,8 @@ def tolerance_paragraph(v: Verification) -> Paragraph | None:
     return Paragraph((Text(
         f"On {len(t.results)} cars within the tolerances (actuator gain 0.7-1.4 at the six "
         "corners and seeded draws of gains, sensor scale, masses, springs and speed"
-        + ("; the controller scheduled on the car's speed" if t.scheduled else "")
+        + ("; the controller of the table speed nearest the car's (steps of 1 m/s, as "
+           "exported)" if t.scheduled else "")
         + f"): {t.passed} pass; {span}; {t.summary().split('; ', 1)[1]}."),))
 
 

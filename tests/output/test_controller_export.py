@@ -62,6 +62,12 @@ def test_the_set_and_its_metadata(export) -> None:
     names = {"controller.json", "controller.h", "controller_vectors.json", "controller.mat"}
     if GCC is not None:
         names.add("controller.fmu")
+    if data["kind"] == "lqg":  # and the speed schedule: 15 to 25 m/s in steps of 1 m/s
+        names |= {"schedule.json"} | {f"speed-{v}" for v in range(15, 26) if v != 20}
+        for v in (15, 25):
+            assert {p.name for p in (out / f"speed-{v}").iterdir()} == names & {
+                "controller.json", "controller.h", "controller_vectors.json", "controller.mat",
+                "controller.fmu"}
     assert {p.name for p in out.iterdir()} == names
     assert data["generator"]["name"] == "halfcar-tune" and data["generator"]["version"]
     assert len(data["model_digest"]) == 16

@@ -724,16 +724,26 @@ def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,
 def speed_schedule(plant: Plant, method: str, weights: Weights | GainSpec
                    ) -> Callable[[float], LqgController]:
     """``schedule(speed)``: the sampled controller of ``weights`` (:func:`lqg_controller`)
-    designed on ``plant``'s car and road surface (its calibrated roughness kept) at ``speed``
-    [m/s]: the controller a car scheduled on its measured speed runs there."""
+    designed on ``plant``'s car and road surface (its calibrated roughness kept) at the table
+    speed nearest ``speed`` [m/s] (:func:`~halfcar_tune.model.schedule.scheduled_speed`):
+    the controller a car scheduled on its measured speed runs there, the one the export
+    writes for that speed. Each table speed is designed once."""
     from dataclasses import replace
 
     from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.model.schedule import scheduled_speed
+
+    nominal = plant.scenario.road.speed
+    made: dict[float, LqgController] = {}
 
     def at(speed: float) -> LqgController:
-        s = plant.scenario
-        p = prepare(replace(s, road=replace(s.road, speed=float(speed)), calibration=None))
-        return lqg_controller(p, method, weights)
+        v = scheduled_speed(nominal, speed)
+        if v not in made:
+            s = plant.scenario
+            p = (plant if v == nominal else
+                 prepare(replace(s, road=replace(s.road, speed=v), calibration=None)))
+            made[v] = lqg_controller(p, method, weights)
+        return made[v]
 
     return at
 
