@@ -113,7 +113,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
     # an earlier export's index names another design's folders: gone before any of them is
     # written (a write that fails half way leaves no index that claims a table)
-    stale_index = remove_schedule(Path(args.out))
+    stale, kept = remove_schedule(Path(args.out))
     files = write_controller(Path(args.out), ex, precision=args.precision,
                              prefix="lqg" if lqg else "sf", fmu=not args.no_fmu)
     schedule = (_write_schedule(args, plant, method, spec, comfort, about, source)
@@ -171,13 +171,20 @@ def _cmd_controller(args: argparse.Namespace) -> int:
               f"{schedule[-1]:g} m/s in steps of {SCHEDULE_STEP:g} m/s (the car runs the "
               f"one of the table speed nearest its own), {Path(args.out) / SCHEDULE_NAME} "
               "and speed-<v>/ beside this set (docs/export.md)")
-    elif stale_index:
-        print(f"removed the earlier export's {stale_index.name} from {args.out}: not this "
-              "design's")
+    if stale:
+        from halfcar_tune.output.schedule_file import speed_folder
+
+        rewritten = {"schedule.json"} | {f"{speed_folder(v)}/" for v in schedule}
+        removed = [n for n in stale if not (schedule and n in rewritten)]
+        if removed:
+            print(f"removed the earlier export's {', '.join(removed)} from {args.out}: not "
+                  "this design's")
+    for why in kept:
+        sys.stderr.write(f"{PROG}: warning: left the earlier export's {why} in {args.out}\n")
     if lqg and not schedule:
         sys.stderr.write(f"{PROG}: warning: --no-schedule: this controller is designed for "
-                         f"{s.road.speed:g} m/s; its verification ran the car at 15-25 m/s "
-                         "with the controller of each speed (docs/export.md)\n")
+                         f"{s.road.speed:g} m/s alone; the verification of an LQG design runs "
+                         "each car with the controller of its table speed (docs/export.md)\n")
     return 0
 
 
@@ -193,6 +200,7 @@ def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.tolerance import TOLERANCES
+    from halfcar_tune.errors import OutputError
     from halfcar_tune.model.schedule import schedule_speeds
     from halfcar_tune.output.controller import write_controller
     from halfcar_tune.output.export import build_export
@@ -205,18 +213,25 @@ def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any
     if s.conditions is not None:  # the operating conditions' speeds too
         span += [v for c in s.conditions.conditions for k, v in c.road if k == "speed"]
     speeds = sorted(set(schedule_speeds(nominal, min(span), max(span))) | {nominal})
+    design = {k: v for k, v in about.items() if k not in ("feasible", "violated")}
     for v in speeds:
         if v == nominal:
             continue
+        target = Path(args.out) / speed_folder(v)
+        if target.is_symlink():
+            raise OutputError(f"{target} is a symbolic link: the controller is never written "
+                              "through one (remove it, or choose another --out)")
         p = prepare(replace(s, road=replace(s.road, speed=v), calibration=None))
         sp = sampled_plant(p, comfort == "wk")
         ctrl = lqg_controller(p, method, spec, sp)
         ev = evaluate_lqg(sp, ctrl)
-        ex = build_export(p, sp, ctrl, kind="lqg", design={**about, "speed": v},
+        ex = build_export(p, sp, ctrl, kind="lqg", design={**design, "speed": v},
                           source=source, x90=ev.x90, spectral_radius=ev.spectral_radius,
                           rng=np.random.default_rng(args.seed))
-        write_controller(Path(args.out) / speed_folder(v), ex, precision=args.precision,
-                         prefix="lqg", fmu=not args.no_fmu)
+        files = write_controller(target, ex, precision=args.precision, prefix="lqg",
+                                 fmu=not args.no_fmu)
+        for why in files.skipped:
+            sys.stderr.write(f"{PROG}: warning: not written in {target.name}: {why}\n")
     write_schedule(Path(args.out), nominal, speeds)
     return speeds
 

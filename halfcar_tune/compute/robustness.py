@@ -390,7 +390,7 @@ def robustness_constraints(m: RobustnessMeasures, limits: Robustness) -> dict[st
     - ``offset_force:<sensor>:f<i>``: ``(force / offset_force)^2 - 1`` of the worst offset of
       each sensor;
     - ``saturated_stability``: ``1 - decay * max_saturated_time_constant`` of the slowest
-      saturated case.
+      saturated case (1 where none was computed: a controller without the law's ``G``).
 
     A loop that is not stable violates each by at least 1.
     """
@@ -427,8 +427,11 @@ def robustness_constraints(m: RobustnessMeasures, limits: Robustness) -> dict[st
             for i in range(2):
                 out[f"offset_force:{sensor}:f{i + 1}"] = (
                     (f[i] / limits.offset_force) ** 2 - 1.0 if not unstable else 1.0)
-    if limits.max_saturated_time_constant is not None and m.saturated:
-        least = min(c.decay for c in m.saturated)
+    if limits.max_saturated_time_constant is not None:
+        # no case computed (a controller without the command input G of the law on the
+        # car): the limit cannot be shown to hold
+        least = min((c.decay for c in m.saturated), default=-math.inf)
         out["saturated_stability"] = (1.0 - least * limits.max_saturated_time_constant
-                                      if math.isfinite(least) else -1.0)
+                                      if math.isfinite(least) else
+                                      (-1.0 if least > 0 else 1.0))
     return out

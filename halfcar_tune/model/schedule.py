@@ -30,18 +30,26 @@ SCHEDULE_STEP = 1.0
 def scheduled_speed(nominal: float, speed: float) -> float:
     """The table speed [m/s] a car at ``speed`` [m/s] runs the controller of: the nearest of
     ``nominal + k SCHEDULE_STEP`` (a tie to the faster), at least one step above 0."""
+    return _at(nominal, _step(nominal, speed))
+
+
+def _step(nominal: float, speed: float) -> int:
+    """The whole number of steps from ``nominal`` to the table speed nearest ``speed``."""
     if not (math.isfinite(speed) and speed > 0):
         raise ParameterError(f"speed must be positive and finite, got {speed!r} m/s")
-    k = math.floor((speed - nominal) / SCHEDULE_STEP + 0.5)
-    out = nominal + k * SCHEDULE_STEP
-    while out <= 0:
-        out += SCHEDULE_STEP
-    return round(out, 9)
+    # a tie (to rounding: 1e-9 of a step) goes to the faster
+    k = math.floor((speed - nominal) / SCHEDULE_STEP + 0.5 + 1e-9)
+    while nominal + k * SCHEDULE_STEP <= 0:
+        k += 1
+    return k
+
+
+def _at(nominal: float, k: int) -> float:
+    """The table speed ``k`` steps from ``nominal`` [m/s] (the nominal itself for 0)."""
+    return nominal if k == 0 else nominal + k * SCHEDULE_STEP
 
 
 def schedule_speeds(nominal: float, low: float, high: float) -> tuple[float, ...]:
     """Every table speed [m/s] that a car between ``low`` and ``high`` [m/s] runs, in order
     (the nominal among them where it lies in the range)."""
-    first, last = scheduled_speed(nominal, low), scheduled_speed(nominal, high)
-    n = round((last - first) / SCHEDULE_STEP)
-    return tuple(round(first + k * SCHEDULE_STEP, 9) for k in range(n + 1))
+    return tuple(_at(nominal, k) for k in range(_step(nominal, low), _step(nominal, high) + 1))

@@ -10,6 +10,7 @@ run.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -67,24 +68,62 @@ def write_schedule(folder: Path, nominal: float, speeds: Sequence[float]) -> Pat
     return write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
-def remove_schedule(folder: Path) -> Path | None:
-    """Remove an earlier export's ``schedule.json`` from ``folder`` (its index names another
-    design's folders); return its path, or None if there was none.
+_FOLDER = re.compile(r"speed-[0-9][0-9.e+-]*")
+"""What a table speed's folder is called (:func:`speed_folder`); an index naming anything else
+is not followed."""
+
+
+def remove_schedule(folder: Path) -> tuple[list[str], list[str]]:
+    """Remove an earlier export's ``schedule.json`` from ``folder`` and the table speeds'
+    folders it lists (they hold another design's controllers): ``(removed, left)``, the
+    names removed and the folders left with a reason. A listed folder is removed only if it
+    is a real folder (not a symbolic link) named like :func:`speed_folder`'s, directly in
+    ``folder``, holding nothing but an export's files; an index that is not this tool's is
+    removed without following it.
 
     Raises
     ------
     OutputError
-        It is a symbolic link or not a regular file (left alone), or cannot be removed.
+        The index is a symbolic link or not a regular file (left alone), or cannot be
+        removed.
     """
     from halfcar_tune.errors import OutputError
-    from halfcar_tune.output.controller import check_target
+    from halfcar_tune.output.controller import NAMES, check_target
 
     path = folder / SCHEDULE_NAME
     check_target(path)
     if not path.exists():
-        return None
+        return [], []
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        data = None
+    names: list[str] = []
+    if isinstance(data, dict) and data.get("format") == SCHEDULE_FORMAT and isinstance(
+            data.get("speeds"), list):
+        names = [e["folder"] for e in data["speeds"] if isinstance(e, dict)
+                 and isinstance(e.get("folder"), str) and _FOLDER.fullmatch(e["folder"])]
+    removed, left = [], []
+    for name in names:
+        sub = folder / name
+        if sub.is_symlink() or not sub.is_dir():
+            if sub.is_symlink():
+                left.append(f"{name} (a symbolic link)")
+            continue
+        entries = list(sub.iterdir())
+        if any(e.name not in NAMES or e.is_symlink() or not e.is_file() for e in entries):
+            left.append(f"{name} (it holds other files)")
+            continue
+        try:
+            for e in entries:
+                e.unlink()
+            sub.rmdir()
+        except OSError as exc:
+            raise OutputError(f"cannot remove the earlier {sub}: {exc.strerror or exc}"
+                              ) from None
+        removed.append(f"{name}/")
     try:
         path.unlink()
     except OSError as exc:
         raise OutputError(f"cannot remove the earlier {path}: {exc.strerror or exc}") from None
-    return path
+    return [*removed, SCHEDULE_NAME], left

@@ -137,3 +137,21 @@ def test_the_lqg_saturated_loop_is_the_law_fed_the_force_delivered() -> None:
     # the design the run offers: slowest 8.1 s, with the front actuator delivering nothing
     slow = min(cases, key=lambda c: c.decay)
     assert slow.gains == (0.0, 1.0) and 1 / slow.decay == pytest.approx(8.14, abs=0.05)
+
+
+def test_a_controller_without_the_law_s_command_input_fails_the_limit() -> None:
+    """Without ``G`` (no anti-windup law to build the saturated loop from) no case is
+    computed: the limit fails, and the verdict says why, rather than vanishing."""
+    from halfcar_tune.study.verification.robust_verdict import robustness_reasons
+
+    data = json.loads((DATA / "lqg_gain_design.json").read_text())
+    plant = prepare("paper-sensors")
+    sp = objectives.sampled_plant(plant, False)
+    ctrl = objectives.lqg_controller(plant, "adm", GainSpec.from_record(data), sp)
+    bare = replace(ctrl, command_input=np.zeros((0, 2)))
+    assert lqg_saturated_cases(sp, bare) == ()
+    from halfcar_tune.compute.robustness import lqg_robustness
+
+    m = lqg_robustness(sp, bare, points=40)
+    assert robustness_constraints(m, RECOMMENDED)["saturated_stability"] == 1.0
+    assert any("cannot be checked" in r for r in robustness_reasons(m, RECOMMENDED))

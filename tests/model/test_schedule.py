@@ -27,3 +27,14 @@ def test_the_table_is_anchored_at_the_nominal_speed() -> None:
 def test_a_speed_that_is_not_positive_and_finite_is_refused(bad: float) -> None:
     with pytest.raises(ParameterError, match="speed must be positive"):
         scheduled_speed(20.0, bad)
+
+
+def test_a_nominal_speed_with_many_digits_is_its_own_table_speed() -> None:
+    """60 km/h: the nominal speed comes back exactly, once in the table, and a tie (to
+    rounding) goes to the faster."""
+    v0 = 50.0 / 3.0
+    assert scheduled_speed(v0, v0) == v0
+    table = schedule_speeds(v0, 15.0, 25.0)
+    assert table.count(v0) == 1 and len(set(table)) == len(table)
+    assert scheduled_speed(15.4, 16.9) == pytest.approx(17.4)
+    assert scheduled_speed(20.1, 15.6) == pytest.approx(16.1)

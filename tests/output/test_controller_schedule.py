@@ -107,17 +107,27 @@ def test_the_schedule_is_what_makes_the_design_pass_its_tolerances() -> None:
     assert alone.passed == 11 and scheduled.passed == 26
 
 
-def test_an_export_without_the_schedule_removes_an_earlier_index(tmp_path: Path) -> None:
-    """``--no-schedule`` into a folder that holds an earlier export's schedule.json: the
-    index (which names the earlier design's folders) is removed and named, and a warning
-    says the controller is one speed's."""
+def test_an_export_without_the_schedule_removes_an_earlier_table(tmp_path: Path) -> None:
+    """``--no-schedule`` into a folder holding an earlier export's table: the index and the
+    speed folders it lists that hold an export's files alone are removed and named; one
+    holding a file of the user's stays, with a warning; a folder the index names outside
+    the table's pattern (``../outside``) is not followed; a warning says the controller is
+    one speed's."""
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "schedule.json").write_text('{"format": "halfcar-tune-schedule/1"}\n')
+    outside = tmp_path / "outside"
+    for d in (out / "speed-21", out / "speed-22", outside):
+        d.mkdir(parents=True)
+        (d / "controller.json").write_text("{}\n")
+    (out / "speed-22" / "notes.txt").write_text("mine\n")
+    (out / "schedule.json").write_text(json.dumps({
+        "format": "halfcar-tune-schedule/1", "speeds": [
+            {"speed": 21.0, "folder": "speed-21"}, {"speed": 22.0, "folder": "speed-22"},
+            {"speed": 23.0, "folder": "../outside"}]}))
     p = cli("controller", "--scenario", "paper-sensors", "--no-fmu", "--no-schedule",
             "--out", str(out))
     assert p.returncode == 0, p.stderr
-    assert not (out / "schedule.json").exists()
-    assert "removed the earlier export's schedule.json" in p.stdout
-    assert "warning: --no-schedule: this controller is designed for 20 m/s" in p.stderr
-    assert not any(q.name.startswith("speed-") for q in out.iterdir())
+    assert not (out / "schedule.json").exists() and not (out / "speed-21").exists()
+    assert (out / "speed-22" / "notes.txt").exists() and (outside / "controller.json").exists()
+    assert "removed the earlier export's speed-21/, schedule.json" in p.stdout
+    assert "left the earlier export's speed-22 (it holds other files)" in p.stderr
+    assert "warning: --no-schedule: this controller is designed for 20 m/s alone" in p.stderr

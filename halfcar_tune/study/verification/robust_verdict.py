@@ -27,7 +27,10 @@ def robustness_reasons(m: RobustnessMeasures, limits: Robustness,
     stable where ``max_saturated_time_constant`` is set."""
     c = robustness_constraints(m, limits)
     out: list[str] = []
-    if c.get("saturated_stability", -1.0) > 0:
+    if c.get("saturated_stability", -1.0) > 0 and not m.saturated:
+        out.append("robustness: the stability with the actuators saturated cannot be checked "
+                   "(the controller has no input of the command applied, no anti-windup law)")
+    elif c.get("saturated_stability", -1.0) > 0:
         slow = min(m.saturated, key=lambda k: k.decay)
         tau = m.saturated_time_constant
         out.append(f"robustness: with the actuators saturated ({slow.name} of the command "
