@@ -155,3 +155,21 @@ def test_a_controller_without_the_law_s_command_input_fails_the_limit() -> None:
     m = lqg_robustness(sp, bare, points=40)
     assert robustness_constraints(m, RECOMMENDED)["saturated_stability"] == 1.0
     assert any("cannot be checked" in r for r in robustness_reasons(m, RECOMMENDED))
+
+
+def test_the_verification_checks_the_schedule_s_other_speeds_too() -> None:
+    """The controllers of the other table speeds (15-25 m/s but 20), each on its own speed's
+    sampled plant: 10 x 23 saturated cases, every one stable for the offered design, its
+    slowest as slow as the nominal's to 5 % (measured 8.1 s at 20 m/s)."""
+    from halfcar_tune.study.verification.verify import _scheduled_saturated_cases
+
+    data = json.loads((DATA / "lqg_gain_design.json").read_text())
+    plant = prepare("paper-sensors")
+    sp = objectives.sampled_plant(plant, False)
+    spec = GainSpec.from_record(data)
+    cases = _scheduled_saturated_cases(plant, sp, objectives.speed_schedule(plant, "adm", spec))
+    assert len(cases) == 10 * len(SATURATED_GAINS)
+    assert {c.name.split(",")[0] for c in cases} == {f"at {v} m/s" for v in range(15, 26)
+                                                     if v != 20}
+    assert all(c.stable for c in cases)
+    assert 1 / min(c.decay for c in cases) == pytest.approx(8.14, rel=0.05)

@@ -43,8 +43,9 @@ def robustness_reasons(m: RobustnessMeasures, limits: Robustness,
     if limits.max_saturated_time_constant is not None and unstable:
         grows = min(unstable, key=lambda k: k.decay)
         out.append(f"robustness: with the actuators saturated, {len(unstable)} of "
-                   f"{len(dense)} pairs of fractions of the command delivered on a finer "
-                   f"grid are unstable (worst {grows.name}, growth {-grows.decay:.3g} 1/s)")
+                   f"{len(dense)} pairs of fractions of the command delivered (a finer grid, "
+                   "and the schedule's other speeds) are unstable (worst "
+                   f"{grows.name}, growth {-grows.decay:.3g} 1/s)")
     dm = m.disk_margin
     if c.get("disk_margin", -1.0) > 0:
         out.append(f"robustness: disk margin alpha {dm.alpha:.3g} (+-{dm.gain_db:.3g} dB, "

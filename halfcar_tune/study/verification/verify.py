@@ -574,6 +574,8 @@ def verify_controller(
     measures = lqg_robustness(sp, ctrl)
     dense = (lqg_saturated_cases(sp, ctrl, saturated_cases(DENSE_POINTS))
              if plant.scenario.robustness.max_saturated_time_constant is not None else ())
+    if dense and schedule is not None:
+        dense += _scheduled_saturated_cases(plant, sp, schedule)
     tail = (settings.event_tail if settings.event_tail is not None
             else event_tail_for(measures.time_constant))
     settings.check(tail)
@@ -600,6 +602,34 @@ def verify_controller(
         v, plant, measures,
         check_tolerances(plant, draws, controller=(sp, ctrl), schedule=schedule)
         if draws else None, dense)
+
+
+def _scheduled_saturated_cases(plant: Plant, sp: SampledPlant,
+                               schedule: Callable[[float], LqgController]
+                               ) -> tuple[GainCase, ...]:
+    """The saturated cases (:data:`~halfcar_tune.compute.robustness.SATURATED_GAINS`) of each
+    other table speed's controller over the toleranced speeds, on its own speed's sampled
+    plant, named ``at <v> m/s, <case>``: the controllers the car runs there (the search
+    measured the nominal one)."""
+    from dataclasses import replace
+
+    from halfcar_tune.compute.evaluate import prepare
+    from halfcar_tune.compute.robustness import lqg_saturated_cases
+    from halfcar_tune.compute.tolerance import TOLERANCES
+    from halfcar_tune.model.schedule import schedule_speeds
+    from halfcar_tune.study.problem.objectives import sampled_plant
+
+    s = plant.scenario
+    nominal = s.road.speed
+    out: list[GainCase] = []
+    for v in schedule_speeds(nominal, *TOLERANCES.speed):
+        if v == nominal:
+            continue
+        p = prepare(replace(s, road=replace(s.road, speed=v), calibration=None))
+        sp_v = sampled_plant(p, sp.wk)
+        out += [replace(c, name=f"at {v:g} m/s, {c.name}")
+                for c in lqg_saturated_cases(sp_v, schedule(v))]
+    return tuple(out)
 
 
 def _check_draws(model_draws: Any) -> None:
