@@ -106,3 +106,31 @@ def restored_bound_cache() -> Iterator[Path]:
             ys.CACHE.unlink(missing_ok=True)
         else:
             ys.CACHE.write_text(saved)
+
+
+def independent_disk_margin(sp: Any, ctrl: Any) -> Any:
+    """``(alpha, P, K)``: ``alpha(f)``, the balanced multi-loop disk margin at the actuator
+    inputs of the sampled controller ``ctrl`` on ``sp`` at ``f`` [Hz], by code the tool
+    does not use: the frequency responses of the plant (with its applied-force memory) and
+    of the controller each evaluated by python-control and multiplied, mu from slycot's
+    AB13MD. ``P`` and ``K`` are python-control's systems of the plant (force in, sensors
+    out) and of the controller. The caller imports ``control`` and ``slycot`` first
+    (``pytest.importorskip``)."""
+    import control
+    import numpy as np
+    import slycot
+
+    T = sp.sample_time
+    nz, ny = sp.Phi.shape[0], sp.Cy.shape[0]
+    Ap = np.block([[sp.Phi, np.zeros((nz, 2))], [np.zeros((2, nz + 2))]])
+    Bp = np.vstack([sp.Gam, np.eye(2)])
+    P = control.ss(Ap, Bp, np.hstack([sp.Cy, sp.Dy]), np.zeros((ny, 2)), T)
+    K = control.ss(ctrl.A, ctrl.B, ctrl.apply_row, np.zeros((2, ny)), T)
+
+    def alpha(f: float) -> float:
+        z = np.exp(2j * np.pi * f * T)
+        L = -(K(z) @ P(z))
+        M = np.linalg.inv(np.eye(2) + L) - 0.5 * np.eye(2)
+        return float(1.0 / slycot.ab13md(M, np.array([1, 1]), np.array([2, 2]))[0])
+
+    return alpha, P, K

@@ -193,11 +193,8 @@ def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any
                     ) -> list[float]:
     """Write each other table speed's set into ``speed-<v>/`` of ``--out`` and the index
     ``schedule.json`` (:mod:`halfcar_tune.model.schedule`); return the table's speeds."""
-    from dataclasses import replace
-
     import numpy as np
 
-    from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.lqg_statistics import evaluate_lqg
     from halfcar_tune.compute.tolerance import TOLERANCES
     from halfcar_tune.errors import OutputError
@@ -205,7 +202,11 @@ def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any
     from halfcar_tune.output.controller import write_controller
     from halfcar_tune.output.export import build_export
     from halfcar_tune.output.schedule_file import speed_folder, write_schedule
-    from halfcar_tune.study.problem.objectives import lqg_controller, sampled_plant
+    from halfcar_tune.study.problem.objectives import (
+        lqg_controller,
+        plant_at_speed,
+        sampled_plant,
+    )
 
     s = plant.scenario
     nominal = s.road.speed
@@ -221,7 +222,7 @@ def _write_schedule(args: argparse.Namespace, plant: Any, method: str, spec: Any
         if target.is_symlink():
             raise OutputError(f"{target} is a symbolic link: the controller is never written "
                               "through one (remove it, or choose another --out)")
-        p = prepare(replace(s, road=replace(s.road, speed=v), calibration=None))
+        p = plant_at_speed(plant, v)
         sp = sampled_plant(p, comfort == "wk")
         ctrl = lqg_controller(p, method, spec, sp)
         ev = evaluate_lqg(sp, ctrl)

@@ -25,6 +25,7 @@ from halfcar_tune.compute.static import controller_dc_gain
 from halfcar_tune.errors import ParameterError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study.problem import objectives as ob
+from tests.helpers import independent_disk_margin
 
 GAINS = Path(__file__).resolve().parents[1] / "data" / "fixed_structure_gains.json"
 
@@ -201,25 +202,14 @@ def test_the_disk_margin_agrees_with_python_control(car, tuned) -> None:
     this loop, whose states span metres to m/s^2, the series realisation's frequency response
     is off by 1e-4 relative.)"""
     control = pytest.importorskip("control")
-    slycot = pytest.importorskip("slycot")
+    pytest.importorskip("slycot")
     from halfcar_tune.compute.robustness import lqg_robustness
 
     _, sp = car
     _, gains = tuned
     c = fixed_structure_controller(sp, gains)
     T = sp.sample_time
-    nz, ny = sp.Phi.shape[0], sp.Cy.shape[0]
-    Ap = np.block([[sp.Phi, np.zeros((nz, 2))], [np.zeros((2, nz + 2))]])
-    Bp = np.vstack([sp.Gam, np.eye(2)])
-    P = control.ss(Ap, Bp, np.hstack([sp.Cy, sp.Dy]), np.zeros((ny, 2)), T)
-    K = control.ss(c.A, c.B, c.apply_row, np.zeros((2, ny)), T)
-
-    def alpha(f: float) -> float:
-        z = np.exp(2j * np.pi * f * T)
-        L = -(K(z) @ P(z))
-        M = np.linalg.inv(np.eye(2) + L) - 0.5 * np.eye(2)
-        mu = slycot.ab13md(M, np.array([1, 1]), np.array([2, 2]))[0]
-        return float(1.0 / mu)
+    alpha, P, K = independent_disk_margin(sp, c)
 
     m = lqg_robustness(sp, c)
     assert m.disk_margin.stable and m.disk_margin.dips

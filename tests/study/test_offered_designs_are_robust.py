@@ -26,6 +26,7 @@ from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem.objectives import lqg_controller, lqg_problem, sampled_plant
 from halfcar_tune.study.tables.results import pareto_frame, trials_frame
+from tests.helpers import independent_disk_margin
 
 pytestmark = pytest.mark.slow
 
@@ -102,23 +103,13 @@ def test_the_offered_lqg_gain_design_keeps_its_margins() -> None:
     (its slowest mode at 1.99 x has a time constant of some 45 s; unstable at 2.05 x),
     where the ten weights' designs above come to rest there too."""
     control = pytest.importorskip("control")
-    slycot = pytest.importorskip("slycot")
+    pytest.importorskip("slycot")
     plant = prepare("paper-sensors")
     sp = sampled_plant(plant)
     spec, comfort = _gain_design()
     ctrl = lqg_controller(plant, "adm", spec, sp)
     T = sp.sample_time
-    nz, ny = sp.Phi.shape[0], sp.Cy.shape[0]
-    Ap = np.block([[sp.Phi, np.zeros((nz, 2))], [np.zeros((2, nz + 2))]])
-    Bp = np.vstack([sp.Gam, np.eye(2)])
-    P = control.ss(Ap, Bp, np.hstack([sp.Cy, sp.Dy]), np.zeros((ny, 2)), T)
-    K = control.ss(ctrl.A, ctrl.B, ctrl.apply_row, np.zeros((2, ny)), T)
-
-    def alpha(f: float) -> float:
-        z = np.exp(2j * np.pi * f * T)
-        L = -(K(z) @ P(z))
-        M = np.linalg.inv(np.eye(2) + L) - 0.5 * np.eye(2)
-        return float(1.0 / slycot.ab13md(M, np.array([1, 1]), np.array([2, 2]))[0])
+    alpha, P, K = independent_disk_margin(sp, ctrl)
 
     grid = np.geomspace(0.05, 0.49 / T, 300)
     assert min(alpha(f) for f in grid) >= 0.67 * (1 - 1e-4)

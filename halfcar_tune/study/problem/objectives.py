@@ -721,6 +721,20 @@ def lqg_controller(plant: Plant, method: str, weights: Weights | GainSpec,
     return structured_lqg_design(sp, lqg_problem(plant, method, weights), plant.scenario.lqg)
 
 
+def plant_at_speed(plant: Plant, speed: float) -> Plant:
+    """``plant``'s car and road surface (its calibrated roughness kept) at ``speed`` [m/s]:
+    the plant a table speed's controller is designed on (``plant`` itself at its own
+    speed)."""
+    from dataclasses import replace
+
+    from halfcar_tune.compute.evaluate import prepare
+
+    s = plant.scenario
+    if speed == s.road.speed:
+        return plant
+    return prepare(replace(s, road=replace(s.road, speed=float(speed)), calibration=None))
+
+
 def speed_schedule(plant: Plant, method: str, weights: Weights | GainSpec
                    ) -> Callable[[float], LqgController]:
     """``schedule(speed)``: the sampled controller of ``weights`` (:func:`lqg_controller`)
@@ -728,9 +742,6 @@ def speed_schedule(plant: Plant, method: str, weights: Weights | GainSpec
     speed nearest ``speed`` [m/s] (:func:`~halfcar_tune.model.schedule.scheduled_speed`):
     the controller a car scheduled on its measured speed runs there, the one the export
     writes for that speed. Each table speed is designed once."""
-    from dataclasses import replace
-
-    from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.model.schedule import scheduled_speed
 
     nominal = plant.scenario.road.speed
@@ -739,10 +750,7 @@ def speed_schedule(plant: Plant, method: str, weights: Weights | GainSpec
     def at(speed: float) -> LqgController:
         v = scheduled_speed(nominal, speed)
         if v not in made:
-            s = plant.scenario
-            p = (plant if v == nominal else
-                 prepare(replace(s, road=replace(s.road, speed=v), calibration=None)))
-            made[v] = lqg_controller(p, method, weights)
+            made[v] = lqg_controller(plant_at_speed(plant, v), method, weights)
         return made[v]
 
     return at

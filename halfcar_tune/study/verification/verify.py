@@ -613,20 +613,17 @@ def _scheduled_saturated_cases(plant: Plant, sp: SampledPlant,
     measured the nominal one)."""
     from dataclasses import replace
 
-    from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.robustness import lqg_saturated_cases
     from halfcar_tune.compute.tolerance import TOLERANCES
     from halfcar_tune.model.schedule import schedule_speeds
-    from halfcar_tune.study.problem.objectives import sampled_plant
+    from halfcar_tune.study.problem.objectives import plant_at_speed, sampled_plant
 
-    s = plant.scenario
-    nominal = s.road.speed
+    nominal = plant.scenario.road.speed
     out: list[GainCase] = []
     for v in schedule_speeds(nominal, *TOLERANCES.speed):
         if v == nominal:
             continue
-        p = prepare(replace(s, road=replace(s.road, speed=v), calibration=None))
-        sp_v = sampled_plant(p, sp.wk)
+        sp_v = sampled_plant(plant_at_speed(plant, v), sp.wk)
         out += [replace(c, name=f"at {v:g} m/s, {c.name}")
                 for c in lqg_saturated_cases(sp_v, schedule(v))]
     return tuple(out)
