@@ -202,16 +202,27 @@ def _margin_at(loop: LoopResponse, dips: Sequence[float], stable: bool) -> DiskM
 def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: float | None = None,
                               points: int = 150, static: bool = True,
                               dips: Sequence[float] | None = None,
+                              cases: Sequence[str] | None = None,
                               saturated: Sequence[str] | None = None) -> RobustnessMeasures:
     """The :class:`RobustnessMeasures` of ``u = -K x`` (``K`` (2, 12) [N per state unit]) on
     ``car``, through a first-order actuator lag of ``actuator_bandwidth`` [Hz] if given;
     ``points``: the disk margin's frequency grid; ``static=False`` leaves the static loads
     and offsets out (no case: for a caller that limits neither); ``dips``: the disk margin
     at these frequencies [Hz] alone (:func:`~halfcar_tune.compute.margins.disk_margin_at`:
-    for a gain near one whose margin has these dips, the derivatives' points);
-    ``saturated``: only these of :data:`SATURATED_GAINS` (the derivatives' points, near a
-    gain whose slowest saturated case is known)."""
-    lam = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, (1.0, 1.0))).astype(complex)
+    for a gain near one whose margin has these dips, the derivatives' points); ``cases``:
+    only these of :data:`ACTUATOR_GAINS` and ``saturated`` only these of
+    :data:`SATURATED_GAINS` (the derivatives' points, near a gain whose slowest cases are
+    known).
+
+    The eigenvalues of the nominal loop and of every case are one batched LAPACK call
+    (the same routine on each matrix as one call each, so the same values)."""
+    gain_pairs = tuple(c for c in ACTUATOR_GAINS if cases is None or c[0] in cases)
+    sat_pairs = _chosen(saturated)
+    loops = [_lag_loop(car, K, actuator_bandwidth, g)
+             for g in ((1.0, 1.0), *(g for _, g in gain_pairs), *(g for _, g in sat_pairs))]
+    eig = np.linalg.eigvals(np.stack(loops)).astype(complex)
+    decays = -eig.real.max(axis=1)
+    lam = eig[0]
     stable = bool(lam.real.max() < 0)
     loop = state_feedback_loop(car.A, car.B, K, actuator_bandwidth=actuator_bandwidth)
     if dips:
@@ -219,18 +230,16 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
     else:
         dm = disk_margin(loop, stable=stable, f_min=CONTINUOUS_BAND[0],
                          f_max=CONTINUOUS_BAND[1], points=points)
-    cases = []
-    for name, g in ACTUATOR_GAINS:
-        lg = np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, g))
-        decay = float(-lg.real.max())
-        cases.append(GainCase(name, g, decay > 0, decay))
+    n = len(gain_pairs)
+    gain_cases = tuple(GainCase(name, g, float(d) > 0, float(d))
+                       for (name, g), d in zip(gain_pairs, decays[1:1 + n], strict=True))
+    sat_cases = tuple(GainCase(name, g, float(d) > 0, float(d))
+                      for (name, g), d in zip(sat_pairs, decays[1 + n:], strict=True))
     return RobustnessMeasures(kind="state", disk_margin=dm,
                               time_constant=slowest_time_constant(lam),
                               static=(state_feedback_static(car, K) if static
                                       else StaticBehaviour(loads=(), offsets=())),
-                              gain_cases=tuple(cases),
-                              saturated=state_saturated_cases(car, K, actuator_bandwidth,
-                                                              _chosen(saturated)))
+                              gain_cases=gain_cases, saturated=sat_cases)
 
 
 def _chosen(names: Sequence[str] | None) -> tuple[tuple[str, tuple[float, float]], ...]:
@@ -243,12 +252,14 @@ def state_saturated_cases(car: HalfCar, K: Array, actuator_bandwidth: float | No
                           pairs: Sequence[tuple[str, tuple[float, float]]] = SATURATED_GAINS
                           ) -> tuple[GainCase, ...]:
     """The loop ``u = -diag(a) K x`` for each named pair ``a`` of fractions of the command
-    delivered [-] (through the lag, which commutes with a diagonal gain)."""
-    out = []
-    for name, g in pairs:
-        decay = float(-np.linalg.eigvals(_lag_loop(car, K, actuator_bandwidth, g)).real.max())
-        out.append(GainCase(name, g, decay > 0, decay))
-    return tuple(out)
+    delivered [-] (through the lag, which commutes with a diagonal gain); the eigenvalues
+    in one batched call."""
+    if not pairs:
+        return ()
+    loops = np.stack([_lag_loop(car, K, actuator_bandwidth, g) for _, g in pairs])
+    decays = -np.linalg.eigvals(loops).real.max(axis=1)
+    return tuple(GainCase(name, g, float(d) > 0, float(d))
+                 for (name, g), d in zip(pairs, decays, strict=True))
 
 
 def saturated_cases(points: int = 21) -> tuple[tuple[str, tuple[float, float]], ...]:

@@ -22,6 +22,7 @@ from halfcar_tune.compute.robustness import (
     RobustnessMeasures,
     lqg_robustness,
     robustness_constraints,
+    slowest_gain_case,
     slowest_saturated_case,
     state_feedback_robustness,
 )
@@ -137,7 +138,9 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
     (``K + FD_STEP dK_j``: exact to first order, no design made again), the disk margin's at
     the frequencies of its dips alone (its least point is stationary in the frequency, so
     to first order the change of the margin is the change of the curve there), the
-    saturated stability's at the slowest saturated case alone (likewise, a minimum)."""
+    saturated stability's at the slowest saturated case alone (likewise, a minimum), the
+    gain stability's at the slowest actuator-gain case alone (as
+    :func:`~halfcar_tune.study.problem.gain_solve.lqg_plant_solver`'s)."""
     limits = plant.scenario.robustness
     m0 = state_robust_measures(plant, K)
     base = robustness_constraints(m0, limits)
@@ -148,12 +151,17 @@ def state_robust_jacobian(plant: Plant, K: Array, dK: Array
     static = limits.load_travel_ratio is not None or limits.load_force is not None or (
         limits.offset_force is not None)
     dips = m0.disk_margin.dips or None
-    slowest = slowest_saturated_case(m0)
+    # the constraints that hold a slowest case move with that case alone, to first order
+    # (a minimum over cases); without their limit, no case is needed
+    slow_gain, slow_sat = slowest_gain_case(m0), slowest_saturated_case(m0)
+    cases = (() if limits.max_time_constant is None else (slow_gain,) if slow_gain else None)
+    saturated = (() if limits.max_saturated_time_constant is None
+                 else (slow_sat,) if slow_sat else None)
     cols = []
     for j in range(dK.shape[0]):
         m = state_feedback_robustness(plant.car, K + FD_STEP * dK[j], static=static,
                                       actuator_bandwidth=plant.scenario.actuator.bandwidth,
-                                      dips=dips, saturated=(slowest,) if slowest else None)
+                                      dips=dips, cases=cases, saturated=saturated)
         c = robustness_constraints(m, limits)
         cols.append([(c[k] - base[k]) / FD_STEP for k in base])
     J = np.array(cols).T  # (constraints, p)
