@@ -174,18 +174,21 @@ class RobustnessMeasures:
         }
 
 
-def _lag_loop(car: HalfCar, K: Array, bw: float | None, gains: tuple[float, float]) -> Array:
-    """The closed-loop matrix of ``u = -K x`` with actuator gains, through the lag if any."""
-    G = np.diag(gains)
+def _lag_loops(car: HalfCar, K: Array, bw: float | None,
+               gains: Sequence[tuple[float, float]]) -> Array:
+    """The closed-loop matrices of ``u = -K x`` with each pair of actuator ``gains``, through
+    the lag if any, stacked (k, n, n)."""
+    g = np.asarray(gains, dtype=float)  # (k, 2)
+    A, B = np.asarray(car.A, dtype=float), np.asarray(car.B, dtype=float)
+    n = A.shape[0]
     if bw is None:
-        return np.asarray(car.A - car.B @ G @ K, dtype=float)
+        return np.asarray(A[None] - np.einsum("ij,kj,jl->kil", B, g, K), dtype=float)
     wb = 2 * math.pi * bw
-    n = car.A.shape[0]
-    Acl = np.zeros((n + 2, n + 2))
-    Acl[:n, :n] = car.A
-    Acl[:n, n:] = car.B @ G
-    Acl[n:, :n] = -wb * K
-    Acl[n:, n:] = -wb * np.eye(2)
+    Acl = np.zeros((g.shape[0], n + 2, n + 2))
+    Acl[:, :n, :n] = A
+    Acl[:, :n, n:] = B[None] * g[:, None, :]
+    Acl[:, n:, :n] = -wb * K
+    Acl[:, n:, n:] = -wb * np.eye(2)
     return Acl
 
 
@@ -218,9 +221,9 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
     (the same routine on each matrix as one call each, so the same values)."""
     gain_pairs = tuple(c for c in ACTUATOR_GAINS if cases is None or c[0] in cases)
     sat_pairs = _chosen(saturated)
-    loops = [_lag_loop(car, K, actuator_bandwidth, g)
-             for g in ((1.0, 1.0), *(g for _, g in gain_pairs), *(g for _, g in sat_pairs))]
-    eig = np.linalg.eigvals(np.stack(loops)).astype(complex)
+    loops = _lag_loops(car, K, actuator_bandwidth,
+                       ((1.0, 1.0), *(g for _, g in gain_pairs), *(g for _, g in sat_pairs)))
+    eig = np.linalg.eigvals(loops).astype(complex)
     decays = -eig.real.max(axis=1)
     lam = eig[0]
     stable = bool(lam.real.max() < 0)
@@ -256,7 +259,7 @@ def state_saturated_cases(car: HalfCar, K: Array, actuator_bandwidth: float | No
     in one batched call."""
     if not pairs:
         return ()
-    loops = np.stack([_lag_loop(car, K, actuator_bandwidth, g) for _, g in pairs])
+    loops = _lag_loops(car, K, actuator_bandwidth, [g for _, g in pairs])
     decays = -np.linalg.eigvals(loops).real.max(axis=1)
     return tuple(GainCase(name, g, float(d) > 0, float(d))
                  for (name, g), d in zip(pairs, decays, strict=True))
