@@ -82,6 +82,7 @@ from halfcar_tune.compute.evaluate import Plant
 from halfcar_tune.errors import HalfcarError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
 from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
 from halfcar_tune.study.problem.design_spec import is_gain_trial
 from halfcar_tune.study.problem.front import is_feasible, pareto_mask
 from halfcar_tune.study.problem.local_solve import (
@@ -97,6 +98,7 @@ from halfcar_tune.study.problem.objectives import OBJECTIVES, MeasureSensitivity
 __all__ = [
     "HYPERVOLUME",
     "LQG_REFINE_MAX",
+    "STATE_GAIN_STARTS",
     "RefineTask",
     "plan_tasks",
     "refine_budget",
@@ -191,7 +193,8 @@ def _spread(points: NDArray[np.float64], first: list[int]) -> list[int]:
 
 def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
                feasible: Callable[[FrozenTrial], bool] = is_feasible,
-               gain: bool = False) -> list[RefineTask]:
+               gain: bool = False, gain_starts: int = 1,
+               scenario_trial: FrozenTrial | None = None) -> list[RefineTask]:
     """The refinement tasks of a study, in priority order (see the module docstring).
 
     ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
@@ -199,7 +202,11 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     anew on every read). ``gain``: plan the :data:`GAIN` task too (a state feedback's gain,
     or an LQG study's regulator gain): once the weights' comfort solve has a result, from
     the best such result, while the study holds no gain design (a gain design is the start
-    of no task: its parameters are its start's weights). Where no design is feasible
+    of no task: its parameters are its start's weights); with ``gain_starts`` 2 (a state
+    feedback's study: :data:`STATE_GAIN_STARTS`), a second gain task from the scenario's own
+    weights (the warm start's first trial, ``scenario_trial`` where ``trials`` is a front
+    that need not hold it), while the study holds fewer gain designs than that. Where no
+    design is feasible
     (limits that no ten weights meet, such as the recommended static-load limits on
     ``paper``), the gain task starts from the design nearest feasibility instead
     (:func:`_rescue`), whatever ``trials`` holds."""
@@ -211,14 +218,20 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     tasks: list[RefineTask] = []
 
     def add_gain() -> None:
-        if not gain or any(is_gain_trial(t) for t in trials):
-            return  # one gain design per study
+        if not gain or sum(is_gain_trial(t) for t in trials) >= gain_starts:
+            return  # at most gain_starts gain designs per study
         starts = [i for i, t in enumerate(feas) if t.user_attrs.get("refine_kind") == "comfort"]
         if not starts:
             return  # after the weights' comfort solve: from its result
         t = feas[min(starts, key=lambda i: (pts[i, 0], i))]
         tasks.append(RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
                                 params=dict(t.params)))
+        own = scenario_trial or next(
+            (u for u in trials if u.user_attrs.get("warm_start") == SCENARIO_WEIGHTS), None)
+        if gain_starts > 1 and own is not None and own.state == TrialState.COMPLETE and (
+                own.number != t.number):  # then from the scenario's own weights
+            tasks.append(RefineTask(key=f"{GAIN}@{own.number}", kind=GAIN, start=own.number,
+                                    params=dict(own.params)))
 
     def add_comfort(i: int, iterations: int) -> None:
         t = feas[i]
@@ -267,6 +280,13 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
         add_hv(j, again=True)
     return tasks
 
+
+STATE_GAIN_STARTS = 2
+"""Gain tasks of a state feedback's study with feasible weights: from the weights' best
+comfort solve and from the scenario's own weights. The gain's landscape has many local
+optima; measured on ``paper`` (seed 0, the main job's study): from the best comfort solve
+0.1754, from the Table 5 trial 0.1670, each some 12 s of CPU (an LQG study's task costs
+minutes: it keeps one)."""
 
 GAIN_RESCUES = 3
 """Where no ten weights meet the limits, at most this many gain tasks, from as many starts

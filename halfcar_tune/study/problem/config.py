@@ -23,6 +23,7 @@ __all__ = [
     "DEFAULT_BOUNDS",
     "MODES",
     "SAMPLERS",
+    "SCENARIO_WEIGHTS",
     "SearchConfig",
     "default_study_name",
     "make_sampler",
@@ -217,6 +218,11 @@ def make_sampler(kind: str, seed: int, mode: str) -> optuna.samplers.BaseSampler
     return optuna.samplers.RandomSampler(seed=seed)
 
 
+SCENARIO_WEIGHTS = "paper Table 5"
+"""The warm-start label of the trial of the scenario's own weights (the first of every
+study)."""
+
+
 def warm_start(weights: Weights, dists: dict[str, BaseDistribution]
                ) -> list[tuple[dict[str, float], str]]:
     """The first trials of every study: the scenario's (Table 5) weights, then its 20
@@ -235,7 +241,7 @@ def warm_start(weights: Weights, dists: dict[str, BaseDistribution]
         return float(min(max(v, d.low), d.high))
 
     first = {f"w_{n}": clip(n, base[n]) for n in TABLE3_VARIABLES}
-    out = [(first, "paper Table 5")]
+    out = [(first, SCENARIO_WEIGHTS)]
     for n in TABLE3_VARIABLES:
         for factor, label in ((3.0, "x3"), (1 / 3, "/3")):
             p = dict(first)
