@@ -16,6 +16,7 @@ from optuna.trial import TrialState
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study.engine.refine import plan_tasks, refine_budget
 from halfcar_tune.study.engine.search import tune
+from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
 from halfcar_tune.study.problem.front import hypervolume
 from halfcar_tune.study.problem.local_solve import GAIN, HYPERVOLUME, local_solve
 from halfcar_tune.study.problem.objectives import OBJECTIVES, TrialMeasures
@@ -163,9 +164,15 @@ def test_tasks_are_planned_from_the_front(refined_study) -> None:
     # the study ran the first tasks of this plan
     keys = [t.user_attrs["refine_key"] for t in refined_study.trials
             if "refine_key" in t.user_attrs]
-    assert [keys[0], *keys[2:4]] == [t.key for t in tasks[:3]]
-    assert keys[1].startswith(f"{GAIN}@")  # planned once the comfort solve had its result
+    gains = [k for k in keys if k.startswith(f"{GAIN}@")]
+    assert [k for k in keys if k not in gains][:3] == [t.key for t in tasks[:3]]
+    assert keys[1] == gains[0]  # planned once the comfort solve had its result
     assert not any(t.kind == GAIN for t in tasks)  # the plan of the unrefined trials: none
+    # the second gain task starts from the scenario's own weights (Table 5, trial 0)
+    own = next(t for t in refined_study.trials
+               if t.user_attrs.get("warm_start") == SCENARIO_WEIGHTS)
+    assert f"{GAIN}@{own.number}" in gains or (
+        f"refine:{GAIN}@{own.number}" in refined_study.user_attrs)
 
 
 def test_no_refine_and_penalty_mode(tmp_path: Path) -> None:

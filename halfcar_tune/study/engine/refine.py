@@ -221,15 +221,16 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
         if not gain or sum(is_gain_trial(t) for t in trials) >= gain_starts:
             return  # at most gain_starts gain designs per study
         starts = [i for i, t in enumerate(feas) if t.user_attrs.get("refine_kind") == "comfort"]
-        if not starts:
-            return  # after the weights' comfort solve: from its result
-        t = feas[min(starts, key=lambda i: (pts[i, 0], i))]
-        tasks.append(RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
-                                params=dict(t.params)))
+        if starts:  # after the weights' comfort solve: from its result
+            t = feas[min(starts, key=lambda i: (pts[i, 0], i))]
+            tasks.append(RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
+                                    params=dict(t.params)))
+        elif not any(is_gain_trial(u) for u in trials):
+            return  # (the comfort solve's result may since be dominated by its gain design)
         own = scenario_trial or next(
             (u for u in trials if u.user_attrs.get("warm_start") == SCENARIO_WEIGHTS), None)
-        if gain_starts > 1 and own is not None and own.state == TrialState.COMPLETE and (
-                own.number != t.number):  # then from the scenario's own weights
+        if gain_starts > 1 and own is not None and own.state == TrialState.COMPLETE and not (
+                starts and own.number == t.number):  # then from the scenario's own weights
             tasks.append(RefineTask(key=f"{GAIN}@{own.number}", kind=GAIN, start=own.number,
                                     params=dict(own.params)))
 
