@@ -11,9 +11,9 @@ from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.augmented import VARIABLES
 from halfcar_tune.compute.independent_x90 import exact_delay_x90
 from halfcar_tune.compute.weighting import GainSpec, gain_design
-from halfcar_tune.study.engine.gain_refine import run_gain_task
+from halfcar_tune.study.engine.gain_refine import STATE_ROUNDS, run_gain_task
 from halfcar_tune.study.problem import objectives
-from halfcar_tune.study.problem.gain_solve import plant_solver, solve_gain
+from halfcar_tune.study.problem.gain_solve import RESTART_GAIN, plant_solver, solve_gain
 from halfcar_tune.study.problem.robustness_terms import is_robust_constraint
 
 
@@ -64,8 +64,14 @@ def test_gain_solve_beats_the_weights_and_meets_every_limit(plant) -> None:
     loop = mg.state_feedback_loop(plant.car.A, plant.car.B, r.K)
     dense = mg._balanced_inverse_mu(loop(np.geomspace(1e-3, 1e3, 200_000))).min()
     assert dense >= plant.scenario.robustness.min_disk_margin * (1 - 1e-6)
-    # the task of the search gives the same solve from the same weights
+    # the task of the search: the same solve, then a second round from its gain (the first
+    # improved by far more than RESTART_GAIN), no worse, feasible, its margin on the grid
     spec, evaluations = run_gain_task(plant, "adm", "raw",
                                       {f"w_{n}": v for n, v in w.as_dict().items()})
-    assert spec is not None and evaluations == r.evaluations
-    np.testing.assert_array_equal(spec.K, r.K)
+    assert STATE_ROUNDS == 2 and r.value < r.start_value * (1 - RESTART_GAIN)
+    assert spec is not None and evaluations > r.evaluations
+    m2 = objectives.measure(plant, "adm", spec)
+    assert m2.feasible and m2.comfort <= r.value
+    loop2 = mg.state_feedback_loop(plant.car.A, plant.car.B, spec.K)
+    dense2 = mg._balanced_inverse_mu(loop2(np.geomspace(1e-3, 1e3, 200_000))).min()
+    assert dense2 >= plant.scenario.robustness.min_disk_margin * (1 - 1e-6)

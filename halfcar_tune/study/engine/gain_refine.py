@@ -24,7 +24,13 @@ from halfcar_tune.study.problem.gain_solve import (
     solve_gain,
 )
 
-__all__ = ["lqg_start", "run_gain_task"]
+__all__ = ["STATE_ROUNDS", "lqg_start", "run_gain_task"]
+
+STATE_ROUNDS = 2
+"""Rounds of a state feedback's gain solve (:func:`solve_gain`: the second restarts from the
+first's gain). Measured on ``paper`` (seed 0, the main job's two gain designs): from 0.17538
+to 0.17146 and from 0.16707 to 0.16255, about 20 s of CPU each; a third round gained 0.2 %
+and 0.07 % (an LQG task keeps one round: its rounds cost minutes)."""
 
 
 def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float],
@@ -49,7 +55,7 @@ def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, 
         if r.K is None:
             return None, r.evaluations
         return GainSpec(r.K, R, "lqg", objectives.design_state_names(sp)), r.evaluations
-    r = solve_gain(d0.K, R, *plant_solver(plant, comfort))
+    r = solve_gain(d0.K, R, *plant_solver(plant, comfort), rounds=STATE_ROUNDS)
     if r.K is None:
         return None, r.evaluations
     return GainSpec(r.K, R), r.evaluations

@@ -55,7 +55,8 @@ from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.problem.local_solve import local_solve
 from halfcar_tune.study.problem.objectives import MeasureSensitivity, TrialMeasures
 
-__all__ = ["GAIN_BOX", "LQG_FD_STEP", "LQG_STAGES", "STAGES", "GainSolve", "gain_scale",
+__all__ = ["GAIN_BOX", "LQG_FD_STEP", "LQG_STAGES", "RESTART_GAIN", "STAGES", "GainSolve",
+           "gain_scale",
            "lqg_plant_solver", "plant_solver", "solve_gain"]
 
 D = TypeVar("D")
@@ -64,6 +65,9 @@ D = TypeVar("D")
 STAGES: tuple[tuple[float, int], ...] = ((0.02, 150), (0.005, 60), (0.002, 40), (5e-4, 40),
                                          (1e-4, 30))
 """``(margin, SLSQP iterations)`` of each stage of a gain solve (see the module docstring)."""
+RESTART_GAIN = 0.005
+"""A further round of :func:`solve_gain` runs only after a round that lowered the comfort by
+at least this fraction [-]."""
 GAIN_BOX = 5.0
 """Each coordinate stays within +- this many times its start entry's scale (the box of the
 solve)."""
@@ -93,8 +97,12 @@ def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
                measure_design: Callable[[D], TrialMeasures | None],
                sensitivity: Callable[[D, NDArray[np.float64]], MeasureSensitivity] | None,
                design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], D],
-               *, stages: tuple[tuple[float, int], ...] = STAGES) -> GainSolve:
-    """Minimise comfort over the gain from ``K0`` (see the module docstring).
+               *, stages: tuple[tuple[float, int], ...] = STAGES,
+               rounds: int = 1) -> GainSolve:
+    """Minimise comfort over the gain from ``K0`` (see the module docstring); with
+    ``rounds`` > 1, the stages run again from the best gain found, its entries the new
+    scales (a restart, while the round before improved the comfort by at least
+    :data:`RESTART_GAIN`).
 
     Parameters
     ----------
@@ -113,7 +121,29 @@ def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
         none, such as an unstable loop).
     stages : tuple
         ``(margin, iterations)`` per stage.
+    rounds : int
+        Rounds of the stages at most.
     """
+    out = _solve_round(K0, R, measure_design, sensitivity, design_gain, stages)
+    before = out.start_value
+    for _ in range(rounds - 1):
+        if out.K is None or not out.value < before * (1 - RESTART_GAIN):
+            break
+        before = out.value
+        again = _solve_round(out.K, R, measure_design, sensitivity, design_gain, stages)
+        better = again.K is not None and again.value < out.value
+        out = GainSolve(again.K if better else out.K, out.start_value,
+                        again.value if better else out.value,
+                        out.evaluations + again.evaluations)
+    return out
+
+
+def _solve_round(K0: NDArray[np.float64], R: NDArray[np.float64],
+                 measure_design: Callable[[D], TrialMeasures | None],
+                 sensitivity: Callable[[D, NDArray[np.float64]], MeasureSensitivity] | None,
+                 design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], D],
+                 stages: tuple[tuple[float, int], ...]) -> GainSolve:
+    """One round of :func:`solve_gain`: the stages from ``K0``, scaled by its entries."""
     K0 = np.asarray(K0, dtype=float)
     scale = gain_scale(K0)
     directions = np.zeros((K0.size, *K0.shape))
