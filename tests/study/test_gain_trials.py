@@ -1,6 +1,7 @@
-"""A run's gain design: planned once after the weights' comfort solve, stored with its gain,
-read back and checked, better than its start, meeting every limit, and the same design for
-every command that takes it back (the tables, the weights file, ``verify --trial``)."""
+"""A run's gain designs: planned after the weights' comfort solve (from its result and from
+the scenario's own weights), stored with their gains, read back and checked, better than
+their starts, meeting every limit, and the same design for every command that takes one back
+(the tables, the weights file, ``verify --trial``)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,10 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
+from halfcar_tune.study.engine.refine import STATE_GAIN_STARTS
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem import objectives
+from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
 from halfcar_tune.study.problem.design_spec import trial_spec
 from halfcar_tune.study.problem.local_solve import GAIN
 from halfcar_tune.study.tables.results import row_design, trials_frame
@@ -27,22 +30,25 @@ def run(tmp_path_factory: pytest.TempPathFactory):
     return url, tune(40, storage=url, study_name="g").study
 
 
-def test_one_gain_design_beats_its_start_and_meets_every_limit(run) -> None:
+def test_two_gain_designs_beat_their_starts_and_meet_every_limit(run) -> None:
+    """One from the weights' comfort solve, one from the scenario's own weights."""
     _, study = run
     gains = [t for t in study.trials if t.user_attrs.get("refine_kind") == GAIN]
-    assert len(gains) == 1
-    t = gains[0]
-    start = study.trials[t.user_attrs["refined_from"]]
-    assert start.user_attrs["refine_kind"] == "comfort"  # the weights' comfort solve
-    assert t.values[0] < 0.75 * start.values[0]
-    assert all(v <= 0 for v in t.constraints.values())
-    spec = trial_spec(t)
-    assert isinstance(spec, GainSpec)
-    # measured again from what the study stores: the stored x90 and constraints
-    m = objectives.measure(prepare("paper"), "adm", spec)
-    for k, v in t.user_attrs["x90"].items():
-        assert m.x90[k] == pytest.approx(v, rel=1e-9), k
-    assert m.comfort == pytest.approx(t.values[0], rel=1e-12)
+    assert len(gains) == STATE_GAIN_STARTS == 2
+    starts = [study.trials[t.user_attrs["refined_from"]] for t in gains]
+    assert starts[0].user_attrs["refine_kind"] == "comfort"  # the weights' comfort solve
+    assert starts[1].user_attrs["warm_start"] == SCENARIO_WEIGHTS  # Table 5
+    plant = prepare("paper")
+    for t, start in zip(gains, starts, strict=True):
+        assert t.values[0] < 0.75 * start.values[0]
+        assert all(v <= 0 for v in t.constraints.values())
+        spec = trial_spec(t)
+        assert isinstance(spec, GainSpec)
+        # measured again from what the study stores: the stored x90 and constraints
+        m = objectives.measure(plant, "adm", spec)
+        for k, v in t.user_attrs["x90"].items():
+            assert m.x90[k] == pytest.approx(v, rel=1e-9), k
+        assert m.comfort == pytest.approx(t.values[0], rel=1e-12)
 
 
 def test_the_tables_the_weights_file_and_verify_take_the_same_design(run, tmp_path: Path

@@ -105,10 +105,13 @@ def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None
     refined = [t for t in study.trials if "refine_key" in t.user_attrs]
     assert len(refined) >= refine_budget(120) - 3  # a task may find nothing better
     assert refined[0].user_attrs["refine_kind"] == "comfort"
-    # then the gain solve from the comfort solve's result, then the hypervolume solves
-    assert refined[1].user_attrs["refine_kind"] == GAIN
+    # then the gain solves from the comfort solve's result and from the scenario's weights,
+    # then the hypervolume solves
+    assert [t.user_attrs["refine_kind"] for t in refined[1:3]] == [GAIN, GAIN]
     assert refined[1].user_attrs["refined_from"] == refined[0].number
-    assert {t.user_attrs["refine_kind"] for t in refined[2:]} == {HYPERVOLUME}
+    assert by_number[refined[2].user_attrs["refined_from"]].user_attrs[
+        "warm_start"] == SCENARIO_WEIGHTS
+    assert {t.user_attrs["refine_kind"] for t in refined[3:]} == {HYPERVOLUME}
     for t in refined:
         start = by_number[t.user_attrs["refined_from"]]
         assert all(v <= 0 for v in t.constraints.values()), t.number

@@ -8,8 +8,9 @@ The ten diagonal weights of Bryson's rule cannot express the best buildable gain
 start ending there), while the same limits admit gains of about half that comfort
 (docs/search.md). Every stabilising gain is the LQR gain of a full weighting
 (:func:`~halfcar_tune.compute.weighting.matched_weights`), so the search may move ``K``
-itself and still hand the user weights. One task of the refinement (``gain``, planned by
-:func:`~halfcar_tune.study.engine.refine.plan_tasks` after the weights' comfort solve) does:
+itself and still hand the user weights. Two tasks of the refinement (``gain``, planned by
+:func:`~halfcar_tune.study.engine.refine.plan_tasks` after the weights' comfort solve, from
+its result and from the scenario's own weights) do:
 
     minimise  t   over  x (24 coordinates: K = K0 + x * scale, scale = |K0| entrywise)
     subject to  both comfort terms <= t, every constraint of the trial's measures <= 0
@@ -24,11 +25,13 @@ so that a solve kept ``1e-7`` inside found no feasible point better than its sta
 solve therefore runs in :data:`STAGES`, each keeping every constraint a margin inside (2 %,
 then 0.5 %, 0.2 %, 0.05 % and 0.01 %), each starting from the best feasible point of the one
 before, and each ending with a bisection back from its last iterate
-(:func:`~halfcar_tune.study.problem.local_solve.local_solve`). Measured on ``paper`` (the trial's
-full constraint set, disk margin 0.67 and time constant 4 s included): from the weights'
-best comfort 0.3196 to 0.1716 in the main job (seeds 0 to 2; 0.1702 from another run's best
-weight design), in about 2,600 evaluations, 7 s; from each of the eight best designs of a
-200-trial study, 0.171 to 0.180 (a landscape of local optima).
+(:func:`~halfcar_tune.study.problem.local_solve.local_solve`); a task runs the stages twice,
+the second round from the first's gain with its entries as the new scales (``rounds``).
+Measured on ``paper`` (the trial's full constraint set, disk margin 0.67, time constant 4 s
+and saturated stability included; the main job, seed 0): from the best comfort solve's
+design 0.17538 after one round and 0.17146 after two, from Table 5 0.16707 and 0.16255,
+each round some 2,500-3,200 evaluations and 20 s of CPU (a landscape of local optima: one
+round from each of the eight best designs of a study ended between 0.171 and 0.180).
 
 The trial it writes has the start's weights as its parameters (the sampler's space stays
 the weights) and the gain in its attribute ``design_gain`` (``K`` [N per state unit] and the
