@@ -123,13 +123,13 @@ def mu_diagonal(M: CArray) -> Array:
         raise EvaluationError(f"mu_diagonal: 1 or 2 channels, got {m}")
     a12, a21 = np.abs(M[..., 0, 1]), np.abs(M[..., 1, 0])
     g = np.sqrt(a12 * a21)
-    # D M D^-1 keeps the diagonal and gives both off-diagonal entries the magnitude g, and
-    # keeps the determinant; the largest singular value of a 2 x 2 matrix in closed form:
-    # s^2 = (F + sqrt(F^2 - 4 |det|^2)) / 2, F its squared Frobenius norm
-    F = np.abs(M[..., 0, 0]) ** 2 + np.abs(M[..., 1, 1]) ** 2 + 2 * g ** 2
-    det = np.abs(M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0])
-    disc = np.sqrt(np.maximum(F * F - 4 * det * det, 0.0))
-    return np.asarray(np.sqrt(0.5 * (F + disc)), dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p12 = np.where(a12 > 0, M[..., 0, 1] / np.where(a12 > 0, a12, 1.0), 0.0)
+        p21 = np.where(a21 > 0, M[..., 1, 0] / np.where(a21 > 0, a21, 1.0), 0.0)
+    B = np.empty_like(M)
+    B[..., 0, 0], B[..., 1, 1] = M[..., 0, 0], M[..., 1, 1]
+    B[..., 0, 1], B[..., 1, 0] = g * p12, g * p21
+    return np.asarray(np.linalg.svd(B, compute_uv=False)[..., 0], dtype=float)
 
 
 LoopResponse = Callable[[Array], CArray]
@@ -137,19 +137,10 @@ LoopResponse = Callable[[Array], CArray]
 
 
 def _balanced_inverse_mu(L: CArray) -> Array:
-    """``1 / mu((S - T) / 2)`` of each loop matrix of ``L`` (..., m, m), ``S = (I + L)^-1``
-    (``(S - T) / 2 = S - I / 2``); the 2 x 2 inverse in closed form."""
     m = L.shape[-1]
-    if m != 2:
-        eye = np.eye(m)
-        S = np.linalg.inv(eye + L)
-        return 1.0 / np.maximum(mu_diagonal(S - 0.5 * eye), 1e-300)
-    a, b, c, d = 1.0 + L[..., 0, 0], L[..., 0, 1], L[..., 1, 0], 1.0 + L[..., 1, 1]
-    det = a * d - b * c
-    M = np.empty(L.shape, dtype=complex)
-    M[..., 0, 0], M[..., 0, 1] = d / det - 0.5, -b / det
-    M[..., 1, 0], M[..., 1, 1] = -c / det, a / det - 0.5
-    return 1.0 / np.maximum(mu_diagonal(M), 1e-300)
+    eye = np.eye(m)
+    S = np.linalg.inv(eye + L)
+    return 1.0 / np.maximum(mu_diagonal(S - 0.5 * eye), 1e-300)
 
 
 DIP_TOLERANCE = 0.05
