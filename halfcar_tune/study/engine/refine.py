@@ -201,15 +201,14 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     :func:`~halfcar_tune.study.problem.front.is_feasible`: Optuna parses a trial's constraints
     anew on every read). ``gain``: plan the :data:`GAIN` task too (a state feedback's gain,
     or an LQG study's regulator gain): once the weights' comfort solve has a result, from
-    the best such result, while the study holds no gain design (a gain design is the start
-    of no task: its parameters are its start's weights); with ``gain_starts`` 2 (a state
-    feedback's study: :data:`STATE_GAIN_STARTS`), a second gain task from the scenario's own
-    weights (the warm start's first trial, ``scenario_trial`` where ``trials`` is a front
-    that need not hold it), while the study holds fewer gain designs than that. Where no
-    design is feasible
-    (limits that no ten weights meet, such as the recommended static-load limits on
-    ``paper``), the gain task starts from the design nearest feasibility instead
-    (:func:`_rescue`), whatever ``trials`` holds."""
+    the best such result, while the study holds fewer than ``gain_starts`` gain designs (a
+    gain design is the start of no task: its parameters are its start's weights); with
+    ``gain_starts`` 2 (a state feedback's study: :data:`STATE_GAIN_STARTS`), a second gain
+    task from the scenario's own weights (the warm start's first trial, ``scenario_trial``
+    where ``trials`` is a front that need not hold it). Where no design is feasible (limits
+    that no ten weights meet, such as the recommended static-load limits on ``paper``), the
+    gain task starts from the design nearest feasibility instead (:func:`_rescue`),
+    whatever ``trials`` holds."""
     feas, pts = _objective_vectors(trials, mode, feasible)
     if gain and all(is_gain_trial(t) for t in feas):
         return _rescue(trials)
@@ -285,9 +284,9 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
 STATE_GAIN_STARTS = 2
 """Gain tasks of a state feedback's study with feasible weights: from the weights' best
 comfort solve and from the scenario's own weights. The gain's landscape has many local
-optima; measured on ``paper`` (seed 0, the main job's study): from the best comfort solve
-0.1754, from the Table 5 trial 0.1670, each some 12 s of CPU (an LQG study's task costs
-minutes: it keeps one)."""
+optima; measured on ``paper`` (seed 0, the main job's study, one round each): from the
+best comfort solve 0.1754, from the Table 5 trial 0.1670, each some 12-20 s of CPU (an LQG
+study's task costs minutes: it keeps one)."""
 
 GAIN_RESCUES = 3
 """Where no ten weights meet the limits, at most this many gain tasks, from as many starts
