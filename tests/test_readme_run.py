@@ -32,6 +32,7 @@ EVALUATIONS_RTOL = 0.06  # design evaluations of the refinement
 # its other columns moved by up to 0.004
 GAIN_COMFORT_ATOL = 0.002
 GAIN_COLUMNS_ATOL = 0.01
+BEST_COMFORT_TARGET = 0.166
 # the rows compared: which columns of each (the best handling and best force designs may be
 # other trials, near ties that other rounding orders the other way, so only their objective)
 COMPARED = {"Table 5 ADM": slice(None), "best comfort": slice(None),
@@ -97,3 +98,6 @@ def test_the_readme_main_job_is_what_a_run_prints(tmp_path: Path) -> None:
     for field in ("verified", "passed", "feasible", "refined"):
         assert abs(getattr(run, field) - getattr(readme, field)) <= COUNT_ATOL, field
     assert run.evaluations == pytest.approx(readme.evaluations, rel=EVALUATIONS_RTOL)
+    # the target of the search under paper's limits (its disk margin 0.67 among them): the
+    # best design that passes at most 0.166 (0.1718 with one gain start and one round)
+    assert run.rows["best comfort"][1][0] <= BEST_COMFORT_TARGET
