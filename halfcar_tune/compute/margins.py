@@ -263,14 +263,15 @@ def state_feedback_loop(A: Array, B: Array, K: Array, *,
     """
 
     modal = _modal(A, B)
-    KV = None if modal is None else K @ modal[1]  # the gain's view of the plant's modes
+    # the gain's view of the plant's modes, formed once: K V
+    kvw = None if modal is None else (modal[0], K @ modal[1], modal[2])
 
     def L(f: Array) -> CArray:
         s = 2j * np.pi * np.asarray(f, dtype=float)
-        if modal is None or KV is None:
+        if kvw is None:
             out = np.asarray(K @ _resolvent(A, B, s, modal=False), dtype=complex)
         else:
-            lam, _, W = modal
+            lam, KV, W = kvw
             out = np.asarray(np.einsum("ij,fj,jk->fik", KV, 1.0 / (s[:, None] - lam), W),
                              dtype=complex)
         if actuator_bandwidth is not None:

@@ -234,10 +234,8 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
         dm = disk_margin(loop, stable=stable, f_min=CONTINUOUS_BAND[0],
                          f_max=CONTINUOUS_BAND[1], points=points)
     n = len(gain_pairs)
-    gain_cases = tuple(GainCase(name, g, float(d) > 0, float(d))
-                       for (name, g), d in zip(gain_pairs, decays[1:1 + n], strict=True))
-    sat_cases = tuple(GainCase(name, g, float(d) > 0, float(d))
-                      for (name, g), d in zip(sat_pairs, decays[1 + n:], strict=True))
+    gain_cases = _cases(gain_pairs, decays[1:1 + n])
+    sat_cases = _cases(sat_pairs, decays[1 + n:])
     return RobustnessMeasures(kind="state", disk_margin=dm,
                               time_constant=slowest_time_constant(lam),
                               static=(state_feedback_static(car, K) if static
@@ -260,7 +258,12 @@ def state_saturated_cases(car: HalfCar, K: Array, actuator_bandwidth: float | No
     if not pairs:
         return ()
     loops = _lag_loops(car, K, actuator_bandwidth, [g for _, g in pairs])
-    decays = -np.linalg.eigvals(loops).real.max(axis=1)
+    return _cases(pairs, -np.linalg.eigvals(loops).real.max(axis=1))
+
+
+def _cases(pairs: Sequence[tuple[str, tuple[float, float]]], decays: Array
+           ) -> tuple[GainCase, ...]:
+    """The named pairs with their loops' decay rates [1/s] (stable where positive)."""
     return tuple(GainCase(name, g, float(d) > 0, float(d))
                  for (name, g), d in zip(pairs, decays, strict=True))
 

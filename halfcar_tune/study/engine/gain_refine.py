@@ -28,8 +28,9 @@ __all__ = ["STATE_ROUNDS", "lqg_start", "run_gain_task"]
 
 STATE_ROUNDS = 2
 """Rounds of a state feedback's gain solve (:func:`solve_gain`: the second restarts from the
-first's gain). Measured on ``paper`` (seed 0, the main job's two gain designs): from 0.17538
-to 0.17146 and from 0.16707 to 0.16255, about 20 s of CPU each; a third round gained 0.2 %
+first's gain). Measured on ``paper`` (seed 0, the main job's two gain designs, with a disk
+margin whose arithmetic differed by 3e-15 from today's, whose run ends at 0.16286): from
+0.17538 to 0.17146 and from 0.16707 to 0.16255, about 20 s of CPU each; a third round gained 0.2 %
 and 0.07 % (an LQG task keeps one round: its rounds cost minutes)."""
 
 

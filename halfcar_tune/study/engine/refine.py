@@ -103,6 +103,7 @@ __all__ = [
     "plan_tasks",
     "refine_budget",
     "run_task",
+    "scenario_weights_trial",
 ]
 
 PENALTY_FULL_STARTS = 3
@@ -226,8 +227,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
                                     params=dict(t.params)))
         elif not any(is_gain_trial(u) for u in trials):
             return  # (the comfort solve's result may since be dominated by its gain design)
-        own = scenario_trial or next(
-            (u for u in trials if u.user_attrs.get("warm_start") == SCENARIO_WEIGHTS), None)
+        own = scenario_trial or scenario_weights_trial(trials)
         if gain_starts > 1 and own is not None and own.state == TrialState.COMPLETE and not (
                 starts and own.number == t.number):  # then from the scenario's own weights
             tasks.append(RefineTask(key=f"{GAIN}@{own.number}", kind=GAIN, start=own.number,
@@ -279,6 +279,13 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     for j in done:
         add_hv(j, again=True)
     return tasks
+
+
+def scenario_weights_trial(trials: Sequence[FrozenTrial]) -> FrozenTrial | None:
+    """The trial of the scenario's own weights (the warm start's first), if ``trials`` holds
+    it: the second start of a state feedback's gain tasks."""
+    return next((t for t in trials if t.user_attrs.get("warm_start") == SCENARIO_WEIGHTS),
+                None)
 
 
 STATE_GAIN_STARTS = 2

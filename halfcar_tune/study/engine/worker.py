@@ -62,15 +62,10 @@ from halfcar_tune.study.engine.refine import (
     plan_tasks,
     refine_budget,
     run_task,
+    scenario_weights_trial,
 )
 from halfcar_tune.study.problem import objectives
-from halfcar_tune.study.problem.config import (
-    SCENARIO_WEIGHTS,
-    SearchConfig,
-    make_sampler,
-    warm_start,
-    worker_seed,
-)
+from halfcar_tune.study.problem.config import SearchConfig, make_sampler, warm_start, worker_seed
 from halfcar_tune.study.problem.design_spec import DESIGN_GAIN, gain_record_spec, is_gain_trial
 from halfcar_tune.study.problem.front import is_feasible, pareto_mask
 from halfcar_tune.study.store.opening import open_or_create_study
@@ -461,10 +456,9 @@ class Worker:
                     is_gain_trial(t) for t in planned):
                 planned = trials  # no feasible weights: gain tasks from the nearest ones
             starts = STATE_GAIN_STARTS if self.config.controller_kind == "state" else 1
-            own = next((t for t in trials if t.user_attrs.get("warm_start") == SCENARIO_WEIGHTS),
-                       None)
             for task in plan_tasks(planned, self.config.mode, feasible=self._is_feasible,
-                                   gain=gain, gain_starts=starts, scenario_trial=own):
+                                   gain=gain, gain_starts=starts,
+                                   scenario_trial=scenario_weights_trial(trials)):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))

@@ -28,7 +28,8 @@ before, and each ending with a bisection back from its last iterate
 (:func:`~halfcar_tune.study.problem.local_solve.local_solve`); a task runs the stages twice,
 the second round from the first's gain with its entries as the new scales (``rounds``).
 Measured on ``paper`` (the trial's full constraint set, disk margin 0.67, time constant 4 s
-and saturated stability included; the main job, seed 0): from the best comfort solve's
+and saturated stability included; the main job, seed 0, with a disk margin whose arithmetic
+differed by 3e-15 from today's, whose run ends at 0.16286): from the best comfort solve's
 design 0.17538 after one round and 0.17146 after two, from Table 5 0.16707 and 0.16255,
 each round some 2,500-3,200 evaluations and 20 s of CPU (a landscape of local optima: one
 round from each of the eight best designs of a study ended between 0.171 and 0.180).
