@@ -20,6 +20,9 @@ os.environ.setdefault("HALFCAR_NO_BOUND", "1")
 # runs do not verify their front in time domain (and say so): the tests of the verification
 # remove it with monkeypatch.delenv (docs/verification.md)
 os.environ.setdefault("HALFCAR_NO_VERIFY", "1")
+# runs refine the gain quickly (one task, one round, no random starts; and say so): the tests
+# of the gain refinement remove it (halfcar_tune.study.engine.gain_refine.QUICK_GAIN_ENV)
+os.environ.setdefault("HALFCAR_QUICK_GAIN", "1")
 
 
 @pytest.fixture(scope="session")

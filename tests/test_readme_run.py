@@ -82,7 +82,8 @@ def test_the_readme_sample_parses() -> None:
 
 
 def test_the_readme_main_job_is_what_a_run_prints(tmp_path: Path) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "HALFCAR_NO_VERIFY"}
+    env = {k: v for k, v in os.environ.items()  # the run as a user's: verified, and
+           if k not in ("HALFCAR_NO_VERIFY", "HALFCAR_QUICK_GAIN")}  # the whole gain search
     done = cli("run", "--trials", "200", cwd=tmp_path, env=env, timeout=1200)
     assert done.returncode == 0, done.stderr[-2000:]
     readme, run = parse(_readme_main_job()), parse(done.stdout)

@@ -1,7 +1,7 @@
-"""A run's gain designs: planned after the weights' comfort solve (from its result and from
-the scenario's own weights), stored with their gains, read back and checked, better than
-their starts, meeting every limit, and the same design for every command that takes one back
-(the tables, the weights file, ``verify --trial``)."""
+"""A run's gain designs: planned after the weights' comfort solve (from its result, from the
+scenario's own weights and from the screened random starts), stored with their gains, read
+back and checked, better than their starts, meeting every limit, and the same design for
+every command that takes one back (the tables, the weights file, ``verify --trial``)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import pytest
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
-from halfcar_tune.study.engine.refine import STATE_GAIN_STARTS
+from halfcar_tune.study.engine.gain_refine import QUICK_GAIN_ENV, screen_weights
+from halfcar_tune.study.engine.refine import SCREENED, STATE_GAIN_STARTS
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
@@ -23,17 +24,22 @@ from halfcar_tune.study.problem.local_solve import GAIN
 from halfcar_tune.study.tables.results import row_design, trials_frame
 from tests.helpers import cli
 
+pytestmark = pytest.mark.xdist_group("gain_trials")  # one worker builds the module's study
+
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory):
     url = f"sqlite:///{tmp_path_factory.mktemp('gain') / 's.db'}"
-    return url, tune(40, storage=url, study_name="g").study
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv(QUICK_GAIN_ENV, raising=False)  # the whole gain refinement
+        return url, tune(40, storage=url, study_name="g").study
 
 
 def test_two_gain_designs_beat_their_starts_and_meet_every_limit(run) -> None:
     """One from the weights' comfort solve, one from the scenario's own weights."""
     _, study = run
-    gains = [t for t in study.trials if t.user_attrs.get("refine_kind") == GAIN]
+    gains = [t for t in study.trials if t.user_attrs.get("refine_kind") == GAIN
+             and t.user_attrs["refine_key"] != SCREENED]
     assert len(gains) == STATE_GAIN_STARTS == 2
     starts = [study.trials[t.user_attrs["refined_from"]] for t in gains]
     assert starts[0].user_attrs["refine_kind"] == "comfort"  # the weights' comfort solve
@@ -49,6 +55,24 @@ def test_two_gain_designs_beat_their_starts_and_meet_every_limit(run) -> None:
         for k, v in t.user_attrs["x90"].items():
             assert m.x90[k] == pytest.approx(v, rel=1e-9), k
         assert m.comfort == pytest.approx(t.values[0], rel=1e-12)
+
+
+def test_the_screened_gain_design_starts_from_the_seeds_random_weights(run) -> None:
+    """The screened task's design: no start trial, its parameters the weights of the random
+    start it kept (drawn from the study's seed), better than the other gain designs from the
+    same limits, meeting every limit when measured again from its stored gain."""
+    _, study = run
+    screened = [t for t in study.trials if t.user_attrs.get("refine_key") == SCREENED]
+    assert len(screened) == 1
+    t = screened[0]
+    assert "refined_from" not in t.user_attrs
+    k = int(t.user_attrs["gain_start"].split()[2]) - 1
+    assert t.params == pytest.approx(screen_weights(np.random.default_rng(0))[k], rel=1e-12)
+    others = [u.values[0] for u in study.trials if u.user_attrs.get("refine_kind") == GAIN
+              and u.number != t.number]
+    assert t.values[0] < min(others)  # measured: 0.1610 against 0.1730 and 0.1623
+    m = objectives.measure(prepare("paper"), "adm", trial_spec(t))
+    assert m.feasible and m.comfort == pytest.approx(t.values[0], rel=1e-12)
 
 
 def test_the_tables_the_weights_file_and_verify_take_the_same_design(run, tmp_path: Path

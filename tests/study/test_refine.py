@@ -14,6 +14,7 @@ import pytest
 from optuna.trial import TrialState
 
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
+from halfcar_tune.study.engine.gain_refine import QUICK_GAIN_ENV
 from halfcar_tune.study.engine.refine import plan_tasks, refine_budget
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
@@ -89,8 +90,12 @@ def test_refine_budget() -> None:
 def refined_study(tmp_path_factory: pytest.TempPathFactory):
     url = f"sqlite:///{tmp_path_factory.mktemp('ref') / 's.db'}"
     # the refinement's plan on the problem it was written for: paper without its buildability
-    # limits (under them the comfort task is planned again from a second start)
-    return tune(120, paper_without_buildable(), storage=url, study_name="r").study
+    # limits (under them the comfort task is planned again from a second start); the whole
+    # gain refinement (its second start is planned while the comfort solve's result may
+    # have left the front)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv(QUICK_GAIN_ENV, raising=False)
+        return tune(120, paper_without_buildable(), storage=url, study_name="r").study
 
 
 def _feasible_values(trials) -> list[tuple[float, ...]]:

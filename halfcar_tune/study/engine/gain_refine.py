@@ -6,7 +6,9 @@ kept)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+import os
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,10 +23,35 @@ from halfcar_tune.study.problem.gain_solve import (
     LQG_STAGES,
     lqg_plant_solver,
     plant_solver,
+    screen_gain,
     solve_gain,
 )
 
-__all__ = ["STATE_ROUNDS", "lqg_start", "run_gain_task"]
+__all__ = ["QUICK_GAIN_ENV", "SCREEN_DECADES", "SCREEN_STARTS", "STATE_ROUNDS", "lqg_start",
+           "quick_gain", "run_gain_task", "run_screened_gain_task", "screen_weights"]
+
+QUICK_GAIN_ENV = "HALFCAR_QUICK_GAIN"
+"""Environment variable: set (non-empty), a state feedback's study runs the quick gain
+refinement, one gain task from the weights' comfort solve, one round and no screened task
+(about 15 s of CPU instead of some 130 s on ``paper``), and the run says so. The test suite
+sets it (``tests/conftest.py``) so that tests of a run's mechanics do not spend minutes in
+gain solves; the tests of the gain refinement remove it (docs/search.md)."""
+
+
+def quick_gain() -> bool:
+    """Whether :data:`QUICK_GAIN_ENV` asks for the quick gain refinement."""
+    return bool(os.environ.get(QUICK_GAIN_ENV))
+
+SCREEN_STARTS = 32
+"""Random weight sets a state feedback's screened gain task starts from
+(:func:`run_screened_gain_task`). Measured on ``paper`` with every recommended
+``[robustness]`` limit on: about one start in ten of the central box ends below 0.183 (8 of
+83), and the screen keeps them; the task costs some 90 s of CPU."""
+SCREEN_DECADES = 2.0
+"""The random starts' weights are log-uniform within this many decades of 1 (Bryson's
+normalisation: a weight 1 prices its response at its limit). The search box's outer decades
+(down to 1e-3 and up to 1e3) give worse starts: from the first 32 sampled trials of a
+200-trial study under the same limits, no first stage ended below 0.225."""
 
 STATE_ROUNDS = 2
 """Rounds of a state feedback's gain solve (:func:`solve_gain`: the second restarts from the
@@ -35,12 +62,14 @@ and 0.07 % (an LQG task keeps one round: its rounds cost minutes)."""
 
 
 def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, float],
-                  controller: str = "state") -> tuple[GainSpec | None, int]:
+                  controller: str = "state", *, rounds: int = STATE_ROUNDS
+                  ) -> tuple[GainSpec | None, int]:
     """Solve the gain task from the design of ``params`` (``w_<name>``, a Bryson trial's: a
     gain design is the start of no task): the improved gain and its weighting's ``R`` (None
     if none beat the start) and the evaluations spent. ``controller``: ``state`` (the
     continuous gain) or ``lqg`` (the sampled controller's regulator gain, in
-    :data:`~halfcar_tune.study.problem.gain_solve.LQG_STAGES`)."""
+    :data:`~halfcar_tune.study.problem.gain_solve.LQG_STAGES`, one round); ``rounds``: of a
+    state feedback's solve."""
     w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
     try:
         d0 = objectives.design(plant, method, w)
@@ -56,10 +85,54 @@ def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, 
         if r.K is None:
             return None, r.evaluations
         return GainSpec(r.K, R, "lqg", objectives.design_state_names(sp)), r.evaluations
-    r = solve_gain(d0.K, R, *plant_solver(plant, comfort), rounds=STATE_ROUNDS)
+    r = solve_gain(d0.K, R, *plant_solver(plant, comfort), rounds=rounds)
     if r.K is None:
         return None, r.evaluations
     return GainSpec(r.K, R), r.evaluations
+
+
+def screen_weights(rng: np.random.Generator, n: int = SCREEN_STARTS, *,
+                   box: Mapping[str, tuple[float, float]] | None = None
+                   ) -> tuple[dict[str, float], ...]:
+    """``n`` random weight sets (``w_<name>``), the starts of a screened gain task: each
+    weight log-uniform within :data:`SCREEN_DECADES` of 1, within ``box`` (``w_<name>`` ->
+    the search box's ``(low, high)``) too where it is given (its whole range where the two
+    do not overlap)."""
+    lo = np.full(len(TABLE3_VARIABLES), -SCREEN_DECADES)
+    hi = -lo
+    for k, name in enumerate(TABLE3_VARIABLES):
+        if box is not None and f"w_{name}" in box:
+            a, b = (math.log10(v) for v in box[f"w_{name}"])
+            lo[k], hi[k] = (max(a, lo[k]), min(b, hi[k])) if max(a, lo[k]) < min(b, hi[k]) \
+                else (a, b)
+    logs = rng.uniform(lo, hi, size=(n, len(TABLE3_VARIABLES)))
+    return tuple({f"w_{name}": float(10.0 ** v) for name, v in zip(TABLE3_VARIABLES, row,
+                                                                   strict=True)}
+                 for row in logs)
+
+
+def run_screened_gain_task(plant: Plant, method: str, comfort: str,
+                           starts: Sequence[Mapping[str, float]]
+                           ) -> tuple[int, GainSpec | None, int]:
+    """The screened gain solve of a state feedback (:func:`screen_gain`) from the designs of
+    ``starts`` (weight sets, ``w_<name>``): the index of the start whose solve is kept, its
+    gain and its weighting's ``R`` (-1 and None where no start found a feasible gain), and
+    the evaluations spent. A start without a design is left out."""
+    designs: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]] = []
+    for i, params in enumerate(starts):
+        w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
+        try:
+            d = objectives.design(plant, method, w)
+        except HalfcarError:
+            continue
+        assert d.problem is not None
+        designs.append((i, d.K, np.asarray(d.problem.R, dtype=float)))
+    r = screen_gain([(K, R) for _, K, R in designs], *plant_solver(plant, comfort),
+                    rounds=STATE_ROUNDS)
+    if r.solve.K is None:
+        return -1, None, r.solve.evaluations
+    i, _, R = designs[r.start]
+    return i, GainSpec(r.solve.K, R), r.solve.evaluations
 
 
 def lqg_start(sp: SampledPlant, K: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -98,6 +98,7 @@ from halfcar_tune.study.problem.objectives import OBJECTIVES, MeasureSensitivity
 __all__ = [
     "HYPERVOLUME",
     "LQG_REFINE_MAX",
+    "SCREENED",
     "STATE_GAIN_STARTS",
     "RefineTask",
     "plan_tasks",
@@ -154,6 +155,9 @@ class RefineTask:
     shared by every task of a plan)."""
     start_index: int = -1
     """The start's row in :attr:`whole_front`."""
+    starts: tuple[dict[str, float], ...] = ()
+    """Of the screened gain task (:data:`SCREENED`; its :attr:`start` is -1, no trial): the
+    weight sets (``w_<name>``) of its random starts."""
 
     @property
     def front(self) -> tuple[tuple[float, ...], ...]:
@@ -195,7 +199,8 @@ def _spread(points: NDArray[np.float64], first: list[int]) -> list[int]:
 def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
                feasible: Callable[[FrozenTrial], bool] = is_feasible,
                gain: bool = False, gain_starts: int = 1,
-               scenario_trial: FrozenTrial | None = None) -> list[RefineTask]:
+               scenario_trial: FrozenTrial | None = None,
+               screen: tuple[dict[str, float], ...] = ()) -> list[RefineTask]:
     """The refinement tasks of a study, in priority order (see the module docstring).
 
     ``feasible`` tells the feasible trials (a caller that plans often passes a memo of
@@ -209,29 +214,37 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     where ``trials`` is a front that need not hold it). Where no design is feasible (limits
     that no ten weights meet, such as the recommended static-load limits on ``paper``), the
     gain task starts from the design nearest feasibility instead (:func:`_rescue`),
-    whatever ``trials`` holds."""
+    whatever ``trials`` holds. ``screen``: the random weight sets of the screened gain task
+    (:data:`SCREENED`, a state feedback's), planned first where no design is feasible and
+    after the other gain tasks otherwise."""
     feas, pts = _objective_vectors(trials, mode, feasible)
+    screened = [_screened_task(screen)] if gain and screen else []
     if gain and all(is_gain_trial(t) for t in feas):
-        return _rescue(trials)
+        return screened + _rescue(trials)
     if not feas:
         return []
     tasks: list[RefineTask] = []
+    started = sum(is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
+                  for t in trials)
+    """Gain designs from a trial (the screened task's is not one)."""
 
     def add_gain() -> None:
-        if not gain or sum(is_gain_trial(t) for t in trials) >= gain_starts:
+        if not gain or started >= gain_starts:
+            tasks.extend(screened)
             return  # at most gain_starts gain designs per study
         starts = [i for i, t in enumerate(feas) if t.user_attrs.get("refine_kind") == "comfort"]
         if starts:  # after the weights' comfort solve: from its result
             t = feas[min(starts, key=lambda i: (pts[i, 0], i))]
             tasks.append(RefineTask(key=f"{GAIN}@{t.number}", kind=GAIN, start=t.number,
                                     params=dict(t.params)))
-        elif not any(is_gain_trial(u) for u in trials):
+        elif not started:
             return  # (the comfort solve's result may since be dominated by its gain design)
         own = scenario_trial or scenario_weights_trial(trials)
         if gain_starts > 1 and own is not None and own.state == TrialState.COMPLETE and not (
                 starts and own.number == t.number):  # then from the scenario's own weights
             tasks.append(RefineTask(key=f"{GAIN}@{own.number}", kind=GAIN, start=own.number,
                                     params=dict(own.params)))
+        tasks.extend(screened)  # last, the random starts
 
     def add_comfort(i: int, iterations: int) -> None:
         t = feas[i]
@@ -281,6 +294,17 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     return tasks
 
 
+SCREENED = f"{GAIN}@random"
+"""Key of the screened gain task: a multi-start from random weight sets of the central box
+(:func:`~halfcar_tune.study.engine.gain_refine.run_screened_gain_task`), one per study; its
+design has no start trial (no ``refined_from``), its parameters are the weights of the start
+it kept."""
+
+
+def _screened_task(screen: tuple[dict[str, float], ...]) -> RefineTask:
+    return RefineTask(key=SCREENED, kind=GAIN, start=-1, params={}, starts=screen)
+
+
 def scenario_weights_trial(trials: Sequence[FrozenTrial]) -> FrozenTrial | None:
     """The trial of the scenario's own weights (the warm start's first), if ``trials`` holds
     it: the second start of a state feedback's gain tasks."""
@@ -309,7 +333,8 @@ def _rescue(trials: Sequence[FrozenTrial]) -> list[RefineTask]:
     the least comfort."""
     from halfcar_tune.study.problem.robustness_terms import is_robust_constraint
 
-    if sum(is_gain_trial(t) for t in trials) >= GAIN_RESCUES:
+    if sum(is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
+           for t in trials) >= GAIN_RESCUES:
         return []
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
             and t.values and not is_gain_trial(t)]

@@ -220,6 +220,12 @@ def measure_run(run: SearchRun, plant: Plant, trials: pd.DataFrame, *,
                      "valid lower bound; the last gap is between two rungs on the same "
                      "limits; docs/search.md)")
     tally.append(robustness_line(plant))
+    from halfcar_tune.study.engine.gain_refine import QUICK_GAIN_ENV, quick_gain
+
+    if config.gain_refine and config.controller_kind == "state" and quick_gain():
+        tally.append(f"quick gain refinement: {QUICK_GAIN_ENV} is set (one gain task, one "
+                     "round, no random starts: the search stops short of its best; "
+                     "docs/search.md)")
     q = run.result.quality
     if q is not None and q.hypervolume is not None:
         tally.append(f"hypervolume of the feasible front {q.hypervolume:.4f} (reference point: "

@@ -48,13 +48,20 @@ from typing import Any
 import numpy as np
 import optuna
 import sqlalchemy.exc
+from optuna.distributions import FloatDistribution
 from optuna.trial import FrozenTrial, TrialState
 
 from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.errors import HalfcarError, StudyError
 from halfcar_tune.model.scenario import TABLE3_VARIABLES, Weights
-from halfcar_tune.study.engine.gain_refine import run_gain_task
+from halfcar_tune.study.engine.gain_refine import (
+    STATE_ROUNDS,
+    quick_gain,
+    run_gain_task,
+    run_screened_gain_task,
+    screen_weights,
+)
 from halfcar_tune.study.engine.refine import (
     GAIN,
     STATE_GAIN_STARTS,
@@ -219,6 +226,16 @@ class Worker:
         self.lock = BudgetLock(self.spec, config.study_name)
         self.plant = prepare(config.scenario)
         self.dists = config.distributions
+        self.screen: tuple[dict[str, float], ...] = ()
+        """The random starts of a state feedback's screened gain task (drawn from the
+        study's seed: every worker and every resume draws the same)."""
+        self.quick_gain = quick_gain()
+        """The quick gain refinement (:data:`~halfcar_tune.study.engine.gain_refine.
+        QUICK_GAIN_ENV`): one start, one round, no screened task."""
+        if config.controller_kind == "state" and config.gain_refine and not self.quick_gain:
+            box = {name: (float(d.low), float(d.high)) for name, d in self.dists.items()
+                   if isinstance(d, FloatDistribution)}
+            self.screen = screen_weights(np.random.default_rng(config.seed), box=box)
         self.shared = _Shared()
         self.owner = uuid.uuid4().hex
         """Unique to this worker, across machines and runs (host names and pids repeat)."""
@@ -455,10 +472,12 @@ class Worker:
             if gain and self.config.mode == "pareto" and all(
                     is_gain_trial(t) for t in planned):
                 planned = trials  # no feasible weights: gain tasks from the nearest ones
-            starts = STATE_GAIN_STARTS if self.config.controller_kind == "state" else 1
+            starts = (STATE_GAIN_STARTS if self.config.controller_kind == "state"
+                      and not self.quick_gain else 1)
             for task in plan_tasks(planned, self.config.mode, feasible=self._is_feasible,
                                    gain=gain, gain_starts=starts,
-                                   scenario_trial=scenario_weights_trial(trials)):
+                                   scenario_trial=scenario_weights_trial(trials),
+                                   screen=self.screen):
                 if task.key in done or self._claim_live(attrs.get(f"refine:{task.key}"), now):
                     continue
                 self.study.set_user_attr(f"refine:{task.key}", self._claim_record(now))
@@ -469,10 +488,19 @@ class Worker:
         """Solve ``task``: the improved params and their attributes, or None (recorded)."""
         extra: dict[str, Any] = {}
         params: dict[str, float] | None
-        if task.kind == GAIN:
+        origin: dict[str, Any] = {"refined_from": task.start}
+        if task.starts:
+            k, spec, evaluations = run_screened_gain_task(
+                self.plant, self.config.method, self.config.comfort, task.starts)
+            params = None if spec is None else dict(task.starts[k])
+            if spec is not None:
+                extra[DESIGN_GAIN] = spec.to_record()
+                origin = {"gain_start": f"random start {k + 1} of {len(task.starts)}"}
+        elif task.kind == GAIN:
             spec, evaluations = run_gain_task(self.plant, self.config.method,
                                               self.config.comfort, task.params,
-                                              controller=self.config.controller_kind)
+                                              controller=self.config.controller_kind,
+                                              rounds=1 if self.quick_gain else STATE_ROUNDS)
             params = None if spec is None else dict(task.params)
             if spec is not None:
                 extra[DESIGN_GAIN] = spec.to_record()
@@ -486,8 +514,8 @@ class Worker:
                     "worker": self.worker_id, "time": time.time(),
                     "result": "no improvement", "evaluations": evaluations})
             return None
-        return params, {"refine_key": task.key, "refine_kind": task.kind,
-                        "refined_from": task.start, "evaluations": evaluations, **extra}
+        return params, {"refine_key": task.key, "refine_kind": task.kind, **origin,
+                        "evaluations": evaluations, **extra}
 
     # ------------------------------------------------------------------ the loop
     def run(self, on_trial: Callable[[FrozenTrial, int], None] | None = None

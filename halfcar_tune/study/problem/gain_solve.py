@@ -43,7 +43,7 @@ start's force weight ``R`` [1/N^2]); every reader designs it with
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -59,9 +59,9 @@ from halfcar_tune.study.problem import objectives
 from halfcar_tune.study.problem.local_solve import local_solve
 from halfcar_tune.study.problem.objectives import MeasureSensitivity, TrialMeasures
 
-__all__ = ["GAIN_BOX", "LQG_FD_STEP", "LQG_STAGES", "RESTART_GAIN", "STAGES", "GainSolve",
-           "gain_scale",
-           "lqg_plant_solver", "plant_solver", "solve_gain"]
+__all__ = ["GAIN_BOX", "LQG_FD_STEP", "LQG_STAGES", "RESTART_GAIN", "SCREEN_KEEP", "STAGES",
+           "GainScreen", "GainSolve", "gain_scale", "lqg_plant_solver", "plant_solver",
+           "screen_gain", "solve_gain"]
 
 D = TypeVar("D")
 """The design type of a gain solve (a state-feedback Design, or an LQG controller)."""
@@ -140,6 +140,60 @@ def solve_gain(K0: NDArray[np.float64], R: NDArray[np.float64],
                         again.value if better else out.value,
                         out.evaluations + again.evaluations)
     return out
+
+
+SCREEN_KEEP = 2
+"""Starts of a screened gain solve (:func:`screen_gain`) that go on to the full solve."""
+
+
+@dataclass(frozen=True)
+class GainScreen:
+    """The outcome of a screened gain solve."""
+
+    start: int
+    """Index of the start whose full solve is :attr:`solve` (-1 where no start's first stage
+    found a feasible gain)."""
+    solve: GainSolve
+    """Its solve, :attr:`GainSolve.evaluations` counting every start's first stage too."""
+    screened: tuple[float, ...]
+    """Each start's comfort after the first stage [-] (NaN where it found no feasible
+    gain)."""
+
+
+def screen_gain(starts: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+                measure_design: Callable[[D], TrialMeasures | None],
+                sensitivity: Callable[[D, NDArray[np.float64]], MeasureSensitivity] | None,
+                design_gain: Callable[[NDArray[np.float64], NDArray[np.float64]], D],
+                *, keep: int = SCREEN_KEEP, stages: tuple[tuple[float, int], ...] = STAGES,
+                rounds: int = 1) -> GainScreen:
+    """A multi-start of :func:`solve_gain`, screened: the first stage from each of ``starts``
+    (``(K0, R)``, feasible or not), then the whole solve (``stages``, ``rounds``) from the
+    ``keep`` starts whose first stage ended lowest; the best of those.
+
+    The gain's landscape has many local optima, and which one a solve ends in is set early:
+    measured on ``paper`` with every recommended ``[robustness]`` limit on (83 random weight
+    sets of the central box, two rounds each), the starts whose first stage ended below
+    0.215 all ended at 0.176-0.183, and the two lowest of each batch were the two best; a
+    first stage costs some 2 s of CPU, a whole solve some 10 s.
+    """
+    first = [_solve_round(K0, R, measure_design, sensitivity, design_gain, stages[:1])
+             for K0, R in starts]
+    evaluations = sum(r.evaluations for r in first)
+    screened = tuple(r.value if r.K is not None else math.nan for r in first)
+    order = sorted((i for i, r in enumerate(first) if r.K is not None),
+                   key=lambda i: (first[i].value, i))[:keep]
+    best: tuple[int, GainSolve] | None = None
+    for i in order:
+        K0, R = starts[i]
+        r = solve_gain(K0, R, measure_design, sensitivity, design_gain, stages=stages,
+                       rounds=rounds)
+        evaluations += r.evaluations
+        if r.K is not None and (best is None or r.value < best[1].value):
+            best = (i, r)
+    if best is None:
+        return GainScreen(-1, GainSolve(None, math.nan, math.nan, evaluations), screened)
+    i, r = best
+    return GainScreen(i, GainSolve(r.K, r.start_value, r.value, evaluations), screened)
 
 
 def _solve_round(K0: NDArray[np.float64], R: NDArray[np.float64],
