@@ -56,6 +56,8 @@ from halfcar_tune.model.vehicle import HalfCar
 __all__ = [
     "ACTUATOR_GAINS",
     "SATURATED_GAINS",
+    "STATE_SATURATED_GAINS",
+    "STATE_SATURATION_GRID",
     "GainCase",
     "RobustnessMeasures",
     "lqg_loop_damping",
@@ -92,9 +94,20 @@ def _gain_pairs(grid: Sequence[float]) -> tuple[tuple[str, tuple[float, float]],
 
 
 SATURATED_GAINS: tuple[tuple[str, tuple[float, float]], ...] = _gain_pairs(SATURATION_GRID)
-"""The saturated-actuator cases the search checks: name, (fraction of f1's command
-delivered, f2's) [-], 23 pairs of :data:`SATURATION_GRID` (the verification checks a grid
-of 21 x 21 as well, :func:`saturated_cases`)."""
+"""The saturated-actuator cases the search checks on a sampled (LQG) loop: name, (fraction of
+f1's command delivered, f2's) [-], 23 pairs of :data:`SATURATION_GRID` (the verification
+checks a grid of 21 x 21 as well, :func:`saturated_cases`)."""
+
+STATE_SATURATION_GRID: tuple[float, ...] = tuple(round(0.1 * k, 10) for k in range(11))
+"""The fractions [-] of a state feedback's saturated cases in the search: tenths. On the
+quarters of :data:`SATURATION_GRID` the gain solve found designs unstable between them,
+where the verification's 21 x 21 grid looks (on ``paper``, seed 0: 19 of its 439 pairs
+around f1 x0.1, f2 x0.15, growth 0.127 1/s); a state feedback's loop is small (14 states),
+so its 119 cases cost some 2.4 ms a design (an LQG loop's 23 already cost more)."""
+STATE_SATURATED_GAINS: tuple[tuple[str, tuple[float, float]], ...] = _gain_pairs(
+    STATE_SATURATION_GRID)
+"""The saturated-actuator cases the search checks on a state feedback: the 119 pairs of
+:data:`STATE_SATURATION_GRID`, named as :data:`SATURATED_GAINS`."""
 
 CONTINUOUS_BAND = (1e-3, 1e3)
 """Frequency range of the continuous loop's disk margin [Hz] (the loop has rolled off long
@@ -220,7 +233,7 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
     The eigenvalues of the nominal loop and of every case are one batched LAPACK call
     (the same routine on each matrix as one call each, so the same values)."""
     gain_pairs = tuple(c for c in ACTUATOR_GAINS if cases is None or c[0] in cases)
-    sat_pairs = _chosen(saturated)
+    sat_pairs = _chosen(saturated, STATE_SATURATED_GAINS)
     loops = _lag_loops(car, K, actuator_bandwidth,
                        ((1.0, 1.0), *(g for _, g in gain_pairs), *(g for _, g in sat_pairs)))
     eig = np.linalg.eigvals(loops).astype(complex)
@@ -243,10 +256,11 @@ def state_feedback_robustness(car: HalfCar, K: Array, *, actuator_bandwidth: flo
                               gain_cases=gain_cases, saturated=sat_cases)
 
 
-def _chosen(names: Sequence[str] | None) -> tuple[tuple[str, tuple[float, float]], ...]:
-    """The cases of :data:`SATURATED_GAINS` named (all of them for None)."""
-    return SATURATED_GAINS if names is None else tuple(
-        c for c in SATURATED_GAINS if c[0] in names)
+def _chosen(names: Sequence[str] | None,
+            pool: tuple[tuple[str, tuple[float, float]], ...] = SATURATED_GAINS
+            ) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """The cases of ``pool`` named (all of them for None)."""
+    return pool if names is None else tuple(c for c in pool if c[0] in names)
 
 
 def state_saturated_cases(car: HalfCar, K: Array, actuator_bandwidth: float | None,

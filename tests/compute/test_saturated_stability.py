@@ -23,12 +23,14 @@ from halfcar_tune.compute.evaluate import prepare
 from halfcar_tune.compute.nonlinear import Nonlinearities, simulate_nonlinear
 from halfcar_tune.compute.robustness import (
     SATURATED_GAINS,
+    STATE_SATURATED_GAINS,
     _saturated_split_loop,
     _split_loop,
     lqg_saturated_cases,
     robustness_constraints,
     saturated_cases,
     state_feedback_robustness,
+    state_saturated_cases,
 )
 from halfcar_tune.compute.weighting import GainSpec
 from halfcar_tune.model.events import RoadEvent, event_profile
@@ -173,3 +175,26 @@ def test_the_verification_checks_the_schedule_s_other_speeds_too() -> None:
                                                      if v != 20}
     assert all(c.stable for c in cases)
     assert 1 / min(c.decay for c in cases) == pytest.approx(8.14, rel=0.05)
+
+
+def test_a_state_feedback_unstable_between_the_quarters_fails_the_search_s_limit() -> None:
+    """The screened gain task's design of a run whose search held the saturated cases on
+    quarters (tests/data/quarter_gap_gain.json, comfort 0.16095 on ``paper``): stable on
+    every quarter pair, so the search took it, and unstable on the verification's finer grid
+    (19 of 439 pairs near f1 x0.1, f2 x0.15), so the verification refused it. The search's
+    grid of a state feedback is tenths: its limit sees the instability too."""
+    plant = prepare("paper")
+    spec = GainSpec.from_record(json.loads((DATA / "quarter_gap_gain.json").read_text()))
+    bw = plant.scenario.actuator.bandwidth
+    quarters = state_saturated_cases(plant.car, spec.K, bw, SATURATED_GAINS)
+    assert all(c.stable for c in quarters)
+    dense = [c for c in state_saturated_cases(plant.car, spec.K, bw, saturated_cases(21))
+             if not c.stable]
+    assert len(dense) == 19
+    worst = min(dense, key=lambda c: c.decay)
+    assert worst.gains == pytest.approx((0.1, 0.15))
+    assert -worst.decay == pytest.approx(0.127, abs=5e-4)
+    m = objectives.measure(plant, "adm", spec)
+    assert m.constraints["saturated_stability"] > 0 and not m.feasible
+    assert {g for _, g in STATE_SATURATED_GAINS} >= {(0.1, 0.1), (0.1, 0.2), (0.2, 0.1)}
+    assert len(STATE_SATURATED_GAINS) == 11 * 11 - 2
