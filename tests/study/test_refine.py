@@ -15,7 +15,7 @@ from optuna.trial import TrialState
 
 from halfcar_tune.model.scenario import TABLE3_VARIABLES
 from halfcar_tune.study.engine.gain_refine import QUICK_GAIN_ENV
-from halfcar_tune.study.engine.refine import plan_tasks, refine_budget
+from halfcar_tune.study.engine.refine import SCREENED, plan_tasks, refine_budget
 from halfcar_tune.study.engine.search import tune
 from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
 from halfcar_tune.study.problem.front import hypervolume
@@ -116,8 +116,15 @@ def test_refined_trials_are_feasible_and_beat_their_start(refined_study) -> None
     assert refined[1].user_attrs["refined_from"] == refined[0].number
     assert by_number[refined[2].user_attrs["refined_from"]].user_attrs[
         "warm_start"] == SCENARIO_WEIGHTS
-    assert {t.user_attrs["refine_kind"] for t in refined[3:]} == {HYPERVOLUME}
+    # and the screened gain task (random starts: no start trial) among the hypervolume solves
+    screened = [t for t in refined if t.user_attrs["refine_key"] == SCREENED]
+    assert len(screened) == 1 and "refined_from" not in screened[0].user_attrs
+    assert {t.user_attrs["refine_kind"] for t in refined[3:]
+            if t.user_attrs["refine_key"] != SCREENED} == {HYPERVOLUME}
+    assert all(v <= 0 for v in screened[0].constraints.values())
     for t in refined:
+        if t.user_attrs["refine_key"] == SCREENED:
+            continue
         start = by_number[t.user_attrs["refined_from"]]
         assert all(v <= 0 for v in t.constraints.values()), t.number
         if t.user_attrs["refine_kind"] in ("comfort", GAIN):
@@ -138,7 +145,7 @@ def test_hypervolume_refinements_add_to_the_front(refined_study) -> None:
     trials = refined_study.trials
     by_number = {t.number: t for t in trials}
     hv_trials = [t for t in trials if t.user_attrs.get("refine_kind") == HYPERVOLUME]
-    assert len(hv_trials) >= refine_budget(120) - 4
+    assert len(hv_trials) >= refine_budget(120) - 5  # comfort, three gain tasks, one spare
     for t in hv_trials:
         start = by_number[t.user_attrs["refined_from"]]
         earlier = [v for v in _feasible_values(trials[:t.number]) if v != tuple(start.values)]

@@ -58,6 +58,7 @@ class FakeConfig:
     timeout: float | None = 5.0
     verify: bool = True
     controller_kind: str = "state"
+    gain_refine: bool = False
 
 
 ROBUSTNESS = ("robustness limits held: min_disk_margin 0.67, max_time_constant 4 s, "
@@ -111,6 +112,28 @@ def test_a_front_not_verified_is_said(plant: Plant) -> None:
         "not verified in time domain: HALFCAR_NO_VERIFY is set; the front, the best designs "
         "above and pareto.csv are feasible in the linear model only (docs/verification.md)",
         "2 complete (0 feasible), 1 failed")
+
+
+def test_a_quick_gain_refinement_is_said(plant: Plant, monkeypatch: pytest.MonkeyPatch
+                                         ) -> None:
+    """A state feedback's run with ``HALFCAR_QUICK_GAIN`` set (one gain task, one round, no
+    random starts) says so; without it, or without the gain refinement, nothing."""
+    result = FakeResult(False, unverified="HALFCAR_NO_VERIFY is set")
+    quick = ("quick gain refinement: HALFCAR_QUICK_GAIN is set (one gain task, one round, no "
+             "random starts: the search stops short of its best; docs/search.md)")
+    monkeypatch.setenv("HALFCAR_QUICK_GAIN", "1")
+    tally = measure_run(SearchRun(FakeConfig(gain_refine=True), result),  # type: ignore[arg-type]
+                        plant, _trials(), say=print).tally
+    assert tally[:2] == (ROBUSTNESS, quick)
+    for config in (FakeConfig(gain_refine=False),
+                   FakeConfig(gain_refine=True, controller_kind="lqg")):
+        tally = measure_run(SearchRun(config, result),  # type: ignore[arg-type]
+                            plant, _trials(), say=print).tally
+        assert quick not in tally
+    monkeypatch.delenv("HALFCAR_QUICK_GAIN")
+    tally = measure_run(SearchRun(FakeConfig(gain_refine=True), result),  # type: ignore[arg-type]
+                        plant, _trials(), say=print).tally
+    assert quick not in tally and len(tally) == 3
 
 
 def test_the_ladder_note_says_what_the_direct_rung_holds() -> None:
