@@ -64,6 +64,7 @@ def bench_gain() -> None:
     from halfcar_tune.compute.evaluate import prepare
     from halfcar_tune.compute.weighting import GainSpec
     from halfcar_tune.model.robustness import RECOMMENDED
+    from halfcar_tune.study.engine.gain_refine import run_screened_gain_task, screen_weights
     from halfcar_tune.study.problem import objectives
     from halfcar_tune.study.problem.front import hypervolume
     from halfcar_tune.study.problem.gain_solve import plant_solver, solve_gain
@@ -131,5 +132,16 @@ def bench_gain() -> None:
             else:
                 print("   under the whole recommended [robustness] set: no feasible gain "
                       "found from the best weight design")
-    print("   targets (issue 29): best / direct <= 1.05; best <= 0.166 (disk margin 0.67); "
-          "HV / ref >= 0.99; wall ratio <= 1.5")
+            c0 = time.process_time()
+            k, spec, _ = run_screened_gain_task(loaded, "adm", "raw",
+                                                screen_weights(np.random.default_rng(seed)))
+            if spec is not None:
+                m = objectives.measure(loaded, "adm", spec)
+                print(f"   the same set, the screened task (random start {k + 1}): comfort "
+                      f"{m.comfort:.4f}, feasible {m.feasible}, passenger force "
+                      f"{m.robust['load_force']:.0f} N, worst offset force "
+                      f"{m.robust['offset_force']:.0f} N ({time.process_time() - c0:.0f} s CPU)")
+            else:
+                print("   the same set, the screened task: no feasible gain")
+    print("   targets (issue 29): best / direct <= 1.05; best <= 0.166 (disk margin 0.67), "
+          "<= 0.183 (the whole set); HV / ref >= 0.99; wall ratio <= 1.5")

@@ -173,7 +173,7 @@ def draw_figures(data: ReportData, out: Path) -> list[Path]:
                                       comfort=data.comfort))
     if data.hypervolume is not None and len(data.hypervolume):
         done = data.trials[data.trials["state"] == "COMPLETE"].sort_values("number")
-        refined = done["refined_from"].notna() if "refined_from" in done else None
+        refined = done["refine_kind"].notna() if "refine_kind" in done else None
         files.append(plots.hypervolume_figure(
             done["number"].to_numpy(), data.hypervolume,
             None if refined is None else refined.to_numpy(dtype=bool), out / "hypervolume.png",

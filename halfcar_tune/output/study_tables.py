@@ -127,7 +127,8 @@ def column_units(columns: Iterable[str],
                              "12 plant states] and R [1/N^2] as JSON (empty: bryson)"),
         "weights_file": ("-", "a gain design's weights file, relative to this folder "
                               "(evaluate, verify, controller --weights-file)"),
-        "refined_from": ("-", "trial number a local refinement started from (empty: sampled)"),
+        "refined_from": ("-", "trial number a local refinement started from (empty: sampled, "
+                               "or the screened gain task's design, from random starts)"),
         "refine_kind": ("-", "objective a local refinement minimised (empty: sampled)"),
         "evaluations": ("-", "design evaluations the trial cost (a refinement: its solver's)"),
         "design": ("-", "the design's label in the report"),

@@ -224,9 +224,9 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     if not feas:
         return []
     tasks: list[RefineTask] = []
+    # gain designs from a start trial (the screened task's has none)
     started = sum(is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
                   for t in trials)
-    """Gain designs from a trial (the screened task's is not one)."""
 
     def add_gain() -> None:
         if not gain or started >= gain_starts:
