@@ -80,6 +80,20 @@ def paper_text_without_buildable() -> str:
     return re.sub(r"^(travel|tyre)[12] = .*\n", "", text, flags=re.M)
 
 
+def paper_recommended_file(folder: Path) -> Path:
+    """``paper.toml`` with the whole recommended ``[robustness]`` set (its relaxed passenger
+    and offset limits on) as ``folder/rec.toml``, named ``paper-recommended``."""
+    from halfcar_tune.model.scenario import load_scenario
+
+    text = Path(load_scenario("paper").source).read_text()
+    text = text.replace('name = "paper"', 'name = "paper-recommended"').replace(
+        "max_time_constant = 4.0", "max_time_constant = 4.0\nload_travel_ratio = 1.0\n"
+        "load_force = 450.0\noffset_force = 100.0", 1)
+    path = folder / "rec.toml"
+    path.write_text(text)
+    return path
+
+
 def paper_without_buildable() -> Any:
     """The ``paper`` scenario object without its buildability and robustness limits (see
     :func:`paper_text_without_buildable`)."""

@@ -13,27 +13,17 @@ import pytest
 
 from halfcar_tune.compute import margins as mg
 from halfcar_tune.compute.evaluate import prepare
-from halfcar_tune.model.scenario import load_scenario
 from halfcar_tune.study.engine.gain_refine import (
     SCREEN_DECADES,
     run_screened_gain_task,
     screen_weights,
 )
 from halfcar_tune.study.problem import objectives
+from tests.helpers import paper_recommended_file
 
 TARGET = 0.183
 """Issue 29's target under the static-load limits (an independent search found 0.1739);
 measured: 0.17608, 0.17563 and 0.17785 for seeds 0, 1 and 2."""
-
-
-def _recommended(tmp_path: Path) -> Path:
-    text = Path(load_scenario("paper").source).read_text()
-    text = text.replace('name = "paper"', 'name = "paper-recommended"').replace(
-        "max_time_constant = 4.0", "max_time_constant = 4.0\nload_travel_ratio = 1.0\n"
-        "load_force = 450.0\noffset_force = 100.0", 1)
-    path = tmp_path / "rec.toml"
-    path.write_text(text)
-    return path
 
 
 def test_random_starts_lie_in_the_central_box_and_the_search_box() -> None:
@@ -54,7 +44,7 @@ def test_random_starts_lie_in_the_central_box_and_the_search_box() -> None:
 @pytest.mark.parametrize("seed", [0, 1])
 def test_screened_solve_carries_a_passenger_at_the_issues_comfort(tmp_path: Path,
                                                                    seed: int) -> None:
-    plant = prepare(str(_recommended(tmp_path)))
+    plant = prepare(str(paper_recommended_file(tmp_path)))
     starts = screen_weights(np.random.default_rng(seed))
     k, spec, evaluations = run_screened_gain_task(plant, "adm", "raw", starts)
     assert spec is not None and 0 <= k < len(starts) and evaluations > 0

@@ -22,7 +22,7 @@ from halfcar_tune.study.problem.config import SCENARIO_WEIGHTS
 from halfcar_tune.study.problem.design_spec import trial_spec
 from halfcar_tune.study.problem.local_solve import GAIN
 from halfcar_tune.study.tables.results import row_design, trials_frame
-from tests.helpers import cli
+from tests.helpers import cli, paper_recommended_file
 
 pytestmark = pytest.mark.xdist_group("gain_trials")  # one worker builds the module's study
 
@@ -116,15 +116,9 @@ def test_limits_no_weights_meet_get_gain_designs_from_the_nearest_starts(tmp_pat
     weights meet: 0 feasible weight designs): the refinement's gain tasks start from the
     Bryson trials nearest feasibility, at most three, and their designs meet every limit in
     the linear model (the time-domain check is what decides whether they are offered)."""
-    from halfcar_tune.model.scenario import load_scenario
     from halfcar_tune.study.engine.refine import GAIN_RESCUES
 
-    text = Path(load_scenario("paper").source).read_text()
-    text = text.replace('name = "paper"', 'name = "paper-recommended"').replace(
-        "max_time_constant = 4.0", "max_time_constant = 4.0\nload_travel_ratio = 1.0\n"
-        "load_force = 450.0\noffset_force = 100.0", 1)
-    path = tmp_path / "rec.toml"
-    path.write_text(text)
+    path = paper_recommended_file(tmp_path)
     study = tune(40, scenario=str(path), storage=f"sqlite:///{tmp_path / 's.db'}",
                  study_name="rec").study
     gains = [t for t in study.trials if "design_gain" in t.user_attrs]

@@ -33,7 +33,7 @@ __all__ = ["QUICK_GAIN_ENV", "SCREEN_DECADES", "SCREEN_STARTS", "STATE_ROUNDS", 
 QUICK_GAIN_ENV = "HALFCAR_QUICK_GAIN"
 """Environment variable: set (non-empty), a state feedback's study runs the quick gain
 refinement, one gain task from the weights' comfort solve, one round and no screened task
-(about 15 s of CPU instead of some 130 s on ``paper``), and the run says so. The test suite
+(about 15 s of CPU instead of some 150 s on ``paper``), and the run says so. The test suite
 sets it (``tests/conftest.py``) so that tests of a run's mechanics do not spend minutes in
 gain solves; the tests of the gain refinement remove it (docs/search.md)."""
 
@@ -41,6 +41,7 @@ gain solves; the tests of the gain refinement remove it (docs/search.md)."""
 def quick_gain() -> bool:
     """Whether :data:`QUICK_GAIN_ENV` asks for the quick gain refinement."""
     return bool(os.environ.get(QUICK_GAIN_ENV))
+
 
 SCREEN_STARTS = 32
 """Random weight sets a state feedback's screened gain task starts from
@@ -70,7 +71,7 @@ def run_gain_task(plant: Plant, method: str, comfort: str, params: Mapping[str, 
     continuous gain) or ``lqg`` (the sampled controller's regulator gain, in
     :data:`~halfcar_tune.study.problem.gain_solve.LQG_STAGES`, one round); ``rounds``: of a
     state feedback's solve."""
-    w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
+    w = _weights(params)
     try:
         d0 = objectives.design(plant, method, w)
         if controller == "lqg":
@@ -101,10 +102,12 @@ def screen_weights(rng: np.random.Generator, n: int = SCREEN_STARTS, *,
     lo = np.full(len(TABLE3_VARIABLES), -SCREEN_DECADES)
     hi = -lo
     for k, name in enumerate(TABLE3_VARIABLES):
-        if box is not None and f"w_{name}" in box:
-            a, b = (math.log10(v) for v in box[f"w_{name}"])
-            lo[k], hi[k] = (max(a, lo[k]), min(b, hi[k])) if max(a, lo[k]) < min(b, hi[k]) \
-                else (a, b)
+        bounds = (box or {}).get(f"w_{name}")
+        a, b = (-math.inf, math.inf) if bounds is None else (math.log10(v) for v in bounds)
+        if max(a, lo[k]) < min(b, hi[k]):  # the central box within the search box
+            lo[k], hi[k] = max(a, lo[k]), min(b, hi[k])
+        else:  # no overlap: the search box's whole range
+            lo[k], hi[k] = a, b
     logs = rng.uniform(lo, hi, size=(n, len(TABLE3_VARIABLES)))
     return tuple({f"w_{name}": float(10.0 ** v) for name, v in zip(TABLE3_VARIABLES, row,
                                                                    strict=True)}
@@ -120,9 +123,8 @@ def run_screened_gain_task(plant: Plant, method: str, comfort: str,
     the evaluations spent. A start without a design is left out."""
     designs: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]] = []
     for i, params in enumerate(starts):
-        w = Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
         try:
-            d = objectives.design(plant, method, w)
+            d = objectives.design(plant, method, _weights(params))
         except HalfcarError:
             continue
         assert d.problem is not None
@@ -133,6 +135,11 @@ def run_screened_gain_task(plant: Plant, method: str, comfort: str,
         return -1, None, r.solve.evaluations
     i, _, R = designs[r.start]
     return i, GainSpec(r.solve.K, R), r.solve.evaluations
+
+
+def _weights(params: Mapping[str, float]) -> Weights:
+    """The ten weights of a trial's parameters (``w_<name>``)."""
+    return Weights(**{n: float(params[f"w_{n}"]) for n in TABLE3_VARIABLES})
 
 
 def lqg_start(sp: SampledPlant, K: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -224,9 +224,7 @@ def plan_tasks(trials: Sequence[FrozenTrial], mode: str, *,
     if not feas:
         return []
     tasks: list[RefineTask] = []
-    # gain designs from a start trial (the screened task's has none)
-    started = sum(is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
-                  for t in trials)
+    started = sum(_started_gain(t) for t in trials)
 
     def add_gain() -> None:
         if not gain or started >= gain_starts:
@@ -305,6 +303,11 @@ def _screened_task(screen: tuple[dict[str, float], ...]) -> RefineTask:
     return RefineTask(key=SCREENED, kind=GAIN, start=-1, params={}, starts=screen)
 
 
+def _started_gain(t: FrozenTrial) -> bool:
+    """Whether ``t`` is a gain design from a start trial (the screened task's has none)."""
+    return is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
+
+
 def scenario_weights_trial(trials: Sequence[FrozenTrial]) -> FrozenTrial | None:
     """The trial of the scenario's own weights (the warm start's first), if ``trials`` holds
     it: the second start of a state feedback's gain tasks."""
@@ -333,8 +336,7 @@ def _rescue(trials: Sequence[FrozenTrial]) -> list[RefineTask]:
     the least comfort."""
     from halfcar_tune.study.problem.robustness_terms import is_robust_constraint
 
-    if sum(is_gain_trial(t) and t.user_attrs.get("refine_key") != SCREENED
-           for t in trials) >= GAIN_RESCUES:
+    if sum(_started_gain(t) for t in trials) >= GAIN_RESCUES:
         return []
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.constraints
             and t.values and not is_gain_trial(t)]
